@@ -1,0 +1,249 @@
+//! torqueloop's configuration: the TOML schema every process reads, `--set section.key=value`
+//! overrides, validation with messages that name the key and the line, and the builders that
+//! turn a configuration into the arm, the board, the trajectory and the control law.
+//!
+//! Every section has defaults (the paper's rig and the SPD+ preset), so a file needs to hold only
+//! what differs; `configs/paper-*.toml` spell everything out.
+//!
+//! # Example
+//!
+//! ```
+//! use torqueloop_config::Config;
+//!
+//! let cfg = Config::from_toml_str("[loop]\nduration_s = 2.0\n", "inline", &["controller.variant=spsd".into()]).unwrap();
+//! assert_eq!(cfg.cycles(), 800);
+//! assert_eq!(cfg.controller.variant.id(), "spsd");
+//! let err = Config::from_toml_str("[board]\ndac_bits = 0\n", "inline", &[]).unwrap_err();
+//! assert!(err.to_string().contains("inline:2: `board.dac_bits`"), "{err}");
+//! ```
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+
+mod overrides;
+mod schema;
+mod validate;
+
+pub use schema::*;
+
+use std::path::Path;
+use torqueloop_board::{BoardConfig, VelocitySource};
+use torqueloop_control::conditions::{self, ConditionReport, ConditionsRefused, PlantLimits};
+use torqueloop_control::{LawSpec, SaturationSpec, SinusoidTrajectory};
+use torqueloop_model::{Arm, CoulombFriction, TwoLinkArm, Vector};
+
+/// What is wrong with a configuration. Every message names the source, the key and, for keys
+/// from a file, the line.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// Malformed TOML, an unknown key or a value of the wrong type.
+    #[error("{origin}: {message}")]
+    Parse {
+        /// File name, or `--set …`.
+        origin: String,
+        /// The parser's message (with line and column for files).
+        message: String,
+    },
+    /// A `--set` argument that is not `section.key=value` or names no key.
+    #[error("--set {arg}: {message}")]
+    Override {
+        /// The argument as given.
+        arg: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A value outside what is allowed.
+    #[error("{origin}: `{key}` = {value} is out of range: {allowed}")]
+    Range {
+        /// `file:line`, or `--set` when the value came from the command line.
+        origin: String,
+        /// The dotted key.
+        key: String,
+        /// The value given.
+        value: String,
+        /// What is allowed.
+        allowed: String,
+    },
+}
+
+impl Config {
+    /// Reads `path`, applies `overrides` (`section.key=value`, in order) and validates.
+    pub fn load(path: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
+        let src = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.display().to_string(),
+            source,
+        })?;
+        Self::from_toml_str(&src, &path.display().to_string(), overrides)
+    }
+
+    /// The built-in default (the SPD+ preset on the paper's rig) with `overrides` applied.
+    pub fn builtin(overrides: &[String]) -> Result<Self, ConfigError> {
+        Self::from_toml_str("", "built-in default", overrides)
+    }
+
+    /// Parses `src` (named `origin` in messages), applies `overrides` and validates.
+    pub fn from_toml_str(
+        src: &str,
+        origin: &str,
+        overrides: &[String],
+    ) -> Result<Self, ConfigError> {
+        let base: Config = toml::from_str(src).map_err(|e| ConfigError::Parse {
+            origin: origin.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
+        let (config, overridden) = overrides::apply(base, overrides)?;
+        validate::validate(&config, src, origin, &overridden)?;
+        Ok(config)
+    }
+
+    /// The whole configuration as TOML (what a run records beside its results).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Control instants in one run: round(duration / period).
+    pub fn cycles(&self) -> u64 {
+        (self.r#loop.duration_s / self.r#loop.period_s).round() as u64
+    }
+
+    /// The arm the plant emulates.
+    pub fn robot(&self) -> TwoLinkArm {
+        TwoLinkArm::new(Vector::<7>::from(self.arm.theta))
+    }
+
+    /// The arm with its initial state, integrator and Coulomb friction.
+    pub fn arm(&self) -> Arm<TwoLinkArm, 2, 7> {
+        Arm::new(
+            self.robot(),
+            Vector::<2>::from(self.arm.q0),
+            Vector::<2>::from(self.arm.dq0),
+            self.arm.substeps,
+        )
+        .with_coulomb(CoulombFriction {
+            level: Vector::<2>::from(self.arm.coulomb),
+            velocity_scale: self.arm.coulomb_velocity_scale,
+        })
+    }
+
+    /// The board settings.
+    pub fn board(&self) -> BoardConfig<2> {
+        let b = &self.board;
+        BoardConfig {
+            torque_limit: Vector::<2>::from(b.torque_limit),
+            full_scale_volts: b.full_scale_volts,
+            dac_bits: b.dac_bits,
+            encoder_counts_per_rev: b.encoder_counts_per_rev,
+            velocity: match b.velocity {
+                VelocityMode::Exact => VelocitySource::Exact,
+                VelocityMode::Difference => VelocitySource::BackwardDifference,
+            },
+            ideal: b.ideal,
+        }
+    }
+
+    /// The desired trajectory.
+    pub fn trajectory(&self) -> SinusoidTrajectory<2> {
+        let t = &self.trajectory;
+        SinusoidTrajectory {
+            offset: Vector::<2>::from(t.offset),
+            amplitude: Vector::<2>::from(t.amplitude),
+            phase: Vector::<2>::from(t.phase),
+            omega: t.omega,
+        }
+    }
+
+    /// The law's parameters.
+    pub fn law_spec(&self) -> LawSpec<2, 7> {
+        self.controller.law_spec()
+    }
+
+    /// The plant's bounds as the conditions checker needs them.
+    pub fn plant_limits(&self) -> PlantLimits<2, 7> {
+        PlantLimits::of(
+            &self.robot(),
+            Vector::<2>::from(self.board.torque_limit),
+            self.trajectory().motion_bounds(),
+        )
+    }
+
+    /// Checks the configured law against the paper's conditions: `Err` names every failed
+    /// inequality; `Ok` carries the report, whose warnings (11) the caller should show.
+    pub fn check_conditions(&self) -> Result<ConditionReport<2>, ConditionsRefused> {
+        conditions::check(&self.law_spec(), &self.plant_limits()).into_result()
+    }
+}
+
+impl ControllerSection {
+    /// The law's parameters as the control crate takes them.
+    pub fn law_spec(&self) -> LawSpec<2, 7> {
+        fn sat<const N: usize>(s: &SaturationSection<N>) -> SaturationSpec<N> {
+            SaturationSpec {
+                kind: s.kind.into(),
+                bound: Vector::<N>::from(s.bound),
+                linear_ratio: s.linear_ratio,
+            }
+        }
+        LawSpec {
+            variant: self.variant.into(),
+            kp: Vector::<2>::from(self.kp),
+            kd: Vector::<2>::from(self.kd),
+            epsilon: self.epsilon,
+            gamma: Vector::<7>::from(self.gamma),
+            sat_p: sat(&self.sat_p),
+            sat_d: sat(&self.sat_d),
+            sat_0: sat(&self.sat_0),
+            sat_a: sat(&self.sat_a),
+            phi0: Vector::<7>::from(self.phi0),
+            lambda_p: Vector::<2>::from(self.de99.lambda_p),
+            lambda_d: Vector::<2>::from(self.de99.lambda_d),
+            theta_min: Vector::<7>::from(self.de99.theta_min),
+            theta_max: Vector::<7>::from(self.de99.theta_max),
+            theta_hat0: Vector::<7>::from(self.de99.theta_hat0),
+        }
+    }
+
+    /// The Table I section for `variant`.
+    pub fn preset(variant: VariantId) -> Self {
+        let spec = torqueloop_control::presets::paper(variant.into());
+        fn sat<const N: usize>(s: &SaturationSpec<N>) -> SaturationSection<N> {
+            let mut bound = [0.0; N];
+            bound.copy_from_slice(s.bound.as_slice());
+            SaturationSection {
+                kind: s.kind.into(),
+                bound,
+                linear_ratio: s.linear_ratio,
+            }
+        }
+        fn arr<const N: usize>(v: &Vector<N>) -> [f64; N] {
+            let mut a = [0.0; N];
+            a.copy_from_slice(v.as_slice());
+            a
+        }
+        Self {
+            variant,
+            kp: arr(&spec.kp),
+            kd: arr(&spec.kd),
+            epsilon: spec.epsilon,
+            gamma: arr(&spec.gamma),
+            phi0: arr(&spec.phi0),
+            sat_p: sat(&spec.sat_p),
+            sat_d: sat(&spec.sat_d),
+            sat_0: sat(&spec.sat_0),
+            sat_a: sat(&spec.sat_a),
+            de99: De99Section {
+                lambda_p: arr(&spec.lambda_p),
+                lambda_d: arr(&spec.lambda_d),
+                theta_min: arr(&spec.theta_min),
+                theta_max: arr(&spec.theta_max),
+                theta_hat0: arr(&spec.theta_hat0),
+            },
+        }
+    }
+}

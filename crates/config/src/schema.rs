@@ -1,0 +1,375 @@
+//! The configuration schema. Field names are the TOML keys; every section has the paper's
+//! defaults.
+
+use serde::{Deserialize, Serialize};
+use torqueloop_control::{SaturationKind, Variant};
+use torqueloop_model::TwoLinkArm;
+
+/// A whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// `[loop]`: sample period and run length.
+    #[serde(rename = "loop")]
+    pub r#loop: LoopSection,
+    /// `[board]`: the DSP board's torque interface and encoders.
+    pub board: BoardSection,
+    /// `[arm]`: the emulated arm.
+    pub arm: ArmSection,
+    /// `[trajectory]`: the desired motion.
+    pub trajectory: TrajectorySection,
+    /// `[controller]`: the control law and its gains.
+    pub controller: ControllerSection,
+    /// `[metrics]`: how the report is computed.
+    pub metrics: MetricsSection,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Self {
+            r#loop: LoopSection::default(),
+            board: BoardSection::default(),
+            arm: ArmSection::default(),
+            trajectory: TrajectorySection::default(),
+            controller: ControllerSection::preset(VariantId::Spd),
+            metrics: MetricsSection::default(),
+        }
+    }
+}
+
+/// `[loop]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LoopSection {
+    /// Ts, the sample period (s). The rig: 2.5 ms.
+    pub period_s: f64,
+    /// Run length (s). The paper: 10 s.
+    pub duration_s: f64,
+}
+
+impl Default for LoopSection {
+    fn default() -> Self {
+        Self {
+            period_s: 0.0025,
+            duration_s: 10.0,
+        }
+    }
+}
+
+/// Velocity source of the board.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VelocityMode {
+    /// The arm's true velocity.
+    Exact,
+    /// Backward difference of encoder positions.
+    Difference,
+}
+
+/// `[board]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BoardSection {
+    /// No quantisation, exact velocity.
+    pub ideal: bool,
+    /// T_i (N·m).
+    pub torque_limit: [f64; 2],
+    /// DAC full scale (V).
+    pub full_scale_volts: f64,
+    /// DAC resolution (bits over ±full scale).
+    pub dac_bits: u32,
+    /// Encoder counts per revolution.
+    pub encoder_counts_per_rev: u64,
+    /// `exact` or `difference`.
+    pub velocity: VelocityMode,
+}
+
+impl Default for BoardSection {
+    fn default() -> Self {
+        Self {
+            ideal: false,
+            torque_limit: [150.0, 15.0],
+            full_scale_volts: 10.0,
+            dac_bits: 16,
+            encoder_counts_per_rev: 1_024_000,
+            velocity: VelocityMode::Difference,
+        }
+    }
+}
+
+/// `[arm]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ArmSection {
+    /// θ of the emulated arm (Property 5).
+    pub theta: [f64; 7],
+    /// q(0) (rad).
+    pub q0: [f64; 2],
+    /// q̇(0) (rad/s).
+    pub dq0: [f64; 2],
+    /// Coulomb friction level per joint (N·m); 0 turns it off.
+    pub coulomb: [f64; 2],
+    /// Velocity scale of Coulomb's smooth sign (rad/s).
+    pub coulomb_velocity_scale: f64,
+    /// RK4 sub-steps per period.
+    pub substeps: u32,
+}
+
+impl Default for ArmSection {
+    fn default() -> Self {
+        Self {
+            theta: TwoLinkArm::PAPER_THETA,
+            q0: [0.0; 2],
+            dq0: [0.0; 2],
+            coulomb: [0.0; 2],
+            coulomb_velocity_scale: 0.01,
+            substeps: 4,
+        }
+    }
+}
+
+/// `[trajectory]`: qd_i(t) = offset_i + amplitude_i sin(ω t + phase_i).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrajectorySection {
+    /// Offsets (rad).
+    pub offset: [f64; 2],
+    /// Amplitudes (rad).
+    pub amplitude: [f64; 2],
+    /// Phases (rad); (0, π/2) makes joint 2 a cosine, as in eq. 30.
+    pub phase: [f64; 2],
+    /// ω (rad/s).
+    pub omega: f64,
+}
+
+impl Default for TrajectorySection {
+    fn default() -> Self {
+        use std::f64::consts::FRAC_PI_2;
+        Self {
+            offset: [FRAC_PI_2, 0.0],
+            amplitude: [1.0, 1.0],
+            phase: [0.0, FRAC_PI_2],
+            omega: 1.2,
+        }
+    }
+}
+
+/// A variant id as written in configs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VariantId {
+    /// Adaptive SP-SD+.
+    Spsd,
+    /// Adaptive SPD+.
+    Spd,
+    /// Adaptive SPDhc+-like.
+    Spdhc,
+    /// SP-SD+ with exact parameters.
+    SpsdExact,
+    /// SPD+ with exact parameters.
+    SpdExact,
+    /// SPDhc+-like with exact parameters.
+    SpdhcExact,
+    /// De99.
+    De99,
+}
+
+impl VariantId {
+    /// The id string.
+    pub fn id(self) -> &'static str {
+        Variant::from(self).id()
+    }
+}
+
+impl From<VariantId> for Variant {
+    fn from(v: VariantId) -> Self {
+        match v {
+            VariantId::Spsd => Variant::Spsd,
+            VariantId::Spd => Variant::Spd,
+            VariantId::Spdhc => Variant::Spdhc,
+            VariantId::SpsdExact => Variant::SpsdExact,
+            VariantId::SpdExact => Variant::SpdExact,
+            VariantId::SpdhcExact => Variant::SpdhcExact,
+            VariantId::De99 => Variant::De99,
+        }
+    }
+}
+
+impl From<Variant> for VariantId {
+    fn from(v: Variant) -> Self {
+        match v {
+            Variant::Spsd => VariantId::Spsd,
+            Variant::Spd => VariantId::Spd,
+            Variant::Spdhc => VariantId::Spdhc,
+            Variant::SpsdExact => VariantId::SpsdExact,
+            Variant::SpdExact => VariantId::SpdExact,
+            Variant::SpdhcExact => VariantId::SpdhcExact,
+            Variant::De99 => VariantId::De99,
+        }
+    }
+}
+
+/// A saturation family member as written in configs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum SaturationKindId {
+    /// `M sat(ς/M)`.
+    Hard,
+    /// Section 6's linear-tanh.
+    LinearTanh,
+    /// `M tanh(ς/M)`.
+    Tanh,
+    /// `ς / √(1 + (ς/M)²)`.
+    Algebraic,
+}
+
+impl From<SaturationKindId> for SaturationKind {
+    fn from(k: SaturationKindId) -> Self {
+        match k {
+            SaturationKindId::Hard => SaturationKind::Hard,
+            SaturationKindId::LinearTanh => SaturationKind::LinearTanh,
+            SaturationKindId::Tanh => SaturationKind::Tanh,
+            SaturationKindId::Algebraic => SaturationKind::Algebraic,
+        }
+    }
+}
+
+impl From<SaturationKind> for SaturationKindId {
+    fn from(k: SaturationKind) -> Self {
+        match k {
+            SaturationKind::Hard => SaturationKindId::Hard,
+            SaturationKind::LinearTanh => SaturationKindId::LinearTanh,
+            SaturationKind::Tanh => SaturationKindId::Tanh,
+            SaturationKind::Algebraic => SaturationKindId::Algebraic,
+        }
+    }
+}
+
+/// One saturation vector: `kind`, bounds M_i, and L_i = `linear_ratio` · M_i for linear-tanh.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SaturationSection<const N: usize> {
+    /// The family member.
+    pub kind: SaturationKindId,
+    /// M_i.
+    #[serde(with = "serde_arrays")]
+    pub bound: [f64; N],
+    /// L_i / M_i (linear-tanh only; Section 6 uses 0.9).
+    #[serde(default = "default_linear_ratio")]
+    pub linear_ratio: f64,
+}
+
+fn default_linear_ratio() -> f64 {
+    torqueloop_control::presets::LINEAR_RATIO
+}
+
+/// `[controller.de99]`: De99's own parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct De99Section {
+    /// ΛP.
+    pub lambda_p: [f64; 2],
+    /// ΛD.
+    pub lambda_d: [f64; 2],
+    /// θm.
+    pub theta_min: [f64; 7],
+    /// θM.
+    pub theta_max: [f64; 7],
+    /// θ̂(0).
+    pub theta_hat0: [f64; 7],
+}
+
+/// `[controller]`: the law and every gain (each variant reads the ones it needs).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSection {
+    /// spsd, spd, spdhc, spsd-exact, spd-exact, spdhc-exact or de99.
+    pub variant: VariantId,
+    /// KP diagonal.
+    pub kp: [f64; 2],
+    /// KD diagonal.
+    pub kd: [f64; 2],
+    /// ε.
+    pub epsilon: f64,
+    /// Γ diagonal.
+    pub gamma: [f64; 7],
+    /// φ(0).
+    pub phi0: [f64; 7],
+    /// sP.
+    pub sat_p: SaturationSection<2>,
+    /// sD (SP-SD+).
+    pub sat_d: SaturationSection<2>,
+    /// s0 (SPDhc+-like).
+    pub sat_0: SaturationSection<2>,
+    /// sa with bounds Ma.
+    pub sat_a: SaturationSection<7>,
+    /// De99's parameters.
+    pub de99: De99Section,
+}
+
+impl Default for ControllerSection {
+    fn default() -> Self {
+        Self::preset(VariantId::Spd)
+    }
+}
+
+/// `[metrics]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MetricsSection {
+    /// [t1, t2] of the RMS of ‖q̄‖ (s). The paper: [2, 10].
+    pub rms_window_s: [f64; 2],
+    /// ‖q̄‖ below which the arm counts as settled (rad).
+    pub settle_threshold_rad: f64,
+}
+
+impl Default for MetricsSection {
+    fn default() -> Self {
+        Self {
+            rms_window_s: [2.0, 10.0],
+            settle_threshold_rad: 0.05,
+        }
+    }
+}
+
+/// serde for `[f64; N]` with a const-generic N (serde implements arrays only up to 32 by
+/// enumeration, not generically).
+mod serde_arrays {
+    use serde::de::{Error, SeqAccess, Visitor};
+    use serde::ser::SerializeTuple;
+    use serde::{Deserializer, Serializer};
+    use std::fmt;
+
+    pub fn serialize<S: Serializer, const N: usize>(v: &[f64; N], s: S) -> Result<S::Ok, S::Error> {
+        let mut t = s.serialize_tuple(N)?;
+        for x in v {
+            t.serialize_element(x)?;
+        }
+        t.end()
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>, const N: usize>(
+        d: D,
+    ) -> Result<[f64; N], D::Error> {
+        struct V<const N: usize>;
+        impl<'de, const N: usize> Visitor<'de> for V<N> {
+            type Value = [f64; N];
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                write!(f, "an array of {N} numbers")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<[f64; N], A::Error> {
+                let mut out = [0.0; N];
+                for (i, slot) in out.iter_mut().enumerate() {
+                    *slot = seq
+                        .next_element()?
+                        .ok_or_else(|| A::Error::invalid_length(i, &self))?;
+                }
+                if seq.next_element::<f64>()?.is_some() {
+                    return Err(A::Error::invalid_length(N + 1, &self));
+                }
+                Ok(out)
+            }
+        }
+        d.deserialize_tuple(N, V::<N>)
+    }
+}

@@ -1,0 +1,194 @@
+//! Range checks. A value out of range is refused with its key, where it came from (file and
+//! line, or `--set`) and what is allowed. The paper's inequalities on gains are the conditions
+//! checker's job, not this module's.
+
+use crate::{Config, ConfigError};
+use toml::de::{DeTable, DeValue};
+
+struct Checker<'a> {
+    src: &'a str,
+    origin: &'a str,
+    overridden: &'a [String],
+}
+
+impl Checker<'_> {
+    fn origin_of(&self, key: &str) -> String {
+        let base = key.split('[').next().unwrap_or(key);
+        if self.overridden.iter().any(|k| k == base) {
+            return "--set".to_owned();
+        }
+        match line_of(self.src, base) {
+            Some(line) => format!("{}:{line}", self.origin),
+            None => format!("{} (default)", self.origin),
+        }
+    }
+
+    fn fail(&self, key: &str, value: impl ToString, allowed: &str) -> ConfigError {
+        ConfigError::Range {
+            origin: self.origin_of(key),
+            key: key.to_owned(),
+            value: value.to_string(),
+            allowed: allowed.to_owned(),
+        }
+    }
+
+    fn finite(&self, key: &str, values: &[f64]) -> Result<(), ConfigError> {
+        for (i, &v) in values.iter().enumerate() {
+            if !v.is_finite() {
+                let k = if values.len() > 1 {
+                    format!("{key}[{i}]")
+                } else {
+                    key.to_owned()
+                };
+                return Err(self.fail(&k, v, "must be a finite number"));
+            }
+        }
+        Ok(())
+    }
+
+    fn positive(&self, key: &str, values: &[f64]) -> Result<(), ConfigError> {
+        self.finite(key, values)?;
+        for (i, &v) in values.iter().enumerate() {
+            if v <= 0.0 {
+                let k = if values.len() > 1 {
+                    format!("{key}[{i}]")
+                } else {
+                    key.to_owned()
+                };
+                return Err(self.fail(&k, v, "must be > 0"));
+            }
+        }
+        Ok(())
+    }
+
+    fn non_negative(&self, key: &str, values: &[f64]) -> Result<(), ConfigError> {
+        self.finite(key, values)?;
+        for (i, &v) in values.iter().enumerate() {
+            if v < 0.0 {
+                return Err(self.fail(&format!("{key}[{i}]"), v, "must be ≥ 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The line (1-based) where `key` (dotted) is written in `src`, if it is.
+pub(crate) fn line_of(src: &str, key: &str) -> Option<usize> {
+    let doc = DeTable::parse(src).ok()?;
+    let mut table = doc.get_ref();
+    let parts: Vec<&str> = key.split('.').collect();
+    for (i, part) in parts.iter().enumerate() {
+        let (k, v) = table.iter().find(|(k, _)| k.get_ref().as_ref() == *part)?;
+        if i + 1 == parts.len() {
+            let span = k.span();
+            return Some(src[..span.start.min(src.len())].matches('\n').count() + 1);
+        }
+        match v.get_ref() {
+            DeValue::Table(t) => table = t,
+            _ => return None,
+        }
+    }
+    None
+}
+
+pub(crate) fn validate(
+    cfg: &Config,
+    src: &str,
+    origin: &str,
+    overridden: &[String],
+) -> Result<(), ConfigError> {
+    let c = Checker {
+        src,
+        origin,
+        overridden,
+    };
+    let l = &cfg.r#loop;
+    c.positive("loop.period_s", &[l.period_s])?;
+    if l.period_s > 1.0 {
+        return Err(c.fail("loop.period_s", l.period_s, "must be in (0, 1] s"));
+    }
+    c.positive("loop.duration_s", &[l.duration_s])?;
+    if l.duration_s < l.period_s || l.duration_s / l.period_s > 1e9 {
+        return Err(c.fail(
+            "loop.duration_s",
+            l.duration_s,
+            "must cover at least one period and at most 1e9 periods",
+        ));
+    }
+
+    let b = &cfg.board;
+    c.positive("board.torque_limit", &b.torque_limit)?;
+    c.positive("board.full_scale_volts", &[b.full_scale_volts])?;
+    if !(1..=32).contains(&b.dac_bits) {
+        return Err(c.fail("board.dac_bits", b.dac_bits, "must be 1..=32"));
+    }
+    if !(16..=1u64 << 40).contains(&b.encoder_counts_per_rev) {
+        return Err(c.fail(
+            "board.encoder_counts_per_rev",
+            b.encoder_counts_per_rev,
+            "must be 16..=2^40",
+        ));
+    }
+
+    let a = &cfg.arm;
+    c.finite("arm.theta", &a.theta)?;
+    if !cfg.robot().is_physical() {
+        return Err(c.fail(
+            "arm.theta",
+            format!("{:?}", a.theta),
+            "must be a physical arm: θ3 > 0, θ1θ3 − θ3² − θ2² > 0 (H(q) positive definite) and θ4, θ5 > 0",
+        ));
+    }
+    c.finite("arm.q0", &a.q0)?;
+    c.finite("arm.dq0", &a.dq0)?;
+    c.non_negative("arm.coulomb", &a.coulomb)?;
+    c.positive("arm.coulomb_velocity_scale", &[a.coulomb_velocity_scale])?;
+    if !(1..=1000).contains(&a.substeps) {
+        return Err(c.fail("arm.substeps", a.substeps, "must be 1..=1000"));
+    }
+
+    let t = &cfg.trajectory;
+    c.finite("trajectory.offset", &t.offset)?;
+    c.finite("trajectory.amplitude", &t.amplitude)?;
+    c.finite("trajectory.phase", &t.phase)?;
+    c.non_negative("trajectory.omega", &[t.omega])?;
+
+    let k = &cfg.controller;
+    c.positive("controller.kp", &k.kp)?;
+    c.positive("controller.kd", &k.kd)?;
+    c.positive("controller.epsilon", &[k.epsilon])?;
+    c.positive("controller.gamma", &k.gamma)?;
+    c.finite("controller.phi0", &k.phi0)?;
+    c.positive("controller.sat_p.bound", &k.sat_p.bound)?;
+    c.positive("controller.sat_d.bound", &k.sat_d.bound)?;
+    c.positive("controller.sat_0.bound", &k.sat_0.bound)?;
+    c.positive("controller.sat_a.bound", &k.sat_a.bound)?;
+    for (key, ratio) in [
+        ("controller.sat_p.linear_ratio", k.sat_p.linear_ratio),
+        ("controller.sat_d.linear_ratio", k.sat_d.linear_ratio),
+        ("controller.sat_0.linear_ratio", k.sat_0.linear_ratio),
+        ("controller.sat_a.linear_ratio", k.sat_a.linear_ratio),
+    ] {
+        if !(ratio > 0.0 && ratio <= 1.0) {
+            return Err(c.fail(key, ratio, "must be in (0, 1] (L = ratio · M)"));
+        }
+    }
+    let d = &k.de99;
+    c.positive("controller.de99.lambda_p", &d.lambda_p)?;
+    c.positive("controller.de99.lambda_d", &d.lambda_d)?;
+    c.finite("controller.de99.theta_min", &d.theta_min)?;
+    c.finite("controller.de99.theta_max", &d.theta_max)?;
+    c.finite("controller.de99.theta_hat0", &d.theta_hat0)?;
+
+    let m = &cfg.metrics;
+    c.non_negative("metrics.rms_window_s", &m.rms_window_s)?;
+    if m.rms_window_s[0] >= m.rms_window_s[1] {
+        return Err(c.fail(
+            "metrics.rms_window_s",
+            format!("{:?}", m.rms_window_s),
+            "must be [t1, t2] with 0 ≤ t1 < t2",
+        ));
+    }
+    c.positive("metrics.settle_threshold_rad", &[m.settle_threshold_rad])?;
+    Ok(())
+}

@@ -1,0 +1,30 @@
+//! Real-time host plumbing for torqueloop: the one crate that talks to the OS.
+//!
+//! Everything a control process needs before its loop starts, on the calling thread:
+//!
+//! - **pin** the thread to one CPU core (via `core_affinity`),
+//! - switch it to **`SCHED_FIFO`** at a given priority,
+//! - **`mlockall`**`(MCL_CURRENT | MCL_FUTURE)` so no page is ever swapped or faulted lazily,
+//! - **prefault the stack** so its pages are mapped (and locked) before the first deadline,
+//!
+//! all through [`apply`], which never fails hard: each item is granted or refused with a reason
+//! ([`RtOutcome`]), so the same binary runs on a tuned rig and on a laptop.
+//!
+//! Then the loop itself: an **absolute periodic clock** on `CLOCK_MONOTONIC`
+//! ([`PeriodicClock`], `clock_nanosleep(TIMER_ABSTIME)` plus an optional busy-spin margin, with
+//! overrun skipping instead of catch-up bursts), and **shutdown signals** (SIGINT and SIGTERM set
+//! a flag, [`Shutdown`]). [`set_timer_slack_ns`] trims the kernel's timer slack for the thread.
+//!
+//! Linux only.
+#![deny(missing_docs)]
+
+mod clock;
+mod setup;
+mod shutdown;
+
+pub use clock::{monotonic_ns, sleep_until_ns, spin_until_ns, PeriodicClock, Tick};
+pub use setup::{apply, set_timer_slack_ns, RtItem, RtOutcome, RtRequest};
+pub use shutdown::Shutdown;
+
+#[cfg(test)]
+mod tests;

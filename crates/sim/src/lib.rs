@@ -1,0 +1,272 @@
+//! The closed loop without processes: the plant side ([`PlantCore`]: board and arm) and the
+//! controller side ([`ControllerCore`]: trajectory and law) as the processes run them, wired
+//! together in one thread by [`simulate`], plus the per-cycle [`CycleSample`]s and the run
+//! [`Metrics`] every report is computed from.
+//!
+//! The plant and controller processes call exactly these cores, in the same order, with the
+//! same floating-point operations, so a lockstep run reproduces `simulate` bit for bit.
+//!
+//! # Example
+//!
+//! ```
+//! use torqueloop_config::Config;
+//! let cfg = Config::builtin(&["loop.duration_s=1.0".into()]).unwrap();
+//! let run = torqueloop_sim::simulate(&cfg).unwrap();
+//! assert_eq!(run.metrics.cycles, 400);
+//! assert_eq!(run.metrics.saturated_cycles, 0);
+//! ```
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+
+mod metrics;
+
+pub use metrics::{Metrics, MetricsError};
+
+use std::io::{self, Write};
+use torqueloop_board::{Board, DriveOutput, Measurement};
+use torqueloop_config::Config;
+use torqueloop_control::conditions::ConditionsRefused;
+use torqueloop_control::{
+    BuildError, ControlLaw, Desired, Law, LawInput, SinusoidTrajectory, Variant,
+};
+use torqueloop_model::{Arm, TwoLinkArm, Vector};
+
+/// The plant side of the loop: the board in front of the arm.
+#[derive(Debug, Clone)]
+pub struct PlantCore {
+    board: Board<2>,
+    arm: Arm<TwoLinkArm, 2, 7>,
+    period: f64,
+}
+
+impl PlantCore {
+    /// The board and arm of `cfg`, at the arm's initial state.
+    pub fn new(cfg: &Config) -> Self {
+        Self {
+            board: Board::new(cfg.board(), cfg.r#loop.period_s),
+            arm: cfg.arm(),
+            period: cfg.r#loop.period_s,
+        }
+    }
+
+    /// Reads the encoders (and forms the velocity) at the current instant.
+    #[inline]
+    pub fn sample(&mut self) -> Measurement<2> {
+        let (q, dq) = (self.arm.position(), self.arm.velocity());
+        self.board.sample(&q, &dq)
+    }
+
+    /// Writes u to the drives and integrates the arm over one period with that torque held.
+    #[inline]
+    pub fn apply(&mut self, u: &Vector<2>) -> DriveOutput<2> {
+        let out = self.board.drive(u);
+        self.arm.advance(&out.tau, self.period);
+        out
+    }
+
+    /// The arm's true (q, q̇).
+    pub fn true_state(&self) -> (Vector<2>, Vector<2>) {
+        (self.arm.position(), self.arm.velocity())
+    }
+
+    /// The board.
+    pub fn board(&self) -> &Board<2> {
+        &self.board
+    }
+}
+
+/// Why the controller could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum SetupError {
+    /// The paper's conditions refuse the configured law.
+    #[error(transparent)]
+    Refused(#[from] ConditionsRefused),
+    /// The law's parameters cannot be built.
+    #[error("controller: {0}")]
+    Build(#[from] BuildError),
+}
+
+/// What the controller computed at one control instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlStep {
+    /// The desired state at this instant.
+    pub desired: Desired<2>,
+    /// q̄ = q − qd (measured q).
+    pub error: Vector<2>,
+    /// u, the command.
+    pub u: Vector<2>,
+}
+
+/// The controller side of the loop: the trajectory and the active law.
+#[derive(Debug, Clone)]
+pub struct ControllerCore {
+    law: Law<TwoLinkArm, 2, 7>,
+    trajectory: SinusoidTrajectory<2>,
+    period: f64,
+}
+
+impl ControllerCore {
+    /// The law of `cfg`, after the conditions checker accepts it.
+    pub fn new(cfg: &Config) -> Result<Self, SetupError> {
+        cfg.check_conditions()?;
+        Ok(Self {
+            law: Law::build(&cfg.law_spec(), cfg.robot())?,
+            trajectory: cfg.trajectory(),
+            period: cfg.r#loop.period_s,
+        })
+    }
+
+    /// The time of control instant `seq`: `seq · Ts`, computed the same way everywhere.
+    #[inline]
+    pub fn time_of(&self, seq: u64) -> f64 {
+        seq as f64 * self.period
+    }
+
+    /// Computes u for instant `seq` from the measurement, advancing the adaptation.
+    #[inline]
+    pub fn step(&mut self, seq: u64, m: &Measurement<2>) -> ControlStep {
+        let desired = self.trajectory.at(self.time_of(seq));
+        let u = self.law.step(&LawInput {
+            q: m.q,
+            dq: m.dq,
+            desired,
+            dt: self.period,
+        });
+        ControlStep {
+            desired,
+            error: m.q - desired.q,
+            u,
+        }
+    }
+
+    /// The active law.
+    pub fn law(&self) -> &Law<TwoLinkArm, 2, 7> {
+        &self.law
+    }
+
+    /// The active law, mutably (a swap replaces it).
+    pub fn law_mut(&mut self) -> &mut Law<TwoLinkArm, 2, 7> {
+        &mut self.law
+    }
+}
+
+/// One control instant as recorded: what the paper's figures plot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CycleSample {
+    /// Sequence number k.
+    pub seq: u64,
+    /// t = k · Ts (s).
+    pub t: f64,
+    /// Measured q at the instant (rad).
+    pub q: [f64; 2],
+    /// qd(t) (rad).
+    pub qd: [f64; 2],
+    /// q̄ = q − qd, before the new torque is applied (rad).
+    pub error: [f64; 2],
+    /// u, the command (N·m).
+    pub u: [f64; 2],
+    /// τ, the torque the drives applied (N·m).
+    pub tau: [f64; 2],
+    /// θ̂ after this instant's adaptation step.
+    pub theta_hat: [f64; 7],
+    /// Bit i set when |u_i| ≥ T_i.
+    pub saturated: u32,
+}
+
+impl CycleSample {
+    /// The CSV header matching [`CycleSample::write_csv_row`].
+    pub const CSV_HEADER: &'static str = "seq,t,q1,q2,qd1,qd2,e1,e2,u1,u2,tau1,tau2,theta_hat1,theta_hat2,theta_hat3,theta_hat4,theta_hat5,theta_hat6,theta_hat7,saturated";
+
+    /// Writes one CSV row (full precision, so a reader gets the same numbers back).
+    pub fn write_csv_row(&self, w: &mut impl Write) -> io::Result<()> {
+        write!(w, "{},{}", self.seq, self.t)?;
+        for x in self
+            .q
+            .iter()
+            .chain(&self.qd)
+            .chain(&self.error)
+            .chain(&self.u)
+            .chain(&self.tau)
+            .chain(&self.theta_hat)
+        {
+            write!(w, ",{x}")?;
+        }
+        writeln!(w, ",{}", self.saturated)
+    }
+}
+
+/// Writes samples as CSV with a header.
+pub fn write_csv(samples: &[CycleSample], w: &mut impl Write) -> io::Result<()> {
+    writeln!(w, "{}", CycleSample::CSV_HEADER)?;
+    for s in samples {
+        s.write_csv_row(w)?;
+    }
+    Ok(())
+}
+
+/// A finished offline run.
+#[derive(Debug, Clone)]
+pub struct SimRun {
+    /// Every control instant.
+    pub samples: Vec<CycleSample>,
+    /// The report figures.
+    pub metrics: Metrics,
+}
+
+fn arr<const N: usize>(v: &Vector<N>) -> [f64; N] {
+    let mut a = [0.0; N];
+    a.copy_from_slice(v.as_slice());
+    a
+}
+
+/// Records one cycle (shared by the simulation and the processes' logs).
+pub fn record(
+    seq: u64,
+    t: f64,
+    m: &Measurement<2>,
+    step: &ControlStep,
+    drive: &DriveOutput<2>,
+    theta_hat: &Vector<7>,
+) -> CycleSample {
+    CycleSample {
+        seq,
+        t,
+        q: arr(&m.q),
+        qd: arr(&step.desired.q),
+        error: arr(&step.error),
+        u: arr(&step.u),
+        tau: arr(&drive.tau),
+        theta_hat: arr(theta_hat),
+        saturated: drive.saturated,
+    }
+}
+
+/// Runs the configured experiment offline: law, board and arm in one thread, no IPC.
+pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
+    let mut plant = PlantCore::new(cfg);
+    let mut controller = ControllerCore::new(cfg)?;
+    let cycles = cfg.cycles();
+    let mut samples = Vec::with_capacity(cycles as usize);
+    for seq in 0..cycles {
+        let m = plant.sample();
+        let step = controller.step(seq, &m);
+        let drive = plant.apply(&step.u);
+        samples.push(record(
+            seq,
+            controller.time_of(seq),
+            &m,
+            &step,
+            &drive,
+            &controller.law().adaptation().theta_hat,
+        ));
+    }
+    let variant: Variant = cfg.controller.variant.into();
+    let metrics = Metrics::from_samples(
+        &samples,
+        variant.id(),
+        cfg.r#loop.period_s,
+        Vector::<2>::from(cfg.board.torque_limit),
+        &cfg.metrics,
+    );
+    Ok(SimRun { samples, metrics })
+}

@@ -1,0 +1,39 @@
+//! `torqueloop`: the command line of the torqueloop control service.
+//!
+//! `sim` runs the paper's experiment offline (law, board and arm in one process). Later
+//! subcommands launch the three processes, rebuild reports, draw plots and check the RT host.
+#![deny(missing_docs)]
+
+mod plot;
+mod sim_cmd;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Bounded adaptive tracking control of a 2-DOF direct-drive arm, measured.
+#[derive(Debug, Parser)]
+#[command(name = "torqueloop", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the experiment offline: the control law, the board and the arm in one process.
+    Sim(sim_cmd::SimArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Sim(args) => sim_cmd::run(&args),
+    };
+    match result {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("torqueloop: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

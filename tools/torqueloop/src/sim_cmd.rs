@@ -1,0 +1,112 @@
+//! `torqueloop sim`.
+
+use anyhow::Context;
+use clap::Args;
+use std::fs;
+use std::io::{BufWriter, Write};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use torqueloop_config::Config;
+use torqueloop_control::presets;
+use torqueloop_control::Variant;
+use torqueloop_sim::{simulate, write_csv, Metrics};
+
+/// Arguments shared by every command that reads a configuration.
+#[derive(Debug, Args)]
+pub struct ConfigArgs {
+    /// Configuration file (TOML); the built-in default (SPD+ on the paper's rig) if omitted.
+    #[arg(long, short = 'c', value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Override one key, e.g. `--set controller.kp=[1000,200]` (repeatable).
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    pub set: Vec<String>,
+}
+
+impl ConfigArgs {
+    /// Loads and validates the configuration.
+    pub fn load(&self) -> anyhow::Result<Config> {
+        Ok(match &self.config {
+            Some(path) => Config::load(path, &self.set)?,
+            None => Config::builtin(&self.set)?,
+        })
+    }
+}
+
+/// `torqueloop sim` arguments.
+#[derive(Debug, Args)]
+pub struct SimArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// Print one JSON object on stdout instead of the text report.
+    #[arg(long)]
+    pub json: bool,
+    /// Write the trajectory CSV, the JSON report and the Figure 3/4 plots into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+}
+
+pub fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
+    let cfg = args.config.load()?;
+    let report = cfg.check_conditions()?;
+    for w in report.warnings() {
+        eprintln!("torqueloop: warning: {w}");
+    }
+    let run = simulate(&cfg)?;
+    if let Some(dir) = &args.out {
+        fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let csv = dir.join("trajectory.csv");
+        let mut w = BufWriter::new(
+            fs::File::create(&csv).with_context(|| format!("cannot write {}", csv.display()))?,
+        );
+        write_csv(&run.samples, &mut w)?;
+        w.flush()?;
+        fs::write(
+            dir.join("report.json"),
+            serde_json::to_string_pretty(&run.metrics)? + "\n",
+        )?;
+        fs::write(dir.join("config.toml"), cfg.to_toml())?;
+        let limits = cfg.board.torque_limit;
+        crate::plot::tracking_figures(dir, &run.samples, limits)?;
+    }
+    if args.json {
+        println!("{}", serde_json::to_string(&run.metrics)?);
+    } else {
+        print!("{}", text_report(&run.metrics));
+        if let Some(dir) = &args.out {
+            println!("files:          {}", dir.display());
+        }
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+fn opt(v: Option<f64>, unit: &str) -> String {
+    v.map_or_else(|| "—".to_owned(), |x| format!("{x:.6} {unit}"))
+}
+
+/// The human report of one run's closed-loop figures.
+pub fn text_report(m: &Metrics) -> String {
+    let mut s = String::new();
+    let variant = Variant::from_id(&m.variant).map_or(m.variant.clone(), |v| v.title().to_owned());
+    s += &format!("variant:        {variant} ({})\n", m.variant);
+    s += &format!("cycles:         {} × {} ms\n", m.cycles, m.period_s * 1e3);
+    s += &format!("rms ‖q̄‖:        {}", opt(m.rms_error, "rad"));
+    if let Some(rig) = Variant::from_id(&m.variant)
+        .ok()
+        .and_then(presets::paper_rig_rms)
+    {
+        s += &format!("   (paper, real rig: {rig} rad)");
+    }
+    s += "\n";
+    s += &format!("settle time:    {}\n", opt(m.settle_time_s, "s"));
+    s += &format!(
+        "max |u|:        {:.3}, {:.3} N·m\n",
+        m.max_abs_u[0], m.max_abs_u[1]
+    );
+    s += &format!(
+        "max |τ|:        {:.3}, {:.3} N·m\n",
+        m.max_abs_tau[0], m.max_abs_tau[1]
+    );
+    s += &format!("saturated:      {} cycles\n", m.saturated_cycles);
+    s += &format!("θ̂ final:        {:.4?}\n", m.theta_hat_final);
+    s
+}

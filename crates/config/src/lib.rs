@@ -29,7 +29,7 @@ use std::path::Path;
 use torqueloop_board::{BoardConfig, VelocitySource};
 use torqueloop_control::conditions::{self, ConditionReport, ConditionsRefused, PlantLimits};
 use torqueloop_control::{LawSpec, SaturationSpec, SinusoidTrajectory};
-use torqueloop_model::{Arm, CoulombFriction, TwoLinkArm, Vector};
+use torqueloop_model::{Arm, CoulombFriction, ModelBounds, TwoLinkArm, Vector};
 
 /// What is wrong with a configuration. Every message names the source, the key and, for keys
 /// from a file, the line.
@@ -164,13 +164,25 @@ impl Config {
         self.controller.law_spec()
     }
 
-    /// The plant's bounds as the conditions checker needs them.
+    /// The plant's bounds as the conditions checker needs them: `[bounds]` for Properties 1–4,
+    /// the arm's θ, the board's T and the trajectory's Bdv, Bda.
     pub fn plant_limits(&self) -> PlantLimits<2, 7> {
-        PlantLimits::of(
-            &self.robot(),
-            Vector::<2>::from(self.board.torque_limit),
-            self.trajectory().motion_bounds(),
-        )
+        let b = &self.bounds;
+        PlantLimits {
+            model: ModelBounds {
+                mu_min: b.mu_min,
+                mu_max: b.mu_max,
+                k_c: b.k_c,
+                f_min: b.f_min,
+                f_max: b.f_max,
+                gravity: Vector::<2>::from(b.gravity),
+            },
+            ..PlantLimits::of(
+                &self.robot(),
+                Vector::<2>::from(self.board.torque_limit),
+                self.trajectory().motion_bounds(),
+            )
+        }
     }
 
     /// Checks the configured law against the paper's conditions: `Err` names every failed

@@ -22,6 +22,8 @@ pub struct Config {
     pub controller: ControllerSection,
     /// `[metrics]`: how the report is computed.
     pub metrics: MetricsSection,
+    /// `[bounds]`: the plant bounds the conditions checker uses (Properties 1–4).
+    pub bounds: BoundsSection,
 }
 
 impl Default for Config {
@@ -33,6 +35,7 @@ impl Default for Config {
             trajectory: TrajectorySection::default(),
             controller: ControllerSection::preset(VariantId::Spd),
             metrics: MetricsSection::default(),
+            bounds: BoundsSection::default(),
         }
     }
 }
@@ -328,6 +331,39 @@ impl Default for MetricsSection {
         Self {
             rms_window_s: [2.0, 10.0],
             settle_threshold_rad: 0.05,
+        }
+    }
+}
+
+/// `[bounds]`: what the controller designer knows of the plant (Properties 1–4). The defaults
+/// are the values Section 6 quotes for the rig.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BoundsSection {
+    /// µm (kg m²).
+    pub mu_min: f64,
+    /// µM (kg m²).
+    pub mu_max: f64,
+    /// kC (kg m²).
+    pub k_c: f64,
+    /// fm (kg m²/s).
+    pub f_min: f64,
+    /// fM (kg m²/s).
+    pub f_max: f64,
+    /// Bg_i (N·m).
+    pub gravity: [f64; 2],
+}
+
+impl Default for BoundsSection {
+    fn default() -> Self {
+        let b = TwoLinkArm::paper_quoted_bounds();
+        Self {
+            mu_min: b.mu_min,
+            mu_max: b.mu_max,
+            k_c: b.k_c,
+            f_min: b.f_min,
+            f_max: b.f_max,
+            gravity: [b.gravity[0], b.gravity[1]],
         }
     }
 }

@@ -180,6 +180,20 @@ pub(crate) fn validate(
     c.finite("controller.de99.theta_max", &d.theta_max)?;
     c.finite("controller.de99.theta_hat0", &d.theta_hat0)?;
 
+    let bo = &cfg.bounds;
+    c.positive("bounds.mu_min", &[bo.mu_min])?;
+    c.positive("bounds.mu_max", &[bo.mu_max])?;
+    if bo.mu_min > bo.mu_max {
+        return Err(c.fail("bounds.mu_min", bo.mu_min, "must not exceed bounds.mu_max"));
+    }
+    c.non_negative("bounds.k_c", &[bo.k_c])?;
+    c.positive("bounds.f_min", &[bo.f_min])?;
+    c.positive("bounds.f_max", &[bo.f_max])?;
+    if bo.f_min > bo.f_max {
+        return Err(c.fail("bounds.f_min", bo.f_min, "must not exceed bounds.f_max"));
+    }
+    c.non_negative("bounds.gravity", &bo.gravity)?;
+
     let m = &cfg.metrics;
     c.non_negative("metrics.rms_window_s", &m.rms_window_s)?;
     if m.rms_window_s[0] >= m.rms_window_s[1] {

@@ -15,6 +15,19 @@ impl TwoLinkArm {
     /// The parameter values identified for the rig (Section 6).
     pub const PAPER_THETA: [f64; 7] = [2.351, 0.084, 0.102, 2.288, 0.175, 38.465, 1.825];
 
+    /// The bounds of Properties 1–4 as Section 6 quotes them (rounded by the authors; µm is
+    /// 0.0877… for θ itself). The conditions checker uses these by default, as the paper did.
+    pub fn paper_quoted_bounds() -> ModelBounds<2> {
+        ModelBounds {
+            mu_min: 0.088,
+            mu_max: 2.533,
+            k_c: 0.1455,
+            f_min: 0.175,
+            f_max: 2.288,
+            gravity: Vector::<2>::new(40.29, 1.825),
+        }
+    }
+
     /// The rig's arm with the paper's parameters.
     pub fn paper() -> Self {
         Self::new(Vector::<7>::from(Self::PAPER_THETA))

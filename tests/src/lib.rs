@@ -1,0 +1,57 @@
+//! Helpers for the system tests: find the workspace's binaries and configs, run them, parse
+//! their JSON.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+/// The directory holding the built binaries (`target/debug`), found from the test executable.
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/debug/deps/<test> → target/debug
+    exe.parent()
+        .and_then(|deps| deps.parent())
+        .expect("target directory")
+        .to_path_buf()
+}
+
+/// A command for the workspace binary `name`.
+pub fn binary(name: &str) -> Command {
+    let path = bin_dir().join(name);
+    assert!(
+        path.exists(),
+        "{} is not built; run the tests with `cargo nextest run --workspace`",
+        path.display()
+    );
+    Command::new(path)
+}
+
+/// `configs/<name>` of the workspace.
+pub fn config(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../configs")
+        .join(name)
+}
+
+/// Runs `cmd`, returning its output; panics with stderr if it could not start.
+pub fn run(cmd: &mut Command) -> Output {
+    cmd.output().expect("binary starts")
+}
+
+/// stdout parsed as one JSON object; panics with both streams if it is not.
+pub fn json(out: &Output) -> serde_json::Value {
+    serde_json::from_slice(&out.stdout).unwrap_or_else(|e| {
+        panic!(
+            "stdout is not one JSON object ({e}):\n{}\nstderr:\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        )
+    })
+}
+
+/// A fresh, empty temporary directory unique to this test.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("torqueloop-test-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}

@@ -24,6 +24,12 @@ pub struct Config {
     pub metrics: MetricsSection,
     /// `[bounds]`: the plant bounds the conditions checker uses (Properties 1–4).
     pub bounds: BoundsSection,
+    /// `[ipc]`: instance, wait strategy, command sources, timeouts.
+    pub ipc: IpcSection,
+    /// `[plant]`: the plant process's clock and deadline.
+    pub plant: PlantSection,
+    /// `[rt]`: cores, priorities and memory locking of the three processes.
+    pub rt: RtSection,
 }
 
 impl Default for Config {
@@ -36,6 +42,9 @@ impl Default for Config {
             controller: ControllerSection::preset(VariantId::Spd),
             metrics: MetricsSection::default(),
             bounds: BoundsSection::default(),
+            ipc: IpcSection::default(),
+            plant: PlantSection::default(),
+            rt: RtSection::default(),
         }
     }
 }
@@ -85,6 +94,8 @@ pub struct BoardSection {
     pub encoder_counts_per_rev: u64,
     /// `exact` or `difference`.
     pub velocity: VelocityMode,
+    /// Periods the last valid torque is held when no valid command arrives; then zero torque.
+    pub hold_periods: u32,
 }
 
 impl Default for BoardSection {
@@ -96,6 +107,7 @@ impl Default for BoardSection {
             dac_bits: 16,
             encoder_counts_per_rev: 1_024_000,
             velocity: VelocityMode::Difference,
+            hold_periods: 2,
         }
     }
 }
@@ -364,6 +376,119 @@ impl Default for BoundsSection {
             f_min: b.f_min,
             f_max: b.f_max,
             gravity: [b.gravity[0], b.gravity[1]],
+        }
+    }
+}
+
+/// How the controller waits for the next sample.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitStrategy {
+    /// Poll continuously.
+    Spin,
+    /// Sleep until `ipc.hybrid_margin_us` before the sample is due, then poll.
+    Hybrid,
+    /// Block on the plant's "sample ready" event.
+    Event,
+}
+
+/// `[ipc]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct IpcSection {
+    /// Instance name: services are `torqueloop/<instance>/…` and iceoryx2 files start with
+    /// `tl_<instance>_`. Letters, digits, `-` and `_`.
+    pub instance: String,
+    /// `spin`, `hybrid` or `event`.
+    pub wait: WaitStrategy,
+    /// How early the hybrid wait stops sleeping (µs).
+    pub hybrid_margin_us: u64,
+    /// This controller's command source id.
+    pub source_id: u32,
+    /// The source the plant applies at start.
+    pub active_source: u32,
+    /// Lockstep: how long the plant waits for a command before ending the run (s).
+    pub lockstep_timeout_s: f64,
+    /// How long the plant waits for a controller (and the launcher for every process) (s).
+    pub startup_timeout_s: f64,
+}
+
+impl Default for IpcSection {
+    fn default() -> Self {
+        Self {
+            instance: "default".into(),
+            wait: WaitStrategy::Hybrid,
+            hybrid_margin_us: 200,
+            source_id: 1,
+            active_source: 1,
+            lockstep_timeout_s: 5.0,
+            startup_timeout_s: 10.0,
+        }
+    }
+}
+
+/// The plant's clock.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunMode {
+    /// Ts of wall time per cycle, real deadlines.
+    Realtime,
+    /// Simulated time: each cycle waits for its command.
+    Lockstep,
+}
+
+/// `[plant]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantSection {
+    /// `realtime` or `lockstep`.
+    pub mode: RunMode,
+    /// The command deadline after the tick, as a fraction of the period.
+    pub deadline_fraction: f64,
+    /// Wake this much before the tick and spin to it (µs); 0 sleeps to the tick.
+    pub spin_margin_us: u64,
+}
+
+impl Default for PlantSection {
+    fn default() -> Self {
+        Self {
+            mode: RunMode::Realtime,
+            deadline_fraction: 0.5,
+            spin_margin_us: 0,
+        }
+    }
+}
+
+/// `[rt]`: −1 leaves a process unpinned, priority 0 leaves it SCHED_OTHER.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RtSection {
+    /// Core of the plant's loop.
+    pub plant_core: i64,
+    /// Core of the controller's loop.
+    pub controller_core: i64,
+    /// Core of the supervisor (never a loop core).
+    pub supervisor_core: i64,
+    /// SCHED_FIFO priority of the plant.
+    pub plant_priority: i32,
+    /// SCHED_FIFO priority of the controller.
+    pub controller_priority: i32,
+    /// mlockall(MCL_CURRENT | MCL_FUTURE) in the loop processes.
+    pub lock_memory: bool,
+    /// Stack prefaulted at start-up (KiB).
+    pub prefault_stack_kib: u64,
+}
+
+impl Default for RtSection {
+    fn default() -> Self {
+        Self {
+            plant_core: -1,
+            controller_core: -1,
+            supervisor_core: -1,
+            plant_priority: 0,
+            controller_priority: 0,
+            lock_memory: false,
+            prefault_stack_kib: 256,
         }
     }
 }

@@ -194,6 +194,41 @@ pub(crate) fn validate(
     }
     c.non_negative("bounds.gravity", &bo.gravity)?;
 
+    let ipc = &cfg.ipc;
+    let name_ok = !ipc.instance.is_empty()
+        && ipc.instance.len() <= 40
+        && ipc
+            .instance
+            .chars()
+            .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_');
+    if !name_ok {
+        return Err(c.fail(
+            "ipc.instance",
+            format!("{:?}", ipc.instance),
+            "must be 1–40 letters, digits, `-` or `_`",
+        ));
+    }
+    if ipc.hybrid_margin_us as f64 * 1e-6 >= l.period_s {
+        return Err(c.fail("ipc.hybrid_margin_us", ipc.hybrid_margin_us, "must be shorter than the period"));
+    }
+    c.positive("ipc.lockstep_timeout_s", &[ipc.lockstep_timeout_s])?;
+    c.positive("ipc.startup_timeout_s", &[ipc.startup_timeout_s])?;
+    let p = &cfg.plant;
+    if !(p.deadline_fraction > 0.0 && p.deadline_fraction < 1.0) {
+        return Err(c.fail("plant.deadline_fraction", p.deadline_fraction, "must be in (0, 1)"));
+    }
+    if p.spin_margin_us as f64 * 1e-6 >= l.period_s {
+        return Err(c.fail("plant.spin_margin_us", p.spin_margin_us, "must be shorter than the period"));
+    }
+    for (key, prio) in [
+        ("rt.plant_priority", cfg.rt.plant_priority),
+        ("rt.controller_priority", cfg.rt.controller_priority),
+    ] {
+        if !(0..=99).contains(&prio) {
+            return Err(c.fail(key, prio, "must be 0 (no SCHED_FIFO) or 1..=99"));
+        }
+    }
+
     let m = &cfg.metrics;
     c.non_negative("metrics.rms_window_s", &m.rms_window_s)?;
     if m.rms_window_s[0] >= m.rms_window_s[1] {

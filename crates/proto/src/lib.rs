@@ -1,1 +1,429 @@
-//! placeholder
+//! The wire: the fixed-size samples the torqueloop processes exchange through iceoryx2, and the
+//! names and QoS of the services that carry them.
+//!
+//! Every type is `#[repr(C)]`, self-contained (no pointers), `ZeroCopySend` with an explicit
+//! `type_name`, sized for the 2-DOF arm (N = 2 joints, P = 7 parameters) at compile time, and
+//! starts with a `layout_version` ([`LAYOUT_VERSION`]). Sizes and offsets are pinned by
+//! compile-time asserts below and documented byte for byte in `docs/protocol.md`, so a client in
+//! another language can read the samples.
+#![deny(missing_docs)]
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// Joints of the arm on the wire.
+pub const JOINTS: usize = 2;
+/// Parameters of the arm on the wire.
+pub const PARAMS: usize = 7;
+/// Bumped whenever any layout below changes.
+pub const LAYOUT_VERSION: u32 = 1;
+
+/// Status bits of a [`SensorSample`].
+pub mod sensor_status {
+    /// The clock is simulated (lockstep): `sample_time_ns` is k · Ts, not wall time.
+    pub const LOCKSTEP: u32 = 1 << 0;
+    /// The torque applied in the previous period was the safe (zero) torque.
+    pub const SAFE_TORQUE: u32 = 1 << 1;
+    /// The previous period reused a held torque (no valid command in time).
+    pub const HELD: u32 = 1 << 2;
+}
+
+/// Sample k from the board: encoders and velocity at the tick. Plant → controller.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("torqueloop::SensorSample")]
+pub struct SensorSample {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// [`sensor_status`] bits.
+    pub status: u32,
+    /// Sequence number k; the command for this sample must carry it.
+    pub seq: u64,
+    /// The sample instant: k · Ts in lockstep, the ideal tick (CLOCK_MONOTONIC ns) in realtime.
+    pub sample_time_ns: u64,
+    /// CLOCK_MONOTONIC when the sample was published (ns).
+    pub publish_ns: u64,
+    /// Measured joint positions (rad).
+    pub q: [f64; JOINTS],
+    /// Measured or estimated joint velocities (rad/s).
+    pub dq: [f64; JOINTS],
+}
+
+/// The torque command for one sample. Controller → plant.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("torqueloop::TorqueCommand")]
+pub struct TorqueCommand {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// The controller process that sent it; the plant applies only its active source.
+    pub source_id: u32,
+    /// The sample it answers.
+    pub seq: u64,
+    /// The law that computed it (`Variant::wire_id`).
+    pub variant: u32,
+    /// Reserved, zero.
+    pub flags: u32,
+    /// u (N·m).
+    pub u: [f64; JOINTS],
+    /// θ̂ after this step's adaptation (recorded by the plant with the cycle).
+    pub theta_hat: [f64; PARAMS],
+    /// CLOCK_MONOTONIC when the controller received the sample (ns).
+    pub receive_ns: u64,
+    /// CLOCK_MONOTONIC just before the command was sent (ns).
+    pub send_ns: u64,
+}
+
+/// Bits of [`CycleRecord::flags`].
+pub mod cycle_flags {
+    /// No valid command by the deadline.
+    pub const DEADLINE_MISSED: u32 = 1 << 0;
+    /// The last valid torque was held.
+    pub const HELD: u32 = 1 << 1;
+    /// Zero torque was applied after `board.hold_periods` without a valid command.
+    pub const SAFE_TORQUE: u32 = 1 << 2;
+    /// A valid command was applied.
+    pub const APPLIED: u32 = 1 << 3;
+    /// The clock is simulated (lockstep).
+    pub const LOCKSTEP: u32 = 1 << 4;
+}
+
+/// Bits of [`CycleRecord::rejected`]: why commands seen this cycle were not applied.
+pub mod reject_reason {
+    /// It answered another seq (stale or from the future).
+    pub const STALE: u32 = 1 << 0;
+    /// Its source is not the active one.
+    pub const FOREIGN: u32 = 1 << 1;
+    /// u held NaN or ∞.
+    pub const NON_FINITE: u32 = 1 << 2;
+    /// It arrived after the deadline.
+    pub const LATE: u32 = 1 << 3;
+    /// Its layout version is not ours.
+    pub const VERSION: u32 = 1 << 4;
+}
+
+/// What the plant did in cycle k. Plant → supervisor (and the run's records).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("torqueloop::CycleRecord")]
+pub struct CycleRecord {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// [`cycle_flags`] bits.
+    pub flags: u32,
+    /// k.
+    pub seq: u64,
+    /// The ideal tick (ns; k · Ts in lockstep).
+    pub ideal_tick_ns: u64,
+    /// CLOCK_MONOTONIC at wake-up (ns).
+    pub actual_tick_ns: u64,
+    /// CLOCK_MONOTONIC when sample k was published (ns).
+    pub sample_publish_ns: u64,
+    /// CLOCK_MONOTONIC when the applied command arrived at the plant (ns); 0 if none.
+    pub command_arrival_ns: u64,
+    /// The applied command's receive stamp at the controller (ns); 0 if none.
+    pub controller_receive_ns: u64,
+    /// The applied command's send stamp at the controller (ns); 0 if none.
+    pub controller_send_ns: u64,
+    /// The source whose commands the plant applies.
+    pub active_source: u32,
+    /// The variant of the applied command.
+    pub variant: u32,
+    /// [`reject_reason`] bits of the commands refused this cycle.
+    pub rejected: u32,
+    /// How many commands were refused this cycle.
+    pub rejected_count: u32,
+    /// Bit i set when |u_i| ≥ T_i.
+    pub saturated: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Measured q at the tick (rad).
+    pub q: [f64; JOINTS],
+    /// q̄ = q − qd at the tick (rad).
+    pub error: [f64; JOINTS],
+    /// u of the applied command, or the held / zero torque command (N·m).
+    pub u: [f64; JOINTS],
+    /// τ the drives applied (N·m).
+    pub tau: [f64; JOINTS],
+    /// θ̂ of the applied command.
+    pub theta_hat: [f64; PARAMS],
+}
+
+/// The controller's view of cycle k. Controller → supervisor.
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("torqueloop::ControllerStatus")]
+pub struct ControllerStatus {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// The active law (`Variant::wire_id`).
+    pub variant: u32,
+    /// k.
+    pub seq: u64,
+    /// This controller's source id.
+    pub source_id: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Time spent computing u (ns).
+    pub compute_ns: u64,
+    /// q̄ (rad).
+    pub error: [f64; JOINTS],
+    /// u (N·m).
+    pub u: [f64; JOINTS],
+    /// θ̂.
+    pub theta_hat: [f64; PARAMS],
+}
+
+/// The services of one instance and their QoS.
+pub mod services {
+    /// Subscriber buffer of the sensor and command services: one sample in flight, one spare.
+    pub const CONTROL_BUFFER: usize = 2;
+    /// Subscriber buffer of the cycle and status services: a slow supervisor may lag this many
+    /// cycles (≈ 10 s at 400 Hz) before the oldest records are overwritten.
+    pub const LOG_BUFFER: usize = 4096;
+    /// Publishers allowed on the command service (the active controller, a standby, a foreign
+    /// one that the plant refuses).
+    pub const MAX_COMMAND_PUBLISHERS: usize = 4;
+
+    /// `torqueloop/<instance>/<leaf>`.
+    pub fn name(instance: &str, leaf: &str) -> String {
+        format!("torqueloop/{instance}/{leaf}")
+    }
+
+    /// Samples, plant → controller.
+    pub fn sensor(instance: &str) -> String {
+        name(instance, "sensor")
+    }
+    /// Commands, controller → plant.
+    pub fn command(instance: &str) -> String {
+        name(instance, "command")
+    }
+    /// Cycle records, plant → supervisor.
+    pub fn cycle(instance: &str) -> String {
+        name(instance, "cycle")
+    }
+    /// Controller status, controller → supervisor.
+    pub fn status(instance: &str) -> String {
+        name(instance, "status")
+    }
+    /// "Sample published" event, for the controller's `event` wait strategy.
+    pub fn sample_event(instance: &str) -> String {
+        name(instance, "sample-ready")
+    }
+    /// The iceoryx2 file prefix of an instance: every file it creates in /dev/shm and under the
+    /// iceoryx2 root starts with this, so instances (and parallel tests) never see each other.
+    pub fn prefix(instance: &str) -> String {
+        format!("tl_{instance}_")
+    }
+}
+
+/// iceoryx2 set-up shared by the processes: one isolated configuration per instance.
+pub mod ipc {
+    use iceoryx2::node::NodeView;
+    use iceoryx2::prelude::*;
+
+    /// The iceoryx2 service flavour every torqueloop process uses (single-threaded ports).
+    pub type Service = iceoryx2::service::ipc::Service;
+
+    /// The iceoryx2 configuration of `instance`: default values with the instance's file prefix,
+    /// so instances never see each other's nodes, services or shared memory.
+    pub fn config(instance: &str) -> Config {
+        let mut cfg = Config::default();
+        if let Ok(prefix) = FileName::new(super::services::prefix(instance).as_bytes()) {
+            cfg.global.prefix = prefix;
+        }
+        cfg
+    }
+
+    /// A node named `name` on `instance`. Signal handling is left to the process (signal-hook):
+    /// iceoryx2 would otherwise install its own SIGINT/SIGTERM handlers on the first wait.
+    pub fn node(instance: &str, name: &str) -> Result<Node<Service>, String> {
+        set_log_level(LogLevel::Error);
+        let node_name: NodeName = name
+            .try_into()
+            .map_err(|e| format!("invalid node name {name:?}: {e:?}"))?;
+        NodeBuilder::new()
+            .name(&node_name)
+            .config(&config(instance))
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Service>()
+            .map_err(|e| format!("cannot create iceoryx2 node {name} on instance {instance}: {e:?}"))
+    }
+
+    /// A service name, or a message saying why it is not one.
+    pub fn service_name(name: &str) -> Result<ServiceName, String> {
+        name.try_into()
+            .map_err(|e| format!("invalid service name {name:?}: {e:?}"))
+    }
+
+    /// A publish-subscribe service of this protocol.
+    pub type PubSub<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>;
+
+    fn open<T: core::fmt::Debug + ZeroCopySend>(
+        node: &Node<Service>,
+        name: &str,
+        max_publishers: usize,
+        buffer: usize,
+    ) -> Result<PubSub<T>, String> {
+        node.service_builder(&service_name(name)?)
+            .publish_subscribe::<T>()
+            .max_publishers(max_publishers)
+            .max_subscribers(8)
+            .max_nodes(16)
+            .subscriber_max_buffer_size(buffer)
+            .history_size(0)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(|e| format!("cannot open service {name}: {e:?}"))
+    }
+
+    /// `torqueloop/<instance>/sensor`: one publisher (the plant), shallow buffer, no history.
+    pub fn sensor(node: &Node<Service>, instance: &str) -> Result<PubSub<super::SensorSample>, String> {
+        open(node, &super::services::sensor(instance), 1, super::services::CONTROL_BUFFER)
+    }
+
+    /// `torqueloop/<instance>/command`: a few publishers (active, standby, foreign), shallow
+    /// buffer per publisher, no history.
+    pub fn command(node: &Node<Service>, instance: &str) -> Result<PubSub<super::TorqueCommand>, String> {
+        open(
+            node,
+            &super::services::command(instance),
+            super::services::MAX_COMMAND_PUBLISHERS,
+            super::services::CONTROL_BUFFER * super::services::MAX_COMMAND_PUBLISHERS,
+        )
+    }
+
+    /// `torqueloop/<instance>/cycle`: deep buffer with safe overflow, so a slow supervisor loses
+    /// the oldest records instead of blocking the plant.
+    pub fn cycle(node: &Node<Service>, instance: &str) -> Result<PubSub<super::CycleRecord>, String> {
+        open(node, &super::services::cycle(instance), 1, super::services::LOG_BUFFER)
+    }
+
+    /// `torqueloop/<instance>/status`: like the cycle service, one per controller publisher.
+    pub fn status(node: &Node<Service>, instance: &str) -> Result<PubSub<super::ControllerStatus>, String> {
+        open(
+            node,
+            &super::services::status(instance),
+            super::services::MAX_COMMAND_PUBLISHERS,
+            super::services::LOG_BUFFER,
+        )
+    }
+
+    /// The "sample ready" event of the `event` wait strategy.
+    pub fn sample_event(
+        node: &Node<Service>,
+        instance: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Service>, String> {
+        let name = super::services::sample_event(instance);
+        node.service_builder(&service_name(&name)?)
+            .event()
+            .open_or_create()
+            .map_err(|e| format!("cannot open event {name}: {e:?}"))
+    }
+
+    /// Whether a live node named `name` exists on `instance` (dead ones are cleaned up as seen).
+    pub fn node_alive(instance: &str, name: &str) -> bool {
+        let mut alive = false;
+        let _ = Node::<Service>::list(&config(instance), |state| {
+            match state {
+                NodeState::Alive(view) => {
+                    if view
+                        .details()
+                        .as_ref()
+                        .is_some_and(|d| d.name().as_str() == name)
+                    {
+                        alive = true;
+                    }
+                }
+                NodeState::Dead(view) => {
+                    let _ = view.try_remove_stale_resources();
+                }
+                _ => {}
+            }
+            CallbackProgression::Continue
+        });
+        alive
+    }
+}
+
+/// Process (node) names.
+pub mod nodes {
+    /// The plant's node.
+    pub const PLANT: &str = "torqueloop-plant";
+    /// A controller's node.
+    pub const CONTROLLER: &str = "torqueloop-controller";
+    /// The supervisor's node.
+    pub const SUPERVISOR: &str = "torqueloop-supervisor";
+}
+
+macro_rules! pin_layout {
+    ($t:ty, size $size:expr, align $align:expr, { $($field:ident @ $offset:expr),* $(,)? }) => {
+        const _: () = assert!(core::mem::size_of::<$t>() == $size);
+        const _: () = assert!(core::mem::align_of::<$t>() == $align);
+        $(const _: () = assert!(core::mem::offset_of!($t, $field) == $offset);)*
+    };
+}
+
+pin_layout!(SensorSample, size 64, align 8, {
+    layout_version @ 0, status @ 4, seq @ 8, sample_time_ns @ 16, publish_ns @ 24, q @ 32, dq @ 48,
+});
+pin_layout!(TorqueCommand, size 112, align 8, {
+    layout_version @ 0, source_id @ 4, seq @ 8, variant @ 16, flags @ 20, u @ 24, theta_hat @ 40,
+    receive_ns @ 96, send_ns @ 104,
+});
+pin_layout!(CycleRecord, size 208, align 8, {
+    layout_version @ 0, flags @ 4, seq @ 8, ideal_tick_ns @ 16, actual_tick_ns @ 24,
+    sample_publish_ns @ 32, command_arrival_ns @ 40, controller_receive_ns @ 48,
+    controller_send_ns @ 56, active_source @ 64, variant @ 68, rejected @ 72, rejected_count @ 76,
+    saturated @ 80, reserved @ 84, q @ 88, error @ 104, u @ 120, tau @ 136, theta_hat @ 152,
+});
+pin_layout!(ControllerStatus, size 120, align 8, {
+    layout_version @ 0, variant @ 4, seq @ 8, source_id @ 16, reserved @ 20, compute_ns @ 24,
+    error @ 32, u @ 48, theta_hat @ 64,
+});
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn layouts_are_pinned() {
+        // The compile-time asserts above are the real pin; this test states the sizes a reader
+        // of docs/protocol.md relies on, so a change shows up as a failing test too.
+        assert_eq!(core::mem::size_of::<SensorSample>(), 64);
+        assert_eq!(core::mem::size_of::<TorqueCommand>(), 112);
+        assert_eq!(core::mem::size_of::<CycleRecord>(), 208);
+        assert_eq!(core::mem::size_of::<ControllerStatus>(), 120);
+        assert_eq!(core::mem::offset_of!(CycleRecord, theta_hat), 152);
+        assert_eq!(core::mem::offset_of!(TorqueCommand, send_ns), 104);
+    }
+
+    #[test]
+    fn bytes_are_little_endian_repr_c() {
+        let s = SensorSample {
+            layout_version: LAYOUT_VERSION,
+            status: 0x0102_0304,
+            seq: 7,
+            sample_time_ns: 0,
+            publish_ns: 0,
+            q: [1.5, -2.0],
+            dq: [0.0; 2],
+        };
+        // SAFETY: SensorSample is repr(C), Copy, fully initialised and has no padding (64 bytes
+        // of fields, pinned above), so viewing it as bytes reads only initialised memory.
+        let bytes: [u8; 64] = unsafe { core::mem::transmute(s) };
+        assert_eq!(&bytes[0..4], &LAYOUT_VERSION.to_le_bytes());
+        assert_eq!(&bytes[4..8], &0x0102_0304u32.to_le_bytes());
+        assert_eq!(&bytes[8..16], &7u64.to_le_bytes());
+        assert_eq!(&bytes[32..40], &1.5f64.to_le_bytes());
+        assert_eq!(&bytes[40..48], &(-2.0f64).to_le_bytes());
+    }
+
+    #[test]
+    fn service_names_live_under_the_instance() {
+        assert_eq!(services::sensor("lab1"), "torqueloop/lab1/sensor");
+        assert_eq!(services::command("lab1"), "torqueloop/lab1/command");
+        assert_eq!(services::cycle("lab1"), "torqueloop/lab1/cycle");
+        assert_eq!(services::status("lab1"), "torqueloop/lab1/status");
+        assert_eq!(services::prefix("lab1"), "tl_lab1_");
+    }
+}

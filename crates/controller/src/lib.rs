@@ -1,0 +1,184 @@
+//! The hard-loop controller process: wait for sample k, compute u with the configured law,
+//! publish the command for seq k and the status.
+//!
+//! Waiting is a setting (`ipc.wait`): `spin` polls, `hybrid` sleeps until `ipc.hybrid_margin_us`
+//! before the next sample is due and then polls, `event` blocks on the plant's "sample ready"
+//! event. If the plant goes away the controller says so once and waits; when a plant comes back
+//! it resumes. After start-up the loop allocates nothing, locks nothing and prints nothing but
+//! those two transitions.
+#![deny(missing_docs)]
+
+use iceoryx2::port::update_connections::UpdateConnections;
+use std::time::Duration;
+use torqueloop_board::Measurement;
+use torqueloop_config::{Config, WaitStrategy};
+use torqueloop_control::ControlLaw;
+use torqueloop_model::Vector;
+use torqueloop_proto::{ipc, nodes, ControllerStatus, TorqueCommand, LAYOUT_VERSION};
+use torqueloop_rt::{monotonic_ns, RtRequest, Shutdown};
+use torqueloop_sim::ControllerCore;
+
+/// How long without a sample before the plant counts as gone.
+const PLANT_SILENCE_NS: u64 = 500_000_000;
+
+fn rt_request(cfg: &Config) -> RtRequest {
+    RtRequest {
+        core: usize::try_from(cfg.rt.controller_core).ok(),
+        fifo_priority: (cfg.rt.controller_priority > 0).then_some(cfg.rt.controller_priority),
+        lock_memory: cfg.rt.lock_memory,
+        prefault_stack_bytes: (cfg.rt.prefault_stack_kib * 1024) as usize,
+    }
+}
+
+/// Runs the controller until a shutdown request. `source_id` overrides `ipc.source_id`.
+pub fn run(cfg: &Config, shutdown: &Shutdown, source_id: Option<u32>) -> anyhow::Result<u64> {
+    let instance = cfg.ipc.instance.as_str();
+    let source_id = source_id.unwrap_or(cfg.ipc.source_id);
+    let mut core = ControllerCore::new(cfg)?;
+    let report = cfg.check_conditions()?;
+    for w in report.warnings() {
+        eprintln!("controller: warning: {w}");
+    }
+    let node = ipc::node(instance, nodes::CONTROLLER).map_err(anyhow::Error::msg)?;
+    let sensor = ipc::sensor(&node, instance).map_err(anyhow::Error::msg)?;
+    let sample_sub = sensor
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to samples: {e:?}"))?;
+    let command = ipc::command(&node, instance).map_err(anyhow::Error::msg)?;
+    let command_pub = command
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot publish commands on instance `{instance}`: {e:?}"))?;
+    let status = ipc::status(&node, instance).map_err(anyhow::Error::msg)?;
+    let status_pub = status
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot publish status: {e:?}"))?;
+    let listener = match cfg.ipc.wait {
+        WaitStrategy::Event => Some(
+            ipc::sample_event(&node, instance)
+                .map_err(anyhow::Error::msg)?
+                .listener_builder()
+                .create()
+                .map_err(|e| anyhow::anyhow!("cannot listen for samples: {e:?}"))?,
+        ),
+        _ => None,
+    };
+    let _ = command_pub.update_connections();
+    let _ = status_pub.update_connections();
+    let _ = sample_sub.update_connections();
+
+    let outcome = torqueloop_rt::apply(&rt_request(cfg));
+    eprintln!("controller: {outcome}");
+    eprintln!(
+        "controller: {} as source {source_id} on instance `{instance}`, waiting for samples ({:?})",
+        core.law().variant().title(),
+        cfg.ipc.wait
+    );
+
+    let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
+    let margin_ns = cfg.ipc.hybrid_margin_us * 1000;
+    let variant = u32::from(core.law().variant().wire_id());
+    let mut last_sample_ns = 0u64;
+    let mut lockstep = false;
+    let mut plant_present = false;
+    let mut cycles = 0u64;
+    let mut spins = 0u32;
+    while !shutdown.requested() {
+        // Wait for the next sample as configured.
+        let mut latest = None;
+        match cfg.ipc.wait {
+            // In lockstep the next sample follows the command at once: nothing to sleep for.
+            WaitStrategy::Hybrid if plant_present && !lockstep => {
+                let wake = last_sample_ns + period_ns - margin_ns.min(period_ns);
+                if monotonic_ns() < wake {
+                    torqueloop_rt::sleep_until_ns(wake);
+                }
+            }
+            WaitStrategy::Event => {
+                if let Some(l) = &listener {
+                    let _ = l.timed_wait(|_| {}, Duration::from_millis(50));
+                }
+            }
+            _ => {}
+        }
+        loop {
+            while let Ok(Some(s)) = sample_sub.receive() {
+                latest = Some(*s);
+            }
+            if latest.is_some() || shutdown.requested() {
+                break;
+            }
+            let now = monotonic_ns();
+            if plant_present && now.saturating_sub(last_sample_ns) > PLANT_SILENCE_NS {
+                plant_present = false;
+                eprintln!("controller: the plant went away (no sample for 0.5 s); waiting for it to come back");
+            }
+            if !plant_present {
+                // Nobody to serve: sleep instead of spinning.
+                std::thread::sleep(Duration::from_millis(1));
+            } else {
+                spins = spins.wrapping_add(1);
+                if spins % 64 == 0 {
+                    std::thread::yield_now();
+                } else {
+                    std::hint::spin_loop();
+                }
+            }
+        }
+        let Some(sample) = latest else { break };
+        let receive_ns = monotonic_ns();
+        if !plant_present {
+            plant_present = true;
+            if cycles > 0 {
+                eprintln!("controller: a plant is back (seq {}); resuming", sample.seq);
+            }
+        }
+        last_sample_ns = sample.publish_ns.min(receive_ns);
+        lockstep = sample.status & torqueloop_proto::sensor_status::LOCKSTEP != 0;
+        if sample.layout_version != LAYOUT_VERSION {
+            continue;
+        }
+        let m = Measurement {
+            q: Vector::<2>::from(sample.q),
+            dq: Vector::<2>::from(sample.dq),
+        };
+        let step = core.step(sample.seq, &m);
+        let theta_hat = core.law().adaptation().theta_hat;
+        let mut th = [0.0; 7];
+        th.copy_from_slice(theta_hat.as_slice());
+        let send_ns = monotonic_ns();
+        let cmd = TorqueCommand {
+            layout_version: LAYOUT_VERSION,
+            source_id,
+            seq: sample.seq,
+            variant,
+            flags: 0,
+            u: [step.u[0], step.u[1]],
+            theta_hat: th,
+            receive_ns,
+            send_ns,
+        };
+        if let Ok(s) = command_pub.loan_uninit() {
+            let _ = s.write_payload(cmd).send();
+        }
+        let st = ControllerStatus {
+            layout_version: LAYOUT_VERSION,
+            variant,
+            seq: sample.seq,
+            source_id,
+            reserved: 0,
+            compute_ns: send_ns - receive_ns,
+            error: [step.error[0], step.error[1]],
+            u: cmd.u,
+            theta_hat: th,
+        };
+        if let Ok(s) = status_pub.loan_uninit() {
+            let _ = s.write_payload(st).send();
+        }
+        cycles += 1;
+    }
+    eprintln!("controller: stopped after {cycles} cycles");
+    Ok(cycles)
+}

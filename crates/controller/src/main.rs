@@ -1,0 +1,42 @@
+//! `torqueloop-controller`: the hard loop running the configured bounded adaptive law.
+
+use clap::Parser;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use torqueloop_config::Config;
+
+/// The hard-loop controller.
+#[derive(Debug, Parser)]
+#[command(name = "torqueloop-controller", version)]
+struct Args {
+    /// Configuration file (TOML); the built-in default if omitted.
+    #[arg(long, short = 'c')]
+    config: Option<PathBuf>,
+    /// Override one key (repeatable).
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    set: Vec<String>,
+    /// This controller's command source id (overrides ipc.source_id).
+    #[arg(long)]
+    source_id: Option<u32>,
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("torqueloop-controller: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let cfg = match &args.config {
+        Some(p) => Config::load(p, &args.set)?,
+        None => Config::builtin(&args.set)?,
+    };
+    let shutdown = torqueloop_rt::Shutdown::install()?;
+    torqueloop_controller::run(&cfg, &shutdown, args.source_id)?;
+    Ok(())
+}

@@ -1,0 +1,439 @@
+//! The plant process: the rig's DSP board and the arm it drives, and the loop's clock master.
+//!
+//! Every period it samples the encoders, publishes `SensorSample{seq: k}`, waits for
+//! `TorqueCommand{seq: k}` from the active source until the deadline, writes the DAC, integrates
+//! the arm over the period, and publishes the `CycleRecord`. A command that is late, answers
+//! another seq, comes from another source or holds NaN/∞ is never applied: the board holds the
+//! last valid torque for `board.hold_periods`, then applies zero torque and flags it.
+//!
+//! `realtime` paces itself on CLOCK_MONOTONIC; `lockstep` waits for each command and simulates
+//! time, which makes a run reproduce `torqueloop sim` bit for bit.
+#![deny(missing_docs)]
+
+use anyhow::{bail, Context};
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::PortFactory as _;
+use serde::Serialize;
+use std::path::Path;
+use torqueloop_config::{Config, RunMode, WaitStrategy};
+use torqueloop_model::Vector;
+use torqueloop_proto::{
+    cycle_flags, ipc, nodes, reject_reason, sensor_status, CycleRecord, SensorSample, TorqueCommand,
+    LAYOUT_VERSION,
+};
+use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
+use torqueloop_sim::{CycleSample, Metrics, PlantCore};
+
+/// What the plant reports at the end of a run (`plant.json`).
+#[derive(Debug, Clone, Serialize)]
+pub struct PlantSummary {
+    /// `realtime` or `lockstep`.
+    pub mode: &'static str,
+    /// Closed-loop figures of the recorded cycles.
+    #[serde(flatten)]
+    pub metrics: Metrics,
+    /// Cycles without a valid command by the deadline.
+    pub deadline_misses: u64,
+    /// Commands refused (late, stale, foreign, non-finite).
+    pub rejected_commands: u64,
+    /// Cycles where zero torque was applied after the hold ran out.
+    pub safe_torque_cycles: u64,
+    /// Cycles where the last valid torque was held.
+    pub held_cycles: u64,
+    /// Wake-ups more than one period late (ticks skipped).
+    pub overruns: u64,
+    /// The torque written to the drives when the plant stopped (always zero).
+    pub final_tau: [f64; 2],
+    /// Cycles per second of wall time.
+    pub cycles_per_s: f64,
+    /// Whether the run stopped early (signal).
+    pub interrupted: bool,
+}
+
+/// Why a command is refused, as [`reject_reason`] bits; 0 if it is valid for `seq`.
+pub fn judge(cmd: &TorqueCommand, seq: u64, active_source: u32) -> u32 {
+    let mut why = 0;
+    if cmd.layout_version != LAYOUT_VERSION {
+        why |= reject_reason::VERSION;
+    }
+    if cmd.source_id != active_source {
+        why |= reject_reason::FOREIGN;
+    }
+    if cmd.seq < seq {
+        why |= reject_reason::LATE;
+    } else if cmd.seq > seq {
+        why |= reject_reason::STALE;
+    }
+    if !cmd.u.iter().all(|x| x.is_finite()) {
+        why |= reject_reason::NON_FINITE;
+    }
+    why
+}
+
+/// The plant's hold/safe-torque logic, separate from I/O so it can be tested.
+#[derive(Debug, Clone)]
+pub struct TorqueHold {
+    hold_periods: u32,
+    held: u32,
+    last_u: [f64; 2],
+    last_theta_hat: [f64; 7],
+}
+
+/// What [`TorqueHold::next`] decided.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Decision {
+    /// u to write.
+    pub u: [f64; 2],
+    /// θ̂ to record.
+    pub theta_hat: [f64; 7],
+    /// [`cycle_flags`] bits: APPLIED, HELD or SAFE_TORQUE.
+    pub flags: u32,
+}
+
+impl TorqueHold {
+    /// Hold for `hold_periods`, starting from zero torque.
+    pub fn new(hold_periods: u32) -> Self {
+        Self {
+            hold_periods,
+            held: hold_periods,
+            last_u: [0.0; 2],
+            last_theta_hat: [0.0; 7],
+        }
+    }
+
+    /// The torque for this cycle given the valid command, if one came.
+    pub fn next(&mut self, valid: Option<&TorqueCommand>) -> Decision {
+        match valid {
+            Some(cmd) => {
+                self.held = 0;
+                self.last_u = cmd.u;
+                self.last_theta_hat = cmd.theta_hat;
+                Decision {
+                    u: cmd.u,
+                    theta_hat: cmd.theta_hat,
+                    flags: cycle_flags::APPLIED,
+                }
+            }
+            None if self.held < self.hold_periods => {
+                self.held += 1;
+                Decision {
+                    u: self.last_u,
+                    theta_hat: self.last_theta_hat,
+                    flags: cycle_flags::HELD,
+                }
+            }
+            None => {
+                self.last_u = [0.0; 2];
+                Decision {
+                    u: [0.0; 2],
+                    theta_hat: self.last_theta_hat,
+                    flags: cycle_flags::SAFE_TORQUE,
+                }
+            }
+        }
+    }
+}
+
+fn rt_request(cfg: &Config) -> RtRequest {
+    RtRequest {
+        core: usize::try_from(cfg.rt.plant_core).ok(),
+        fifo_priority: (cfg.rt.plant_priority > 0).then_some(cfg.rt.plant_priority),
+        lock_memory: cfg.rt.lock_memory,
+        prefault_stack_bytes: (cfg.rt.prefault_stack_kib * 1024) as usize,
+    }
+}
+
+fn spin_pause(spins: &mut u32) {
+    *spins = spins.wrapping_add(1);
+    if *spins % 64 == 0 {
+        std::thread::yield_now();
+    } else {
+        std::hint::spin_loop();
+    }
+}
+
+/// Runs the plant until the configured number of cycles or a shutdown request; writes
+/// `plant.json` and `trajectory.csv` into `out` if given.
+pub fn run(
+    cfg: &Config,
+    shutdown: &Shutdown,
+    wait_for_supervisor: bool,
+    out: Option<&Path>,
+) -> anyhow::Result<PlantSummary> {
+    let instance = cfg.ipc.instance.as_str();
+    let node = ipc::node(instance, nodes::PLANT).map_err(anyhow::Error::msg)?;
+    let sensor = ipc::sensor(&node, instance).map_err(anyhow::Error::msg)?;
+    let sample_pub = match sensor.publisher_builder().create() {
+        Ok(p) => p,
+        Err(e) => bail!(
+            "another torqueloop-plant is already running on instance `{instance}` ({e:?}): only one plant may drive an arm; stop it, or give this one another ipc.instance"
+        ),
+    };
+    let command = ipc::command(&node, instance).map_err(anyhow::Error::msg)?;
+    let command_sub = command
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to commands: {e:?}"))?;
+    let cycle = ipc::cycle(&node, instance).map_err(anyhow::Error::msg)?;
+    let cycle_pub = cycle
+        .publisher_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot publish cycle records: {e:?}"))?;
+    let notifier = match cfg.ipc.wait {
+        WaitStrategy::Event => Some(
+            ipc::sample_event(&node, instance)
+                .map_err(anyhow::Error::msg)?
+                .notifier_builder()
+                .create()
+                .map_err(|e| anyhow::anyhow!("cannot create the sample-ready notifier: {e:?}"))?,
+        ),
+        _ => None,
+    };
+
+    let outcome = torqueloop_rt::apply(&rt_request(cfg));
+    eprintln!("plant: {outcome}");
+
+    // Wait for a controller (and the supervisor, when the launcher asks), so that no cycle is
+    // published into the void.
+    let startup_deadline = monotonic_ns() + (cfg.ipc.startup_timeout_s * 1e9) as u64;
+    loop {
+        let controllers = command.dynamic_config().number_of_publishers();
+        let readers = sensor.dynamic_config().number_of_subscribers();
+        let supervisors = cycle.dynamic_config().number_of_subscribers();
+        if controllers >= 1 && readers >= 1 && (!wait_for_supervisor || supervisors >= 1) {
+            break;
+        }
+        if shutdown.requested() {
+            bail!("stopped before a controller connected");
+        }
+        if monotonic_ns() > startup_deadline {
+            bail!(
+                "no controller connected to instance `{instance}` within {} s (ipc.startup_timeout_s); start torqueloop-controller with the same config",
+                cfg.ipc.startup_timeout_s
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    let _ = sample_pub.update_connections();
+    let _ = cycle_pub.update_connections();
+
+    let mode = cfg.plant.mode;
+    let lockstep = mode == RunMode::Lockstep;
+    let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
+    let deadline_ns = (cfg.r#loop.period_s * cfg.plant.deadline_fraction * 1e9) as u64;
+    let lockstep_timeout_ns = (cfg.ipc.lockstep_timeout_s * 1e9) as u64;
+    let cycles = cfg.cycles();
+    let torque_limit = Vector::<2>::from(cfg.board.torque_limit);
+    let trajectory = cfg.trajectory();
+    let active_source = cfg.ipc.active_source;
+
+    let mut core = PlantCore::new(cfg);
+    let mut hold = TorqueHold::new(cfg.board.hold_periods);
+    // Everything the loop writes is allocated here, before the first tick.
+    let mut samples: Vec<CycleSample> = Vec::with_capacity(cycles as usize);
+    let (mut misses, mut rejected_total, mut safe_cycles, mut held_cycles, mut overruns) =
+        (0u64, 0u64, 0u64, 0u64, 0u64);
+    let mut status = if lockstep { sensor_status::LOCKSTEP } else { 0 };
+    let start_ns = monotonic_ns() + period_ns;
+    let mut clock = PeriodicClock::new(period_ns, start_ns, cfg.plant.spin_margin_us * 1000);
+    let mut interrupted = false;
+    let mut spins = 0u32;
+
+    for seq in 0..cycles {
+        if shutdown.requested() {
+            interrupted = true;
+            break;
+        }
+        let (ideal_ns, actual_ns) = if lockstep {
+            (seq * period_ns, monotonic_ns())
+        } else {
+            let tick = clock.wait_next();
+            overruns += tick.overruns;
+            (tick.ideal_ns, tick.actual_ns)
+        };
+        let m = core.sample();
+        let publish_ns = monotonic_ns();
+        let sample = SensorSample {
+            layout_version: LAYOUT_VERSION,
+            status,
+            seq,
+            sample_time_ns: ideal_ns,
+            publish_ns,
+            q: [m.q[0], m.q[1]],
+            dq: [m.dq[0], m.dq[1]],
+        };
+        if let Ok(s) = sample_pub.loan_uninit() {
+            let _ = s.write_payload(sample).send();
+        }
+        if let Some(n) = &notifier {
+            let _ = n.notify();
+        }
+
+        let wait_until = if lockstep {
+            publish_ns + lockstep_timeout_ns
+        } else {
+            ideal_ns + deadline_ns
+        };
+        let (mut valid, mut arrival_ns, mut rejected, mut rejected_count) = (None, 0u64, 0u32, 0u32);
+        while valid.is_none() {
+            while let Ok(Some(cmd)) = command_sub.receive() {
+                let why = judge(&cmd, seq, active_source);
+                if why == 0 && valid.is_none() {
+                    valid = Some(*cmd);
+                    arrival_ns = monotonic_ns();
+                } else if why != 0 {
+                    rejected |= why;
+                    rejected_count += 1;
+                }
+            }
+            if valid.is_some() {
+                break;
+            }
+            if monotonic_ns() > wait_until || shutdown.requested() {
+                break;
+            }
+            spin_pause(&mut spins);
+        }
+        if valid.is_none() && lockstep && !shutdown.requested() {
+            bail!(
+                "lockstep: no valid command for seq {seq} within {} s (ipc.lockstep_timeout_s); is the controller on instance `{instance}` still running?",
+                cfg.ipc.lockstep_timeout_s
+            );
+        }
+        let mut flags = if lockstep { cycle_flags::LOCKSTEP } else { 0 };
+        if valid.is_none() {
+            flags |= cycle_flags::DEADLINE_MISSED;
+            misses += 1;
+        }
+        let decision = hold.next(valid.as_ref());
+        flags |= decision.flags;
+        status = if lockstep { sensor_status::LOCKSTEP } else { 0 };
+        if decision.flags & cycle_flags::SAFE_TORQUE != 0 {
+            safe_cycles += 1;
+            status |= sensor_status::SAFE_TORQUE;
+        }
+        if decision.flags & cycle_flags::HELD != 0 {
+            held_cycles += 1;
+            status |= sensor_status::HELD;
+        }
+        rejected_total += u64::from(rejected_count);
+
+        let u = Vector::<2>::from(decision.u);
+        let drive = core.apply(&u);
+        let t = seq as f64 * cfg.r#loop.period_s;
+        let qd = trajectory.at(t).q;
+        let error = [m.q[0] - qd[0], m.q[1] - qd[1]];
+        let record = CycleRecord {
+            layout_version: LAYOUT_VERSION,
+            flags,
+            seq,
+            ideal_tick_ns: ideal_ns,
+            actual_tick_ns: actual_ns,
+            sample_publish_ns: publish_ns,
+            command_arrival_ns: arrival_ns,
+            controller_receive_ns: valid.map_or(0, |c| c.receive_ns),
+            controller_send_ns: valid.map_or(0, |c| c.send_ns),
+            active_source,
+            variant: valid.map_or(u32::MAX, |c| c.variant),
+            rejected,
+            rejected_count,
+            saturated: drive.saturated,
+            reserved: 0,
+            q: sample.q,
+            error,
+            u: decision.u,
+            tau: [drive.tau[0], drive.tau[1]],
+            theta_hat: decision.theta_hat,
+        };
+        if let Ok(s) = cycle_pub.loan_uninit() {
+            let _ = s.write_payload(record).send();
+        }
+        samples.push(CycleSample {
+            seq,
+            t,
+            q: sample.q,
+            qd: [qd[0], qd[1]],
+            error,
+            u: decision.u,
+            tau: record.tau,
+            theta_hat: decision.theta_hat,
+            saturated: drive.saturated,
+        });
+    }
+    // The drives end at zero torque whatever happened.
+    let final_tau = core.board().drive(&Vector::<2>::zeros()).tau;
+    let wall_s = (monotonic_ns().saturating_sub(start_ns.min(monotonic_ns()))) as f64 * 1e-9;
+    let variant = cfg.controller.variant.id();
+    let metrics = Metrics::from_samples(&samples, variant, cfg.r#loop.period_s, torque_limit, &cfg.metrics);
+    let summary = PlantSummary {
+        mode: if lockstep { "lockstep" } else { "realtime" },
+        cycles_per_s: if wall_s > 0.0 { samples.len() as f64 / wall_s } else { 0.0 },
+        metrics,
+        deadline_misses: misses,
+        rejected_commands: rejected_total,
+        safe_torque_cycles: safe_cycles,
+        held_cycles,
+        overruns,
+        final_tau: [final_tau[0], final_tau[1]],
+        interrupted,
+    };
+    eprintln!(
+        "plant: stopped after {} cycles ({} deadline misses, {} rejected commands); drives at zero torque",
+        samples.len(),
+        misses,
+        rejected_total
+    );
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("trajectory.csv"))?);
+        torqueloop_sim::write_csv(&samples, &mut csv)?;
+        std::io::Write::flush(&mut csv)?;
+        std::fs::write(dir.join("plant.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+    }
+    Ok(summary)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmd(seq: u64, source: u32, u: [f64; 2]) -> TorqueCommand {
+        TorqueCommand {
+            layout_version: LAYOUT_VERSION,
+            source_id: source,
+            seq,
+            u,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn judge_refuses_each_kind_of_bad_command() {
+        assert_eq!(judge(&cmd(5, 1, [1.0, 2.0]), 5, 1), 0);
+        assert_eq!(judge(&cmd(4, 1, [1.0, 2.0]), 5, 1), reject_reason::LATE);
+        assert_eq!(judge(&cmd(6, 1, [1.0, 2.0]), 5, 1), reject_reason::STALE);
+        assert_eq!(judge(&cmd(5, 2, [1.0, 2.0]), 5, 1), reject_reason::FOREIGN);
+        assert_eq!(judge(&cmd(5, 1, [f64::NAN, 2.0]), 5, 1), reject_reason::NON_FINITE);
+        assert_eq!(judge(&cmd(5, 1, [0.0, f64::INFINITY]), 5, 1), reject_reason::NON_FINITE);
+        let mut old = cmd(5, 1, [0.0; 2]);
+        old.layout_version = 0;
+        assert_eq!(judge(&old, 5, 1), reject_reason::VERSION);
+    }
+
+    #[test]
+    fn hold_then_safe_torque_then_rearm() {
+        let mut hold = TorqueHold::new(2);
+        assert_eq!(hold.next(None).flags, cycle_flags::SAFE_TORQUE, "nothing to hold at start");
+        let good = cmd(0, 1, [10.0, -1.0]);
+        assert_eq!(hold.next(Some(&good)).u, [10.0, -1.0]);
+        let d1 = hold.next(None);
+        let d2 = hold.next(None);
+        let d3 = hold.next(None);
+        assert_eq!((d1.flags, d1.u), (cycle_flags::HELD, [10.0, -1.0]));
+        assert_eq!((d2.flags, d2.u), (cycle_flags::HELD, [10.0, -1.0]));
+        assert_eq!((d3.flags, d3.u), (cycle_flags::SAFE_TORQUE, [0.0, 0.0]));
+        let again = cmd(9, 1, [3.0, 3.0]);
+        assert_eq!(hold.next(Some(&again)).flags, cycle_flags::APPLIED, "a valid command re-arms");
+        assert_eq!(hold.next(None).u, [3.0, 3.0]);
+    }
+}

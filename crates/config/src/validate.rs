@@ -209,16 +209,28 @@ pub(crate) fn validate(
         ));
     }
     if ipc.hybrid_margin_us as f64 * 1e-6 >= l.period_s {
-        return Err(c.fail("ipc.hybrid_margin_us", ipc.hybrid_margin_us, "must be shorter than the period"));
+        return Err(c.fail(
+            "ipc.hybrid_margin_us",
+            ipc.hybrid_margin_us,
+            "must be shorter than the period",
+        ));
     }
     c.positive("ipc.lockstep_timeout_s", &[ipc.lockstep_timeout_s])?;
     c.positive("ipc.startup_timeout_s", &[ipc.startup_timeout_s])?;
     let p = &cfg.plant;
     if !(p.deadline_fraction > 0.0 && p.deadline_fraction < 1.0) {
-        return Err(c.fail("plant.deadline_fraction", p.deadline_fraction, "must be in (0, 1)"));
+        return Err(c.fail(
+            "plant.deadline_fraction",
+            p.deadline_fraction,
+            "must be in (0, 1)",
+        ));
     }
     if p.spin_margin_us as f64 * 1e-6 >= l.period_s {
-        return Err(c.fail("plant.spin_margin_us", p.spin_margin_us, "must be shorter than the period"));
+        return Err(c.fail(
+            "plant.spin_margin_us",
+            p.spin_margin_us,
+            "must be shorter than the period",
+        ));
     }
     for (key, prio) in [
         ("rt.plant_priority", cfg.rt.plant_priority),

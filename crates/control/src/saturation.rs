@@ -158,7 +158,15 @@ impl Saturation {
                 }
             }
             SaturationKind::Tanh => m * (x / m).tanh(),
-            SaturationKind::Algebraic => x / (1.0 + (x / m) * (x / m)).sqrt(),
+            SaturationKind::Algebraic => {
+                let r = x / m;
+                // Past 1e150·M, (ς/M)² would overflow; σ is M·sign(ς) to within an ulp there.
+                if r.abs() > 1e150 {
+                    m.copysign(x)
+                } else {
+                    x / (1.0 + r * r).sqrt()
+                }
+            }
         }
     }
 
@@ -186,7 +194,14 @@ impl Saturation {
                 let c = (x / m).cosh();
                 1.0 / (c * c)
             }
-            SaturationKind::Algebraic => (1.0 + (x / m) * (x / m)).powf(-1.5),
+            SaturationKind::Algebraic => {
+                let r = x / m;
+                if r.abs() > 1e100 {
+                    0.0
+                } else {
+                    (1.0 + r * r).powf(-1.5)
+                }
+            }
         }
     }
 
@@ -196,8 +211,8 @@ impl Saturation {
         if !self.is_strictly_increasing() || y.is_nan() || y.abs() >= m {
             return None;
         }
-        Some(match self.kind {
-            SaturationKind::Hard => unreachable!("hard saturation is not strictly increasing"),
+        let x = match self.kind {
+            SaturationKind::Hard => return None,
             SaturationKind::LinearTanh => {
                 let l = self.linear;
                 if y.abs() <= l {
@@ -209,7 +224,10 @@ impl Saturation {
             }
             SaturationKind::Tanh => m * (y / m).atanh(),
             SaturationKind::Algebraic => y / (1.0 - (y / m) * (y / m)).sqrt(),
-        })
+        };
+        // One ulp below M the tanh argument can round to exactly 1 (atanh(1) = ∞): such a y
+        // has no finite preimage in floating point.
+        x.is_finite().then_some(x)
     }
 
     /// The closest value to `y` that σ can produce with a finite argument: `y` pulled strictly

@@ -18,8 +18,8 @@ use std::path::Path;
 use torqueloop_config::{Config, RunMode, WaitStrategy};
 use torqueloop_model::Vector;
 use torqueloop_proto::{
-    cycle_flags, ipc, nodes, reject_reason, sensor_status, CycleRecord, SensorSample, TorqueCommand,
-    LAYOUT_VERSION,
+    cycle_flags, ipc, nodes, reject_reason, sensor_status, CycleRecord, SensorSample,
+    TorqueCommand, LAYOUT_VERSION,
 };
 use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
 use torqueloop_sim::{CycleSample, Metrics, PlantCore};
@@ -274,7 +274,8 @@ pub fn run(
         } else {
             ideal_ns + deadline_ns
         };
-        let (mut valid, mut arrival_ns, mut rejected, mut rejected_count) = (None, 0u64, 0u32, 0u32);
+        let (mut valid, mut arrival_ns, mut rejected, mut rejected_count) =
+            (None, 0u64, 0u32, 0u32);
         while valid.is_none() {
             while let Ok(Some(cmd)) = command_sub.receive() {
                 let why = judge(&cmd, seq, active_source);
@@ -364,10 +365,20 @@ pub fn run(
     let final_tau = core.board().drive(&Vector::<2>::zeros()).tau;
     let wall_s = (monotonic_ns().saturating_sub(start_ns.min(monotonic_ns()))) as f64 * 1e-9;
     let variant = cfg.controller.variant.id();
-    let metrics = Metrics::from_samples(&samples, variant, cfg.r#loop.period_s, torque_limit, &cfg.metrics);
+    let metrics = Metrics::from_samples(
+        &samples,
+        variant,
+        cfg.r#loop.period_s,
+        torque_limit,
+        &cfg.metrics,
+    );
     let summary = PlantSummary {
         mode: if lockstep { "lockstep" } else { "realtime" },
-        cycles_per_s: if wall_s > 0.0 { samples.len() as f64 / wall_s } else { 0.0 },
+        cycles_per_s: if wall_s > 0.0 {
+            samples.len() as f64 / wall_s
+        } else {
+            0.0
+        },
         metrics,
         deadline_misses: misses,
         rejected_commands: rejected_total,
@@ -388,7 +399,10 @@ pub fn run(
         let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("trajectory.csv"))?);
         torqueloop_sim::write_csv(&samples, &mut csv)?;
         std::io::Write::flush(&mut csv)?;
-        std::fs::write(dir.join("plant.json"), serde_json::to_string_pretty(&summary)? + "\n")?;
+        std::fs::write(
+            dir.join("plant.json"),
+            serde_json::to_string_pretty(&summary)? + "\n",
+        )?;
     }
     Ok(summary)
 }
@@ -413,8 +427,14 @@ mod tests {
         assert_eq!(judge(&cmd(4, 1, [1.0, 2.0]), 5, 1), reject_reason::LATE);
         assert_eq!(judge(&cmd(6, 1, [1.0, 2.0]), 5, 1), reject_reason::STALE);
         assert_eq!(judge(&cmd(5, 2, [1.0, 2.0]), 5, 1), reject_reason::FOREIGN);
-        assert_eq!(judge(&cmd(5, 1, [f64::NAN, 2.0]), 5, 1), reject_reason::NON_FINITE);
-        assert_eq!(judge(&cmd(5, 1, [0.0, f64::INFINITY]), 5, 1), reject_reason::NON_FINITE);
+        assert_eq!(
+            judge(&cmd(5, 1, [f64::NAN, 2.0]), 5, 1),
+            reject_reason::NON_FINITE
+        );
+        assert_eq!(
+            judge(&cmd(5, 1, [0.0, f64::INFINITY]), 5, 1),
+            reject_reason::NON_FINITE
+        );
         let mut old = cmd(5, 1, [0.0; 2]);
         old.layout_version = 0;
         assert_eq!(judge(&old, 5, 1), reject_reason::VERSION);
@@ -423,7 +443,11 @@ mod tests {
     #[test]
     fn hold_then_safe_torque_then_rearm() {
         let mut hold = TorqueHold::new(2);
-        assert_eq!(hold.next(None).flags, cycle_flags::SAFE_TORQUE, "nothing to hold at start");
+        assert_eq!(
+            hold.next(None).flags,
+            cycle_flags::SAFE_TORQUE,
+            "nothing to hold at start"
+        );
         let good = cmd(0, 1, [10.0, -1.0]);
         assert_eq!(hold.next(Some(&good)).u, [10.0, -1.0]);
         let d1 = hold.next(None);
@@ -433,7 +457,11 @@ mod tests {
         assert_eq!((d2.flags, d2.u), (cycle_flags::HELD, [10.0, -1.0]));
         assert_eq!((d3.flags, d3.u), (cycle_flags::SAFE_TORQUE, [0.0, 0.0]));
         let again = cmd(9, 1, [3.0, 3.0]);
-        assert_eq!(hold.next(Some(&again)).flags, cycle_flags::APPLIED, "a valid command re-arms");
+        assert_eq!(
+            hold.next(Some(&again)).flags,
+            cycle_flags::APPLIED,
+            "a valid command re-arms"
+        );
         assert_eq!(hold.next(None).u, [3.0, 3.0]);
     }
 }

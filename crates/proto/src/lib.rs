@@ -246,7 +246,9 @@ pub mod ipc {
             .config(&config(instance))
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Service>()
-            .map_err(|e| format!("cannot create iceoryx2 node {name} on instance {instance}: {e:?}"))
+            .map_err(|e| {
+                format!("cannot create iceoryx2 node {name} on instance {instance}: {e:?}")
+            })
     }
 
     /// A service name, or a message saying why it is not one.
@@ -256,7 +258,8 @@ pub mod ipc {
     }
 
     /// A publish-subscribe service of this protocol.
-    pub type PubSub<T> = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>;
+    pub type PubSub<T> =
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>;
 
     fn open<T: core::fmt::Debug + ZeroCopySend>(
         node: &Node<Service>,
@@ -277,13 +280,24 @@ pub mod ipc {
     }
 
     /// `torqueloop/<instance>/sensor`: one publisher (the plant), shallow buffer, no history.
-    pub fn sensor(node: &Node<Service>, instance: &str) -> Result<PubSub<super::SensorSample>, String> {
-        open(node, &super::services::sensor(instance), 1, super::services::CONTROL_BUFFER)
+    pub fn sensor(
+        node: &Node<Service>,
+        instance: &str,
+    ) -> Result<PubSub<super::SensorSample>, String> {
+        open(
+            node,
+            &super::services::sensor(instance),
+            1,
+            super::services::CONTROL_BUFFER,
+        )
     }
 
     /// `torqueloop/<instance>/command`: a few publishers (active, standby, foreign), shallow
     /// buffer per publisher, no history.
-    pub fn command(node: &Node<Service>, instance: &str) -> Result<PubSub<super::TorqueCommand>, String> {
+    pub fn command(
+        node: &Node<Service>,
+        instance: &str,
+    ) -> Result<PubSub<super::TorqueCommand>, String> {
         open(
             node,
             &super::services::command(instance),
@@ -294,12 +308,23 @@ pub mod ipc {
 
     /// `torqueloop/<instance>/cycle`: deep buffer with safe overflow, so a slow supervisor loses
     /// the oldest records instead of blocking the plant.
-    pub fn cycle(node: &Node<Service>, instance: &str) -> Result<PubSub<super::CycleRecord>, String> {
-        open(node, &super::services::cycle(instance), 1, super::services::LOG_BUFFER)
+    pub fn cycle(
+        node: &Node<Service>,
+        instance: &str,
+    ) -> Result<PubSub<super::CycleRecord>, String> {
+        open(
+            node,
+            &super::services::cycle(instance),
+            1,
+            super::services::LOG_BUFFER,
+        )
     }
 
     /// `torqueloop/<instance>/status`: like the cycle service, one per controller publisher.
-    pub fn status(node: &Node<Service>, instance: &str) -> Result<PubSub<super::ControllerStatus>, String> {
+    pub fn status(
+        node: &Node<Service>,
+        instance: &str,
+    ) -> Result<PubSub<super::ControllerStatus>, String> {
         open(
             node,
             &super::services::status(instance),
@@ -325,14 +350,13 @@ pub mod ipc {
         let mut alive = false;
         let _ = Node::<Service>::list(&config(instance), |state| {
             match state {
-                NodeState::Alive(view) => {
+                NodeState::Alive(view)
                     if view
                         .details()
                         .as_ref()
-                        .is_some_and(|d| d.name().as_str() == name)
-                    {
-                        alive = true;
-                    }
+                        .is_some_and(|d| d.name().as_str() == name) =>
+                {
+                    alive = true;
                 }
                 NodeState::Dead(view) => {
                     let _ = view.try_remove_stale_resources();

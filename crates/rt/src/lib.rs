@@ -24,7 +24,7 @@ mod shutdown;
 
 pub use clock::{monotonic_ns, sleep_until_ns, spin_until_ns, PeriodicClock, Tick};
 pub use setup::{apply, set_timer_slack_ns, RtItem, RtOutcome, RtRequest};
-pub use shutdown::Shutdown;
+pub use shutdown::{signal_process, Shutdown};
 
 #[cfg(test)]
 mod tests;

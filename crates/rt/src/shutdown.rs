@@ -35,3 +35,22 @@ impl Shutdown {
         self.flag.store(true, Ordering::Release);
     }
 }
+
+/// Sends `SIGINT` (`interrupt = true`) or `SIGTERM` to process `pid`: how the launcher asks its
+/// children to stop cleanly.
+pub fn signal_process(pid: u32, interrupt: bool) -> std::io::Result<()> {
+    let sig = if interrupt {
+        libc::SIGINT
+    } else {
+        libc::SIGTERM
+    };
+    let pid = libc::pid_t::try_from(pid)
+        .map_err(|_| std::io::Error::new(std::io::ErrorKind::InvalidInput, "pid out of range"))?;
+    // SAFETY: kill(2) takes plain integers and touches no memory of ours.
+    let rc = unsafe { libc::kill(pid, sig) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(std::io::Error::last_os_error())
+    }
+}

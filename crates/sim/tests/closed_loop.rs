@@ -27,9 +27,9 @@ fn assert_bounded_and_tracking(variant: &str, cfg: &Config, run: &SimRun, scenar
     assert_eq!(m.cycles, 4000, "{variant}/{scenario}");
     assert_eq!(m.saturated_cycles, 0, "{variant}/{scenario}: u reached T");
     for s in &run.samples {
-        for i in 0..2 {
+        for (i, limit) in t.iter().enumerate() {
             assert!(
-                s.u[i].abs() < t[i],
+                s.u[i].abs() < *limit,
                 "{variant}/{scenario}: |u{}| = {} ≥ T at t = {}",
                 i + 1,
                 s.u[i].abs(),

@@ -1,1 +1,45 @@
-fn main() {}
+//! `torqueloop-supervisor`: loop jitter and latency histograms, logs, peer health.
+
+use clap::Parser;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use torqueloop_config::Config;
+
+/// Watches the loop without touching it.
+#[derive(Debug, Parser)]
+#[command(name = "torqueloop-supervisor", version)]
+struct Args {
+    /// Configuration file (TOML); the built-in default if omitted.
+    #[arg(long, short = 'c')]
+    config: Option<PathBuf>,
+    /// Override one key (repeatable).
+    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
+    set: Vec<String>,
+    /// No per-second line.
+    #[arg(long)]
+    quiet: bool,
+    /// Write histograms (latency/*.hlog), cycles.csv and supervisor.json here at the end.
+    #[arg(long)]
+    out: Option<PathBuf>,
+}
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("torqueloop-supervisor: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let cfg = match &args.config {
+        Some(p) => Config::load(p, &args.set)?,
+        None => Config::builtin(&args.set)?,
+    };
+    let shutdown = torqueloop_rt::Shutdown::install()?;
+    torqueloop_supervisor::run(&cfg, &shutdown, args.quiet, args.out.as_deref())?;
+    Ok(())
+}

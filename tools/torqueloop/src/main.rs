@@ -5,6 +5,7 @@
 #![deny(missing_docs)]
 
 mod plot;
+mod run_cmd;
 mod sim_cmd;
 
 use clap::{Parser, Subcommand};
@@ -22,12 +23,15 @@ struct Cli {
 enum Command {
     /// Run the experiment offline: the control law, the board and the arm in one process.
     Sim(sim_cmd::SimArgs),
+    /// Launch the plant, the controller and the supervisor over iceoryx2 and print the report.
+    Run(run_cmd::RunArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Sim(args) => sim_cmd::run(&args),
+        Command::Run(args) => run_cmd::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,269 @@
+//! `torqueloop run`: start the supervisor, the controller and the plant with one config, wait
+//! for the run, stop them in the right order, and print the report.
+
+use crate::sim_cmd::ConfigArgs;
+use anyhow::{anyhow, bail, Context};
+use clap::Args;
+use serde_json::{json, Map, Value};
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+use torqueloop_rt::{signal_process, Shutdown};
+
+/// `torqueloop run` arguments.
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    pub config: ConfigArgs,
+    /// `realtime` (Ts of wall time per cycle) or `lockstep` (simulated time, deterministic).
+    #[arg(long)]
+    pub mode: Option<String>,
+    /// Run length in seconds (overrides loop.duration_s).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Print one JSON object on stdout instead of the text report.
+    #[arg(long)]
+    pub json: bool,
+    /// Keep the run's files (config, logs, histograms, CSV, JSON) in DIR.
+    #[arg(long, value_name = "DIR")]
+    pub out: Option<PathBuf>,
+    /// Run without the supervisor (no latency histograms).
+    #[arg(long)]
+    pub no_supervisor: bool,
+    /// No per-second supervisor line.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+struct Proc {
+    name: &'static str,
+    child: Child,
+    log: PathBuf,
+}
+
+impl Proc {
+    fn tail(&self) -> String {
+        let text = fs::read_to_string(&self.log).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().collect();
+        lines[lines.len().saturating_sub(8)..].join("\n")
+    }
+}
+
+fn sibling(name: &str) -> anyhow::Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot locate the torqueloop executable")?;
+    let path = exe.with_file_name(name);
+    if !path.exists() {
+        bail!(
+            "{} not found beside {}; build the workspace (`cargo build --release --workspace`)",
+            path.display(),
+            exe.display()
+        );
+    }
+    Ok(path)
+}
+
+fn spawn(
+    name: &'static str,
+    args: &[String],
+    dir: &Path,
+    stdout_inherit: bool,
+) -> anyhow::Result<Proc> {
+    let log = dir.join(format!("{name}.log"));
+    let err = fs::File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
+    let stdout = if stdout_inherit {
+        Stdio::inherit()
+    } else {
+        Stdio::from(err.try_clone()?)
+    };
+    let child = Command::new(sibling(name)?)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(stdout)
+        .stderr(err)
+        .spawn()
+        .with_context(|| format!("cannot start {name}"))?;
+    Ok(Proc { name, child, log })
+}
+
+fn describe(status: ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exit status {c}"),
+        (None, Some(s)) => format!("killed by signal {s}"),
+        _ => "unknown status".into(),
+    }
+}
+
+fn stop(p: &mut Proc, grace: Duration) {
+    if let Ok(Some(_)) = p.child.try_wait() {
+        return;
+    }
+    let _ = signal_process(p.child.id(), false);
+    let until = Instant::now() + grace;
+    while Instant::now() < until {
+        if let Ok(Some(_)) = p.child.try_wait() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let _ = p.child.kill();
+    let _ = p.child.wait();
+}
+
+fn read_json(path: &Path) -> anyhow::Result<Value> {
+    let text =
+        fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))
+}
+
+/// Runs the three processes and returns the merged report.
+pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
+    let mut set = args.config.set.clone();
+    if let Some(mode) = &args.mode {
+        set.push(format!("plant.mode={mode}"));
+    }
+    if let Some(d) = args.duration {
+        set.push(format!("loop.duration_s={d}"));
+    }
+    let cfg = ConfigArgs {
+        config: args.config.config.clone(),
+        set,
+    }
+    .load()?;
+    cfg.check_conditions()?;
+    let dir = match &args.out {
+        Some(d) => d.clone(),
+        None => std::env::temp_dir().join(format!("torqueloop-run-{}", std::process::id())),
+    };
+    fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let config_path = dir.join("config.toml");
+    fs::write(&config_path, cfg.to_toml())?;
+    let base = vec!["--config".to_string(), config_path.display().to_string()];
+    let out = vec!["--out".to_string(), dir.display().to_string()];
+    let shutdown = Shutdown::install()?;
+
+    let mut procs: Vec<Proc> = Vec::new();
+    let supervised = !args.no_supervisor;
+    let result = (|| -> anyhow::Result<()> {
+        if supervised {
+            let mut a = base.clone();
+            a.extend(out.clone());
+            if args.quiet || args.json {
+                a.push("--quiet".into());
+            }
+            procs.push(spawn(
+                "torqueloop-supervisor",
+                &a,
+                &dir,
+                !(args.quiet || args.json),
+            )?);
+        }
+        procs.push(spawn("torqueloop-controller", &base, &dir, false)?);
+        let mut a = base.clone();
+        a.extend(out.clone());
+        if supervised {
+            a.push("--wait-supervisor".into());
+        }
+        procs.push(spawn("torqueloop-plant", &a, &dir, false)?);
+        let plant = procs.len() - 1;
+        let mut interrupted = false;
+        loop {
+            if shutdown.requested() && !interrupted {
+                interrupted = true;
+                let _ = signal_process(procs[plant].child.id(), true);
+            }
+            for p in procs.iter_mut() {
+                if let Some(status) = p.child.try_wait()? {
+                    if p.name == "torqueloop-plant" {
+                        if status.success() {
+                            return Ok(());
+                        }
+                        bail!(
+                            "torqueloop-plant failed ({}):\n{}",
+                            describe(status),
+                            p.tail()
+                        );
+                    }
+                    bail!(
+                        "{} stopped before the run ended ({}):\n{}",
+                        p.name,
+                        describe(status),
+                        p.tail()
+                    );
+                }
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    })();
+    // Stop in order: the plant has ended (or failed); then the controller, then the supervisor,
+    // which drains the last records and writes its files.
+    for name in [
+        "torqueloop-plant",
+        "torqueloop-controller",
+        "torqueloop-supervisor",
+    ] {
+        if let Some(p) = procs.iter_mut().find(|p| p.name == name) {
+            stop(p, Duration::from_secs(5));
+        }
+    }
+    result?;
+
+    let plant = read_json(&dir.join("plant.json"))?;
+    let mut report: Map<String, Value> = plant
+        .as_object()
+        .cloned()
+        .ok_or_else(|| anyhow!("plant.json is not an object"))?;
+    let latency = if supervised {
+        read_json(&dir.join("supervisor.json"))
+            .ok()
+            .and_then(|s| s.get("latency_ns").cloned())
+            .unwrap_or_else(|| json!({}))
+    } else {
+        json!({})
+    };
+    report.insert("latency_ns".into(), latency);
+    report.insert("out_dir".into(), json!(dir.display().to_string()));
+    let value = Value::Object(report);
+    fs::write(
+        dir.join("report.json"),
+        serde_json::to_string_pretty(&value)? + "\n",
+    )?;
+    Ok(value)
+}
+
+pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
+    let report = launch(args)?;
+    if args.json {
+        println!("{}", serde_json::to_string(&report)?);
+        return Ok(ExitCode::SUCCESS);
+    }
+    let metrics: torqueloop_sim::Metrics = serde_json::from_value(report.clone())?;
+    print!("{}", crate::sim_cmd::text_report(&metrics));
+    let num = |k: &str| report.get(k).and_then(Value::as_u64).unwrap_or(0);
+    println!("mode:           {}", report["mode"].as_str().unwrap_or("?"));
+    println!(
+        "deadline misses {}, rejected commands {}, safe-torque cycles {}",
+        num("deadline_misses"),
+        num("rejected_commands"),
+        num("safe_torque_cycles")
+    );
+    if let Some(lat) = report["latency_ns"].as_object() {
+        for (stage, s) in lat {
+            let us = |k: &str| s.get(k).and_then(Value::as_u64).unwrap_or(0) as f64 / 1e3;
+            println!(
+                "{stage:<22} p50 {:>8.1} us  p99 {:>8.1} us  p99.9 {:>8.1} us  max {:>9.1} us  ({} values)",
+                us("p50"),
+                us("p99"),
+                us("p999"),
+                us("max"),
+                s.get("count").and_then(Value::as_u64).unwrap_or(0)
+            );
+        }
+    }
+    println!(
+        "files:          {}",
+        report["out_dir"].as_str().unwrap_or("")
+    );
+    Ok(ExitCode::SUCCESS)
+}

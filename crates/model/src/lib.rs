@@ -83,8 +83,9 @@ pub trait Robot<const N: usize, const P: usize>: Copy + Send + Sync + 'static {
     fn gravity(&self, q: &Vector<N>) -> Vector<N>;
     /// The bounds of Properties 1–4 for these parameters.
     fn bounds(&self) -> ModelBounds<N>;
-    /// BY_ij ≥ |Y_ij(w, x, y)| for all w, ‖x‖ ≤ Bdv, ‖y‖ ≤ Bda (Property 6b), as the paper's
-    /// Section 6 takes them.
+    /// BY_ij ≥ |Y_ij(w, q̇d(t), q̈d(t))| for all w and t (Property 6b), as the paper's Section 6
+    /// takes them from Bdv and Bda. For the 2-DOF arm BY_22 holds along single-frequency
+    /// sinusoids (eq. 30), not over the whole ball ‖x‖ ≤ Bdv, ‖y‖ ≤ Bda; see docs/paper.md.
     fn regressor_bounds(&self, motion: &MotionBounds) -> Matrix<N, P>;
     /// BG_ij ≥ |Y_g,ij(w)| for all w (Property 6a).
     fn gravity_regressor_bounds(&self) -> Matrix<N, P>;

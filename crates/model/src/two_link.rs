@@ -123,8 +123,9 @@ impl Robot<2, 7> for TwoLinkArm {
         ModelBounds {
             mu_min,
             mu_max,
-            // ‖C(x, y) z‖ = |θ2 sin x2| ‖(y2 z1 + (y1 + y2) z2, y1 z1)‖ ≤ √3 |θ2| ‖y‖ ‖z‖: the
-            // bilinear form's largest gain is √3 (the value the paper quotes, 0.1455 = √3·0.084).
+            // ‖C(x, y) z‖ = |θ2 sin x2| ‖(y2 z1 + (y1 + y2) z2, y1 z1)‖ ≤ √3 |θ2| ‖y‖ ‖z‖ by
+            // Cauchy–Schwarz: the value the paper quotes (0.1455 = √3·0.084). It is valid but not
+            // tight; the bilinear form's true largest gain is ≈ 1.6445 |θ2|.
             k_c: 3.0_f64.sqrt() * t[1].abs(),
             f_min: t[3].min(t[4]),
             f_max: t[3].max(t[4]),

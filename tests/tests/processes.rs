@@ -1,0 +1,280 @@
+//! The three processes over iceoryx2, started as a user starts them. Each test runs on its own
+//! instance (its own services and iceoryx2 file prefix), so tests never see each other.
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+use torqueloop_config::Config;
+use torqueloop_system_tests::{binary, config, json, run, temp_dir};
+
+fn instance(tag: &str) -> String {
+    format!("t{}{tag}", std::process::id())
+}
+
+fn lockstep_report(preset: &str, inst: &str, extra: &[&str]) -> serde_json::Value {
+    let mut cmd = binary("torqueloop");
+    cmd.args(["run", "--mode", "lockstep", "--json", "--quiet", "--config"])
+        .arg(config(&format!("paper-{preset}.toml")))
+        .args(["--set", &format!("ipc.instance={inst}")])
+        .args(extra);
+    let out = run(&mut cmd);
+    assert!(
+        out.status.success(),
+        "{preset}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    json(&out)
+}
+
+fn closed_loop_figures(j: &serde_json::Value) -> Vec<serde_json::Value> {
+    [
+        "rms_error",
+        "max_abs_u",
+        "max_abs_tau",
+        "settle_time_s",
+        "theta_hat_final",
+        "cycles",
+        "saturated_cycles",
+    ]
+    .iter()
+    .map(|k| j[k].clone())
+    .collect()
+}
+
+#[test]
+fn lockstep_reproduces_the_offline_simulation_bit_for_bit() {
+    for preset in ["spsd", "spd", "spdhc", "de99"] {
+        let inst = instance(&format!("ls{preset}"));
+        let j = lockstep_report(preset, &inst, &[]);
+        let cfg = Config::load(&config(&format!("paper-{preset}.toml")), &[]).unwrap();
+        let sim = serde_json::to_value(torqueloop_sim::simulate(&cfg).unwrap().metrics).unwrap();
+        assert_eq!(
+            closed_loop_figures(&j),
+            closed_loop_figures(&sim),
+            "{preset}"
+        );
+        assert_eq!(j["mode"], "lockstep");
+        assert_eq!(j["deadline_misses"], 0, "{preset}");
+        assert_eq!(j["rejected_commands"], 0, "{preset}");
+        assert_eq!(j["cycles"], 4000, "{preset}: the cycle count is exact");
+        for stage in ["sample_to_controller", "compute", "round_trip"] {
+            assert_eq!(j["latency_ns"][stage]["count"], 4000, "{preset}: {stage}");
+            for p in ["p50", "p99", "p999", "max"] {
+                assert!(j["latency_ns"][stage][p].is_u64(), "{preset}: {stage}.{p}");
+            }
+        }
+    }
+}
+
+#[test]
+fn lockstep_results_do_not_depend_on_the_supervisor() {
+    let with = lockstep_report("spdhc", &instance("sup1"), &[]);
+    let without = lockstep_report("spdhc", &instance("sup0"), &["--no-supervisor"]);
+    assert_eq!(closed_loop_figures(&with), closed_loop_figures(&without));
+    assert_eq!(without["latency_ns"], serde_json::json!({}));
+}
+
+fn shm_files(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(prefix) && !n.ends_with("global_mgmt"))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn wait_with_timeout(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let until = Instant::now() + limit;
+    loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            return s;
+        }
+        if Instant::now() > until {
+            let _ = child.kill();
+            panic!("process did not stop within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn sigint_stops_all_three_cleanly_with_zero_torque_and_no_stale_files() {
+    let inst = instance("int");
+    let dir = temp_dir("sigint");
+    let mut launcher = binary("torqueloop")
+        .args(["run", "--quiet", "--duration", "30", "--set"])
+        .arg(format!("ipc.instance={inst}"))
+        .arg("--out")
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    torqueloop_rt::signal_process(launcher.id(), true).unwrap();
+    let status = wait_with_timeout(&mut launcher, Duration::from_secs(15));
+    assert!(status.success(), "launcher failed after SIGINT");
+    let plant: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("plant.json")).unwrap()).unwrap();
+    assert_eq!(plant["interrupted"], true);
+    assert_eq!(plant["final_tau"], serde_json::json!([0.0, 0.0]));
+    let cycles = plant["cycles"].as_u64().unwrap();
+    assert!(
+        cycles > 100 && cycles < 12_000,
+        "ran {cycles} cycles before SIGINT"
+    );
+    let left = shm_files(&torqueloop_proto::services::prefix(&inst));
+    assert!(left.is_empty(), "stale iceoryx2 files: {left:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+fn spawn_quiet(name: &str, args: &[String], log: &Path) -> Child {
+    let f = std::fs::File::create(log).unwrap();
+    binary(name)
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(f)
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn a_killed_controller_makes_the_plant_hold_then_go_safe_and_a_new_one_is_accepted() {
+    let inst = instance("k9");
+    let dir = temp_dir("kill9");
+    let common = vec![
+        "--config".to_string(),
+        config("paper-spd.toml").display().to_string(),
+        "--set".into(),
+        format!("ipc.instance={inst}"),
+        "--set".into(),
+        "loop.duration_s=6".into(),
+    ];
+    let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c1.log"));
+    let mut plant_args = common.clone();
+    plant_args.extend(["--out".into(), dir.display().to_string()]);
+    let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("plant.log"));
+    std::thread::sleep(Duration::from_millis(2000));
+    ctl.kill().unwrap(); // SIGKILL
+    let _ = ctl.wait();
+    std::thread::sleep(Duration::from_millis(500));
+    let mut ctl2 = spawn_quiet("torqueloop-controller", &common, &dir.join("c2.log"));
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(20));
+    torqueloop_rt::signal_process(ctl2.id(), false).unwrap();
+    let _ = wait_with_timeout(&mut ctl2, Duration::from_secs(10));
+    assert!(
+        status.success(),
+        "plant: {}",
+        std::fs::read_to_string(dir.join("plant.log")).unwrap()
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("plant.json")).unwrap()).unwrap();
+    assert!(summary["held_cycles"].as_u64().unwrap() >= 2, "{summary}");
+    assert!(
+        summary["safe_torque_cycles"].as_u64().unwrap() > 50,
+        "{summary}"
+    );
+    assert_eq!(summary["final_tau"], serde_json::json!([0.0, 0.0]));
+    // The restarted controller closed the loop again: the last second tracks.
+    let csv = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|x| x.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 2400);
+    let zero_torque_rows = rows.iter().filter(|r| r[10] == 0.0 && r[11] == 0.0).count();
+    assert!(
+        zero_torque_rows > 50,
+        "safe torque was applied while no controller ran"
+    );
+    let tail_err = rows[rows.len() - 400..]
+        .iter()
+        .map(|r| r[6].hypot(r[7]))
+        .fold(0.0, f64::max);
+    assert!(
+        tail_err < 0.05,
+        "the restarted controller should track again: max ‖q̄‖ {tail_err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn foreign_and_non_finite_commands_are_never_applied() {
+    use torqueloop_proto::{ipc, TorqueCommand, LAYOUT_VERSION};
+    let inst = instance("frn");
+    // A rogue process on the command service: for every sample it answers with NaN as the
+    // active source, and with a plausible torque as a foreign source.
+    let rogue_inst = inst.clone();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stop2 = stop.clone();
+    let rogue = std::thread::spawn(move || {
+        let node = ipc::node(&rogue_inst, "rogue").unwrap();
+        let sensor = ipc::sensor(&node, &rogue_inst).unwrap();
+        let sub = sensor.subscriber_builder().create().unwrap();
+        let command = ipc::command(&node, &rogue_inst).unwrap();
+        let publisher = command.publisher_builder().create().unwrap();
+        let mut sent = 0u64;
+        while !stop2.load(std::sync::atomic::Ordering::Relaxed) {
+            while let Ok(Some(s)) = sub.receive() {
+                for (source, u) in [(1, [f64::NAN, 0.0]), (42, [100.0, 10.0])] {
+                    let cmd = TorqueCommand {
+                        layout_version: LAYOUT_VERSION,
+                        source_id: source,
+                        seq: s.seq,
+                        u,
+                        ..Default::default()
+                    };
+                    let _ = publisher.send_copy(cmd);
+                    sent += 1;
+                }
+            }
+            std::thread::yield_now();
+        }
+        sent
+    });
+    std::thread::sleep(Duration::from_millis(200));
+    let j = lockstep_report("spd", &inst, &["--set", "loop.duration_s=2"]);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let sent = rogue.join().unwrap();
+    assert!(sent > 0, "the rogue publisher saw no samples");
+    assert!(j["rejected_commands"].as_u64().unwrap() > 0, "{j}");
+    let cfg =
+        torqueloop_config::Config::load(&config("paper-spd.toml"), &["loop.duration_s=2".into()])
+            .unwrap();
+    let sim = serde_json::to_value(torqueloop_sim::simulate(&cfg).unwrap().metrics).unwrap();
+    assert_eq!(
+        closed_loop_figures(&j),
+        closed_loop_figures(&sim),
+        "no rogue command may reach the drives"
+    );
+}
+
+#[test]
+fn a_second_plant_on_the_same_instance_refuses_to_start() {
+    let inst = instance("two");
+    let dir = temp_dir("twoplants");
+    let args = vec![
+        "--set".to_string(),
+        format!("ipc.instance={inst}"),
+        "--set".into(),
+        "ipc.startup_timeout_s=5".into(),
+    ];
+    let mut first = spawn_quiet("torqueloop-plant", &args, &dir.join("p1.log"));
+    std::thread::sleep(Duration::from_millis(500));
+    let out = Command::new(torqueloop_system_tests::bin_dir().join("torqueloop-plant"))
+        .args(&args)
+        .output()
+        .unwrap();
+    let _ = first.kill();
+    let _ = first.wait();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("another torqueloop-plant is already running"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -1,4 +1,4 @@
-//! De99, the comparison baseline (ref. [7] of the paper, as its Section 6 states it):
+//! De99, the comparison baseline (ref. \[7\] of the paper, as its Section 6 states it):
 //! u = Yd θ̂ − KP Th(ΛP q̄) − KD Th(ΛD r), r = q̄̇ + ε Th(q̄), θ̂̇ = P(−Γ Ydᵀ r, θ̂).
 
 use crate::law::{AdaptationState, ControlLaw, LawInput, Variant};

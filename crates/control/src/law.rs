@@ -22,7 +22,7 @@ pub enum Variant {
     SpdExact,
     /// SPDhc+-like with the exact parameters (eq. 3 with 35).
     SpdhcExact,
-    /// The comparison baseline of ref. [7] with its discontinuous projection.
+    /// The comparison baseline of ref. \[7\] with its discontinuous projection.
     De99,
 }
 

@@ -278,3 +278,57 @@ fn a_second_plant_on_the_same_instance_refuses_to_start() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn lockstep_results_survive_the_supervisor_being_killed_mid_run() {
+    let inst = instance("ksup");
+    let dir = temp_dir("killsup");
+    let common = vec![
+        "--config".to_string(),
+        config("paper-spsd.toml").display().to_string(),
+        "--set".into(),
+        format!("ipc.instance={inst}"),
+        "--set".into(),
+        "loop.duration_s=200".into(),
+        "--set".into(),
+        "plant.mode=lockstep".into(),
+    ];
+    let mut sup_args = common.clone();
+    sup_args.push("--quiet".into());
+    let mut sup = spawn_quiet("torqueloop-supervisor", &sup_args, &dir.join("s.log"));
+    let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
+    let mut plant_args = common.clone();
+    plant_args.extend([
+        "--wait-supervisor".into(),
+        "--out".into(),
+        dir.display().to_string(),
+    ]);
+    let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("p.log"));
+    std::thread::sleep(Duration::from_millis(300));
+    let killed_mid_run = sup.try_wait().unwrap().is_none() && plant.try_wait().unwrap().is_none();
+    let _ = sup.kill();
+    let _ = sup.wait();
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(60));
+    torqueloop_rt::signal_process(ctl.id(), false).unwrap();
+    let _ = wait_with_timeout(&mut ctl, Duration::from_secs(10));
+    assert!(
+        status.success(),
+        "plant: {}",
+        std::fs::read_to_string(dir.join("p.log")).unwrap()
+    );
+    assert!(
+        killed_mid_run,
+        "the supervisor was not killed while the loop ran"
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("plant.json")).unwrap()).unwrap();
+    let cfg = Config::load(
+        &config("paper-spsd.toml"),
+        &["loop.duration_s=200".into(), "plant.mode=lockstep".into()],
+    )
+    .unwrap();
+    let sim = serde_json::to_value(torqueloop_sim::simulate(&cfg).unwrap().metrics).unwrap();
+    assert_eq!(closed_loop_figures(&j), closed_loop_figures(&sim));
+    assert_eq!(j["deadline_misses"], 0);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -83,6 +83,15 @@ impl Config {
         Self::from_toml_str(&src, &path.display().to_string(), overrides)
     }
 
+    /// `path` if given, else the built-in default; `overrides` applied either way. What every
+    /// binary's `--config FILE [--set k=v]...` means.
+    pub fn load_or_builtin(path: Option<&Path>, overrides: &[String]) -> Result<Self, ConfigError> {
+        match path {
+            Some(p) => Self::load(p, overrides),
+            None => Self::builtin(overrides),
+        }
+    }
+
     /// The built-in default (the SPD+ preset on the paper's rig) with `overrides` applied.
     pub fn builtin(overrides: &[String]) -> Result<Self, ConfigError> {
         Self::from_toml_str("", "built-in default", overrides)
@@ -103,9 +112,10 @@ impl Config {
         Ok(config)
     }
 
-    /// The whole configuration as TOML (what a run records beside its results).
-    pub fn to_toml(&self) -> String {
-        toml::to_string(self).unwrap_or_default()
+    /// The whole configuration as TOML (what a run records beside its results, and what the
+    /// launcher hands its children).
+    pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
+        toml::to_string(self)
     }
 
     /// Control instants in one run: round(duration / period).

@@ -161,6 +161,6 @@ fn preset_files_hold_table_i_exactly() {
 #[test]
 fn a_round_trip_through_toml_is_lossless() {
     let cfg = Config::builtin(&["arm.coulomb=[1.5, 0.25]".into()]).unwrap();
-    let again = Config::from_toml_str(&cfg.to_toml(), "round trip", &[]).unwrap();
+    let again = Config::from_toml_str(&cfg.to_toml().unwrap(), "round trip", &[]).unwrap();
     assert_eq!(cfg, again);
 }

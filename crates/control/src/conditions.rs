@@ -311,7 +311,6 @@ fn saturation_structure<const N: usize, const P: usize>(
             p != SaturationKind::Hard,
         );
     }
-    let _ = P;
 }
 
 /// (11): εM = min(ε1, ε2), ε1 = √(µm / (µM² βP)), ε2 = (fm − kC Bdv) / (βM + ((fM + κ)/2 + kC Bdv)²),

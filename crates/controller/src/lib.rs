@@ -35,8 +35,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, source_id: Option<u32>) -> anyhow:
     let instance = cfg.ipc.instance.as_str();
     let source_id = source_id.unwrap_or(cfg.ipc.source_id);
     let mut core = ControllerCore::new(cfg)?;
-    let report = cfg.check_conditions()?;
-    for w in report.warnings() {
+    for w in core.conditions().warnings() {
         eprintln!("controller: warning: {w}");
     }
     let node = ipc::node(instance, nodes::CONTROLLER).map_err(anyhow::Error::msg)?;
@@ -119,12 +118,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, source_id: Option<u32>) -> anyhow:
                 // Nobody to serve: sleep instead of spinning.
                 std::thread::sleep(Duration::from_millis(1));
             } else {
-                spins = spins.wrapping_add(1);
-                if spins % 64 == 0 {
-                    std::thread::yield_now();
-                } else {
-                    std::hint::spin_loop();
-                }
+                torqueloop_rt::relax(&mut spins);
             }
         }
         let Some(sample) = latest else { break };

@@ -22,7 +22,7 @@ use torqueloop_proto::{
     TorqueCommand, LAYOUT_VERSION,
 };
 use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
-use torqueloop_sim::{CycleSample, Metrics, PlantCore};
+use torqueloop_sim::{control_instant, record, CycleSample, Metrics, PlantCore};
 
 /// What the plant reports at the end of a run (`plant.json`).
 #[derive(Debug, Clone, Serialize)]
@@ -143,15 +143,6 @@ fn rt_request(cfg: &Config) -> RtRequest {
     }
 }
 
-fn spin_pause(spins: &mut u32) {
-    *spins = spins.wrapping_add(1);
-    if *spins % 64 == 0 {
-        std::thread::yield_now();
-    } else {
-        std::hint::spin_loop();
-    }
-}
-
 /// Runs the plant until the configured number of cycles or a shutdown request; writes
 /// `plant.json` and `trajectory.csv` into `out` if given.
 pub fn run(
@@ -234,8 +225,12 @@ pub fn run(
     let (mut misses, mut rejected_total, mut safe_cycles, mut held_cycles, mut overruns) =
         (0u64, 0u64, 0u64, 0u64, 0u64);
     let mut status = if lockstep { sensor_status::LOCKSTEP } else { 0 };
-    let start_ns = monotonic_ns() + period_ns;
-    let mut clock = PeriodicClock::new(period_ns, start_ns, cfg.plant.spin_margin_us * 1000);
+    let loop_started_ns = monotonic_ns();
+    let mut clock = PeriodicClock::new(
+        period_ns,
+        loop_started_ns + period_ns,
+        cfg.plant.spin_margin_us * 1000,
+    );
     let mut interrupted = false;
     let mut spins = 0u32;
 
@@ -293,7 +288,7 @@ pub fn run(
             if monotonic_ns() > wait_until || shutdown.requested() {
                 break;
             }
-            spin_pause(&mut spins);
+            torqueloop_rt::relax(&mut spins);
         }
         if valid.is_none() && lockstep && !shutdown.requested() {
             bail!(
@@ -321,9 +316,16 @@ pub fn run(
 
         let u = Vector::<2>::from(decision.u);
         let drive = core.apply(&u);
-        let t = seq as f64 * cfg.r#loop.period_s;
-        let qd = trajectory.at(t).q;
-        let error = [m.q[0] - qd[0], m.q[1] - qd[1]];
+        let t = control_instant(seq, cfg.r#loop.period_s);
+        let cycle = record(
+            seq,
+            t,
+            &m,
+            &trajectory.at(t).q,
+            &u,
+            &drive,
+            decision.theta_hat,
+        );
         let record = CycleRecord {
             layout_version: LAYOUT_VERSION,
             flags,
@@ -340,30 +342,20 @@ pub fn run(
             rejected_count,
             saturated: drive.saturated,
             reserved: 0,
-            q: sample.q,
-            error,
-            u: decision.u,
-            tau: [drive.tau[0], drive.tau[1]],
-            theta_hat: decision.theta_hat,
+            q: cycle.q,
+            error: cycle.error,
+            u: cycle.u,
+            tau: cycle.tau,
+            theta_hat: cycle.theta_hat,
         };
         if let Ok(s) = cycle_pub.loan_uninit() {
             let _ = s.write_payload(record).send();
         }
-        samples.push(CycleSample {
-            seq,
-            t,
-            q: sample.q,
-            qd: [qd[0], qd[1]],
-            error,
-            u: decision.u,
-            tau: record.tau,
-            theta_hat: decision.theta_hat,
-            saturated: drive.saturated,
-        });
+        samples.push(cycle);
     }
     // The drives end at zero torque whatever happened.
     let final_tau = core.board().drive(&Vector::<2>::zeros()).tau;
-    let wall_s = (monotonic_ns().saturating_sub(start_ns.min(monotonic_ns()))) as f64 * 1e-9;
+    let wall_s = (monotonic_ns() - loop_started_ns) as f64 * 1e-9;
     let variant = cfg.controller.variant.id();
     let metrics = Metrics::from_samples(
         &samples,

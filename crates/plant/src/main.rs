@@ -42,10 +42,7 @@ fn run() -> anyhow::Result<()> {
     if let Some(mode) = &args.mode {
         set.push(format!("plant.mode={mode}"));
     }
-    let cfg = match &args.config {
-        Some(p) => Config::load(p, &set)?,
-        None => Config::builtin(&set)?,
-    };
+    let cfg = Config::load_or_builtin(args.config.as_deref(), &set)?;
     let shutdown = torqueloop_rt::Shutdown::install()?;
     torqueloop_plant::run(&cfg, &shutdown, args.wait_supervisor, args.out.as_deref())?;
     Ok(())

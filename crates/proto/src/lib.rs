@@ -409,16 +409,48 @@ pin_layout!(ControllerStatus, size 120, align 8, {
 mod tests {
     use super::*;
 
+    /// Every field offset and struct size in docs/protocol.md is the one the compiler uses
+    /// (the compile-time asserts above pin the code; this keeps the document from drifting).
     #[test]
-    fn layouts_are_pinned() {
-        // The compile-time asserts above are the real pin; this test states the sizes a reader
-        // of docs/protocol.md relies on, so a change shows up as a failing test too.
-        assert_eq!(core::mem::size_of::<SensorSample>(), 64);
-        assert_eq!(core::mem::size_of::<TorqueCommand>(), 112);
-        assert_eq!(core::mem::size_of::<CycleRecord>(), 208);
-        assert_eq!(core::mem::size_of::<ControllerStatus>(), 120);
-        assert_eq!(core::mem::offset_of!(CycleRecord, theta_hat), 152);
-        assert_eq!(core::mem::offset_of!(TorqueCommand, send_ns), 104);
+    fn protocol_doc_matches_the_layouts() {
+        use core::mem::{offset_of, size_of};
+        macro_rules! fields {
+            ($t:ty: $($f:ident),*) => {
+                (stringify!($t), size_of::<$t>(), vec![$((stringify!($f), offset_of!($t, $f))),*])
+            };
+        }
+        let types = [
+            fields!(SensorSample: layout_version, status, seq, sample_time_ns, publish_ns, q, dq),
+            fields!(TorqueCommand: layout_version, source_id, seq, variant, flags, u, theta_hat,
+                receive_ns, send_ns),
+            fields!(CycleRecord: layout_version, flags, seq, ideal_tick_ns, actual_tick_ns,
+                sample_publish_ns, command_arrival_ns, controller_receive_ns, controller_send_ns,
+                active_source, variant, rejected, rejected_count, saturated, reserved, q, error, u,
+                tau, theta_hat),
+            fields!(ControllerStatus: layout_version, variant, seq, source_id, reserved,
+                compute_ns, error, u, theta_hat),
+        ];
+        let doc = include_str!("../../../docs/protocol.md");
+        for (name, size, offsets) in types {
+            let heading = format!("## `torqueloop::{name}` ({size} bytes)");
+            let section = doc
+                .split(&heading)
+                .nth(1)
+                .unwrap_or_else(|| panic!("docs/protocol.md lacks the heading {heading}"));
+            let section = section.split("\n## ").next().unwrap();
+            let mut documented = Vec::new();
+            for row in section.lines().filter(|l| l.starts_with("| ")) {
+                let cells: Vec<&str> = row.split('|').map(str::trim).collect();
+                if let Ok(offset) = cells[1].parse::<usize>() {
+                    // The field is the first word of the third column ("flags: bit 0 …").
+                    let field = cells[3].split([' ', ':']).next().unwrap();
+                    documented.push((field.to_owned(), offset));
+                }
+            }
+            let expected: Vec<(String, usize)> =
+                offsets.iter().map(|(f, o)| (f.to_string(), *o)).collect();
+            assert_eq!(documented, expected, "docs/protocol.md, {name}");
+        }
     }
 
     #[test]

@@ -135,3 +135,16 @@ impl PeriodicClock {
         tick
     }
 }
+
+/// One step of a polling wait that shares the CPU: a `spin_loop` hint, and every 64th call a
+/// `sched_yield`, so two processes polling on a 2-core host still both make progress.
+/// `spins` is the caller's counter.
+#[inline]
+pub fn relax(spins: &mut u32) {
+    *spins = spins.wrapping_add(1);
+    if *spins % 64 == 0 {
+        std::thread::yield_now();
+    } else {
+        std::hint::spin_loop();
+    }
+}

@@ -22,7 +22,7 @@ mod clock;
 mod setup;
 mod shutdown;
 
-pub use clock::{monotonic_ns, sleep_until_ns, spin_until_ns, PeriodicClock, Tick};
+pub use clock::{monotonic_ns, relax, sleep_until_ns, spin_until_ns, PeriodicClock, Tick};
 pub use setup::{apply, set_timer_slack_ns, RtItem, RtOutcome, RtRequest};
 pub use shutdown::{signal_process, Shutdown};
 

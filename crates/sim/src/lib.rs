@@ -25,7 +25,7 @@ pub use metrics::{Metrics, MetricsError};
 use std::io::{self, Write};
 use torqueloop_board::{Board, DriveOutput, Measurement};
 use torqueloop_config::Config;
-use torqueloop_control::conditions::ConditionsRefused;
+use torqueloop_control::conditions::{ConditionReport, ConditionsRefused};
 use torqueloop_control::{
     BuildError, ControlLaw, Desired, Law, LawInput, SinusoidTrajectory, Variant,
 };
@@ -86,6 +86,13 @@ pub enum SetupError {
     Build(#[from] BuildError),
 }
 
+/// The time of control instant `seq`: `seq · Ts`. The plant and the controller both use this,
+/// so that their q̄ agree to the bit.
+#[inline]
+pub fn control_instant(seq: u64, period: f64) -> f64 {
+    seq as f64 * period
+}
+
 /// What the controller computed at one control instant.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlStep {
@@ -103,23 +110,30 @@ pub struct ControllerCore {
     law: Law<TwoLinkArm, 2, 7>,
     trajectory: SinusoidTrajectory<2>,
     period: f64,
+    conditions: ConditionReport<2>,
 }
 
 impl ControllerCore {
     /// The law of `cfg`, after the conditions checker accepts it.
     pub fn new(cfg: &Config) -> Result<Self, SetupError> {
-        cfg.check_conditions()?;
+        let conditions = cfg.check_conditions()?;
         Ok(Self {
             law: Law::build(&cfg.law_spec(), cfg.robot())?,
             trajectory: cfg.trajectory(),
             period: cfg.r#loop.period_s,
+            conditions,
         })
     }
 
-    /// The time of control instant `seq`: `seq · Ts`, computed the same way everywhere.
+    /// The checker's report on the law (accepted; its warnings are worth showing).
+    pub fn conditions(&self) -> &ConditionReport<2> {
+        &self.conditions
+    }
+
+    /// The time of control instant `seq` ([`control_instant`]).
     #[inline]
     pub fn time_of(&self, seq: u64) -> f64 {
-        seq as f64 * self.period
+        control_instant(seq, self.period)
     }
 
     /// Computes u for instant `seq` from the measurement, advancing the adaptation.
@@ -211,6 +225,8 @@ pub struct SimRun {
     pub samples: Vec<CycleSample>,
     /// The report figures.
     pub metrics: Metrics,
+    /// The checker's report on the law.
+    pub conditions: ConditionReport<2>,
 }
 
 fn arr<const N: usize>(v: &Vector<N>) -> [f64; N] {
@@ -219,24 +235,26 @@ fn arr<const N: usize>(v: &Vector<N>) -> [f64; N] {
     a
 }
 
-/// Records one cycle (shared by the simulation and the processes' logs).
+/// Records one cycle: the one place q̄ = q − qd is formed for the reports, shared by the
+/// simulation and the plant process so that their figures agree bit for bit.
 pub fn record(
     seq: u64,
     t: f64,
     m: &Measurement<2>,
-    step: &ControlStep,
+    qd: &Vector<2>,
+    u: &Vector<2>,
     drive: &DriveOutput<2>,
-    theta_hat: &Vector<7>,
+    theta_hat: [f64; 7],
 ) -> CycleSample {
     CycleSample {
         seq,
         t,
         q: arr(&m.q),
-        qd: arr(&step.desired.q),
-        error: arr(&step.error),
-        u: arr(&step.u),
+        qd: arr(qd),
+        error: arr(&(m.q - qd)),
+        u: arr(u),
         tau: arr(&drive.tau),
-        theta_hat: arr(theta_hat),
+        theta_hat,
         saturated: drive.saturated,
     }
 }
@@ -255,9 +273,10 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
             seq,
             controller.time_of(seq),
             &m,
-            &step,
+            &step.desired.q,
+            &step.u,
             &drive,
-            &controller.law().adaptation().theta_hat,
+            arr(&controller.law().adaptation().theta_hat),
         ));
     }
     let variant: Variant = cfg.controller.variant.into();
@@ -268,5 +287,9 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
         Vector::<2>::from(cfg.board.torque_limit),
         &cfg.metrics,
     );
-    Ok(SimRun { samples, metrics })
+    Ok(SimRun {
+        samples,
+        metrics,
+        conditions: controller.conditions().clone(),
+    })
 }

@@ -185,9 +185,8 @@ pub fn run(
         if now >= next_second {
             let at = next_second - Duration::from_secs(1) - started;
             for s in stages.iter_mut() {
-                let h = std::mem::replace(&mut s.interval, s.total.clone());
+                s.intervals.push((at, s.interval.clone()));
                 s.interval.reset();
-                s.intervals.push((at, h));
             }
             if !quiet {
                 let lat = &stages[0].intervals.last().map(|(_, h)| summarize(h));
@@ -232,8 +231,7 @@ pub fn run(
     let at = next_second - Duration::from_secs(1) - started;
     for s in stages.iter_mut() {
         if !s.interval.is_empty() {
-            let h = s.interval.clone();
-            s.intervals.push((at, h));
+            s.intervals.push((at, s.interval.clone()));
         }
     }
     let report = SupervisorReport {

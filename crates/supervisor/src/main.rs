@@ -35,10 +35,7 @@ fn main() -> ExitCode {
 
 fn run() -> anyhow::Result<()> {
     let args = Args::parse();
-    let cfg = match &args.config {
-        Some(p) => Config::load(p, &args.set)?,
-        None => Config::builtin(&args.set)?,
-    };
+    let cfg = Config::load_or_builtin(args.config.as_deref(), &args.set)?;
     let shutdown = torqueloop_rt::Shutdown::install()?;
     torqueloop_supervisor::run(&cfg, &shutdown, args.quiet, args.out.as_deref())?;
     Ok(())

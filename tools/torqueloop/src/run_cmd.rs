@@ -138,7 +138,7 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
     };
     fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let config_path = dir.join("config.toml");
-    fs::write(&config_path, cfg.to_toml())?;
+    fs::write(&config_path, cfg.to_toml()?)?;
     let base = vec!["--config".to_string(), config_path.display().to_string()];
     let out = vec!["--out".to_string(), dir.display().to_string()];
     let shutdown = Shutdown::install()?;

@@ -25,10 +25,7 @@ pub struct ConfigArgs {
 impl ConfigArgs {
     /// Loads and validates the configuration.
     pub fn load(&self) -> anyhow::Result<Config> {
-        Ok(match &self.config {
-            Some(path) => Config::load(path, &self.set)?,
-            None => Config::builtin(&self.set)?,
-        })
+        Ok(Config::load_or_builtin(self.config.as_deref(), &self.set)?)
     }
 }
 
@@ -47,11 +44,10 @@ pub struct SimArgs {
 
 pub fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
     let cfg = args.config.load()?;
-    let report = cfg.check_conditions()?;
-    for w in report.warnings() {
+    let run = simulate(&cfg)?;
+    for w in run.conditions.warnings() {
         eprintln!("torqueloop: warning: {w}");
     }
-    let run = simulate(&cfg)?;
     if let Some(dir) = &args.out {
         fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         let csv = dir.join("trajectory.csv");
@@ -64,7 +60,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
             dir.join("report.json"),
             serde_json::to_string_pretty(&run.metrics)? + "\n",
         )?;
-        fs::write(dir.join("config.toml"), cfg.to_toml())?;
+        fs::write(dir.join("config.toml"), cfg.to_toml()?)?;
         let limits = cfg.board.torque_limit;
         crate::plot::tracking_figures(dir, &run.samples, limits)?;
     }

@@ -57,6 +57,19 @@ fn lockstep_reproduces_the_offline_simulation_bit_for_bit() {
         assert_eq!(j["deadline_misses"], 0, "{preset}");
         assert_eq!(j["rejected_commands"], 0, "{preset}");
         assert_eq!(j["cycles"], 4000, "{preset}: the cycle count is exact");
+        // No process's loop reaches malloc. iceoryx2 0.10 asks for one small block per loaned
+        // sample (two publishes per cycle in the plant and in the controller); the allocator
+        // recycles them. An iceoryx2 that stops doing so shows up here.
+        let a = &j["loop_allocations"];
+        let per_loop = 2 * (4000 - 1);
+        for process in ["plant", "controller"] {
+            assert_eq!(
+                a[process]["system"], 0,
+                "{preset}: {process} called malloc: {a}"
+            );
+            assert_eq!(a[process]["requests"], per_loop, "{preset}: {process}: {a}");
+        }
+        assert_eq!(a["supervisor_record_path"]["requests"], 0, "{preset}: {a}");
         for stage in ["sample_to_controller", "compute", "round_trip"] {
             assert_eq!(j["latency_ns"][stage]["count"], 4000, "{preset}: {stage}");
             for p in ["p50", "p99", "p999", "max"] {

@@ -30,8 +30,26 @@ fn rt_request(cfg: &Config) -> RtRequest {
     }
 }
 
+/// What the controller reports when it stops (`controller.json`).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct ControllerSummary {
+    /// Its command source id.
+    pub source_id: u32,
+    /// The law's id.
+    pub variant: &'static str,
+    /// Commands sent.
+    pub cycles: u64,
+    /// Allocation requests in the loop after the first command: none reach `malloc`; iceoryx2
+    /// asks for one small block per loaned sample, recycled by `CountingAllocator`.
+    pub loop_allocations: torqueloop_rt::AllocationCounts,
+}
+
 /// Runs the controller until a shutdown request. `source_id` overrides `ipc.source_id`.
-pub fn run(cfg: &Config, shutdown: &Shutdown, source_id: Option<u32>) -> anyhow::Result<u64> {
+pub fn run(
+    cfg: &Config,
+    shutdown: &Shutdown,
+    source_id: Option<u32>,
+) -> anyhow::Result<ControllerSummary> {
     let instance = cfg.ipc.instance.as_str();
     let source_id = source_id.unwrap_or(cfg.ipc.source_id);
     let mut core = ControllerCore::new(cfg)?;
@@ -84,6 +102,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, source_id: Option<u32>) -> anyhow:
     let mut plant_present = false;
     let mut cycles = 0u64;
     let mut spins = 0u32;
+    let mut allocations_mark = None;
     while !shutdown.requested() {
         // Wait for the next sample as configured.
         let mut latest = None;
@@ -172,7 +191,18 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, source_id: Option<u32>) -> anyhow:
             let _ = s.write_payload(st).send();
         }
         cycles += 1;
+        allocations_mark.get_or_insert_with(torqueloop_rt::AllocationCounts::now);
     }
-    eprintln!("controller: stopped after {cycles} cycles");
-    Ok(cycles)
+    let loop_allocations =
+        allocations_mark.map_or_else(Default::default, torqueloop_rt::AllocationCounts::elapsed);
+    eprintln!(
+        "controller: stopped after {cycles} cycles ({} allocation requests in the loop, {} reaching malloc)",
+        loop_allocations.requests, loop_allocations.system
+    );
+    Ok(ControllerSummary {
+        source_id,
+        variant: core.law().variant().id(),
+        cycles,
+        loop_allocations,
+    })
 }

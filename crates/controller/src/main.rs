@@ -18,7 +18,13 @@ struct Args {
     /// This controller's command source id (overrides ipc.source_id).
     #[arg(long)]
     source_id: Option<u32>,
+    /// Write controller.json here when stopped.
+    #[arg(long)]
+    out: Option<PathBuf>,
 }
+
+#[global_allocator]
+static ALLOCATOR: torqueloop_rt::CountingAllocator = torqueloop_rt::CountingAllocator;
 
 fn main() -> ExitCode {
     match run() {
@@ -34,6 +40,13 @@ fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let cfg = Config::load_or_builtin(args.config.as_deref(), &args.set)?;
     let shutdown = torqueloop_rt::Shutdown::install()?;
-    torqueloop_controller::run(&cfg, &shutdown, args.source_id)?;
+    let summary = torqueloop_controller::run(&cfg, &shutdown, args.source_id)?;
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir)?;
+        std::fs::write(
+            dir.join("controller.json"),
+            serde_json::to_string_pretty(&summary)? + "\n",
+        )?;
+    }
     Ok(())
 }

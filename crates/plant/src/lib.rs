@@ -48,6 +48,9 @@ pub struct PlantSummary {
     pub cycles_per_s: f64,
     /// Whether the run stopped early (signal).
     pub interrupted: bool,
+    /// Allocation requests in the loop after its first cycle: none reach `malloc`; iceoryx2
+    /// asks for one small block per loaned sample, recycled by `CountingAllocator`.
+    pub loop_allocations: torqueloop_rt::AllocationCounts,
 }
 
 /// Why a command is refused, as [`reject_reason`] bits; 0 if it is valid for `seq`.
@@ -233,6 +236,8 @@ pub fn run(
     );
     let mut interrupted = false;
     let mut spins = 0u32;
+    // Counted from the end of cycle 0: the first send may set up connections lazily.
+    let mut allocations_mark = None;
 
     for seq in 0..cycles {
         if shutdown.requested() {
@@ -352,7 +357,10 @@ pub fn run(
             let _ = s.write_payload(record).send();
         }
         samples.push(cycle);
+        allocations_mark.get_or_insert_with(torqueloop_rt::AllocationCounts::now);
     }
+    let loop_allocations =
+        allocations_mark.map_or_else(Default::default, torqueloop_rt::AllocationCounts::elapsed);
     // The drives end at zero torque whatever happened.
     let final_tau = core.board().drive(&Vector::<2>::zeros()).tau;
     let wall_s = (monotonic_ns() - loop_started_ns) as f64 * 1e-9;
@@ -379,6 +387,7 @@ pub fn run(
         overruns,
         final_tau: [final_tau[0], final_tau[1]],
         interrupted,
+        loop_allocations,
     };
     eprintln!(
         "plant: stopped after {} cycles ({} deadline misses, {} rejected commands); drives at zero torque",

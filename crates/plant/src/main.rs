@@ -26,6 +26,9 @@ struct Args {
     out: Option<PathBuf>,
 }
 
+#[global_allocator]
+static ALLOCATOR: torqueloop_rt::CountingAllocator = torqueloop_rt::CountingAllocator;
+
 fn main() -> ExitCode {
     match run() {
         Ok(()) => ExitCode::SUCCESS,

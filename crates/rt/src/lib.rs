@@ -15,13 +15,17 @@
 //! overrun skipping instead of catch-up bursts), and **shutdown signals** (SIGINT and SIGTERM set
 //! a flag, [`Shutdown`]). [`set_timer_slack_ns`] trims the kernel's timer slack for the thread.
 //!
+//! [`CountingAllocator`] lets each binary count the allocations its loop makes (none).
+//!
 //! Linux only.
 #![deny(missing_docs)]
 
+mod alloc;
 mod clock;
 mod setup;
 mod shutdown;
 
+pub use alloc::{allocations, system_allocations, AllocationCounts, CountingAllocator};
 pub use clock::{monotonic_ns, relax, sleep_until_ns, spin_until_ns, PeriodicClock, Tick};
 pub use setup::{apply, set_timer_slack_ns, RtItem, RtOutcome, RtRequest};
 pub use shutdown::{signal_process, Shutdown};

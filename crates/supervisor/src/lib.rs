@@ -86,6 +86,11 @@ pub struct SupervisorReport {
     pub latency_ns: BTreeMap<String, StageSummary>,
     /// Peers seen dying.
     pub dead_peers: Vec<String>,
+    /// Heap allocations after the first record, all of them: the per-second work (interval
+    /// histograms, peer listing, the live line) allocates.
+    pub loop_allocations: torqueloop_rt::AllocationCounts,
+    /// Of those, the ones made while receiving and recording cycle records (none).
+    pub record_path_allocations: torqueloop_rt::AllocationCounts,
 }
 
 struct Stage {
@@ -149,8 +154,13 @@ pub fn run(
     let mut dead_peers = Vec::new();
     let mut last_error = 0.0f64;
     let mut stop_requested_at: Option<Instant> = None;
+    let mut allocations_mark = None;
+    let mut record_path = torqueloop_rt::AllocationCounts::default();
     loop {
         let mut got = 0;
+        // Counted from the batch after the first record: connecting to the plant allocates.
+        let counting = allocations_mark.is_some();
+        let before = torqueloop_rt::AllocationCounts::now();
         while let Ok(Some(r)) = cycle_sub.receive() {
             let r = *r;
             got += 1;
@@ -179,6 +189,12 @@ pub fn run(
             last_error = r.error[0].hypot(r.error[1]);
             records.push(r);
             previous = Some(r);
+            allocations_mark.get_or_insert_with(torqueloop_rt::AllocationCounts::now);
+        }
+        if counting {
+            let spent = before.elapsed();
+            record_path.requests += spent.requests;
+            record_path.system += spent.system;
         }
         while let Ok(Some(_)) = status_sub.receive() {}
         let now = Instant::now();
@@ -247,6 +263,9 @@ pub fn run(
             .map(|(n, s)| (n.to_string(), summarize(&s.total)))
             .collect(),
         dead_peers,
+        loop_allocations: allocations_mark
+            .map_or_else(Default::default, torqueloop_rt::AllocationCounts::elapsed),
+        record_path_allocations: record_path,
     };
     if let Some(dir) = out {
         write_files(dir, &stages, &records, &report)?;

@@ -159,7 +159,9 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
                 !(args.quiet || args.json),
             )?);
         }
-        procs.push(spawn("torqueloop-controller", &base, &dir, false)?);
+        let mut a = base.clone();
+        a.extend(out.clone());
+        procs.push(spawn("torqueloop-controller", &a, &dir, false)?);
         let mut a = base.clone();
         a.extend(out.clone());
         if supervised {
@@ -214,15 +216,29 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
         .as_object()
         .cloned()
         .ok_or_else(|| anyhow!("plant.json is not an object"))?;
-    let latency = if supervised {
-        read_json(&dir.join("supervisor.json"))
-            .ok()
-            .and_then(|s| s.get("latency_ns").cloned())
-            .unwrap_or_else(|| json!({}))
+    let supervisor = if supervised {
+        read_json(&dir.join("supervisor.json")).ok()
     } else {
-        json!({})
+        None
     };
+    let controller = read_json(&dir.join("controller.json")).ok();
+    let latency = supervisor
+        .as_ref()
+        .and_then(|s| s.get("latency_ns").cloned())
+        .unwrap_or_else(|| json!({}));
     report.insert("latency_ns".into(), latency);
+    // Each process counts the heap allocations its loop made after the first cycle.
+    let allocations =
+        |v: &Option<Value>| v.as_ref().and_then(|v| v.get("loop_allocations").cloned());
+    report.insert(
+        "loop_allocations".into(),
+        json!({
+            "plant": report.get("loop_allocations").cloned(),
+            "controller": allocations(&controller),
+            "supervisor": allocations(&supervisor),
+            "supervisor_record_path": supervisor.as_ref().and_then(|s| s.get("record_path_allocations").cloned()),
+        }),
+    );
     report.insert("out_dir".into(), json!(dir.display().to_string()));
     let value = Value::Object(report);
     fs::write(

@@ -345,3 +345,143 @@ fn lockstep_results_survive_the_supervisor_being_killed_mid_run() {
     assert_eq!(j["deadline_misses"], 0);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn realtime_at_400_hz_closes_the_loop_and_writes_readable_histograms() {
+    use hdrhistogram::serialization::interval_log::{IntervalLogIterator, LogEntry};
+    use hdrhistogram::serialization::Deserializer;
+    use hdrhistogram::Histogram;
+
+    let inst = instance("rt");
+    let dir = temp_dir("realtime");
+    let out = run(binary("torqueloop")
+        .args(["run", "--json", "--duration", "3", "--set"])
+        .arg(format!("ipc.instance={inst}"))
+        .arg("--out")
+        .arg(&dir));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j = json(&out);
+    assert_eq!(j["mode"], "realtime");
+    assert_eq!(j["cycles"], 1200, "3 s at 400 Hz");
+    assert_eq!(j["saturated_cycles"], 0);
+    // Deadline misses are counted, not required to be zero on a shared VM.
+    let misses = j["deadline_misses"].as_u64().expect("misses are reported");
+    assert!(
+        misses < 600,
+        "the loop must close most cycles: {misses} misses"
+    );
+    let settle = j["settle_time_s"].as_f64().expect("the arm settles");
+    assert!(settle < 2.5, "tracks: settled at {settle} s");
+
+    // The interval logs parse with the hdrhistogram crate's reader, and the counts they hold
+    // are the cycle records'.
+    let csv = std::fs::read_to_string(dir.join("cycles.csv")).unwrap();
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    let flags_col = header.iter().position(|&h| h == "flags").unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let applied = rows
+        .iter()
+        .filter(|r| {
+            r[flags_col].parse::<u32>().unwrap() & torqueloop_proto::cycle_flags::APPLIED != 0
+        })
+        .count() as u64;
+    for (stage, expected) in [
+        ("tick_lateness", rows.len() as u64),
+        ("round_trip", applied),
+        ("compute", applied),
+    ] {
+        let bytes = std::fs::read(dir.join("latency").join(format!("{stage}.hlog"))).unwrap();
+        let mut total = 0u64;
+        let mut intervals = 0;
+        for entry in IntervalLogIterator::new(&bytes) {
+            if let LogEntry::Interval(h) = entry.unwrap_or_else(|e| panic!("{stage}.hlog: {e:?}")) {
+                use base64::Engine as _;
+                let decoded = base64::engine::general_purpose::STANDARD
+                    .decode(h.encoded_histogram())
+                    .unwrap_or_else(|e| panic!("{stage}: {e}"));
+                let hist: Histogram<u64> = Deserializer::new()
+                    .deserialize(&mut decoded.as_slice())
+                    .unwrap_or_else(|e| panic!("{stage}: {e:?}"));
+                total += hist.len();
+                intervals += 1;
+            }
+        }
+        assert!(
+            intervals >= 3,
+            "{stage}: one interval per second, got {intervals}"
+        );
+        assert_eq!(total, expected, "{stage}: interval counts vs cycle records");
+        assert_eq!(
+            j["latency_ns"][stage]["count"], expected,
+            "{stage}: report vs records"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_supervisor_can_be_started_stopped_and_restarted_while_the_loop_runs() {
+    let inst = instance("rs");
+    let dir = temp_dir("supervisor-restart");
+    let common = vec![
+        "--config".to_string(),
+        config("paper-spd.toml").display().to_string(),
+        "--set".into(),
+        format!("ipc.instance={inst}"),
+        "--set".into(),
+        "loop.duration_s=6".into(),
+    ];
+    let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
+    let mut plant_args = common.clone();
+    plant_args.extend(["--out".into(), dir.join("plant").display().to_string()]);
+    let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("p.log"));
+    let supervise = |n: u32| {
+        let mut a = common.clone();
+        a.extend([
+            "--quiet".into(),
+            "--out".into(),
+            dir.join(format!("sup{n}")).display().to_string(),
+        ]);
+        spawn_quiet("torqueloop-supervisor", &a, &dir.join(format!("s{n}.log")))
+    };
+    std::thread::sleep(Duration::from_millis(1000));
+    let mut first = supervise(1);
+    std::thread::sleep(Duration::from_millis(1500));
+    torqueloop_rt::signal_process(first.id(), false).unwrap();
+    assert!(wait_with_timeout(&mut first, Duration::from_secs(10)).success());
+    std::thread::sleep(Duration::from_millis(500));
+    let mut second = supervise(2);
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(200));
+    for p in [&mut second, &mut ctl] {
+        torqueloop_rt::signal_process(p.id(), false).unwrap();
+        assert!(wait_with_timeout(p, Duration::from_secs(10)).success());
+    }
+    assert!(status.success());
+    let read = |p: &str| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(dir.join(p)).unwrap()).unwrap()
+    };
+    let plant = read("plant/plant.json");
+    let (s1, s2) = (read("sup1/supervisor.json"), read("sup2/supervisor.json"));
+    let seen1 = s1["cycles_seen"].as_u64().unwrap();
+    let seen2 = s2["cycles_seen"].as_u64().unwrap();
+    assert!(
+        seen1 > 200 && seen2 > 200,
+        "both supervisors saw the loop: {seen1}, {seen2}"
+    );
+    assert!(
+        seen1 + seen2 < 2400,
+        "neither saw the whole run: {seen1} + {seen2}"
+    );
+    assert_eq!(plant["cycles"], 2400, "the loop ran every cycle regardless");
+    assert!(plant["settle_time_s"].as_f64().unwrap() < 2.5);
+    let _ = std::fs::remove_dir_all(&dir);
+}

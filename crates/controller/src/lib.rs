@@ -39,7 +39,9 @@ pub struct ControllerSummary {
     pub variant: &'static str,
     /// Commands sent.
     pub cycles: u64,
-    /// Allocation requests in the loop after the first command: none reach `malloc`; iceoryx2
+    /// Commands or status samples that could not be loaned or sent (lost, never waited for).
+    pub publish_failures: u64,
+    /// Allocation requests between the first and the last command: none reach `malloc`; iceoryx2
     /// asks for one small block per loaned sample, recycled by `CountingAllocator`.
     pub loop_allocations: torqueloop_rt::AllocationCounts,
 }
@@ -101,8 +103,12 @@ pub fn run(
     let mut lockstep = false;
     let mut plant_present = false;
     let mut cycles = 0u64;
+    let mut publish_failures = 0u64;
     let mut spins = 0u32;
+    // Counted between the first and the last command sent: connecting to, and losing, a
+    // plant allocates, serving one does not.
     let mut allocations_mark = None;
+    let mut allocations_at_last_command = torqueloop_rt::AllocationCounts::default();
     while !shutdown.requested() {
         // Wait for the next sample as configured.
         let mut latest = None;
@@ -173,9 +179,7 @@ pub fn run(
             receive_ns,
             send_ns,
         };
-        if let Ok(s) = command_pub.loan_uninit() {
-            let _ = s.write_payload(cmd).send();
-        }
+        publish_failures += u64::from(!ipc::publish(&command_pub, cmd));
         let st = ControllerStatus {
             layout_version: LAYOUT_VERSION,
             variant,
@@ -187,14 +191,16 @@ pub fn run(
             u: cmd.u,
             theta_hat: th,
         };
-        if let Ok(s) = status_pub.loan_uninit() {
-            let _ = s.write_payload(st).send();
-        }
+        publish_failures += u64::from(!ipc::publish(&status_pub, st));
         cycles += 1;
-        allocations_mark.get_or_insert_with(torqueloop_rt::AllocationCounts::now);
+        allocations_at_last_command = torqueloop_rt::AllocationCounts::now();
+        allocations_mark.get_or_insert(allocations_at_last_command);
     }
     let loop_allocations =
-        allocations_mark.map_or_else(Default::default, torqueloop_rt::AllocationCounts::elapsed);
+        allocations_mark.map_or_else(Default::default, |m| torqueloop_rt::AllocationCounts {
+            requests: allocations_at_last_command.requests - m.requests,
+            system: allocations_at_last_command.system - m.system,
+        });
     eprintln!(
         "controller: stopped after {cycles} cycles ({} allocation requests in the loop, {} reaching malloc)",
         loop_allocations.requests, loop_allocations.system
@@ -203,6 +209,7 @@ pub fn run(
         source_id,
         variant: core.law().variant().id(),
         cycles,
+        publish_failures,
         loop_allocations,
     })
 }

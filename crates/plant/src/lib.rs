@@ -48,6 +48,8 @@ pub struct PlantSummary {
     pub cycles_per_s: f64,
     /// Whether the run stopped early (signal).
     pub interrupted: bool,
+    /// Samples or cycle records that could not be loaned or sent (lost, never waited for).
+    pub publish_failures: u64,
     /// Allocation requests in the loop after its first cycle: none reach `malloc`; iceoryx2
     /// asks for one small block per loaned sample, recycled by `CountingAllocator`.
     pub loop_allocations: torqueloop_rt::AllocationCounts,
@@ -236,6 +238,7 @@ pub fn run(
     );
     let mut interrupted = false;
     let mut spins = 0u32;
+    let mut publish_failures = 0u64;
     // Counted from the end of cycle 0: the first send may set up connections lazily.
     let mut allocations_mark = None;
 
@@ -262,9 +265,7 @@ pub fn run(
             q: [m.q[0], m.q[1]],
             dq: [m.dq[0], m.dq[1]],
         };
-        if let Ok(s) = sample_pub.loan_uninit() {
-            let _ = s.write_payload(sample).send();
-        }
+        publish_failures += u64::from(!ipc::publish(&sample_pub, sample));
         if let Some(n) = &notifier {
             let _ = n.notify();
         }
@@ -353,9 +354,7 @@ pub fn run(
             tau: cycle.tau,
             theta_hat: cycle.theta_hat,
         };
-        if let Ok(s) = cycle_pub.loan_uninit() {
-            let _ = s.write_payload(record).send();
-        }
+        publish_failures += u64::from(!ipc::publish(&cycle_pub, record));
         samples.push(cycle);
         allocations_mark.get_or_insert_with(torqueloop_rt::AllocationCounts::now);
     }
@@ -387,6 +386,7 @@ pub fn run(
         overruns,
         final_tau: [final_tau[0], final_tau[1]],
         interrupted,
+        publish_failures,
         loop_allocations,
     };
     eprintln!(

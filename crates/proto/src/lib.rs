@@ -279,6 +279,19 @@ pub mod ipc {
             .map_err(|e| format!("cannot open service {name}: {e:?}"))
     }
 
+    /// A publisher of this protocol.
+    pub type Publisher<T> = iceoryx2::port::publisher::Publisher<Service, T, ()>;
+
+    /// Loans a sample, writes `value` in place and sends it: the zero-copy publish of every
+    /// hard loop. `false` when the loan or the send failed (the sample is lost, nothing blocks).
+    #[inline]
+    pub fn publish<T: core::fmt::Debug + ZeroCopySend>(publisher: &Publisher<T>, value: T) -> bool {
+        match publisher.loan_uninit() {
+            Ok(sample) => sample.write_payload(value).send().is_ok(),
+            Err(_) => false,
+        }
+    }
+
     /// `torqueloop/<instance>/sensor`: one publisher (the plant), shallow buffer, no history.
     pub fn sensor(
         node: &Node<Service>,

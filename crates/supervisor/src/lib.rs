@@ -124,16 +124,19 @@ pub fn run(
 ) -> anyhow::Result<SupervisorReport> {
     let instance = cfg.ipc.instance.as_str();
     let node = ipc::node(instance, nodes::SUPERVISOR).map_err(anyhow::Error::msg)?;
-    let cycle = ipc::cycle(&node, instance).map_err(anyhow::Error::msg)?;
-    let cycle_sub = cycle
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to cycle records: {e:?}"))?;
+    // Status first: the launcher's plant starts once the cycle subscriber exists, and a
+    // subscriber that appears after the loop has started makes the publisher build a connection
+    // (and allocate) on its next send.
     let status = ipc::status(&node, instance).map_err(anyhow::Error::msg)?;
     let status_sub = status
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("cannot subscribe to status: {e:?}"))?;
+    let cycle = ipc::cycle(&node, instance).map_err(anyhow::Error::msg)?;
+    let cycle_sub = cycle
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to cycle records: {e:?}"))?;
     if cfg.rt.supervisor_core >= 0 {
         let outcome = torqueloop_rt::apply(&torqueloop_rt::RtRequest {
             core: usize::try_from(cfg.rt.supervisor_core).ok(),

@@ -445,7 +445,8 @@ pub struct PlantSection {
     pub mode: RunMode,
     /// The command deadline after the tick, as a fraction of the period.
     pub deadline_fraction: f64,
-    /// Wake this much before the tick and spin to it (µs); 0 sleeps to the tick.
+    /// Wake this much before the tick and spin to it, warming the ports (µs); 0 sleeps to the
+    /// tick.
     pub spin_margin_us: u64,
 }
 
@@ -454,7 +455,10 @@ impl Default for PlantSection {
         Self {
             mode: RunMode::Realtime,
             deadline_fraction: 0.5,
-            spin_margin_us: 0,
+            // Waking early and spinning to the tick, warming the ports on the way, takes the
+            // VM's timer lateness and the cold-cache cost of the first send off the loop
+            // (docs/benchmarks.md); it costs 8 % of a core at 400 Hz.
+            spin_margin_us: 200,
         }
     }
 }

@@ -90,6 +90,10 @@ pub fn run(
 
     let outcome = torqueloop_rt::apply(&rt_request(cfg));
     eprintln!("controller: {outcome}");
+    // The default 50 µs timer slack would be added to every sleep of the loop.
+    if let Err(e) = torqueloop_rt::set_timer_slack_ns(1) {
+        eprintln!("controller: timer slack 1 ns: refused: {e}");
+    }
     eprintln!(
         "controller: {} as source {source_id} on instance `{instance}`, waiting for samples ({:?})",
         core.law().variant().title(),
@@ -104,6 +108,8 @@ pub fn run(
     let mut plant_present = false;
     let mut cycles = 0u64;
     let mut publish_failures = 0u64;
+    let mut pending_command: Option<ipc::Loan<TorqueCommand>> = None;
+    let mut pending_status: Option<ipc::Loan<ControllerStatus>> = None;
     let mut spins = 0u32;
     // Counted between the first and the last command sent: connecting to, and losing, a
     // plant allocates, serving one does not.
@@ -128,6 +134,14 @@ pub fn run(
             _ => {}
         }
         loop {
+            // While waiting, hold the loans the answer will be written into: the publishers'
+            // structures stay warm and the answer costs no loan after the sample arrives.
+            if pending_command.is_none() {
+                pending_command = command_pub.loan_uninit().ok();
+            }
+            if pending_status.is_none() {
+                pending_status = status_pub.loan_uninit().ok();
+            }
             while let Ok(Some(s)) = sample_sub.receive() {
                 latest = Some(*s);
             }
@@ -179,7 +193,11 @@ pub fn run(
             receive_ns,
             send_ns,
         };
-        publish_failures += u64::from(!ipc::publish(&command_pub, cmd));
+        let sent = match pending_command.take() {
+            Some(loan) => ipc::send_loaned(loan, cmd),
+            None => ipc::publish(&command_pub, cmd),
+        };
+        publish_failures += u64::from(!sent);
         let st = ControllerStatus {
             layout_version: LAYOUT_VERSION,
             variant,
@@ -191,7 +209,11 @@ pub fn run(
             u: cmd.u,
             theta_hat: th,
         };
-        publish_failures += u64::from(!ipc::publish(&status_pub, st));
+        let sent = match pending_status.take() {
+            Some(loan) => ipc::send_loaned(loan, st),
+            None => ipc::publish(&status_pub, st),
+        };
+        publish_failures += u64::from(!sent);
         cycles += 1;
         allocations_at_last_command = torqueloop_rt::AllocationCounts::now();
         allocations_mark.get_or_insert(allocations_at_last_command);

@@ -188,6 +188,10 @@ pub fn run(
 
     let outcome = torqueloop_rt::apply(&rt_request(cfg));
     eprintln!("plant: {outcome}");
+    // The default 50 µs timer slack would be added to every sleep of the loop.
+    if let Err(e) = torqueloop_rt::set_timer_slack_ns(1) {
+        eprintln!("plant: timer slack 1 ns: refused: {e}");
+    }
 
     // Wait for a controller (and the supervisor, when the launcher asks), so that no cycle is
     // published into the void.
@@ -239,6 +243,7 @@ pub fn run(
     let mut interrupted = false;
     let mut spins = 0u32;
     let mut publish_failures = 0u64;
+    let mut pending_loan: Option<ipc::Loan<SensorSample>> = None;
     // Counted from the end of cycle 0: the first send may set up connections lazily.
     let mut allocations_mark = None;
 
@@ -250,7 +255,14 @@ pub fn run(
         let (ideal_ns, actual_ns) = if lockstep {
             (seq * period_ns, monotonic_ns())
         } else {
-            let tick = clock.wait_next();
+            // In the spin margin, loan the sample to come and poll the command port, so the
+            // first accesses after the tick hit warm caches.
+            let tick = clock.wait_next_with(|| {
+                if pending_loan.is_none() {
+                    pending_loan = sample_pub.loan_uninit().ok();
+                }
+                let _ = command_sub.has_samples();
+            });
             overruns += tick.overruns;
             (tick.ideal_ns, tick.actual_ns)
         };
@@ -265,7 +277,11 @@ pub fn run(
             q: [m.q[0], m.q[1]],
             dq: [m.dq[0], m.dq[1]],
         };
-        publish_failures += u64::from(!ipc::publish(&sample_pub, sample));
+        let sent = match pending_loan.take() {
+            Some(loan) => ipc::send_loaned(loan, sample),
+            None => ipc::publish(&sample_pub, sample),
+        };
+        publish_failures += u64::from(!sent);
         if let Some(n) = &notifier {
             let _ = n.notify();
         }

@@ -292,6 +292,16 @@ pub mod ipc {
         }
     }
 
+    /// A loaned, not yet written sample of a [`Publisher`].
+    pub type Loan<T> =
+        iceoryx2::sample_mut_uninit::SampleMutUninit<Service, core::mem::MaybeUninit<T>, ()>;
+
+    /// Writes `value` into a sample loaned earlier and sends it; `false` if the send failed.
+    #[inline]
+    pub fn send_loaned<T: core::fmt::Debug + ZeroCopySend>(loan: Loan<T>, value: T) -> bool {
+        loan.write_payload(value).send().is_ok()
+    }
+
     /// `torqueloop/<instance>/sensor`: one publisher (the plant), shallow buffer, no history.
     pub fn sensor(
         node: &Node<Service>,

@@ -115,10 +115,20 @@ impl PeriodicClock {
     /// burst: the clock skips to the first tick after the wake-up and reports how many it
     /// skipped in [`Tick::overruns`]. Does not allocate.
     pub fn wait_next(&mut self) -> Tick {
+        self.wait_next_with(|| {})
+    }
+
+    /// [`PeriodicClock::wait_next`], calling `warm` on every iteration of the spin phase: the
+    /// caller touches what it will use at the tick (ports, buffers), so that its first accesses
+    /// after the sleep do not pay for cold caches. Without a spin margin `warm` is not called.
+    pub fn wait_next_with(&mut self, mut warm: impl FnMut()) -> Tick {
         let ideal_ns = self.next_tick_ns;
         if self.spin_margin_ns > 0 {
             sleep_until_ns(ideal_ns.saturating_sub(self.spin_margin_ns));
-            spin_until_ns(ideal_ns);
+            while monotonic_ns() < ideal_ns {
+                warm();
+                std::hint::spin_loop();
+            }
         } else {
             sleep_until_ns(ideal_ns);
         }

@@ -98,6 +98,23 @@ fn shm_files(prefix: &str) -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// Files of this prefix under the iceoryx2 root (default /tmp/iceoryx2), at any depth.
+fn root_files(prefix: &str) -> Vec<String> {
+    fn walk(dir: &Path, prefix: &str, out: &mut Vec<String>) {
+        for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+            let path = e.path();
+            if path.is_dir() {
+                walk(&path, prefix, out);
+            } else if e.file_name().to_string_lossy().starts_with(prefix) {
+                out.push(path.display().to_string());
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(Path::new("/tmp/iceoryx2"), prefix, &mut out);
+    out
+}
+
 fn wait_with_timeout(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
     let until = Instant::now() + limit;
     loop {
@@ -138,8 +155,17 @@ fn sigint_stops_all_three_cleanly_with_zero_torque_and_no_stale_files() {
         cycles > 100 && cycles < 12_000,
         "ran {cycles} cycles before SIGINT"
     );
-    let left = shm_files(&torqueloop_proto::services::prefix(&inst));
-    assert!(left.is_empty(), "stale iceoryx2 files: {left:?}");
+    let prefix = torqueloop_proto::services::prefix(&inst);
+    let left = shm_files(&prefix);
+    assert!(
+        left.is_empty(),
+        "stale iceoryx2 files in /dev/shm: {left:?}"
+    );
+    let left = root_files(&prefix);
+    assert!(
+        left.is_empty(),
+        "stale iceoryx2 files under /tmp/iceoryx2: {left:?}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -249,7 +275,35 @@ fn foreign_and_non_finite_commands_are_never_applied() {
         sent
     });
     std::thread::sleep(Duration::from_millis(200));
-    let j = lockstep_report("spd", &inst, &["--set", "loop.duration_s=2"]);
+    // The plant starts with only the rogue on the command service (which satisfies its start-up
+    // check), so sample 0 goes out before the real controller listens: the plant must send it
+    // again rather than wait for an answer that cannot come.
+    let dir = temp_dir("foreign");
+    let args = vec![
+        "--config".to_string(),
+        config("paper-spd.toml").display().to_string(),
+        "--set".into(),
+        format!("ipc.instance={inst}"),
+        "--set".into(),
+        "loop.duration_s=2".into(),
+        "--set".into(),
+        "plant.mode=lockstep".into(),
+    ];
+    let mut plant_args = args.clone();
+    plant_args.extend(["--out".into(), dir.display().to_string()]);
+    let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("p.log"));
+    std::thread::sleep(Duration::from_millis(500));
+    let mut ctl = spawn_quiet("torqueloop-controller", &args, &dir.join("c.log"));
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(30));
+    torqueloop_rt::signal_process(ctl.id(), false).unwrap();
+    let _ = wait_with_timeout(&mut ctl, Duration::from_secs(10));
+    assert!(
+        status.success(),
+        "plant: {}",
+        std::fs::read_to_string(dir.join("p.log")).unwrap()
+    );
+    let j: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("plant.json")).unwrap()).unwrap();
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let sent = rogue.join().unwrap();
     assert!(sent > 0, "the rogue publisher saw no samples");
@@ -263,6 +317,7 @@ fn foreign_and_non_finite_commands_are_never_applied() {
         closed_loop_figures(&sim),
         "no rogue command may reach the drives"
     );
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -281,8 +336,8 @@ fn a_second_plant_on_the_same_instance_refuses_to_start() {
         .args(&args)
         .output()
         .unwrap();
-    let _ = first.kill();
-    let _ = first.wait();
+    torqueloop_rt::signal_process(first.id(), true).unwrap();
+    let _ = wait_with_timeout(&mut first, Duration::from_secs(10));
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -343,6 +398,10 @@ fn lockstep_results_survive_the_supervisor_being_killed_mid_run() {
     let sim = serde_json::to_value(torqueloop_sim::simulate(&cfg).unwrap().metrics).unwrap();
     assert_eq!(closed_loop_figures(&j), closed_loop_figures(&sim));
     assert_eq!(j["deadline_misses"], 0);
+    // The killed supervisor's files go when a node of the instance cleans up (the others do on
+    // exit); nothing of the instance is left.
+    torqueloop_proto::ipc::remove_dead_nodes(&inst);
+    assert!(root_files(&torqueloop_proto::services::prefix(&inst)).is_empty());
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -483,5 +542,119 @@ fn the_supervisor_can_be_started_stopped_and_restarted_while_the_loop_runs() {
     );
     assert_eq!(plant["cycles"], 2400, "the loop ran every cycle regardless");
     assert!(plant["settle_time_s"].as_f64().unwrap() < 2.5);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_controller_waits_for_a_plant_that_went_away_and_the_supervisor_notices() {
+    let inst = instance("pb");
+    let dir = temp_dir("plant-back");
+    let common = vec![
+        "--config".to_string(),
+        config("paper-spd.toml").display().to_string(),
+        "--set".into(),
+        format!("ipc.instance={inst}"),
+        "--set".into(),
+        "loop.duration_s=2".into(),
+    ];
+    let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
+    let mut sup_args = common.clone();
+    sup_args.extend([
+        "--quiet".into(),
+        "--out".into(),
+        dir.join("sup").display().to_string(),
+    ]);
+    let mut sup = spawn_quiet("torqueloop-supervisor", &sup_args, &dir.join("s.log"));
+    for run in ["first", "second"] {
+        let mut a = common.clone();
+        a.extend(["--out".into(), dir.join(run).display().to_string()]);
+        let mut plant = spawn_quiet("torqueloop-plant", &a, &dir.join(format!("{run}.log")));
+        assert!(
+            wait_with_timeout(&mut plant, Duration::from_secs(20)).success(),
+            "{run} plant"
+        );
+        std::thread::sleep(Duration::from_millis(2500));
+    }
+    for p in [&mut sup, &mut ctl] {
+        torqueloop_rt::signal_process(p.id(), false).unwrap();
+        assert!(wait_with_timeout(p, Duration::from_secs(10)).success());
+    }
+    let log = std::fs::read_to_string(dir.join("c.log")).unwrap();
+    assert_eq!(
+        log.matches("the plant went away").count(),
+        2,
+        "said once per absence:\n{log}"
+    );
+    assert_eq!(log.matches("a plant is back").count(), 1, "{log}");
+    let second: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("second/plant.json")).unwrap())
+            .unwrap();
+    // Realtime on a shared 2-core VM (and beside the rest of the suite): misses are counted,
+    // not required to be zero; the controller must serve most of the second plant's cycles.
+    let misses = second["deadline_misses"].as_u64().unwrap();
+    assert!(
+        misses < 400,
+        "the controller served the second plant: {misses} of 800 missed"
+    );
+    assert!(second["settle_time_s"].as_f64().unwrap() < 2.0, "{second}");
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("sup/supervisor.json")).unwrap())
+            .unwrap();
+    assert!(
+        report["dead_peers"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|p| p == "torqueloop-plant"),
+        "the supervisor noticed the plant leaving: {report}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_child_that_dies_stops_the_run_and_is_named() {
+    let inst = instance("die");
+    let dir = temp_dir("child-dies");
+    let mut launcher = binary("torqueloop")
+        .args([
+            "run",
+            "--quiet",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "100000",
+        ])
+        .args([
+            "--set",
+            &format!("ipc.instance={inst}"),
+            "--set",
+            "ipc.lockstep_timeout_s=2",
+        ])
+        .arg("--out")
+        .arg(&dir)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    let config = dir.join("config.toml").display().to_string();
+    let killed = Command::new("pkill")
+        .args([
+            "-9",
+            "-f",
+            &format!("torqueloop-controller --config {config}"),
+        ])
+        .status()
+        .unwrap();
+    assert!(killed.success(), "the controller was running");
+    let status = wait_with_timeout(&mut launcher, Duration::from_secs(20));
+    assert!(!status.success());
+    let mut err = String::new();
+    std::io::Read::read_to_string(launcher.stderr.as_mut().unwrap(), &mut err).unwrap();
+    assert!(
+        err.contains("torqueloop-controller stopped before the run ended (killed by signal 9)"),
+        "{err}"
+    );
+    torqueloop_proto::ipc::remove_dead_nodes(&inst);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -107,6 +107,7 @@ pub fn run(
     let mut lockstep = false;
     let mut plant_present = false;
     let mut cycles = 0u64;
+    let mut last_answered_seq = 0u64;
     let mut publish_failures = 0u64;
     let mut pending_command: Option<ipc::Loan<TorqueCommand>> = None;
     let mut pending_status: Option<ipc::Loan<ControllerStatus>> = None;
@@ -173,6 +174,12 @@ pub fn run(
         if sample.layout_version != LAYOUT_VERSION {
             continue;
         }
+        // A lockstep plant sends a sample again when its answer is slow to come; the law must
+        // step once per seq, so a repeat of the seq just answered is ignored.
+        if cycles > 0 && sample.seq == last_answered_seq {
+            continue;
+        }
+        last_answered_seq = sample.seq;
         let m = Measurement {
             q: Vector::<2>::from(sample.q),
             dq: Vector::<2>::from(sample.dq),

@@ -24,6 +24,9 @@ use torqueloop_proto::{
 use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
 use torqueloop_sim::{control_instant, record, CycleSample, Metrics, PlantCore};
 
+/// Lockstep: how long the plant waits for command k before sending sample k again.
+const LOCKSTEP_RESEND_NS: u64 = 50_000_000;
+
 /// What the plant reports at the end of a run (`plant.json`).
 #[derive(Debug, Clone, Serialize)]
 pub struct PlantSummary {
@@ -286,6 +289,7 @@ pub fn run(
             let _ = n.notify();
         }
 
+        let mut last_sent_ns = publish_ns;
         let wait_until = if lockstep {
             publish_ns + lockstep_timeout_ns
         } else {
@@ -307,8 +311,17 @@ pub fn run(
             if valid.is_some() {
                 break;
             }
-            if monotonic_ns() > wait_until || shutdown.requested() {
+            let now = monotonic_ns();
+            if now > wait_until || shutdown.requested() {
                 break;
+            }
+            // Lockstep has no next tick to bring a new sample: if the active controller was not
+            // yet subscribed when sample k went out (another publisher on the command service
+            // satisfied the start-up check), send sample k again. The controller answers each
+            // seq once.
+            if lockstep && now - last_sent_ns > LOCKSTEP_RESEND_NS {
+                last_sent_ns = now;
+                publish_failures += u64::from(!ipc::publish(&sample_pub, sample));
             }
             torqueloop_rt::relax(&mut spins);
         }

@@ -368,6 +368,19 @@ pub mod ipc {
             .map_err(|e| format!("cannot open event {name}: {e:?}"))
     }
 
+    /// Removes the resources of every dead node of `instance` (what a node start does anyway;
+    /// for tools and tests that kill processes and start none after). Returns how many.
+    pub fn remove_dead_nodes(instance: &str) -> usize {
+        let mut removed = 0;
+        let _ = Node::<Service>::list(&config(instance), |state| {
+            if let NodeState::Dead(view) = state {
+                removed += usize::from(view.try_remove_stale_resources().is_ok());
+            }
+            CallbackProgression::Continue
+        });
+        removed
+    }
+
     /// Whether a live node named `name` exists on `instance` (dead ones are cleaned up as seen).
     pub fn node_alive(instance: &str, name: &str) -> bool {
         let mut alive = false;

@@ -658,3 +658,91 @@ fn a_child_that_dies_stops_the_run_and_is_named() {
     torqueloop_proto::ipc::remove_dead_nodes(&inst);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn report_rebuilds_the_runs_report_from_its_files_and_refuses_bad_directories() {
+    let inst = instance("rep");
+    let dir = temp_dir("report");
+    let out = run(binary("torqueloop")
+        .args([
+            "run",
+            "--mode",
+            "lockstep",
+            "--json",
+            "--quiet",
+            "--duration",
+            "3",
+        ])
+        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+        .arg(&dir));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let ran = json(&out);
+    let rebuilt = json(&run(binary("torqueloop")
+        .args(["report", "--json"])
+        .arg(&dir)));
+    for (key, value) in rebuilt.as_object().unwrap() {
+        assert_eq!(&ran[key], value, "report key {key}");
+    }
+    for key in [
+        "rms_error",
+        "settle_time_s",
+        "deadline_misses",
+        "latency_ns",
+        "theta_hat_final",
+    ] {
+        assert!(rebuilt.get(key).is_some(), "{key} missing");
+    }
+    let text = run(binary("torqueloop").arg("report").arg(&dir));
+    assert!(text.status.success());
+    let text = String::from_utf8_lossy(&text.stdout);
+    assert!(
+        text.contains("round_trip") && text.contains("p99.99"),
+        "{text}"
+    );
+
+    // A directory without a run.
+    let empty = temp_dir("report-empty");
+    let out = run(binary("torqueloop").arg("report").arg(&empty));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("holds no torqueloop run (no config.toml)"),
+        "{err}"
+    );
+
+    // A truncated cycle log: refused with file and line, and nothing in the directory changes.
+    let cycles = dir.join("cycles.csv");
+    let text = std::fs::read_to_string(&cycles).unwrap();
+    let cut = text.len() - text.lines().last().unwrap().len() / 2;
+    std::fs::write(&cycles, &text[..cut]).unwrap();
+    let before: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (e.file_name(), e.metadata().unwrap().modified().unwrap())
+        })
+        .collect();
+    let out = run(binary("torqueloop").arg("report").arg(&dir));
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    let last_line = text.lines().count();
+    assert!(err.contains(&format!("cycles.csv:{last_line}:")), "{err}");
+    assert!(err.contains("truncated"), "{err}");
+    let after: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| {
+            let e = e.unwrap();
+            (e.file_name(), e.metadata().unwrap().modified().unwrap())
+        })
+        .collect();
+    assert_eq!(
+        before, after,
+        "report must not write into the run directory"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&empty);
+}

@@ -1,89 +1,34 @@
 //! The supervisor process: subscribes to the plant's cycle records and the controllers' status,
-//! keeps an HdrHistogram per loop stage, prints one summary line per second, notices dead peers,
-//! and at the end writes the histograms as HdrHistogram interval logs, the cycles as CSV and a
-//! JSON report. It is never on the loop's path: it only reads (safe-overflow subscribers), so if
-//! it stalls, dies or restarts, the loop goes on.
+//! keeps an HdrHistogram per loop stage (`torqueloop_report::Stage`), prints one summary line
+//! per second, notices dead peers, and at the end writes per stage an HdrHistogram interval log
+//! (one interval per second) and the percentile distribution in HdrHistogram's text format, the
+//! cycles as CSV and a JSON report. It is never on the loop's path: it only reads (safe-overflow
+//! subscribers), so if it stalls, dies or restarts, the loop goes on.
 #![deny(missing_docs)]
 
 use anyhow::Context;
-use hdrhistogram::serialization::interval_log::{IntervalLogWriterBuilder, Tag};
-use hdrhistogram::serialization::V2Serializer;
 use hdrhistogram::Histogram;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
-use std::time::{Duration, Instant, SystemTime};
+use std::time::{Duration, Instant};
 use torqueloop_config::Config;
+use torqueloop_control::Variant;
 use torqueloop_proto::{cycle_flags, ipc, nodes, CycleRecord};
+use torqueloop_report::{histogram, record, LoopCounts, Percentiles, Stage};
 use torqueloop_rt::Shutdown;
-
-/// The loop stages the supervisor measures, in report order.
-pub const STAGES: [&str; 5] = [
-    "tick_lateness",
-    "period",
-    "sample_to_controller",
-    "compute",
-    "round_trip",
-];
-
-/// Percentiles of one stage (ns).
-#[derive(Debug, Clone, Copy, Serialize, serde::Deserialize, PartialEq)]
-pub struct StageSummary {
-    /// Median.
-    pub p50: u64,
-    /// 99th percentile.
-    pub p99: u64,
-    /// 99.9th percentile.
-    pub p999: u64,
-    /// Largest value.
-    pub max: u64,
-    /// Values recorded.
-    pub count: u64,
-}
-
-/// Summarises a histogram.
-pub fn summarize(h: &Histogram<u64>) -> StageSummary {
-    StageSummary {
-        p50: h.value_at_quantile(0.5),
-        p99: h.value_at_quantile(0.99),
-        p999: h.value_at_quantile(0.999),
-        max: h.max(),
-        count: h.len(),
-    }
-}
-
-/// The values each stage takes from one record (`None` where the record has no such value).
-pub fn stage_values(r: &CycleRecord, previous: Option<&CycleRecord>) -> [Option<u64>; 5] {
-    let lockstep = r.flags & cycle_flags::LOCKSTEP != 0;
-    let lateness = (!lockstep).then(|| r.actual_tick_ns.saturating_sub(r.ideal_tick_ns));
-    let period = previous
-        .filter(|p| p.seq + 1 == r.seq && !lockstep)
-        .map(|p| r.actual_tick_ns.saturating_sub(p.actual_tick_ns));
-    let applied = r.flags & cycle_flags::APPLIED != 0;
-    let to_ctl = applied.then(|| r.controller_receive_ns.saturating_sub(r.sample_publish_ns));
-    let compute = applied.then(|| r.controller_send_ns.saturating_sub(r.controller_receive_ns));
-    let rtt = applied.then(|| r.command_arrival_ns.saturating_sub(r.sample_publish_ns));
-    [lateness, period, to_ctl, compute, rtt]
-}
 
 /// The supervisor's report (`supervisor.json`).
 #[derive(Debug, Clone, Serialize)]
 pub struct SupervisorReport {
     /// Records received.
     pub cycles_seen: u64,
-    /// Records lost (seq gaps: the supervisor fell behind by more than the buffer).
-    pub records_lost: u64,
-    /// Cycles with a deadline miss.
-    pub deadline_misses: u64,
-    /// Commands refused.
-    pub rejected_commands: u64,
-    /// Cycles where some |u_i| ≥ T_i.
-    pub saturated_cycles: u64,
-    /// Cycles at safe torque.
-    pub safe_torque_cycles: u64,
+    /// Counts over the records received.
+    #[serde(flatten)]
+    pub counts: LoopCounts,
     /// Per stage percentiles (ns).
-    pub latency_ns: BTreeMap<String, StageSummary>,
+    pub latency_ns: BTreeMap<String, Percentiles>,
     /// Peers seen dying.
     pub dead_peers: Vec<String>,
     /// Heap allocations after the first record, all of them: the per-second work (interval
@@ -93,26 +38,83 @@ pub struct SupervisorReport {
     pub record_path_allocations: torqueloop_rt::AllocationCounts,
 }
 
-struct Stage {
+/// One stage's histograms: the whole run, the current second, and the closed seconds.
+struct StageRecorder {
+    stage: Stage,
     total: Histogram<u64>,
     interval: Histogram<u64>,
-    intervals: Vec<(Duration, Histogram<u64>)>,
+    intervals: Vec<(Duration, Duration, Histogram<u64>)>,
 }
 
-impl Stage {
-    fn new() -> Self {
-        let h = Histogram::<u64>::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
+impl StageRecorder {
+    fn new(stage: Stage) -> Self {
         Self {
-            total: h.clone(),
-            interval: h,
+            stage,
+            total: histogram(),
+            interval: histogram(),
             intervals: Vec::new(),
         }
     }
+
     fn record(&mut self, v: u64) {
-        let v = v.max(1);
-        let _ = self.total.record(v);
-        let _ = self.interval.record(v);
+        record(&mut self.total, v);
+        record(&mut self.interval, v);
     }
+
+    fn close_interval(&mut self, start: Duration, length: Duration) {
+        self.intervals.push((start, length, self.interval.clone()));
+        self.interval.reset();
+    }
+}
+
+fn us(ns: u64) -> f64 {
+    ns as f64 / 1e3
+}
+
+/// The live line: last second and run so far.
+fn live_line(
+    at: Duration,
+    stages: &[StageRecorder],
+    counts: &LoopCounts,
+    second: &LoopCounts,
+    variant: u32,
+    error: f64,
+) -> String {
+    let last = |i: usize| {
+        stages[i]
+            .intervals
+            .last()
+            .map(|(_, _, h)| Percentiles::of(h))
+            .unwrap_or_default()
+    };
+    let all = |i: usize| Percentiles::of(&stages[i].total);
+    let (late_s, late_a, rtt_s, rtt_a) = (last(0), all(0), last(4), all(4));
+    let variant = u8::try_from(variant)
+        .ok()
+        .and_then(Variant::from_wire_id)
+        .map_or("—", |v| v.id());
+    format!(
+        "T+{:>4}s {variant:<11} | late p99/max {:>6.1}/{:>7.1} us (run {:>6.1}/{:>7.1}) | rtt p99/max {:>6.1}/{:>7.1} us (run {:>6.1}/{:>7.1}) | misses {:>3} (run {:>4}) rejected {:>3} (run {:>4}) | ‖q̄‖ {:.5} rad",
+        at.as_secs(),
+        us(late_s.p99), us(late_s.max), us(late_a.p99), us(late_a.max),
+        us(rtt_s.p99), us(rtt_s.max), us(rtt_a.p99), us(rtt_a.max),
+        second.deadline_misses, counts.deadline_misses,
+        second.rejected_commands, counts.rejected_commands,
+        error
+    )
+}
+
+fn count(c: &mut LoopCounts, r: &CycleRecord, previous: Option<&CycleRecord>) {
+    *c = LoopCounts {
+        cycles: c.cycles + 1,
+        deadline_misses: c.deadline_misses + u64::from(r.flags & cycle_flags::DEADLINE_MISSED != 0),
+        rejected_commands: c.rejected_commands + u64::from(r.rejected_count),
+        saturated_cycles: c.saturated_cycles + u64::from(r.saturated != 0),
+        safe_torque_cycles: c.safe_torque_cycles
+            + u64::from(r.flags & cycle_flags::SAFE_TORQUE != 0),
+        held_cycles: c.held_cycles + u64::from(r.flags & cycle_flags::HELD != 0),
+        records_lost: c.records_lost + previous.map_or(0, |p| r.seq.saturating_sub(p.seq + 1)),
+    };
 }
 
 /// Runs until a shutdown request; writes its files into `out` if given.
@@ -145,12 +147,12 @@ pub fn run(
         eprintln!("supervisor: {outcome}");
     }
 
-    let mut stages: Vec<Stage> = STAGES.iter().map(|_| Stage::new()).collect();
+    let mut stages: Vec<StageRecorder> = Stage::ALL.into_iter().map(StageRecorder::new).collect();
     let mut records: Vec<CycleRecord> = Vec::with_capacity(cfg.cycles() as usize);
     let mut previous: Option<CycleRecord> = None;
-    let (mut seen, mut lost, mut misses, mut rejected, mut saturated, mut safe) =
-        (0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
-    let mut second_misses = 0u64;
+    let mut counts = LoopCounts::default();
+    let mut second = LoopCounts::default();
+    let mut variant = u32::MAX;
     let started = Instant::now();
     let mut next_second = started + Duration::from_secs(1);
     let mut peers_seen = [false; 2];
@@ -167,28 +169,16 @@ pub fn run(
         while let Ok(Some(r)) = cycle_sub.receive() {
             let r = *r;
             got += 1;
-            seen += 1;
-            if let Some(p) = &previous {
-                if r.seq > p.seq + 1 {
-                    lost += r.seq - p.seq - 1;
+            for s in stages.iter_mut() {
+                if let Some(v) = s.stage.value(&r, previous.as_ref()) {
+                    s.record(v);
                 }
             }
-            for (stage, v) in stages.iter_mut().zip(stage_values(&r, previous.as_ref())) {
-                if let Some(v) = v {
-                    stage.record(v);
-                }
+            count(&mut counts, &r, previous.as_ref());
+            count(&mut second, &r, previous.as_ref());
+            if r.flags & cycle_flags::APPLIED != 0 {
+                variant = r.variant;
             }
-            if r.flags & cycle_flags::DEADLINE_MISSED != 0 {
-                misses += 1;
-                second_misses += 1;
-            }
-            if r.flags & cycle_flags::SAFE_TORQUE != 0 {
-                safe += 1;
-            }
-            if r.saturated != 0 {
-                saturated += 1;
-            }
-            rejected += u64::from(r.rejected_count);
             last_error = r.error[0].hypot(r.error[1]);
             records.push(r);
             previous = Some(r);
@@ -204,27 +194,22 @@ pub fn run(
         if now >= next_second {
             let at = next_second - Duration::from_secs(1) - started;
             for s in stages.iter_mut() {
-                s.intervals.push((at, s.interval.clone()));
-                s.interval.reset();
+                s.close_interval(at, Duration::from_secs(1));
             }
             if !quiet {
-                let lat = &stages[0].intervals.last().map(|(_, h)| summarize(h));
-                let rtt = &stages[4].intervals.last().map(|(_, h)| summarize(h));
                 println!(
-                    "T+{:>4}s cycles {:>7} | tick late p99 {:>7} max {:>7} us | rtt p99 {:>7} max {:>7} us | misses {:>4} (+{}) rejected {:>4} | ‖q̄‖ {:.5} rad",
-                    at.as_secs() + 1,
-                    seen,
-                    lat.map_or(0.0, |s| s.p99 as f64 / 1e3),
-                    lat.map_or(0.0, |s| s.max as f64 / 1e3),
-                    rtt.map_or(0.0, |s| s.p99 as f64 / 1e3),
-                    rtt.map_or(0.0, |s| s.max as f64 / 1e3),
-                    misses,
-                    second_misses,
-                    rejected,
-                    last_error
+                    "{}",
+                    live_line(
+                        at + Duration::from_secs(1),
+                        &stages,
+                        &counts,
+                        &second,
+                        variant,
+                        last_error
+                    )
                 );
             }
-            second_misses = 0;
+            second = LoopCounts::default();
             next_second += Duration::from_secs(1);
             for (i, name) in [nodes::PLANT, nodes::CONTROLLER].iter().enumerate() {
                 let alive = ipc::node_alive(instance, name);
@@ -248,22 +233,18 @@ pub fn run(
         std::thread::sleep(Duration::from_millis(1));
     }
     let at = next_second - Duration::from_secs(1) - started;
+    let partial = started.elapsed().saturating_sub(at);
     for s in stages.iter_mut() {
         if !s.interval.is_empty() {
-            s.intervals.push((at, s.interval.clone()));
+            s.close_interval(at, partial);
         }
     }
     let report = SupervisorReport {
-        cycles_seen: seen,
-        records_lost: lost,
-        deadline_misses: misses,
-        rejected_commands: rejected,
-        saturated_cycles: saturated,
-        safe_torque_cycles: safe,
-        latency_ns: STAGES
+        cycles_seen: counts.cycles,
+        counts,
+        latency_ns: stages
             .iter()
-            .zip(&stages)
-            .map(|(n, s)| (n.to_string(), summarize(&s.total)))
+            .map(|s| (s.stage.name().to_owned(), Percentiles::of(&s.total)))
             .collect(),
         dead_peers,
         loop_allocations: allocations_mark
@@ -278,61 +259,32 @@ pub fn run(
 
 fn write_files(
     dir: &Path,
-    stages: &[Stage],
+    stages: &[StageRecorder],
     records: &[CycleRecord],
     report: &SupervisorReport,
 ) -> anyhow::Result<()> {
     let hist_dir = dir.join("latency");
     std::fs::create_dir_all(&hist_dir)
         .with_context(|| format!("cannot create {}", hist_dir.display()))?;
-    for (name, stage) in STAGES.iter().zip(stages) {
-        let mut file = std::io::BufWriter::new(std::fs::File::create(
-            hist_dir.join(format!("{name}.hlog")),
-        )?);
-        let mut serializer = V2Serializer::new();
-        let mut writer = IntervalLogWriterBuilder::new()
-            .add_comment(&format!(
-                "torqueloop stage {name}, values in ns, one interval per second"
-            ))
-            .with_start_time(SystemTime::now())
-            .begin_log_with(&mut file, &mut serializer)?;
-        for (at, h) in &stage.intervals {
-            writer
-                .write_histogram(h, *at, Duration::from_secs(1), Tag::new(name))
-                .map_err(|e| anyhow::anyhow!("cannot write {name}.hlog: {e:?}"))?;
-        }
-        drop(writer);
+    for s in stages {
+        let name = s.stage.name();
+        let path = hist_dir.join(format!("{name}.hlog"));
+        let mut file = std::io::BufWriter::new(
+            std::fs::File::create(&path)
+                .with_context(|| format!("cannot write {}", path.display()))?,
+        );
+        torqueloop_report::write_interval_log(&mut file, name, &s.intervals)?;
+        file.flush()?;
+        let path = hist_dir.join(format!("{name}.hgrm"));
+        let mut file = std::io::BufWriter::new(
+            std::fs::File::create(&path)
+                .with_context(|| format!("cannot write {}", path.display()))?,
+        );
+        torqueloop_report::write_percentile_distribution(&s.total, &mut file, 1000.0)?;
         file.flush()?;
     }
     let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("cycles.csv"))?);
-    writeln!(csv, "seq,ideal_tick_ns,actual_tick_ns,sample_publish_ns,command_arrival_ns,controller_receive_ns,controller_send_ns,flags,rejected,rejected_count,saturated,active_source,variant,q1,q2,e1,e2,u1,u2,tau1,tau2")?;
-    for r in records {
-        writeln!(
-            csv,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            r.seq,
-            r.ideal_tick_ns,
-            r.actual_tick_ns,
-            r.sample_publish_ns,
-            r.command_arrival_ns,
-            r.controller_receive_ns,
-            r.controller_send_ns,
-            r.flags,
-            r.rejected,
-            r.rejected_count,
-            r.saturated,
-            r.active_source,
-            r.variant,
-            r.q[0],
-            r.q[1],
-            r.error[0],
-            r.error[1],
-            r.u[0],
-            r.u[1],
-            r.tau[0],
-            r.tau[1]
-        )?;
-    }
+    torqueloop_report::write_cycles_csv(records, &mut csv)?;
     csv.flush()?;
     std::fs::write(
         dir.join("supervisor.json"),

@@ -5,6 +5,7 @@
 #![deny(missing_docs)]
 
 mod plot;
+mod report_cmd;
 mod run_cmd;
 mod sim_cmd;
 
@@ -25,6 +26,8 @@ enum Command {
     Sim(sim_cmd::SimArgs),
     /// Launch the plant, the controller and the supervisor over iceoryx2 and print the report.
     Run(run_cmd::RunArgs),
+    /// Rebuild the text and JSON reports of a finished run from its files.
+    Report(report_cmd::ReportArgs),
 }
 
 fn main() -> ExitCode {
@@ -32,6 +35,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Sim(args) => sim_cmd::run(&args),
         Command::Run(args) => run_cmd::run(&args),
+        Command::Report(args) => report_cmd::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -2,7 +2,7 @@
 //! for the run, stop them in the right order, and print the report.
 
 use crate::sim_cmd::ConfigArgs;
-use anyhow::{anyhow, bail, Context};
+use anyhow::{bail, Context};
 use clap::Args;
 use serde_json::{json, Map, Value};
 use std::fs;
@@ -211,11 +211,24 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
     }
     result?;
 
+    // The figures come from the recorded cycles (trajectory.csv, cycles.csv), exactly as
+    // `torqueloop report DIR` rebuilds them; the plant adds what only it knows.
+    let mut report: Map<String, Value> = match torqueloop_report::rebuild(&dir)? {
+        Value::Object(m) => m,
+        _ => bail!("the rebuilt report is not an object"),
+    };
     let plant = read_json(&dir.join("plant.json"))?;
-    let mut report: Map<String, Value> = plant
-        .as_object()
-        .cloned()
-        .ok_or_else(|| anyhow!("plant.json is not an object"))?;
+    for key in [
+        "final_tau",
+        "cycles_per_s",
+        "interrupted",
+        "overruns",
+        "publish_failures",
+    ] {
+        if let Some(v) = plant.get(key) {
+            report.insert(key.into(), v.clone());
+        }
+    }
     let supervisor = if supervised {
         read_json(&dir.join("supervisor.json")).ok()
     } else {
@@ -233,7 +246,7 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
     report.insert(
         "loop_allocations".into(),
         json!({
-            "plant": report.get("loop_allocations").cloned(),
+            "plant": plant.get("loop_allocations").cloned(),
             "controller": allocations(&controller),
             "supervisor": allocations(&supervisor),
             "supervisor_record_path": supervisor.as_ref().and_then(|s| s.get("record_path_allocations").cloned()),
@@ -254,6 +267,12 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         println!("{}", serde_json::to_string(&report)?);
         return Ok(ExitCode::SUCCESS);
     }
+    print_report(&report)?;
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The text form of a run's JSON report (`torqueloop run` and `torqueloop report`).
+pub fn print_report(report: &Value) -> anyhow::Result<()> {
     let metrics: torqueloop_sim::Metrics = serde_json::from_value(report.clone())?;
     print!("{}", crate::sim_cmd::text_report(&metrics));
     let num = |k: &str| report.get(k).and_then(Value::as_u64).unwrap_or(0);
@@ -268,18 +287,19 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         for (stage, s) in lat {
             let us = |k: &str| s.get(k).and_then(Value::as_u64).unwrap_or(0) as f64 / 1e3;
             println!(
-                "{stage:<22} p50 {:>8.1} us  p99 {:>8.1} us  p99.9 {:>8.1} us  max {:>9.1} us  ({} values)",
+                "{stage:<22} p50 {:>8.1}  p90 {:>8.1}  p99 {:>8.1}  p99.9 {:>8.1}  p99.99 {:>8.1}  max {:>9.1} us  ({} values)",
                 us("p50"),
+                us("p90"),
                 us("p99"),
                 us("p999"),
+                us("p9999"),
                 us("max"),
                 s.get("count").and_then(Value::as_u64).unwrap_or(0)
             );
         }
     }
-    println!(
-        "files:          {}",
-        report["out_dir"].as_str().unwrap_or("")
-    );
-    Ok(ExitCode::SUCCESS)
+    if let Some(dir) = report["out_dir"].as_str() {
+        println!("files:          {dir}");
+    }
+    Ok(())
 }

@@ -1,0 +1,384 @@
+//! Loop-timing figures as RT engineers read them, computed only from recorded cycles.
+//!
+//! * [`Stage`]: the loop stages and how each is read off a [`CycleRecord`];
+//! * [`Percentiles`]: p50 … p99.99 and max of a stage's HdrHistogram;
+//! * HdrHistogram files: interval logs ([`write_interval_log`]) and the percentile
+//!   distribution in HdrHistogram's text format ([`write_percentile_distribution`]);
+//! * `cycles.csv` written and read back ([`write_cycles_csv`], [`read_cycles_csv`]);
+//! * [`rebuild`]: the report of a run directory, from its files, without rerunning anything.
+#![forbid(unsafe_code)]
+#![deny(missing_docs)]
+
+mod files;
+mod rebuild;
+
+pub use files::{
+    read_cycles_csv, read_interval_log, write_cycles_csv, write_interval_log,
+    write_percentile_distribution, CYCLES_CSV_HEADER,
+};
+pub use rebuild::{read_trajectory_csv, rebuild, LoopCounts};
+
+use hdrhistogram::Histogram;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt;
+use torqueloop_proto::{cycle_flags, CycleRecord};
+
+/// Why a report could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// The directory holds no run.
+    #[error("{dir} holds no torqueloop run (no {missing}); a run writes its files with `torqueloop run --out DIR`")]
+    NoRun {
+        /// The directory.
+        dir: String,
+        /// The file that should be there.
+        missing: &'static str,
+    },
+    /// A file is cut short or malformed.
+    #[error("{path}:{line}: {what}; the file is truncated or not written by torqueloop")]
+    Malformed {
+        /// The file.
+        path: String,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        what: String,
+    },
+    /// A stage name nobody knows.
+    #[error("unknown stage `{0}`; the stages are tick_lateness, period, sample_to_controller, compute, round_trip")]
+    UnknownStage(String),
+    /// An I/O failure.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+/// A loop stage the supervisor measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub enum Stage {
+    /// Actual wake-up − ideal tick (realtime only).
+    TickLateness,
+    /// Actual wake-up − previous actual wake-up (realtime only, consecutive seqs).
+    Period,
+    /// Controller receive − sample publish (applied commands).
+    SampleToController,
+    /// Controller send − controller receive (applied commands).
+    Compute,
+    /// Command arrival at the plant − sample publish: the delay the control law sees.
+    RoundTrip,
+}
+
+impl Stage {
+    /// Every stage, in report order.
+    pub const ALL: [Stage; 5] = [
+        Stage::TickLateness,
+        Stage::Period,
+        Stage::SampleToController,
+        Stage::Compute,
+        Stage::RoundTrip,
+    ];
+
+    /// Its name in files and reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::TickLateness => "tick_lateness",
+            Stage::Period => "period",
+            Stage::SampleToController => "sample_to_controller",
+            Stage::Compute => "compute",
+            Stage::RoundTrip => "round_trip",
+        }
+    }
+
+    /// Parses a name; the error lists the stages.
+    pub fn from_name(name: &str) -> Result<Self, ReportError> {
+        Self::ALL
+            .into_iter()
+            .find(|s| s.name() == name)
+            .ok_or_else(|| ReportError::UnknownStage(name.to_owned()))
+    }
+
+    /// This stage's value in `r` (ns), given the record before it; `None` where `r` has none.
+    pub fn value(self, r: &CycleRecord, previous: Option<&CycleRecord>) -> Option<u64> {
+        let realtime = r.flags & cycle_flags::LOCKSTEP == 0;
+        let applied = r.flags & cycle_flags::APPLIED != 0;
+        match self {
+            Stage::TickLateness => {
+                realtime.then(|| r.actual_tick_ns.saturating_sub(r.ideal_tick_ns))
+            }
+            Stage::Period => previous
+                .filter(|p| realtime && p.seq + 1 == r.seq)
+                .map(|p| r.actual_tick_ns.saturating_sub(p.actual_tick_ns)),
+            Stage::SampleToController => {
+                applied.then(|| r.controller_receive_ns.saturating_sub(r.sample_publish_ns))
+            }
+            Stage::Compute => {
+                applied.then(|| r.controller_send_ns.saturating_sub(r.controller_receive_ns))
+            }
+            Stage::RoundTrip => {
+                applied.then(|| r.command_arrival_ns.saturating_sub(r.sample_publish_ns))
+            }
+        }
+    }
+}
+
+impl fmt::Display for Stage {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A histogram for loop latencies: 1 ns to 60 s at 3 significant digits.
+pub fn histogram() -> Histogram<u64> {
+    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds")
+}
+
+/// Records `v` (ns) clamped into the histogram's range (0 is recorded as 1 ns).
+pub fn record(h: &mut Histogram<u64>, v: u64) {
+    h.saturating_record(v.max(1));
+}
+
+/// The percentiles of one stage (ns).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: u64,
+    /// 90th percentile.
+    pub p90: u64,
+    /// 99th percentile.
+    pub p99: u64,
+    /// 99.9th percentile.
+    pub p999: u64,
+    /// 99.99th percentile.
+    pub p9999: u64,
+    /// Largest value.
+    pub max: u64,
+    /// Values recorded.
+    pub count: u64,
+}
+
+impl Percentiles {
+    /// The percentiles of `h`.
+    pub fn of(h: &Histogram<u64>) -> Self {
+        if h.is_empty() {
+            return Self::default();
+        }
+        Self {
+            p50: h.value_at_quantile(0.5),
+            p90: h.value_at_quantile(0.9),
+            p99: h.value_at_quantile(0.99),
+            p999: h.value_at_quantile(0.999),
+            p9999: h.value_at_quantile(0.9999),
+            max: h.max(),
+            count: h.len(),
+        }
+    }
+}
+
+/// One histogram per stage over `records` (in seq order).
+pub fn stage_histograms(records: &[CycleRecord]) -> BTreeMap<Stage, Histogram<u64>> {
+    let mut out: BTreeMap<Stage, Histogram<u64>> =
+        Stage::ALL.iter().map(|&s| (s, histogram())).collect();
+    let mut previous: Option<&CycleRecord> = None;
+    for r in records {
+        for (stage, h) in out.iter_mut() {
+            if let Some(v) = stage.value(r, previous) {
+                record(h, v);
+            }
+        }
+        previous = Some(r);
+    }
+    out
+}
+
+/// `latency_ns` of a report: stage name → percentiles.
+pub fn latency_report(
+    histograms: &BTreeMap<Stage, Histogram<u64>>,
+) -> BTreeMap<String, Percentiles> {
+    histograms
+        .iter()
+        .map(|(s, h)| (s.name().to_owned(), Percentiles::of(h)))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(seq: u64, late: u64, s2c: u64, compute: u64, back: u64, applied: bool) -> CycleRecord {
+        let ideal = 1_000_000 + seq * 2_500_000;
+        let actual = ideal + late;
+        let publish = actual + 500;
+        CycleRecord {
+            seq,
+            flags: if applied {
+                cycle_flags::APPLIED
+            } else {
+                cycle_flags::DEADLINE_MISSED
+            },
+            ideal_tick_ns: ideal,
+            actual_tick_ns: actual,
+            sample_publish_ns: publish,
+            controller_receive_ns: publish + s2c,
+            controller_send_ns: publish + s2c + compute,
+            command_arrival_ns: if applied {
+                publish + s2c + compute + back
+            } else {
+                0
+            },
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn stages_and_percentiles_come_from_the_records() {
+        // 100 cycles: lateness k µs for k = 1..=100; cycle 50 missed its deadline.
+        let records: Vec<_> = (0..100u64)
+            .map(|k| rec(k, (k + 1) * 1000, 2000, 300 + k, 1500, k != 50))
+            .collect();
+        let h = stage_histograms(&records);
+        let late = Percentiles::of(&h[&Stage::TickLateness]);
+        assert_eq!(late.count, 100);
+        // Percentiles are exact to HdrHistogram's resolution (3 significant digits).
+        assert!(
+            h[&Stage::TickLateness].equivalent(late.p50, 50_000),
+            "{late:?}"
+        );
+        assert!(
+            h[&Stage::TickLateness].equivalent(late.p90, 90_000),
+            "{late:?}"
+        );
+        assert!(
+            h[&Stage::TickLateness].equivalent(late.p99, 99_000),
+            "{late:?}"
+        );
+        assert!(
+            h[&Stage::TickLateness].equivalent(late.max, 100_000),
+            "{late:?}"
+        );
+        let period = Percentiles::of(&h[&Stage::Period]);
+        assert_eq!(period.count, 99, "the first cycle has no previous one");
+        assert!(h[&Stage::Period].equivalent(period.p50, 2_501_000));
+        let rtt = Percentiles::of(&h[&Stage::RoundTrip]);
+        assert_eq!(rtt.count, 99, "a missed cycle has no round trip");
+        assert!(h[&Stage::RoundTrip].equivalent(rtt.max, 2000 + 399 + 1500));
+        let compute = Percentiles::of(&h[&Stage::Compute]);
+        assert!(h[&Stage::Compute].equivalent(compute.p50, 349));
+    }
+
+    #[test]
+    fn lockstep_records_have_no_clock_stages() {
+        let mut r = rec(0, 5000, 1, 1, 1, true);
+        r.flags |= cycle_flags::LOCKSTEP;
+        let h = stage_histograms(&[r, CycleRecord { seq: 1, ..r }]);
+        assert_eq!(h[&Stage::TickLateness].len(), 0);
+        assert_eq!(h[&Stage::Period].len(), 0);
+        assert_eq!(h[&Stage::RoundTrip].len(), 2);
+    }
+
+    #[test]
+    fn unknown_stage_names_the_valid_ones() {
+        let e = Stage::from_name("jitter").unwrap_err().to_string();
+        assert!(
+            e.contains("unknown stage `jitter`") && e.contains("round_trip"),
+            "{e}"
+        );
+        assert_eq!(Stage::from_name("compute").unwrap(), Stage::Compute);
+    }
+}
+
+#[cfg(test)]
+mod file_tests {
+    use super::*;
+
+    #[test]
+    fn percentile_distribution_is_hdrhistograms_text_format() {
+        let mut h = histogram();
+        for v in 1..=10_000u64 {
+            record(&mut h, v * 1000); // 1 µs … 10 ms
+        }
+        let mut out = Vec::new();
+        write_percentile_distribution(&h, &mut out, 1000.0).unwrap();
+        let text = String::from_utf8(out).unwrap();
+        let mut lines = text.lines();
+        let header: Vec<&str> = lines.next().unwrap().split_whitespace().collect();
+        assert_eq!(
+            header,
+            ["Value", "Percentile", "TotalCount", "1/(1-Percentile)"]
+        );
+        assert_eq!(lines.next(), Some(""));
+        let rows: Vec<Vec<f64>> = text
+            .lines()
+            .skip(2)
+            .take_while(|l| !l.starts_with('#'))
+            .map(|l| l.split_whitespace().map(|x| x.parse().unwrap()).collect())
+            .collect();
+        assert!(rows.len() > 50);
+        assert!(rows
+            .windows(2)
+            .all(|w| w[0][0] <= w[1][0] && w[0][1] <= w[1][1] && w[0][2] <= w[1][2]));
+        let last = rows.last().unwrap();
+        assert_eq!(last[1], 1.0);
+        assert_eq!(last[2], 10_000.0, "TotalCount is cumulative");
+        let median = rows.iter().find(|r| r[1] >= 0.5).unwrap();
+        assert!(
+            (median[0] - 5000.0).abs() < 5.0,
+            "p50 ≈ 5000 µs: {median:?}"
+        );
+        assert!(text.contains("Total count    =        10000]"), "{text}");
+        assert!(text.contains("SubBuckets     =         2048]"), "{text}");
+    }
+
+    #[test]
+    fn interval_logs_round_trip_and_cycles_csv_too() {
+        let mut a = histogram();
+        let mut b = histogram();
+        record(&mut a, 1500);
+        record(&mut b, 2500);
+        record(&mut b, 3500);
+        let mut log = Vec::new();
+        let one = std::time::Duration::from_secs(1);
+        write_interval_log(
+            &mut log,
+            "round_trip",
+            &[(std::time::Duration::ZERO, one, a), (one, one, b)],
+        )
+        .unwrap();
+        let dir = std::env::temp_dir().join(format!("tl-report-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("x.hlog");
+        std::fs::write(&path, &log).unwrap();
+        let back = read_interval_log(&path).unwrap();
+        assert_eq!(back.iter().map(|h| h.len()).collect::<Vec<_>>(), [1, 2]);
+        // A cut log is refused, not half read.
+        std::fs::write(&path, &log[..log.len() - 10]).unwrap();
+        assert!(read_interval_log(&path).is_err());
+
+        let records: Vec<CycleRecord> = (0..5u64)
+            .map(|k| CycleRecord {
+                seq: k,
+                flags: cycle_flags::APPLIED,
+                actual_tick_ns: k * 7,
+                error: [k as f64 * 0.1, -1.0 / 3.0],
+                ..Default::default()
+            })
+            .collect();
+        let mut csv = Vec::new();
+        write_cycles_csv(&records, &mut csv).unwrap();
+        let path = dir.join("cycles.csv");
+        std::fs::write(&path, &csv).unwrap();
+        let back = read_cycles_csv(&path).unwrap();
+        assert_eq!(back.len(), 5);
+        for (r, b) in records.iter().zip(&back) {
+            assert_eq!(
+                (r.seq, r.flags, r.actual_tick_ns, r.error),
+                (b.seq, b.flags, b.actual_tick_ns, b.error)
+            );
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

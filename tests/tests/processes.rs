@@ -746,3 +746,43 @@ fn report_rebuilds_the_runs_report_from_its_files_and_refuses_bad_directories() 
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&empty);
 }
+
+#[test]
+fn baseline_then_loop_reports_the_overhead_per_percentile() {
+    let inst = instance("base");
+    let dir = temp_dir("baseline");
+    let out = run(binary("torqueloop")
+        .args([
+            "run",
+            "--baseline",
+            "--json",
+            "--duration",
+            "1",
+            "--set",
+            "plant.baseline_s=1",
+        ])
+        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+        .arg(&dir));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let j = json(&out);
+    let (base, run_, over) = (&j["baseline"], &j["loop_timing"], &j["overhead_ns"]);
+    assert_eq!(base["ticks"], 400, "{j}");
+    assert_eq!(run_["ticks"], 400);
+    for stage in ["tick_lateness", "period_jitter"] {
+        for p in ["p50", "p90", "p99", "p999", "p9999", "max"] {
+            let (l, b) = (
+                run_[stage][p].as_i64().unwrap(),
+                base[stage][p].as_i64().unwrap(),
+            );
+            assert_eq!(over[stage][p].as_i64().unwrap(), l - b, "{stage}.{p}");
+        }
+    }
+    assert!(base["deadline_miss_rate"].as_f64().is_some());
+    let csv = std::fs::read_to_string(dir.join("baseline.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 401);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -448,6 +448,11 @@ pub struct PlantSection {
     /// Wake this much before the tick and spin to it, warming the ports (µs); 0 sleeps to the
     /// tick.
     pub spin_margin_us: u64,
+    /// Before the loop, run the OS baseline: the plant's periodic wake-up alone, on its core,
+    /// policy, priority and period (realtime only).
+    pub baseline: bool,
+    /// How long the baseline runs (s).
+    pub baseline_s: f64,
 }
 
 impl Default for PlantSection {
@@ -459,6 +464,8 @@ impl Default for PlantSection {
             // VM's timer lateness and the cold-cache cost of the first send off the loop
             // (docs/benchmarks.md); it costs 8 % of a core at 400 Hz.
             spin_margin_us: 200,
+            baseline: false,
+            baseline_s: 10.0,
         }
     }
 }

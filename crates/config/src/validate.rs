@@ -232,6 +232,14 @@ pub(crate) fn validate(
             "must be shorter than the period",
         ));
     }
+    c.positive("plant.baseline_s", &[p.baseline_s])?;
+    if p.baseline && p.mode == crate::RunMode::Lockstep {
+        return Err(c.fail(
+            "plant.baseline",
+            true,
+            "the OS baseline measures wall-clock wake-ups: it needs plant.mode = \"realtime\"",
+        ));
+    }
     for (key, prio) in [
         ("rt.plant_priority", cfg.rt.plant_priority),
         ("rt.controller_priority", cfg.rt.controller_priority),

@@ -164,3 +164,9 @@ fn a_round_trip_through_toml_is_lossless() {
     let again = Config::from_toml_str(&cfg.to_toml().unwrap(), "round trip", &[]).unwrap();
     assert_eq!(cfg, again);
 }
+
+#[test]
+fn the_os_baseline_needs_realtime() {
+    let m = err("", &["plant.mode=lockstep", "plant.baseline=true"]);
+    assert_contains(&m, &["`plant.baseline`", "realtime"]);
+}

@@ -151,6 +151,39 @@ fn rt_request(cfg: &Config) -> RtRequest {
     }
 }
 
+fn lockstep_mode(cfg: &Config) -> bool {
+    cfg.plant.mode == RunMode::Lockstep
+}
+
+/// The OS baseline: the plant's own periodic wake-up (same clock, period, spin margin, core,
+/// policy and priority, already applied to this thread) doing nothing else, for
+/// `plant.baseline_s`. The ticks go to `baseline.csv`; the report compares them with the loop's.
+fn run_baseline(cfg: &Config, shutdown: &Shutdown, out: Option<&Path>) -> anyhow::Result<()> {
+    let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
+    let ticks = (cfg.plant.baseline_s / cfg.r#loop.period_s).round() as usize;
+    let mut recorded: Vec<(u64, u64)> = Vec::with_capacity(ticks);
+    eprintln!(
+        "plant: OS baseline: {ticks} empty wake-ups at {} µs period before the loop",
+        period_ns / 1000
+    );
+    let mut clock = PeriodicClock::new(
+        period_ns,
+        monotonic_ns() + period_ns,
+        cfg.plant.spin_margin_us * 1000,
+    );
+    while recorded.len() < ticks && !shutdown.requested() {
+        let tick = clock.wait_next();
+        recorded.push((tick.ideal_ns, tick.actual_ns));
+    }
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+        let mut w = std::io::BufWriter::new(std::fs::File::create(dir.join("baseline.csv"))?);
+        torqueloop_report::write_baseline_csv(&recorded, &mut w)?;
+        std::io::Write::flush(&mut w)?;
+    }
+    Ok(())
+}
+
 /// Runs the plant until the configured number of cycles or a shutdown request; writes
 /// `plant.json` and `trajectory.csv` into `out` if given.
 pub fn run(
@@ -194,6 +227,10 @@ pub fn run(
     // The default 50 µs timer slack would be added to every sleep of the loop.
     if let Err(e) = torqueloop_rt::set_timer_slack_ns(1) {
         eprintln!("plant: timer slack 1 ns: refused: {e}");
+    }
+
+    if cfg.plant.baseline && !lockstep_mode(cfg) {
+        run_baseline(cfg, shutdown, out)?;
     }
 
     // Wait for a controller (and the supervisor, when the launcher asks), so that no cycle is

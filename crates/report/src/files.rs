@@ -225,3 +225,44 @@ pub fn write_percentile_distribution(
             .exp2() as u64
     )
 }
+
+/// The header of baseline.csv.
+pub const BASELINE_CSV_HEADER: &str = "tick,ideal_tick_ns,actual_tick_ns";
+
+/// Writes the OS baseline's ticks (ideal, actual) as CSV.
+pub fn write_baseline_csv(ticks: &[(u64, u64)], w: &mut impl Write) -> io::Result<()> {
+    writeln!(w, "{BASELINE_CSV_HEADER}")?;
+    for (k, (ideal, actual)) in ticks.iter().enumerate() {
+        writeln!(w, "{k},{ideal},{actual}")?;
+    }
+    Ok(())
+}
+
+/// Reads baseline.csv back: (ideal, actual) per tick.
+pub fn read_baseline_csv(path: &Path) -> Result<Vec<(u64, u64)>, ReportError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ReportError::Io {
+        path: path.display().to_string(),
+        source,
+    })?;
+    let mut lines = text.lines();
+    if lines.next() != Some(BASELINE_CSV_HEADER) {
+        return Err(malformed(path, 1, "not the baseline.csv header"));
+    }
+    let mut out = Vec::new();
+    for (i, line) in lines.enumerate() {
+        let cells: Vec<u64> = line
+            .split(',')
+            .map(str::parse)
+            .collect::<Result<_, _>>()
+            .map_err(|_| malformed(path, i + 2, "not three integers"))?;
+        if cells.len() != 3 {
+            return Err(malformed(
+                path,
+                i + 2,
+                format!("{} fields, expected 3", cells.len()),
+            ));
+        }
+        out.push((cells[1], cells[2]));
+    }
+    Ok(out)
+}

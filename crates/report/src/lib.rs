@@ -13,8 +13,8 @@ mod files;
 mod rebuild;
 
 pub use files::{
-    read_cycles_csv, read_interval_log, write_cycles_csv, write_interval_log,
-    write_percentile_distribution, CYCLES_CSV_HEADER,
+    read_baseline_csv, read_cycles_csv, read_interval_log, write_baseline_csv, write_cycles_csv,
+    write_interval_log, write_percentile_distribution, BASELINE_CSV_HEADER, CYCLES_CSV_HEADER,
 };
 pub use rebuild::{read_trajectory_csv, rebuild, LoopCounts};
 
@@ -193,6 +193,108 @@ pub fn stage_histograms(records: &[CycleRecord]) -> BTreeMap<Stage, Histogram<u6
         previous = Some(r);
     }
     out
+}
+
+/// Wake-up timing of a periodic thread: what the OS baseline and the loop are compared on.
+#[derive(Debug, Clone)]
+pub struct WakeTiming {
+    /// Actual − ideal wake-up (ns).
+    pub tick_lateness: Histogram<u64>,
+    /// |actual period − nominal period| between consecutive wake-ups (ns).
+    pub period_jitter: Histogram<u64>,
+    /// Wake-ups.
+    pub ticks: u64,
+    /// Wake-ups that missed the deadline: for the baseline, woke after it (nothing could have
+    /// been done in time); for the loop, had no valid command by it.
+    pub misses: u64,
+}
+
+impl WakeTiming {
+    /// From (ideal, actual) pairs of consecutive ticks; `deadline_ns` after the tick.
+    pub fn of_ticks(ticks: &[(u64, u64)], period_ns: u64, deadline_ns: u64) -> Self {
+        let mut t = Self {
+            tick_lateness: histogram(),
+            period_jitter: histogram(),
+            ticks: ticks.len() as u64,
+            misses: 0,
+        };
+        let mut previous: Option<(u64, u64)> = None;
+        for &(ideal, actual) in ticks {
+            let late = actual.saturating_sub(ideal);
+            record(&mut t.tick_lateness, late);
+            t.misses += u64::from(late > deadline_ns);
+            if let Some((p_ideal, p_actual)) = previous {
+                if ideal == p_ideal + period_ns {
+                    record(
+                        &mut t.period_jitter,
+                        (actual - p_actual).abs_diff(period_ns),
+                    );
+                }
+            }
+            previous = Some((ideal, actual));
+        }
+        t
+    }
+
+    /// From the loop's cycle records (realtime ones), their misses being deadline misses.
+    pub fn of_records(records: &[CycleRecord], period_ns: u64) -> Self {
+        let realtime: Vec<&CycleRecord> = records
+            .iter()
+            .filter(|r| r.flags & cycle_flags::LOCKSTEP == 0)
+            .collect();
+        let ticks: Vec<(u64, u64)> = realtime
+            .iter()
+            .map(|r| (r.ideal_tick_ns, r.actual_tick_ns))
+            .collect();
+        let mut t = Self::of_ticks(&ticks, period_ns, u64::MAX);
+        t.misses = realtime
+            .iter()
+            .filter(|r| r.flags & cycle_flags::DEADLINE_MISSED != 0)
+            .count() as u64;
+        t
+    }
+
+    /// Misses per wake-up.
+    pub fn miss_rate(&self) -> f64 {
+        if self.ticks == 0 {
+            0.0
+        } else {
+            self.misses as f64 / self.ticks as f64
+        }
+    }
+}
+
+/// Loop minus baseline per percentile (ns, may be negative): what the loop adds on top of
+/// what the OS gives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Overhead {
+    /// At p50.
+    pub p50: i64,
+    /// At p90.
+    pub p90: i64,
+    /// At p99.
+    pub p99: i64,
+    /// At p99.9.
+    pub p999: i64,
+    /// At p99.99.
+    pub p9999: i64,
+    /// At max.
+    pub max: i64,
+}
+
+impl Overhead {
+    /// `run` − `baseline`, percentile by percentile.
+    pub fn between(run: &Percentiles, baseline: &Percentiles) -> Self {
+        let d = |a: u64, b: u64| a as i64 - b as i64;
+        Self {
+            p50: d(run.p50, baseline.p50),
+            p90: d(run.p90, baseline.p90),
+            p99: d(run.p99, baseline.p99),
+            p999: d(run.p999, baseline.p999),
+            p9999: d(run.p9999, baseline.p9999),
+            max: d(run.max, baseline.max),
+        }
+    }
 }
 
 /// `latency_ns` of a report: stage name → percentiles.
@@ -380,5 +482,56 @@ mod file_tests {
             );
         }
         let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[cfg(test)]
+mod wake_tests {
+    use super::*;
+
+    #[test]
+    fn baseline_timing_and_overhead_come_from_the_ticks() {
+        let period = 2_500_000u64;
+        // Ticks 0..1000 late by (k % 100) µs; tick 500 skipped (an overrun).
+        let ticks: Vec<(u64, u64)> = (0..1000u64)
+            .filter(|&k| k != 500)
+            .map(|k| (k * period, k * period + (k % 100) * 1000))
+            .collect();
+        let t = WakeTiming::of_ticks(&ticks, period, 90_000);
+        assert_eq!(t.ticks, 999);
+        // Late by more than 90 µs: k % 100 ∈ 91..=99, nine per hundred, 90 in all.
+        assert_eq!(t.misses, 90);
+        let late = Percentiles::of(&t.tick_lateness);
+        assert!(t.tick_lateness.equivalent(late.max, 99_000));
+        assert!(
+            t.tick_lateness.equivalent(late.p50, 49_000)
+                || t.tick_lateness.equivalent(late.p50, 50_000)
+        );
+        // Jitter between consecutive ticks: 1 µs, except 99 µs at each wrap of k % 100; the
+        // pair around the skipped tick is not a period.
+        let jitter = Percentiles::of(&t.period_jitter);
+        assert_eq!(jitter.count, 999 - 1 - 1);
+        assert!(t.period_jitter.equivalent(jitter.p50, 1000));
+        assert!(t.period_jitter.equivalent(jitter.max, 99_000));
+        let run = Percentiles {
+            p50: 5000,
+            p90: 9000,
+            p99: 20_000,
+            p999: 50_000,
+            p9999: 60_000,
+            max: 70_000,
+            count: 10,
+        };
+        let base = Percentiles {
+            p50: 4000,
+            p90: 9500,
+            p99: 10_000,
+            p999: 40_000,
+            p9999: 50_000,
+            max: 90_000,
+            count: 10,
+        };
+        let o = Overhead::between(&run, &base);
+        assert_eq!((o.p50, o.p90, o.p99, o.max), (1000, -500, 10_000, -20_000));
     }
 }

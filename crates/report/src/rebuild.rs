@@ -1,6 +1,9 @@
 //! The report of a run directory, rebuilt from the files the run left.
 
-use crate::{latency_report, read_cycles_csv, stage_histograms, ReportError};
+use crate::{
+    latency_report, read_baseline_csv, read_cycles_csv, stage_histograms, Overhead, Percentiles,
+    ReportError, WakeTiming,
+};
 use serde::Serialize;
 use serde_json::{json, Map, Value};
 use std::path::Path;
@@ -171,6 +174,38 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
             "latency_ns".into(),
             json!(latency_report(&stage_histograms(&records))),
         );
+        let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
+        let baseline_path = dir.join("baseline.csv");
+        if baseline_path.is_file() {
+            let deadline_ns = (cfg.r#loop.period_s * cfg.plant.deadline_fraction * 1e9) as u64;
+            let base =
+                WakeTiming::of_ticks(&read_baseline_csv(&baseline_path)?, period_ns, deadline_ns);
+            let run = WakeTiming::of_records(&records, period_ns);
+            let side = |t: &WakeTiming| {
+                json!({
+                    "tick_lateness": Percentiles::of(&t.tick_lateness),
+                    "period_jitter": Percentiles::of(&t.period_jitter),
+                    "ticks": t.ticks,
+                    "deadline_misses": t.misses,
+                    "deadline_miss_rate": t.miss_rate(),
+                })
+            };
+            report.insert("baseline".into(), side(&base));
+            report.insert("loop_timing".into(), side(&run));
+            report.insert(
+                "overhead_ns".into(),
+                json!({
+                    "tick_lateness": Overhead::between(
+                        &Percentiles::of(&run.tick_lateness),
+                        &Percentiles::of(&base.tick_lateness)
+                    ),
+                    "period_jitter": Overhead::between(
+                        &Percentiles::of(&run.period_jitter),
+                        &Percentiles::of(&base.period_jitter)
+                    ),
+                }),
+            );
+        }
     } else {
         let plant_path = require(dir, "plant.json", &mut buf)?.to_path_buf();
         let text = std::fs::read_to_string(&plant_path).map_err(io(&plant_path))?;

@@ -34,6 +34,10 @@ pub struct RunArgs {
     /// No per-second supervisor line.
     #[arg(long)]
     pub quiet: bool,
+    /// First run the OS baseline (plant.baseline_s of empty wake-ups on the plant's core, policy,
+    /// priority and period), then the loop, and report the loop's overhead above it.
+    #[arg(long)]
+    pub baseline: bool,
 }
 
 struct Proc {
@@ -125,6 +129,9 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
     }
     if let Some(d) = args.duration {
         set.push(format!("loop.duration_s={d}"));
+    }
+    if args.baseline {
+        set.push("plant.baseline=true".into());
     }
     let cfg = ConfigArgs {
         config: args.config.config.clone(),
@@ -296,6 +303,41 @@ pub fn print_report(report: &Value) -> anyhow::Result<()> {
                 us("max"),
                 s.get("count").and_then(Value::as_u64).unwrap_or(0)
             );
+        }
+    }
+    if let (Some(base), Some(run), Some(over)) = (
+        report.get("baseline"),
+        report.get("loop_timing"),
+        report.get("overhead_ns"),
+    ) {
+        println!("OS baseline vs loop (µs)      p50      p90      p99    p99.9   p99.99      max   miss rate");
+        for stage in ["tick_lateness", "period_jitter"] {
+            let row = |label: &str, v: &Value, rate: Option<f64>| {
+                let f = |k: &str| v[k].as_f64().unwrap_or(0.0) / 1e3;
+                println!(
+                    "  {stage:<14} {label:<9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}   {}",
+                    f("p50"),
+                    f("p90"),
+                    f("p99"),
+                    f("p999"),
+                    f("p9999"),
+                    f("max"),
+                    rate.map_or(String::new(), |r| format!("{:.4} %", r * 100.0))
+                );
+            };
+            row(
+                "baseline",
+                &base[stage],
+                (stage == "tick_lateness")
+                    .then(|| base["deadline_miss_rate"].as_f64().unwrap_or(0.0)),
+            );
+            row(
+                "loop",
+                &run[stage],
+                (stage == "tick_lateness")
+                    .then(|| run["deadline_miss_rate"].as_f64().unwrap_or(0.0)),
+            );
+            row("overhead", &over[stage], None);
         }
     }
     if let Some(dir) = report["out_dir"].as_str() {

@@ -786,3 +786,54 @@ fn baseline_then_loop_reports_the_overhead_per_percentile() {
     assert_eq!(csv.lines().count(), 401);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn plot_draws_every_figure_and_refuses_unknown_stages() {
+    let inst = instance("plt");
+    let dir = temp_dir("plot");
+    let out = run(binary("torqueloop")
+        .args(["run", "--json", "--quiet", "--duration", "1"])
+        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+        .arg(&dir));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let figures = [
+        "position_errors.png",
+        "control_signals.png",
+        "percentiles.png",
+        "latency_over_time.png",
+    ];
+    for f in figures {
+        std::fs::remove_file(dir.join(f)).expect("run --out draws the figures");
+    }
+    let out = run(binary("torqueloop").arg("plot").arg(&dir));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for f in figures {
+        let bytes = std::fs::read(dir.join(f)).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{f}");
+        assert!(bytes.len() > 20_000, "{f} has content");
+    }
+    let out = run(binary("torqueloop")
+        .args(["plot", "--stage", "jitter"])
+        .arg(&dir));
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown stage `jitter`"));
+    let empty = temp_dir("plot-empty");
+    let out = run(binary("torqueloop").arg("plot").arg(&empty));
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("holds no torqueloop run"));
+    assert_eq!(
+        std::fs::read_dir(&empty).unwrap().count(),
+        0,
+        "nothing written"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&empty);
+}

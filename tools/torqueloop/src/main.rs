@@ -5,6 +5,7 @@
 #![deny(missing_docs)]
 
 mod plot;
+mod plot_cmd;
 mod report_cmd;
 mod run_cmd;
 mod sim_cmd;
@@ -28,6 +29,8 @@ enum Command {
     Run(run_cmd::RunArgs),
     /// Rebuild the text and JSON reports of a finished run from its files.
     Report(report_cmd::ReportArgs),
+    /// Draw a finished run's figures (percentiles, latency over time, Figures 3–4) into DIR.
+    Plot(plot_cmd::PlotArgs),
 }
 
 fn main() -> ExitCode {
@@ -36,6 +39,7 @@ fn main() -> ExitCode {
         Command::Sim(args) => sim_cmd::run(&args),
         Command::Run(args) => run_cmd::run(&args),
         Command::Report(args) => report_cmd::run(&args),
+        Command::Plot(args) => plot_cmd::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -104,3 +104,149 @@ pub fn tracking_figures(
     .context("drawing control_signals.png")?;
     Ok(())
 }
+
+/// (1/(1−p), value in µs) points of a histogram's percentile distribution, the usual
+/// HdrHistogram plot axis (the last point, p = 1, is placed one decade past the one before).
+fn percentile_curve(h: &hdrhistogram::Histogram<u64>) -> Vec<(f64, f64)> {
+    let mut points = Vec::new();
+    for v in h.iter_quantiles(5) {
+        let q = v.quantile_iterated_to();
+        let x = if q < 1.0 { 1.0 / (1.0 - q) } else { f64::NAN };
+        points.push((x, h.highest_equivalent(v.value_iterated_to()) as f64 / 1e3));
+    }
+    let last_finite = points
+        .iter()
+        .rev()
+        .find(|p| p.0.is_finite())
+        .map_or(1.0, |p| p.0);
+    for p in points.iter_mut() {
+        if !p.0.is_finite() {
+            p.0 = last_finite * 10.0;
+        }
+    }
+    points
+}
+
+/// One curve of a percentile chart.
+pub struct Curve {
+    /// Legend.
+    pub label: String,
+    /// The histogram (ns).
+    pub histogram: hdrhistogram::Histogram<u64>,
+    /// Drawn in this colour.
+    pub color: RGBColor,
+}
+
+/// `percentiles.png`: per stage, latency against 1/(1−p) on a log axis, the loop and (where
+/// there is one) the OS baseline together.
+pub fn percentile_figure(path: &Path, panels: &[(String, Vec<Curve>)]) -> anyhow::Result<()> {
+    ensure_font()?;
+    let rows = panels.len().div_ceil(2).max(1);
+    let root = BitMapBackend::new(path, (1200, 380 * rows as u32)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(
+        "Latency by percentile (x: 1/(1−p), log)",
+        ("sans-serif", 24),
+    )?;
+    let areas = root.split_evenly((rows, 2));
+    for (area, (title, curves)) in areas.iter().zip(panels) {
+        let data: Vec<(String, RGBColor, Vec<(f64, f64)>)> = curves
+            .iter()
+            .filter(|c| !c.histogram.is_empty())
+            .map(|c| (c.label.clone(), c.color, percentile_curve(&c.histogram)))
+            .collect();
+        let x_max = data
+            .iter()
+            .flat_map(|d| d.2.iter().map(|p| p.0))
+            .fold(10.0_f64, f64::max);
+        let y_max = data
+            .iter()
+            .flat_map(|d| d.2.iter().map(|p| p.1))
+            .fold(1.0_f64, f64::max)
+            * 1.1;
+        let mut chart = ChartBuilder::on(area)
+            .caption(title, ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d((1.0..x_max).log_scale(), 0.0..y_max)?;
+        chart
+            .configure_mesh()
+            .x_desc("1/(1−p)")
+            .y_desc("µs")
+            .x_label_formatter(&|x| format!("{x:.0}"))
+            .draw()?;
+        for (label, color, points) in data {
+            chart
+                .draw_series(LineSeries::new(points, color.stroke_width(2)))?
+                .label(label)
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()?;
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// `latency_over_time.png`: tick lateness and round trip per cycle (µs), deadline misses as
+/// red marks.
+pub fn latency_over_time(
+    path: &Path,
+    period_s: f64,
+    records: &[torqueloop_proto::CycleRecord],
+) -> anyhow::Result<()> {
+    use torqueloop_report::Stage;
+    ensure_font()?;
+    let root = BitMapBackend::new(path, (1200, 700)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let root = root.titled(
+        "Latency over time (one point per cycle; red: deadline miss)",
+        ("sans-serif", 22),
+    )?;
+    let panels = root.split_evenly((2, 1));
+    let t = |r: &torqueloop_proto::CycleRecord| r.seq as f64 * period_s;
+    let t_max = records.last().map_or(1.0, t).max(period_s);
+    for (area, stage) in panels.iter().zip([Stage::TickLateness, Stage::RoundTrip]) {
+        let mut previous = None;
+        let mut points = Vec::new();
+        let mut misses = Vec::new();
+        for r in records {
+            if let Some(v) = stage.value(r, previous) {
+                points.push((t(r), v as f64 / 1e3));
+            }
+            if r.flags & torqueloop_proto::cycle_flags::DEADLINE_MISSED != 0 {
+                misses.push(t(r));
+            }
+            previous = Some(r);
+        }
+        let y_max = points.iter().map(|p| p.1).fold(1.0_f64, f64::max) * 1.2;
+        let mut chart = ChartBuilder::on(area)
+            .caption(stage.name(), ("sans-serif", 18))
+            .margin(10)
+            .x_label_area_size(35)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..t_max, (0.1..y_max).log_scale())?;
+        chart
+            .configure_mesh()
+            .x_desc("t [s]")
+            .y_desc("µs (log)")
+            .draw()?;
+        chart.draw_series(
+            points
+                .iter()
+                .map(|&(x, y)| Circle::new((x, y.max(0.1)), 1, BLUE.filled())),
+        )?;
+        chart.draw_series(
+            misses
+                .iter()
+                .map(|&x| Cross::new((x, y_max / 1.5), 4, RED.stroke_width(2))),
+        )?;
+    }
+    root.present()?;
+    Ok(())
+}

@@ -261,6 +261,9 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
     );
     report.insert("out_dir".into(), json!(dir.display().to_string()));
     let value = Value::Object(report);
+    if args.out.is_some() {
+        crate::plot_cmd::draw(&dir, &torqueloop_report::Stage::ALL)?;
+    }
     fs::write(
         dir.join("report.json"),
         serde_json::to_string_pretty(&value)? + "\n",

@@ -137,6 +137,9 @@ pub struct Curve {
     pub color: RGBColor,
 }
 
+/// A curve's legend, colour and (1/(1−p), µs) points.
+type CurvePoints = (String, RGBColor, Vec<(f64, f64)>);
+
 /// `percentiles.png`: per stage, latency against 1/(1−p) on a log axis, the loop and (where
 /// there is one) the OS baseline together.
 pub fn percentile_figure(path: &Path, panels: &[(String, Vec<Curve>)]) -> anyhow::Result<()> {
@@ -150,7 +153,7 @@ pub fn percentile_figure(path: &Path, panels: &[(String, Vec<Curve>)]) -> anyhow
     )?;
     let areas = root.split_evenly((rows, 2));
     for (area, (title, curves)) in areas.iter().zip(panels) {
-        let data: Vec<(String, RGBColor, Vec<(f64, f64)>)> = curves
+        let data: Vec<CurvePoints> = curves
             .iter()
             .filter(|c| !c.histogram.is_empty())
             .map(|c| (c.label.clone(), c.color, percentile_curve(&c.histogram)))

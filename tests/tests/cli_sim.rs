@@ -94,3 +94,45 @@ fn a_bad_config_exits_non_zero_with_the_key() {
         "{err}"
     );
 }
+
+#[test]
+fn check_rt_reports_every_item_and_fails_on_a_missing_core() {
+    let out = run(binary("torqueloop").args(["check-rt", "--set", "rt.plant_core=0"]));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for item in [
+        "kernel",
+        "cores",
+        "isolated cores",
+        "nohz_full",
+        "SMT",
+        "cpu governor",
+        "SCHED_FIFO",
+        "mlockall",
+        "RT throttling",
+        "timer slack",
+        "cpu_dma_latency",
+    ] {
+        assert!(
+            text.lines().any(|l| l[5..].starts_with(item)),
+            "no line for {item}:\n{text}"
+        );
+    }
+    assert!(
+        text.lines()
+            .all(|l| ["OK  ", "WARN", "FAIL"].contains(&&l[..4])),
+        "{text}"
+    );
+    assert_eq!(
+        out.status.success(),
+        !text.contains("FAIL"),
+        "exit status follows FAIL"
+    );
+
+    let out = run(binary("torqueloop").args(["check-rt", "--set", "rt.controller_core=4096"]));
+    assert_eq!(out.status.code(), Some(1));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        text.contains("FAIL cores") && text.contains("rt.controller_core = 4096 does not exist"),
+        "{text}"
+    );
+}

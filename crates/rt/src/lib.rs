@@ -22,6 +22,7 @@
 
 mod alloc;
 mod clock;
+pub mod host;
 mod setup;
 mod shutdown;
 

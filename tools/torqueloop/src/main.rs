@@ -4,6 +4,7 @@
 //! subcommands launch the three processes, rebuild reports, draw plots and check the RT host.
 #![deny(missing_docs)]
 
+mod check_rt;
 mod plot;
 mod plot_cmd;
 mod report_cmd;
@@ -31,6 +32,8 @@ enum Command {
     Report(report_cmd::ReportArgs),
     /// Draw a finished run's figures (percentiles, latency over time, Figures 3–4) into DIR.
     Plot(plot_cmd::PlotArgs),
+    /// Check this host for the loop the configuration describes (OK / WARN / FAIL per item).
+    CheckRt(check_rt::CheckRtArgs),
 }
 
 fn main() -> ExitCode {
@@ -40,6 +43,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run_cmd::run(&args),
         Command::Report(args) => report_cmd::run(&args),
         Command::Plot(args) => plot_cmd::run(&args),
+        Command::CheckRt(args) => check_rt::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -1,0 +1,127 @@
+//! What the host allows, probed without changing anything that outlives the probe: used by
+//! `torqueloop check-rt`.
+
+use std::io;
+
+/// A resource limit (soft, hard); `None` is unlimited.
+pub type Limit = (Option<u64>, Option<u64>);
+
+fn limit(resource: libc::__rlimit_resource_t) -> io::Result<Limit> {
+    let mut r = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: getrlimit writes one rlimit into the valid, exclusively borrowed `r`.
+    if unsafe { libc::getrlimit(resource, &mut r) } != 0 {
+        return Err(io::Error::last_os_error());
+    }
+    let f = |v: libc::rlim_t| (v != libc::RLIM_INFINITY).then_some(v);
+    Ok((f(r.rlim_cur), f(r.rlim_max)))
+}
+
+/// RLIMIT_RTPRIO: the highest SCHED_FIFO priority an unprivileged process may take.
+pub fn rtprio_limit() -> io::Result<Limit> {
+    limit(libc::RLIMIT_RTPRIO)
+}
+
+/// RLIMIT_MEMLOCK: how many bytes may be locked (bytes).
+pub fn memlock_limit() -> io::Result<Limit> {
+    limit(libc::RLIMIT_MEMLOCK)
+}
+
+/// Whether this process's effective user is root.
+pub fn is_root() -> bool {
+    // SAFETY: geteuid has no preconditions and touches no memory.
+    unsafe { libc::geteuid() == 0 }
+}
+
+/// Tries SCHED_FIFO at `priority` on a short-lived thread of its own (so this process keeps
+/// its policy).
+pub fn probe_fifo(priority: i32) -> io::Result<()> {
+    std::thread::spawn(move || {
+        let param = libc::sched_param {
+            sched_priority: priority,
+        };
+        // SAFETY: pthread_self() is the calling thread; `param` is a valid sched_param.
+        let rc =
+            unsafe { libc::pthread_setschedparam(libc::pthread_self(), libc::SCHED_FIFO, &param) };
+        if rc == 0 {
+            Ok(())
+        } else {
+            Err(io::Error::from_raw_os_error(rc))
+        }
+    })
+    .join()
+    .unwrap_or_else(|_| Err(io::Error::other("probe thread panicked")))
+}
+
+/// Tries mlockall(MCL_CURRENT) and undoes it.
+pub fn probe_mlockall() -> io::Result<()> {
+    // SAFETY: mlockall/munlockall take flags only and change page residency, not memory
+    // contents; the lock is released at once.
+    unsafe {
+        if libc::mlockall(libc::MCL_CURRENT) != 0 {
+            return Err(io::Error::last_os_error());
+        }
+        libc::munlockall();
+    }
+    Ok(())
+}
+
+/// This thread's timer slack (ns), as the kernel reports it.
+pub fn timer_slack_ns() -> io::Result<u64> {
+    // SAFETY: PR_GET_TIMERSLACK takes no pointer arguments.
+    let rc = unsafe { libc::prctl(libc::PR_GET_TIMERSLACK, 0, 0, 0, 0) };
+    if rc < 0 {
+        Err(io::Error::last_os_error())
+    } else {
+        Ok(rc as u64)
+    }
+}
+
+/// Parses a kernel CPU list ("0-3,6,8-9") into core numbers.
+pub fn parse_cpu_list(list: &str) -> Option<Vec<usize>> {
+    let mut out = Vec::new();
+    for part in list.trim().split(',').filter(|p| !p.is_empty()) {
+        match part.split_once('-') {
+            Some((a, b)) => {
+                let (a, b): (usize, usize) = (a.trim().parse().ok()?, b.trim().parse().ok()?);
+                if a > b {
+                    return None;
+                }
+                out.extend(a..=b);
+            }
+            None => out.push(part.trim().parse().ok()?),
+        }
+    }
+    Some(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_lists_parse_as_the_kernel_writes_them() {
+        assert_eq!(
+            parse_cpu_list("0-3,6,8-9\n"),
+            Some(vec![0, 1, 2, 3, 6, 8, 9])
+        );
+        assert_eq!(parse_cpu_list(""), Some(vec![]));
+        assert_eq!(parse_cpu_list("2"), Some(vec![2]));
+        assert_eq!(parse_cpu_list("3-1"), None);
+        assert_eq!(parse_cpu_list("a-b"), None);
+    }
+
+    #[test]
+    fn probes_answer() {
+        assert!(timer_slack_ns().is_ok());
+        assert!(rtprio_limit().is_ok() && memlock_limit().is_ok());
+        // As root both are granted; otherwise they may be refused, but must not panic.
+        let fifo = probe_fifo(1);
+        let lock = probe_mlockall();
+        if is_root() {
+            assert!(fifo.is_ok() && lock.is_ok(), "{fifo:?} {lock:?}");
+        }
+    }
+}

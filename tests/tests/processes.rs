@@ -784,6 +784,10 @@ fn baseline_then_loop_reports_the_overhead_per_percentile() {
     assert!(base["deadline_miss_rate"].as_f64().is_some());
     let csv = std::fs::read_to_string(dir.join("baseline.csv")).unwrap();
     assert_eq!(csv.lines().count(), 401);
+    let share = j["supervisor_cpu_share"]
+        .as_f64()
+        .expect("the supervisor's CPU share is reported");
+    assert!(share > 0.0 && share < 1.0, "{share}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -240,6 +240,16 @@ pub(crate) fn validate(
             "the OS baseline measures wall-clock wake-ups: it needs plant.mode = \"realtime\"",
         ));
     }
+    let rt = &cfg.rt;
+    if rt.supervisor_core >= 0
+        && (rt.supervisor_core == rt.plant_core || rt.supervisor_core == rt.controller_core)
+    {
+        return Err(c.fail(
+            "rt.supervisor_core",
+            rt.supervisor_core,
+            "must not be a loop core (rt.plant_core, rt.controller_core): the supervisor's work never runs beside the loop",
+        ));
+    }
     for (key, prio) in [
         ("rt.plant_priority", cfg.rt.plant_priority),
         ("rt.controller_priority", cfg.rt.controller_priority),

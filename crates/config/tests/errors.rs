@@ -170,3 +170,9 @@ fn the_os_baseline_needs_realtime() {
     let m = err("", &["plant.mode=lockstep", "plant.baseline=true"]);
     assert_contains(&m, &["`plant.baseline`", "realtime"]);
 }
+
+#[test]
+fn the_supervisor_never_shares_a_loop_core() {
+    let m = err("", &["rt.plant_core=1", "rt.supervisor_core=1"]);
+    assert_contains(&m, &["`rt.supervisor_core` = 1", "must not be a loop core"]);
+}

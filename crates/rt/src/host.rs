@@ -97,6 +97,43 @@ pub fn parse_cpu_list(list: &str) -> Option<Vec<usize>> {
     Some(out)
 }
 
+/// Restricts the calling thread to `cores` (what `taskset` does): how the supervisor keeps off
+/// the loop's cores. An empty list is refused.
+pub fn set_affinity(cores: &[usize]) -> io::Result<()> {
+    if cores.is_empty() {
+        return Err(io::Error::new(
+            io::ErrorKind::InvalidInput,
+            "no core to run on",
+        ));
+    }
+    // SAFETY: an all-zero cpu_set_t is a valid empty set.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &c in cores {
+        // SAFETY: CPU_SET writes one bit of the valid, exclusively borrowed `set`; `c` is
+        // bounds-checked by the macro's implementation against the set's size.
+        unsafe { libc::CPU_SET(c, &mut set) };
+    }
+    // SAFETY: pid 0 is the calling thread; `set` is a valid cpu_set_t of the size passed.
+    let rc = unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set) };
+    if rc == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
+}
+
+/// CPU time this process has used so far (user + system, s).
+pub fn process_cpu_s() -> f64 {
+    // SAFETY: an all-zero rusage is valid; getrusage fills it for RUSAGE_SELF.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `u` is a valid, exclusively borrowed rusage.
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return 0.0;
+    }
+    let tv = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    tv(u.ru_utime) + tv(u.ru_stime)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -36,6 +36,41 @@ pub struct SupervisorReport {
     pub loop_allocations: torqueloop_rt::AllocationCounts,
     /// Of those, the ones made while receiving and recording cycle records (none).
     pub record_path_allocations: torqueloop_rt::AllocationCounts,
+    /// CPU time the supervisor used (s).
+    pub cpu_s: f64,
+    /// Wall time it ran (s).
+    pub wall_s: f64,
+    /// cpu_s / wall_s: its share of one core.
+    pub cpu_share: f64,
+}
+
+/// Pins the supervisor to `rt.supervisor_core`, or, unpinned, to every core the loop does not
+/// use, so its histograms, files and printing never run on a loop core.
+fn keep_off_the_loop_cores(cfg: &Config) {
+    let rt = &cfg.rt;
+    let loop_cores: Vec<usize> = [rt.plant_core, rt.controller_core]
+        .into_iter()
+        .filter_map(|c| usize::try_from(c).ok())
+        .collect();
+    if let Ok(core) = usize::try_from(rt.supervisor_core) {
+        let outcome = torqueloop_rt::apply(&torqueloop_rt::RtRequest {
+            core: Some(core),
+            ..Default::default()
+        });
+        eprintln!("supervisor: {outcome}");
+        return;
+    }
+    if loop_cores.is_empty() {
+        return;
+    }
+    let cores = std::thread::available_parallelism().map_or(1, usize::from);
+    let free: Vec<usize> = (0..cores).filter(|c| !loop_cores.contains(c)).collect();
+    match torqueloop_rt::host::set_affinity(&free) {
+        Ok(()) => eprintln!("supervisor: running on cores {free:?}, off the loop's {loop_cores:?}"),
+        Err(e) => eprintln!(
+            "supervisor: cannot keep off the loop's cores {loop_cores:?} ({e}); set rt.supervisor_core to a housekeeping core"
+        ),
+    }
 }
 
 /// One stage's histograms: the whole run, the current second, and the closed seconds.
@@ -139,13 +174,7 @@ pub fn run(
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("cannot subscribe to cycle records: {e:?}"))?;
-    if cfg.rt.supervisor_core >= 0 {
-        let outcome = torqueloop_rt::apply(&torqueloop_rt::RtRequest {
-            core: usize::try_from(cfg.rt.supervisor_core).ok(),
-            ..Default::default()
-        });
-        eprintln!("supervisor: {outcome}");
-    }
+    keep_off_the_loop_cores(cfg);
 
     let mut stages: Vec<StageRecorder> = Stage::ALL.into_iter().map(StageRecorder::new).collect();
     let mut records: Vec<CycleRecord> = Vec::with_capacity(cfg.cycles() as usize);
@@ -250,6 +279,9 @@ pub fn run(
         loop_allocations: allocations_mark
             .map_or_else(Default::default, torqueloop_rt::AllocationCounts::elapsed),
         record_path_allocations: record_path,
+        cpu_s: torqueloop_rt::host::process_cpu_s(),
+        wall_s: started.elapsed().as_secs_f64(),
+        cpu_share: torqueloop_rt::host::process_cpu_s() / started.elapsed().as_secs_f64().max(1e-9),
     };
     if let Some(dir) = out {
         write_files(dir, &stages, &records, &report)?;

@@ -48,7 +48,17 @@ enum Cmd {
         #[arg(long, default_value_t = 200_000)]
         pings: u64,
     },
-    /// Both.
+    /// The OS baseline and then the loop, 400 Hz: the loop's tick-lateness overhead per
+    /// percentile, and the supervisor's CPU share.
+    Baseline {
+        /// Wait strategy of the controller.
+        #[arg(long, default_value = "hybrid")]
+        wait: String,
+        /// Seconds of baseline, and then of loop.
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+    },
+    /// All of them.
     All,
     /// (internal) the pong side of the ping-pong.
     #[command(hide = true)]
@@ -202,14 +212,12 @@ fn roundtrip(wait: &str, duration: f64, pings: u64) -> anyhow::Result<()> {
         format!("ipc.wait={wait}"),
         "--set".into(),
         format!("ipc.instance=benchrt{}", std::process::id()),
-        // One core each for the two loop processes; the supervisor shares the plant's, where
-        // the loop sleeps most of the period.
+        // One core each for the two loop processes (on a 2-core host the supervisor has no
+        // core of its own and floats).
         "--set".into(),
         "rt.plant_core=0".into(),
         "--set".into(),
         "rt.controller_core=1".into(),
-        "--set".into(),
-        "rt.supervisor_core=0".into(),
     ])?;
     let rtt = &j["latency_ns"]["round_trip"];
     let get = |k: &str| rtt[k].as_u64().unwrap_or(0);
@@ -246,6 +254,65 @@ fn roundtrip(wait: &str, duration: f64, pings: u64) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn baseline(wait: &str, duration: f64) -> anyhow::Result<()> {
+    let j = run_json(&[
+        "run".into(),
+        "--baseline".into(),
+        "--json".into(),
+        "--quiet".into(),
+        "--duration".into(),
+        duration.to_string(),
+        "--set".into(),
+        format!("plant.baseline_s={duration}"),
+        "--set".into(),
+        format!("ipc.wait={wait}"),
+        "--set".into(),
+        format!("ipc.instance=benchbl{}", std::process::id()),
+        "--set".into(),
+        "rt.plant_core=0".into(),
+        "--set".into(),
+        "rt.controller_core=1".into(),
+    ])?;
+    println!("OS baseline then loop, 400 Hz, wait = {wait}, {duration} s each (ns)");
+    println!(
+        "                         p50      p90      p99    p99.9   p99.99      max  miss rate"
+    );
+    for stage in ["tick_lateness", "period_jitter"] {
+        for (label, v, rate) in [
+            (
+                "baseline",
+                &j["baseline"],
+                Some(&j["baseline"]["deadline_miss_rate"]),
+            ),
+            (
+                "loop",
+                &j["loop_timing"],
+                Some(&j["loop_timing"]["deadline_miss_rate"]),
+            ),
+            ("overhead", &j["overhead_ns"], None),
+        ] {
+            let s = &v[stage];
+            let g = |k: &str| s[k].as_i64().unwrap_or(0);
+            println!(
+                "  {stage:<14} {label:<8} {:>8} {:>8} {:>8} {:>8} {:>8} {:>8}  {}",
+                g("p50"),
+                g("p90"),
+                g("p99"),
+                g("p999"),
+                g("p9999"),
+                g("max"),
+                rate.and_then(Value::as_f64)
+                    .map_or(String::new(), |r| format!("{:.3} %", r * 100.0))
+            );
+        }
+    }
+    println!(
+        "  supervisor CPU share: {:.2} % of a core",
+        j["supervisor_cpu_share"].as_f64().unwrap_or(f64::NAN) * 100.0
+    );
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Cmd::Lockstep { duration, runs } => lockstep(duration, runs),
@@ -254,7 +321,10 @@ fn main() -> anyhow::Result<()> {
             duration,
             pings,
         } => roundtrip(&wait, duration, pings),
+        Cmd::Baseline { wait, duration } => baseline(&wait, duration),
         Cmd::All => {
+            baseline("hybrid", 10.0)?;
+            println!();
             lockstep(50.0, 3)?;
             println!();
             roundtrip("spin", 5.0, 200_000)?;

@@ -242,6 +242,12 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
         None
     };
     let controller = read_json(&dir.join("controller.json")).ok();
+    if let Some(share) = supervisor
+        .as_ref()
+        .and_then(|s| s.get("cpu_share").cloned())
+    {
+        report.insert("supervisor_cpu_share".into(), share);
+    }
     let latency = supervisor
         .as_ref()
         .and_then(|s| s.get("latency_ns").cloned())

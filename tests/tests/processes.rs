@@ -841,3 +841,59 @@ fn plot_draws_every_figure_and_refuses_unknown_stages() {
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&empty);
 }
+
+#[test]
+fn the_live_line_shows_the_last_second_and_the_run_and_the_supervisor_keeps_off_loop_cores() {
+    let inst = instance("live");
+    let dir = temp_dir("live");
+    let mut launcher = binary("torqueloop")
+        .args(["run", "--duration", "2.5", "--set", "rt.plant_core=0"])
+        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+        .arg(&dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1200));
+    let config = dir.join("config.toml").display().to_string();
+    let pgrep = Command::new("pgrep")
+        .args(["-f", &format!("torqueloop-supervisor --config {config}")])
+        .output()
+        .unwrap();
+    let pid = String::from_utf8_lossy(&pgrep.stdout).trim().to_owned();
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    let allowed = status
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .map(str::trim)
+        .unwrap_or_default()
+        .to_owned();
+    assert!(wait_with_timeout(&mut launcher, Duration::from_secs(20)).success());
+    let mut out = String::new();
+    std::io::Read::read_to_string(launcher.stdout.as_mut().unwrap(), &mut out).unwrap();
+    let live: Vec<&str> = out.lines().filter(|l| l.starts_with("T+")).collect();
+    assert!(live.len() >= 2, "one line per second:\n{out}");
+    for l in &live {
+        for part in [
+            "spd",
+            "late p99/max",
+            "(run ",
+            "rtt p99/max",
+            "misses",
+            "rejected",
+            "‖q̄‖",
+        ] {
+            assert!(l.contains(part), "`{part}` missing in: {l}");
+        }
+    }
+    let cores = std::thread::available_parallelism().map_or(1, usize::from);
+    if cores > 1 {
+        let cpus = torqueloop_rt::host::parse_cpu_list(&allowed)
+            .unwrap_or_else(|| panic!("supervisor pid {pid:?}: Cpus_allowed_list {allowed:?}"));
+        assert!(
+            !cpus.is_empty() && !cpus.contains(&0),
+            "the supervisor runs on {cpus:?}, the plant's core is 0"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

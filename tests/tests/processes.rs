@@ -897,3 +897,71 @@ fn the_live_line_shows_the_last_second_and_the_run_and_the_supervisor_keeps_off_
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_swap_schedule_in_lockstep_is_deterministic_bumpless_and_matches_sim() {
+    let dir = temp_dir("swaps");
+    let schedule = "\n[[swap]]\nat_s = 3.0\nvariant = \"spdhc\"\n[[swap]]\nat_s = 5.0\nvariant = \"spsd\"\nblend_cycles = 40\n[[swap]]\nat_s = 7.0\nvariant = \"de99\"\n[[swap]]\nat_s = 8.5\nvariant = \"spd\"\n";
+    let path = dir.join("swaps.toml");
+    std::fs::write(
+        &path,
+        std::fs::read_to_string(config("paper-spd.toml")).unwrap() + schedule,
+    )
+    .unwrap();
+    let go = |tag: &str| {
+        let out = run(binary("torqueloop")
+            .args(["run", "--mode", "lockstep", "--json", "--quiet", "--config"])
+            .arg(&path)
+            .args(["--set", &format!("ipc.instance={}", instance(tag))]));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        json(&out)
+    };
+    let (a, b) = (go("sw1"), go("sw2"));
+    assert_eq!(
+        closed_loop_figures(&a),
+        closed_loop_figures(&b),
+        "deterministic"
+    );
+    assert_eq!(a["swaps"], b["swaps"], "deterministic");
+    let swaps = a["swaps"].as_array().unwrap();
+    assert_eq!(swaps.len(), 4);
+    for (s, (seq, variant)) in swaps.iter().zip([
+        (1200, "spdhc"),
+        (2000, "spsd"),
+        (2800, "de99"),
+        (3400, "spd"),
+    ]) {
+        assert_eq!(s["requested_seq"], seq);
+        assert_eq!(s["effective_seq"], seq, "effective at the requested seq");
+        assert_eq!(s["latency_cycles"], 0);
+        assert_eq!(s["variant"], variant);
+        assert!(s["refused"].is_null());
+        assert_eq!(s["bump"].as_array().unwrap().len(), 2);
+    }
+    assert_eq!(a["deadline_misses"], 0);
+    assert_eq!(
+        a["saturated_cycles"], 0,
+        "the torque bound holds on every cycle"
+    );
+    assert!(a["rms_error"].as_f64().unwrap() < 0.01, "keeps tracking");
+    let cfg = torqueloop_config::Config::load(&path, &[]).unwrap();
+    let sim = torqueloop_sim::simulate(&cfg).unwrap();
+    let sim_json = serde_json::to_value(&sim.metrics).unwrap();
+    assert_eq!(
+        closed_loop_figures(&a),
+        closed_loop_figures(&sim_json),
+        "lockstep == sim across swaps"
+    );
+    assert_eq!(a["swaps"], serde_json::to_value(&sim.swaps).unwrap());
+    // Zero mallocs on the controller's hard path across swaps.
+    assert_eq!(
+        a["loop_allocations"]["controller"]["system"], 0,
+        "{}",
+        a["loop_allocations"]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

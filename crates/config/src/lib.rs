@@ -92,6 +92,29 @@ impl Config {
         }
     }
 
+    /// The configuration a swap to `variant` runs with: this one, with Table I's
+    /// `[controller]` for `variant`, then `overrides` (which may only touch `controller.*`),
+    /// validated like a file.
+    pub fn for_swap(&self, variant: VariantId, overrides: &[String]) -> Result<Self, ConfigError> {
+        if let Some(bad) = overrides
+            .iter()
+            .find(|o| !o.trim_start().starts_with("controller."))
+        {
+            return Err(ConfigError::Override {
+                arg: bad.clone(),
+                message: "a swap changes the law only: its overrides are controller.* keys".into(),
+            });
+        }
+        let mut base = self.clone();
+        base.controller = ControllerSection::preset(variant);
+        base.swap.clear();
+        let text = base.to_toml().map_err(|e| ConfigError::Parse {
+            origin: "swap".into(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, "swap request", overrides)
+    }
+
     /// The built-in default (the SPD+ preset on the paper's rig) with `overrides` applied.
     pub fn builtin(overrides: &[String]) -> Result<Self, ConfigError> {
         Self::from_toml_str("", "built-in default", overrides)

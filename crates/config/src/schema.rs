@@ -30,6 +30,8 @@ pub struct Config {
     pub plant: PlantSection,
     /// `[rt]`: cores, priorities and memory locking of the three processes.
     pub rt: RtSection,
+    /// `[[swap]]`: variant swaps at fixed times, carried out by the controller.
+    pub swap: Vec<SwapSection>,
 }
 
 impl Default for Config {
@@ -45,6 +47,7 @@ impl Default for Config {
             ipc: IpcSection::default(),
             plant: PlantSection::default(),
             rt: RtSection::default(),
+            swap: Vec::new(),
         }
     }
 }
@@ -378,6 +381,23 @@ impl Default for BoundsSection {
             gravity: [b.gravity[0], b.gravity[1]],
         }
     }
+}
+
+/// `[[swap]]`: at `at_s`, the controller switches to `variant` with Table I's gains for it,
+/// changed by `set` (`controller.key=value` overrides), blending over `blend_cycles`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SwapSection {
+    /// When (s of loop time).
+    pub at_s: f64,
+    /// To which law.
+    pub variant: VariantId,
+    /// Overrides of `[controller]` keys for the new law.
+    #[serde(default)]
+    pub set: Vec<String>,
+    /// Cycles over which u moves linearly from the old law's to the new law's (0: at once).
+    #[serde(default)]
+    pub blend_cycles: u32,
 }
 
 /// How the controller waits for the next sample.

@@ -259,6 +259,24 @@ pub(crate) fn validate(
         }
     }
 
+    for (i, s) in cfg.swap.iter().enumerate() {
+        let key = format!("swap[{i}].at_s");
+        if !(s.at_s.is_finite() && s.at_s >= 0.0 && s.at_s < l.duration_s) {
+            return Err(c.fail(
+                &key,
+                s.at_s,
+                "must be within the run: 0 ≤ at_s < loop.duration_s",
+            ));
+        }
+        if s.blend_cycles > 100_000 {
+            return Err(c.fail(
+                &format!("swap[{i}].blend_cycles"),
+                s.blend_cycles,
+                "must be ≤ 100000",
+            ));
+        }
+    }
+
     let m = &cfg.metrics;
     c.non_negative("metrics.rms_window_s", &m.rms_window_s)?;
     if m.rms_window_s[0] >= m.rms_window_s[1] {

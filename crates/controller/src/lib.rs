@@ -16,6 +16,7 @@ use torqueloop_control::ControlLaw;
 use torqueloop_model::Vector;
 use torqueloop_proto::{ipc, nodes, ControllerStatus, TorqueCommand, LAYOUT_VERSION};
 use torqueloop_rt::{monotonic_ns, RtRequest, Shutdown};
+use torqueloop_sim::swap::{feed, scheduled_swaps, SwapEvent, Swapper};
 use torqueloop_sim::ControllerCore;
 
 /// How long without a sample before the plant counts as gone.
@@ -39,6 +40,8 @@ pub struct ControllerSummary {
     pub variant: &'static str,
     /// Commands sent.
     pub cycles: u64,
+    /// The swaps carried out, in order.
+    pub swaps: Vec<SwapEvent>,
     /// Commands or status samples that could not be loaned or sent (lost, never waited for).
     pub publish_failures: u64,
     /// Allocation requests between the first and the last command: none reach `malloc`; iceoryx2
@@ -102,7 +105,10 @@ pub fn run(
 
     let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
     let margin_ns = cfg.ipc.hybrid_margin_us * 1000;
-    let variant = u32::from(core.law().variant().wire_id());
+    let schedule = scheduled_swaps(cfg)?;
+    let mut next_swap = 0;
+    let mut swapper = Swapper::default();
+    let mut swaps: Vec<SwapEvent> = Vec::with_capacity(schedule.len() + 1024);
     let mut last_sample_ns = 0u64;
     let mut lockstep = false;
     let mut plant_present = false;
@@ -184,7 +190,14 @@ pub fn run(
             q: Vector::<2>::from(sample.q),
             dq: Vector::<2>::from(sample.dq),
         };
-        let step = core.step(sample.seq, &m);
+        feed(&mut swapper, &schedule, &mut next_swap);
+        let (step, event) = swapper.step(&mut core, sample.seq, &m);
+        if let Some(e) = event {
+            if swaps.len() < swaps.capacity() {
+                swaps.push(e);
+            }
+        }
+        let variant = u32::from(core.law().variant().wire_id());
         let theta_hat = core.law().adaptation().theta_hat;
         let mut th = [0.0; 7];
         th.copy_from_slice(theta_hat.as_slice());
@@ -238,6 +251,7 @@ pub fn run(
         source_id,
         variant: core.law().variant().id(),
         cycles,
+        swaps,
         publish_failures,
         loop_allocations,
     })

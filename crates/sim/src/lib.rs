@@ -19,6 +19,7 @@
 #![deny(missing_docs)]
 
 mod metrics;
+pub mod swap;
 
 pub use metrics::{Metrics, MetricsError};
 
@@ -81,6 +82,9 @@ pub enum SetupError {
     /// The paper's conditions refuse the configured law.
     #[error(transparent)]
     Refused(#[from] ConditionsRefused),
+    /// A scheduled swap cannot be carried out.
+    #[error(transparent)]
+    Schedule(#[from] Box<swap::ScheduleError>),
     /// The law's parameters cannot be built.
     #[error("controller: {0}")]
     Build(#[from] BuildError),
@@ -91,6 +95,28 @@ pub enum SetupError {
 #[inline]
 pub fn control_instant(seq: u64, period: f64) -> f64 {
     seq as f64 * period
+}
+
+#[inline]
+fn step_with(
+    trajectory: &SinusoidTrajectory<2>,
+    period: f64,
+    law: &mut Law<TwoLinkArm, 2, 7>,
+    seq: u64,
+    m: &Measurement<2>,
+) -> ControlStep {
+    let desired = trajectory.at(control_instant(seq, period));
+    let u = law.step(&LawInput {
+        q: m.q,
+        dq: m.dq,
+        desired,
+        dt: period,
+    });
+    ControlStep {
+        desired,
+        error: m.q - desired.q,
+        u,
+    }
 }
 
 /// What the controller computed at one control instant.
@@ -139,18 +165,19 @@ impl ControllerCore {
     /// Computes u for instant `seq` from the measurement, advancing the adaptation.
     #[inline]
     pub fn step(&mut self, seq: u64, m: &Measurement<2>) -> ControlStep {
-        let desired = self.trajectory.at(self.time_of(seq));
-        let u = self.law.step(&LawInput {
-            q: m.q,
-            dq: m.dq,
-            desired,
-            dt: self.period,
-        });
-        ControlStep {
-            desired,
-            error: m.q - desired.q,
-            u,
-        }
+        step_with(&self.trajectory, self.period, &mut self.law, seq, m)
+    }
+
+    /// [`ControllerCore::step`] with another law on the same trajectory and clock (a law being
+    /// blended out after a swap).
+    #[inline]
+    pub fn step_law(
+        &self,
+        law: &mut Law<TwoLinkArm, 2, 7>,
+        seq: u64,
+        m: &Measurement<2>,
+    ) -> ControlStep {
+        step_with(&self.trajectory, self.period, law, seq, m)
     }
 
     /// The active law.
@@ -158,9 +185,14 @@ impl ControllerCore {
         &self.law
     }
 
-    /// The active law, mutably (a swap replaces it).
+    /// The active law, mutably.
     pub fn law_mut(&mut self) -> &mut Law<TwoLinkArm, 2, 7> {
         &mut self.law
+    }
+
+    /// Makes `law` the active one and returns the one it replaces (a swap).
+    pub fn replace_law(&mut self, law: Law<TwoLinkArm, 2, 7>) -> Law<TwoLinkArm, 2, 7> {
+        std::mem::replace(&mut self.law, law)
     }
 }
 
@@ -227,6 +259,8 @@ pub struct SimRun {
     pub metrics: Metrics,
     /// The checker's report on the law.
     pub conditions: ConditionReport<2>,
+    /// The swaps of the `[[swap]]` schedule, as carried out.
+    pub swaps: Vec<swap::SwapEvent>,
 }
 
 fn arr<const N: usize>(v: &Vector<N>) -> [f64; N] {
@@ -265,9 +299,13 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
     let mut controller = ControllerCore::new(cfg)?;
     let cycles = cfg.cycles();
     let mut samples = Vec::with_capacity(cycles as usize);
+    let schedule = swap::scheduled_swaps(cfg).map_err(Box::new)?;
+    let (mut swapper, mut next, mut swaps) = (swap::Swapper::default(), 0, Vec::new());
     for seq in 0..cycles {
         let m = plant.sample();
-        let step = controller.step(seq, &m);
+        swap::feed(&mut swapper, &schedule, &mut next);
+        let (step, event) = swapper.step(&mut controller, seq, &m);
+        swaps.extend(event);
         let drive = plant.apply(&step.u);
         samples.push(record(
             seq,
@@ -291,5 +329,6 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
         samples,
         metrics,
         conditions: controller.conditions().clone(),
+        swaps,
     })
 }

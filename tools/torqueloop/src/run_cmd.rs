@@ -242,6 +242,13 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
         None
     };
     let controller = read_json(&dir.join("controller.json")).ok();
+    report.insert(
+        "swaps".into(),
+        controller
+            .as_ref()
+            .and_then(|c| c.get("swaps").cloned())
+            .unwrap_or_else(|| json!([])),
+    );
     if let Some(share) = supervisor
         .as_ref()
         .and_then(|s| s.get("cpu_share").cloned())

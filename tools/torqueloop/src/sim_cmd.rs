@@ -65,7 +65,9 @@ pub fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
         crate::plot::tracking_figures(dir, &run.samples, limits)?;
     }
     if args.json {
-        println!("{}", serde_json::to_string(&run.metrics)?);
+        let mut j = serde_json::to_value(&run.metrics)?;
+        j["swaps"] = serde_json::to_value(&run.swaps)?;
+        println!("{}", serde_json::to_string(&j)?);
     } else {
         print!("{}", text_report(&run.metrics));
         if let Some(dir) = &args.out {

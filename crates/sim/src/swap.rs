@@ -1,0 +1,199 @@
+//! Variant swaps at a cycle boundary: the new law starts from the old θ̂ (bumpless), optionally
+//! blends its output in over N cycles, and every swap records its latency and its bump.
+//!
+//! `Swapper::step` is on the hard path: a swap moves laws by value (they hold no heap memory),
+//! so it allocates, locks and frees nothing.
+
+use crate::{ControlStep, ControllerCore, SetupError};
+use torqueloop_board::Measurement;
+use torqueloop_config::Config;
+use torqueloop_control::{ControlLaw, Law};
+use torqueloop_model::{TwoLinkArm, Vector};
+
+/// The law type the controller runs.
+pub type ArmLaw = Law<TwoLinkArm, 2, 7>;
+
+/// A law built and checked off the hard path, waiting for its cycle.
+#[derive(Debug, Clone, Copy)]
+pub struct PendingSwap {
+    /// Who asked (a schedule index or a request number), echoed in the event.
+    pub id: u64,
+    /// The new law.
+    pub law: ArmLaw,
+    /// Take effect at this seq (or the first one after it); `None`: the next cycle.
+    pub at_seq: Option<u64>,
+    /// Cycles of linear blending from the old law's u to the new law's.
+    pub blend_cycles: u32,
+}
+
+/// What one swap did.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct SwapEvent {
+    /// The requester's id.
+    pub id: u64,
+    /// The new law.
+    pub variant: &'static str,
+    /// The law it replaced.
+    pub from: &'static str,
+    /// The seq the swap was asked for (`at_seq`, or the cycle the request reached the loop).
+    pub requested_seq: u64,
+    /// The first seq computed by the new law.
+    pub effective_seq: u64,
+    /// effective − requested.
+    pub latency_cycles: u64,
+    /// |u_new − u_old| per joint on the switching cycle (both computed on the same sample).
+    pub bump: [f64; 2],
+    /// max_j |θ̂_new,j − θ̂_old,j| right after the transfer (non-zero only where the old
+    /// estimate lay outside the new law's bounds).
+    pub estimate_jump: f64,
+    /// Blend length.
+    pub blend_cycles: u32,
+    /// Why the swap was refused (`None`: carried out). Scheduled swaps are checked at start-up,
+    /// so a refused one never gets here; requests answer with their refusal instead.
+    pub refused: Option<&'static str>,
+}
+
+struct Blend {
+    old: ArmLaw,
+    k: u32,
+    n: u32,
+}
+
+/// Holds at most one pending swap and one blend in progress.
+#[derive(Default)]
+pub struct Swapper {
+    pending: Option<(PendingSwap, Option<u64>)>,
+    blend: Option<Blend>,
+}
+
+fn arr(v: &Vector<2>) -> [f64; 2] {
+    [v[0], v[1]]
+}
+
+impl Swapper {
+    /// Queues `swap`; `false` (nothing queued) while another swap is pending or blending.
+    pub fn offer(&mut self, swap: PendingSwap) -> bool {
+        if self.busy() {
+            return false;
+        }
+        self.pending = Some((swap, None));
+        true
+    }
+
+    /// Whether a swap is pending or blending.
+    pub fn busy(&self) -> bool {
+        self.pending.is_some() || self.blend.is_some()
+    }
+
+    /// Computes cycle `seq`, carrying out a due swap at this boundary.
+    #[inline]
+    pub fn step(
+        &mut self,
+        core: &mut ControllerCore,
+        seq: u64,
+        m: &Measurement<2>,
+    ) -> (ControlStep, Option<SwapEvent>) {
+        if let Some((swap, seen)) = &mut self.pending {
+            let requested = *seen.get_or_insert(swap.at_seq.unwrap_or(seq));
+            if swap.at_seq.is_none_or(|at| seq >= at) {
+                let swap = *swap;
+                self.pending = None;
+                let from = core.law().variant();
+                let theta_old = core.law().adaptation().theta_hat;
+                let old_step = core.step(seq, m);
+                let mut new = swap.law;
+                new.adopt_estimate(&theta_old);
+                let estimate_jump = (new.adaptation().theta_hat - theta_old).amax();
+                let old = core.replace_law(new);
+                let new_step = core.step(seq, m);
+                let event = SwapEvent {
+                    id: swap.id,
+                    variant: new.variant().id(),
+                    from: from.id(),
+                    requested_seq: requested,
+                    effective_seq: seq,
+                    latency_cycles: seq.saturating_sub(requested),
+                    bump: arr(&(new_step.u - old_step.u).abs()),
+                    estimate_jump,
+                    blend_cycles: swap.blend_cycles,
+                    refused: None,
+                };
+                if swap.blend_cycles > 0 {
+                    self.blend = Some(Blend {
+                        old,
+                        k: 0,
+                        n: swap.blend_cycles,
+                    });
+                    return (old_step, Some(event));
+                }
+                return (new_step, Some(event));
+            }
+        }
+        if let Some(blend) = &mut self.blend {
+            let old_step = core.step_law(&mut blend.old, seq, m);
+            let mut step = core.step(seq, m);
+            blend.k += 1;
+            let alpha = f64::from(blend.k) / f64::from(blend.n);
+            step.u = old_step.u * (1.0 - alpha) + step.u * alpha;
+            if blend.k >= blend.n {
+                self.blend = None;
+            }
+            return (step, None);
+        }
+        (core.step(seq, m), None)
+    }
+}
+
+/// A `[[swap]]` that cannot be carried out.
+#[derive(Debug, thiserror::Error)]
+#[error("swap[{index}] (at {at_s} s to {variant}): {reason}")]
+pub struct ScheduleError {
+    /// Its index in the file.
+    pub index: usize,
+    /// Its time.
+    pub at_s: f64,
+    /// Its variant.
+    pub variant: &'static str,
+    /// Why (a config error or the failed inequalities).
+    pub reason: String,
+}
+
+/// The `[[swap]]` schedule of `cfg`, each law built and checked against the paper's conditions
+/// now, so that the loop only moves ready laws. In time order.
+pub fn scheduled_swaps(cfg: &Config) -> Result<Vec<PendingSwap>, ScheduleError> {
+    let mut order: Vec<usize> = (0..cfg.swap.len()).collect();
+    order.sort_by(|&a, &b| cfg.swap[a].at_s.total_cmp(&cfg.swap[b].at_s));
+    let mut out = Vec::with_capacity(order.len());
+    for index in order {
+        let s = &cfg.swap[index];
+        let fail = |reason: String| ScheduleError {
+            index,
+            at_s: s.at_s,
+            variant: s.variant.id(),
+            reason,
+        };
+        let swap_cfg = cfg
+            .for_swap(s.variant, &s.set)
+            .map_err(|e| fail(e.to_string()))?;
+        let core = ControllerCore::new(&swap_cfg).map_err(|e: SetupError| fail(e.to_string()))?;
+        out.push(PendingSwap {
+            id: index as u64,
+            law: *core.law(),
+            at_seq: Some((s.at_s / cfg.r#loop.period_s).round() as u64),
+            blend_cycles: s.blend_cycles,
+        });
+    }
+    Ok(out)
+}
+
+/// Offers the next scheduled swap when none is in progress (`schedule` is in time order).
+#[inline]
+pub fn feed(swapper: &mut Swapper, schedule: &[PendingSwap], next: &mut usize) {
+    if !swapper.busy() {
+        if let Some(s) = schedule.get(*next) {
+            if swapper.offer(*s) {
+                *next += 1;
+            }
+        }
+    }
+}

@@ -965,3 +965,117 @@ fn a_swap_schedule_in_lockstep_is_deterministic_bumpless_and_matches_sim() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn switch_requests_are_checked_carried_out_at_their_seq_and_reported() {
+    let inst = instance("swr");
+    let dir = temp_dir("switch");
+    let mut launcher = binary("torqueloop")
+        .args([
+            "run",
+            "--mode",
+            "lockstep",
+            "--json",
+            "--quiet",
+            "--duration",
+            "200",
+        ])
+        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+        .arg(&dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let switch = |args: &[&str]| {
+        run(binary("torqueloop")
+            .args(["switch", "--json", "--instance", &inst])
+            .args(args))
+    };
+    // Refused by the paper's conditions, by name; then malformed parameters; then accepted.
+    let refused = switch(&[
+        "--variant",
+        "spsd",
+        "--set",
+        "controller.sat_p.bound=[60, 4]",
+    ]);
+    assert_eq!(refused.status.code(), Some(3));
+    let r = json(&refused);
+    assert_eq!(r["accepted"], false);
+    assert!(
+        r["refused"]
+            .as_str()
+            .unwrap()
+            .contains("(25) MP1 + MD1 < T1 − BΘa_D1"),
+        "{r}"
+    );
+    let malformed = switch(&["--variant", "spd", "--set", "controller.kp=fast"]);
+    assert_eq!(malformed.status.code(), Some(3));
+    assert!(json(&malformed)["refused"]
+        .as_str()
+        .unwrap()
+        .contains("controller.kp"));
+    let unknown =
+        run(binary("torqueloop").args(["switch", "--instance", &inst, "--variant", "pid"]));
+    assert!(String::from_utf8_lossy(&unknown.stderr).contains("unknown variant `pid`"));
+    let accepted = switch(&[
+        "--variant",
+        "spdhc",
+        "--at-seq",
+        "70000",
+        "--blend-cycles",
+        "10",
+    ]);
+    assert!(
+        accepted.status.success(),
+        "{}",
+        String::from_utf8_lossy(&accepted.stderr)
+    );
+    let a = json(&accepted);
+    assert_eq!(a["effective_seq"], 70000, "{a}");
+    assert_eq!(a["requested_seq"], 70000);
+
+    assert!(wait_with_timeout(&mut launcher, Duration::from_secs(60)).success());
+    let mut out = String::new();
+    std::io::Read::read_to_string(launcher.stdout.as_mut().unwrap(), &mut out).unwrap();
+    let j: serde_json::Value = serde_json::from_str(&out).unwrap();
+    let swaps = j["swaps"].as_array().unwrap();
+    let done: Vec<_> = swaps.iter().filter(|s| s["refused"].is_null()).collect();
+    assert_eq!(done.len(), 1, "{swaps:?}");
+    assert_eq!(done[0]["variant"], "spdhc");
+    assert_eq!(done[0]["effective_seq"], 70000);
+    assert_eq!(done[0]["latency_cycles"], 0);
+    let refusals: Vec<_> = swaps.iter().filter(|s| !s["refused"].is_null()).collect();
+    assert_eq!(refusals.len(), 2, "both refusals are reported: {swaps:?}");
+    assert_eq!(j["deadline_misses"], 0);
+    assert_eq!(j["saturated_cycles"], 0);
+    // The refused requests left the active law alone: the cycles before the swap are SPD+'s.
+    let cycles = std::fs::read_to_string(dir.join("cycles.csv")).unwrap();
+    let variant_col = cycles
+        .lines()
+        .next()
+        .unwrap()
+        .split(',')
+        .position(|h| h == "variant")
+        .unwrap();
+    let variant_at = |seq: usize| -> u32 {
+        cycles
+            .lines()
+            .nth(seq + 1)
+            .unwrap()
+            .split(',')
+            .nth(variant_col)
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let spd = u32::from(torqueloop_control::Variant::Spd.wire_id());
+    let spdhc = u32::from(torqueloop_control::Variant::Spdhc.wire_id());
+    assert_eq!(variant_at(69_999), spd);
+    assert_eq!(variant_at(70_000), spdhc);
+    assert_eq!(
+        j["loop_allocations"]["controller"]["system"], 0,
+        "{}",
+        j["loop_allocations"]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -19,6 +19,8 @@ use torqueloop_rt::{monotonic_ns, RtRequest, Shutdown};
 use torqueloop_sim::swap::{feed, scheduled_swaps, SwapEvent, Swapper};
 use torqueloop_sim::ControllerCore;
 
+pub mod switch;
+
 /// How long without a sample before the plant counts as gone.
 const PLANT_SILENCE_NS: u64 = 500_000_000;
 
@@ -42,6 +44,8 @@ pub struct ControllerSummary {
     pub cycles: u64,
     /// The swaps carried out, in order.
     pub swaps: Vec<SwapEvent>,
+    /// The swap requests refused.
+    pub refused_swaps: Vec<switch::RefusedSwap>,
     /// Commands or status samples that could not be loaned or sent (lost, never waited for).
     pub publish_failures: u64,
     /// Allocation requests between the first and the last command: none reach `malloc`; iceoryx2
@@ -91,6 +95,28 @@ pub fn run(
     let _ = status_pub.update_connections();
     let _ = sample_sub.update_connections();
 
+    // The worker thread is spawned before this thread takes its core and SCHED_FIFO, so it
+    // inherits neither.
+    let schedule = scheduled_swaps(cfg)?;
+    // Swap requests are parsed, built and checked on a worker thread; ready laws reach the
+    // loop through a one-slot channel, and the loop sends back what each swap did.
+    let (to_loop, swap_requests) =
+        std::sync::mpsc::sync_channel::<torqueloop_sim::swap::PendingSwap>(1);
+    let (swap_done, from_loop) = std::sync::mpsc::sync_channel::<SwapEvent>(16);
+    let current_seq = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let stop_worker = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let worker = std::thread::Builder::new()
+        .name("swap-requests".into())
+        .spawn({
+            let w = switch::Worker {
+                cfg: cfg.clone(),
+                to_loop,
+                from_loop,
+                seq: current_seq.clone(),
+                stop: stop_worker.clone(),
+            };
+            move || w.run()
+        })?;
     let outcome = torqueloop_rt::apply(&rt_request(cfg));
     eprintln!("controller: {outcome}");
     // The default 50 µs timer slack would be added to every sleep of the loop.
@@ -105,7 +131,6 @@ pub fn run(
 
     let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
     let margin_ns = cfg.ipc.hybrid_margin_us * 1000;
-    let schedule = scheduled_swaps(cfg)?;
     let mut next_swap = 0;
     let mut swapper = Swapper::default();
     let mut swaps: Vec<SwapEvent> = Vec::with_capacity(schedule.len() + 1024);
@@ -190,11 +215,20 @@ pub fn run(
             q: Vector::<2>::from(sample.q),
             dq: Vector::<2>::from(sample.dq),
         };
+        current_seq.store(sample.seq, std::sync::atomic::Ordering::Relaxed);
+        if !swapper.busy() {
+            if let Ok(request) = swap_requests.try_recv() {
+                swapper.offer(request);
+            }
+        }
         feed(&mut swapper, &schedule, &mut next_swap);
         let (step, event) = swapper.step(&mut core, sample.seq, &m);
         if let Some(e) = event {
             if swaps.len() < swaps.capacity() {
                 swaps.push(e);
+            }
+            if e.id >= switch::REQUEST_ID {
+                let _ = swap_done.try_send(e);
             }
         }
         let variant = u32::from(core.law().variant().wire_id());
@@ -247,7 +281,10 @@ pub fn run(
         "controller: stopped after {cycles} cycles ({} allocation requests in the loop, {} reaching malloc)",
         loop_allocations.requests, loop_allocations.system
     );
+    stop_worker.store(true, std::sync::atomic::Ordering::Relaxed);
+    let refused_swaps = worker.join().unwrap_or_default();
     Ok(ControllerSummary {
+        refused_swaps,
         source_id,
         variant: core.law().variant().id(),
         cycles,

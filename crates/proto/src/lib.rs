@@ -173,6 +173,99 @@ pub struct ControllerStatus {
     pub theta_hat: [f64; PARAMS],
 }
 
+/// Bytes of `--set` text a [`SwitchRequest`] carries.
+pub const SWITCH_TEXT: usize = 2048;
+/// Bytes of message a [`SwitchResponse`] carries.
+pub const SWITCH_MESSAGE: usize = 1024;
+
+/// A request to swap the controller's law. CLI (or supervisor) → controller.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("torqueloop::SwitchRequest")]
+pub struct SwitchRequest {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// The new law (`Variant::wire_id`).
+    pub variant: u32,
+    /// Take effect at this seq; `u64::MAX`: at the next cycle.
+    pub at_seq: u64,
+    /// Cycles of output blending (0: at once).
+    pub blend_cycles: u32,
+    /// Bytes used in `overrides`.
+    pub overrides_len: u32,
+    /// `controller.key=value` lines, UTF-8, newline-separated.
+    pub overrides: [u8; SWITCH_TEXT],
+}
+
+/// The controller's answer to a [`SwitchRequest`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("torqueloop::SwitchResponse")]
+pub struct SwitchResponse {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// 1: carried out; 0: refused.
+    pub accepted: u32,
+    /// The seq it was requested for.
+    pub requested_seq: u64,
+    /// The first seq computed by the new law.
+    pub effective_seq: u64,
+    /// From the request reaching the controller to the swap (ns).
+    pub latency_ns: u64,
+    /// |u_new − u_old| per joint on the switching cycle.
+    pub bump: [f64; JOINTS],
+    /// Bytes used in `message`.
+    pub message_len: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Why it was refused, or the (11) warnings of an accepted law; UTF-8.
+    pub message: [u8; SWITCH_MESSAGE],
+}
+
+impl Default for SwitchRequest {
+    fn default() -> Self {
+        Self {
+            layout_version: LAYOUT_VERSION,
+            variant: 0,
+            at_seq: u64::MAX,
+            blend_cycles: 0,
+            overrides_len: 0,
+            overrides: [0; SWITCH_TEXT],
+        }
+    }
+}
+
+impl Default for SwitchResponse {
+    fn default() -> Self {
+        Self {
+            layout_version: LAYOUT_VERSION,
+            accepted: 0,
+            requested_seq: 0,
+            effective_seq: 0,
+            latency_ns: 0,
+            bump: [0.0; JOINTS],
+            message_len: 0,
+            reserved: 0,
+            message: [0; SWITCH_MESSAGE],
+        }
+    }
+}
+
+/// Copies `text` into `buf` (cut at a char boundary if too long); returns the bytes used.
+pub fn put_text(buf: &mut [u8], text: &str) -> u32 {
+    let mut n = text.len().min(buf.len());
+    while !text.is_char_boundary(n) {
+        n -= 1;
+    }
+    buf[..n].copy_from_slice(&text.as_bytes()[..n]);
+    n as u32
+}
+
+/// The text of `buf[..len]` (lossy UTF-8).
+pub fn get_text(buf: &[u8], len: u32) -> String {
+    String::from_utf8_lossy(&buf[..(len as usize).min(buf.len())]).into_owned()
+}
+
 /// The services of one instance and their QoS.
 pub mod services {
     /// Subscriber buffer of the sensor and command services: one sample in flight, one spare.
@@ -204,6 +297,10 @@ pub mod services {
     /// Controller status, controller → supervisor.
     pub fn status(instance: &str) -> String {
         name(instance, "status")
+    }
+    /// Swap requests, request-response: CLI or supervisor → controller.
+    pub fn switch(instance: &str) -> String {
+        name(instance, "switch")
     }
     /// "Sample published" event, for the controller's `event` wait strategy.
     pub fn sample_event(instance: &str) -> String {
@@ -354,6 +451,26 @@ pub mod ipc {
             super::services::MAX_COMMAND_PUBLISHERS,
             super::services::LOG_BUFFER,
         )
+    }
+
+    /// The swap request-response service.
+    pub type Switch = iceoryx2::service::port_factory::request_response::PortFactory<
+        Service,
+        super::SwitchRequest,
+        (),
+        super::SwitchResponse,
+        (),
+    >;
+
+    /// `torqueloop/<instance>/switch`.
+    pub fn switch(node: &Node<Service>, instance: &str) -> Result<Switch, String> {
+        let name = super::services::switch(instance);
+        node.service_builder(&service_name(&name)?)
+            .request_response::<super::SwitchRequest, super::SwitchResponse>()
+            .max_servers(4)
+            .max_clients(8)
+            .open_or_create()
+            .map_err(|e| format!("cannot open service {name}: {e:?}"))
     }
 
     /// The "sample ready" event of the `event` wait strategy.

@@ -28,6 +28,9 @@ const CELL: Layout = match Layout::from_size_align(64, 16) {
 const MAX_CACHED: u32 = 64;
 
 thread_local! {
+    /// This thread's requests and malloc calls (the loop measures its own thread only).
+    static THREAD_REQUESTS: Cell<u64> = const { Cell::new(0) };
+    static THREAD_SYSTEM: Cell<u64> = const { Cell::new(0) };
     /// Head of this thread's free list (0: empty); each free cell holds the next address.
     static FREE_HEAD: Cell<usize> = const { Cell::new(0) };
     static FREE_COUNT: Cell<u32> = const { Cell::new(0) };
@@ -46,6 +49,18 @@ pub fn allocations() -> u64 {
 /// Allocations that reached the system allocator (`malloc`) so far.
 pub fn system_allocations() -> u64 {
     SYSTEM.load(Ordering::Relaxed)
+}
+
+#[inline]
+fn note_request() {
+    REQUESTS.fetch_add(1, Ordering::Relaxed);
+    let _ = THREAD_REQUESTS.try_with(|n| n.set(n.get() + 1));
+}
+
+#[inline]
+fn note_system() {
+    SYSTEM.fetch_add(1, Ordering::Relaxed);
+    let _ = THREAD_SYSTEM.try_with(|n| n.set(n.get() + 1));
 }
 
 fn is_small(layout: Layout) -> bool {
@@ -96,16 +111,16 @@ fn push_cell(ptr: *mut u8) -> bool {
 // every block is valid for the layout it was requested with and is freed exactly once.
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        REQUESTS.fetch_add(1, Ordering::Relaxed);
+        note_request();
         if is_small(layout) {
             if let Some(cell) = pop_cell() {
                 return cell;
             }
-            SYSTEM.fetch_add(1, Ordering::Relaxed);
+            note_system();
             // SAFETY: CELL has a non-zero size.
             return unsafe { System.alloc(CELL) };
         }
-        SYSTEM.fetch_add(1, Ordering::Relaxed);
+        note_system();
         // SAFETY: the caller upholds `GlobalAlloc::alloc`'s contract, which is `System.alloc`'s.
         unsafe { System.alloc(layout) }
     }
@@ -126,8 +141,8 @@ unsafe impl GlobalAlloc for CountingAllocator {
         // SAFETY: the caller guarantees `new_size` with `layout.align()` forms a valid layout.
         let new_layout = unsafe { Layout::from_size_align_unchecked(new_size, layout.align()) };
         if !is_small(layout) && !is_small(new_layout) {
-            REQUESTS.fetch_add(1, Ordering::Relaxed);
-            SYSTEM.fetch_add(1, Ordering::Relaxed);
+            note_request();
+            note_system();
             // SAFETY: `ptr` came from `System` with `layout` (not small), and `new_size` is
             // valid as the caller guarantees.
             return unsafe { System.realloc(ptr, layout, new_size) };
@@ -147,7 +162,9 @@ unsafe impl GlobalAlloc for CountingAllocator {
     }
 }
 
-/// Both counters at one instant; subtract two to get what a stretch of code did.
+/// Both counters of the calling thread at one instant; subtract two to get what a stretch of
+/// this thread's code did (other threads, such as the controller's swap-request worker, are
+/// not counted).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
 pub struct AllocationCounts {
     /// Requests, recycled cells included.
@@ -157,11 +174,11 @@ pub struct AllocationCounts {
 }
 
 impl AllocationCounts {
-    /// The counters now.
+    /// This thread's counters now.
     pub fn now() -> Self {
         Self {
-            requests: allocations(),
-            system: system_allocations(),
+            requests: THREAD_REQUESTS.try_with(Cell::get).unwrap_or(0),
+            system: THREAD_SYSTEM.try_with(Cell::get).unwrap_or(0),
         }
     }
 

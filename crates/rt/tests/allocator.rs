@@ -1,7 +1,7 @@
 //! The counting allocator: every request is counted, small blocks are recycled per thread, and
 //! memory handed out is usable and distinct.
 
-use torqueloop_rt::{allocations, system_allocations, CountingAllocator};
+use torqueloop_rt::{AllocationCounts, CountingAllocator};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
@@ -12,17 +12,18 @@ fn small_blocks_are_recycled_without_reaching_the_system() {
     for _ in 0..4 {
         drop(std::hint::black_box(Box::new([0u64; 4])));
     }
-    let (requests, system) = (allocations(), system_allocations());
+    // This thread's counters: the harness runs other tests on other threads meanwhile.
+    let mark = AllocationCounts::now();
     for i in 0..1000u64 {
         let b = std::hint::black_box(Box::new([i; 6])); // 48 bytes, like iceoryx2's Rc
         assert_eq!(b[5], i);
     }
-    assert!(allocations() - requests >= 1000, "every request is counted");
-    assert_eq!(
-        system_allocations() - system,
-        0,
-        "recycled cells never reach malloc"
+    let spent = mark.elapsed();
+    assert!(
+        spent.requests >= 1000,
+        "every request is counted: {spent:?}"
     );
+    assert_eq!(spent.system, 0, "recycled cells never reach malloc");
 }
 
 #[test]

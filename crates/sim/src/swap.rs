@@ -24,6 +24,9 @@ pub struct PendingSwap {
     pub at_seq: Option<u64>,
     /// Cycles of linear blending from the old law's u to the new law's.
     pub blend_cycles: u32,
+    /// The seq the swap counts as requested at (a request: the first cycle after it reached
+    /// the controller); `None`: `at_seq`, or the cycle the loop first sees it.
+    pub requested_seq: Option<u64>,
 }
 
 /// What one swap did.
@@ -94,7 +97,7 @@ impl Swapper {
         m: &Measurement<2>,
     ) -> (ControlStep, Option<SwapEvent>) {
         if let Some((swap, seen)) = &mut self.pending {
-            let requested = *seen.get_or_insert(swap.at_seq.unwrap_or(seq));
+            let requested = *seen.get_or_insert(swap.requested_seq.or(swap.at_seq).unwrap_or(seq));
             if swap.at_seq.is_none_or(|at| seq >= at) {
                 let swap = *swap;
                 self.pending = None;
@@ -181,6 +184,7 @@ pub fn scheduled_swaps(cfg: &Config) -> Result<Vec<PendingSwap>, ScheduleError> 
             law: *core.law(),
             at_seq: Some((s.at_s / cfg.r#loop.period_s).round() as u64),
             blend_cycles: s.blend_cycles,
+            requested_seq: None,
         });
     }
     Ok(out)

@@ -10,6 +10,7 @@ mod plot_cmd;
 mod report_cmd;
 mod run_cmd;
 mod sim_cmd;
+mod switch_cmd;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -34,6 +35,8 @@ enum Command {
     Plot(plot_cmd::PlotArgs),
     /// Check this host for the loop the configuration describes (OK / WARN / FAIL per item).
     CheckRt(check_rt::CheckRtArgs),
+    /// Ask a running controller to swap its law (checked against the paper's conditions).
+    Switch(switch_cmd::SwitchArgs),
 }
 
 fn main() -> ExitCode {
@@ -44,6 +47,7 @@ fn main() -> ExitCode {
         Command::Report(args) => report_cmd::run(&args),
         Command::Plot(args) => plot_cmd::run(&args),
         Command::CheckRt(args) => check_rt::run(&args),
+        Command::Switch(args) => switch_cmd::run(&args),
     };
     match result {
         Ok(code) => code,

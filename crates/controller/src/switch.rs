@@ -1,0 +1,201 @@
+//! Swap requests, served off the hard thread: `torqueloop/<instance>/switch` (iceoryx2
+//! request-response). A request is parsed, its law built and checked against the paper's
+//! conditions here; only a ready law crosses to the hard thread (a bounded channel, no
+//! allocation, no lock on that side), and the answer waits for the swap's record to come back.
+
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use torqueloop_config::{Config, VariantId};
+use torqueloop_control::Variant;
+use torqueloop_proto::{get_text, ipc, put_text, SwitchRequest, SwitchResponse, LAYOUT_VERSION};
+use torqueloop_rt::monotonic_ns;
+use torqueloop_sim::swap::{PendingSwap, SwapEvent};
+use torqueloop_sim::ControllerCore;
+
+/// Request ids start here (schedule entries use their index).
+pub const REQUEST_ID: u64 = 1 << 32;
+
+/// A request the controller refused.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RefusedSwap {
+    /// The variant asked for (id, or the raw wire number if unknown).
+    pub variant: String,
+    /// The cycle the loop was at.
+    pub requested_seq: u64,
+    /// Why.
+    pub refused: String,
+}
+
+/// The worker's side of the hand-over.
+pub struct Worker {
+    /// The configuration the controller runs (swaps change its `[controller]`).
+    pub cfg: Config,
+    /// Ready laws → hard thread.
+    pub to_loop: SyncSender<PendingSwap>,
+    /// Swap records ← hard thread.
+    pub from_loop: Receiver<SwapEvent>,
+    /// The hard thread's current seq.
+    pub seq: Arc<AtomicU64>,
+    /// Set when the controller stops.
+    pub stop: Arc<AtomicBool>,
+}
+
+fn respond(
+    accepted: bool,
+    message: &str,
+    event: Option<&SwapEvent>,
+    latency_ns: u64,
+) -> SwitchResponse {
+    let mut r = SwitchResponse {
+        layout_version: LAYOUT_VERSION,
+        accepted: u32::from(accepted),
+        latency_ns,
+        ..Default::default()
+    };
+    if let Some(e) = event {
+        r.requested_seq = e.requested_seq;
+        r.effective_seq = e.effective_seq;
+        r.bump = e.bump;
+    }
+    r.message_len = put_text(&mut r.message, message);
+    r
+}
+
+impl Worker {
+    /// Serves requests until `stop`; returns the refused ones.
+    pub fn run(self) -> Vec<RefusedSwap> {
+        let instance = self.cfg.ipc.instance.clone();
+        let mut refused = Vec::new();
+        let server = match ipc::node(&instance, "torqueloop-controller-switch").and_then(|node| {
+            let server = ipc::switch(&node, &instance)?
+                .server_builder()
+                .create()
+                .map_err(|e| format!("cannot serve swap requests: {e:?}"))?;
+            Ok((node, server))
+        }) {
+            Ok(s) => s,
+            Err(e) => {
+                eprintln!("controller: {e}; swap requests will not be served");
+                return refused;
+            }
+        };
+        let (_node, server) = server;
+        // Parsing, building and checking run beside the loop, never on its cores.
+        let rt = &self.cfg.rt;
+        let loop_cores: Vec<usize> = [rt.plant_core, rt.controller_core]
+            .into_iter()
+            .filter_map(|c| usize::try_from(c).ok())
+            .collect();
+        if !loop_cores.is_empty() {
+            let cores = std::thread::available_parallelism().map_or(1, usize::from);
+            let free: Vec<usize> = (0..cores).filter(|c| !loop_cores.contains(c)).collect();
+            if torqueloop_rt::host::set_affinity(&free).is_err() {
+                eprintln!(
+                    "controller: no core off the loop's {loop_cores:?} for the swap-request thread"
+                );
+            }
+        }
+        let mut next_id = REQUEST_ID;
+        while !self.stop.load(Ordering::Relaxed) {
+            while let Ok(Some(active)) = server.receive() {
+                let req: SwitchRequest = *active;
+                let received = monotonic_ns();
+                let (accepted, message, event) = self.handle(&req, next_id);
+                next_id += 1;
+                if !accepted {
+                    refused.push(RefusedSwap {
+                        variant: Variant::from_wire_id(req.variant as u8)
+                            .filter(|_| req.variant <= u32::from(u8::MAX))
+                            .map_or(format!("#{}", req.variant), |v| v.id().to_owned()),
+                        requested_seq: self.seq.load(Ordering::Relaxed),
+                        refused: message.clone(),
+                    });
+                }
+                let latency = event.map_or(0, |_| monotonic_ns() - received);
+                let _ = active.send_copy(respond(accepted, &message, event.as_ref(), latency));
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        refused
+    }
+
+    fn handle(&self, req: &SwitchRequest, id: u64) -> (bool, String, Option<SwapEvent>) {
+        if req.layout_version != LAYOUT_VERSION {
+            return (
+                false,
+                format!(
+                    "request layout version {} is not {LAYOUT_VERSION}",
+                    req.layout_version
+                ),
+                None,
+            );
+        }
+        let Some(variant) = u8::try_from(req.variant)
+            .ok()
+            .and_then(Variant::from_wire_id)
+        else {
+            return (false, format!("unknown variant #{}", req.variant), None);
+        };
+        let text = get_text(&req.overrides, req.overrides_len);
+        let overrides: Vec<String> = text
+            .lines()
+            .map(str::trim)
+            .filter(|l| !l.is_empty())
+            .map(String::from)
+            .collect();
+        let swap_cfg = match self.cfg.for_swap(VariantId::from(variant), &overrides) {
+            Ok(c) => c,
+            Err(e) => return (false, e.to_string(), None),
+        };
+        let core = match ControllerCore::new(&swap_cfg) {
+            Ok(c) => c,
+            Err(e) => return (false, e.to_string(), None),
+        };
+        let warnings: Vec<String> = core
+            .conditions()
+            .warnings()
+            .map(|w| format!("warning: {w}"))
+            .collect();
+        let at_seq = (req.at_seq != u64::MAX).then_some(req.at_seq);
+        // Counted from the first cycle after the request reached the controller.
+        let requested_seq = at_seq.unwrap_or(self.seq.load(Ordering::Relaxed) + 1);
+        let mut pending = PendingSwap {
+            id,
+            law: *core.law(),
+            at_seq,
+            blend_cycles: req.blend_cycles,
+            requested_seq: Some(requested_seq),
+        };
+        let give_up = Instant::now() + Duration::from_secs(5);
+        loop {
+            match self.to_loop.try_send(pending) {
+                Ok(()) => break,
+                Err(TrySendError::Full(p)) if Instant::now() < give_up => {
+                    pending = p;
+                    std::thread::sleep(Duration::from_millis(1));
+                }
+                Err(_) => return (false, "another swap is in progress; try again".into(), None),
+            }
+        }
+        // Wait for the loop to carry it out: at the next cycle, or at `at_seq`.
+        let period = self.cfg.r#loop.period_s;
+        let ahead = at_seq.map_or(0, |s| s.saturating_sub(self.seq.load(Ordering::Relaxed)));
+        let deadline = Instant::now() + Duration::from_secs_f64(ahead as f64 * period + 10.0);
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.from_loop.recv_timeout(left) {
+                Ok(e) if e.id == id => return (true, warnings.join("\n"), Some(e)),
+                Ok(_) => continue,
+                Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => {
+                    return (
+                        false,
+                        "accepted but not carried out in time (is the plant running?)".into(),
+                        None,
+                    )
+                }
+            }
+        }
+    }
+}

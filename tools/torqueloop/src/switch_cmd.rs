@@ -1,0 +1,123 @@
+//! `torqueloop switch`: ask a running controller to swap its law, and say what happened.
+
+use anyhow::{bail, Context};
+use clap::Args;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+use torqueloop_config::Config;
+use torqueloop_control::Variant;
+use torqueloop_proto::{get_text, ipc, put_text, SwitchRequest, LAYOUT_VERSION, SWITCH_TEXT};
+
+/// `torqueloop switch` arguments.
+#[derive(Debug, Args)]
+pub struct SwitchArgs {
+    /// The new law: spsd, spd, spdhc, spsd-exact, spd-exact, spdhc-exact or de99.
+    #[arg(long)]
+    pub variant: String,
+    /// Change one of the new law's `[controller]` keys from its Table I value (repeatable).
+    #[arg(long = "set", value_name = "controller.KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Take effect at this seq (default: the next cycle).
+    #[arg(long)]
+    pub at_seq: Option<u64>,
+    /// Blend the output from the old law's to the new law's over N cycles.
+    #[arg(long, default_value_t = 0)]
+    pub blend_cycles: u32,
+    /// The run's configuration (for its ipc.instance).
+    #[arg(long, short = 'c')]
+    pub config: Option<PathBuf>,
+    /// The instance (overrides the configuration's).
+    #[arg(long)]
+    pub instance: Option<String>,
+    /// Print the answer as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// How long to wait for the controller (s).
+    #[arg(long, default_value_t = 15.0)]
+    pub timeout_s: f64,
+}
+
+pub fn run(args: &SwitchArgs) -> anyhow::Result<ExitCode> {
+    let variant = Variant::from_id(&args.variant)?;
+    let cfg = Config::load_or_builtin(args.config.as_deref(), &[])?;
+    let instance = args.instance.clone().unwrap_or(cfg.ipc.instance.clone());
+    let text = args.set.join("\n");
+    if text.len() > SWITCH_TEXT {
+        bail!(
+            "the --set arguments take {} bytes; a request carries at most {SWITCH_TEXT}",
+            text.len()
+        );
+    }
+    let node = ipc::node(&instance, "torqueloop-switch").map_err(anyhow::Error::msg)?;
+    let service = ipc::switch(&node, &instance).map_err(anyhow::Error::msg)?;
+    let client = service
+        .client_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot create a switch client: {e:?}"))?;
+    let until = Instant::now() + Duration::from_secs_f64(args.timeout_s);
+    use iceoryx2::prelude::PortFactory as _;
+    while service.dynamic_config().number_of_servers() == 0 {
+        if Instant::now() > until {
+            bail!("no controller serves swap requests on instance `{instance}` (is torqueloop-controller running with this instance?)");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let mut req = SwitchRequest {
+        layout_version: LAYOUT_VERSION,
+        variant: u32::from(variant.wire_id()),
+        at_seq: args.at_seq.unwrap_or(u64::MAX),
+        blend_cycles: args.blend_cycles,
+        ..Default::default()
+    };
+    req.overrides_len = put_text(&mut req.overrides, &text);
+    let pending = client
+        .send_copy(req)
+        .map_err(|e| anyhow::anyhow!("cannot send the request: {e:?}"))?;
+    let response = loop {
+        if let Some(r) = pending.receive().context("receiving the answer")? {
+            break *r;
+        }
+        if Instant::now() > until {
+            bail!("the controller did not answer within {} s", args.timeout_s);
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    let message = get_text(&response.message, response.message_len);
+    let accepted = response.accepted == 1;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "variant": variant.id(),
+                "accepted": accepted,
+                "refused": (!accepted).then_some(&message),
+                "requested_seq": accepted.then_some(response.requested_seq),
+                "effective_seq": accepted.then_some(response.effective_seq),
+                "latency_ns": accepted.then_some(response.latency_ns),
+                "bump": accepted.then_some(response.bump),
+                "message": message,
+            })
+        );
+    } else if accepted {
+        println!(
+            "{} took effect at seq {} (requested at seq {}), {:.1} µs after the request; bump |Δu| = ({:.4}, {:.4}) N·m",
+            variant.title(),
+            response.effective_seq,
+            response.requested_seq,
+            response.latency_ns as f64 / 1e3,
+            response.bump[0],
+            response.bump[1]
+        );
+        if !message.is_empty() {
+            println!("{message}");
+        }
+    } else {
+        eprintln!("torqueloop: switch to {} refused: {message}", variant.id());
+    }
+    Ok(if accepted {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(3)
+    })
+}

@@ -58,6 +58,12 @@ enum Cmd {
         #[arg(long, default_value_t = 10.0)]
         duration: f64,
     },
+    /// 1,000 swaps at 400 Hz realtime, alternating variants, beside the same run without swaps.
+    Swaps {
+        /// Swaps (one every 4 cycles).
+        #[arg(long, default_value_t = 1000)]
+        count: u32,
+    },
     /// All of them.
     All,
     /// (internal) the pong side of the ping-pong.
@@ -313,6 +319,86 @@ fn baseline(wait: &str, duration: f64) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn swaps(count: u32) -> anyhow::Result<()> {
+    let dir = std::env::temp_dir().join(format!("loopbench-swaps-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let period = 0.0025;
+    let duration = 0.5 + f64::from(count) * 4.0 * period + 0.5;
+    let mut schedule = String::new();
+    let variants = ["spdhc", "spsd", "spd", "de99"];
+    for k in 0..count {
+        let at = 0.5 + f64::from(k) * 4.0 * period;
+        schedule += &format!("[[swap]]\nat_s = {at}\nvariant = \"{}\"\n", variants[k as usize % 4]);
+    }
+    let with = dir.join("with.toml");
+    let base = include_str!("../../../configs/paper-spd.toml");
+    std::fs::write(&with, format!("{base}\n{schedule}"))?;
+    let without = dir.join("without.toml");
+    std::fs::write(&without, base)?;
+    let mut results = Vec::new();
+    for (label, cfg) in [("without swaps", &without), ("with swaps", &with)] {
+        let out = dir.join(label.replace(' ', "-"));
+        let j = run_json(&[
+            "run".into(),
+            "--json".into(),
+            "--quiet".into(),
+            "--config".into(),
+            cfg.display().to_string(),
+            "--duration".into(),
+            duration.to_string(),
+            "--out".into(),
+            out.display().to_string(),
+            "--set".into(),
+            format!("ipc.instance=benchsw{}{}", std::process::id(), results.len()),
+            "--set".into(),
+            "rt.plant_core=0".into(),
+            "--set".into(),
+            "rt.controller_core=1".into(),
+        ])?;
+        results.push((label, j, out));
+    }
+    println!("{count} swaps at 400 Hz realtime (one every 4 cycles, spdhc/spsd/spd/de99), beside the same run without");
+    for (label, j, _) in &results {
+        println!(
+            "  {label:<14} cycles {}  deadline misses {}  saturated {}",
+            j["cycles"], j["deadline_misses"], j["saturated_cycles"]
+        );
+    }
+    let (_, j, out) = &results[1];
+    let swaps = j["swaps"].as_array().cloned().unwrap_or_default();
+    let mut lat: Vec<u64> = swaps.iter().filter_map(|s| s["latency_cycles"].as_u64()).collect();
+    lat.sort_unstable();
+    let p99 = lat.get((lat.len() * 99 / 100).min(lat.len().saturating_sub(1))).copied().unwrap_or(0);
+    println!("  swaps carried out {} of {count}; latency p99 {p99} cycles (max {})", lat.len(), lat.last().copied().unwrap_or(0));
+    // Hard-path cost: the controller's compute stage on swap cycles vs the others.
+    let effective: std::collections::HashSet<u64> =
+        swaps.iter().filter_map(|s| s["effective_seq"].as_u64()).collect();
+    let csv = std::fs::read_to_string(out.join("cycles.csv"))?;
+    let header: Vec<&str> = csv.lines().next().unwrap_or_default().split(',').collect();
+    let col = |n: &str| header.iter().position(|h| *h == n).context("cycles.csv column");
+    let (seq_c, recv_c, send_c, flags_c) = (col("seq")?, col("controller_receive_ns")?, col("controller_send_ns")?, col("flags")?);
+    let (mut on, mut off) = (Vec::new(), Vec::new());
+    for line in csv.lines().skip(1) {
+        let f: Vec<u64> = line.split(',').take(13).map(|x| x.parse().unwrap_or(0)).collect();
+        if f[flags_c] & 8 == 0 {
+            continue; // no command applied
+        }
+        let compute = f[send_c].saturating_sub(f[recv_c]);
+        if effective.contains(&f[seq_c]) { on.push(compute) } else { off.push(compute) }
+    }
+    on.sort_unstable();
+    off.sort_unstable();
+    let median = |v: &[u64]| v.get(v.len() / 2).copied().unwrap_or(0);
+    println!(
+        "  compute (controller receive → send) p50: swap cycles {} ns, other cycles {} ns, difference {} ns",
+        median(&on),
+        median(&off),
+        median(&on) as i64 - median(&off) as i64
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Cmd::Lockstep { duration, runs } => lockstep(duration, runs),
@@ -322,7 +408,10 @@ fn main() -> anyhow::Result<()> {
             pings,
         } => roundtrip(&wait, duration, pings),
         Cmd::Baseline { wait, duration } => baseline(&wait, duration),
+        Cmd::Swaps { count } => swaps(count),
         Cmd::All => {
+            swaps(1000)?;
+            println!();
             baseline("hybrid", 10.0)?;
             println!();
             lockstep(50.0, 3)?;

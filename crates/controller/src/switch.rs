@@ -106,8 +106,9 @@ impl Worker {
                 next_id += 1;
                 if !accepted {
                     refused.push(RefusedSwap {
-                        variant: Variant::from_wire_id(req.variant as u8)
-                            .filter(|_| req.variant <= u32::from(u8::MAX))
+                        variant: u8::try_from(req.variant)
+                            .ok()
+                            .and_then(Variant::from_wire_id)
                             .map_or(format!("#{}", req.variant), |v| v.id().to_owned()),
                         requested_seq: self.seq.load(Ordering::Relaxed),
                         refused: message.clone(),

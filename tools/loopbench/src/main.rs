@@ -328,7 +328,10 @@ fn swaps(count: u32) -> anyhow::Result<()> {
     let variants = ["spdhc", "spsd", "spd", "de99"];
     for k in 0..count {
         let at = 0.5 + f64::from(k) * 4.0 * period;
-        schedule += &format!("[[swap]]\nat_s = {at}\nvariant = \"{}\"\n", variants[k as usize % 4]);
+        schedule += &format!(
+            "[[swap]]\nat_s = {at}\nvariant = \"{}\"\n",
+            variants[k as usize % 4]
+        );
     }
     let with = dir.join("with.toml");
     let base = include_str!("../../../configs/paper-spd.toml");
@@ -349,7 +352,11 @@ fn swaps(count: u32) -> anyhow::Result<()> {
             "--out".into(),
             out.display().to_string(),
             "--set".into(),
-            format!("ipc.instance=benchsw{}{}", std::process::id(), results.len()),
+            format!(
+                "ipc.instance=benchsw{}{}",
+                std::process::id(),
+                results.len()
+            ),
             "--set".into(),
             "rt.plant_core=0".into(),
             "--set".into(),
@@ -366,25 +373,55 @@ fn swaps(count: u32) -> anyhow::Result<()> {
     }
     let (_, j, out) = &results[1];
     let swaps = j["swaps"].as_array().cloned().unwrap_or_default();
-    let mut lat: Vec<u64> = swaps.iter().filter_map(|s| s["latency_cycles"].as_u64()).collect();
+    let mut lat: Vec<u64> = swaps
+        .iter()
+        .filter_map(|s| s["latency_cycles"].as_u64())
+        .collect();
     lat.sort_unstable();
-    let p99 = lat.get((lat.len() * 99 / 100).min(lat.len().saturating_sub(1))).copied().unwrap_or(0);
-    println!("  swaps carried out {} of {count}; latency p99 {p99} cycles (max {})", lat.len(), lat.last().copied().unwrap_or(0));
+    let p99 = lat
+        .get((lat.len() * 99 / 100).min(lat.len().saturating_sub(1)))
+        .copied()
+        .unwrap_or(0);
+    println!(
+        "  swaps carried out {} of {count}; latency p99 {p99} cycles (max {})",
+        lat.len(),
+        lat.last().copied().unwrap_or(0)
+    );
     // Hard-path cost: the controller's compute stage on swap cycles vs the others.
-    let effective: std::collections::HashSet<u64> =
-        swaps.iter().filter_map(|s| s["effective_seq"].as_u64()).collect();
+    let effective: std::collections::HashSet<u64> = swaps
+        .iter()
+        .filter_map(|s| s["effective_seq"].as_u64())
+        .collect();
     let csv = std::fs::read_to_string(out.join("cycles.csv"))?;
     let header: Vec<&str> = csv.lines().next().unwrap_or_default().split(',').collect();
-    let col = |n: &str| header.iter().position(|h| *h == n).context("cycles.csv column");
-    let (seq_c, recv_c, send_c, flags_c) = (col("seq")?, col("controller_receive_ns")?, col("controller_send_ns")?, col("flags")?);
+    let col = |n: &str| {
+        header
+            .iter()
+            .position(|h| *h == n)
+            .context("cycles.csv column")
+    };
+    let (seq_c, recv_c, send_c, flags_c) = (
+        col("seq")?,
+        col("controller_receive_ns")?,
+        col("controller_send_ns")?,
+        col("flags")?,
+    );
     let (mut on, mut off) = (Vec::new(), Vec::new());
     for line in csv.lines().skip(1) {
-        let f: Vec<u64> = line.split(',').take(13).map(|x| x.parse().unwrap_or(0)).collect();
+        let f: Vec<u64> = line
+            .split(',')
+            .take(13)
+            .map(|x| x.parse().unwrap_or(0))
+            .collect();
         if f[flags_c] & 8 == 0 {
             continue; // no command applied
         }
         let compute = f[send_c].saturating_sub(f[recv_c]);
-        if effective.contains(&f[seq_c]) { on.push(compute) } else { off.push(compute) }
+        if effective.contains(&f[seq_c]) {
+            on.push(compute)
+        } else {
+            off.push(compute)
+        }
     }
     on.sort_unstable();
     off.sort_unstable();

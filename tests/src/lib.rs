@@ -55,3 +55,37 @@ pub fn temp_dir(tag: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).expect("temp dir");
     dir
 }
+
+/// Runs `cmd`, requires success (else panics with its stderr) and parses its stdout as JSON.
+pub fn run_json(cmd: &mut Command) -> serde_json::Value {
+    let out = run(cmd);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    json(&out)
+}
+
+/// A JSON file a run left.
+pub fn read_json_file(path: &std::path::Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("{} is not JSON: {e}", path.display()))
+}
+
+/// `--config configs/<preset> --set ipc.instance=<instance>` plus `--set` of each extra
+/// override: the arguments every hand-started process of a test shares.
+pub fn process_args(preset: &str, instance: &str, overrides: &[&str]) -> Vec<String> {
+    let mut args = vec![
+        "--config".to_string(),
+        config(preset).display().to_string(),
+        "--set".into(),
+        format!("ipc.instance={instance}"),
+    ];
+    for o in overrides {
+        args.push("--set".into());
+        args.push((*o).to_owned());
+    }
+    args
+}

@@ -5,7 +5,9 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 use torqueloop_config::Config;
-use torqueloop_system_tests::{binary, config, json, run, temp_dir};
+use torqueloop_system_tests::{
+    binary, config, json, process_args, read_json_file, run, run_json, temp_dir,
+};
 
 fn instance(tag: &str) -> String {
     format!("t{}{tag}", std::process::id())
@@ -146,8 +148,7 @@ fn sigint_stops_all_three_cleanly_with_zero_torque_and_no_stale_files() {
     torqueloop_rt::signal_process(launcher.id(), true).unwrap();
     let status = wait_with_timeout(&mut launcher, Duration::from_secs(15));
     assert!(status.success(), "launcher failed after SIGINT");
-    let plant: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("plant.json")).unwrap()).unwrap();
+    let plant: serde_json::Value = read_json_file(&dir.join("plant.json"));
     assert_eq!(plant["interrupted"], true);
     assert_eq!(plant["final_tau"], serde_json::json!([0.0, 0.0]));
     let cycles = plant["cycles"].as_u64().unwrap();
@@ -183,14 +184,7 @@ fn spawn_quiet(name: &str, args: &[String], log: &Path) -> Child {
 fn a_killed_controller_makes_the_plant_hold_then_go_safe_and_a_new_one_is_accepted() {
     let inst = instance("k9");
     let dir = temp_dir("kill9");
-    let common = vec![
-        "--config".to_string(),
-        config("paper-spd.toml").display().to_string(),
-        "--set".into(),
-        format!("ipc.instance={inst}"),
-        "--set".into(),
-        "loop.duration_s=6".into(),
-    ];
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=6"]);
     let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c1.log"));
     let mut plant_args = common.clone();
     plant_args.extend(["--out".into(), dir.display().to_string()]);
@@ -208,8 +202,7 @@ fn a_killed_controller_makes_the_plant_hold_then_go_safe_and_a_new_one_is_accept
         "plant: {}",
         std::fs::read_to_string(dir.join("plant.log")).unwrap()
     );
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("plant.json")).unwrap()).unwrap();
+    let summary: serde_json::Value = read_json_file(&dir.join("plant.json"));
     assert!(summary["held_cycles"].as_u64().unwrap() >= 2, "{summary}");
     assert!(
         summary["safe_torque_cycles"].as_u64().unwrap() > 50,
@@ -302,8 +295,7 @@ fn foreign_and_non_finite_commands_are_never_applied() {
         "plant: {}",
         std::fs::read_to_string(dir.join("p.log")).unwrap()
     );
-    let j: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("plant.json")).unwrap()).unwrap();
+    let j: serde_json::Value = read_json_file(&dir.join("plant.json"));
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let sent = rogue.join().unwrap();
     assert!(sent > 0, "the rogue publisher saw no samples");
@@ -351,16 +343,11 @@ fn a_second_plant_on_the_same_instance_refuses_to_start() {
 fn lockstep_results_survive_the_supervisor_being_killed_mid_run() {
     let inst = instance("ksup");
     let dir = temp_dir("killsup");
-    let common = vec![
-        "--config".to_string(),
-        config("paper-spsd.toml").display().to_string(),
-        "--set".into(),
-        format!("ipc.instance={inst}"),
-        "--set".into(),
-        "loop.duration_s=200".into(),
-        "--set".into(),
-        "plant.mode=lockstep".into(),
-    ];
+    let common = process_args(
+        "paper-spsd.toml",
+        &inst,
+        &["loop.duration_s=200", "plant.mode=lockstep"],
+    );
     let mut sup_args = common.clone();
     sup_args.push("--quiet".into());
     let mut sup = spawn_quiet("torqueloop-supervisor", &sup_args, &dir.join("s.log"));
@@ -388,8 +375,7 @@ fn lockstep_results_survive_the_supervisor_being_killed_mid_run() {
         killed_mid_run,
         "the supervisor was not killed while the loop ran"
     );
-    let j: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("plant.json")).unwrap()).unwrap();
+    let j: serde_json::Value = read_json_file(&dir.join("plant.json"));
     let cfg = Config::load(
         &config("paper-spsd.toml"),
         &["loop.duration_s=200".into(), "plant.mode=lockstep".into()],
@@ -413,17 +399,13 @@ fn realtime_at_400_hz_closes_the_loop_and_writes_readable_histograms() {
 
     let inst = instance("rt");
     let dir = temp_dir("realtime");
-    let out = run(binary("torqueloop")
-        .args(["run", "--json", "--duration", "3", "--set"])
-        .arg(format!("ipc.instance={inst}"))
-        .arg("--out")
-        .arg(&dir));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let j = run_json(
+        binary("torqueloop")
+            .args(["run", "--json", "--duration", "3", "--set"])
+            .arg(format!("ipc.instance={inst}"))
+            .arg("--out")
+            .arg(&dir),
     );
-    let j = json(&out);
     assert_eq!(j["mode"], "realtime");
     assert_eq!(j["cycles"], 1200, "3 s at 400 Hz");
     assert_eq!(j["saturated_cycles"], 0);
@@ -490,14 +472,7 @@ fn realtime_at_400_hz_closes_the_loop_and_writes_readable_histograms() {
 fn the_supervisor_can_be_started_stopped_and_restarted_while_the_loop_runs() {
     let inst = instance("rs");
     let dir = temp_dir("supervisor-restart");
-    let common = vec![
-        "--config".to_string(),
-        config("paper-spd.toml").display().to_string(),
-        "--set".into(),
-        format!("ipc.instance={inst}"),
-        "--set".into(),
-        "loop.duration_s=6".into(),
-    ];
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=6"]);
     let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
     let mut plant_args = common.clone();
     plant_args.extend(["--out".into(), dir.join("plant").display().to_string()]);
@@ -525,9 +500,7 @@ fn the_supervisor_can_be_started_stopped_and_restarted_while_the_loop_runs() {
         assert!(wait_with_timeout(p, Duration::from_secs(10)).success());
     }
     assert!(status.success());
-    let read = |p: &str| -> serde_json::Value {
-        serde_json::from_str(&std::fs::read_to_string(dir.join(p)).unwrap()).unwrap()
-    };
+    let read = |p: &str| -> serde_json::Value { read_json_file(&dir.join(p)) };
     let plant = read("plant/plant.json");
     let (s1, s2) = (read("sup1/supervisor.json"), read("sup2/supervisor.json"));
     let seen1 = s1["cycles_seen"].as_u64().unwrap();
@@ -549,14 +522,7 @@ fn the_supervisor_can_be_started_stopped_and_restarted_while_the_loop_runs() {
 fn the_controller_waits_for_a_plant_that_went_away_and_the_supervisor_notices() {
     let inst = instance("pb");
     let dir = temp_dir("plant-back");
-    let common = vec![
-        "--config".to_string(),
-        config("paper-spd.toml").display().to_string(),
-        "--set".into(),
-        format!("ipc.instance={inst}"),
-        "--set".into(),
-        "loop.duration_s=2".into(),
-    ];
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=2"]);
     let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
     let mut sup_args = common.clone();
     sup_args.extend([
@@ -586,9 +552,7 @@ fn the_controller_waits_for_a_plant_that_went_away_and_the_supervisor_notices() 
         "said once per absence:\n{log}"
     );
     assert_eq!(log.matches("a plant is back").count(), 1, "{log}");
-    let second: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("second/plant.json")).unwrap())
-            .unwrap();
+    let second: serde_json::Value = read_json_file(&dir.join("second/plant.json"));
     // Realtime on a shared 2-core VM (and beside the rest of the suite): misses are counted,
     // not required to be zero; the controller must serve most of the second plant's cycles.
     let misses = second["deadline_misses"].as_u64().unwrap();
@@ -597,9 +561,7 @@ fn the_controller_waits_for_a_plant_that_went_away_and_the_supervisor_notices() 
         "the controller served the second plant: {misses} of 800 missed"
     );
     assert!(second["settle_time_s"].as_f64().unwrap() < 2.0, "{second}");
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("sup/supervisor.json")).unwrap())
-            .unwrap();
+    let report: serde_json::Value = read_json_file(&dir.join("sup/supervisor.json"));
     assert!(
         report["dead_peers"]
             .as_array()
@@ -663,24 +625,20 @@ fn a_child_that_dies_stops_the_run_and_is_named() {
 fn report_rebuilds_the_runs_report_from_its_files_and_refuses_bad_directories() {
     let inst = instance("rep");
     let dir = temp_dir("report");
-    let out = run(binary("torqueloop")
-        .args([
-            "run",
-            "--mode",
-            "lockstep",
-            "--json",
-            "--quiet",
-            "--duration",
-            "3",
-        ])
-        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
-        .arg(&dir));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let ran = run_json(
+        binary("torqueloop")
+            .args([
+                "run",
+                "--mode",
+                "lockstep",
+                "--json",
+                "--quiet",
+                "--duration",
+                "3",
+            ])
+            .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+            .arg(&dir),
     );
-    let ran = json(&out);
     let rebuilt = json(&run(binary("torqueloop")
         .args(["report", "--json"])
         .arg(&dir)));
@@ -751,24 +709,20 @@ fn report_rebuilds_the_runs_report_from_its_files_and_refuses_bad_directories() 
 fn baseline_then_loop_reports_the_overhead_per_percentile() {
     let inst = instance("base");
     let dir = temp_dir("baseline");
-    let out = run(binary("torqueloop")
-        .args([
-            "run",
-            "--baseline",
-            "--json",
-            "--duration",
-            "1",
-            "--set",
-            "plant.baseline_s=1",
-        ])
-        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
-        .arg(&dir));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let j = run_json(
+        binary("torqueloop")
+            .args([
+                "run",
+                "--baseline",
+                "--json",
+                "--duration",
+                "1",
+                "--set",
+                "plant.baseline_s=1",
+            ])
+            .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+            .arg(&dir),
     );
-    let j = json(&out);
     let (base, run_, over) = (&j["baseline"], &j["loop_timing"], &j["overhead_ns"]);
     assert_eq!(base["ticks"], 400, "{j}");
     assert_eq!(run_["ticks"], 400);

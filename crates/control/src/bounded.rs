@@ -252,7 +252,10 @@ where
             // strictly inside (−Ma, Ma).
             if let Some(new_phi) = sat_a.inverse_clamped(estimate) {
                 *phi = new_phi;
-                *theta_hat = sat_a.eval(&new_phi);
+                // sa(sa⁻¹(y)) is y, pulled inside the bounds: no second pass of tanh needed.
+                *theta_hat = nalgebra::SVector::<f64, P>::from_fn(|j, _| {
+                    sat_a.get(j).clamp_inside(estimate[j])
+                });
             }
         }
     }

@@ -96,22 +96,26 @@ impl Swapper {
         seq: u64,
         m: &Measurement<2>,
     ) -> (ControlStep, Option<SwapEvent>) {
-        if let Some((swap, seen)) = &mut self.pending {
-            let requested = *seen.get_or_insert(swap.requested_seq.or(swap.at_seq).unwrap_or(seq));
-            if swap.at_seq.is_none_or(|at| seq >= at) {
-                let swap = *swap;
-                self.pending = None;
+        let due = match &mut self.pending {
+            Some((swap, seen)) => {
+                seen.get_or_insert(swap.requested_seq.or(swap.at_seq).unwrap_or(seq));
+                swap.at_seq.is_none_or(|at| seq >= at)
+            }
+            None => false,
+        };
+        if due {
+            if let Some((mut swap, Some(requested))) = self.pending.take() {
                 let from = core.law().variant();
                 let theta_old = core.law().adaptation().theta_hat;
                 let old_step = core.step(seq, m);
-                let mut new = swap.law;
-                new.adopt_estimate(&theta_old);
-                let estimate_jump = (new.adaptation().theta_hat - theta_old).amax();
-                let old = core.replace_law(new);
+                swap.law.adopt_estimate(&theta_old);
+                let estimate_jump = (swap.law.adaptation().theta_hat - theta_old).amax();
+                let variant = swap.law.variant();
+                let old = core.replace_law(swap.law);
                 let new_step = core.step(seq, m);
                 let event = SwapEvent {
                     id: swap.id,
-                    variant: new.variant().id(),
+                    variant: variant.id(),
                     from: from.id(),
                     requested_seq: requested,
                     effective_seq: seq,

@@ -897,6 +897,9 @@ fn a_swap_schedule_in_lockstep_is_deterministic_bumpless_and_matches_sim() {
         assert_eq!(s["bump"].as_array().unwrap().len(), 2);
     }
     assert_eq!(a["deadline_misses"], 0);
+    assert_eq!(a["swap_stats"]["carried_out"], 4);
+    assert_eq!(a["swap_stats"]["latency_cycles"]["max"], 0);
+    assert_eq!(a["swap_stats"]["bump_nm"][0]["count"], 4);
     assert_eq!(
         a["saturated_cycles"], 0,
         "the torque bound holds on every cycle"

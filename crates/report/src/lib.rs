@@ -535,3 +535,55 @@ mod wake_tests {
         assert_eq!((o.p50, o.p90, o.p99, o.max), (1000, -500, 10_000, -20_000));
     }
 }
+
+/// Histograms over many swaps (the report's `swap_stats`): switch latency in cycles, and the
+/// bump per joint in µN·m (HdrHistograms hold integers), from the `swaps` list of a report.
+pub fn swap_stats(swaps: &[serde_json::Value]) -> serde_json::Value {
+    let mut latency = histogram();
+    let mut bump = [histogram(), histogram()];
+    let mut carried = 0u64;
+    for s in swaps.iter().filter(|s| s["refused"].is_null()) {
+        carried += 1;
+        if let Some(l) = s["latency_cycles"].as_u64() {
+            latency.saturating_record(l);
+        }
+        for (j, h) in bump.iter_mut().enumerate() {
+            if let Some(b) = s["bump"][j].as_f64() {
+                h.saturating_record((b * 1e6).round() as u64);
+            }
+        }
+    }
+    let refused = swaps.len() as u64 - carried;
+    let micro = |h: &Histogram<u64>| {
+        let p = Percentiles::of(h);
+        serde_json::json!({
+            "p50": p.p50 as f64 * 1e-6, "p99": p.p99 as f64 * 1e-6,
+            "max": p.max as f64 * 1e-6, "count": p.count,
+        })
+    };
+    serde_json::json!({
+        "carried_out": carried,
+        "refused": refused,
+        "latency_cycles": Percentiles::of(&latency),
+        "bump_nm": [micro(&bump[0]), micro(&bump[1])],
+    })
+}
+
+#[cfg(test)]
+mod swap_tests {
+    #[test]
+    fn swap_stats_count_and_percentiles() {
+        let swaps: Vec<serde_json::Value> = (0..100)
+            .map(|k| serde_json::json!({"latency_cycles": k % 2, "bump": [k as f64 * 0.01, 0.5], "refused": null}))
+            .chain([serde_json::json!({"refused": "(25) fails", "bump": null, "latency_cycles": null})])
+            .collect();
+        let s = super::swap_stats(&swaps);
+        assert_eq!(s["carried_out"], 100);
+        assert_eq!(s["refused"], 1);
+        assert_eq!(s["latency_cycles"]["max"], 1);
+        assert_eq!(s["latency_cycles"]["count"], 100);
+        let max = s["bump_nm"][0]["max"].as_f64().unwrap();
+        assert!((max - 0.99).abs() < 0.001, "{max}");
+        assert!((s["bump_nm"][1]["p50"].as_f64().unwrap() - 0.5).abs() < 0.001);
+    }
+}

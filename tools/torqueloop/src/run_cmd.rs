@@ -265,6 +265,7 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
             }));
         }
     }
+    report.insert("swap_stats".into(), torqueloop_report::swap_stats(&swaps));
     report.insert("swaps".into(), Value::Array(swaps));
     if let Some(share) = supervisor
         .as_ref()

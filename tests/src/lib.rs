@@ -14,12 +14,57 @@ pub fn bin_dir() -> PathBuf {
         .to_path_buf()
 }
 
-/// A command for the workspace binary `name`.
+/// Builds the workspace's binaries once per test process, in the profile and target directory
+/// the tests were built with.
+///
+/// `cargo test` and `cargo nextest run` build a package's binaries only for that package's own
+/// integration tests, so the binaries of the other packages these tests start may be missing or
+/// stale. Cargo's build lock serialises the test processes that call this at once; after the
+/// first, the build is a no-op check.
+fn ensure_built() {
+    static BUILT: std::sync::OnceLock<()> = std::sync::OnceLock::new();
+    BUILT.get_or_init(|| {
+        let dir = bin_dir();
+        let profile = dir.file_name().and_then(|n| n.to_str()).unwrap_or("debug");
+        let target_dir = dir.parent().expect("target directory");
+        let mut cargo = Command::new(option_env!("CARGO").unwrap_or("cargo"));
+        cargo
+            .current_dir(workspace_root())
+            .args(["build", "--workspace", "--bins", "--quiet", "--target-dir"])
+            .arg(target_dir);
+        match profile {
+            "debug" => {}
+            "release" => {
+                cargo.arg("--release");
+            }
+            other => {
+                cargo.args(["--profile", other]);
+            }
+        }
+        let out = cargo.output().expect("cargo starts");
+        assert!(
+            out.status.success(),
+            "building the workspace binaries failed:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    });
+}
+
+/// The workspace's root directory.
+pub fn workspace_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
+}
+
+/// A command for the workspace binary `name`, built first if it is missing or stale.
 pub fn binary(name: &str) -> Command {
+    ensure_built();
     let path = bin_dir().join(name);
     assert!(
         path.exists(),
-        "{} is not built; run the tests with `cargo nextest run --workspace`",
+        "{} is not a binary of the workspace",
         path.display()
     );
     Command::new(path)

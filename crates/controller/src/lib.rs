@@ -23,10 +23,28 @@ pub mod switch;
 
 /// How long without a sample before the plant counts as gone.
 const PLANT_SILENCE_NS: u64 = 500_000_000;
+/// A standby that has seen this many samples without the incumbent's status starts from its
+/// configured estimate.
+const STANDBY_SYNC_SAMPLES: u32 = 400;
 
-fn rt_request(cfg: &Config) -> RtRequest {
+/// How long a standby waits for the incumbent's status of the previous seq (ns).
+const STANDBY_STATUS_WAIT_NS: u64 = 200_000;
+
+/// How a controller process runs.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Role {
+    /// Its command source id (`None`: `ipc.source_id`).
+    pub source_id: Option<u32>,
+    /// Start as a standby: flag the commands `STANDBY`, and take θ̂ from the incumbent's
+    /// status (again after any missed sample) until the plant makes this source active.
+    pub standby: bool,
+    /// The core of its hard thread (`None`: `rt.controller_core`).
+    pub core: Option<i64>,
+}
+
+fn rt_request(cfg: &Config, core: i64) -> RtRequest {
     RtRequest {
-        core: usize::try_from(cfg.rt.controller_core).ok(),
+        core: usize::try_from(core).ok(),
         fifo_priority: (cfg.rt.controller_priority > 0).then_some(cfg.rt.controller_priority),
         lock_memory: cfg.rt.lock_memory,
         prefault_stack_bytes: (cfg.rt.prefault_stack_kib * 1024) as usize,
@@ -42,6 +60,11 @@ pub struct ControllerSummary {
     pub variant: &'static str,
     /// Commands sent.
     pub cycles: u64,
+    /// Started as a standby.
+    pub standby: bool,
+    /// Times a standby took θ̂ from the incumbent's status (the first, and after each missed
+    /// sample while not active).
+    pub estimate_syncs: u64,
     /// The swaps carried out, in order.
     pub swaps: Vec<SwapEvent>,
     /// The swap requests refused.
@@ -53,14 +76,16 @@ pub struct ControllerSummary {
     pub loop_allocations: torqueloop_rt::AllocationCounts,
 }
 
-/// Runs the controller until a shutdown request. `source_id` overrides `ipc.source_id`.
-pub fn run(
-    cfg: &Config,
-    shutdown: &Shutdown,
-    source_id: Option<u32>,
-) -> anyhow::Result<ControllerSummary> {
+/// Runs the controller until a shutdown request.
+pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<ControllerSummary> {
     let instance = cfg.ipc.instance.as_str();
-    let source_id = source_id.unwrap_or(cfg.ipc.source_id);
+    let source_id = role.source_id.unwrap_or(cfg.ipc.source_id);
+    let core_id = role.core.unwrap_or(cfg.rt.controller_core);
+    if role.standby && source_id == cfg.ipc.active_source {
+        anyhow::bail!(
+            "a standby needs a source id other than the active one ({source_id} is ipc.active_source); start it with another --source-id"
+        );
+    }
     let mut core = ControllerCore::new(cfg)?;
     for w in core.conditions().warnings() {
         eprintln!("controller: warning: {w}");
@@ -81,6 +106,12 @@ pub fn run(
         .publisher_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("cannot publish status: {e:?}"))?;
+    // A standby starts from the incumbent's θ̂, read from its status; any controller that is
+    // not the active one keeps its estimate the active one's (a backup, after a handover).
+    let incumbent_status = status
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to status: {e:?}"))?;
     let listener = match cfg.ipc.wait {
         WaitStrategy::Event => Some(
             ipc::sample_event(&node, instance)
@@ -105,6 +136,8 @@ pub fn run(
     let (swap_done, from_loop) = std::sync::mpsc::sync_channel::<SwapEvent>(16);
     let current_seq = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let stop_worker = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let active_source =
+        std::sync::Arc::new(std::sync::atomic::AtomicU32::new(switch::ACTIVE_UNKNOWN));
     let worker = std::thread::Builder::new()
         .name("swap-requests".into())
         .spawn({
@@ -114,20 +147,33 @@ pub fn run(
                 from_loop,
                 seq: current_seq.clone(),
                 stop: stop_worker.clone(),
+                source_id,
+                active: active_source.clone(),
             };
             move || w.run()
         })?;
-    let outcome = torqueloop_rt::apply(&rt_request(cfg));
+    let outcome = torqueloop_rt::apply(&rt_request(cfg, core_id));
     eprintln!("controller: {outcome}");
     // The default 50 µs timer slack would be added to every sleep of the loop.
     if let Err(e) = torqueloop_rt::set_timer_slack_ns(1) {
         eprintln!("controller: timer slack 1 ns: refused: {e}");
     }
     eprintln!(
-        "controller: {} as source {source_id} on instance `{instance}`, waiting for samples ({:?})",
+        "controller: {} as {}source {source_id} on instance `{instance}`, waiting for samples ({:?})",
         core.law().variant().title(),
+        if role.standby { "standby " } else { "" },
         cfg.ipc.wait
     );
+    let command_flags = if role.standby {
+        torqueloop_proto::command_flags::STANDBY
+    } else {
+        0
+    };
+    // A standby steps its law only once its estimate is the incumbent's.
+    let mut synced = !role.standby;
+    let mut unsynced_samples = 0u32;
+    let mut estimate_syncs = 0u64;
+    let mut incumbent: Option<ControllerStatus> = None;
 
     let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
     let margin_ns = cfg.ipc.hybrid_margin_us * 1000;
@@ -138,7 +184,8 @@ pub fn run(
     let mut lockstep = false;
     let mut plant_present = false;
     let mut cycles = 0u64;
-    let mut last_answered_seq = 0u64;
+    let mut last_answered_seq: Option<u64> = None;
+    let mut last_seen_seq: Option<u64> = None;
     let mut publish_failures = 0u64;
     let mut pending_command: Option<ipc::Loan<TorqueCommand>> = None;
     let mut pending_status: Option<ipc::Loan<ControllerStatus>> = None;
@@ -207,10 +254,70 @@ pub fn run(
         }
         // A lockstep plant sends a sample again when its answer is slow to come; the law must
         // step once per seq, so a repeat of the seq just answered is ignored.
-        if cycles > 0 && sample.seq == last_answered_seq {
+        if last_answered_seq == Some(sample.seq) {
             continue;
         }
-        last_answered_seq = sample.seq;
+        let missed_sample = last_seen_seq.is_some_and(|s| sample.seq > s + 1);
+        last_seen_seq = Some(sample.seq);
+        let active = active_source.load(std::sync::atomic::Ordering::Relaxed);
+        let follower = if active == switch::ACTIVE_UNKNOWN {
+            role.standby
+        } else {
+            active != source_id
+        };
+        if follower {
+            // Not applied: keep the estimate the incumbent's (a missed sample would leave
+            // this law one adaptation step behind).
+            if missed_sample {
+                synced = false;
+            }
+            if !synced {
+                // The incumbent publishes its status for k − 1 just after its command, so
+                // it may trail sample k by a few µs: look again briefly before giving up
+                // on this seq (a lockstep plant sends the sample again later).
+                let look_until = monotonic_ns() + STANDBY_STATUS_WAIT_NS;
+                // The status for k − 1 may already have been read while looking at an
+                // earlier copy of sample k.
+                let mut previous = incumbent.filter(|st| st.seq + 1 == sample.seq);
+                loop {
+                    while let Ok(Some(st)) = incumbent_status.receive() {
+                        let from_incumbent = if active == switch::ACTIVE_UNKNOWN {
+                            st.source_id != source_id
+                        } else {
+                            st.source_id == active
+                        };
+                        if from_incumbent && st.layout_version == LAYOUT_VERSION {
+                            if st.seq + 1 == sample.seq {
+                                previous = Some(*st);
+                            }
+                            incumbent = Some(*st);
+                        }
+                    }
+                    let behind = incumbent.is_some_and(|st| st.seq + 2 == sample.seq);
+                    if !behind || monotonic_ns() > look_until {
+                        break;
+                    }
+                    std::hint::spin_loop();
+                }
+                match previous {
+                    Some(st) => {
+                        core.law_mut()
+                            .adopt_estimate(&Vector::<7>::from(st.theta_hat));
+                        synced = true;
+                        estimate_syncs += 1;
+                        unsynced_samples = 0;
+                    }
+                    _ if unsynced_samples == STANDBY_SYNC_SAMPLES => {
+                        eprintln!("controller: no status of the active source to follow; going on with this law's own estimate");
+                        synced = true;
+                    }
+                    _ => unsynced_samples = unsynced_samples.saturating_add(1),
+                }
+            }
+            if !synced {
+                continue;
+            }
+        }
         let m = Measurement {
             q: Vector::<2>::from(sample.q),
             dq: Vector::<2>::from(sample.dq),
@@ -227,9 +334,8 @@ pub fn run(
             if swaps.len() < swaps.capacity() {
                 swaps.push(e);
             }
-            if e.id >= switch::REQUEST_ID {
-                let _ = swap_done.try_send(e);
-            }
+            // Requests wait for their event; scheduled swaps become notices.
+            let _ = swap_done.try_send(e);
         }
         let variant = u32::from(core.law().variant().wire_id());
         let theta_hat = core.law().adaptation().theta_hat;
@@ -241,7 +347,7 @@ pub fn run(
             source_id,
             seq: sample.seq,
             variant,
-            flags: 0,
+            flags: command_flags,
             u: [step.u[0], step.u[1]],
             theta_hat: th,
             receive_ns,
@@ -252,6 +358,7 @@ pub fn run(
             None => ipc::publish(&command_pub, cmd),
         };
         publish_failures += u64::from(!sent);
+        last_answered_seq = Some(sample.seq);
         let st = ControllerStatus {
             layout_version: LAYOUT_VERSION,
             variant,
@@ -288,6 +395,8 @@ pub fn run(
         source_id,
         variant: core.law().variant().id(),
         cycles,
+        standby: role.standby,
+        estimate_syncs,
         swaps,
         publish_failures,
         loop_allocations,

@@ -18,6 +18,15 @@ struct Args {
     /// This controller's command source id (overrides ipc.source_id).
     #[arg(long)]
     source_id: Option<u32>,
+    /// Start as a standby: compute on the same samples without being applied (commands flagged
+    /// STANDBY, under --source-id), starting from the incumbent's published θ̂, until
+    /// `torqueloop handover` makes the plant apply this source.
+    #[arg(long, requires = "source_id")]
+    standby: bool,
+    /// The core of the hard thread (overrides rt.controller_core; a standby beside the
+    /// incumbent wants its own).
+    #[arg(long)]
+    core: Option<i64>,
     /// Write controller.json here when stopped.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -40,7 +49,12 @@ fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let cfg = Config::load_or_builtin(args.config.as_deref(), &args.set)?;
     let shutdown = torqueloop_rt::Shutdown::install()?;
-    let summary = torqueloop_controller::run(&cfg, &shutdown, args.source_id)?;
+    let role = torqueloop_controller::Role {
+        source_id: args.source_id,
+        standby: args.standby,
+        core: args.core,
+    };
+    let summary = torqueloop_controller::run(&cfg, &shutdown, role)?;
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir)?;
         std::fs::write(

@@ -3,19 +3,24 @@
 //! conditions here; only a ready law crosses to the hard thread (a bounded channel, no
 //! allocation, no lock on that side), and the answer waits for the swap's record to come back.
 
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use torqueloop_config::{Config, VariantId};
 use torqueloop_control::Variant;
-use torqueloop_proto::{get_text, ipc, put_text, SwitchRequest, SwitchResponse, LAYOUT_VERSION};
+use torqueloop_proto::{
+    get_text, ipc, notice_kind, put_text, SwapNotice, SwitchRequest, SwitchResponse, LAYOUT_VERSION,
+};
 use torqueloop_rt::monotonic_ns;
 use torqueloop_sim::swap::{PendingSwap, SwapEvent};
 use torqueloop_sim::ControllerCore;
 
 /// Request ids start here (schedule entries use their index).
 pub const REQUEST_ID: u64 = 1 << 32;
+
+/// [`Worker::active`] before the first cycle record: no plant seen yet.
+pub const ACTIVE_UNKNOWN: u32 = u32::MAX;
 
 /// A request the controller refused.
 #[derive(Debug, Clone, serde::Serialize)]
@@ -40,6 +45,30 @@ pub struct Worker {
     pub seq: Arc<AtomicU64>,
     /// Set when the controller stops.
     pub stop: Arc<AtomicBool>,
+    /// This controller's source id.
+    pub source_id: u32,
+    /// The plant's active source as its cycle records say ([`ACTIVE_UNKNOWN`] before the
+    /// first); the hard thread reads it to know whether it is a standby.
+    pub active: Arc<AtomicU32>,
+}
+
+/// The notice of a swap carried out by `source` (`latency_ns` from the request, 0 for a
+/// scheduled swap).
+fn notice(e: &SwapEvent, source: u32, latency_ns: u64) -> SwapNotice {
+    let mut n = SwapNotice {
+        kind: notice_kind::SWAP,
+        requested_seq: e.requested_seq,
+        effective_seq: e.effective_seq,
+        latency_ns,
+        variant: Variant::from_id(e.variant).map_or(u32::MAX, |v| u32::from(v.wire_id())),
+        accepted: 1,
+        from_source: source,
+        to_source: source,
+        bump: e.bump,
+        ..Default::default()
+    };
+    n.message_len = put_text(&mut n.message, e.from);
+    n
 }
 
 fn respond(
@@ -68,53 +97,87 @@ impl Worker {
     pub fn run(self) -> Vec<RefusedSwap> {
         let instance = self.cfg.ipc.instance.clone();
         let mut refused = Vec::new();
-        let server = match ipc::node(&instance, "torqueloop-controller-switch").and_then(|node| {
+        let ports = ipc::node(&instance, "torqueloop-controller-switch").and_then(|node| {
             let server = ipc::switch(&node, &instance)?
                 .server_builder()
                 .create()
                 .map_err(|e| format!("cannot serve swap requests: {e:?}"))?;
-            Ok((node, server))
-        }) {
-            Ok(s) => s,
+            let cycles = ipc::cycle(&node, &instance)?
+                .subscriber_builder()
+                .create()
+                .map_err(|e| format!("cannot subscribe to cycle records: {e:?}"))?;
+            let notices = ipc::swap_events(&node, &instance)?
+                .publisher_builder()
+                .create()
+                .map_err(|e| format!("cannot publish swap notices: {e:?}"))?;
+            Ok((node, server, cycles, notices))
+        });
+        let (_node, server, cycles, notices) = match ports {
+            Ok(p) => p,
             Err(e) => {
                 eprintln!("controller: {e}; swap requests will not be served");
                 return refused;
             }
         };
-        let (_node, server) = server;
+        let publish = |e: &SwapEvent, latency_ns: u64| {
+            let _ = ipc::publish(&notices, notice(e, self.source_id, latency_ns));
+        };
         // Parsing, building and checking run beside the loop, never on its cores.
         let rt = &self.cfg.rt;
-        let loop_cores: Vec<usize> = [rt.plant_core, rt.controller_core]
-            .into_iter()
-            .filter_map(|c| usize::try_from(c).ok())
-            .collect();
-        if !loop_cores.is_empty() {
-            let cores = std::thread::available_parallelism().map_or(1, usize::from);
-            let free: Vec<usize> = (0..cores).filter(|c| !loop_cores.contains(c)).collect();
-            if torqueloop_rt::host::set_affinity(&free).is_err() {
-                eprintln!(
-                    "controller: no core off the loop's {loop_cores:?} for the swap-request thread"
-                );
-            }
+        if torqueloop_rt::host::keep_off(&[rt.plant_core, rt.controller_core]).is_err() {
+            eprintln!("controller: no core off the loop's for the swap-request thread");
         }
         let mut next_id = REQUEST_ID;
+        let mut told_standby = false;
         while !self.stop.load(Ordering::Relaxed) {
+            while let Ok(Some(record)) = cycles.receive() {
+                self.active.store(record.active_source, Ordering::Relaxed);
+            }
+            while let Ok(e) = self.from_loop.try_recv() {
+                publish(&e, 0);
+            }
             while let Ok(Some(active)) = server.receive() {
+                // Requests go to every controller of the instance; the active one answers.
+                let active_source = self.active.load(Ordering::Relaxed);
+                if active_source != ACTIVE_UNKNOWN && active_source != self.source_id {
+                    if !told_standby {
+                        eprintln!(
+                            "controller: source {} is not the active one ({active_source}): swap requests are left to it",
+                            self.source_id
+                        );
+                        told_standby = true;
+                    }
+                    continue;
+                }
                 let req: SwitchRequest = *active;
                 let received = monotonic_ns();
-                let (accepted, message, event) = self.handle(&req, next_id);
+                let (accepted, message, event) = self.handle(&req, next_id, &publish);
                 next_id += 1;
                 if !accepted {
-                    refused.push(RefusedSwap {
-                        variant: u8::try_from(req.variant)
-                            .ok()
-                            .and_then(Variant::from_wire_id)
-                            .map_or(format!("#{}", req.variant), |v| v.id().to_owned()),
+                    let variant = u8::try_from(req.variant)
+                        .ok()
+                        .and_then(Variant::from_wire_id)
+                        .map_or(format!("#{}", req.variant), |v| v.id().to_owned());
+                    let mut n = SwapNotice {
+                        kind: notice_kind::SWAP,
                         requested_seq: self.seq.load(Ordering::Relaxed),
+                        variant: req.variant,
+                        from_source: self.source_id,
+                        to_source: self.source_id,
+                        ..Default::default()
+                    };
+                    n.message_len = put_text(&mut n.message, &message);
+                    let _ = ipc::publish(&notices, n);
+                    refused.push(RefusedSwap {
+                        variant,
+                        requested_seq: n.requested_seq,
                         refused: message.clone(),
                     });
                 }
                 let latency = event.map_or(0, |_| monotonic_ns() - received);
+                if let Some(e) = &event {
+                    publish(e, latency);
+                }
                 let _ = active.send_copy(respond(accepted, &message, event.as_ref(), latency));
             }
             std::thread::sleep(Duration::from_millis(2));
@@ -122,7 +185,12 @@ impl Worker {
         refused
     }
 
-    fn handle(&self, req: &SwitchRequest, id: u64) -> (bool, String, Option<SwapEvent>) {
+    fn handle(
+        &self,
+        req: &SwitchRequest,
+        id: u64,
+        publish: &dyn Fn(&SwapEvent, u64),
+    ) -> (bool, String, Option<SwapEvent>) {
         if req.layout_version != LAYOUT_VERSION {
             return (
                 false,
@@ -188,7 +256,7 @@ impl Worker {
             let left = deadline.saturating_duration_since(Instant::now());
             match self.from_loop.recv_timeout(left) {
                 Ok(e) if e.id == id => return (true, warnings.join("\n"), Some(e)),
-                Ok(_) => continue,
+                Ok(other) => publish(&other, 0),
                 Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => {
                     return (
                         false,

@@ -10,10 +10,14 @@
 //! time, which makes a run reproduce `torqueloop sim` bit for bit.
 #![deny(missing_docs)]
 
+pub mod handover;
+pub mod sources;
+
 use anyhow::{bail, Context};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::PortFactory as _;
 use serde::Serialize;
+use sources::{HandoverEvent, Sources};
 use std::path::Path;
 use torqueloop_config::{Config, RunMode, WaitStrategy};
 use torqueloop_model::Vector;
@@ -26,6 +30,11 @@ use torqueloop_sim::{control_instant, record, CycleSample, Metrics, PlantCore};
 
 /// Lockstep: how long the plant waits for command k before sending sample k again.
 const LOCKSTEP_RESEND_NS: u64 = 50_000_000;
+/// Lockstep: once one of the two sources collected has answered, how long the other gets (a
+/// lockstep run has no deadline to fall back at).
+const LOCKSTEP_SECOND_SOURCE_NS: u64 = 500_000_000;
+/// Handovers and fallbacks recorded per run (more are carried out, not recorded).
+const MAX_HANDOVER_EVENTS: usize = 1024;
 
 /// What the plant reports at the end of a run (`plant.json`).
 #[derive(Debug, Clone, Serialize)]
@@ -39,6 +48,12 @@ pub struct PlantSummary {
     pub deadline_misses: u64,
     /// Commands refused (late, stale, foreign, non-finite).
     pub rejected_commands: u64,
+    /// Commands from standby or backup sources (not applied, not refused).
+    pub standby_commands: u64,
+    /// Every handover (carried out or refused) and fallback, in order.
+    pub handovers: Vec<HandoverEvent>,
+    /// The source applied at the end.
+    pub final_source: u32,
     /// Cycles where zero torque was applied after the hold ran out.
     pub safe_torque_cycles: u64,
     /// Cycles where the last valid torque was held.
@@ -58,7 +73,8 @@ pub struct PlantSummary {
     pub loop_allocations: torqueloop_rt::AllocationCounts,
 }
 
-/// Why a command is refused, as [`reject_reason`] bits; 0 if it is valid for `seq`.
+/// Why a command is refused, as [`reject_reason`] bits; 0 if it is valid for `seq` from
+/// `active_source`.
 pub fn judge(cmd: &TorqueCommand, seq: u64, active_source: u32) -> u32 {
     let mut why = 0;
     if cmd.layout_version != LAYOUT_VERSION {
@@ -138,6 +154,21 @@ impl TorqueHold {
                     flags: cycle_flags::SAFE_TORQUE,
                 }
             }
+        }
+    }
+}
+
+/// Stops and joins the handover worker however `run` returns.
+struct StopOnDrop {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Drop for StopOnDrop {
+    fn drop(&mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
         }
     }
 }
@@ -222,6 +253,28 @@ pub fn run(
         _ => None,
     };
 
+    // The handover worker is spawned before this thread takes its core and SCHED_FIFO, so it
+    // inherits neither.
+    let (plans_to_loop, plans) = std::sync::mpsc::sync_channel(1);
+    let (events_to_worker, events) = std::sync::mpsc::sync_channel::<HandoverEvent>(16);
+    let current_seq = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let stop_worker = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let worker = std::thread::Builder::new().name("handover".into()).spawn({
+        let w = handover::Worker {
+            instance: instance.to_owned(),
+            period_s: cfg.r#loop.period_s,
+            to_loop: plans_to_loop,
+            from_loop: events,
+            seq: current_seq.clone(),
+            stop: stop_worker.clone(),
+            loop_cores: vec![cfg.rt.plant_core, cfg.rt.controller_core],
+        };
+        move || w.run()
+    })?;
+    let _worker = StopOnDrop {
+        stop: stop_worker,
+        thread: Some(worker),
+    };
     let outcome = torqueloop_rt::apply(&rt_request(cfg));
     eprintln!("plant: {outcome}");
     // The default 50 µs timer slack would be added to every sleep of the loop.
@@ -265,7 +318,9 @@ pub fn run(
     let cycles = cfg.cycles();
     let torque_limit = Vector::<2>::from(cfg.board.torque_limit);
     let trajectory = cfg.trajectory();
-    let active_source = cfg.ipc.active_source;
+    let mut sources = Sources::new(cfg.ipc.active_source);
+    let mut handovers: Vec<HandoverEvent> = Vec::with_capacity(MAX_HANDOVER_EVENTS);
+    let mut standby_total = 0u64;
 
     let mut core = PlantCore::new(cfg);
     let mut hold = TorqueHold::new(cfg.board.hold_periods);
@@ -332,24 +387,70 @@ pub fn run(
         } else {
             ideal_ns + deadline_ns
         };
-        let (mut valid, mut arrival_ns, mut rejected, mut rejected_count) =
-            (None, 0u64, 0u32, 0u32);
-        while valid.is_none() {
-            while let Ok(Some(cmd)) = command_sub.receive() {
-                let why = judge(&cmd, seq, active_source);
-                if why == 0 && valid.is_none() {
-                    valid = Some(*cmd);
-                    arrival_ns = monotonic_ns();
-                } else if why != 0 {
-                    rejected |= why;
-                    rejected_count += 1;
+        current_seq.store(seq, std::sync::atomic::Ordering::Relaxed);
+        if let Ok(plan) = plans.try_recv() {
+            if let Err(why) = sources.offer(plan) {
+                let _ = events_to_worker.try_send(HandoverEvent {
+                    id: plan.id,
+                    kind: "handover",
+                    from_source: sources.active(),
+                    to_source: plan.to_source,
+                    requested_seq: plan.requested_seq,
+                    effective_seq: None,
+                    latency_cycles: None,
+                    bump: None,
+                    refused: Some(why),
+                });
+            }
+        }
+        let wanted = sources.wanted(seq);
+        let mut primary: Option<(TorqueCommand, u64)> = None;
+        let mut secondary: Option<(TorqueCommand, u64)> = None;
+        let (mut rejected, mut rejected_count, mut standby) = (0u32, 0u32, 0u32);
+        loop {
+            while let Ok(Some(received)) = command_sub.receive() {
+                let cmd = *received;
+                let slot = if cmd.source_id == wanted.primary {
+                    Some(&mut primary)
+                } else if Some(cmd.source_id) == wanted.secondary {
+                    Some(&mut secondary)
+                } else {
+                    None
+                };
+                let why = judge(
+                    &cmd,
+                    seq,
+                    slot.as_ref().map_or(wanted.primary, |_| cmd.source_id),
+                );
+                match slot {
+                    Some(slot) if why == 0 => {
+                        if slot.is_none() {
+                            *slot = Some((cmd, monotonic_ns()));
+                        }
+                    }
+                    _ if sources.is_standby(&cmd) => standby += 1,
+                    _ => {
+                        rejected |= why;
+                        rejected_count += 1;
+                    }
                 }
             }
-            if valid.is_some() {
+            if primary.is_some() && (!wanted.both || secondary.is_some()) {
                 break;
             }
             let now = monotonic_ns();
-            if now > wait_until || shutdown.requested() {
+            // Lockstep has no deadline: once one of two sources has answered, the other gets
+            // a bounded wait, then the cycle goes on with what came.
+            let first_arrival = match (primary, secondary) {
+                (Some((_, a)), Some((_, b))) => Some(a.min(b)),
+                (Some((_, a)), None) | (None, Some((_, a))) => Some(a),
+                (None, None) => None,
+            };
+            let until = match first_arrival {
+                Some(a) if lockstep => wait_until.min(a + LOCKSTEP_SECOND_SOURCE_NS),
+                _ => wait_until,
+            };
+            if now > until || shutdown.requested() {
                 break;
             }
             // Lockstep has no next tick to bring a new sample: if the active controller was not
@@ -362,13 +463,33 @@ pub fn run(
             }
             torqueloop_rt::relax(&mut spins);
         }
+        let (valid, event) = sources.decide(seq, primary.map(|p| p.0), secondary.map(|s| s.0));
+        let arrival_ns = match (valid, primary, secondary) {
+            (Some(v), Some((p, at)), _) if p.source_id == v.source_id => at,
+            (Some(_), _, Some((_, at))) => at,
+            _ => 0,
+        };
+        let mut flags = if lockstep { cycle_flags::LOCKSTEP } else { 0 };
+        if let Some(e) = event {
+            if e.refused.is_none() {
+                flags |= if e.kind == "fallback" {
+                    cycle_flags::FALLBACK
+                } else {
+                    cycle_flags::HANDOVER
+                };
+            }
+            if handovers.len() < handovers.capacity() {
+                handovers.push(e);
+            }
+            let _ = events_to_worker.try_send(e);
+        }
+        standby_total += u64::from(standby);
         if valid.is_none() && lockstep && !shutdown.requested() {
             bail!(
                 "lockstep: no valid command for seq {seq} within {} s (ipc.lockstep_timeout_s); is the controller on instance `{instance}` still running?",
                 cfg.ipc.lockstep_timeout_s
             );
         }
-        let mut flags = if lockstep { cycle_flags::LOCKSTEP } else { 0 };
         if valid.is_none() {
             flags |= cycle_flags::DEADLINE_MISSED;
             misses += 1;
@@ -408,12 +529,12 @@ pub fn run(
             command_arrival_ns: arrival_ns,
             controller_receive_ns: valid.map_or(0, |c| c.receive_ns),
             controller_send_ns: valid.map_or(0, |c| c.send_ns),
-            active_source,
+            active_source: valid.map_or(sources.active(), |c| c.source_id),
             variant: valid.map_or(u32::MAX, |c| c.variant),
             rejected,
             rejected_count,
             saturated: drive.saturated,
-            reserved: 0,
+            standby_commands: standby,
             q: cycle.q,
             error: cycle.error,
             u: cycle.u,
@@ -447,6 +568,9 @@ pub fn run(
         metrics,
         deadline_misses: misses,
         rejected_commands: rejected_total,
+        standby_commands: standby_total,
+        final_source: sources.active(),
+        handovers,
         safe_torque_cycles: safe_cycles,
         held_cycles,
         overruns,

@@ -61,7 +61,7 @@ pub struct TorqueCommand {
     pub seq: u64,
     /// The law that computed it (`Variant::wire_id`).
     pub variant: u32,
-    /// Reserved, zero.
+    /// [`command_flags`] bits.
     pub flags: u32,
     /// u (N·m).
     pub u: [f64; JOINTS],
@@ -71,6 +71,13 @@ pub struct TorqueCommand {
     pub receive_ns: u64,
     /// CLOCK_MONOTONIC just before the command was sent (ns).
     pub send_ns: u64,
+}
+
+/// Bits of [`TorqueCommand::flags`].
+pub mod command_flags {
+    /// Sent by a standby controller (`torqueloop-controller --standby`): while its source is not
+    /// the active one the plant counts it as a standby command, not as a foreign one.
+    pub const STANDBY: u32 = 1 << 0;
 }
 
 /// Bits of [`CycleRecord::flags`].
@@ -85,6 +92,10 @@ pub mod cycle_flags {
     pub const APPLIED: u32 = 1 << 3;
     /// The clock is simulated (lockstep).
     pub const LOCKSTEP: u32 = 1 << 4;
+    /// A handover took effect: the first cycle whose applied command came from the new source.
+    pub const HANDOVER: u32 = 1 << 5;
+    /// The active source missed its deadline and the backup's command was applied instead.
+    pub const FALLBACK: u32 = 1 << 6;
 }
 
 /// Bits of [`CycleRecord::rejected`]: why commands seen this cycle were not applied.
@@ -124,7 +135,7 @@ pub struct CycleRecord {
     pub controller_receive_ns: u64,
     /// The applied command's send stamp at the controller (ns); 0 if none.
     pub controller_send_ns: u64,
-    /// The source whose commands the plant applies.
+    /// The source whose command was applied (with none applied: the active source).
     pub active_source: u32,
     /// The variant of the applied command.
     pub variant: u32,
@@ -134,8 +145,8 @@ pub struct CycleRecord {
     pub rejected_count: u32,
     /// Bit i set when |u_i| ≥ T_i.
     pub saturated: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Commands seen this cycle from standby or backup sources (never applied, not rejected).
+    pub standby_commands: u32,
     /// Measured q at the tick (rad).
     pub q: [f64; JOINTS],
     /// q̄ = q − qd at the tick (rad).
@@ -251,6 +262,150 @@ impl Default for SwitchResponse {
     }
 }
 
+/// A request to hand the loop over to another controller process. CLI → plant.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("torqueloop::HandoverRequest")]
+pub struct HandoverRequest {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// The source to make active (a standby controller's `--source-id`).
+    pub to_source: u32,
+    /// The first seq the new source may be applied at; `u64::MAX`: the next cycle.
+    pub at_seq: u64,
+    /// Cycles from `at_seq` to wait for a valid command of the new source before refusing.
+    pub window_cycles: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+}
+
+impl Default for HandoverRequest {
+    fn default() -> Self {
+        Self {
+            layout_version: LAYOUT_VERSION,
+            to_source: 0,
+            at_seq: u64::MAX,
+            window_cycles: 400,
+            reserved: 0,
+        }
+    }
+}
+
+/// The plant's answer to a [`HandoverRequest`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("torqueloop::HandoverResponse")]
+pub struct HandoverResponse {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// 1: carried out; 0: refused.
+    pub accepted: u32,
+    /// The seq it was requested for.
+    pub requested_seq: u64,
+    /// The first seq whose applied command came from the new source.
+    pub effective_seq: u64,
+    /// The source that was active (now the backup).
+    pub from_source: u32,
+    /// The source now active.
+    pub to_source: u32,
+    /// From the request reaching the plant to the handover (ns).
+    pub latency_ns: u64,
+    /// |u_new − u_old| per joint on the handover cycle (both answered the same sample); NaN if
+    /// the old source had not answered by then.
+    pub bump: [f64; JOINTS],
+    /// Bytes used in `message`.
+    pub message_len: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Why it was refused; UTF-8.
+    pub message: [u8; SWITCH_MESSAGE],
+}
+
+impl Default for HandoverResponse {
+    fn default() -> Self {
+        Self {
+            layout_version: LAYOUT_VERSION,
+            accepted: 0,
+            requested_seq: 0,
+            effective_seq: 0,
+            from_source: 0,
+            to_source: 0,
+            latency_ns: 0,
+            bump: [0.0; JOINTS],
+            message_len: 0,
+            reserved: 0,
+            message: [0; SWITCH_MESSAGE],
+        }
+    }
+}
+
+/// Bytes of message a [`SwapNotice`] carries.
+pub const NOTICE_MESSAGE: usize = 256;
+
+/// What a [`SwapNotice`] reports.
+pub mod notice_kind {
+    /// A controller swapped its law (or refused to).
+    pub const SWAP: u32 = 0;
+    /// The plant handed the loop to another source (or refused to).
+    pub const HANDOVER: u32 = 1;
+    /// The plant fell back to the backup source after the active one missed its deadline.
+    pub const FALLBACK: u32 = 2;
+}
+
+/// One swap, handover or fallback, as it happened: controllers and plant → supervisor (its live
+/// view). Sent off the hard threads.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("torqueloop::SwapNotice")]
+pub struct SwapNotice {
+    /// [`LAYOUT_VERSION`].
+    pub layout_version: u32,
+    /// [`notice_kind`].
+    pub kind: u32,
+    /// The seq it was requested for.
+    pub requested_seq: u64,
+    /// The first seq under the new law or source; `u64::MAX` if refused.
+    pub effective_seq: u64,
+    /// From the request reaching the controller (or plant) to the swap (ns); 0 if unknown.
+    pub latency_ns: u64,
+    /// The new law (`Variant::wire_id`); for handovers the new source's.
+    pub variant: u32,
+    /// 1: carried out; 0: refused.
+    pub accepted: u32,
+    /// The source that was active (handover, fallback) or that swapped (swap).
+    pub from_source: u32,
+    /// The source now active (handover, fallback) or that swapped (swap).
+    pub to_source: u32,
+    /// |u_new − u_old| per joint on the switching cycle (NaN where unknown).
+    pub bump: [f64; JOINTS],
+    /// Bytes used in `message`.
+    pub message_len: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Why it was refused; UTF-8.
+    pub message: [u8; NOTICE_MESSAGE],
+}
+
+impl Default for SwapNotice {
+    fn default() -> Self {
+        Self {
+            layout_version: LAYOUT_VERSION,
+            kind: notice_kind::SWAP,
+            requested_seq: 0,
+            effective_seq: u64::MAX,
+            latency_ns: 0,
+            variant: 0,
+            accepted: 0,
+            from_source: 0,
+            to_source: 0,
+            bump: [f64::NAN; JOINTS],
+            message_len: 0,
+            reserved: 0,
+            message: [0; NOTICE_MESSAGE],
+        }
+    }
+}
+
 /// Copies `text` into `buf` (cut at a char boundary if too long); returns the bytes used.
 pub fn put_text(buf: &mut [u8], text: &str) -> u32 {
     let mut n = text.len().min(buf.len());
@@ -301,6 +456,14 @@ pub mod services {
     /// Swap requests, request-response: CLI or supervisor → controller.
     pub fn switch(instance: &str) -> String {
         name(instance, "switch")
+    }
+    /// Handover requests, request-response: CLI → plant.
+    pub fn handover(instance: &str) -> String {
+        name(instance, "handover")
+    }
+    /// Swap and handover notices, controllers and plant → supervisor.
+    pub fn swap_events(instance: &str) -> String {
+        name(instance, "swap-events")
     }
     /// "Sample published" event, for the controller's `event` wait strategy.
     pub fn sample_event(instance: &str) -> String {
@@ -453,6 +616,20 @@ pub mod ipc {
         )
     }
 
+    /// `torqueloop/<instance>/swap-events`: every controller and the plant publish, the
+    /// supervisor subscribes; safe overflow, so nobody blocks.
+    pub fn swap_events(
+        node: &Node<Service>,
+        instance: &str,
+    ) -> Result<PubSub<super::SwapNotice>, String> {
+        open(
+            node,
+            &super::services::swap_events(instance),
+            super::services::MAX_COMMAND_PUBLISHERS + 1,
+            64,
+        )
+    }
+
     /// The swap request-response service.
     pub type Switch = iceoryx2::service::port_factory::request_response::PortFactory<
         Service,
@@ -461,6 +638,26 @@ pub mod ipc {
         super::SwitchResponse,
         (),
     >;
+
+    /// The handover request-response service.
+    pub type Handover = iceoryx2::service::port_factory::request_response::PortFactory<
+        Service,
+        super::HandoverRequest,
+        (),
+        super::HandoverResponse,
+        (),
+    >;
+
+    /// `torqueloop/<instance>/handover`, served by the plant.
+    pub fn handover(node: &Node<Service>, instance: &str) -> Result<Handover, String> {
+        let name = super::services::handover(instance);
+        node.service_builder(&service_name(&name)?)
+            .request_response::<super::HandoverRequest, super::HandoverResponse>()
+            .max_servers(1)
+            .max_clients(8)
+            .open_or_create()
+            .map_err(|e| format!("cannot open service {name}: {e:?}"))
+    }
 
     /// `torqueloop/<instance>/switch`.
     pub fn switch(node: &Node<Service>, instance: &str) -> Result<Switch, String> {
@@ -551,12 +748,17 @@ pin_layout!(CycleRecord, size 208, align 8, {
     layout_version @ 0, flags @ 4, seq @ 8, ideal_tick_ns @ 16, actual_tick_ns @ 24,
     sample_publish_ns @ 32, command_arrival_ns @ 40, controller_receive_ns @ 48,
     controller_send_ns @ 56, active_source @ 64, variant @ 68, rejected @ 72, rejected_count @ 76,
-    saturated @ 80, reserved @ 84, q @ 88, error @ 104, u @ 120, tau @ 136, theta_hat @ 152,
+    saturated @ 80, standby_commands @ 84, q @ 88, error @ 104, u @ 120, tau @ 136, theta_hat @ 152,
 });
 pin_layout!(ControllerStatus, size 120, align 8, {
     layout_version @ 0, variant @ 4, seq @ 8, source_id @ 16, reserved @ 20, compute_ns @ 24,
     error @ 32, u @ 48, theta_hat @ 64,
 });
+pin_layout!(SwitchRequest, size 2072, align 8, {});
+pin_layout!(SwitchResponse, size 1080, align 8, {});
+pin_layout!(HandoverRequest, size 24, align 8, {});
+pin_layout!(HandoverResponse, size 1088, align 8, {});
+pin_layout!(SwapNotice, size 328, align 8, {});
 
 #[cfg(test)]
 mod tests {
@@ -578,7 +780,7 @@ mod tests {
                 receive_ns, send_ns),
             fields!(CycleRecord: layout_version, flags, seq, ideal_tick_ns, actual_tick_ns,
                 sample_publish_ns, command_arrival_ns, controller_receive_ns, controller_send_ns,
-                active_source, variant, rejected, rejected_count, saturated, reserved, q, error, u,
+                active_source, variant, rejected, rejected_count, saturated, standby_commands, q, error, u,
                 tau, theta_hat),
             fields!(ControllerStatus: layout_version, variant, seq, source_id, reserved,
                 compute_ns, error, u, theta_hat),

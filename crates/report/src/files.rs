@@ -12,7 +12,7 @@ use std::time::{Duration, SystemTime};
 use torqueloop_proto::CycleRecord;
 
 /// The header of cycles.csv.
-pub const CYCLES_CSV_HEADER: &str = "seq,ideal_tick_ns,actual_tick_ns,sample_publish_ns,command_arrival_ns,controller_receive_ns,controller_send_ns,flags,rejected,rejected_count,saturated,active_source,variant,q1,q2,e1,e2,u1,u2,tau1,tau2";
+pub const CYCLES_CSV_HEADER: &str = "seq,ideal_tick_ns,actual_tick_ns,sample_publish_ns,command_arrival_ns,controller_receive_ns,controller_send_ns,flags,rejected,rejected_count,saturated,active_source,variant,q1,q2,e1,e2,u1,u2,tau1,tau2,standby_commands";
 
 /// Writes cycle records as CSV (every field the reports use, at full precision).
 pub fn write_cycles_csv(records: &[CycleRecord], w: &mut impl Write) -> io::Result<()> {
@@ -20,7 +20,7 @@ pub fn write_cycles_csv(records: &[CycleRecord], w: &mut impl Write) -> io::Resu
     for r in records {
         writeln!(
             w,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
             r.seq,
             r.ideal_tick_ns,
             r.actual_tick_ns,
@@ -41,7 +41,8 @@ pub fn write_cycles_csv(records: &[CycleRecord], w: &mut impl Write) -> io::Resu
             r.u[0],
             r.u[1],
             r.tau[0],
-            r.tau[1]
+            r.tau[1],
+            r.standby_commands
         )?;
     }
     Ok(())
@@ -69,11 +70,11 @@ pub fn read_cycles_csv(path: &Path) -> Result<Vec<CycleRecord>, ReportError> {
     for (i, line) in lines.enumerate() {
         let n = i + 2;
         let cells: Vec<&str> = line.split(',').collect();
-        if cells.len() != 21 {
+        if cells.len() != 22 {
             return Err(malformed(
                 path,
                 n,
-                format!("{} fields, expected 21", cells.len()),
+                format!("{} fields, expected 22", cells.len()),
             ));
         }
         let int = |k: usize| -> Result<u64, ReportError> {
@@ -113,7 +114,7 @@ pub fn read_cycles_csv(path: &Path) -> Result<Vec<CycleRecord>, ReportError> {
             saturated: small(10)?,
             active_source: small(11)?,
             variant: small(12)?,
-            reserved: 0,
+            standby_commands: small(21)?,
             q: [real(13)?, real(14)?],
             error: [real(15)?, real(16)?],
             u: [real(17)?, real(18)?],

@@ -122,6 +122,23 @@ pub fn set_affinity(cores: &[usize]) -> io::Result<()> {
     }
 }
 
+/// Restricts the calling thread to the cores other than `loop_cores` (the configured
+/// `rt.*_core` values; negative ones mean "not pinned" and are skipped): where the helper
+/// threads of the loop's processes run. `Ok(false)` when nothing was pinned, so nothing to move
+/// off; an error when every core is a loop core.
+pub fn keep_off(loop_cores: &[i64]) -> io::Result<bool> {
+    let pinned: Vec<usize> = loop_cores
+        .iter()
+        .filter_map(|&c| usize::try_from(c).ok())
+        .collect();
+    if pinned.is_empty() {
+        return Ok(false);
+    }
+    let cores = std::thread::available_parallelism().map_or(1, usize::from);
+    let free: Vec<usize> = (0..cores).filter(|c| !pinned.contains(c)).collect();
+    set_affinity(&free).map(|()| true)
+}
+
 /// CPU time this process has used so far (user + system, s).
 pub fn process_cpu_s() -> f64 {
     // SAFETY: an all-zero rusage is valid; getrusage fills it for RUSAGE_SELF.

@@ -5,6 +5,7 @@
 #![deny(missing_docs)]
 
 mod check_rt;
+mod handover_cmd;
 mod plot;
 mod plot_cmd;
 mod report_cmd;
@@ -37,6 +38,8 @@ enum Command {
     CheckRt(check_rt::CheckRtArgs),
     /// Ask a running controller to swap its law (checked against the paper's conditions).
     Switch(switch_cmd::SwitchArgs),
+    /// Ask the plant to apply a standby controller's commands from a named seq.
+    Handover(handover_cmd::HandoverArgs),
 }
 
 fn main() -> ExitCode {
@@ -48,6 +51,7 @@ fn main() -> ExitCode {
         Command::Plot(args) => plot_cmd::run(&args),
         Command::CheckRt(args) => check_rt::run(&args),
         Command::Switch(args) => switch_cmd::run(&args),
+        Command::Handover(args) => handover_cmd::run(&args),
     };
     match result {
         Ok(code) => code,

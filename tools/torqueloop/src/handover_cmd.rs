@@ -1,0 +1,124 @@
+//! `torqueloop handover`: ask the plant to apply another controller process's commands from a
+//! named seq, and say what happened.
+
+use anyhow::Context;
+use clap::Args;
+use iceoryx2::prelude::PortFactory as _;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+use torqueloop_config::Config;
+use torqueloop_proto::{get_text, ipc, HandoverRequest, LAYOUT_VERSION};
+
+/// `torqueloop handover` arguments.
+#[derive(Debug, Args)]
+pub struct HandoverArgs {
+    /// The source to make active: the --source-id of a `torqueloop-controller --standby`.
+    #[arg(long)]
+    pub to_source: u32,
+    /// The first seq the new source may be applied at (default: the next cycle). The plant
+    /// switches at the first seq from here for which the new source's command is valid.
+    #[arg(long)]
+    pub at_seq: Option<u64>,
+    /// Cycles from the first seq to wait for a valid command of the new source before refusing.
+    #[arg(long, default_value_t = 400)]
+    pub window_cycles: u32,
+    /// The run's configuration (for its ipc.instance).
+    #[arg(long, short = 'c')]
+    pub config: Option<PathBuf>,
+    /// The instance (overrides the configuration's).
+    #[arg(long)]
+    pub instance: Option<String>,
+    /// Print the answer as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// How long to wait for the plant to serve the request (s); the answer itself may take
+    /// as long as the window.
+    #[arg(long, default_value_t = 15.0)]
+    pub timeout_s: f64,
+}
+
+pub fn run(args: &HandoverArgs) -> anyhow::Result<ExitCode> {
+    let cfg = Config::load_or_builtin(args.config.as_deref(), &[])?;
+    let instance = args.instance.clone().unwrap_or(cfg.ipc.instance.clone());
+    let node = ipc::node(&instance, "torqueloop-handover").map_err(anyhow::Error::msg)?;
+    let service = ipc::handover(&node, &instance).map_err(anyhow::Error::msg)?;
+    let client = service
+        .client_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot create a handover client: {e:?}"))?;
+    let until = Instant::now() + Duration::from_secs_f64(args.timeout_s);
+    while service.dynamic_config().number_of_servers() == 0 {
+        if Instant::now() > until {
+            anyhow::bail!("no plant serves handover requests on instance `{instance}` (is torqueloop-plant running with this instance?)");
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let req = HandoverRequest {
+        layout_version: LAYOUT_VERSION,
+        to_source: args.to_source,
+        at_seq: args.at_seq.unwrap_or(u64::MAX),
+        window_cycles: args.window_cycles,
+        reserved: 0,
+    };
+    let pending = client
+        .send_copy(req)
+        .map_err(|e| anyhow::anyhow!("cannot send the request: {e:?}"))?;
+    // The plant answers once the handover took effect or the window ran out.
+    let answer_until =
+        until + Duration::from_secs_f64(f64::from(args.window_cycles) * cfg.r#loop.period_s);
+    let response = loop {
+        if let Some(r) = pending.receive().context("receiving the answer")? {
+            break *r;
+        }
+        if Instant::now() > answer_until {
+            anyhow::bail!("the plant did not answer in time");
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    };
+    let message = get_text(&response.message, response.message_len);
+    let accepted = response.accepted == 1;
+    let bump = response
+        .bump
+        .iter()
+        .all(|b| b.is_finite())
+        .then_some(response.bump);
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({
+                "to_source": args.to_source,
+                "accepted": accepted,
+                "refused": (!accepted).then_some(&message),
+                "from_source": accepted.then_some(response.from_source),
+                "requested_seq": accepted.then_some(response.requested_seq),
+                "effective_seq": accepted.then_some(response.effective_seq),
+                "latency_cycles": accepted.then(|| response.effective_seq - response.requested_seq),
+                "latency_ns": accepted.then_some(response.latency_ns),
+                "bump": if accepted { bump } else { None },
+            })
+        );
+    } else if accepted {
+        let bump = bump.map_or("the old source had not answered that seq".into(), |b| {
+            format!("bump |Δu| = ({:.4}, {:.4}) N·m", b[0], b[1])
+        });
+        println!(
+            "source {} is active from seq {} (requested at seq {}, {:.1} ms after the request); source {} is its backup; {bump}",
+            response.to_source,
+            response.effective_seq,
+            response.requested_seq,
+            response.latency_ns as f64 / 1e6,
+            response.from_source,
+        );
+    } else {
+        eprintln!(
+            "torqueloop: handover to source {} refused: {message}",
+            args.to_source
+        );
+    }
+    Ok(if accepted {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(3)
+    })
+}

@@ -90,6 +90,37 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     for w in core.conditions().warnings() {
         eprintln!("controller: warning: {w}");
     }
+    // The worker thread is spawned before this thread takes its core and SCHED_FIFO, so it
+    // inherits neither.
+    let schedule = scheduled_swaps(cfg)?;
+    // Swap requests are parsed, built and checked on a worker thread; ready laws reach the
+    // loop through a one-slot channel, and the loop sends back what each swap did.
+    let (to_loop, swap_requests) =
+        std::sync::mpsc::sync_channel::<torqueloop_sim::swap::PendingSwap>(1);
+    let (swap_done, from_loop) = std::sync::mpsc::sync_channel::<SwapEvent>(16);
+    let current_seq = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let stop_worker = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let active_source =
+        std::sync::Arc::new(std::sync::atomic::AtomicU32::new(switch::ACTIVE_UNKNOWN));
+    let (worker_ready, ready) = std::sync::mpsc::sync_channel::<()>(1);
+    let worker = std::thread::Builder::new()
+        .name("swap-requests".into())
+        .spawn({
+            let w = switch::Worker {
+                cfg: cfg.clone(),
+                to_loop,
+                from_loop,
+                seq: current_seq.clone(),
+                stop: stop_worker.clone(),
+                source_id,
+                active: active_source.clone(),
+                ready: worker_ready,
+            };
+            move || w.run()
+        })?;
+    // The worker's ports (its cycle subscriber above all) exist before the plant can see this
+    // controller, so the plant's loop never has to connect to them after its first cycle.
+    let _ = ready.recv_timeout(Duration::from_secs(5));
     let node = ipc::node(instance, nodes::CONTROLLER).map_err(anyhow::Error::msg)?;
     let sensor = ipc::sensor(&node, instance).map_err(anyhow::Error::msg)?;
     let sample_sub = sensor
@@ -126,32 +157,6 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     let _ = status_pub.update_connections();
     let _ = sample_sub.update_connections();
 
-    // The worker thread is spawned before this thread takes its core and SCHED_FIFO, so it
-    // inherits neither.
-    let schedule = scheduled_swaps(cfg)?;
-    // Swap requests are parsed, built and checked on a worker thread; ready laws reach the
-    // loop through a one-slot channel, and the loop sends back what each swap did.
-    let (to_loop, swap_requests) =
-        std::sync::mpsc::sync_channel::<torqueloop_sim::swap::PendingSwap>(1);
-    let (swap_done, from_loop) = std::sync::mpsc::sync_channel::<SwapEvent>(16);
-    let current_seq = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let stop_worker = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let active_source =
-        std::sync::Arc::new(std::sync::atomic::AtomicU32::new(switch::ACTIVE_UNKNOWN));
-    let worker = std::thread::Builder::new()
-        .name("swap-requests".into())
-        .spawn({
-            let w = switch::Worker {
-                cfg: cfg.clone(),
-                to_loop,
-                from_loop,
-                seq: current_seq.clone(),
-                stop: stop_worker.clone(),
-                source_id,
-                active: active_source.clone(),
-            };
-            move || w.run()
-        })?;
     let outcome = torqueloop_rt::apply(&rt_request(cfg, core_id));
     eprintln!("controller: {outcome}");
     // The default 50 µs timer slack would be added to every sleep of the loop.

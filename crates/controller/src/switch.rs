@@ -50,6 +50,8 @@ pub struct Worker {
     /// The plant's active source as its cycle records say ([`ACTIVE_UNKNOWN`] before the
     /// first); the hard thread reads it to know whether it is a standby.
     pub active: Arc<AtomicU32>,
+    /// Signalled once the worker's ports exist (or could not be made).
+    pub ready: SyncSender<()>,
 }
 
 /// The notice of a swap carried out by `source` (`latency_ns` from the request, 0 for a
@@ -112,6 +114,7 @@ impl Worker {
                 .map_err(|e| format!("cannot publish swap notices: {e:?}"))?;
             Ok((node, server, cycles, notices))
         });
+        let _ = self.ready.try_send(());
         let (_node, server, cycles, notices) = match ports {
             Ok(p) => p,
             Err(e) => {

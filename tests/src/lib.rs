@@ -1,8 +1,9 @@
 //! Helpers for the system tests: find the workspace's binaries and configs, run them, parse
 //! their JSON.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 /// The directory holding the built binaries (`target/debug`), found from the test executable.
 pub fn bin_dir() -> PathBuf {
@@ -133,4 +134,68 @@ pub fn process_args(preset: &str, instance: &str, overrides: &[&str]) -> Vec<Str
         args.push((*o).to_owned());
     }
     args
+}
+
+/// Starts the workspace binary `name` with `args`, stdout discarded, stderr into `log`.
+pub fn spawn_quiet(name: &str, args: &[String], log: &Path) -> Child {
+    let f = std::fs::File::create(log).expect("log file");
+    binary(name)
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(f)
+        .spawn()
+        .expect("binary starts")
+}
+
+/// Waits for `child` to exit; kills it and panics if it has not within `limit`.
+pub fn wait_with_timeout(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
+    let until = Instant::now() + limit;
+    loop {
+        if let Some(s) = child.try_wait().expect("child status") {
+            return s;
+        }
+        if Instant::now() > until {
+            let _ = child.kill();
+            panic!("process did not stop within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A CSV file a run left (cycles.csv), as named columns.
+pub struct Csv {
+    header: Vec<String>,
+    /// The rows, as text cells.
+    pub rows: Vec<Vec<String>>,
+}
+
+impl Csv {
+    /// Reads `path`; panics if it cannot.
+    pub fn read(path: &Path) -> Self {
+        let text = std::fs::read_to_string(path)
+            .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
+        let mut lines = text.lines();
+        let header = lines
+            .next()
+            .unwrap_or_default()
+            .split(',')
+            .map(String::from)
+            .collect();
+        let rows = lines
+            .map(|l| l.split(',').map(String::from).collect())
+            .collect();
+        Self { header, rows }
+    }
+
+    /// Column `name` of row `i`, parsed.
+    pub fn get<T: std::str::FromStr>(&self, i: usize, name: &str) -> T {
+        let col = self
+            .header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("no column {name}"));
+        self.rows[i][col]
+            .parse()
+            .unwrap_or_else(|_| panic!("row {i}, column {name}: {:?}", self.rows[i][col]))
+    }
 }

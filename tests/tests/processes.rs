@@ -2,11 +2,12 @@
 //! instance (its own services and iceoryx2 file prefix), so tests never see each other.
 
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Stdio};
+use std::time::Duration;
 use torqueloop_config::Config;
 use torqueloop_system_tests::{
-    binary, config, json, process_args, read_json_file, run, run_json, temp_dir,
+    binary, config, json, process_args, read_json_file, run, run_json, spawn_quiet, temp_dir,
+    wait_with_timeout,
 };
 
 fn instance(tag: &str) -> String {
@@ -117,20 +118,6 @@ fn root_files(prefix: &str) -> Vec<String> {
     out
 }
 
-fn wait_with_timeout(child: &mut Child, limit: Duration) -> std::process::ExitStatus {
-    let until = Instant::now() + limit;
-    loop {
-        if let Some(s) = child.try_wait().unwrap() {
-            return s;
-        }
-        if Instant::now() > until {
-            let _ = child.kill();
-            panic!("process did not stop within {limit:?}");
-        }
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 #[test]
 fn sigint_stops_all_three_cleanly_with_zero_torque_and_no_stale_files() {
     let inst = instance("int");
@@ -168,16 +155,6 @@ fn sigint_stops_all_three_cleanly_with_zero_torque_and_no_stale_files() {
         "stale iceoryx2 files under /tmp/iceoryx2: {left:?}"
     );
     let _ = std::fs::remove_dir_all(&dir);
-}
-
-fn spawn_quiet(name: &str, args: &[String], log: &Path) -> Child {
-    let f = std::fs::File::create(log).unwrap();
-    binary(name)
-        .args(args)
-        .stdout(Stdio::null())
-        .stderr(f)
-        .spawn()
-        .unwrap()
 }
 
 #[test]

@@ -30,8 +30,8 @@ use torqueloop_sim::{control_instant, record, CycleSample, Metrics, PlantCore};
 
 /// Lockstep: how long the plant waits for command k before sending sample k again.
 const LOCKSTEP_RESEND_NS: u64 = 50_000_000;
-/// Lockstep: once one of the two sources collected has answered, how long the other gets (a
-/// lockstep run has no deadline to fall back at).
+/// Lockstep: once one of the two sources collected has answered, how long the other gets if it
+/// is present (a lockstep run has no deadline to fall back at).
 const LOCKSTEP_SECOND_SOURCE_NS: u64 = 500_000_000;
 /// Handovers and fallbacks recorded per run (more are carried out, not recorded).
 const MAX_HANDOVER_EVENTS: usize = 1024;
@@ -390,7 +390,7 @@ pub fn run(
         current_seq.store(seq, std::sync::atomic::Ordering::Relaxed);
         if let Ok(plan) = plans.try_recv() {
             if let Err(why) = sources.offer(plan) {
-                let _ = events_to_worker.try_send(HandoverEvent {
+                let refusal = HandoverEvent {
                     id: plan.id,
                     kind: "handover",
                     from_source: sources.active(),
@@ -400,7 +400,11 @@ pub fn run(
                     latency_cycles: None,
                     bump: None,
                     refused: Some(why),
-                });
+                };
+                if handovers.len() < handovers.capacity() {
+                    handovers.push(refusal);
+                }
+                let _ = events_to_worker.try_send(refusal);
             }
         }
         let wanted = sources.wanted(seq);
@@ -410,6 +414,7 @@ pub fn run(
         loop {
             while let Ok(Some(received)) = command_sub.receive() {
                 let cmd = *received;
+                sources.heard(cmd.source_id, seq);
                 let slot = if cmd.source_id == wanted.primary {
                     Some(&mut primary)
                 } else if Some(cmd.source_id) == wanted.secondary {
@@ -446,8 +451,19 @@ pub fn run(
                 (Some((_, a)), None) | (None, Some((_, a))) => Some(a),
                 (None, None) => None,
             };
-            let until = match first_arrival {
-                Some(a) if lockstep => wait_until.min(a + LOCKSTEP_SECOND_SOURCE_NS),
+            let missing = if primary.is_none() {
+                Some(wanted.primary)
+            } else {
+                wanted.secondary
+            };
+            let until = match (first_arrival, missing) {
+                (Some(a), Some(m)) if lockstep => {
+                    if sources.present(m, seq) {
+                        wait_until.min(a + LOCKSTEP_SECOND_SOURCE_NS)
+                    } else {
+                        a
+                    }
+                }
                 _ => wait_until,
             };
             if now > until || shutdown.requested() {

@@ -58,12 +58,19 @@ pub struct Wanted {
     pub both: bool,
 }
 
+/// Sources heard from that the plant remembers (the oldest is forgotten first).
+const HEARD_SLOTS: usize = 8;
+/// A source counts as present if it sent a command within this many cycles.
+pub const PRESENT_CYCLES: u64 = 1000;
+
 /// The plant's sources.
 #[derive(Debug, Clone)]
 pub struct Sources {
     active: u32,
     backup: Option<u32>,
     plan: Option<HandoverPlan>,
+    /// (source, the plant's seq when its last command arrived).
+    heard: [(u32, u64); HEARD_SLOTS],
 }
 
 /// Why [`Sources::offer`] refused a plan.
@@ -81,7 +88,27 @@ impl Sources {
             active,
             backup: None,
             plan: None,
+            heard: [(u32::MAX, 0); HEARD_SLOTS],
         }
+    }
+
+    /// Notes that a command from `source` arrived while the plant was at `seq`.
+    pub fn heard(&mut self, source: u32, seq: u64) {
+        let slot = match self.heard.iter().position(|h| h.0 == source) {
+            Some(i) => i,
+            None => (0..HEARD_SLOTS)
+                .min_by_key(|&i| (self.heard[i].0 != u32::MAX, self.heard[i].1))
+                .unwrap_or(0),
+        };
+        self.heard[slot] = (source, seq);
+    }
+
+    /// Whether `source` sent a command within [`PRESENT_CYCLES`] before `seq`: a lockstep plant
+    /// waits for a source that is present, never for one that is not.
+    pub fn present(&self, source: u32, seq: u64) -> bool {
+        self.heard
+            .iter()
+            .any(|&(s, at)| s == source && seq.saturating_sub(at) <= PRESENT_CYCLES)
     }
 
     /// The active source.
@@ -281,6 +308,20 @@ mod tests {
         assert_eq!((s.active(), s.backup()), (1, Some(2)));
         // Neither answering: nothing to apply (the board holds, then goes to zero torque).
         assert_eq!(s.decide(12, None, None), (None, None));
+    }
+
+    #[test]
+    fn a_source_is_present_while_it_was_heard_recently() {
+        let mut s = Sources::new(1);
+        assert!(!s.present(2, 0));
+        s.heard(2, 10);
+        assert!(s.present(2, 10 + PRESENT_CYCLES));
+        assert!(!s.present(2, 11 + PRESENT_CYCLES));
+        for source in 10..20 {
+            s.heard(source, 100 + u64::from(source));
+        }
+        assert!(s.present(19, 200), "the newest are kept");
+        assert!(!s.present(2, 200), "the oldest is forgotten");
     }
 
     #[test]

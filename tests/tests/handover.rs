@@ -1,0 +1,242 @@
+//! Handing the loop from one controller process to another while it runs: a standby computes
+//! on the same samples, `torqueloop handover` makes the plant switch at a named seq, and the
+//! plant falls back to the old controller (or to safe torque) when the new one dies.
+
+use std::path::Path;
+use std::process::Child;
+use std::time::Duration;
+use torqueloop_proto::cycle_flags;
+use torqueloop_system_tests::{
+    binary, json, process_args, read_json_file, run, spawn_quiet, temp_dir, wait_with_timeout, Csv,
+};
+
+fn instance(tag: &str) -> String {
+    format!("t{}{tag}", std::process::id())
+}
+
+/// The incumbent (source 1), a standby (source 2) and a supervisor writing into `dir`.
+fn start_controllers(common: &[String], dir: &Path) -> (Child, Child, Child) {
+    let incumbent = spawn_quiet("torqueloop-controller", common, &dir.join("a.log"));
+    let mut standby_args = common.to_vec();
+    standby_args.extend(["--standby", "--source-id", "2"].map(String::from));
+    let standby = spawn_quiet("torqueloop-controller", &standby_args, &dir.join("b.log"));
+    let mut sup_args = common.to_vec();
+    sup_args.extend(["--quiet".into(), "--out".into(), dir.display().to_string()]);
+    let supervisor = spawn_quiet("torqueloop-supervisor", &sup_args, &dir.join("s.log"));
+    (incumbent, standby, supervisor)
+}
+
+fn handover(inst: &str, args: &[&str]) -> std::process::Output {
+    run(binary("torqueloop")
+        .args(["handover", "--json", "--instance", inst])
+        .args(args))
+}
+
+fn stop(child: &mut Child) {
+    torqueloop_rt::signal_process(child.id(), false).unwrap();
+    let _ = wait_with_timeout(child, Duration::from_secs(10));
+}
+
+fn log(dir: &Path, name: &str) -> String {
+    std::fs::read_to_string(dir.join(name)).unwrap_or_default()
+}
+
+#[test]
+fn lockstep_handover_takes_effect_at_its_seq_bumplessly_and_a_killed_new_controller_falls_back() {
+    let inst = instance("hol");
+    let dir = temp_dir("handover-lockstep");
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=200"]);
+    let (mut a, mut b, mut sup) = start_controllers(&common, &dir);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut plant_args = common.clone();
+    plant_args.extend(["--mode", "lockstep", "--wait-supervisor", "--out"].map(String::from));
+    plant_args.push(dir.display().to_string());
+    let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("p.log"));
+
+    // Refused: the active source itself, and a source nobody runs (after its window).
+    let same = handover(&inst, &["--to-source", "1"]);
+    assert_eq!(same.status.code(), Some(3));
+    assert!(json(&same)["refused"]
+        .as_str()
+        .unwrap()
+        .contains("already the active one"));
+    let nobody = handover(&inst, &["--to-source", "9", "--window-cycles", "50"]);
+    assert_eq!(nobody.status.code(), Some(3));
+    assert!(
+        json(&nobody)["refused"]
+            .as_str()
+            .unwrap()
+            .contains("no valid command"),
+        "{}",
+        String::from_utf8_lossy(&nobody.stdout)
+    );
+
+    let accepted = handover(&inst, &["--to-source", "2", "--at-seq", "40000"]);
+    assert!(
+        accepted.status.success(),
+        "{}\nplant: {}",
+        String::from_utf8_lossy(&accepted.stderr),
+        log(&dir, "p.log")
+    );
+    let h = json(&accepted);
+    assert_eq!(h["effective_seq"], 40000, "{h}");
+    assert_eq!(h["from_source"], 1);
+    // The standby took the incumbent's estimate and computed on the same samples.
+    for bump in h["bump"].as_array().unwrap() {
+        assert!(bump.as_f64().unwrap() < 1e-6, "bumpless: {h}");
+    }
+    // The new controller dies right after: the plant falls back to the old one.
+    b.kill().unwrap();
+    let _ = b.wait();
+
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(120));
+    assert!(status.success(), "plant: {}", log(&dir, "p.log"));
+    stop(&mut sup);
+    stop(&mut a);
+    let p = read_json_file(&dir.join("plant.json"));
+    assert_eq!(p["deadline_misses"], 0, "{p}");
+    assert_eq!(
+        p["rejected_commands"], 0,
+        "standby commands are not refusals: {p}"
+    );
+    assert!(p["standby_commands"].as_u64().unwrap() > 0, "{p}");
+    let events = p["handovers"].as_array().unwrap();
+    let kinds: Vec<(&str, bool)> = events
+        .iter()
+        .map(|e| (e["kind"].as_str().unwrap(), e["refused"].is_null()))
+        .collect();
+    assert_eq!(
+        kinds,
+        [
+            ("handover", false),
+            ("handover", false),
+            ("handover", true),
+            ("fallback", true)
+        ],
+        "{events:?}"
+    );
+    let fallback_seq = events[3]["effective_seq"].as_u64().unwrap() as usize;
+    assert!(fallback_seq > 40000, "{events:?}");
+    assert_eq!(p["final_source"], 1);
+
+    let cycles = Csv::read(&dir.join("cycles.csv"));
+    assert_eq!(cycles.rows.len(), 80_000);
+    for i in 0..cycles.rows.len() {
+        let flags: u32 = cycles.get(i, "flags");
+        let source: u32 = cycles.get(i, "active_source");
+        assert!(
+            flags & cycle_flags::APPLIED != 0,
+            "seq {i}: no valid command applied"
+        );
+        let expected = if (40000..fallback_seq).contains(&i) {
+            2
+        } else {
+            1
+        };
+        assert_eq!(source, expected, "seq {i}: applied source");
+        assert_eq!(flags & cycle_flags::HANDOVER != 0, i == 40000, "seq {i}");
+        assert_eq!(
+            flags & cycle_flags::FALLBACK != 0,
+            i == fallback_seq,
+            "seq {i}"
+        );
+    }
+    // The arm kept tracking through both changes.
+    let tail_error = (fallback_seq..cycles.rows.len())
+        .map(|i| {
+            let e1: f64 = cycles.get(i, "e1");
+            let e2: f64 = cycles.get(i, "e2");
+            e1.hypot(e2)
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        tail_error < 0.01,
+        "max ‖q̄‖ after the fallback: {tail_error}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn realtime_handover_then_fallback_then_safe_torque_when_no_controller_is_left() {
+    let inst = instance("hor");
+    let dir = temp_dir("handover-realtime");
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=8"]);
+    let (mut a, mut b, mut sup) = start_controllers(&common, &dir);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut plant_args = common.clone();
+    plant_args.extend(["--wait-supervisor", "--out"].map(String::from));
+    plant_args.push(dir.display().to_string());
+    let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("p.log"));
+    std::thread::sleep(Duration::from_millis(1000));
+
+    let accepted = handover(&inst, &["--to-source", "2"]);
+    assert!(
+        accepted.status.success(),
+        "{}\nplant: {}",
+        String::from_utf8_lossy(&accepted.stderr),
+        log(&dir, "p.log")
+    );
+    let handover_seq = json(&accepted)["effective_seq"].as_u64().unwrap() as usize;
+    std::thread::sleep(Duration::from_millis(1000));
+    // The new controller dies: the old one, still answering, takes over again.
+    b.kill().unwrap();
+    let _ = b.wait();
+    std::thread::sleep(Duration::from_millis(1500));
+    // Then the old one is stopped too: nothing valid is left, the board holds, then zero torque.
+    stop(&mut a);
+
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(30));
+    assert!(status.success(), "plant: {}", log(&dir, "p.log"));
+    stop(&mut sup);
+    let p = read_json_file(&dir.join("plant.json"));
+    let events = p["handovers"].as_array().unwrap();
+    assert_eq!(events[0]["kind"], "handover", "{events:?}");
+    // Either source may miss a deadline on a shared VM: the other one's command is applied
+    // (a fallback, each way). The last fallback is the one to the old controller after the
+    // new one was killed.
+    assert!(
+        events[1..].iter().all(|e| e["kind"] == "fallback"),
+        "{events:?}"
+    );
+    let last_event = events.last().unwrap();
+    assert_eq!(last_event["kind"], "fallback", "{events:?}");
+    assert_eq!(last_event["to_source"], 1);
+    let fallback_seq = last_event["effective_seq"].as_u64().unwrap() as usize;
+    let first_fallback = events.get(1).map_or(fallback_seq, |e| {
+        e["effective_seq"].as_u64().unwrap() as usize
+    });
+    assert!(p["held_cycles"].as_u64().unwrap() >= 2, "{p}");
+    assert!(p["safe_torque_cycles"].as_u64().unwrap() > 100, "{p}");
+    assert_eq!(p["final_tau"], serde_json::json!([0.0, 0.0]));
+
+    let cycles = Csv::read(&dir.join("cycles.csv"));
+    let applied = |i: usize| cycles.get::<u32>(i, "flags") & cycle_flags::APPLIED != 0;
+    let source = |i: usize| cycles.get::<u32>(i, "active_source");
+    for i in 0..first_fallback {
+        if applied(i) {
+            assert_eq!(source(i), if i < handover_seq { 1 } else { 2 }, "seq {i}");
+        }
+    }
+    // The changes themselves cost no cycle: the handover and the fallback cycles applied a
+    // valid command (other cycles of a realtime run on a shared VM may miss; they are counted).
+    assert!(applied(handover_seq) && source(handover_seq) == 2);
+    assert!(applied(fallback_seq) && source(fallback_seq) == 1);
+    assert_ne!(
+        cycles.get::<u32>(fallback_seq, "flags") & cycle_flags::FALLBACK,
+        0
+    );
+    let last = cycles.rows.len() - 1;
+    assert_ne!(
+        cycles.get::<u32>(last, "flags") & cycle_flags::SAFE_TORQUE,
+        0,
+        "ends at safe torque"
+    );
+    let misses = p["deadline_misses"].as_u64().unwrap();
+    let safe = p["safe_torque_cycles"].as_u64().unwrap();
+    let held = p["held_cycles"].as_u64().unwrap();
+    assert!(
+        misses <= safe + held + 200,
+        "misses beyond the controller-less tail: {p}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

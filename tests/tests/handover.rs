@@ -141,6 +141,62 @@ fn lockstep_handover_takes_effect_at_its_seq_bumplessly_and_a_killed_new_control
             "seq {i}"
         );
     }
+    // The supervisor's live view printed each of them.
+    let notices = read_json_file(&dir.join("supervisor.json"))["swap_notices"].clone();
+    let notices: Vec<&str> = notices
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_str().unwrap())
+        .collect();
+    assert_eq!(notices.len(), 4, "{notices:?}");
+    assert!(notices[0].contains("refused") && notices[0].contains("already the active one"));
+    assert!(notices[1].starts_with("handover: source 1 → 9 refused"));
+    assert!(
+        notices[2].starts_with(
+            "handover: source 1 → 2, requested at seq 40000, effective at seq 40000, latency 0 cycles"
+        ),
+        "{notices:?}"
+    );
+    assert!(notices[3].starts_with(&format!(
+        "fallback: source 2 missed its deadline at seq {fallback_seq}"
+    )));
+    // `torqueloop report` lists the handovers with the rest of the run's swaps.
+    let cfg = torqueloop_config::Config::load(
+        &torqueloop_system_tests::config("paper-spd.toml"),
+        &[
+            "loop.duration_s=200".to_string(),
+            "plant.mode=\"lockstep\"".to_string(),
+        ],
+    )
+    .unwrap();
+    std::fs::write(dir.join("config.toml"), cfg.to_toml().unwrap()).unwrap();
+    let report = torqueloop_system_tests::run_json(
+        binary("torqueloop").args(["report", "--json"]).arg(&dir),
+    );
+    let swaps = report["swaps"].as_array().unwrap();
+    let carried: Vec<_> = swaps
+        .iter()
+        .filter(|s| s["refused"].is_null())
+        .map(|s| {
+            (
+                s["kind"].as_str().unwrap(),
+                s["effective_seq"].as_u64().unwrap(),
+            )
+        })
+        .collect();
+    assert_eq!(
+        carried,
+        [("handover", 40000), ("fallback", fallback_seq as u64)],
+        "{swaps:?}"
+    );
+    assert_eq!(swaps[0]["variant"], serde_json::Value::Null, "refused");
+    assert_eq!(swaps[2]["variant"], "spd");
+    assert_eq!(
+        report["swap_stats"]["refused"], 2,
+        "{}",
+        report["swap_stats"]
+    );
     // The arm kept tracking through both changes.
     let tail_error = (fallback_seq..cycles.rows.len())
         .map(|i| {

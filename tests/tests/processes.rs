@@ -1011,5 +1011,20 @@ fn switch_requests_are_checked_carried_out_at_their_seq_and_reported() {
         "{}",
         j["loop_allocations"]
     );
+    // The supervisor's live view showed the swap and both refusals as they happened.
+    let notices = read_json_file(&dir.join("supervisor.json"))["swap_notices"].clone();
+    let notices: Vec<&str> = notices
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|n| n.as_str().unwrap())
+        .collect();
+    assert_eq!(notices.len(), 3, "{notices:?}");
+    assert!(notices[0].contains("to spsd refused") && notices[0].contains("(25)"));
+    assert!(notices[1].contains("to spd refused") && notices[1].contains("controller.kp"));
+    assert!(
+        notices[2].starts_with("swap: source 1 spd → spdhc, requested at seq 70000, effective at seq 70000, latency 0 cycles"),
+        "{notices:?}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -176,6 +176,8 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     };
     // A standby steps its law only once its estimate is the incumbent's.
     let mut synced = !role.standby;
+    // Whether it answers samples at all (a fresh standby: not before its first sync).
+    let mut answers = !role.standby;
     let mut unsynced_samples = 0u32;
     let mut estimate_syncs = 0u64;
     let mut incumbent: Option<ControllerStatus> = None;
@@ -309,17 +311,22 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
                         core.law_mut()
                             .adopt_estimate(&Vector::<7>::from(st.theta_hat));
                         synced = true;
+                        answers = true;
                         estimate_syncs += 1;
                         unsynced_samples = 0;
                     }
-                    _ if unsynced_samples == STANDBY_SYNC_SAMPLES => {
+                    _ if unsynced_samples == STANDBY_SYNC_SAMPLES && !answers => {
+                        answers = true;
                         eprintln!("controller: no status of the active source to follow; going on with this law's own estimate");
                         synced = true;
                     }
                     _ => unsynced_samples = unsynced_samples.saturating_add(1),
                 }
             }
-            if !synced {
+            // A standby answers once its estimate has been the incumbent's (or it waited long
+            // enough); after that it answers every sample, from its own estimate where it
+            // could not follow, so that as a backup it is there when the active one is not.
+            if !synced && !answers {
                 continue;
             }
         }

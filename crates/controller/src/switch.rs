@@ -3,6 +3,7 @@
 //! conditions here; only a ready law crosses to the hard thread (a bounded channel, no
 //! allocation, no lock on that side), and the answer waits for the swap's record to come back.
 
+use iceoryx2::port::update_connections::UpdateConnections;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::Arc;
@@ -183,6 +184,8 @@ impl Worker {
                 }
                 let _ = active.send_copy(respond(accepted, &message, event.as_ref(), latency));
             }
+            // Hands the kept notices to a supervisor that subscribed since.
+            let _ = notices.update_connections();
             std::thread::sleep(Duration::from_millis(2));
         }
         refused

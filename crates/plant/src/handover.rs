@@ -4,6 +4,7 @@
 //! handover and fallback is also published as a [`SwapNotice`] for the supervisor's live view.
 
 use crate::sources::{HandoverEvent, HandoverPlan};
+use iceoryx2::port::update_connections::UpdateConnections;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::Arc;
@@ -99,6 +100,8 @@ impl Worker {
                     ..response
                 });
             }
+            // Hands the kept notices to a supervisor that subscribed since.
+            let _ = notices.update_connections();
             std::thread::sleep(Duration::from_millis(2));
         }
     }

@@ -527,13 +527,23 @@ pub mod ipc {
         max_publishers: usize,
         buffer: usize,
     ) -> Result<PubSub<T>, String> {
+        open_with_history(node, name, max_publishers, buffer, 0)
+    }
+
+    fn open_with_history<T: core::fmt::Debug + ZeroCopySend>(
+        node: &Node<Service>,
+        name: &str,
+        max_publishers: usize,
+        buffer: usize,
+        history: usize,
+    ) -> Result<PubSub<T>, String> {
         node.service_builder(&service_name(name)?)
             .publish_subscribe::<T>()
             .max_publishers(max_publishers)
             .max_subscribers(8)
             .max_nodes(16)
             .subscriber_max_buffer_size(buffer)
-            .history_size(0)
+            .history_size(history)
             .enable_safe_overflow(true)
             .open_or_create()
             .map_err(|e| format!("cannot open service {name}: {e:?}"))
@@ -617,16 +627,19 @@ pub mod ipc {
     }
 
     /// `torqueloop/<instance>/swap-events`: every controller and the plant publish, the
-    /// supervisor subscribes; safe overflow, so nobody blocks.
+    /// supervisor subscribes; safe overflow, so nobody blocks. Each publisher keeps its last
+    /// 16 notices for a supervisor that subscribes late (its publisher must update its
+    /// connections to deliver them).
     pub fn swap_events(
         node: &Node<Service>,
         instance: &str,
     ) -> Result<PubSub<super::SwapNotice>, String> {
-        open(
+        open_with_history(
             node,
             &super::services::swap_events(instance),
             super::services::MAX_COMMAND_PUBLISHERS + 1,
             64,
+            16,
         )
     }
 

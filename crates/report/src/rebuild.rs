@@ -159,8 +159,9 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
     };
     report.insert("mode".into(), json!(mode));
     let cycles_path = dir.join("cycles.csv");
+    let mut records = Vec::new();
     if cycles_path.is_file() {
-        let records = read_cycles_csv(&cycles_path)?;
+        records = read_cycles_csv(&cycles_path)?;
         let counts = LoopCounts::of(&records);
         report.insert("deadline_misses".into(), json!(counts.deadline_misses));
         report.insert("rejected_commands".into(), json!(counts.rejected_commands));
@@ -224,5 +225,65 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         }
         report.insert("latency_ns".into(), json!({}));
     }
+    let swaps = swaps(dir, &records)?;
+    report.insert("swap_stats".into(), crate::swap_stats(&swaps));
+    report.insert("swaps".into(), Value::Array(swaps));
     Ok(Value::Object(report))
+}
+
+/// A JSON file of the run, if it left one.
+fn optional_json(dir: &Path, name: &str) -> Result<Option<Value>, ReportError> {
+    let path = dir.join(name);
+    if !path.is_file() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|e| ReportError::Malformed {
+            path: path.display().to_string(),
+            line: e.line(),
+            what: e.to_string(),
+        })
+}
+
+/// Every swap (controller.json: carried out and refused), handover and fallback (plant.json)
+/// of the run, in one list; each entry's `kind` says which. A handover's `variant` is the law
+/// of the command applied on its effective cycle (from cycles.csv, when the run has one).
+fn swaps(dir: &Path, records: &[CycleRecord]) -> Result<Vec<Value>, ReportError> {
+    let mut swaps = Vec::new();
+    if let Some(controller) = optional_json(dir, "controller.json")? {
+        swaps.extend(
+            controller["swaps"]
+                .as_array()
+                .into_iter()
+                .flatten()
+                .cloned(),
+        );
+        for r in controller["refused_swaps"].as_array().into_iter().flatten() {
+            swaps.push(json!({
+                "kind": "swap",
+                "variant": r["variant"],
+                "requested_seq": r["requested_seq"],
+                "effective_seq": null,
+                "latency_cycles": null,
+                "bump": null,
+                "refused": r["refused"],
+            }));
+        }
+    }
+    if let Some(plant) = optional_json(dir, "plant.json")? {
+        for h in plant["handovers"].as_array().into_iter().flatten() {
+            let mut h = h.clone();
+            let variant = h["effective_seq"]
+                .as_u64()
+                .and_then(|seq| records.iter().find(|r| r.seq == seq))
+                .and_then(|r| u8::try_from(r.variant).ok())
+                .and_then(torqueloop_control::Variant::from_wire_id)
+                .map(|v| v.id());
+            h["variant"] = json!(variant);
+            swaps.push(h);
+        }
+    }
+    Ok(swaps)
 }

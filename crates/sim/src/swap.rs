@@ -29,8 +29,9 @@ pub struct PendingSwap {
     pub requested_seq: Option<u64>,
 }
 
-/// What one swap did.
+/// What one swap did. Serialised with `"kind": "swap"`, beside the plant's handovers.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[serde(tag = "kind", rename = "swap")]
 pub struct SwapEvent {
     /// The requester's id.
     pub id: u64,

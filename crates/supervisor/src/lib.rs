@@ -15,7 +15,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 use torqueloop_config::Config;
 use torqueloop_control::Variant;
-use torqueloop_proto::{cycle_flags, ipc, nodes, CycleRecord};
+use torqueloop_proto::{cycle_flags, get_text, ipc, nodes, notice_kind, CycleRecord, SwapNotice};
 use torqueloop_report::{histogram, record, LoopCounts, Percentiles, Stage};
 use torqueloop_rt::Shutdown;
 
@@ -31,6 +31,8 @@ pub struct SupervisorReport {
     pub latency_ns: BTreeMap<String, Percentiles>,
     /// Peers seen dying.
     pub dead_peers: Vec<String>,
+    /// Every swap, handover and fallback notice received, as the live view printed it.
+    pub swap_notices: Vec<String>,
     /// Heap allocations after the first record, all of them: the per-second work (interval
     /// histograms, peer listing, the live line) allocates.
     pub loop_allocations: torqueloop_rt::AllocationCounts,
@@ -42,6 +44,58 @@ pub struct SupervisorReport {
     pub wall_s: f64,
     /// cpu_s / wall_s: its share of one core.
     pub cpu_share: f64,
+}
+
+/// The live view's line for one swap, handover or fallback: when requested, when effective,
+/// the switch latency in cycles and µs, the bump, or the refusal and its reason.
+pub fn notice_line(n: &SwapNotice, period_s: f64) -> String {
+    let message = get_text(&n.message, n.message_len);
+    let variant = u8::try_from(n.variant)
+        .ok()
+        .and_then(Variant::from_wire_id)
+        .map_or_else(|| format!("#{}", n.variant), |v| v.id().to_owned());
+    let bump = if n.bump.iter().all(|b| b.is_finite()) {
+        format!("bump |Δu| = ({:.3e}, {:.3e}) N·m", n.bump[0], n.bump[1])
+    } else {
+        "bump unknown (the old source had not answered)".to_owned()
+    };
+    let latency = |n: &SwapNotice| {
+        let cycles = n.effective_seq.saturating_sub(n.requested_seq);
+        format!(
+            "latency {cycles} cycles ({:.0} µs of loop time; {:.1} µs from the request)",
+            cycles as f64 * period_s * 1e6,
+            n.latency_ns as f64 / 1e3
+        )
+    };
+    match (n.kind, n.accepted == 1) {
+        (notice_kind::SWAP, true) => format!(
+            "swap: source {} {message} → {variant}, requested at seq {}, effective at seq {}, {}, {bump}",
+            n.to_source,
+            n.requested_seq,
+            n.effective_seq,
+            latency(n)
+        ),
+        (notice_kind::SWAP, false) => format!(
+            "swap: source {} to {variant} refused at seq {}: {message}",
+            n.to_source, n.requested_seq
+        ),
+        (notice_kind::HANDOVER, true) => format!(
+            "handover: source {} → {}, requested at seq {}, effective at seq {}, {}, {bump}",
+            n.from_source,
+            n.to_source,
+            n.requested_seq,
+            n.effective_seq,
+            latency(n)
+        ),
+        (notice_kind::HANDOVER, false) => format!(
+            "handover: source {} → {} refused (requested at seq {}): {message}",
+            n.from_source, n.to_source, n.requested_seq
+        ),
+        _ => format!(
+            "fallback: source {} missed its deadline at seq {}; the backup, source {}, answered and is active",
+            n.from_source, n.effective_seq, n.to_source
+        ),
+    }
 }
 
 /// Pins the supervisor to `rt.supervisor_core`, or, unpinned, to every core the loop does not
@@ -174,7 +228,15 @@ pub fn run(
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("cannot subscribe to cycle records: {e:?}"))?;
+    // Swap notices come from the controllers' and the plant's helper threads, never from a
+    // hard thread, so this subscriber may appear at any time.
+    let notice_sub = ipc::swap_events(&node, instance)
+        .map_err(anyhow::Error::msg)?
+        .subscriber_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("cannot subscribe to swap notices: {e:?}"))?;
     keep_off_the_loop_cores(cfg);
+    let mut swap_notices = Vec::new();
 
     let mut stages: Vec<StageRecorder> = Stage::ALL.into_iter().map(StageRecorder::new).collect();
     let mut records: Vec<CycleRecord> = Vec::with_capacity(cfg.cycles() as usize);
@@ -219,6 +281,13 @@ pub fn run(
             record_path.system += spent.system;
         }
         while let Ok(Some(_)) = status_sub.receive() {}
+        while let Ok(Some(n)) = notice_sub.receive() {
+            let line = notice_line(&n, cfg.r#loop.period_s);
+            if !quiet {
+                println!("{line}");
+            }
+            swap_notices.push(line);
+        }
         let now = Instant::now();
         if now >= next_second {
             let at = next_second - Duration::from_secs(1) - started;
@@ -276,6 +345,7 @@ pub fn run(
             .map(|s| (s.stage.name().to_owned(), Percentiles::of(&s.total)))
             .collect(),
         dead_peers,
+        swap_notices,
         loop_allocations: allocations_mark
             .map_or_else(Default::default, torqueloop_rt::AllocationCounts::elapsed),
         record_path_allocations: record_path,
@@ -323,4 +393,58 @@ fn write_files(
         serde_json::to_string_pretty(report)? + "\n",
     )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use torqueloop_proto::put_text;
+
+    fn notice(kind: u32, accepted: bool, message: &str) -> SwapNotice {
+        let mut n = SwapNotice {
+            kind,
+            accepted: u32::from(accepted),
+            requested_seq: 100,
+            effective_seq: if accepted { 102 } else { u64::MAX },
+            latency_ns: 4_500,
+            variant: u32::from(Variant::Spdhc.wire_id()),
+            from_source: 1,
+            to_source: 2,
+            bump: [0.25, 0.0],
+            ..Default::default()
+        };
+        n.message_len = put_text(&mut n.message, message);
+        n
+    }
+
+    #[test]
+    fn each_kind_of_notice_reads_as_requested_effective_latency_and_bump_or_reason() {
+        let swap = notice_line(&notice(notice_kind::SWAP, true, "spd"), 0.0025);
+        assert_eq!(
+            swap,
+            "swap: source 2 spd → spdhc, requested at seq 100, effective at seq 102, latency 2 cycles (5000 µs of loop time; 4.5 µs from the request), bump |Δu| = (2.500e-1, 0.000e0) N·m"
+        );
+        let refused = notice_line(
+            &notice(
+                notice_kind::SWAP,
+                false,
+                "(25) MP1 + MD1 < T1 − BΘa_D1 fails",
+            ),
+            0.0025,
+        );
+        assert_eq!(
+            refused,
+            "swap: source 2 to spdhc refused at seq 100: (25) MP1 + MD1 < T1 − BΘa_D1 fails"
+        );
+        let mut handover = notice(notice_kind::HANDOVER, true, "");
+        handover.bump = [f64::NAN; 2];
+        let line = notice_line(&handover, 0.0025);
+        assert!(line.starts_with("handover: source 1 → 2, requested at seq 100, effective at seq 102, latency 2 cycles"), "{line}");
+        assert!(
+            line.ends_with("bump unknown (the old source had not answered)"),
+            "{line}"
+        );
+        let fallback = notice_line(&notice(notice_kind::FALLBACK, true, ""), 0.0025);
+        assert_eq!(fallback, "fallback: source 1 missed its deadline at seq 102; the backup, source 2, answered and is active");
+    }
 }

@@ -242,31 +242,6 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
         None
     };
     let controller = read_json(&dir.join("controller.json")).ok();
-    // Every swap, carried out or refused, in one list.
-    let mut swaps: Vec<Value> = controller
-        .as_ref()
-        .and_then(|c| c.get("swaps"))
-        .and_then(Value::as_array)
-        .cloned()
-        .unwrap_or_default();
-    if let Some(refused) = controller
-        .as_ref()
-        .and_then(|c| c.get("refused_swaps"))
-        .and_then(Value::as_array)
-    {
-        for r in refused {
-            swaps.push(json!({
-                "variant": r["variant"],
-                "requested_seq": r["requested_seq"],
-                "effective_seq": null,
-                "latency_cycles": null,
-                "bump": null,
-                "refused": r["refused"],
-            }));
-        }
-    }
-    report.insert("swap_stats".into(), torqueloop_report::swap_stats(&swaps));
-    report.insert("swaps".into(), Value::Array(swaps));
     if let Some(share) = supervisor
         .as_ref()
         .and_then(|s| s.get("cpu_share").cloned())

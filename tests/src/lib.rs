@@ -199,3 +199,19 @@ impl Csv {
             .unwrap_or_else(|_| panic!("row {i}, column {name}: {:?}", self.rows[i][col]))
     }
 }
+
+/// Kills the torqueloop processes it was given when dropped, so that a failing test leaves no
+/// process behind (children that already exited are skipped).
+pub struct KillOnDrop(pub Vec<u32>);
+
+impl Drop for KillOnDrop {
+    fn drop(&mut self) {
+        for &pid in &self.0 {
+            let ours = std::fs::read(format!("/proc/{pid}/cmdline"))
+                .is_ok_and(|c| String::from_utf8_lossy(&c).contains("torqueloop"));
+            if ours {
+                let _ = Command::new("kill").args(["-9", &pid.to_string()]).status();
+            }
+        }
+    }
+}

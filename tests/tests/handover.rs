@@ -8,6 +8,7 @@ use std::time::Duration;
 use torqueloop_proto::cycle_flags;
 use torqueloop_system_tests::{
     binary, json, process_args, read_json_file, run, spawn_quiet, temp_dir, wait_with_timeout, Csv,
+    KillOnDrop,
 };
 
 fn instance(tag: &str) -> String {
@@ -52,6 +53,7 @@ fn lockstep_handover_takes_effect_at_its_seq_bumplessly_and_a_killed_new_control
     plant_args.extend(["--mode", "lockstep", "--wait-supervisor", "--out"].map(String::from));
     plant_args.push(dir.display().to_string());
     let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("p.log"));
+    let _reaper = KillOnDrop(vec![a.id(), b.id(), sup.id(), plant.id()]);
 
     // Refused: the active source itself, and a source nobody runs (after its window).
     let same = handover(&inst, &["--to-source", "1"]);
@@ -223,6 +225,7 @@ fn realtime_handover_then_fallback_then_safe_torque_when_no_controller_is_left()
     plant_args.extend(["--wait-supervisor", "--out"].map(String::from));
     plant_args.push(dir.display().to_string());
     let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("p.log"));
+    let _reaper = KillOnDrop(vec![a.id(), b.id(), sup.id(), plant.id()]);
     std::thread::sleep(Duration::from_millis(1000));
 
     let accepted = handover(&inst, &["--to-source", "2"]);
@@ -294,5 +297,91 @@ fn realtime_handover_then_fallback_then_safe_torque_when_no_controller_is_left()
         misses <= safe + held + 200,
         "misses beyond the controller-less tail: {p}"
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The pid of the `torqueloop-controller` that `torqueloop run` started with `config`.
+fn launched_controller(config: &Path) -> Option<u32> {
+    let config = config.display().to_string();
+    std::fs::read_dir("/proc").ok()?.flatten().find_map(|e| {
+        let pid: u32 = e.file_name().to_str()?.parse().ok()?;
+        let cmdline = std::fs::read(e.path().join("cmdline")).ok()?;
+        let args: Vec<String> = cmdline
+            .split(|&b| b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        let is_it = args.first()?.ends_with("/torqueloop-controller")
+            && args.contains(&config)
+            && !args.iter().any(|a| a == "--standby");
+        is_it.then_some(pid)
+    })
+}
+
+#[test]
+fn a_launched_run_goes_on_after_a_handover_when_its_controller_is_stopped() {
+    let inst = instance("hrun");
+    let dir = temp_dir("handover-run");
+    let mut launcher = binary("torqueloop")
+        .args(["run", "--mode", "lockstep", "--json", "--quiet"])
+        .args([
+            "--duration",
+            "200",
+            "--set",
+            &format!("ipc.instance={inst}"),
+        ])
+        .arg("--out")
+        .arg(&dir)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let config = dir.join("config.toml");
+    let started = std::time::Instant::now();
+    let old = loop {
+        if let Some(pid) = launched_controller(&config) {
+            break pid;
+        }
+        assert!(
+            started.elapsed() < Duration::from_secs(10),
+            "no controller started"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let standby_args: Vec<String> = ["--config", &config.display().to_string()]
+        .into_iter()
+        .chain(["--standby", "--source-id", "2"])
+        .map(String::from)
+        .collect();
+    let mut standby = spawn_quiet("torqueloop-controller", &standby_args, &dir.join("b.log"));
+    let _reaper = KillOnDrop(vec![launcher.id(), standby.id(), old]);
+    let accepted = handover(&inst, &["--to-source", "2", "--at-seq", "40000"]);
+    assert!(
+        accepted.status.success(),
+        "{}",
+        String::from_utf8_lossy(&accepted.stderr)
+    );
+    assert_eq!(json(&accepted)["effective_seq"], 40000);
+    // The old controller is stopped; the launcher keeps the run going.
+    torqueloop_rt::signal_process(old, false).unwrap();
+    let status = wait_with_timeout(&mut launcher, Duration::from_secs(120));
+    stop(&mut standby);
+    let out = launcher.wait_with_output().unwrap();
+    assert!(status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let mut stdout = String::new();
+    std::io::Read::read_to_string(&mut out.stdout.as_slice(), &mut stdout).unwrap();
+    let j: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+    assert_eq!(j["deadline_misses"], 0, "{j}");
+    assert_eq!(j["cycles"], 80_000);
+    let handovers: Vec<_> = j["swaps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["kind"] == "handover")
+        .collect();
+    assert_eq!(handovers.len(), 1, "{}", j["swaps"]);
+    assert_eq!(handovers[0]["effective_seq"], 40000);
+    assert_eq!(handovers[0]["variant"], "spd");
+    let cycles = Csv::read(&dir.join("cycles.csv"));
+    assert_eq!(cycles.get::<u32>(79_999, "active_source"), 2);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -115,6 +115,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
                 source_id,
                 active: active_source.clone(),
                 ready: worker_ready,
+                standby: role.standby,
             };
             move || w.run()
         })?;

@@ -53,6 +53,8 @@ pub struct Worker {
     pub active: Arc<AtomicU32>,
     /// Signalled once the worker's ports exist (or could not be made).
     pub ready: SyncSender<()>,
+    /// Started as a standby: until a cycle record names the active source, it is not this one.
+    pub standby: bool,
 }
 
 /// The notice of a swap carried out by `source` (`latency_ns` from the request, 0 for a
@@ -143,10 +145,15 @@ impl Worker {
             while let Ok(Some(active)) = server.receive() {
                 // Requests go to every controller of the instance; the active one answers.
                 let active_source = self.active.load(Ordering::Relaxed);
-                if active_source != ACTIVE_UNKNOWN && active_source != self.source_id {
+                let serves = if active_source == ACTIVE_UNKNOWN {
+                    !self.standby
+                } else {
+                    active_source == self.source_id
+                };
+                if !serves {
                     if !told_standby {
                         eprintln!(
-                            "controller: source {} is not the active one ({active_source}): swap requests are left to it",
+                            "controller: source {} is not the active one: swap requests are left to it",
                             self.source_id
                         );
                         told_standby = true;

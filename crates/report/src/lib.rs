@@ -536,9 +536,12 @@ mod wake_tests {
     }
 }
 
-/// Histograms over many swaps (the report's `swap_stats`): switch latency in cycles, and the
-/// bump per joint in µN·m (HdrHistograms hold integers), from the `swaps` list of a report.
+/// Histograms over many swaps and handovers (the report's `swap_stats`): switch latency in
+/// cycles, and the bump per joint in µN·m (HdrHistograms hold integers), from the `swaps` list
+/// of a report. Fallbacks are counted apart: nobody asked for them.
 pub fn swap_stats(swaps: &[serde_json::Value]) -> serde_json::Value {
+    let (fallbacks, swaps): (Vec<&serde_json::Value>, Vec<&serde_json::Value>) =
+        swaps.iter().partition(|s| s["kind"] == "fallback");
     let mut latency = histogram();
     let mut bump = [histogram(), histogram()];
     let mut carried = 0u64;
@@ -564,6 +567,7 @@ pub fn swap_stats(swaps: &[serde_json::Value]) -> serde_json::Value {
     serde_json::json!({
         "carried_out": carried,
         "refused": refused,
+        "fallbacks": fallbacks.len(),
         "latency_cycles": Percentiles::of(&latency),
         "bump_nm": [micro(&bump[0]), micro(&bump[1])],
     })
@@ -576,10 +580,12 @@ mod swap_tests {
         let swaps: Vec<serde_json::Value> = (0..100)
             .map(|k| serde_json::json!({"latency_cycles": k % 2, "bump": [k as f64 * 0.01, 0.5], "refused": null}))
             .chain([serde_json::json!({"refused": "(25) fails", "bump": null, "latency_cycles": null})])
+            .chain([serde_json::json!({"kind": "fallback", "refused": null, "bump": null, "latency_cycles": 7})])
             .collect();
         let s = super::swap_stats(&swaps);
         assert_eq!(s["carried_out"], 100);
         assert_eq!(s["refused"], 1);
+        assert_eq!(s["fallbacks"], 1, "counted apart, not in the latency");
         assert_eq!(s["latency_cycles"]["max"], 1);
         assert_eq!(s["latency_cycles"]["count"], 100);
         let max = s["bump_nm"][0]["max"].as_f64().unwrap();

@@ -64,6 +64,13 @@ enum Cmd {
         #[arg(long, default_value_t = 1000)]
         count: u32,
     },
+    /// Handovers at 400 Hz realtime between two controller processes, back and forth, beside
+    /// the same setup (incumbent + standby) without handovers.
+    Handovers {
+        /// Handovers (each back to the other controller).
+        #[arg(long, default_value_t = 50)]
+        count: u32,
+    },
     /// All of them.
     All,
     /// (internal) the pong side of the ping-pong.
@@ -436,6 +443,205 @@ fn swaps(count: u32) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn binary(name: &str) -> anyhow::Result<PathBuf> {
+    let p = std::env::current_exe()?.with_file_name(name);
+    if !p.exists() {
+        bail!("{} not found; build the workspace first", p.display());
+    }
+    Ok(p)
+}
+
+/// What the handover benchmark asks the plant for during a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Requests {
+    /// Nothing.
+    None,
+    /// Handovers to the source already active: refused, the same CLI load, no handover.
+    Refused,
+    /// Handovers back and forth between sources 1 and 2.
+    Alternate,
+}
+
+/// What one handover run measured.
+struct HandoverRun {
+    plant: Value,
+    answers: Vec<Value>,
+    /// Deadline misses on the cycles a handover took effect.
+    misses_on_handover_cycles: usize,
+}
+
+/// One realtime run of `duration` s: plant, supervisor, incumbent (source 1) and, with
+/// `standby`, a standby (source 2), with `count` requests every 60 ms.
+fn handover_run(
+    count: u32,
+    standby: bool,
+    requests: Requests,
+    duration: f64,
+    tag: &str,
+) -> anyhow::Result<HandoverRun> {
+    use std::process::{Child, Stdio};
+    let dir = std::env::temp_dir().join(format!("loopbench-ho-{}-{tag}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let instance = format!("benchho{}{tag}", std::process::id());
+    let config = dir.join("paper-spd.toml");
+    std::fs::write(&config, include_str!("../../../configs/paper-spd.toml"))?;
+    let common: Vec<String> = [
+        "--config",
+        &config.display().to_string(),
+        "--set",
+        &format!("ipc.instance={instance}"),
+        "--set",
+        &format!("loop.duration_s={duration}"),
+    ]
+    .map(String::from)
+    .to_vec();
+    let spawn = |name: &str, extra: &[&str]| -> anyhow::Result<Child> {
+        Ok(Command::new(binary(name)?)
+            .args(&common)
+            .args(extra)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()?)
+    };
+    let out = dir.display().to_string();
+    let mut helpers = vec![spawn("torqueloop-controller", &[])?];
+    if standby {
+        helpers.push(spawn(
+            "torqueloop-controller",
+            &["--standby", "--source-id", "2"],
+        )?);
+    }
+    helpers.push(spawn("torqueloop-supervisor", &["--quiet", "--out", &out])?);
+    std::thread::sleep(std::time::Duration::from_millis(300));
+    let mut plant = spawn("torqueloop-plant", &["--wait-supervisor", "--out", &out])?;
+    std::thread::sleep(std::time::Duration::from_millis(1000));
+    let mut answers: Vec<Value> = Vec::new();
+    for k in 0..count {
+        let to = match requests {
+            Requests::None => break,
+            Requests::Refused => "1",
+            Requests::Alternate if k % 2 == 0 => "2",
+            Requests::Alternate => "1",
+        };
+        // A refusal (exit status 3) is an answer too: its JSON says why.
+        let answer = Command::new(binary("torqueloop")?)
+            .args([
+                "handover",
+                "--json",
+                "--instance",
+                &instance,
+                "--to-source",
+                to,
+            ])
+            .output()?;
+        answers.push(serde_json::from_slice(&answer.stdout).with_context(|| {
+            format!(
+                "torqueloop handover: {}",
+                String::from_utf8_lossy(&answer.stderr)
+            )
+        })?);
+        std::thread::sleep(std::time::Duration::from_millis(60));
+    }
+    plant.wait()?;
+    for c in &mut helpers {
+        torqueloop_rt::signal_process(c.id(), false)?;
+        c.wait()?;
+    }
+    let plant_json: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("plant.json"))?)?;
+    let effective: std::collections::HashSet<u64> = answers
+        .iter()
+        .filter(|a| a["accepted"] == true)
+        .filter_map(|a| a["effective_seq"].as_u64())
+        .collect();
+    let records = torqueloop_report::read_cycles_csv(&dir.join("cycles.csv"))?;
+    let misses_on_handover_cycles = records
+        .iter()
+        .filter(|r| {
+            effective.contains(&r.seq)
+                && r.flags & torqueloop_proto::cycle_flags::DEADLINE_MISSED != 0
+        })
+        .count();
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(HandoverRun {
+        plant: plant_json,
+        answers,
+        misses_on_handover_cycles,
+    })
+}
+
+fn handovers(count: u32) -> anyhow::Result<()> {
+    let duration = 2.0 + f64::from(count) * 0.1;
+    let runs = [
+        (
+            "one controller alone",
+            handover_run(0, false, Requests::None, duration, "alone")?,
+        ),
+        (
+            "+ standby",
+            handover_run(0, true, Requests::None, duration, "standby")?,
+        ),
+        (
+            "+ standby, refused requests",
+            handover_run(count, true, Requests::Refused, duration, "refused")?,
+        ),
+        (
+            "+ standby, handovers",
+            handover_run(count, true, Requests::Alternate, duration, "handovers")?,
+        ),
+    ];
+    println!("{count} handover requests at 400 Hz realtime, one every ~60 ms (plant, supervisor, controllers unpinned), {duration} s per run; the baselines: one controller alone, a standby beside it, and the same number of requests refused (the CLI's load, no handover)");
+    for (label, run) in &runs {
+        let j = &run.plant;
+        println!(
+            "  {label:<28} cycles {}  deadline misses {}  fallbacks {}  late commands {}",
+            j["cycles"],
+            j["deadline_misses"],
+            j["handovers"]
+                .as_array()
+                .map_or(0, |h| h.iter().filter(|e| e["kind"] == "fallback").count()),
+            j["rejected_commands"],
+        );
+    }
+    let run = &runs[3].1;
+    let carried: Vec<&Value> = run
+        .answers
+        .iter()
+        .filter(|a| a["accepted"] == true)
+        .collect();
+    let mut cycles: Vec<u64> = carried
+        .iter()
+        .filter_map(|a| a["latency_cycles"].as_u64())
+        .collect();
+    let mut micros: Vec<f64> = carried
+        .iter()
+        .filter_map(|a| a["latency_ns"].as_f64())
+        .map(|ns| ns / 1e3)
+        .collect();
+    let bumps: Vec<f64> = carried
+        .iter()
+        .filter_map(|a| a["bump"].as_array())
+        .flat_map(|b| b.iter().filter_map(Value::as_f64))
+        .collect();
+    cycles.sort_unstable();
+    micros.sort_by(f64::total_cmp);
+    let refused = run.answers.len() - carried.len();
+    println!(
+        "  handovers carried out {} of {count} ({refused} refused: a fallback had made the target active already); deadline misses on the handover cycles {}",
+        carried.len(),
+        run.misses_on_handover_cycles
+    );
+    println!(
+        "  latency p50 {} cycles (max {}); request → effective p50 {:.0} µs (max {:.0} µs); bump max {:.2e} N·m",
+        cycles.get(cycles.len() / 2).copied().unwrap_or(0),
+        cycles.last().copied().unwrap_or(0),
+        micros.get(micros.len() / 2).copied().unwrap_or(0.0),
+        micros.last().copied().unwrap_or(0.0),
+        bumps.iter().copied().fold(0.0, f64::max),
+    );
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Cmd::Lockstep { duration, runs } => lockstep(duration, runs),
@@ -446,7 +652,10 @@ fn main() -> anyhow::Result<()> {
         } => roundtrip(&wait, duration, pings),
         Cmd::Baseline { wait, duration } => baseline(&wait, duration),
         Cmd::Swaps { count } => swaps(count),
+        Cmd::Handovers { count } => handovers(count),
         Cmd::All => {
+            handovers(50)?;
+            println!();
             swaps(1000)?;
             println!();
             baseline("hybrid", 10.0)?;

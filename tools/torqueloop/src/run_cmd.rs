@@ -44,6 +44,8 @@ struct Proc {
     name: &'static str,
     child: Child,
     log: PathBuf,
+    /// It stopped and the run goes on without it (a controller handed over to another).
+    done: bool,
 }
 
 impl Proc {
@@ -87,7 +89,12 @@ fn spawn(
         .stderr(err)
         .spawn()
         .with_context(|| format!("cannot start {name}"))?;
-    Ok(Proc { name, child, log })
+    Ok(Proc {
+        name,
+        child,
+        log,
+        done: false,
+    })
 }
 
 fn describe(status: ExitStatus) -> String {
@@ -182,8 +189,21 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
                 interrupted = true;
                 let _ = signal_process(procs[plant].child.id(), true);
             }
-            for p in procs.iter_mut() {
+            for p in procs.iter_mut().filter(|p| !p.done) {
                 if let Some(status) = p.child.try_wait()? {
+                    // After a handover the launched controller may be stopped: another
+                    // controller serves the instance, and the run goes on.
+                    if p.name == "torqueloop-controller"
+                        && status.success()
+                        && torqueloop_proto::ipc::node_alive(
+                            &cfg.ipc.instance,
+                            torqueloop_proto::nodes::CONTROLLER,
+                        )
+                    {
+                        eprintln!("torqueloop: the launched controller stopped; another controller serves instance `{}`, the run goes on", cfg.ipc.instance);
+                        p.done = true;
+                        continue;
+                    }
                     if p.name == "torqueloop-plant" {
                         if status.success() {
                             return Ok(());

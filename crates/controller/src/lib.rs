@@ -275,7 +275,26 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         };
         if follower {
             // Not applied: keep the estimate the incumbent's (a missed sample would leave
-            // this law one adaptation step behind).
+            // this law one adaptation step behind). The status stream is read every cycle,
+            // so its backlog stays at a sample or two; the status for k − 1 may also have
+            // been read while looking at an earlier copy of sample k.
+            let mut previous = incumbent.filter(|st| st.seq + 1 == sample.seq);
+            let mut read_status = |incumbent: &mut Option<ControllerStatus>| {
+                while let Ok(Some(st)) = incumbent_status.receive() {
+                    let from_incumbent = if active == switch::ACTIVE_UNKNOWN {
+                        st.source_id != source_id
+                    } else {
+                        st.source_id == active
+                    };
+                    if from_incumbent && st.layout_version == LAYOUT_VERSION {
+                        if st.seq + 1 == sample.seq {
+                            previous = Some(*st);
+                        }
+                        *incumbent = Some(*st);
+                    }
+                }
+            };
+            read_status(&mut incumbent);
             if missed_sample {
                 synced = false;
             }
@@ -284,28 +303,11 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
                 // it may trail sample k by a few µs: look again briefly before giving up
                 // on this seq (a lockstep plant sends the sample again later).
                 let look_until = monotonic_ns() + STANDBY_STATUS_WAIT_NS;
-                // The status for k − 1 may already have been read while looking at an
-                // earlier copy of sample k.
-                let mut previous = incumbent.filter(|st| st.seq + 1 == sample.seq);
-                loop {
-                    while let Ok(Some(st)) = incumbent_status.receive() {
-                        let from_incumbent = if active == switch::ACTIVE_UNKNOWN {
-                            st.source_id != source_id
-                        } else {
-                            st.source_id == active
-                        };
-                        if from_incumbent && st.layout_version == LAYOUT_VERSION {
-                            if st.seq + 1 == sample.seq {
-                                previous = Some(*st);
-                            }
-                            incumbent = Some(*st);
-                        }
-                    }
-                    let behind = incumbent.is_some_and(|st| st.seq + 2 == sample.seq);
-                    if !behind || monotonic_ns() > look_until {
-                        break;
-                    }
+                while incumbent.is_some_and(|st| st.seq + 2 == sample.seq)
+                    && monotonic_ns() < look_until
+                {
                     std::hint::spin_loop();
+                    read_status(&mut incumbent);
                 }
                 match previous {
                     Some(st) => {

@@ -292,7 +292,12 @@ pub fn run(
     loop {
         let controllers = command.dynamic_config().number_of_publishers();
         let readers = sensor.dynamic_config().number_of_subscribers();
-        let supervisors = cycle.dynamic_config().number_of_subscribers();
+        // Every controller follows the cycle records too (to know whether it is the active
+        // source): the supervisor is the subscriber beyond those.
+        let supervisors = cycle
+            .dynamic_config()
+            .number_of_subscribers()
+            .saturating_sub(controllers);
         if controllers >= 1 && readers >= 1 && (!wait_for_supervisor || supervisors >= 1) {
             break;
         }

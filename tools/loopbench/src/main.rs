@@ -516,11 +516,13 @@ fn handover_run(
     let mut plant = spawn("torqueloop-plant", &["--wait-supervisor", "--out", &out])?;
     std::thread::sleep(std::time::Duration::from_millis(1000));
     let mut answers: Vec<Value> = Vec::new();
-    for k in 0..count {
+    // The active source as the last answer said (a fallback may have changed it since).
+    let mut active = "1";
+    for _ in 0..count {
         let to = match requests {
             Requests::None => break,
-            Requests::Refused => "1",
-            Requests::Alternate if k % 2 == 0 => "2",
+            Requests::Refused => active,
+            Requests::Alternate if active == "1" => "2",
             Requests::Alternate => "1",
         };
         // A refusal (exit status 3) is an answer too: its JSON says why.
@@ -534,12 +536,19 @@ fn handover_run(
                 to,
             ])
             .output()?;
-        answers.push(serde_json::from_slice(&answer.stdout).with_context(|| {
+        let answer: Value = serde_json::from_slice(&answer.stdout).with_context(|| {
             format!(
                 "torqueloop handover: {}",
                 String::from_utf8_lossy(&answer.stderr)
             )
-        })?);
+        })?;
+        let already = answer["refused"]
+            .as_str()
+            .is_some_and(|r| r.contains("already the active one"));
+        if answer["accepted"] == true || already {
+            active = to;
+        }
+        answers.push(answer);
         std::thread::sleep(std::time::Duration::from_millis(60));
     }
     plant.wait()?;

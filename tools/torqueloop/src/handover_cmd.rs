@@ -4,10 +4,8 @@
 use anyhow::Context;
 use clap::Args;
 use iceoryx2::prelude::PortFactory as _;
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-use torqueloop_config::Config;
 use torqueloop_proto::{get_text, ipc, HandoverRequest, LAYOUT_VERSION};
 
 /// `torqueloop handover` arguments.
@@ -23,37 +21,26 @@ pub struct HandoverArgs {
     /// Cycles from the first seq to wait for a valid command of the new source before refusing.
     #[arg(long, default_value_t = 400)]
     pub window_cycles: u32,
-    /// The run's configuration (for its ipc.instance).
-    #[arg(long, short = 'c')]
-    pub config: Option<PathBuf>,
-    /// The instance (overrides the configuration's).
-    #[arg(long)]
-    pub instance: Option<String>,
-    /// Print the answer as one JSON object.
-    #[arg(long)]
-    pub json: bool,
-    /// How long to wait for the plant to serve the request (s); the answer itself may take
-    /// as long as the window.
-    #[arg(long, default_value_t = 15.0)]
-    pub timeout_s: f64,
+    #[command(flatten)]
+    pub client: crate::client::ClientArgs,
 }
 
 pub fn run(args: &HandoverArgs) -> anyhow::Result<ExitCode> {
-    let cfg = Config::load_or_builtin(args.config.as_deref(), &[])?;
-    let instance = args.instance.clone().unwrap_or(cfg.ipc.instance.clone());
+    let (cfg, instance) = args.client.resolve()?;
     let node = ipc::node(&instance, "torqueloop-handover").map_err(anyhow::Error::msg)?;
     let service = ipc::handover(&node, &instance).map_err(anyhow::Error::msg)?;
     let client = service
         .client_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("cannot create a handover client: {e:?}"))?;
-    let until = Instant::now() + Duration::from_secs_f64(args.timeout_s);
-    while service.dynamic_config().number_of_servers() == 0 {
-        if Instant::now() > until {
-            anyhow::bail!("no plant serves handover requests on instance `{instance}` (is torqueloop-plant running with this instance?)");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    let until = args.client.deadline();
+    crate::client::wait_for_server(
+        || service.dynamic_config().number_of_servers(),
+        until,
+        || {
+            format!("no plant serves handover requests on instance `{instance}` (is torqueloop-plant running with this instance?)")
+        },
+    )?;
     let req = HandoverRequest {
         layout_version: LAYOUT_VERSION,
         to_source: args.to_source,
@@ -83,7 +70,7 @@ pub fn run(args: &HandoverArgs) -> anyhow::Result<ExitCode> {
         .iter()
         .all(|b| b.is_finite())
         .then_some(response.bump);
-    if args.json {
+    if args.client.json {
         println!(
             "{}",
             serde_json::json!({

@@ -5,6 +5,7 @@
 #![deny(missing_docs)]
 
 mod check_rt;
+mod client;
 mod handover_cmd;
 mod plot;
 mod plot_cmd;

@@ -2,10 +2,8 @@
 
 use anyhow::{bail, Context};
 use clap::Args;
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
-use torqueloop_config::Config;
 use torqueloop_control::Variant;
 use torqueloop_proto::{get_text, ipc, put_text, SwitchRequest, LAYOUT_VERSION, SWITCH_TEXT};
 
@@ -24,24 +22,13 @@ pub struct SwitchArgs {
     /// Blend the output from the old law's to the new law's over N cycles.
     #[arg(long, default_value_t = 0)]
     pub blend_cycles: u32,
-    /// The run's configuration (for its ipc.instance).
-    #[arg(long, short = 'c')]
-    pub config: Option<PathBuf>,
-    /// The instance (overrides the configuration's).
-    #[arg(long)]
-    pub instance: Option<String>,
-    /// Print the answer as one JSON object.
-    #[arg(long)]
-    pub json: bool,
-    /// How long to wait for the controller (s).
-    #[arg(long, default_value_t = 15.0)]
-    pub timeout_s: f64,
+    #[command(flatten)]
+    pub client: crate::client::ClientArgs,
 }
 
 pub fn run(args: &SwitchArgs) -> anyhow::Result<ExitCode> {
     let variant = Variant::from_id(&args.variant)?;
-    let cfg = Config::load_or_builtin(args.config.as_deref(), &[])?;
-    let instance = args.instance.clone().unwrap_or(cfg.ipc.instance.clone());
+    let (_, instance) = args.client.resolve()?;
     let text = args.set.join("\n");
     if text.len() > SWITCH_TEXT {
         bail!(
@@ -55,14 +42,15 @@ pub fn run(args: &SwitchArgs) -> anyhow::Result<ExitCode> {
         .client_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("cannot create a switch client: {e:?}"))?;
-    let until = Instant::now() + Duration::from_secs_f64(args.timeout_s);
+    let until = args.client.deadline();
     use iceoryx2::prelude::PortFactory as _;
-    while service.dynamic_config().number_of_servers() == 0 {
-        if Instant::now() > until {
-            bail!("no controller serves swap requests on instance `{instance}` (is torqueloop-controller running with this instance?)");
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    crate::client::wait_for_server(
+        || service.dynamic_config().number_of_servers(),
+        until,
+        || {
+            format!("no controller serves swap requests on instance `{instance}` (is torqueloop-controller running with this instance?)")
+        },
+    )?;
     let mut req = SwitchRequest {
         layout_version: LAYOUT_VERSION,
         variant: u32::from(variant.wire_id()),
@@ -79,13 +67,16 @@ pub fn run(args: &SwitchArgs) -> anyhow::Result<ExitCode> {
             break *r;
         }
         if Instant::now() > until {
-            bail!("the controller did not answer within {} s", args.timeout_s);
+            bail!(
+                "the controller did not answer within {} s",
+                args.client.timeout_s
+            );
         }
         std::thread::sleep(Duration::from_millis(2));
     };
     let message = get_text(&response.message, response.message_len);
     let accepted = response.accepted == 1;
-    if args.json {
+    if args.client.json {
         println!(
             "{}",
             serde_json::json!({

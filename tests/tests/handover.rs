@@ -1,6 +1,7 @@
 //! Handing the loop from one controller process to another while it runs: a standby computes
 //! on the same samples, `torqueloop handover` makes the plant switch at a named seq, and the
-//! plant falls back to the old controller (or to safe torque) when the new one dies.
+//! plant falls back to the old controller (or to safe torque) when the new one dies. Also swap
+//! requests typed into the supervisor, the other way to change a running loop.
 
 use std::path::Path;
 use std::process::Child;
@@ -383,5 +384,69 @@ fn a_launched_run_goes_on_after_a_handover_when_its_controller_is_stopped() {
     assert_eq!(handovers[0]["variant"], "spd");
     let cycles = Csv::read(&dir.join("cycles.csv"));
     assert_eq!(cycles.get::<u32>(79_999, "active_source"), 2);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn swaps_typed_into_the_supervisor_are_checked_and_carried_out() {
+    use std::io::Write;
+    let inst = instance("supsw");
+    let dir = temp_dir("supervisor-switch");
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=200"]);
+    let mut controller = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
+    let mut sup_args = common.clone();
+    sup_args.extend(["--quiet".into(), "--out".into(), dir.display().to_string()]);
+    let mut supervisor = binary("torqueloop-supervisor")
+        .args(&sup_args)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut plant_args = common.clone();
+    plant_args.extend(["--mode", "lockstep", "--wait-supervisor", "--out"].map(String::from));
+    plant_args.push(dir.display().to_string());
+    let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("p.log"));
+    let _reaper = KillOnDrop(vec![controller.id(), supervisor.id(), plant.id()]);
+    {
+        let stdin = supervisor.stdin.as_mut().unwrap();
+        writeln!(stdin, "switch spsd controller.sat_p.bound=[60,4]").unwrap();
+        writeln!(stdin, "jump spd").unwrap();
+        writeln!(stdin, "switch spdhc at=60000 blend=10").unwrap();
+    }
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(120));
+    assert!(status.success(), "plant: {}", log(&dir, "p.log"));
+    stop(&mut controller);
+    drop(supervisor.stdin.take());
+    torqueloop_rt::signal_process(supervisor.id(), false).unwrap();
+    let out = supervisor.wait_with_output().unwrap();
+    let printed = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<&str> = printed
+        .lines()
+        .filter(|l| l.starts_with("supervisor:"))
+        .collect();
+    assert_eq!(lines.len(), 3, "{printed}");
+    // The refusal names the inequality (on the lines after its first).
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.starts_with("supervisor: switch refused:"))
+            && printed.contains("(25) MP1 + MD1 < T1 − BΘa_D1"),
+        "{printed}"
+    );
+    assert!(
+        lines.iter().any(|l| l.contains("unknown command `jump`")),
+        "{printed}"
+    );
+    assert!(
+        lines.contains(&"supervisor: switch carried out at seq 60000 (requested at seq 60000)"),
+        "{printed}"
+    );
+    let cycles = Csv::read(&dir.join("cycles.csv"));
+    let spd = u32::from(torqueloop_control::Variant::Spd.wire_id());
+    let spdhc = u32::from(torqueloop_control::Variant::Spdhc.wire_id());
+    assert_eq!(cycles.get::<u32>(59_999, "variant"), spd);
+    assert_eq!(cycles.get::<u32>(60_000, "variant"), spdhc);
     let _ = std::fs::remove_dir_all(&dir);
 }

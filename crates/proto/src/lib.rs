@@ -683,6 +683,42 @@ pub mod ipc {
             .map_err(|e| format!("cannot open service {name}: {e:?}"))
     }
 
+    /// Sends one swap request to the controllers of `instance` (the active one answers) from a
+    /// node named `node_name`, and waits until `until` for a server and its answer.
+    pub fn request_switch(
+        instance: &str,
+        node_name: &str,
+        request: super::SwitchRequest,
+        until: std::time::Instant,
+    ) -> Result<super::SwitchResponse, String> {
+        let node = node(instance, node_name)?;
+        let service = switch(&node, instance)?;
+        let client = service
+            .client_builder()
+            .create()
+            .map_err(|e| format!("cannot create a switch client: {e:?}"))?;
+        while service.dynamic_config().number_of_servers() == 0 {
+            if std::time::Instant::now() > until {
+                return Err(format!("no controller serves swap requests on instance `{instance}` (is torqueloop-controller running with this instance?)"));
+            }
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        let pending = client
+            .send_copy(request)
+            .map_err(|e| format!("cannot send the request: {e:?}"))?;
+        loop {
+            match pending.receive() {
+                Ok(Some(r)) => return Ok(*r),
+                Ok(None) => {}
+                Err(e) => return Err(format!("receiving the answer: {e:?}")),
+            }
+            if std::time::Instant::now() > until {
+                return Err("the controller did not answer in time".into());
+            }
+            std::thread::sleep(std::time::Duration::from_millis(2));
+        }
+    }
+
     /// The "sample ready" event of the `event` wait strategy.
     pub fn sample_event(
         node: &Node<Service>,

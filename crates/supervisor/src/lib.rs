@@ -6,6 +6,8 @@
 //! subscribers), so if it stalls, dies or restarts, the loop goes on.
 #![deny(missing_docs)]
 
+pub mod commands;
+
 use anyhow::Context;
 use hdrhistogram::Histogram;
 use serde::Serialize;

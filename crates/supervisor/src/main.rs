@@ -40,6 +40,12 @@ fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let cfg = Config::load_or_builtin(args.config.as_deref(), &args.set)?;
     let shutdown = torqueloop_rt::Shutdown::install()?;
+    // Swap requests typed on stdin (`switch spdhc at=4000`); a closed stdin ends the thread.
+    let instance = cfg.ipc.instance.clone();
+    let loop_cores = [cfg.rt.plant_core, cfg.rt.controller_core];
+    std::thread::Builder::new()
+        .name("commands".into())
+        .spawn(move || torqueloop_supervisor::commands::serve_stdin(instance, loop_cores))?;
     torqueloop_supervisor::run(&cfg, &shutdown, args.quiet, args.out.as_deref())?;
     Ok(())
 }

@@ -69,22 +69,19 @@ fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     Ok(path)
 }
 
-fn spawn(
-    name: &'static str,
-    args: &[String],
-    dir: &Path,
-    stdout_inherit: bool,
-) -> anyhow::Result<Proc> {
+/// Starts `name`; with `terminal` its stdout and stdin are the launcher's (the supervisor's
+/// live view, and the swap commands typed into it), else stdout goes to its log.
+fn spawn(name: &'static str, args: &[String], dir: &Path, terminal: bool) -> anyhow::Result<Proc> {
     let log = dir.join(format!("{name}.log"));
     let err = fs::File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
-    let stdout = if stdout_inherit {
-        Stdio::inherit()
+    let (stdout, stdin) = if terminal {
+        (Stdio::inherit(), Stdio::inherit())
     } else {
-        Stdio::from(err.try_clone()?)
+        (Stdio::from(err.try_clone()?), Stdio::null())
     };
     let child = Command::new(sibling(name)?)
         .args(args)
-        .stdin(Stdio::null())
+        .stdin(stdin)
         .stdout(stdout)
         .stderr(err)
         .spawn()

@@ -1,9 +1,8 @@
 //! `torqueloop switch`: ask a running controller to swap its law, and say what happened.
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use clap::Args;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
 use torqueloop_control::Variant;
 use torqueloop_proto::{get_text, ipc, put_text, SwitchRequest, LAYOUT_VERSION, SWITCH_TEXT};
 
@@ -36,21 +35,6 @@ pub fn run(args: &SwitchArgs) -> anyhow::Result<ExitCode> {
             text.len()
         );
     }
-    let node = ipc::node(&instance, "torqueloop-switch").map_err(anyhow::Error::msg)?;
-    let service = ipc::switch(&node, &instance).map_err(anyhow::Error::msg)?;
-    let client = service
-        .client_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot create a switch client: {e:?}"))?;
-    let until = args.client.deadline();
-    use iceoryx2::prelude::PortFactory as _;
-    crate::client::wait_for_server(
-        || service.dynamic_config().number_of_servers(),
-        until,
-        || {
-            format!("no controller serves swap requests on instance `{instance}` (is torqueloop-controller running with this instance?)")
-        },
-    )?;
     let mut req = SwitchRequest {
         layout_version: LAYOUT_VERSION,
         variant: u32::from(variant.wire_id()),
@@ -59,21 +43,8 @@ pub fn run(args: &SwitchArgs) -> anyhow::Result<ExitCode> {
         ..Default::default()
     };
     req.overrides_len = put_text(&mut req.overrides, &text);
-    let pending = client
-        .send_copy(req)
-        .map_err(|e| anyhow::anyhow!("cannot send the request: {e:?}"))?;
-    let response = loop {
-        if let Some(r) = pending.receive().context("receiving the answer")? {
-            break *r;
-        }
-        if Instant::now() > until {
-            bail!(
-                "the controller did not answer within {} s",
-                args.client.timeout_s
-            );
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    };
+    let response = ipc::request_switch(&instance, "torqueloop-switch", req, args.client.deadline())
+        .map_err(anyhow::Error::msg)?;
     let message = get_text(&response.message, response.message_len);
     let accepted = response.accepted == 1;
     if args.client.json {

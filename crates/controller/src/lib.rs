@@ -229,6 +229,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             if pending_status.is_none() {
                 pending_status = status_pub.loan_uninit().ok();
             }
+
             while let Ok(Some(s)) = sample_sub.receive() {
                 latest = Some(*s);
             }
@@ -338,20 +339,10 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             dq: Vector::<2>::from(sample.dq),
         };
         current_seq.store(sample.seq, std::sync::atomic::Ordering::Relaxed);
-        if !swapper.busy() {
-            if let Ok(request) = swap_requests.try_recv() {
-                swapper.offer(request);
-            }
-        }
+        // A swap scheduled for the very first cycles is offered here; later ones are taken
+        // after the previous cycle's command went out.
         feed(&mut swapper, &schedule, &mut next_swap);
         let (step, event) = swapper.step(&mut core, sample.seq, &m);
-        if let Some(e) = event {
-            if swaps.len() < swaps.capacity() {
-                swaps.push(e);
-            }
-            // Requests wait for their event; scheduled swaps become notices.
-            let _ = swap_done.try_send(e);
-        }
         let variant = u32::from(core.law().variant().wire_id());
         let theta_hat = core.law().adaptation().theta_hat;
         let mut th = [0.0; 7];
@@ -390,6 +381,22 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             None => ipc::publish(&status_pub, st),
         };
         publish_failures += u64::from(!sent);
+        // Swap bookkeeping waits until the command is out: handing the event to the request
+        // thread may wake it (a syscall), and preparing the next swap touches a cold law.
+        if let Some(e) = event.or_else(|| swapper.finish(&core)) {
+            if swaps.len() < swaps.capacity() {
+                swaps.push(e);
+            }
+            // Requests wait for their event; scheduled swaps become notices.
+            let _ = swap_done.try_send(e);
+        }
+        if !swapper.busy() {
+            if let Ok(request) = swap_requests.try_recv() {
+                swapper.offer(request);
+            }
+        }
+        feed(&mut swapper, &schedule, &mut next_swap);
+        swapper.prepare(&core, sample.seq + 1);
         cycles += 1;
         allocations_at_last_command = torqueloop_rt::AllocationCounts::now();
         allocations_mark.get_or_insert(allocations_at_last_command);

@@ -305,7 +305,7 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
         let m = plant.sample();
         swap::feed(&mut swapper, &schedule, &mut next);
         let (step, event) = swapper.step(&mut controller, seq, &m);
-        swaps.extend(event);
+        swaps.extend(event.or_else(|| swapper.finish(&controller)));
         let drive = plant.apply(&step.u);
         samples.push(record(
             seq,

@@ -63,11 +63,32 @@ struct Blend {
     n: u32,
 }
 
+/// A swap waiting for its cycle.
+struct Pending {
+    swap: PendingSwap,
+    /// The seq it counts as requested at, once the loop has seen it.
+    seen: Option<u64>,
+    /// Set by [`Swapper::prepare`]: the new law already holds the old θ̂ after the last step
+    /// (the estimate jump, max_j |Δθ̂_j|).
+    adopted: Option<f64>,
+}
+
+/// A swap carried out whose bump is still to be measured: the old law, as it was before the
+/// swap cycle, steps on the same sample once the new law's command is out.
+struct Unfinished {
+    old: ArmLaw,
+    seq: u64,
+    m: Measurement<2>,
+    new_u: Vector<2>,
+    event: SwapEvent,
+}
+
 /// Holds at most one pending swap and one blend in progress.
 #[derive(Default)]
 pub struct Swapper {
-    pending: Option<(PendingSwap, Option<u64>)>,
+    pending: Option<Pending>,
     blend: Option<Blend>,
+    unfinished: Option<Unfinished>,
 }
 
 fn arr(v: &Vector<2>) -> [f64; 2] {
@@ -80,16 +101,51 @@ impl Swapper {
         if self.busy() {
             return false;
         }
-        self.pending = Some((swap, None));
+        self.pending = Some(Pending {
+            swap,
+            seen: None,
+            adopted: None,
+        });
         true
     }
 
-    /// Whether a swap is pending or blending.
-    pub fn busy(&self) -> bool {
-        self.pending.is_some() || self.blend.is_some()
+    /// Off the critical path (after the command is sent): if the pending swap is due at
+    /// `next_seq`, moves the old law's θ̂ into the new law now, so the swap cycle only steps
+    /// both laws. θ̂ does not change between steps, so this is exactly what the swap cycle would
+    /// compute; touching the new law here also brings it into this core's cache.
+    pub fn prepare(&mut self, core: &ControllerCore, next_seq: u64) {
+        if let Some(p) = &mut self.pending {
+            if p.swap.at_seq.is_none_or(|at| next_seq >= at) {
+                let theta_old = core.law().adaptation().theta_hat;
+                p.swap.law.adopt_estimate(&theta_old);
+                p.adopted = Some((p.swap.law.adaptation().theta_hat - theta_old).amax());
+            }
+        }
     }
 
-    /// Computes cycle `seq`, carrying out a due swap at this boundary.
+    /// Whether a swap is pending, blending or not yet finished.
+    pub fn busy(&self) -> bool {
+        self.pending.is_some() || self.blend.is_some() || self.unfinished.is_some()
+    }
+
+    /// Completes the swap of the last [`Swapper::step`], if it made one: steps the old law on
+    /// the same sample for the bump and returns the swap's record. The loop calls it after the
+    /// command is sent, so the swap cycle's critical path computes one law, not two.
+    pub fn finish(&mut self, core: &ControllerCore) -> Option<SwapEvent> {
+        let Unfinished {
+            mut old,
+            seq,
+            m,
+            new_u,
+            mut event,
+        } = self.unfinished.take()?;
+        let old_step = core.step_law(&mut old, seq, &m);
+        event.bump = arr(&(new_u - old_step.u).abs());
+        Some(event)
+    }
+
+    /// Computes cycle `seq`, carrying out a due swap at this boundary. A swap without blending
+    /// returns its record from [`Swapper::finish`], which must be called before the next step.
     #[inline]
     pub fn step(
         &mut self,
@@ -98,21 +154,29 @@ impl Swapper {
         m: &Measurement<2>,
     ) -> (ControlStep, Option<SwapEvent>) {
         let due = match &mut self.pending {
-            Some((swap, seen)) => {
-                seen.get_or_insert(swap.requested_seq.or(swap.at_seq).unwrap_or(seq));
-                swap.at_seq.is_none_or(|at| seq >= at)
+            Some(p) => {
+                p.seen
+                    .get_or_insert(p.swap.requested_seq.or(p.swap.at_seq).unwrap_or(seq));
+                p.swap.at_seq.is_none_or(|at| seq >= at)
             }
             None => false,
         };
         if due {
-            if let Some((mut swap, Some(requested))) = self.pending.take() {
+            if let Some(Pending {
+                mut swap,
+                seen: Some(requested),
+                adopted,
+            }) = self.pending.take()
+            {
                 let from = core.law().variant();
                 let theta_old = core.law().adaptation().theta_hat;
-                let old_step = core.step(seq, m);
-                swap.law.adopt_estimate(&theta_old);
-                let estimate_jump = (swap.law.adaptation().theta_hat - theta_old).amax();
+                let estimate_jump = adopted.unwrap_or_else(|| {
+                    swap.law.adopt_estimate(&theta_old);
+                    (swap.law.adaptation().theta_hat - theta_old).amax()
+                });
                 let variant = swap.law.variant();
-                let old = core.replace_law(swap.law);
+                // `old` is the replaced law as it was before this cycle.
+                let mut old = core.replace_law(swap.law);
                 let new_step = core.step(seq, m);
                 let event = SwapEvent {
                     id: swap.id,
@@ -121,20 +185,33 @@ impl Swapper {
                     requested_seq: requested,
                     effective_seq: seq,
                     latency_cycles: seq.saturating_sub(requested),
-                    bump: arr(&(new_step.u - old_step.u).abs()),
+                    bump: [f64::NAN; 2],
                     estimate_jump,
                     blend_cycles: swap.blend_cycles,
                     refused: None,
                 };
                 if swap.blend_cycles > 0 {
+                    // Blending starts from the old law's output: both are needed now.
+                    let old_step = core.step_law(&mut old, seq, m);
                     self.blend = Some(Blend {
                         old,
                         k: 0,
                         n: swap.blend_cycles,
                     });
+                    let event = SwapEvent {
+                        bump: arr(&(new_step.u - old_step.u).abs()),
+                        ..event
+                    };
                     return (old_step, Some(event));
                 }
-                return (new_step, Some(event));
+                self.unfinished = Some(Unfinished {
+                    old,
+                    seq,
+                    m: *m,
+                    new_u: new_step.u,
+                    event,
+                });
+                return (new_step, None);
             }
         }
         if let Some(blend) = &mut self.blend {

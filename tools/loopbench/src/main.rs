@@ -346,7 +346,13 @@ fn swaps(count: u32) -> anyhow::Result<()> {
     let without = dir.join("without.toml");
     std::fs::write(&without, base)?;
     let mut results = Vec::new();
-    for (label, cfg) in [("without swaps", &without), ("with swaps", &with)] {
+    // A-B-B-A: a drift of the host's noise over the four runs cancels out of the comparison.
+    for (label, cfg) in [
+        ("without swaps", &without),
+        ("with swaps", &with),
+        ("with swaps", &with),
+        ("without swaps", &without),
+    ] {
         let out = dir.join(label.replace(' ', "-"));
         let j = run_json(&[
             "run".into(),
@@ -371,13 +377,25 @@ fn swaps(count: u32) -> anyhow::Result<()> {
         ])?;
         results.push((label, j, out));
     }
-    println!("{count} swaps at 400 Hz realtime (one every 4 cycles, spdhc/spsd/spd/de99), beside the same run without");
+    println!("{count} swaps at 400 Hz realtime (one every 4 cycles, spdhc/spsd/spd/de99), beside the same run without; runs in the order without, with, with, without");
     for (label, j, _) in &results {
         println!(
             "  {label:<14} cycles {}  deadline misses {}  saturated {}",
             j["cycles"], j["deadline_misses"], j["saturated_cycles"]
         );
     }
+    let misses = |label: &str| -> u64 {
+        results
+            .iter()
+            .filter(|(l, _, _)| *l == label)
+            .filter_map(|(_, j, _)| j["deadline_misses"].as_u64())
+            .sum()
+    };
+    println!(
+        "  deadline misses, both runs: without swaps {}, with swaps {}",
+        misses("without swaps"),
+        misses("with swaps")
+    );
     let (_, j, out) = &results[1];
     let swaps = j["swaps"].as_array().cloned().unwrap_or_default();
     let mut lat: Vec<u64> = swaps

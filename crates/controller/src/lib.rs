@@ -102,7 +102,6 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     let stop_worker = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let active_source =
         std::sync::Arc::new(std::sync::atomic::AtomicU32::new(switch::ACTIVE_UNKNOWN));
-    let (worker_ready, ready) = std::sync::mpsc::sync_channel::<()>(1);
     let worker = std::thread::Builder::new()
         .name("swap-requests".into())
         .spawn({
@@ -114,14 +113,10 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
                 stop: stop_worker.clone(),
                 source_id,
                 active: active_source.clone(),
-                ready: worker_ready,
                 standby: role.standby,
             };
             move || w.run()
         })?;
-    // The worker's ports (its cycle subscriber above all) exist before the plant can see this
-    // controller, so the plant's loop never has to connect to them after its first cycle.
-    let _ = ready.recv_timeout(Duration::from_secs(5));
     let node = ipc::node(instance, nodes::CONTROLLER).map_err(anyhow::Error::msg)?;
     let sensor = ipc::sensor(&node, instance).map_err(anyhow::Error::msg)?;
     let sample_sub = sensor
@@ -268,12 +263,10 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         }
         let missed_sample = last_seen_seq.is_some_and(|s| sample.seq > s + 1);
         last_seen_seq = Some(sample.seq);
-        let active = active_source.load(std::sync::atomic::Ordering::Relaxed);
-        let follower = if active == switch::ACTIVE_UNKNOWN {
-            role.standby
-        } else {
-            active != source_id
-        };
+        // The plant names its active source in every sample; the request thread reads it too.
+        let active = sample.active_source;
+        active_source.store(active, std::sync::atomic::Ordering::Relaxed);
+        let follower = active != source_id;
         if follower {
             // Not applied: keep the estimate the incumbent's (a missed sample would leave
             // this law one adaptation step behind). The status stream is read every cycle,
@@ -282,12 +275,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             let mut previous = incumbent.filter(|st| st.seq + 1 == sample.seq);
             let mut read_status = |incumbent: &mut Option<ControllerStatus>| {
                 while let Ok(Some(st)) = incumbent_status.receive() {
-                    let from_incumbent = if active == switch::ACTIVE_UNKNOWN {
-                        st.source_id != source_id
-                    } else {
-                        st.source_id == active
-                    };
-                    if from_incumbent && st.layout_version == LAYOUT_VERSION {
+                    if st.source_id == active && st.layout_version == LAYOUT_VERSION {
                         if st.seq + 1 == sample.seq {
                             previous = Some(*st);
                         }

@@ -48,12 +48,10 @@ pub struct Worker {
     pub stop: Arc<AtomicBool>,
     /// This controller's source id.
     pub source_id: u32,
-    /// The plant's active source as its cycle records say ([`ACTIVE_UNKNOWN`] before the
-    /// first); the hard thread reads it to know whether it is a standby.
+    /// The plant's active source as the last sample named it ([`ACTIVE_UNKNOWN`] before the
+    /// first), stored by the hard thread.
     pub active: Arc<AtomicU32>,
-    /// Signalled once the worker's ports exist (or could not be made).
-    pub ready: SyncSender<()>,
-    /// Started as a standby: until a cycle record names the active source, it is not this one.
+    /// Started as a standby: until a sample names the active source, it is not this one.
     pub standby: bool,
 }
 
@@ -107,18 +105,13 @@ impl Worker {
                 .server_builder()
                 .create()
                 .map_err(|e| format!("cannot serve swap requests: {e:?}"))?;
-            let cycles = ipc::cycle(&node, &instance)?
-                .subscriber_builder()
-                .create()
-                .map_err(|e| format!("cannot subscribe to cycle records: {e:?}"))?;
             let notices = ipc::swap_events(&node, &instance)?
                 .publisher_builder()
                 .create()
                 .map_err(|e| format!("cannot publish swap notices: {e:?}"))?;
-            Ok((node, server, cycles, notices))
+            Ok((node, server, notices))
         });
-        let _ = self.ready.try_send(());
-        let (_node, server, cycles, notices) = match ports {
+        let (_node, server, notices) = match ports {
             Ok(p) => p,
             Err(e) => {
                 eprintln!("controller: {e}; swap requests will not be served");
@@ -136,9 +129,6 @@ impl Worker {
         let mut next_id = REQUEST_ID;
         let mut told_standby = false;
         while !self.stop.load(Ordering::Relaxed) {
-            while let Ok(Some(record)) = cycles.receive() {
-                self.active.store(record.active_source, Ordering::Relaxed);
-            }
             while let Ok(e) = self.from_loop.try_recv() {
                 publish(&e, 0);
             }

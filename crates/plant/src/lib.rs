@@ -292,12 +292,7 @@ pub fn run(
     loop {
         let controllers = command.dynamic_config().number_of_publishers();
         let readers = sensor.dynamic_config().number_of_subscribers();
-        // Every controller follows the cycle records too (to know whether it is the active
-        // source): the supervisor is the subscriber beyond those.
-        let supervisors = cycle
-            .dynamic_config()
-            .number_of_subscribers()
-            .saturating_sub(controllers);
+        let supervisors = cycle.dynamic_config().number_of_subscribers();
         if controllers >= 1 && readers >= 1 && (!wait_for_supervisor || supervisors >= 1) {
             break;
         }
@@ -376,6 +371,8 @@ pub fn run(
             publish_ns,
             q: [m.q[0], m.q[1]],
             dq: [m.dq[0], m.dq[1]],
+            active_source: sources.active(),
+            reserved: 0,
         };
         let sent = match pending_loan.take() {
             Some(loan) => ipc::send_loaned(loan, sample),

@@ -15,7 +15,7 @@ pub const JOINTS: usize = 2;
 /// Parameters of the arm on the wire.
 pub const PARAMS: usize = 7;
 /// Bumped whenever any layout below changes.
-pub const LAYOUT_VERSION: u32 = 1;
+pub const LAYOUT_VERSION: u32 = 2;
 
 /// Status bits of a [`SensorSample`].
 pub mod sensor_status {
@@ -46,6 +46,11 @@ pub struct SensorSample {
     pub q: [f64; JOINTS],
     /// Measured or estimated joint velocities (rad/s).
     pub dq: [f64; JOINTS],
+    /// The source whose commands the plant applies as it takes this sample: a controller
+    /// learns from it whether it is the active one or a standby.
+    pub active_source: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
 }
 
 /// The torque command for one sample. Controller → plant.
@@ -786,8 +791,9 @@ macro_rules! pin_layout {
     };
 }
 
-pin_layout!(SensorSample, size 64, align 8, {
+pin_layout!(SensorSample, size 72, align 8, {
     layout_version @ 0, status @ 4, seq @ 8, sample_time_ns @ 16, publish_ns @ 24, q @ 32, dq @ 48,
+    active_source @ 64, reserved @ 68,
 });
 pin_layout!(TorqueCommand, size 112, align 8, {
     layout_version @ 0, source_id @ 4, seq @ 8, variant @ 16, flags @ 20, u @ 24, theta_hat @ 40,
@@ -824,7 +830,8 @@ mod tests {
             };
         }
         let types = [
-            fields!(SensorSample: layout_version, status, seq, sample_time_ns, publish_ns, q, dq),
+            fields!(SensorSample: layout_version, status, seq, sample_time_ns, publish_ns, q, dq,
+                active_source, reserved),
             fields!(TorqueCommand: layout_version, source_id, seq, variant, flags, u, theta_hat,
                 receive_ns, send_ns),
             fields!(CycleRecord: layout_version, flags, seq, ideal_tick_ns, actual_tick_ns,
@@ -867,15 +874,18 @@ mod tests {
             publish_ns: 0,
             q: [1.5, -2.0],
             dq: [0.0; 2],
+            active_source: 3,
+            reserved: 0,
         };
-        // SAFETY: SensorSample is repr(C), Copy, fully initialised and has no padding (64 bytes
+        // SAFETY: SensorSample is repr(C), Copy, fully initialised and has no padding (72 bytes
         // of fields, pinned above), so viewing it as bytes reads only initialised memory.
-        let bytes: [u8; 64] = unsafe { core::mem::transmute(s) };
+        let bytes: [u8; 72] = unsafe { core::mem::transmute(s) };
         assert_eq!(&bytes[0..4], &LAYOUT_VERSION.to_le_bytes());
         assert_eq!(&bytes[4..8], &0x0102_0304u32.to_le_bytes());
         assert_eq!(&bytes[8..16], &7u64.to_le_bytes());
         assert_eq!(&bytes[32..40], &1.5f64.to_le_bytes());
         assert_eq!(&bytes[40..48], &(-2.0f64).to_le_bytes());
+        assert_eq!(&bytes[64..68], &3u32.to_le_bytes());
     }
 
     #[test]

@@ -688,23 +688,32 @@ pub mod ipc {
             .map_err(|e| format!("cannot open service {name}: {e:?}"))
     }
 
-    /// Sends one swap request to the controllers of `instance` (the active one answers) from a
-    /// node named `node_name`, and waits until `until` for a server and its answer.
-    pub fn request_switch(
-        instance: &str,
-        node_name: &str,
-        request: super::SwitchRequest,
-        until: std::time::Instant,
-    ) -> Result<super::SwitchResponse, String> {
-        let node = node(instance, node_name)?;
-        let service = switch(&node, instance)?;
+    /// Sends `request` over a request-response service: waits until `server_until` for a
+    /// server (else `no_server`), then until `answer_until` for its answer.
+    fn request<Req, Resp>(
+        service: &iceoryx2::service::port_factory::request_response::PortFactory<
+            Service,
+            Req,
+            (),
+            Resp,
+            (),
+        >,
+        request: Req,
+        server_until: std::time::Instant,
+        answer_until: std::time::Instant,
+        no_server: impl FnOnce() -> String,
+    ) -> Result<Resp, String>
+    where
+        Req: core::fmt::Debug + ZeroCopySend + Copy,
+        Resp: core::fmt::Debug + ZeroCopySend + Copy,
+    {
         let client = service
             .client_builder()
             .create()
-            .map_err(|e| format!("cannot create a switch client: {e:?}"))?;
+            .map_err(|e| format!("cannot create a client: {e:?}"))?;
         while service.dynamic_config().number_of_servers() == 0 {
-            if std::time::Instant::now() > until {
-                return Err(format!("no controller serves swap requests on instance `{instance}` (is torqueloop-controller running with this instance?)"));
+            if std::time::Instant::now() > server_until {
+                return Err(no_server());
             }
             std::thread::sleep(std::time::Duration::from_millis(10));
         }
@@ -717,11 +726,47 @@ pub mod ipc {
                 Ok(None) => {}
                 Err(e) => return Err(format!("receiving the answer: {e:?}")),
             }
-            if std::time::Instant::now() > until {
-                return Err("the controller did not answer in time".into());
+            if std::time::Instant::now() > answer_until {
+                return Err("no answer in time".into());
             }
             std::thread::sleep(std::time::Duration::from_millis(2));
         }
+    }
+
+    /// Sends one swap request to the controllers of `instance` (the active one answers) from a
+    /// node named `node_name`, and waits until `until` for a server and its answer.
+    pub fn request_switch(
+        instance: &str,
+        node_name: &str,
+        request: super::SwitchRequest,
+        until: std::time::Instant,
+    ) -> Result<super::SwitchResponse, String> {
+        let node = node(instance, node_name)?;
+        self::request(&switch(&node, instance)?, request, until, until, || {
+            format!("no controller serves swap requests on instance `{instance}` (is torqueloop-controller running with this instance?)")
+        })
+    }
+
+    /// Sends one handover request to the plant of `instance` from a node named `node_name`:
+    /// waits until `server_until` for the plant, then until `answer_until` for its answer
+    /// (the plant answers once the handover took effect or its window ran out).
+    pub fn request_handover(
+        instance: &str,
+        node_name: &str,
+        request: super::HandoverRequest,
+        server_until: std::time::Instant,
+        answer_until: std::time::Instant,
+    ) -> Result<super::HandoverResponse, String> {
+        let node = node(instance, node_name)?;
+        self::request(
+            &handover(&node, instance)?,
+            request,
+            server_until,
+            answer_until,
+            || {
+                format!("no plant serves handover requests on instance `{instance}` (is torqueloop-plant running with this instance?)")
+            },
+        )
     }
 
     /// The "sample ready" event of the `event` wait strategy.

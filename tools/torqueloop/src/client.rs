@@ -1,5 +1,5 @@
 //! What the request-response subcommands (`switch`, `handover`) share: how they find the
-//! instance, how long they wait, and the wait for a server.
+//! instance and how long they wait.
 
 use clap::Args;
 use std::path::PathBuf;
@@ -35,19 +35,4 @@ impl ClientArgs {
     pub fn deadline(&self) -> Instant {
         Instant::now() + Duration::from_secs_f64(self.timeout_s)
     }
-}
-
-/// Waits until `servers()` is non-zero, or fails with `missing` after `until`.
-pub fn wait_for_server(
-    servers: impl Fn() -> usize,
-    until: Instant,
-    missing: impl FnOnce() -> String,
-) -> anyhow::Result<()> {
-    while servers() == 0 {
-        if Instant::now() > until {
-            anyhow::bail!(missing());
-        }
-        std::thread::sleep(Duration::from_millis(10));
-    }
-    Ok(())
 }

@@ -1,11 +1,9 @@
 //! `torqueloop handover`: ask the plant to apply another controller process's commands from a
 //! named seq, and say what happened.
 
-use anyhow::Context;
 use clap::Args;
-use iceoryx2::prelude::PortFactory as _;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use torqueloop_proto::{get_text, ipc, HandoverRequest, LAYOUT_VERSION};
 
 /// `torqueloop handover` arguments.
@@ -27,20 +25,6 @@ pub struct HandoverArgs {
 
 pub fn run(args: &HandoverArgs) -> anyhow::Result<ExitCode> {
     let (cfg, instance) = args.client.resolve()?;
-    let node = ipc::node(&instance, "torqueloop-handover").map_err(anyhow::Error::msg)?;
-    let service = ipc::handover(&node, &instance).map_err(anyhow::Error::msg)?;
-    let client = service
-        .client_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot create a handover client: {e:?}"))?;
-    let until = args.client.deadline();
-    crate::client::wait_for_server(
-        || service.dynamic_config().number_of_servers(),
-        until,
-        || {
-            format!("no plant serves handover requests on instance `{instance}` (is torqueloop-plant running with this instance?)")
-        },
-    )?;
     let req = HandoverRequest {
         layout_version: LAYOUT_VERSION,
         to_source: args.to_source,
@@ -48,21 +32,13 @@ pub fn run(args: &HandoverArgs) -> anyhow::Result<ExitCode> {
         window_cycles: args.window_cycles,
         reserved: 0,
     };
-    let pending = client
-        .send_copy(req)
-        .map_err(|e| anyhow::anyhow!("cannot send the request: {e:?}"))?;
+    let until = args.client.deadline();
     // The plant answers once the handover took effect or the window ran out.
     let answer_until =
         until + Duration::from_secs_f64(f64::from(args.window_cycles) * cfg.r#loop.period_s);
-    let response = loop {
-        if let Some(r) = pending.receive().context("receiving the answer")? {
-            break *r;
-        }
-        if Instant::now() > answer_until {
-            anyhow::bail!("the plant did not answer in time");
-        }
-        std::thread::sleep(Duration::from_millis(2));
-    };
+    let response =
+        ipc::request_handover(&instance, "torqueloop-handover", req, until, answer_until)
+            .map_err(anyhow::Error::msg)?;
     let message = get_text(&response.message, response.message_len);
     let accepted = response.accepted == 1;
     let bump = response

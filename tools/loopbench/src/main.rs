@@ -486,6 +486,9 @@ struct HandoverRun {
     answers: Vec<Value>,
     /// Deadline misses on the cycles a handover took effect.
     misses_on_handover_cycles: usize,
+    /// Deadline misses within 3 cycles of a request (its effective seq, or the seq it was
+    /// refused at), as the plant recorded them.
+    misses_near_requests: usize,
 }
 
 /// One realtime run of `duration` s: plant, supervisor, incumbent (source 1) and, with
@@ -582,18 +585,32 @@ fn handover_run(
         .filter_map(|a| a["effective_seq"].as_u64())
         .collect();
     let records = torqueloop_report::read_cycles_csv(&dir.join("cycles.csv"))?;
+    let missed = |r: &&torqueloop_proto::CycleRecord| {
+        r.flags & torqueloop_proto::cycle_flags::DEADLINE_MISSED != 0
+    };
     let misses_on_handover_cycles = records
         .iter()
-        .filter(|r| {
-            effective.contains(&r.seq)
-                && r.flags & torqueloop_proto::cycle_flags::DEADLINE_MISSED != 0
-        })
+        .filter(missed)
+        .filter(|r| effective.contains(&r.seq))
+        .count();
+    let request_seqs: Vec<u64> = plant_json["handovers"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|e| e["kind"] == "handover")
+        .filter_map(|e| e["effective_seq"].as_u64().or(e["requested_seq"].as_u64()))
+        .collect();
+    let misses_near_requests = records
+        .iter()
+        .filter(missed)
+        .filter(|r| request_seqs.iter().any(|&s| r.seq.abs_diff(s) <= 3))
         .count();
     let _ = std::fs::remove_dir_all(&dir);
     Ok(HandoverRun {
         plant: plant_json,
         answers,
         misses_on_handover_cycles,
+        misses_near_requests,
     })
 }
 
@@ -621,9 +638,10 @@ fn handovers(count: u32) -> anyhow::Result<()> {
     for (label, run) in &runs {
         let j = &run.plant;
         println!(
-            "  {label:<28} cycles {}  deadline misses {}  fallbacks {}  late commands {}",
+            "  {label:<28} cycles {}  deadline misses {} ({} within 3 cycles of a request)  fallbacks {}  late commands {}",
             j["cycles"],
             j["deadline_misses"],
+            run.misses_near_requests,
             j["handovers"]
                 .as_array()
                 .map_or(0, |h| h.iter().filter(|e| e["kind"] == "fallback").count()),

@@ -215,3 +215,75 @@ impl Drop for KillOnDrop {
         }
     }
 }
+
+/// The live children of process `pid`, as (pid, executable name), found by scanning /proc for
+/// their parent pid (`/proc/PID/task/*/children` is not on every kernel).
+pub fn children_of(pid: u32) -> Vec<(u32, String)> {
+    let mut out = Vec::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return out;
+    };
+    for e in entries.flatten() {
+        let Some(child) = e.file_name().to_str().and_then(|n| n.parse::<u32>().ok()) else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{child}/stat")) else {
+            continue;
+        };
+        // pid (comm) state ppid …: comm may hold spaces, so split after the last ')'.
+        let mut rest = stat
+            .rsplit_once(')')
+            .map_or("", |(_, r)| r)
+            .split_whitespace();
+        let state = rest.next().unwrap_or("");
+        let ppid = rest.next().and_then(|p| p.parse::<u32>().ok());
+        if ppid != Some(pid) || state == "Z" {
+            continue;
+        }
+        let cmdline = std::fs::read(format!("/proc/{child}/cmdline")).unwrap_or_default();
+        let argv0 = cmdline.split(|&b| b == 0).next().unwrap_or_default();
+        let name = String::from_utf8_lossy(argv0)
+            .rsplit('/')
+            .next()
+            .unwrap_or_default()
+            .to_string();
+        out.push((child, name));
+    }
+    out
+}
+
+/// Waits until process `parent` has a live child named `name` and returns its pid; panics after
+/// `limit`.
+pub fn wait_for_child(parent: u32, name: &str, limit: Duration) -> u32 {
+    let until = Instant::now() + limit;
+    loop {
+        if let Some((pid, _)) = children_of(parent).into_iter().find(|(_, n)| n == name) {
+            return pid;
+        }
+        if Instant::now() > until {
+            panic!("process {parent} had no child {name} within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Whether process `pid` is alive (exists and is not a zombie).
+pub fn alive(pid: u32) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| {
+        s.rsplit_once(')')
+            .and_then(|(_, r)| r.split_whitespace().next())
+            .is_some_and(|state| state != "Z")
+    })
+}
+
+/// Sends `signal` (a name for kill(1): `INT`, `TERM`, `KILL`) to every process of process group
+/// `pgid`, as a terminal's Ctrl-C does to its foreground group.
+pub fn signal_group(pgid: u32, signal: &str) {
+    let status = Command::new("kill")
+        .arg(format!("-{signal}"))
+        .arg("--")
+        .arg(format!("-{pgid}"))
+        .status()
+        .expect("kill(1) starts");
+    assert!(status.success(), "kill -{signal} -- -{pgid} failed");
+}

@@ -69,7 +69,7 @@ fn lockstep_handover_takes_effect_at_its_seq_bumplessly_and_a_killed_new_control
         json(&nobody)["refused"]
             .as_str()
             .unwrap()
-            .contains("no valid command"),
+            .contains("sent valid commands for 0 of the 200 cycles"),
         "{}",
         String::from_utf8_lossy(&nobody.stdout)
     );

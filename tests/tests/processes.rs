@@ -562,6 +562,8 @@ fn a_child_that_dies_stops_the_run_and_is_named() {
             "lockstep",
             "--duration",
             "100000",
+            "--restart",
+            "never",
         ])
         .args([
             "--set",
@@ -590,10 +592,24 @@ fn a_child_that_dies_stops_the_run_and_is_named() {
     assert!(!status.success());
     let mut err = String::new();
     std::io::Read::read_to_string(launcher.stderr.as_mut().unwrap(), &mut err).unwrap();
+    // Without a restart the lockstep plant gets no command for its seq: it fails, and with it
+    // the run; the launcher names both, and still rebuilds the report from the files.
     assert!(
-        err.contains("torqueloop-controller stopped before the run ended (killed by signal 9)"),
+        err.contains("torqueloop-controller stopped at")
+            && err.contains("(killed by signal 9); not restarted (--restart never)"),
         "{err}"
     );
+    assert!(
+        err.contains("torqueloop-plant failed (exit status 2)")
+            && err.contains("ipc.lockstep_timeout_s"),
+        "{err}"
+    );
+    let report = read_json_file(&dir.join("report.json"));
+    assert_eq!(report["restarts"][0]["process"], "torqueloop-controller");
+    assert_eq!(report["restarts"][0]["restarted"], false);
+    assert!(report["plant_failure"]
+        .as_str()
+        .is_some_and(|f| f.contains("torqueloop-plant failed")));
     torqueloop_proto::ipc::remove_dead_nodes(&inst);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -649,11 +665,20 @@ fn report_rebuilds_the_runs_report_from_its_files_and_refuses_bad_directories() 
         "{err}"
     );
 
-    // A truncated cycle log: refused with file and line, and nothing in the directory changes.
+    // A row cut in half (a killed writer) is skipped and counted; a malformed row inside the
+    // file is refused with file and line; nothing in the directory changes.
     let cycles = dir.join("cycles.csv");
     let text = std::fs::read_to_string(&cycles).unwrap();
-    let cut = text.len() - text.lines().last().unwrap().len() / 2;
+    let rows = text.lines().count() - 1;
+    let cut = text.len() - 1 - text.lines().last().unwrap().len() / 2;
     std::fs::write(&cycles, &text[..cut]).unwrap();
+    let torn = run_json(binary("torqueloop").args(["report", "--json"]).arg(&dir));
+    assert_eq!(torn["torn_rows"], 1, "{torn}");
+    assert_eq!(torn["latency_ns"]["round_trip"]["count"], (rows - 1) as u64);
+    let mut lines: Vec<&str> = text.lines().collect();
+    let bad = lines[3].replacen(',', ",x", 1);
+    lines[3] = &bad;
+    std::fs::write(&cycles, lines.join("\n") + "\n").unwrap();
     let before: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| {
@@ -664,9 +689,11 @@ fn report_rebuilds_the_runs_report_from_its_files_and_refuses_bad_directories() 
     let out = run(binary("torqueloop").arg("report").arg(&dir));
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    let last_line = text.lines().count();
-    assert!(err.contains(&format!("cycles.csv:{last_line}:")), "{err}");
-    assert!(err.contains("truncated"), "{err}");
+    assert!(err.contains("cycles.csv:4:"), "{err}");
+    assert!(
+        err.contains("truncated or not written by torqueloop"),
+        "{err}"
+    );
     let after: Vec<_> = std::fs::read_dir(&dir)
         .unwrap()
         .map(|e| {

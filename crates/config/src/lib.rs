@@ -19,6 +19,7 @@
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod limits;
 mod overrides;
 mod schema;
 mod validate;
@@ -141,9 +142,30 @@ impl Config {
         toml::to_string(self)
     }
 
-    /// Control instants in one run: round(duration / period).
+    /// Control instants in one run: round(duration / period); `u64::MAX` for
+    /// `loop.duration_s = 0` (run until stopped). Never a size to allocate by.
     pub fn cycles(&self) -> u64 {
-        (self.r#loop.duration_s / self.r#loop.period_s).round() as u64
+        if self.runs_until_stopped() {
+            return u64::MAX;
+        }
+        limits::cycles_in(self.r#loop.duration_s, self.r#loop.period_s)
+    }
+
+    /// `loop.duration_s = 0`: the run ends only when it is stopped.
+    pub fn runs_until_stopped(&self) -> bool {
+        self.r#loop.duration_s == 0.0
+    }
+
+    /// How far ahead of the loop's seq a swap or handover may be scheduled, in cycles at the
+    /// configured period ([`limits::MAX_SCHEDULE_AHEAD_S`]).
+    pub fn max_schedule_ahead_cycles(&self) -> u64 {
+        limits::max_schedule_ahead_cycles(self.r#loop.period_s)
+    }
+
+    /// The longest handover window, in cycles at the configured period
+    /// ([`limits::MAX_WINDOW_S`]).
+    pub fn max_window_cycles(&self) -> u32 {
+        limits::max_window_cycles(self.r#loop.period_s)
     }
 
     /// The arm the plant emulates.

@@ -431,6 +431,11 @@ pub struct IpcSection {
     pub lockstep_timeout_s: f64,
     /// How long the plant waits for a controller (and the launcher for every process) (s).
     pub startup_timeout_s: f64,
+    /// A handover goes only to a source that has sent at least this many valid commands in a
+    /// row (none refused, none more than `torqueloop_plant::sources::PRESENT_CYCLES` apart).
+    pub handover_min_valid_cycles: u32,
+    /// A handover is refused when |u_new − u_old| on its cycle exceeds this, per joint (N·m).
+    pub handover_max_bump: [f64; 2],
 }
 
 impl Default for IpcSection {
@@ -443,6 +448,11 @@ impl Default for IpcSection {
             active_source: 1,
             lockstep_timeout_s: 5.0,
             startup_timeout_s: 10.0,
+            // 0.5 s at 400 Hz.
+            handover_min_valid_cycles: 200,
+            // Real handovers bump by 1e-4 N·m at most (docs/benchmarks.md); the torque limits
+            // are [150, 15] N·m.
+            handover_max_bump: [5.0, 0.5],
         }
     }
 }

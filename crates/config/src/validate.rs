@@ -2,8 +2,17 @@
 //! line, or `--set`) and what is allowed. The paper's inequalities on gains are the conditions
 //! checker's job, not this module's.
 
+use crate::limits::{
+    max_hold_periods, MAX_BLEND_CYCLES, MAX_DURATION_S, MAX_SCHEDULE_AHEAD_S, MAX_TIMEOUT_S,
+};
 use crate::{Config, ConfigError};
+
+/// The most valid commands a handover may ask of its new source.
+const MAX_HANDOVER_MIN_VALID_CYCLES: u32 = 60_000;
 use toml::de::{DeTable, DeValue};
+
+/// The most stack a loop process may prefault (KiB).
+const MAX_PREFAULT_STACK_KIB: u64 = 64 * 1024;
 
 struct Checker<'a> {
     src: &'a str,
@@ -61,6 +70,18 @@ impl Checker<'_> {
         Ok(())
     }
 
+    /// A timeout or a length of time: finite, > 0 and at most [`MAX_TIMEOUT_S`].
+    fn timeout(&self, key: &str, v: f64) -> Result<(), ConfigError> {
+        if !(v.is_finite() && v > 0.0 && v <= MAX_TIMEOUT_S) {
+            return Err(self.fail(
+                key,
+                v,
+                &format!("must be a finite number of seconds > 0 and at most {MAX_TIMEOUT_S:.0} (one hour)"),
+            ));
+        }
+        Ok(())
+    }
+
     fn non_negative(&self, key: &str, values: &[f64]) -> Result<(), ConfigError> {
         self.finite(key, values)?;
         for (i, &v) in values.iter().enumerate() {
@@ -107,12 +128,15 @@ pub(crate) fn validate(
     if l.period_s > 1.0 {
         return Err(c.fail("loop.period_s", l.period_s, "must be in (0, 1] s"));
     }
-    c.positive("loop.duration_s", &[l.duration_s])?;
-    if l.duration_s < l.period_s || l.duration_s / l.period_s > 1e9 {
+    let duration_ok = l.duration_s == 0.0
+        || (l.duration_s.is_finite()
+            && l.duration_s >= l.period_s
+            && l.duration_s <= MAX_DURATION_S);
+    if !duration_ok {
         return Err(c.fail(
             "loop.duration_s",
             l.duration_s,
-            "must cover at least one period and at most 1e9 periods",
+            &format!("must be 0 (run until stopped) or from one period (loop.period_s) to {MAX_DURATION_S:.0} s (one year)"),
         ));
     }
 
@@ -127,6 +151,14 @@ pub(crate) fn validate(
             "board.encoder_counts_per_rev",
             b.encoder_counts_per_rev,
             "must be 16..=2^40",
+        ));
+    }
+    let max_hold = max_hold_periods(l.period_s);
+    if b.hold_periods > max_hold {
+        return Err(c.fail(
+            "board.hold_periods",
+            b.hold_periods,
+            &format!("must be at most {max_hold} (one second of cycles at loop.period_s = {} s): the last torque is held that long at most, then zero torque is applied", l.period_s),
         ));
     }
 
@@ -215,8 +247,16 @@ pub(crate) fn validate(
             "must be shorter than the period",
         ));
     }
-    c.positive("ipc.lockstep_timeout_s", &[ipc.lockstep_timeout_s])?;
-    c.positive("ipc.startup_timeout_s", &[ipc.startup_timeout_s])?;
+    c.timeout("ipc.lockstep_timeout_s", ipc.lockstep_timeout_s)?;
+    c.timeout("ipc.startup_timeout_s", ipc.startup_timeout_s)?;
+    c.positive("ipc.handover_max_bump", &ipc.handover_max_bump)?;
+    if ipc.handover_min_valid_cycles > MAX_HANDOVER_MIN_VALID_CYCLES {
+        return Err(c.fail(
+            "ipc.handover_min_valid_cycles",
+            ipc.handover_min_valid_cycles,
+            &format!("must be at most {MAX_HANDOVER_MIN_VALID_CYCLES} (a minute at 1 kHz)"),
+        ));
+    }
     let p = &cfg.plant;
     if !(p.deadline_fraction > 0.0 && p.deadline_fraction < 1.0) {
         return Err(c.fail(
@@ -232,7 +272,7 @@ pub(crate) fn validate(
             "must be shorter than the period",
         ));
     }
-    c.positive("plant.baseline_s", &[p.baseline_s])?;
+    c.timeout("plant.baseline_s", p.baseline_s)?;
     if p.baseline && p.mode == crate::RunMode::Lockstep {
         return Err(c.fail(
             "plant.baseline",
@@ -250,6 +290,13 @@ pub(crate) fn validate(
             "must not be a loop core (rt.plant_core, rt.controller_core): the supervisor's work never runs beside the loop",
         ));
     }
+    if rt.prefault_stack_kib > MAX_PREFAULT_STACK_KIB {
+        return Err(c.fail(
+            "rt.prefault_stack_kib",
+            rt.prefault_stack_kib,
+            &format!("must be at most {MAX_PREFAULT_STACK_KIB} (64 MiB; a loop process's main thread has 8 MiB of stack by default)"),
+        ));
+    }
     for (key, prio) in [
         ("rt.plant_priority", cfg.rt.plant_priority),
         ("rt.controller_priority", cfg.rt.controller_priority),
@@ -261,18 +308,19 @@ pub(crate) fn validate(
 
     for (i, s) in cfg.swap.iter().enumerate() {
         let key = format!("swap[{i}].at_s");
-        if !(s.at_s.is_finite() && s.at_s >= 0.0 && s.at_s < l.duration_s) {
+        let within_run = cfg.runs_until_stopped() || s.at_s < l.duration_s;
+        if !(s.at_s.is_finite() && s.at_s >= 0.0 && within_run && s.at_s <= MAX_SCHEDULE_AHEAD_S) {
             return Err(c.fail(
                 &key,
                 s.at_s,
-                "must be within the run: 0 ≤ at_s < loop.duration_s",
+                &format!("must be within the run and at most {MAX_SCHEDULE_AHEAD_S:.0} s (one hour) after its start: 0 ≤ at_s < loop.duration_s"),
             ));
         }
-        if s.blend_cycles > 100_000 {
+        if s.blend_cycles > MAX_BLEND_CYCLES {
             return Err(c.fail(
                 &format!("swap[{i}].blend_cycles"),
                 s.blend_cycles,
-                "must be ≤ 100000",
+                &format!("must be ≤ {MAX_BLEND_CYCLES}"),
             ));
         }
     }

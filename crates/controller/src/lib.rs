@@ -19,6 +19,7 @@ use torqueloop_rt::{monotonic_ns, RtRequest, Shutdown};
 use torqueloop_sim::swap::{feed, scheduled_swaps, SwapEvent, Swapper};
 use torqueloop_sim::ControllerCore;
 
+pub mod journal;
 pub mod switch;
 
 /// How long without a sample before the plant counts as gone.
@@ -31,7 +32,7 @@ const STANDBY_SYNC_SAMPLES: u32 = 400;
 const STANDBY_STATUS_WAIT_NS: u64 = 200_000;
 
 /// How a controller process runs.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct Role {
     /// Its command source id (`None`: `ipc.source_id`).
     pub source_id: Option<u32>,
@@ -40,6 +41,8 @@ pub struct Role {
     pub standby: bool,
     /// The core of its hard thread (`None`: `rt.controller_core`).
     pub core: Option<i64>,
+    /// Keep controller.json current in this directory while it runs.
+    pub out: Option<std::path::PathBuf>,
 }
 
 fn rt_request(cfg: &Config, core: i64) -> RtRequest {
@@ -76,6 +79,34 @@ pub struct ControllerSummary {
     pub loop_allocations: torqueloop_rt::AllocationCounts,
 }
 
+/// How long the controller waits for its request thread to stop (it looks at its stop flag at
+/// least every [`switch::STOP_POLL`]); past this the thread is left to the process's exit.
+const WORKER_STOP: Duration = Duration::from_secs(1);
+
+/// Joins `thread` if it ends within `limit`; `None` (and the thread left running) if it does not
+/// or if it panicked, so a stop never waits on a helper thread for longer than `limit`.
+fn join_within<T>(thread: std::thread::JoinHandle<T>, limit: Duration) -> Option<T> {
+    let until = std::time::Instant::now() + limit;
+    while !thread.is_finished() {
+        if std::time::Instant::now() >= until {
+            eprintln!(
+                "controller: the swap-request thread did not stop within {limit:?}; leaving it"
+            );
+            return None;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    thread.join().ok()
+}
+
+/// The refusal of a second controller with a source id that a live one has.
+fn id_taken(source_id: u32, instance: &str, pid: u32) -> String {
+    format!(
+        "source id {source_id} is already driving instance `{instance}` ({} pid {pid}); give this controller another --source-id, or stop the other",
+        nodes::CONTROLLER
+    )
+}
+
 /// Runs the controller until a shutdown request.
 pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<ControllerSummary> {
     let instance = cfg.ipc.instance.as_str();
@@ -85,6 +116,11 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         anyhow::bail!(
             "a standby needs a source id other than the active one ({source_id} is ipc.active_source); start it with another --source-id"
         );
+    }
+    // One live controller per source id: refused before any port exists.
+    let node_name = nodes::controller(source_id);
+    if let Some(other) = ipc::live_nodes(instance, |n| n == node_name).first() {
+        anyhow::bail!(id_taken(source_id, instance, other.pid));
     }
     let mut core = ControllerCore::new(cfg)?;
     for w in core.conditions().warnings() {
@@ -99,6 +135,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         std::sync::mpsc::sync_channel::<torqueloop_sim::swap::PendingSwap>(1);
     let (swap_done, from_loop) = std::sync::mpsc::sync_channel::<SwapEvent>(16);
     let current_seq = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let cycles_sent = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let stop_worker = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let active_source =
         std::sync::Arc::new(std::sync::atomic::AtomicU32::new(switch::ACTIVE_UNKNOWN));
@@ -114,20 +151,35 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
                 source_id,
                 active: active_source.clone(),
                 standby: role.standby,
+                journal: role.out.as_deref().map(|dir| {
+                    journal::Journal::new(dir, source_id, cfg.controller.variant.id(), role.standby)
+                }),
+                cycles: cycles_sent.clone(),
             };
             move || w.run()
         })?;
-    let node = ipc::node(instance, nodes::CONTROLLER).map_err(anyhow::Error::msg)?;
+    let node = ipc::node(instance, &node_name).map_err(anyhow::Error::msg)?;
+    // Started at the same moment as another with this id: both see each other and both stop.
+    let own = node.id().value();
+    if let Some(other) = ipc::live_nodes(instance, |n| n == node_name)
+        .iter()
+        .find(|n| n.id != own)
+    {
+        anyhow::bail!(id_taken(source_id, instance, other.pid));
+    }
     let sensor = ipc::sensor(&node, instance).map_err(anyhow::Error::msg)?;
     let sample_sub = sensor
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("cannot subscribe to samples: {e:?}"))?;
     let command = ipc::command(&node, instance).map_err(anyhow::Error::msg)?;
-    let command_pub = command
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot publish commands on instance `{instance}`: {e:?}"))?;
+    let command_pub = command.publisher_builder().create().map_err(|e| {
+        anyhow::anyhow!(
+            "cannot publish commands on instance `{instance}` ({e:?}): its {} command publisher slots are held by {}; stop one of them",
+            torqueloop_proto::services::MAX_COMMAND_PUBLISHERS,
+            ipc::publisher_holders(&command, instance).join(", ")
+        )
+    })?;
     let status = ipc::status(&node, instance).map_err(anyhow::Error::msg)?;
     let status_pub = status
         .publisher_builder()
@@ -386,6 +438,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         feed(&mut swapper, &schedule, &mut next_swap);
         swapper.prepare(&core, sample.seq + 1);
         cycles += 1;
+        cycles_sent.store(cycles, std::sync::atomic::Ordering::Relaxed);
         allocations_at_last_command = torqueloop_rt::AllocationCounts::now();
         allocations_mark.get_or_insert(allocations_at_last_command);
     }
@@ -399,7 +452,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         loop_allocations.requests, loop_allocations.system
     );
     stop_worker.store(true, std::sync::atomic::Ordering::Relaxed);
-    let refused_swaps = worker.join().unwrap_or_default();
+    let refused_swaps = join_within(worker, WORKER_STOP).unwrap_or_default();
     Ok(ControllerSummary {
         refused_swaps,
         source_id,

@@ -27,7 +27,7 @@ struct Args {
     /// incumbent wants its own).
     #[arg(long)]
     core: Option<i64>,
-    /// Write controller.json here when stopped.
+    /// Keep controller.json current here while it runs (complete once it stopped).
     #[arg(long)]
     out: Option<PathBuf>,
 }
@@ -49,18 +49,22 @@ fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let cfg = Config::load_or_builtin(args.config.as_deref(), &args.set)?;
     let shutdown = torqueloop_rt::Shutdown::install()?;
+    if let Some(dir) = &args.out {
+        std::fs::create_dir_all(dir)?;
+    }
     let role = torqueloop_controller::Role {
         source_id: args.source_id,
         standby: args.standby,
         core: args.core,
+        out: args.out.clone(),
     };
     let summary = torqueloop_controller::run(&cfg, &shutdown, role)?;
     if let Some(dir) = &args.out {
-        std::fs::create_dir_all(dir)?;
-        std::fs::write(
-            dir.join("controller.json"),
-            serde_json::to_string_pretty(&summary)? + "\n",
-        )?;
+        // The last word: complete, with the hard thread's own counts.
+        let mut file = serde_json::to_value(&summary)?;
+        file["complete"] = true.into();
+        file["heap_live_bytes"] = torqueloop_rt::live_heap_bytes().into();
+        torqueloop_report::artifacts::write_json_atomic(&dir.join("controller.json"), &file)?;
     }
     Ok(())
 }

@@ -2,13 +2,19 @@
 //! request-response). A request is parsed, its law built and checked against the paper's
 //! conditions here; only a ready law crosses to the hard thread (a bounded channel, no
 //! allocation, no lock on that side), and the answer waits for the swap's record to come back.
+//!
+//! A request is bounded before anything is built, whoever sent it: `at_seq` at most
+//! [`limits::MAX_SCHEDULE_AHEAD_S`] of cycles ahead of the controller's seq, `blend_cycles` at
+//! most [`limits::MAX_BLEND_CYCLES`]; a refusal names the limit. Every wait here looks at the
+//! stop flag at least every [`STOP_POLL`], so the controller's join of this thread never waits
+//! longer than that.
 
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use torqueloop_config::{Config, VariantId};
+use torqueloop_config::{limits, Config, VariantId};
 use torqueloop_control::Variant;
 use torqueloop_proto::{
     get_text, ipc, notice_kind, put_text, SwapNotice, SwitchRequest, SwitchResponse, LAYOUT_VERSION,
@@ -16,6 +22,32 @@ use torqueloop_proto::{
 use torqueloop_rt::monotonic_ns;
 use torqueloop_sim::swap::{PendingSwap, SwapEvent};
 use torqueloop_sim::ControllerCore;
+
+/// The longest a wait of the worker goes without looking at the stop flag.
+pub const STOP_POLL: Duration = Duration::from_millis(50);
+
+/// Why `req` cannot be carried out by a controller at `now` running at `period_s`, if it
+/// cannot: `at_seq` (other than `u64::MAX`, "the next cycle") more than one hour of cycles
+/// ahead, or a blend longer than [`limits::MAX_BLEND_CYCLES`].
+pub fn out_of_bounds(req: &SwitchRequest, now: u64, period_s: f64) -> Option<String> {
+    let max_ahead = limits::max_schedule_ahead_cycles(period_s);
+    if req.at_seq != u64::MAX && req.at_seq.saturating_sub(now) > max_ahead {
+        return Some(format!(
+            "at_seq {} is {} cycles ahead of the controller's seq {now}; the limit is {max_ahead} cycles ({} s at the {period_s} s period)",
+            req.at_seq,
+            req.at_seq - now,
+            limits::MAX_SCHEDULE_AHEAD_S
+        ));
+    }
+    if req.blend_cycles > limits::MAX_BLEND_CYCLES {
+        return Some(format!(
+            "blend_cycles {} is more than the limit of {} cycles",
+            req.blend_cycles,
+            limits::MAX_BLEND_CYCLES
+        ));
+    }
+    None
+}
 
 /// Request ids start here (schedule entries use their index).
 pub const REQUEST_ID: u64 = 1 << 32;
@@ -53,6 +85,10 @@ pub struct Worker {
     pub active: Arc<AtomicU32>,
     /// Started as a standby: until a sample names the active source, it is not this one.
     pub standby: bool,
+    /// controller.json, kept current from here (`--out`).
+    pub journal: Option<crate::journal::Journal>,
+    /// Commands the hard thread has sent, for the journal.
+    pub cycles: Arc<AtomicU64>,
 }
 
 /// The notice of a swap carried out by `source` (`latency_ns` from the request, 0 for a
@@ -96,8 +132,10 @@ fn respond(
 }
 
 impl Worker {
-    /// Serves requests until `stop`; returns the refused ones.
-    pub fn run(self) -> Vec<RefusedSwap> {
+    /// Serves requests until `stop`; returns the refused ones (the first
+    /// [`crate::journal::MAX_LISTED`]).
+    pub fn run(mut self) -> Vec<RefusedSwap> {
+        let journal = std::cell::RefCell::new(self.journal.take());
         let instance = self.cfg.ipc.instance.clone();
         let mut refused = Vec::new();
         let ports = ipc::node(&instance, "torqueloop-controller-switch").and_then(|node| {
@@ -120,6 +158,9 @@ impl Worker {
         };
         let publish = |e: &SwapEvent, latency_ns: u64| {
             let _ = ipc::publish(&notices, notice(e, self.source_id, latency_ns));
+            if let Some(j) = journal.borrow_mut().as_mut() {
+                j.swap(e);
+            }
         };
         // Parsing, building and checking run beside the loop, never on its cores.
         let rt = &self.cfg.rt;
@@ -169,11 +210,17 @@ impl Worker {
                     };
                     n.message_len = put_text(&mut n.message, &message);
                     let _ = ipc::publish(&notices, n);
-                    refused.push(RefusedSwap {
+                    let r = RefusedSwap {
                         variant,
                         requested_seq: n.requested_seq,
                         refused: message.clone(),
-                    });
+                    };
+                    if let Some(j) = journal.borrow_mut().as_mut() {
+                        j.refused(&r);
+                    }
+                    if refused.len() < crate::journal::MAX_LISTED {
+                        refused.push(r);
+                    }
                 }
                 let latency = event.map_or(0, |_| monotonic_ns() - received);
                 if let Some(e) = &event {
@@ -183,6 +230,9 @@ impl Worker {
             }
             // Hands the kept notices to a supervisor that subscribed since.
             let _ = notices.update_connections();
+            if let Some(j) = journal.borrow_mut().as_mut() {
+                j.tick(self.cycles.load(Ordering::Relaxed));
+            }
             std::thread::sleep(Duration::from_millis(2));
         }
         refused
@@ -203,6 +253,10 @@ impl Worker {
                 ),
                 None,
             );
+        }
+        let period = self.cfg.r#loop.period_s;
+        if let Some(why) = out_of_bounds(req, self.seq.load(Ordering::Relaxed), period) {
+            return (false, why, None);
         }
         let Some(variant) = u8::try_from(req.variant)
             .ok()
@@ -242,6 +296,9 @@ impl Worker {
         };
         let give_up = Instant::now() + Duration::from_secs(5);
         loop {
+            if self.stop.load(Ordering::Relaxed) {
+                return (false, "the controller is stopping".into(), None);
+            }
             match self.to_loop.try_send(pending) {
                 Ok(()) => break,
                 Err(TrySendError::Full(p)) if Instant::now() < give_up => {
@@ -251,23 +308,59 @@ impl Worker {
                 Err(_) => return (false, "another swap is in progress; try again".into(), None),
             }
         }
-        // Wait for the loop to carry it out: at the next cycle, or at `at_seq`.
-        let period = self.cfg.r#loop.period_s;
+        // Wait for the loop to carry it out: at the next cycle, or at `at_seq` (at most an hour
+        // of loop time ahead, checked above).
         let ahead = at_seq.map_or(0, |s| s.saturating_sub(self.seq.load(Ordering::Relaxed)));
-        let deadline = Instant::now() + Duration::from_secs_f64(ahead as f64 * period + 10.0);
+        let wait_s = (ahead as f64 * period + 10.0).min(2.0 * limits::MAX_SCHEDULE_AHEAD_S);
+        let deadline = Instant::now() + Duration::from_secs_f64(wait_s);
         loop {
+            if self.stop.load(Ordering::Relaxed) {
+                return (false, "the controller is stopping".into(), None);
+            }
             let left = deadline.saturating_duration_since(Instant::now());
-            match self.from_loop.recv_timeout(left) {
+            if left.is_zero() {
+                return (
+                    false,
+                    "accepted but not carried out in time (is the plant running?)".into(),
+                    None,
+                );
+            }
+            match self.from_loop.recv_timeout(left.min(STOP_POLL)) {
                 Ok(e) if e.id == id => return (true, warnings.join("\n"), Some(e)),
                 Ok(other) => publish(&other, 0),
-                Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => {
-                    return (
-                        false,
-                        "accepted but not carried out in time (is the plant running?)".into(),
-                        None,
-                    )
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => {
+                    return (false, "the controller is stopping".into(), None)
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn requests_past_the_limits_are_refused_naming_the_limit() {
+        let req = |at_seq, blend_cycles| SwitchRequest {
+            layout_version: LAYOUT_VERSION,
+            at_seq,
+            blend_cycles,
+            ..Default::default()
+        };
+        let why = out_of_bounds(&req(u64::MAX - 1, 0), 50, 0.0025).unwrap();
+        assert!(
+            why.contains("at_seq 18446744073709551614") && why.contains("limit is 1440000 cycles"),
+            "{why}"
+        );
+        let why = out_of_bounds(&req(u64::MAX, u32::MAX), 50, 0.0025).unwrap();
+        assert!(why.contains("limit of 100000 cycles"), "{why}");
+        assert!(out_of_bounds(&req(50 + 1_440_000, 100_000), 50, 0.0025).is_none());
+        assert!(out_of_bounds(&req(51 + 1_440_000, 0), 50, 0.0025).is_some());
+        assert!(
+            out_of_bounds(&req(u64::MAX, 0), 50, 0.0025).is_none(),
+            "next cycle"
+        );
     }
 }

@@ -2,6 +2,12 @@
 //! request-response). A request becomes a [`HandoverPlan`] for the loop (a bounded channel: no
 //! allocation, no lock on the loop's side); the answer waits for the loop's event. Every
 //! handover and fallback is also published as a [`SwapNotice`] for the supervisor's live view.
+//!
+//! A request is bounded before it reaches the loop, whoever sent it: `at_seq` at most
+//! [`limits::MAX_SCHEDULE_AHEAD_S`] of cycles ahead of the plant's seq, `window_cycles` at most
+//! [`limits::MAX_WINDOW_S`] of cycles, both at the configured period; a refusal names the limit.
+//! Every wait here looks at the stop flag at least every [`STOP_POLL`], so the plant's join of
+//! this thread never waits longer than that.
 
 use crate::sources::{HandoverEvent, HandoverPlan};
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -9,10 +15,38 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use torqueloop_config::limits;
 use torqueloop_proto::{
     ipc, notice_kind, put_text, HandoverRequest, HandoverResponse, SwapNotice, LAYOUT_VERSION,
 };
 use torqueloop_rt::monotonic_ns;
+
+/// The longest a wait of the worker goes without looking at the stop flag.
+pub const STOP_POLL: Duration = Duration::from_millis(50);
+
+/// Why `req` cannot be carried out by a plant at `now` running at `period_s`, if it cannot:
+/// `at_seq` (other than `u64::MAX`, "the next cycle") more than one hour of cycles ahead, or a
+/// window longer than one minute of cycles.
+pub fn out_of_bounds(req: &HandoverRequest, now: u64, period_s: f64) -> Option<String> {
+    let max_ahead = limits::max_schedule_ahead_cycles(period_s);
+    if req.at_seq != u64::MAX && req.at_seq.saturating_sub(now) > max_ahead {
+        return Some(format!(
+            "at_seq {} is {} cycles ahead of the plant's seq {now}; the limit is {max_ahead} cycles ({} s at the {period_s} s period)",
+            req.at_seq,
+            req.at_seq - now,
+            limits::MAX_SCHEDULE_AHEAD_S
+        ));
+    }
+    let max_window = limits::max_window_cycles(period_s);
+    if req.window_cycles > max_window {
+        return Some(format!(
+            "window_cycles {} is more than the limit of {max_window} cycles ({} s at the {period_s} s period)",
+            req.window_cycles,
+            limits::MAX_WINDOW_S
+        ));
+    }
+    None
+}
 
 /// The worker's side of the channels to the loop.
 pub struct Worker {
@@ -49,7 +83,10 @@ fn notice(e: &HandoverEvent, latency_ns: u64) -> SwapNotice {
         bump: e.bump.unwrap_or([f64::NAN; 2]),
         ..Default::default()
     };
-    n.message_len = put_text(&mut n.message, e.refused.unwrap_or(""));
+    n.message_len = put_text(
+        &mut n.message,
+        &e.refused.map(|r| r.to_string()).unwrap_or_default(),
+    );
     n
 }
 
@@ -128,6 +165,9 @@ impl Worker {
         }
         let received = monotonic_ns();
         let now = self.seq.load(Ordering::Relaxed);
+        if let Some(why) = out_of_bounds(req, now, self.period_s) {
+            return refuse(&why);
+        }
         let at_seq = if req.at_seq == u64::MAX {
             now + 1
         } else {
@@ -145,13 +185,20 @@ impl Worker {
             Err(TrySendError::Full(_)) => return refuse(crate::sources::REFUSED_IN_PROGRESS),
             Err(TrySendError::Disconnected(_)) => return refuse("the plant is stopping"),
         }
-        // The loop answers within the window, or refuses at its end.
-        let cycles = (at_seq - now) + u64::from(plan.window_cycles);
-        let deadline =
-            Instant::now() + Duration::from_secs_f64(cycles as f64 * self.period_s + 10.0);
+        // The loop answers within the window, or refuses at its end (both bounded above, so
+        // this is at most an hour and a minute of loop time, plus a margin).
+        let cycles = (at_seq - now).saturating_add(u64::from(plan.window_cycles));
+        let wait_s = (cycles as f64 * self.period_s + 10.0).min(2.0 * limits::MAX_SCHEDULE_AHEAD_S);
+        let deadline = Instant::now() + Duration::from_secs_f64(wait_s);
         loop {
+            if self.stop.load(Ordering::Relaxed) {
+                return refuse("the plant is stopping");
+            }
             let left = deadline.saturating_duration_since(Instant::now());
-            match self.from_loop.recv_timeout(left) {
+            if left.is_zero() {
+                return refuse("the plant did not carry it out in time (is it still running?)");
+            }
+            match self.from_loop.recv_timeout(left.min(STOP_POLL)) {
                 Ok(e) if e.id == id => {
                     publish(&e, monotonic_ns() - received);
                     let mut r = HandoverResponse {
@@ -163,14 +210,56 @@ impl Worker {
                         bump: e.bump.unwrap_or([f64::NAN; 2]),
                         ..Default::default()
                     };
-                    r.message_len = put_text(&mut r.message, e.refused.unwrap_or(""));
+                    r.message_len = put_text(
+                        &mut r.message,
+                        &e.refused.map(|r| r.to_string()).unwrap_or_default(),
+                    );
                     return r;
                 }
                 Ok(other) => publish(&other, 0),
-                Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => {
-                    return refuse("the plant did not carry it out in time (is it still running?)")
-                }
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => return refuse("the plant is stopping"),
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn req(at_seq: u64, window_cycles: u32) -> HandoverRequest {
+        HandoverRequest {
+            layout_version: LAYOUT_VERSION,
+            to_source: 2,
+            at_seq,
+            window_cycles,
+            reserved: 0,
+        }
+    }
+
+    #[test]
+    fn requests_past_the_limits_are_refused_naming_the_limit() {
+        let period = 0.0025;
+        let why = out_of_bounds(&req(u64::MAX, u32::MAX), 100, period).unwrap();
+        assert!(
+            why.contains("window_cycles 4294967295") && why.contains("limit of 24000 cycles"),
+            "{why}"
+        );
+        let why = out_of_bounds(&req(u64::MAX - 1, 400), 100, period).unwrap();
+        assert!(
+            why.contains("at_seq 18446744073709551614") && why.contains("limit is 1440000 cycles"),
+            "{why}"
+        );
+        assert!(out_of_bounds(&req(100 + 1_440_000, 24_000), 100, period).is_none());
+        assert!(out_of_bounds(&req(101 + 1_440_000, 400), 100, period).is_some());
+        assert!(
+            out_of_bounds(&req(u64::MAX, 400), 100, period).is_none(),
+            "next cycle"
+        );
+        assert!(
+            out_of_bounds(&req(3, 400), 100, period).is_none(),
+            "in the past: next cycle"
+        );
     }
 }

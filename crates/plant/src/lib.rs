@@ -10,13 +10,14 @@
 //! time, which makes a run reproduce `torqueloop sim` bit for bit.
 #![deny(missing_docs)]
 
+pub mod authority;
 pub mod handover;
+pub mod recorder;
 pub mod sources;
 
 use anyhow::{bail, Context};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::PortFactory as _;
-use serde::Serialize;
 use sources::{HandoverEvent, Sources};
 use std::path::Path;
 use torqueloop_config::{Config, RunMode, WaitStrategy};
@@ -26,52 +27,16 @@ use torqueloop_proto::{
     TorqueCommand, LAYOUT_VERSION,
 };
 use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
-use torqueloop_sim::{control_instant, record, CycleSample, Metrics, PlantCore};
+use torqueloop_sim::{control_instant, record, PlantCore};
 
 /// Lockstep: how long the plant waits for command k before sending sample k again.
 const LOCKSTEP_RESEND_NS: u64 = 50_000_000;
 /// Lockstep: once one of the two sources collected has answered, how long the other gets if it
 /// is present (a lockstep run has no deadline to fall back at).
 const LOCKSTEP_SECOND_SOURCE_NS: u64 = 500_000_000;
-/// Handovers and fallbacks recorded per run (more are carried out, not recorded).
-const MAX_HANDOVER_EVENTS: usize = 1024;
 
-/// What the plant reports at the end of a run (`plant.json`).
-#[derive(Debug, Clone, Serialize)]
-pub struct PlantSummary {
-    /// `realtime` or `lockstep`.
-    pub mode: &'static str,
-    /// Closed-loop figures of the recorded cycles.
-    #[serde(flatten)]
-    pub metrics: Metrics,
-    /// Cycles without a valid command by the deadline.
-    pub deadline_misses: u64,
-    /// Commands refused (late, stale, foreign, non-finite).
-    pub rejected_commands: u64,
-    /// Commands from standby or backup sources (not applied, not refused).
-    pub standby_commands: u64,
-    /// Every handover (carried out or refused) and fallback, in order.
-    pub handovers: Vec<HandoverEvent>,
-    /// The source applied at the end.
-    pub final_source: u32,
-    /// Cycles where zero torque was applied after the hold ran out.
-    pub safe_torque_cycles: u64,
-    /// Cycles where the last valid torque was held.
-    pub held_cycles: u64,
-    /// Wake-ups more than one period late (ticks skipped).
-    pub overruns: u64,
-    /// The torque written to the drives when the plant stopped (always zero).
-    pub final_tau: [f64; 2],
-    /// Cycles per second of wall time.
-    pub cycles_per_s: f64,
-    /// Whether the run stopped early (signal).
-    pub interrupted: bool,
-    /// Samples or cycle records that could not be loaned or sent (lost, never waited for).
-    pub publish_failures: u64,
-    /// Allocation requests in the loop after its first cycle: none reach `malloc`; iceoryx2
-    /// asks for one small block per loaned sample, recycled by `CountingAllocator`.
-    pub loop_allocations: torqueloop_rt::AllocationCounts,
-}
+/// What the plant reports (`plant.json`, rewritten every second while it runs).
+pub type PlantSummary = torqueloop_report::artifacts::PlantFile;
 
 /// Why a command is refused, as [`reject_reason`] bits; 0 if it is valid for `seq` from
 /// `active_source`.
@@ -228,9 +193,22 @@ pub fn run(
     let sensor = ipc::sensor(&node, instance).map_err(anyhow::Error::msg)?;
     let sample_pub = match sensor.publisher_builder().create() {
         Ok(p) => p,
-        Err(e) => bail!(
-            "another torqueloop-plant is already running on instance `{instance}` ({e:?}): only one plant may drive an arm; stop it, or give this one another ipc.instance"
-        ),
+        Err(e) => {
+            let holders = ipc::publisher_holders(&sensor, instance);
+            if holders
+                .iter()
+                .all(|h| h.starts_with(&format!("{} (", nodes::PLANT)))
+            {
+                bail!(
+                    "another torqueloop-plant is already running on instance `{instance}` ({}; {e:?}): only one plant may drive an arm; stop it, or give this one another ipc.instance",
+                    holders.join(", ")
+                )
+            }
+            bail!(
+                "the sensor publisher slot of instance `{instance}` is held by {}, not a torqueloop-plant ({e:?}): stop that process, or give this plant another ipc.instance",
+                holders.join(", ")
+            )
+        }
     };
     let command = ipc::command(&node, instance).map_err(anyhow::Error::msg)?;
     let command_sub = command
@@ -238,10 +216,12 @@ pub fn run(
         .create()
         .map_err(|e| anyhow::anyhow!("cannot subscribe to commands: {e:?}"))?;
     let cycle = ipc::cycle(&node, instance).map_err(anyhow::Error::msg)?;
-    let cycle_pub = cycle
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot publish cycle records: {e:?}"))?;
+    let cycle_pub = cycle.publisher_builder().create().map_err(|e| {
+        anyhow::anyhow!(
+            "cannot publish cycle records on instance `{instance}`: its one publisher slot is held by {} ({e:?}); stop that process, or give this plant another ipc.instance",
+            ipc::publisher_holders(&cycle, instance).join(", ")
+        )
+    })?;
     let notifier = match cfg.ipc.wait {
         WaitStrategy::Event => Some(
             ipc::sample_event(&node, instance)
@@ -275,6 +255,22 @@ pub fn run(
         stop: stop_worker,
         thread: Some(worker),
     };
+    // Which port may speak for which source; a helper thread tells the loop which ports left.
+    let (live_ports, stop_watch, watch) =
+        authority::spawn_watch(instance, vec![cfg.rt.plant_core, cfg.rt.controller_core])?;
+    let _watch = StopOnDrop {
+        stop: stop_watch,
+        thread: Some(watch),
+    };
+    let mut bindings = authority::Bindings::new();
+    // The recorder streams rows to disk from its own thread, spawned (like the worker) before
+    // this thread takes its core and SCHED_FIFO.
+    let lockstep = lockstep_mode(cfg);
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let (mut recorded, mut recorder) = recorder::channel(cfg, out, lockstep)?;
+    let counters = std::sync::Arc::clone(recorded.counters_arc());
     let outcome = torqueloop_rt::apply(&rt_request(cfg));
     eprintln!("plant: {outcome}");
     // The default 50 µs timer slack would be added to every sleep of the loop.
@@ -309,25 +305,22 @@ pub fn run(
     }
     let _ = sample_pub.update_connections();
     let _ = cycle_pub.update_connections();
+    recorder.restart_clock();
+    let recorder_thread = std::thread::Builder::new()
+        .name("recorder".into())
+        .spawn(move || recorder.run())?;
 
-    let mode = cfg.plant.mode;
-    let lockstep = mode == RunMode::Lockstep;
     let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
     let deadline_ns = (cfg.r#loop.period_s * cfg.plant.deadline_fraction * 1e9) as u64;
     let lockstep_timeout_ns = (cfg.ipc.lockstep_timeout_s * 1e9) as u64;
     let cycles = cfg.cycles();
-    let torque_limit = Vector::<2>::from(cfg.board.torque_limit);
     let trajectory = cfg.trajectory();
-    let mut sources = Sources::new(cfg.ipc.active_source);
-    let mut handovers: Vec<HandoverEvent> = Vec::with_capacity(MAX_HANDOVER_EVENTS);
-    let mut standby_total = 0u64;
+    let mut sources = Sources::new(cfg.ipc.active_source, sources::HandoverRules::of(cfg));
 
     let mut core = PlantCore::new(cfg);
     let mut hold = TorqueHold::new(cfg.board.hold_periods);
-    // Everything the loop writes is allocated here, before the first tick.
-    let mut samples: Vec<CycleSample> = Vec::with_capacity(cycles as usize);
-    let (mut misses, mut rejected_total, mut safe_cycles, mut held_cycles, mut overruns) =
-        (0u64, 0u64, 0u64, 0u64, 0u64);
+    // Counted here for the last words; the recorder counts the rest from the rows.
+    let (mut misses, mut rejected_total, mut cycles_done) = (0u64, 0u64, 0u64);
     let mut status = if lockstep { sensor_status::LOCKSTEP } else { 0 };
     let loop_started_ns = monotonic_ns();
     let mut clock = PeriodicClock::new(
@@ -338,6 +331,8 @@ pub fn run(
     let mut interrupted = false;
     let mut spins = 0u32;
     let mut publish_failures = 0u64;
+    let mut overruns = 0u64;
+    let mut failure: Option<anyhow::Error> = None;
     let mut pending_loan: Option<ipc::Loan<SensorSample>> = None;
     // Counted from the end of cycle 0: the first send may set up connections lazily.
     let mut allocations_mark = None;
@@ -359,6 +354,9 @@ pub fn run(
                 let _ = command_sub.has_samples();
             });
             overruns += tick.overruns;
+            counters
+                .overruns
+                .store(overruns, std::sync::atomic::Ordering::Relaxed);
             (tick.ideal_ns, tick.actual_ns)
         };
         let m = core.sample();
@@ -390,6 +388,7 @@ pub fn run(
             ideal_ns + deadline_ns
         };
         current_seq.store(seq, std::sync::atomic::Ordering::Relaxed);
+        let mut refused_plan = None;
         if let Ok(plan) = plans.try_recv() {
             if let Err(why) = sources.offer(plan) {
                 let refusal = HandoverEvent {
@@ -401,11 +400,9 @@ pub fn run(
                     effective_seq: None,
                     latency_cycles: None,
                     bump: None,
-                    refused: Some(why),
+                    refused: Some(why.into()),
                 };
-                if handovers.len() < handovers.capacity() {
-                    handovers.push(refusal);
-                }
+                refused_plan = Some(refusal);
                 let _ = events_to_worker.try_send(refusal);
             }
         }
@@ -413,10 +410,35 @@ pub fn run(
         let mut primary: Option<(TorqueCommand, u64)> = None;
         let mut secondary: Option<(TorqueCommand, u64)> = None;
         let (mut rejected, mut rejected_count, mut standby) = (0u32, 0u32, 0u32);
+        let mut impostors = 0u32;
         loop {
             while let Ok(Some(received)) = command_sub.receive() {
                 let cmd = *received;
+                // Authority first: an id bound to another port (or a port bound to another id)
+                // is refused whatever it holds, and tells the sources nothing.
+                if cmd.layout_version == LAYOUT_VERSION {
+                    let port = received.header().publisher_id().value();
+                    let claims = cmd.u.iter().all(|x| x.is_finite());
+                    match bindings.admit(cmd.source_id, port, claims, &*live_ports, monotonic_ns())
+                    {
+                        authority::Verdict::Admit => {}
+                        authority::Verdict::Impostor => {
+                            rejected |= reject_reason::IMPOSTOR;
+                            rejected_count += 1;
+                            impostors += 1;
+                            continue;
+                        }
+                        // A restarted controller before the old port is seen gone: not
+                        // applied, not refused (counted with the standby commands).
+                        authority::Verdict::Unverified => {
+                            standby += 1;
+                            continue;
+                        }
+                    }
+                }
                 sources.heard(cmd.source_id, seq);
+                let own = judge(&cmd, seq, cmd.source_id) & !reject_reason::LATE;
+                sources.observe(cmd.source_id, cmd.seq, seq, own == 0);
                 let slot = if cmd.source_id == wanted.primary {
                     Some(&mut primary)
                 } else if Some(cmd.source_id) == wanted.secondary {
@@ -496,17 +518,15 @@ pub fn run(
                     cycle_flags::HANDOVER
                 };
             }
-            if handovers.len() < handovers.capacity() {
-                handovers.push(e);
-            }
             let _ = events_to_worker.try_send(e);
         }
-        standby_total += u64::from(standby);
         if valid.is_none() && lockstep && !shutdown.requested() {
-            bail!(
+            // The files still get every cycle before this one (the run is not complete).
+            failure = Some(anyhow::anyhow!(
                 "lockstep: no valid command for seq {seq} within {} s (ipc.lockstep_timeout_s); is the controller on instance `{instance}` still running?",
                 cfg.ipc.lockstep_timeout_s
-            );
+            ));
+            break;
         }
         if valid.is_none() {
             flags |= cycle_flags::DEADLINE_MISSED;
@@ -516,11 +536,9 @@ pub fn run(
         flags |= decision.flags;
         status = if lockstep { sensor_status::LOCKSTEP } else { 0 };
         if decision.flags & cycle_flags::SAFE_TORQUE != 0 {
-            safe_cycles += 1;
             status |= sensor_status::SAFE_TORQUE;
         }
         if decision.flags & cycle_flags::HELD != 0 {
-            held_cycles += 1;
             status |= sensor_status::HELD;
         }
         rejected_total += u64::from(rejected_count);
@@ -560,59 +578,48 @@ pub fn run(
             theta_hat: cycle.theta_hat,
         };
         publish_failures += u64::from(!ipc::publish(&cycle_pub, record));
-        samples.push(cycle);
+        counters
+            .publish_failures
+            .store(publish_failures, std::sync::atomic::Ordering::Relaxed);
+        recorded.send(recorder::Recorded {
+            sample: cycle,
+            flags,
+            rejected_count,
+            impostor_count: impostors,
+            standby,
+            active_source: record.active_source,
+            event,
+            refused_plan,
+        });
+        cycles_done += 1;
         allocations_mark.get_or_insert_with(torqueloop_rt::AllocationCounts::now);
     }
     let loop_allocations =
         allocations_mark.map_or_else(Default::default, torqueloop_rt::AllocationCounts::elapsed);
     // The drives end at zero torque whatever happened.
     let final_tau = core.board().drive(&Vector::<2>::zeros()).tau;
-    let wall_s = (monotonic_ns() - loop_started_ns) as f64 * 1e-9;
-    let variant = cfg.controller.variant.id();
-    let metrics = Metrics::from_samples(
-        &samples,
-        variant,
-        cfg.r#loop.period_s,
-        torque_limit,
-        &cfg.metrics,
-    );
-    let summary = PlantSummary {
-        mode: if lockstep { "lockstep" } else { "realtime" },
-        cycles_per_s: if wall_s > 0.0 {
-            samples.len() as f64 / wall_s
-        } else {
-            0.0
-        },
-        metrics,
-        deadline_misses: misses,
-        rejected_commands: rejected_total,
-        standby_commands: standby_total,
-        final_source: sources.active(),
-        handovers,
-        safe_torque_cycles: safe_cycles,
-        held_cycles,
-        overruns,
-        final_tau: [final_tau[0], final_tau[1]],
-        interrupted,
-        publish_failures,
-        loop_allocations,
-    };
-    eprintln!(
-        "plant: stopped after {} cycles ({} deadline misses, {} rejected commands); drives at zero torque",
-        samples.len(),
-        misses,
-        rejected_total
-    );
-    if let Some(dir) = out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("trajectory.csv"))?);
-        torqueloop_sim::write_csv(&samples, &mut csv)?;
-        std::io::Write::flush(&mut csv)?;
-        std::fs::write(
-            dir.join("plant.json"),
-            serde_json::to_string_pretty(&summary)? + "\n",
-        )?;
+    counters
+        .interrupted
+        .store(interrupted, std::sync::atomic::Ordering::Relaxed);
+    drop(recorded);
+    let recorder = recorder_thread
+        .join()
+        .map_err(|_| anyhow::anyhow!("the recorder thread panicked"))??;
+    if let Some(e) = failure {
+        // Rows and plant.json (`complete: false`) are on disk; the report says it was cut short.
+        recorder.abandon()?;
+        return Err(e);
     }
+    let summary = recorder.finish(
+        [final_tau[0], final_tau[1]],
+        torqueloop_report::artifacts::Allocations {
+            requests: loop_allocations.requests,
+            system: loop_allocations.system,
+        },
+    )?;
+    eprintln!(
+        "plant: stopped after {cycles_done} cycles ({misses} deadline misses, {rejected_total} rejected commands); drives at zero torque"
+    );
     Ok(summary)
 }
 

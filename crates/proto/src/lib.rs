@@ -115,6 +115,9 @@ pub mod reject_reason {
     pub const LATE: u32 = 1 << 3;
     /// Its layout version is not ours.
     pub const VERSION: u32 = 1 << 4;
+    /// Its source id is bound to another iceoryx2 port (the publisher that claimed it first in
+    /// this run), or its port is bound to another source id.
+    pub const IMPOSTOR: u32 = 1 << 5;
 }
 
 /// What the plant did in cycle k. Plant → supervisor (and the run's records).
@@ -431,8 +434,9 @@ pub mod services {
     /// Subscriber buffer of the sensor and command services: one sample in flight, one spare.
     pub const CONTROL_BUFFER: usize = 2;
     /// Subscriber buffer of the cycle and status services: a slow supervisor may lag this many
-    /// cycles (≈ 10 s at 400 Hz) before the oldest records are overwritten.
-    pub const LOG_BUFFER: usize = 4096;
+    /// cycles (≈ 40 s at 400 Hz, a fraction of a second in lockstep, where it writes each record
+    /// to cycles.csv as it comes) before the oldest records are overwritten.
+    pub const LOG_BUFFER: usize = 16384;
     /// Publishers allowed on the command service (the active controller, a standby, a foreign
     /// one that the plant refuses).
     pub const MAX_COMMAND_PUBLISHERS: usize = 4;
@@ -481,6 +485,8 @@ pub mod services {
     }
 }
 
+pub mod access;
+
 /// iceoryx2 set-up shared by the processes: one isolated configuration per instance.
 pub mod ipc {
     use iceoryx2::node::NodeView;
@@ -501,19 +507,44 @@ pub mod ipc {
 
     /// A node named `name` on `instance`. Signal handling is left to the process (signal-hook):
     /// iceoryx2 would otherwise install its own SIGINT/SIGTERM handlers on the first wait.
+    ///
+    /// Owner-only (see [`super::access`]): refuses an instance whose iceoryx2 files another user
+    /// owns or may write, and makes the management file iceoryx2 creates world-writable
+    /// owner-only; a failure caused by another user's files says "permission denied: …".
     pub fn node(instance: &str, name: &str) -> Result<Node<Service>, String> {
         set_log_level(LogLevel::Error);
         let node_name: NodeName = name
             .try_into()
             .map_err(|e| format!("invalid node name {name:?}: {e:?}"))?;
-        NodeBuilder::new()
+        let cfg = config(instance);
+        super::access::check(&cfg).map_err(|e| e.to_string())?;
+        let created = NodeBuilder::new()
             .name(&node_name)
-            .config(&config(instance))
+            .config(&cfg)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<Service>()
-            .map_err(|e| {
-                format!("cannot create iceoryx2 node {name} on instance {instance}: {e:?}")
-            })
+            .create::<Service>();
+        let tightened = super::access::tighten(&cfg);
+        match created {
+            Ok(node) => tightened.map(|()| node).map_err(|e| e.to_string()),
+            Err(e) => Err(match super::access::explain(&cfg) {
+                Some(why) => why.to_string(),
+                None => format!("cannot create iceoryx2 node {name} on instance {instance}: {e:?}"),
+            }),
+        }
+    }
+
+    /// The message of a failed service open: the permission problem behind it if there is one
+    /// (see [`super::access::explain`]), else iceoryx2's error.
+    fn service_error(
+        node: &Node<Service>,
+        what: &str,
+        name: &str,
+        e: impl core::fmt::Debug,
+    ) -> String {
+        match super::access::explain(node.config()) {
+            Some(why) => why.to_string(),
+            None => format!("cannot open {what} {name}: {e:?}"),
+        }
     }
 
     /// A service name, or a message saying why it is not one.
@@ -551,7 +582,7 @@ pub mod ipc {
             .history_size(history)
             .enable_safe_overflow(true)
             .open_or_create()
-            .map_err(|e| format!("cannot open service {name}: {e:?}"))
+            .map_err(|e| service_error(node, "service", name, e))
     }
 
     /// A publisher of this protocol.
@@ -674,7 +705,7 @@ pub mod ipc {
             .max_servers(1)
             .max_clients(8)
             .open_or_create()
-            .map_err(|e| format!("cannot open service {name}: {e:?}"))
+            .map_err(|e| service_error(node, "service", &name, e))
     }
 
     /// `torqueloop/<instance>/switch`.
@@ -685,7 +716,7 @@ pub mod ipc {
             .max_servers(4)
             .max_clients(8)
             .open_or_create()
-            .map_err(|e| format!("cannot open service {name}: {e:?}"))
+            .map_err(|e| service_error(node, "service", &name, e))
     }
 
     /// Sends `request` over a request-response service: waits until `server_until` for a
@@ -778,7 +809,7 @@ pub mod ipc {
         node.service_builder(&service_name(&name)?)
             .event()
             .open_or_create()
-            .map_err(|e| format!("cannot open event {name}: {e:?}"))
+            .map_err(|e| service_error(node, "event", &name, e))
     }
 
     /// Removes the resources of every dead node of `instance` (what a node start does anyway;
@@ -794,18 +825,50 @@ pub mod ipc {
         removed
     }
 
-    /// Whether a live node named `name` exists on `instance` (dead ones are cleaned up as seen).
+    /// Whether a live node named `name`, or `name/…` (a controller's node is
+    /// `torqueloop-controller/source-<id>`, see [`super::nodes::controller`]), exists on
+    /// `instance` (dead ones are cleaned up as seen).
     pub fn node_alive(instance: &str, name: &str) -> bool {
-        let mut alive = false;
+        !live_nodes(instance, |n| {
+            n == name
+                || n.strip_prefix(name)
+                    .is_some_and(|rest| rest.starts_with('/'))
+        })
+        .is_empty()
+    }
+
+    /// A live node of an instance, as [`live_nodes`] lists it.
+    #[derive(Debug, Clone, PartialEq, Eq)]
+    pub struct LiveNode {
+        /// Its name.
+        pub name: String,
+        /// The process it lives in.
+        pub pid: u32,
+        /// iceoryx2's id of it (`UniqueNodeId::value`).
+        pub id: u128,
+    }
+
+    impl core::fmt::Display for LiveNode {
+        fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+            write!(f, "{} (pid {})", self.name, self.pid)
+        }
+    }
+
+    /// The live nodes of `instance` whose name `matches` (dead ones are cleaned up as seen).
+    pub fn live_nodes(instance: &str, mut matches: impl FnMut(&str) -> bool) -> Vec<LiveNode> {
+        let mut found = Vec::new();
         let _ = Node::<Service>::list(&config(instance), |state| {
             match state {
-                NodeState::Alive(view)
-                    if view
-                        .details()
-                        .as_ref()
-                        .is_some_and(|d| d.name().as_str() == name) =>
-                {
-                    alive = true;
+                NodeState::Alive(view) => {
+                    if let Some(d) = view.details().as_ref() {
+                        if matches(d.name().as_str()) {
+                            found.push(LiveNode {
+                                name: d.name().as_str().to_owned(),
+                                pid: d.process_id().value() as u32,
+                                id: view.id().value(),
+                            });
+                        }
+                    }
                 }
                 NodeState::Dead(view) => {
                     let _ = view.try_remove_stale_resources();
@@ -814,7 +877,32 @@ pub mod ipc {
             }
             CallbackProgression::Continue
         });
-        alive
+        found
+    }
+
+    /// Who holds the publisher ports of `service`: one "name (pid N)" per publisher, its node
+    /// looked up on `instance` (a node that is not alive reads "a dead node (pid N)").
+    pub fn publisher_holders<T: core::fmt::Debug + ZeroCopySend>(
+        service: &PubSub<T>,
+        instance: &str,
+    ) -> Vec<String> {
+        let mut owners = Vec::new();
+        service.dynamic_config().list_publishers(|p| {
+            let pid = p
+                .node_id
+                .pid::<Service>()
+                .map_or(0, |pid| pid.value() as u32);
+            owners.push((p.node_id.value(), pid));
+            CallbackProgression::Continue
+        });
+        let nodes = live_nodes(instance, |_| true);
+        owners
+            .into_iter()
+            .map(|(id, pid)| match nodes.iter().find(|n| n.id == id) {
+                Some(n) => n.to_string(),
+                None => format!("a dead node (pid {pid})"),
+            })
+            .collect()
     }
 }
 
@@ -822,8 +910,15 @@ pub mod ipc {
 pub mod nodes {
     /// The plant's node.
     pub const PLANT: &str = "torqueloop-plant";
-    /// A controller's node.
+    /// A controller's node: `torqueloop-controller/source-<id>` (see [`controller`]); match it
+    /// with [`crate::ipc::node_alive`], which takes the `/…` suffix.
     pub const CONTROLLER: &str = "torqueloop-controller";
+
+    /// The node name of the controller with command source `source_id`: one live controller per
+    /// source id and instance.
+    pub fn controller(source_id: u32) -> String {
+        format!("{CONTROLLER}/source-{source_id}")
+    }
     /// The supervisor's node.
     pub const SUPERVISOR: &str = "torqueloop-supervisor";
 }

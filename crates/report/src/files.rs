@@ -1,5 +1,7 @@
-//! The files a run leaves: cycles.csv, HdrHistogram interval logs and percentile distributions.
+//! The files a run leaves: cycles.csv and baseline.csv (over [`crate::artifacts`]), HdrHistogram
+//! interval logs and percentile distributions.
 
+use crate::artifacts::{read_csv, write_rows, BaselineRow, CycleRow};
 use crate::ReportError;
 use hdrhistogram::serialization::interval_log::{
     IntervalLogIterator, IntervalLogWriterBuilder, LogEntry, Tag,
@@ -11,41 +13,10 @@ use std::path::Path;
 use std::time::{Duration, SystemTime};
 use torqueloop_proto::CycleRecord;
 
-/// The header of cycles.csv.
-pub const CYCLES_CSV_HEADER: &str = "seq,ideal_tick_ns,actual_tick_ns,sample_publish_ns,command_arrival_ns,controller_receive_ns,controller_send_ns,flags,rejected,rejected_count,saturated,active_source,variant,q1,q2,e1,e2,u1,u2,tau1,tau2,standby_commands";
-
-/// Writes cycle records as CSV (every field the reports use, at full precision).
+/// Writes cycle records as cycles.csv ([`crate::artifacts::CycleRow`]).
 pub fn write_cycles_csv(records: &[CycleRecord], w: &mut impl Write) -> io::Result<()> {
-    writeln!(w, "{CYCLES_CSV_HEADER}")?;
-    for r in records {
-        writeln!(
-            w,
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            r.seq,
-            r.ideal_tick_ns,
-            r.actual_tick_ns,
-            r.sample_publish_ns,
-            r.command_arrival_ns,
-            r.controller_receive_ns,
-            r.controller_send_ns,
-            r.flags,
-            r.rejected,
-            r.rejected_count,
-            r.saturated,
-            r.active_source,
-            r.variant,
-            r.q[0],
-            r.q[1],
-            r.error[0],
-            r.error[1],
-            r.u[0],
-            r.u[1],
-            r.tau[0],
-            r.tau[1],
-            r.standby_commands
-        )?;
-    }
-    Ok(())
+    let rows: Vec<CycleRow> = records.iter().map(CycleRow::from).collect();
+    write_rows(w, &rows)
 }
 
 fn malformed(path: &Path, line: usize, what: impl Into<String>) -> ReportError {
@@ -56,73 +27,12 @@ fn malformed(path: &Path, line: usize, what: impl Into<String>) -> ReportError {
     }
 }
 
-/// Reads cycles.csv back into records.
+/// Reads cycles.csv back into records (all in memory: for plots and tests; the report
+/// streams it).
 pub fn read_cycles_csv(path: &Path) -> Result<Vec<CycleRecord>, ReportError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ReportError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    let mut lines = text.lines();
-    if lines.next() != Some(CYCLES_CSV_HEADER) {
-        return Err(malformed(path, 1, "not the cycles.csv header"));
-    }
-    let mut out = Vec::new();
-    for (i, line) in lines.enumerate() {
-        let n = i + 2;
-        let cells: Vec<&str> = line.split(',').collect();
-        if cells.len() != 22 {
-            return Err(malformed(
-                path,
-                n,
-                format!("{} fields, expected 22", cells.len()),
-            ));
-        }
-        let int = |k: usize| -> Result<u64, ReportError> {
-            cells[k].parse::<u64>().map_err(|_| {
-                malformed(
-                    path,
-                    n,
-                    format!("field {} = {:?} is not an integer", k + 1, cells[k]),
-                )
-            })
-        };
-        let real = |k: usize| -> Result<f64, ReportError> {
-            cells[k].parse::<f64>().map_err(|_| {
-                malformed(
-                    path,
-                    n,
-                    format!("field {} = {:?} is not a number", k + 1, cells[k]),
-                )
-            })
-        };
-        let small = |k: usize| -> Result<u32, ReportError> {
-            u32::try_from(int(k)?)
-                .map_err(|_| malformed(path, n, format!("field {} out of range", k + 1)))
-        };
-        out.push(CycleRecord {
-            layout_version: torqueloop_proto::LAYOUT_VERSION,
-            seq: int(0)?,
-            ideal_tick_ns: int(1)?,
-            actual_tick_ns: int(2)?,
-            sample_publish_ns: int(3)?,
-            command_arrival_ns: int(4)?,
-            controller_receive_ns: int(5)?,
-            controller_send_ns: int(6)?,
-            flags: small(7)?,
-            rejected: small(8)?,
-            rejected_count: small(9)?,
-            saturated: small(10)?,
-            active_source: small(11)?,
-            variant: small(12)?,
-            standby_commands: small(21)?,
-            q: [real(13)?, real(14)?],
-            error: [real(15)?, real(16)?],
-            u: [real(17)?, real(18)?],
-            tau: [real(19)?, real(20)?],
-            theta_hat: [0.0; 7],
-        });
-    }
-    Ok(out)
+    read_csv::<CycleRow>(path)?
+        .map(|r| r.map(CycleRecord::from))
+        .collect()
 }
 
 /// Writes `intervals` (start offset, histogram of that interval) as an HdrHistogram interval
@@ -142,6 +52,97 @@ pub fn write_interval_log(
             .map_err(|e| io::Error::other(format!("cannot write interval of {tag}: {e:?}")))?;
     }
     Ok(())
+}
+
+/// An HdrHistogram interval log written as the run goes: the header once, then one interval
+/// line per [`IntervalLogAppender::write`], each flushed to the kernel at once (a crash loses
+/// nothing already closed). Memory stays fixed however many intervals are written.
+pub struct IntervalLogAppender {
+    file: io::BufWriter<std::fs::File>,
+    tag: String,
+    serializer: V2Serializer,
+    start_time: SystemTime,
+}
+
+impl IntervalLogAppender {
+    /// Creates (or truncates) `path`, tagged `tag`, its intervals counted from `start_time`.
+    pub fn create(path: &Path, tag: &str, start_time: SystemTime) -> Result<Self, ReportError> {
+        let file = std::fs::File::create(path).map_err(|source| ReportError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        let mut log = Self {
+            file: io::BufWriter::new(file),
+            tag: tag.to_owned(),
+            serializer: V2Serializer::new(),
+            start_time,
+        };
+        let io = |source| ReportError::Io {
+            path: path.display().to_string(),
+            source,
+        };
+        IntervalLogWriterBuilder::new()
+            .add_comment(&format!("torqueloop stage {tag}, values in ns"))
+            .with_start_time(start_time)
+            .begin_log_with(&mut log.file, &mut log.serializer)
+            .map_err(io)?;
+        log.file.flush().map_err(io)?;
+        Ok(log)
+    }
+
+    /// Appends to the log an earlier writer left at `path` (a restarted supervisor), keeping
+    /// its start time; creates it with `start_time` if there is none.
+    pub fn append(path: &Path, tag: &str, start_time: SystemTime) -> Result<Self, ReportError> {
+        let existing = std::fs::read_to_string(path).unwrap_or_default();
+        let recorded = existing.lines().find_map(|l| {
+            l.strip_prefix("#[StartTime: ")
+                .and_then(|rest| rest.split_whitespace().next())
+                .and_then(|secs| secs.parse::<f64>().ok())
+        });
+        let Some(secs) = recorded else {
+            return Self::create(path, tag, start_time);
+        };
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(path)
+            .map_err(|source| ReportError::Io {
+                path: path.display().to_string(),
+                source,
+            })?;
+        let mut file = io::BufWriter::new(file);
+        if !existing.is_empty() && !existing.ends_with('\n') {
+            // The killed writer's last line is cut: end it, so it reads as one bad line.
+            let _ = file.write_all(b"\n");
+        }
+        Ok(Self {
+            file,
+            tag: tag.to_owned(),
+            serializer: V2Serializer::new(),
+            start_time: SystemTime::UNIX_EPOCH + Duration::from_secs_f64(secs.max(0.0)),
+        })
+    }
+
+    /// The time the intervals' start offsets count from.
+    pub fn start_time(&self) -> SystemTime {
+        self.start_time
+    }
+
+    /// Appends one interval (`start` after the log's start time, `length` long) and flushes it.
+    pub fn write(
+        &mut self,
+        start: Duration,
+        length: Duration,
+        h: &Histogram<u64>,
+    ) -> io::Result<()> {
+        // A builder without comments or times writes no header: just the interval line.
+        let mut log =
+            IntervalLogWriterBuilder::new().begin_log_with(&mut self.file, &mut self.serializer)?;
+        log.write_histogram(h, start, length, Tag::new(&self.tag))
+            .map_err(|e| {
+                io::Error::other(format!("cannot write interval of {}: {e:?}", self.tag))
+            })?;
+        self.file.flush()
+    }
 }
 
 /// Reads an interval log back: the histograms of its intervals, in order.
@@ -227,43 +228,23 @@ pub fn write_percentile_distribution(
     )
 }
 
-/// The header of baseline.csv.
-pub const BASELINE_CSV_HEADER: &str = "tick,ideal_tick_ns,actual_tick_ns";
-
-/// Writes the OS baseline's ticks (ideal, actual) as CSV.
+/// Writes the OS baseline's ticks (ideal, actual) as baseline.csv.
 pub fn write_baseline_csv(ticks: &[(u64, u64)], w: &mut impl Write) -> io::Result<()> {
-    writeln!(w, "{BASELINE_CSV_HEADER}")?;
-    for (k, (ideal, actual)) in ticks.iter().enumerate() {
-        writeln!(w, "{k},{ideal},{actual}")?;
-    }
-    Ok(())
+    let rows: Vec<BaselineRow> = ticks
+        .iter()
+        .enumerate()
+        .map(|(k, &(ideal_tick_ns, actual_tick_ns))| BaselineRow {
+            tick: k as u64,
+            ideal_tick_ns,
+            actual_tick_ns,
+        })
+        .collect();
+    write_rows(w, &rows)
 }
 
 /// Reads baseline.csv back: (ideal, actual) per tick.
 pub fn read_baseline_csv(path: &Path) -> Result<Vec<(u64, u64)>, ReportError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ReportError::Io {
-        path: path.display().to_string(),
-        source,
-    })?;
-    let mut lines = text.lines();
-    if lines.next() != Some(BASELINE_CSV_HEADER) {
-        return Err(malformed(path, 1, "not the baseline.csv header"));
-    }
-    let mut out = Vec::new();
-    for (i, line) in lines.enumerate() {
-        let cells: Vec<u64> = line
-            .split(',')
-            .map(str::parse)
-            .collect::<Result<_, _>>()
-            .map_err(|_| malformed(path, i + 2, "not three integers"))?;
-        if cells.len() != 3 {
-            return Err(malformed(
-                path,
-                i + 2,
-                format!("{} fields, expected 3", cells.len()),
-            ));
-        }
-        out.push((cells[1], cells[2]));
-    }
-    Ok(out)
+    read_csv::<BaselineRow>(path)?
+        .map(|r| r.map(|r| (r.ideal_tick_ns, r.actual_tick_ns)))
+        .collect()
 }

@@ -4,17 +4,19 @@
 //! * [`Percentiles`]: p50 … p99.99 and max of a stage's HdrHistogram;
 //! * HdrHistogram files: interval logs ([`write_interval_log`]) and the percentile
 //!   distribution in HdrHistogram's text format ([`write_percentile_distribution`]);
-//! * `cycles.csv` written and read back ([`write_cycles_csv`], [`read_cycles_csv`]);
+//! * [`artifacts`]: every file of a run directory typed (serde rows and summaries), written as
+//!   the run goes and read back one row at a time;
 //! * [`rebuild`]: the report of a run directory, from its files, without rerunning anything.
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod artifacts;
 mod files;
 mod rebuild;
 
 pub use files::{
     read_baseline_csv, read_cycles_csv, read_interval_log, write_baseline_csv, write_cycles_csv,
-    write_interval_log, write_percentile_distribution, BASELINE_CSV_HEADER, CYCLES_CSV_HEADER,
+    write_interval_log, write_percentile_distribution, IntervalLogAppender,
 };
 pub use rebuild::{read_trajectory_csv, rebuild, LoopCounts};
 
@@ -181,18 +183,49 @@ impl Percentiles {
 
 /// One histogram per stage over `records` (in seq order).
 pub fn stage_histograms(records: &[CycleRecord]) -> BTreeMap<Stage, Histogram<u64>> {
-    let mut out: BTreeMap<Stage, Histogram<u64>> =
-        Stage::ALL.iter().map(|&s| (s, histogram())).collect();
-    let mut previous: Option<&CycleRecord> = None;
+    let mut h = StageHistograms::new();
     for r in records {
-        for (stage, h) in out.iter_mut() {
-            if let Some(v) = stage.value(r, previous) {
+        h.push(r);
+    }
+    h.into_map()
+}
+
+/// One histogram per stage, fed one record at a time (fixed memory however many records).
+#[derive(Debug, Clone)]
+pub struct StageHistograms {
+    histograms: BTreeMap<Stage, Histogram<u64>>,
+    previous: Option<CycleRecord>,
+}
+
+impl Default for StageHistograms {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl StageHistograms {
+    /// Empty histograms for every stage.
+    pub fn new() -> Self {
+        Self {
+            histograms: Stage::ALL.iter().map(|&s| (s, histogram())).collect(),
+            previous: None,
+        }
+    }
+
+    /// Records the next record's stage values.
+    pub fn push(&mut self, r: &CycleRecord) {
+        for (stage, h) in self.histograms.iter_mut() {
+            if let Some(v) = stage.value(r, self.previous.as_ref()) {
                 record(h, v);
             }
         }
-        previous = Some(r);
+        self.previous = Some(*r);
     }
-    out
+
+    /// The histograms, by stage.
+    pub fn into_map(self) -> BTreeMap<Stage, Histogram<u64>> {
+        self.histograms
+    }
 }
 
 /// Wake-up timing of a periodic thread: what the OS baseline and the loop are compared on.
@@ -210,48 +243,32 @@ pub struct WakeTiming {
 }
 
 impl WakeTiming {
-    /// From (ideal, actual) pairs of consecutive ticks; `deadline_ns` after the tick.
-    pub fn of_ticks(ticks: &[(u64, u64)], period_ns: u64, deadline_ns: u64) -> Self {
-        let mut t = Self {
+    /// Nothing recorded yet.
+    pub fn new() -> Self {
+        Self {
             tick_lateness: histogram(),
             period_jitter: histogram(),
-            ticks: ticks.len() as u64,
+            ticks: 0,
             misses: 0,
-        };
-        let mut previous: Option<(u64, u64)> = None;
-        for &(ideal, actual) in ticks {
-            let late = actual.saturating_sub(ideal);
-            record(&mut t.tick_lateness, late);
-            t.misses += u64::from(late > deadline_ns);
-            if let Some((p_ideal, p_actual)) = previous {
-                if ideal == p_ideal + period_ns {
-                    record(
-                        &mut t.period_jitter,
-                        (actual - p_actual).abs_diff(period_ns),
-                    );
-                }
-            }
-            previous = Some((ideal, actual));
         }
-        t
+    }
+
+    /// From (ideal, actual) pairs of consecutive ticks; `deadline_ns` after the tick.
+    pub fn of_ticks(ticks: &[(u64, u64)], period_ns: u64, deadline_ns: u64) -> Self {
+        let mut t = WakeTimingBuilder::new(period_ns);
+        for &(ideal, actual) in ticks {
+            t.tick(ideal, actual, actual.saturating_sub(ideal) > deadline_ns);
+        }
+        t.finish()
     }
 
     /// From the loop's cycle records (realtime ones), their misses being deadline misses.
     pub fn of_records(records: &[CycleRecord], period_ns: u64) -> Self {
-        let realtime: Vec<&CycleRecord> = records
-            .iter()
-            .filter(|r| r.flags & cycle_flags::LOCKSTEP == 0)
-            .collect();
-        let ticks: Vec<(u64, u64)> = realtime
-            .iter()
-            .map(|r| (r.ideal_tick_ns, r.actual_tick_ns))
-            .collect();
-        let mut t = Self::of_ticks(&ticks, period_ns, u64::MAX);
-        t.misses = realtime
-            .iter()
-            .filter(|r| r.flags & cycle_flags::DEADLINE_MISSED != 0)
-            .count() as u64;
-        t
+        let mut t = WakeTimingBuilder::new(period_ns);
+        for r in records {
+            t.record(r);
+        }
+        t.finish()
     }
 
     /// Misses per wake-up.
@@ -261,6 +278,64 @@ impl WakeTiming {
         } else {
             self.misses as f64 / self.ticks as f64
         }
+    }
+}
+
+impl Default for WakeTiming {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// [`WakeTiming`] fed one wake-up at a time (fixed memory however long the run).
+#[derive(Debug, Clone)]
+pub struct WakeTimingBuilder {
+    timing: WakeTiming,
+    period_ns: u64,
+    previous: Option<(u64, u64)>,
+}
+
+impl WakeTimingBuilder {
+    /// For a thread woken every `period_ns`.
+    pub fn new(period_ns: u64) -> Self {
+        Self {
+            timing: WakeTiming::new(),
+            period_ns,
+            previous: None,
+        }
+    }
+
+    /// One wake-up: when it should have woken, when it did, whether it missed its deadline.
+    pub fn tick(&mut self, ideal: u64, actual: u64, missed: bool) {
+        let t = &mut self.timing;
+        t.ticks += 1;
+        record(&mut t.tick_lateness, actual.saturating_sub(ideal));
+        t.misses += u64::from(missed);
+        if let Some((p_ideal, p_actual)) = self.previous {
+            if ideal == p_ideal + self.period_ns {
+                record(
+                    &mut t.period_jitter,
+                    actual.saturating_sub(p_actual).abs_diff(self.period_ns),
+                );
+            }
+        }
+        self.previous = Some((ideal, actual));
+    }
+
+    /// One of the loop's cycle records (lockstep ones are not wake-ups and are skipped).
+    pub fn record(&mut self, r: &CycleRecord) {
+        if r.flags & cycle_flags::LOCKSTEP == 0 {
+            self.tick(
+                r.ideal_tick_ns,
+                r.actual_tick_ns,
+                r.flags & cycle_flags::DEADLINE_MISSED != 0,
+            );
+        }
+    }
+
+    /// The figures so far.
+    pub fn finish(self) -> WakeTiming {
+        self.timing
     }
 }
 

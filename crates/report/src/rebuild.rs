@@ -1,19 +1,25 @@
 //! The report of a run directory, rebuilt from the files the run left.
 
-use crate::{
-    latency_report, read_baseline_csv, read_cycles_csv, stage_histograms, Overhead, Percentiles,
-    ReportError, WakeTiming,
+use crate::artifacts::{
+    read_csv, read_json_if_present, BaselineRow, ControllerFile, CycleRow, PlantFile,
+    TrajectoryRow, BASELINE_CSV, CONTROLLER_JSON, CYCLES_CSV, PLANT_JSON, TRAJECTORY_CSV,
 };
-use serde::Serialize;
+use crate::{
+    latency_report, Overhead, Percentiles, ReportError, StageHistograms, WakeTiming,
+    WakeTimingBuilder,
+};
+use serde::{Deserialize, Serialize};
 use serde_json::{json, Map, Value};
+use std::collections::BTreeMap;
 use std::path::Path;
+use std::path::PathBuf;
 use torqueloop_config::Config;
 use torqueloop_model::Vector;
 use torqueloop_proto::{cycle_flags, CycleRecord};
-use torqueloop_sim::{CycleSample, Metrics};
+use torqueloop_sim::{CycleSample, MetricsAccumulator};
 
 /// The loop's event counts over recorded cycles.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 pub struct LoopCounts {
     /// Records.
     pub cycles: u64,
@@ -35,38 +41,32 @@ impl LoopCounts {
     /// Counts over `records` (in seq order).
     pub fn of(records: &[CycleRecord]) -> Self {
         let mut c = Self::default();
-        let mut previous: Option<u64> = None;
+        let mut previous = None;
         for r in records {
-            c.cycles += 1;
-            c.deadline_misses += u64::from(r.flags & cycle_flags::DEADLINE_MISSED != 0);
-            c.safe_torque_cycles += u64::from(r.flags & cycle_flags::SAFE_TORQUE != 0);
-            c.held_cycles += u64::from(r.flags & cycle_flags::HELD != 0);
-            c.saturated_cycles += u64::from(r.saturated != 0);
-            c.rejected_commands += u64::from(r.rejected_count);
-            if let Some(p) = previous {
-                c.records_lost += r.seq.saturating_sub(p + 1);
-            }
+            c.push(r, previous);
             previous = Some(r.seq);
         }
         c
     }
-}
 
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
-    move |source| ReportError::Io {
-        path: path.display().to_string(),
-        source,
+    /// Counts one more record; `previous_seq` is the seq of the record before it, if any.
+    pub fn push(&mut self, r: &CycleRecord, previous_seq: Option<u64>) {
+        self.cycles += 1;
+        self.deadline_misses += u64::from(r.flags & cycle_flags::DEADLINE_MISSED != 0);
+        self.safe_torque_cycles += u64::from(r.flags & cycle_flags::SAFE_TORQUE != 0);
+        self.held_cycles += u64::from(r.flags & cycle_flags::HELD != 0);
+        self.saturated_cycles += u64::from(r.saturated != 0);
+        self.rejected_commands += u64::from(r.rejected_count);
+        if let Some(p) = previous_seq {
+            self.records_lost += r.seq.saturating_sub(p + 1);
+        }
     }
 }
 
-fn require<'a>(
-    dir: &Path,
-    name: &'static str,
-    buf: &'a mut std::path::PathBuf,
-) -> Result<&'a Path, ReportError> {
-    *buf = dir.join(name);
-    if buf.is_file() {
-        Ok(buf.as_path())
+fn require(dir: &Path, name: &'static str) -> Result<PathBuf, ReportError> {
+    let path = dir.join(name);
+    if path.is_file() {
+        Ok(path)
     } else {
         Err(ReportError::NoRun {
             dir: dir.display().to_string(),
@@ -75,80 +75,37 @@ fn require<'a>(
     }
 }
 
-/// Reads a trajectory.csv (`torqueloop_sim::CycleSample::CSV_HEADER`).
+/// Reads a trajectory.csv ([`TrajectoryRow`]) into memory (for plots; the report streams it).
 pub fn read_trajectory_csv(path: &Path) -> Result<Vec<CycleSample>, ReportError> {
-    let text = std::fs::read_to_string(path).map_err(io(path))?;
-    let malformed = |line: usize, what: String| ReportError::Malformed {
-        path: path.display().to_string(),
-        line,
-        what,
-    };
-    let mut lines = text.lines();
-    if lines.next() != Some(CycleSample::CSV_HEADER) {
-        return Err(malformed(1, "not the trajectory.csv header".into()));
-    }
-    let mut out = Vec::new();
-    for (i, line) in lines.enumerate() {
-        let n = i + 2;
-        let cells: Vec<&str> = line.split(',').collect();
-        if cells.len() != 20 {
-            return Err(malformed(n, format!("{} fields, expected 20", cells.len())));
-        }
-        let mut x = [0.0f64; 17];
-        for (k, slot) in x.iter_mut().enumerate() {
-            *slot = cells[k + 2].parse().map_err(|_| {
-                malformed(
-                    n,
-                    format!("field {} = {:?} is not a number", k + 3, cells[k + 2]),
-                )
-            })?;
-        }
-        let seq = cells[0]
-            .parse()
-            .map_err(|_| malformed(n, format!("seq {:?} is not an integer", cells[0])))?;
-        let t = cells[1]
-            .parse()
-            .map_err(|_| malformed(n, format!("t {:?} is not a number", cells[1])))?;
-        let saturated = cells[19]
-            .parse()
-            .map_err(|_| malformed(n, format!("saturated {:?} is not an integer", cells[19])))?;
-        let mut theta_hat = [0.0; 7];
-        theta_hat.copy_from_slice(&x[10..17]);
-        out.push(CycleSample {
-            seq,
-            t,
-            q: [x[0], x[1]],
-            qd: [x[2], x[3]],
-            error: [x[4], x[5]],
-            u: [x[6], x[7]],
-            tau: [x[8], x[9]],
-            theta_hat,
-            saturated,
-        });
-    }
-    Ok(out)
+    read_csv::<TrajectoryRow>(path)?
+        .map(|r| r.map(CycleSample::from))
+        .collect()
 }
 
-/// Rebuilds the JSON report of the run in `dir` from its files: the closed-loop figures from
-/// trajectory.csv, the counts and latency percentiles from cycles.csv (when the run had a
-/// supervisor; else the counts the plant recorded in plant.json), under the run's config.toml.
+/// Rebuilds the JSON report of the run in `dir` from its files, streaming them (fixed memory
+/// however long the run): the closed-loop figures from trajectory.csv, the counts and latency
+/// percentiles from cycles.csv (when the run had a supervisor; else the counts the plant
+/// recorded in plant.json), under the run's config.toml.
+///
+/// A run cut short — its plant killed, or the machine gone — has a plant.json that is not
+/// `complete` (or none): the report says so (`cut_short: true`, `cut_short_reason`) and is
+/// built from whatever rows reached the disk.
 pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
-    let mut buf = std::path::PathBuf::new();
-    let config_path = require(dir, "config.toml", &mut buf)?.to_path_buf();
+    let config_path = require(dir, "config.toml")?;
     let cfg = Config::load(&config_path, &[]).map_err(|e| ReportError::Malformed {
         path: config_path.display().to_string(),
         line: 0,
         what: e.to_string(),
     })?;
-    let trajectory_path = require(dir, "trajectory.csv", &mut buf)?.to_path_buf();
-    let samples = read_trajectory_csv(&trajectory_path)?;
-    let metrics = Metrics::from_samples(
-        &samples,
-        cfg.controller.variant.id(),
-        cfg.r#loop.period_s,
-        Vector::<2>::from(cfg.board.torque_limit),
-        &cfg.metrics,
-    );
+    let trajectory_path = require(dir, TRAJECTORY_CSV)?;
+    let mut metrics =
+        MetricsAccumulator::new(Vector::<2>::from(cfg.board.torque_limit), &cfg.metrics);
+    let mut samples = read_csv::<TrajectoryRow>(&trajectory_path)?;
+    for row in samples.by_ref() {
+        metrics.push(&CycleSample::from(row?));
+    }
+    let mut torn_rows = samples.torn_rows();
+    let metrics = metrics.metrics(cfg.controller.variant.id(), cfg.r#loop.period_s);
     let mut report: Map<String, Value> = match serde_json::to_value(&metrics) {
         Ok(Value::Object(m)) => m,
         _ => Map::new(),
@@ -158,11 +115,34 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         torqueloop_config::RunMode::Lockstep => "lockstep",
     };
     report.insert("mode".into(), json!(mode));
-    let cycles_path = dir.join("cycles.csv");
-    let mut records = Vec::new();
+    let plant: Option<PlantFile> = read_json_if_present(&dir.join(PLANT_JSON))?;
+    let controller: Option<ControllerFile> = read_json_if_present(&dir.join(CONTROLLER_JSON))?;
+    // Handovers name the law applied on their effective cycle, read off cycles.csv below.
+    let mut handover_variants: BTreeMap<u64, Option<u32>> = plant
+        .iter()
+        .flat_map(|p| p.handovers.iter())
+        .filter_map(|h| h.effective_seq)
+        .map(|seq| (seq, None))
+        .collect();
+    let cycles_path = dir.join(CYCLES_CSV);
     if cycles_path.is_file() {
-        records = read_cycles_csv(&cycles_path)?;
-        let counts = LoopCounts::of(&records);
+        let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
+        let mut counts = LoopCounts::default();
+        let mut stages = StageHistograms::new();
+        let mut timing = WakeTimingBuilder::new(period_ns);
+        let mut previous = None;
+        let mut rows = read_csv::<CycleRow>(&cycles_path)?;
+        for row in rows.by_ref() {
+            let r = CycleRecord::from(row?);
+            counts.push(&r, previous);
+            stages.push(&r);
+            timing.record(&r);
+            if let Some(v) = handover_variants.get_mut(&r.seq) {
+                *v = Some(r.variant);
+            }
+            previous = Some(r.seq);
+        }
+        torn_rows += rows.torn_rows();
         report.insert("deadline_misses".into(), json!(counts.deadline_misses));
         report.insert("rejected_commands".into(), json!(counts.rejected_commands));
         report.insert(
@@ -173,15 +153,18 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         report.insert("records_lost".into(), json!(counts.records_lost));
         report.insert(
             "latency_ns".into(),
-            json!(latency_report(&stage_histograms(&records))),
+            json!(latency_report(&stages.into_map())),
         );
-        let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
-        let baseline_path = dir.join("baseline.csv");
+        let baseline_path = dir.join(BASELINE_CSV);
         if baseline_path.is_file() {
             let deadline_ns = (cfg.r#loop.period_s * cfg.plant.deadline_fraction * 1e9) as u64;
-            let base =
-                WakeTiming::of_ticks(&read_baseline_csv(&baseline_path)?, period_ns, deadline_ns);
-            let run = WakeTiming::of_records(&records, period_ns);
+            let mut base = WakeTimingBuilder::new(period_ns);
+            for row in read_csv::<BaselineRow>(&baseline_path)? {
+                let row = row?;
+                let late = row.actual_tick_ns.saturating_sub(row.ideal_tick_ns);
+                base.tick(row.ideal_tick_ns, row.actual_tick_ns, late > deadline_ns);
+            }
+            let (base, run) = (base.finish(), timing.finish());
             let side = |t: &WakeTiming| {
                 json!({
                     "tick_lateness": Percentiles::of(&t.tick_lateness),
@@ -208,82 +191,73 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
             );
         }
     } else {
-        let plant_path = require(dir, "plant.json", &mut buf)?.to_path_buf();
-        let text = std::fs::read_to_string(&plant_path).map_err(io(&plant_path))?;
-        let plant: Value = serde_json::from_str(&text).map_err(|e| ReportError::Malformed {
-            path: plant_path.display().to_string(),
-            line: e.line(),
-            what: e.to_string(),
+        let plant = plant.as_ref().ok_or_else(|| ReportError::NoRun {
+            dir: dir.display().to_string(),
+            missing: PLANT_JSON,
         })?;
-        for key in [
-            "deadline_misses",
-            "rejected_commands",
-            "safe_torque_cycles",
-            "held_cycles",
-        ] {
-            report.insert(key.into(), plant.get(key).cloned().unwrap_or(json!(0)));
-        }
+        report.insert("deadline_misses".into(), json!(plant.deadline_misses));
+        report.insert("rejected_commands".into(), json!(plant.rejected_commands));
+        report.insert("safe_torque_cycles".into(), json!(plant.safe_torque_cycles));
+        report.insert("held_cycles".into(), json!(plant.held_cycles));
         report.insert("latency_ns".into(), json!({}));
     }
-    let swaps = swaps(dir, &records)?;
+    if let Some(p) = &plant {
+        report.insert("impostor_commands".into(), json!(p.impostor_commands));
+        report.insert("records_dropped".into(), json!(p.records_dropped));
+    }
+    let cut_short = match &plant {
+        None => Some("the run left no plant.json: the plant was killed before its first second"),
+        Some(p) if !p.complete => Some(
+            "plant.json is not complete: the plant was killed or the host stopped; the figures cover the rows that reached the disk",
+        ),
+        Some(_) => None,
+    };
+    report.insert("cut_short".into(), json!(cut_short.is_some()));
+    if let Some(why) = cut_short {
+        report.insert("cut_short_reason".into(), json!(why));
+    }
+    report.insert("torn_rows".into(), json!(torn_rows));
+    let swaps = swaps(controller.as_ref(), plant.as_ref(), &handover_variants);
     report.insert("swap_stats".into(), crate::swap_stats(&swaps));
     report.insert("swaps".into(), Value::Array(swaps));
     Ok(Value::Object(report))
 }
 
-/// A JSON file of the run, if it left one.
-fn optional_json(dir: &Path, name: &str) -> Result<Option<Value>, ReportError> {
-    let path = dir.join(name);
-    if !path.is_file() {
-        return Ok(None);
-    }
-    let text = std::fs::read_to_string(&path).map_err(io(&path))?;
-    serde_json::from_str(&text)
-        .map(Some)
-        .map_err(|e| ReportError::Malformed {
-            path: path.display().to_string(),
-            line: e.line(),
-            what: e.to_string(),
-        })
-}
-
 /// Every swap (controller.json: carried out and refused), handover and fallback (plant.json)
 /// of the run, in one list; each entry's `kind` says which. A handover's `variant` is the law
 /// of the command applied on its effective cycle (from cycles.csv, when the run has one).
-fn swaps(dir: &Path, records: &[CycleRecord]) -> Result<Vec<Value>, ReportError> {
+fn swaps(
+    controller: Option<&ControllerFile>,
+    plant: Option<&PlantFile>,
+    handover_variants: &BTreeMap<u64, Option<u32>>,
+) -> Vec<Value> {
     let mut swaps = Vec::new();
-    if let Some(controller) = optional_json(dir, "controller.json")? {
-        swaps.extend(
-            controller["swaps"]
-                .as_array()
-                .into_iter()
-                .flatten()
-                .cloned(),
-        );
-        for r in controller["refused_swaps"].as_array().into_iter().flatten() {
+    if let Some(controller) = controller {
+        swaps.extend(controller.swaps.iter().map(|s| json!(s)));
+        for r in &controller.refused_swaps {
             swaps.push(json!({
                 "kind": "swap",
-                "variant": r["variant"],
-                "requested_seq": r["requested_seq"],
+                "variant": r.variant,
+                "requested_seq": r.requested_seq,
                 "effective_seq": null,
                 "latency_cycles": null,
                 "bump": null,
-                "refused": r["refused"],
+                "refused": r.refused,
             }));
         }
     }
-    if let Some(plant) = optional_json(dir, "plant.json")? {
-        for h in plant["handovers"].as_array().into_iter().flatten() {
-            let mut h = h.clone();
-            let variant = h["effective_seq"]
-                .as_u64()
-                .and_then(|seq| records.iter().find(|r| r.seq == seq))
-                .and_then(|r| u8::try_from(r.variant).ok())
+    if let Some(plant) = plant {
+        for h in &plant.handovers {
+            let mut v = json!(h);
+            let variant = h
+                .effective_seq
+                .and_then(|seq| handover_variants.get(&seq).copied().flatten())
+                .and_then(|w| u8::try_from(w).ok())
                 .and_then(torqueloop_control::Variant::from_wire_id)
                 .map(|v| v.id());
-            h["variant"] = json!(variant);
-            swaps.push(h);
+            v["variant"] = json!(variant);
+            swaps.push(v);
         }
     }
-    Ok(swaps)
+    swaps
 }

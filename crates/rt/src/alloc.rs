@@ -18,6 +18,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 
 static REQUESTS: AtomicU64 = AtomicU64::new(0);
 static SYSTEM: AtomicU64 = AtomicU64::new(0);
+/// Bytes requested and not yet freed (what a leak makes grow; RSS also counts fragmentation).
+static LIVE_BYTES: AtomicU64 = AtomicU64::new(0);
 
 /// Requests this size and alignment or smaller are served as one cell.
 const CELL: Layout = match Layout::from_size_align(64, 16) {
@@ -44,6 +46,12 @@ pub struct CountingAllocator;
 /// global allocator), recycled cells included.
 pub fn allocations() -> u64 {
     REQUESTS.load(Ordering::Relaxed)
+}
+
+/// Heap bytes in use now: requested and not yet freed (0 unless [`CountingAllocator`] is the
+/// global allocator). A service whose `live_heap_bytes` stays flat over hours does not leak.
+pub fn live_heap_bytes() -> u64 {
+    LIVE_BYTES.load(Ordering::Relaxed)
 }
 
 /// Allocations that reached the system allocator (`malloc`) so far.
@@ -112,6 +120,7 @@ fn push_cell(ptr: *mut u8) -> bool {
 unsafe impl GlobalAlloc for CountingAllocator {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
         note_request();
+        LIVE_BYTES.fetch_add(layout.size() as u64, Ordering::Relaxed);
         if is_small(layout) {
             if let Some(cell) = pop_cell() {
                 return cell;
@@ -126,6 +135,7 @@ unsafe impl GlobalAlloc for CountingAllocator {
     }
 
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        LIVE_BYTES.fetch_sub(layout.size() as u64, Ordering::Relaxed);
         if is_small(layout) {
             if !push_cell(ptr) {
                 // SAFETY: small blocks are CELL blocks from `System` (see `alloc`).
@@ -143,6 +153,8 @@ unsafe impl GlobalAlloc for CountingAllocator {
         if !is_small(layout) && !is_small(new_layout) {
             note_request();
             note_system();
+            LIVE_BYTES.fetch_add(new_size as u64, Ordering::Relaxed);
+            LIVE_BYTES.fetch_sub(layout.size() as u64, Ordering::Relaxed);
             // SAFETY: `ptr` came from `System` with `layout` (not small), and `new_size` is
             // valid as the caller guarantees.
             return unsafe { System.realloc(ptr, layout, new_size) };

@@ -15,6 +15,9 @@
 //! overrun skipping instead of catch-up bursts), and **shutdown signals** (SIGINT and SIGTERM set
 //! a flag, [`Shutdown`]). [`set_timer_slack_ns`] trims the kernel's timer slack for the thread.
 //!
+//! [`process`] holds the launcher's child plumbing: children that die with it
+//! ([`process::die_with_parent`]) and the per-instance run lock ([`process::InstanceLock`]).
+//!
 //! [`CountingAllocator`] lets each binary count the allocations its loop makes (none).
 //!
 //! Linux only.
@@ -23,10 +26,13 @@
 mod alloc;
 mod clock;
 pub mod host;
+pub mod process;
 mod setup;
 mod shutdown;
 
-pub use alloc::{allocations, system_allocations, AllocationCounts, CountingAllocator};
+pub use alloc::{
+    allocations, live_heap_bytes, system_allocations, AllocationCounts, CountingAllocator,
+};
 pub use clock::{monotonic_ns, relax, sleep_until_ns, spin_until_ns, PeriodicClock, Tick};
 pub use setup::{apply, set_timer_slack_ns, RtItem, RtOutcome, RtRequest};
 pub use shutdown::{signal_process, Shutdown};

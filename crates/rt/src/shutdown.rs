@@ -30,6 +30,12 @@ impl Shutdown {
         self.flag.load(Ordering::Acquire)
     }
 
+    /// Whether shutdown has been requested since the last `take`, clearing the flag: a launcher
+    /// that begins an orderly stop on the first signal sees a second one as "stop now".
+    pub fn take(&self) -> bool {
+        self.flag.swap(false, Ordering::AcqRel)
+    }
+
     /// Requests shutdown from code, as a signal would.
     pub fn request(&self) {
         self.flag.store(true, Ordering::Release);

@@ -175,3 +175,87 @@ fn shutdown_request_sets_flag_for_all_clones() {
     assert!(shutdown.requested());
     assert!(clone.requested());
 }
+
+#[test]
+fn take_clears_the_shutdown_flag() {
+    let s = Shutdown::default();
+    assert!(!s.take());
+    s.request();
+    assert!(s.requested());
+    assert!(s.take());
+    assert!(!s.requested());
+    assert!(!s.take());
+}
+
+fn lock_dir(tag: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("torqueloop-rt-lock-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+#[test]
+fn an_instance_lock_is_exclusive_names_its_holder_and_is_released_on_drop() {
+    use crate::process::{InstanceLock, LockError};
+    use std::os::unix::fs::PermissionsExt;
+    let dir = lock_dir("excl");
+    let first = InstanceLock::acquire_in(&dir, "inst").unwrap();
+    let mode = std::fs::metadata(&dir).unwrap().permissions().mode() & 0o777;
+    assert_eq!(mode, 0o700, "the lock directory is owner-only");
+    match InstanceLock::acquire_in(&dir, "inst") {
+        Err(LockError::Held { path, pid }) => {
+            assert_eq!(path, first.path());
+            assert_eq!(pid, Some(std::process::id()));
+        }
+        other => panic!("second lock: {other:?}"),
+    }
+    // Another instance is independent.
+    let other = InstanceLock::acquire_in(&dir, "other").unwrap();
+    drop(first);
+    let again = InstanceLock::acquire_in(&dir, "inst").unwrap();
+    drop((again, other));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_instance_lock_refuses_a_directory_others_can_write() {
+    use crate::process::{InstanceLock, LockError};
+    use std::os::unix::fs::PermissionsExt;
+    let dir = lock_dir("open");
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o777)).unwrap();
+    match InstanceLock::acquire_in(&dir, "inst") {
+        Err(e @ LockError::UnsafeDirectory { .. }) => {
+            let msg = e.to_string();
+            assert!(msg.contains("writable by others (mode 777)"), "{msg}");
+            assert!(msg.contains("remove it"), "{msg}");
+        }
+        other => panic!("lock in a 0777 directory: {other:?}"),
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_child_that_dies_with_its_parent_gets_sigterm_when_the_spawning_thread_ends() {
+    use std::os::unix::process::ExitStatusExt;
+    // PDEATHSIG fires when the spawning thread exits: a short-lived thread stands in for a
+    // launcher killed with -9.
+    let mut child = std::thread::spawn(|| {
+        let mut cmd = std::process::Command::new("sleep");
+        cmd.arg("30");
+        crate::process::die_with_parent(&mut cmd).spawn().unwrap()
+    })
+    .join()
+    .unwrap();
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if std::time::Instant::now() > until {
+            let _ = child.kill();
+            panic!("the child outlived its parent thread by 5 s");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    };
+    assert_eq!(status.signal(), Some(libc::SIGTERM));
+}

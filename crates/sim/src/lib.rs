@@ -21,9 +21,8 @@
 mod metrics;
 pub mod swap;
 
-pub use metrics::{Metrics, MetricsError};
+pub use metrics::{Metrics, MetricsAccumulator, MetricsError};
 
-use std::io::{self, Write};
 use torqueloop_board::{Board, DriveOutput, Measurement};
 use torqueloop_config::Config;
 use torqueloop_control::conditions::{ConditionReport, ConditionsRefused};
@@ -219,37 +218,6 @@ pub struct CycleSample {
     pub saturated: u32,
 }
 
-impl CycleSample {
-    /// The CSV header matching [`CycleSample::write_csv_row`].
-    pub const CSV_HEADER: &'static str = "seq,t,q1,q2,qd1,qd2,e1,e2,u1,u2,tau1,tau2,theta_hat1,theta_hat2,theta_hat3,theta_hat4,theta_hat5,theta_hat6,theta_hat7,saturated";
-
-    /// Writes one CSV row (full precision, so a reader gets the same numbers back).
-    pub fn write_csv_row(&self, w: &mut impl Write) -> io::Result<()> {
-        write!(w, "{},{}", self.seq, self.t)?;
-        for x in self
-            .q
-            .iter()
-            .chain(&self.qd)
-            .chain(&self.error)
-            .chain(&self.u)
-            .chain(&self.tau)
-            .chain(&self.theta_hat)
-        {
-            write!(w, ",{x}")?;
-        }
-        writeln!(w, ",{}", self.saturated)
-    }
-}
-
-/// Writes samples as CSV with a header.
-pub fn write_csv(samples: &[CycleSample], w: &mut impl Write) -> io::Result<()> {
-    writeln!(w, "{}", CycleSample::CSV_HEADER)?;
-    for s in samples {
-        s.write_csv_row(w)?;
-    }
-    Ok(())
-}
-
 /// A finished offline run.
 #[derive(Debug, Clone)]
 pub struct SimRun {
@@ -298,7 +266,8 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
     let mut plant = PlantCore::new(cfg);
     let mut controller = ControllerCore::new(cfg)?;
     let cycles = cfg.cycles();
-    let mut samples = Vec::with_capacity(cycles as usize);
+    // `cycles` is u64::MAX for a run until stopped: never a size to allocate by.
+    let mut samples = Vec::with_capacity(cycles.min(1 << 20) as usize);
     let schedule = swap::scheduled_swaps(cfg).map_err(Box::new)?;
     let (mut swapper, mut next, mut swaps) = (swap::Swapper::default(), 0, Vec::new());
     for seq in 0..cycles {

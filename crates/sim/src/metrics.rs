@@ -47,39 +47,107 @@ impl Metrics {
         torque_limit: Vector<2>,
         cfg: &MetricsSection,
     ) -> Self {
-        let [t1, t2] = cfg.rms_window_s;
-        let (mut sum_sq, mut n) = (0.0, 0u64);
-        let mut max_abs_u = [0.0_f64; 2];
-        let mut max_abs_tau = [0.0_f64; 2];
-        let mut saturated_cycles = 0;
-        let mut settle_time_s = Some(samples.first().map_or(0.0, |s| s.t));
-        for (k, s) in samples.iter().enumerate() {
-            let e2 = s.error[0] * s.error[0] + s.error[1] * s.error[1];
-            if s.t >= t1 && s.t <= t2 {
-                sum_sq += e2;
-                n += 1;
-            }
-            if e2.sqrt() >= cfg.settle_threshold_rad {
-                settle_time_s = samples.get(k + 1).map(|next| next.t);
-            }
-            let mut saturated = false;
-            for i in 0..2 {
-                max_abs_u[i] = max_abs_u[i].max(s.u[i].abs());
-                max_abs_tau[i] = max_abs_tau[i].max(s.tau[i].abs());
-                saturated |= s.u[i].is_nan() || s.u[i].abs() >= torque_limit[i];
-            }
-            saturated_cycles += u64::from(saturated);
+        let mut m = MetricsAccumulator::new(torque_limit, cfg);
+        for s in samples {
+            m.push(s);
         }
+        m.metrics(variant, period_s)
+    }
+}
+
+/// [`Metrics`] computed one sample at a time, in fixed memory: what a process that runs for
+/// days keeps instead of its samples.
+#[derive(Debug, Clone)]
+pub struct MetricsAccumulator {
+    window: [f64; 2],
+    settle_threshold_rad: f64,
+    torque_limit: [f64; 2],
+    sum_sq: f64,
+    in_window: u64,
+    max_abs_u: [f64; 2],
+    max_abs_tau: [f64; 2],
+    saturated_cycles: u64,
+    cycles: u64,
+    first_t: Option<f64>,
+    /// The last sample at or above the threshold was seen; settled from the next one.
+    unsettled_at_end: bool,
+    settle_time_s: Option<f64>,
+    theta_hat_final: [f64; 7],
+}
+
+impl MetricsAccumulator {
+    /// Nothing seen yet.
+    pub fn new(torque_limit: Vector<2>, cfg: &MetricsSection) -> Self {
         Self {
+            window: cfg.rms_window_s,
+            settle_threshold_rad: cfg.settle_threshold_rad,
+            torque_limit: [torque_limit[0], torque_limit[1]],
+            sum_sq: 0.0,
+            in_window: 0,
+            max_abs_u: [0.0; 2],
+            max_abs_tau: [0.0; 2],
+            saturated_cycles: 0,
+            cycles: 0,
+            first_t: None,
+            unsettled_at_end: false,
+            settle_time_s: None,
+            theta_hat_final: [0.0; 7],
+        }
+    }
+
+    /// Takes the next sample (in seq order).
+    pub fn push(&mut self, s: &CycleSample) {
+        self.first_t.get_or_insert(s.t);
+        if self.unsettled_at_end {
+            // The sample after the last one above the threshold.
+            self.settle_time_s = Some(s.t);
+            self.unsettled_at_end = false;
+        }
+        let e2 = s.error[0] * s.error[0] + s.error[1] * s.error[1];
+        if s.t >= self.window[0] && s.t <= self.window[1] {
+            self.sum_sq += e2;
+            self.in_window += 1;
+        }
+        if e2.sqrt() >= self.settle_threshold_rad {
+            self.unsettled_at_end = true;
+            self.settle_time_s = None;
+        }
+        let mut saturated = false;
+        for i in 0..2 {
+            self.max_abs_u[i] = self.max_abs_u[i].max(s.u[i].abs());
+            self.max_abs_tau[i] = self.max_abs_tau[i].max(s.tau[i].abs());
+            saturated |= s.u[i].is_nan() || s.u[i].abs() >= self.torque_limit[i];
+        }
+        self.saturated_cycles += u64::from(saturated);
+        self.cycles += 1;
+        self.theta_hat_final = s.theta_hat;
+    }
+
+    /// Samples taken.
+    pub fn cycles(&self) -> u64 {
+        self.cycles
+    }
+
+    /// The figures of the samples so far.
+    pub fn metrics(&self, variant: &str, period_s: f64) -> Metrics {
+        let settle_time_s = if self.unsettled_at_end {
+            None
+        } else if self.settle_time_s.is_some() {
+            self.settle_time_s
+        } else {
+            // Never above the threshold: settled from the first sample.
+            Some(self.first_t.unwrap_or(0.0))
+        };
+        Metrics {
             variant: variant.to_owned(),
-            cycles: samples.len() as u64,
+            cycles: self.cycles,
             period_s,
-            rms_error: (n > 0).then(|| (sum_sq / n as f64).sqrt()),
-            max_abs_u,
-            max_abs_tau,
-            saturated_cycles,
+            rms_error: (self.in_window > 0).then(|| (self.sum_sq / self.in_window as f64).sqrt()),
+            max_abs_u: self.max_abs_u,
+            max_abs_tau: self.max_abs_tau,
+            saturated_cycles: self.saturated_cycles,
             settle_time_s,
-            theta_hat_final: samples.last().map_or([0.0; 7], |s| s.theta_hat),
+            theta_hat_final: self.theta_hat_final,
         }
     }
 }

@@ -6,7 +6,7 @@
 
 use crate::{ControlStep, ControllerCore, SetupError};
 use torqueloop_board::Measurement;
-use torqueloop_config::Config;
+use torqueloop_config::{limits, Config};
 use torqueloop_control::{ControlLaw, Law};
 use torqueloop_model::{TwoLinkArm, Vector};
 
@@ -257,6 +257,21 @@ pub fn scheduled_swaps(cfg: &Config) -> Result<Vec<PendingSwap>, ScheduleError> 
             variant: s.variant.id(),
             reason,
         };
+        // `Config` validation refuses these too; a configuration built in code is checked here.
+        let at_seq = limits::cycles_in(s.at_s, cfg.r#loop.period_s);
+        if !(s.at_s.is_finite() && s.at_s >= 0.0) || at_seq > cfg.max_schedule_ahead_cycles() {
+            return Err(fail(format!(
+                "at_s must be at most {} s (one hour) after the start",
+                limits::MAX_SCHEDULE_AHEAD_S
+            )));
+        }
+        if s.blend_cycles > limits::MAX_BLEND_CYCLES {
+            return Err(fail(format!(
+                "blend_cycles {} is more than the limit of {}",
+                s.blend_cycles,
+                limits::MAX_BLEND_CYCLES
+            )));
+        }
         let swap_cfg = cfg
             .for_swap(s.variant, &s.set)
             .map_err(|e| fail(e.to_string()))?;
@@ -264,7 +279,7 @@ pub fn scheduled_swaps(cfg: &Config) -> Result<Vec<PendingSwap>, ScheduleError> 
         out.push(PendingSwap {
             id: index as u64,
             law: *core.law(),
-            at_seq: Some((s.at_s / cfg.r#loop.period_s).round() as u64),
+            at_seq: Some(at_seq),
             blend_cycles: s.blend_cycles,
             requested_seq: None,
         });
@@ -281,5 +296,29 @@ pub fn feed(swapper: &mut Swapper, schedule: &[PendingSwap], next: &mut usize) {
                 *next += 1;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_schedule_built_in_code_gets_the_configs_bounds() {
+        let mut cfg = Config::default();
+        cfg.swap.push(torqueloop_config::SwapSection {
+            at_s: 1e12,
+            variant: torqueloop_config::VariantId::Spdhc,
+            set: Vec::new(),
+            blend_cycles: 0,
+        });
+        let e = scheduled_swaps(&cfg).unwrap_err().to_string();
+        assert!(e.contains("at most 3600 s"), "{e}");
+        cfg.swap[0].at_s = 3.0;
+        cfg.swap[0].blend_cycles = u32::MAX;
+        let e = scheduled_swaps(&cfg).unwrap_err().to_string();
+        assert!(e.contains("limit of 100000"), "{e}");
+        cfg.swap[0].blend_cycles = 10;
+        assert_eq!(scheduled_swaps(&cfg).unwrap()[0].at_seq, Some(1200));
     }
 }

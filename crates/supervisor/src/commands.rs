@@ -5,10 +5,14 @@
 //! ```
 //!
 //! A line becomes the same request `torqueloop switch` sends; the answer is printed. This runs
-//! on its own thread with its own iceoryx2 node, never near the loop.
+//! on its own thread with its own iceoryx2 node, never near the loop. The thread is never
+//! joined (a thread blocked reading stdin cannot be): the supervisor's exit ends it, so a stop
+//! never waits on it. The controller checks every request's bounds; a line is refused here
+//! already for what needs no period to know (`at=2^64 − 1`, a blend past the limit).
 
 use std::io::BufRead;
 use std::time::{Duration, Instant};
+use torqueloop_config::limits;
 use torqueloop_control::Variant;
 use torqueloop_proto::{get_text, ipc, put_text, SwitchRequest, LAYOUT_VERSION, SWITCH_TEXT};
 
@@ -44,11 +48,22 @@ pub fn parse(line: &str) -> Result<Option<SwitchRequest>, String> {
                 request.at_seq = value
                     .parse()
                     .map_err(|_| format!("at={value}: a seq is a whole number"))?;
+                if request.at_seq == u64::MAX {
+                    return Err(format!(
+                        "at={value} is reserved for \"the next cycle\"; leave at= out for that"
+                    ));
+                }
             }
             "blend" => {
                 request.blend_cycles = value
                     .parse()
                     .map_err(|_| format!("blend={value}: cycles are a whole number"))?;
+                if request.blend_cycles > limits::MAX_BLEND_CYCLES {
+                    return Err(format!(
+                        "blend={value} is more than the limit of {} cycles",
+                        limits::MAX_BLEND_CYCLES
+                    ));
+                }
             }
             _ => overrides.push(word),
         }
@@ -125,6 +140,13 @@ mod tests {
         assert!(parse("switch spd at=soon")
             .unwrap_err()
             .contains("whole number"));
+        assert!(parse("switch spd at=18446744073709551615")
+            .unwrap_err()
+            .contains("reserved"));
+        assert!(parse("switch spd blend=100001")
+            .unwrap_err()
+            .contains("limit of 100000 cycles"));
+        assert!(parse("switch spd blend=100000").is_ok());
         assert!(parse("switch spd fast")
             .unwrap_err()
             .contains("not key=value"));

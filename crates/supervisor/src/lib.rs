@@ -1,8 +1,11 @@
 //! The supervisor process: subscribes to the plant's cycle records and the controllers' status,
 //! keeps an HdrHistogram per loop stage (`torqueloop_report::Stage`), prints one summary line
-//! per second, notices dead peers, and at the end writes per stage an HdrHistogram interval log
-//! (one interval per second) and the percentile distribution in HdrHistogram's text format, the
-//! cycles as CSV and a JSON report. It is never on the loop's path: it only reads (safe-overflow
+//! per second, notices dead peers, and writes as the run goes: per stage an HdrHistogram interval
+//! log (one interval per second, appended as each second closes) and the percentile distribution
+//! in HdrHistogram's text format, the cycles as CSV (each row as it arrives, flushed every
+//! second) and a JSON report (rewritten every second). Its memory is fixed however long the run:
+//! a histogram per stage for the run and one for the current second, nothing per cycle. A
+//! restarted supervisor (`--resume`) appends to the files the one before it left. It is never on the loop's path: it only reads (safe-overflow
 //! subscribers), so if it stalls, dies or restarts, the loop goes on.
 #![deny(missing_docs)]
 
@@ -10,43 +13,21 @@ pub mod commands;
 
 use anyhow::Context;
 use hdrhistogram::Histogram;
-use serde::Serialize;
-use std::collections::BTreeMap;
 use std::io::Write;
-use std::path::Path;
-use std::time::{Duration, Instant};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant, SystemTime};
 use torqueloop_config::Config;
 use torqueloop_control::Variant;
 use torqueloop_proto::{cycle_flags, get_text, ipc, nodes, notice_kind, CycleRecord, SwapNotice};
-use torqueloop_report::{histogram, record, LoopCounts, Percentiles, Stage};
+use torqueloop_report::artifacts::{
+    read_json_if_present, write_json_atomic, Allocations, CsvAppender, CycleRow, CYCLES_CSV,
+    SUPERVISOR_JSON,
+};
+use torqueloop_report::{histogram, record, IntervalLogAppender, LoopCounts, Percentiles, Stage};
 use torqueloop_rt::Shutdown;
 
 /// The supervisor's report (`supervisor.json`).
-#[derive(Debug, Clone, Serialize)]
-pub struct SupervisorReport {
-    /// Records received.
-    pub cycles_seen: u64,
-    /// Counts over the records received.
-    #[serde(flatten)]
-    pub counts: LoopCounts,
-    /// Per stage percentiles (ns).
-    pub latency_ns: BTreeMap<String, Percentiles>,
-    /// Peers seen dying.
-    pub dead_peers: Vec<String>,
-    /// Every swap, handover and fallback notice received, as the live view printed it.
-    pub swap_notices: Vec<String>,
-    /// Heap allocations after the first record, all of them: the per-second work (interval
-    /// histograms, peer listing, the live line) allocates.
-    pub loop_allocations: torqueloop_rt::AllocationCounts,
-    /// Of those, the ones made while receiving and recording cycle records (none).
-    pub record_path_allocations: torqueloop_rt::AllocationCounts,
-    /// CPU time the supervisor used (s).
-    pub cpu_s: f64,
-    /// Wall time it ran (s).
-    pub wall_s: f64,
-    /// cpu_s / wall_s: its share of one core.
-    pub cpu_share: f64,
-}
+pub type SupervisorReport = torqueloop_report::artifacts::SupervisorFile;
 
 /// The live view's line for one swap, handover or fallback: when requested, when effective,
 /// the switch latency in cycles and µs, the bump, or the refusal and its reason.
@@ -129,21 +110,24 @@ fn keep_off_the_loop_cores(cfg: &Config) {
     }
 }
 
-/// One stage's histograms: the whole run, the current second, and the closed seconds.
+/// One stage's histograms: the whole run and the current second; each closed second goes to
+/// the stage's interval log and is forgotten (only its percentiles stay, for the live line).
 struct StageRecorder {
     stage: Stage,
     total: Histogram<u64>,
     interval: Histogram<u64>,
-    intervals: Vec<(Duration, Duration, Histogram<u64>)>,
+    last_second: Percentiles,
+    log: Option<IntervalLogAppender>,
 }
 
 impl StageRecorder {
-    fn new(stage: Stage) -> Self {
+    fn new(stage: Stage, log: Option<IntervalLogAppender>) -> Self {
         Self {
             stage,
             total: histogram(),
             interval: histogram(),
-            intervals: Vec::new(),
+            last_second: Percentiles::default(),
+            log,
         }
     }
 
@@ -152,9 +136,15 @@ impl StageRecorder {
         record(&mut self.interval, v);
     }
 
-    fn close_interval(&mut self, start: Duration, length: Duration) {
-        self.intervals.push((start, length, self.interval.clone()));
+    /// Closes the current second, which began at wall time `start`.
+    fn close_interval(&mut self, start: SystemTime, length: Duration) -> std::io::Result<()> {
+        self.last_second = Percentiles::of(&self.interval);
+        if let Some(log) = &mut self.log {
+            let offset = start.duration_since(log.start_time()).unwrap_or_default();
+            log.write(offset, length, &self.interval)?;
+        }
         self.interval.reset();
+        Ok(())
     }
 }
 
@@ -171,13 +161,7 @@ fn live_line(
     variant: u32,
     error: f64,
 ) -> String {
-    let last = |i: usize| {
-        stages[i]
-            .intervals
-            .last()
-            .map(|(_, _, h)| Percentiles::of(h))
-            .unwrap_or_default()
-    };
+    let last = |i: usize| stages[i].last_second;
     let all = |i: usize| Percentiles::of(&stages[i].total);
     let (late_s, late_a, rtt_s, rtt_a) = (last(0), all(0), last(4), all(4));
     let variant = u8::try_from(variant)
@@ -208,12 +192,89 @@ fn count(c: &mut LoopCounts, r: &CycleRecord, previous: Option<&CycleRecord>) {
     };
 }
 
-/// Runs until a shutdown request; writes its files into `out` if given.
+/// The files the supervisor streams into its `--out` directory.
+struct Files {
+    dir: PathBuf,
+    cycles: CsvAppender<CycleRow>,
+    resumed: u32,
+}
+
+impl Files {
+    /// Creates the files, or with `resume` appends to those an earlier supervisor left.
+    fn open(dir: &Path, resume: bool) -> anyhow::Result<(Self, Vec<Option<IntervalLogAppender>>)> {
+        let hist_dir = dir.join("latency");
+        std::fs::create_dir_all(&hist_dir)
+            .with_context(|| format!("cannot create {}", hist_dir.display()))?;
+        let now = SystemTime::now();
+        let mut logs = Vec::new();
+        for stage in Stage::ALL {
+            let path = hist_dir.join(format!("{}.hlog", stage.name()));
+            logs.push(Some(if resume {
+                IntervalLogAppender::append(&path, stage.name(), now)?
+            } else {
+                IntervalLogAppender::create(&path, stage.name(), now)?
+            }));
+        }
+        let cycles_path = dir.join(CYCLES_CSV);
+        let cycles = if resume {
+            CsvAppender::append(&cycles_path)?
+        } else {
+            CsvAppender::create(&cycles_path)?
+        };
+        let resumed = if resume {
+            read_json_if_present::<SupervisorReport>(&dir.join(SUPERVISOR_JSON))
+                .ok()
+                .flatten()
+                .map_or(1, |r| r.resumed + 1)
+        } else {
+            0
+        };
+        Ok((
+            Self {
+                dir: dir.to_path_buf(),
+                cycles,
+                resumed,
+            },
+            logs,
+        ))
+    }
+
+    /// Flushes the rows, rewrites the percentile distributions and supervisor.json.
+    fn checkpoint(
+        &mut self,
+        stages: &[StageRecorder],
+        report: &SupervisorReport,
+    ) -> anyhow::Result<()> {
+        self.cycles.flush()?;
+        for s in stages {
+            let path = self
+                .dir
+                .join("latency")
+                .join(format!("{}.hgrm", s.stage.name()));
+            let tmp = path.with_extension("hgrm.tmp");
+            let mut file = std::io::BufWriter::new(
+                std::fs::File::create(&tmp)
+                    .with_context(|| format!("cannot write {}", tmp.display()))?,
+            );
+            torqueloop_report::write_percentile_distribution(&s.total, &mut file, 1000.0)?;
+            file.flush()?;
+            drop(file);
+            std::fs::rename(&tmp, &path)
+                .with_context(|| format!("cannot write {}", path.display()))?;
+        }
+        write_json_atomic(&self.dir.join(SUPERVISOR_JSON), report)?;
+        Ok(())
+    }
+}
+
+/// Runs until a shutdown request; streams its files into `out` if given (appending to what an
+/// earlier supervisor left there with `resume`).
 pub fn run(
     cfg: &Config,
     shutdown: &Shutdown,
     quiet: bool,
     out: Option<&Path>,
+    resume: bool,
 ) -> anyhow::Result<SupervisorReport> {
     let instance = cfg.ipc.instance.as_str();
     let node = ipc::node(instance, nodes::SUPERVISOR).map_err(anyhow::Error::msg)?;
@@ -239,21 +300,71 @@ pub fn run(
         .map_err(|e| anyhow::anyhow!("cannot subscribe to swap notices: {e:?}"))?;
     keep_off_the_loop_cores(cfg);
     let mut swap_notices = Vec::new();
+    let mut dead_peers = Vec::new();
+    let mut not_listed = 0u64;
 
-    let mut stages: Vec<StageRecorder> = Stage::ALL.into_iter().map(StageRecorder::new).collect();
-    let mut records: Vec<CycleRecord> = Vec::with_capacity(cfg.cycles() as usize);
+    let (mut files, logs) = match out {
+        Some(dir) => {
+            let (f, logs) = Files::open(dir, resume)?;
+            (Some(f), logs)
+        }
+        None => (None, Stage::ALL.iter().map(|_| None).collect()),
+    };
+    let mut stages: Vec<StageRecorder> = Stage::ALL
+        .into_iter()
+        .zip(logs)
+        .map(|(stage, log)| StageRecorder::new(stage, log))
+        .collect();
     let mut previous: Option<CycleRecord> = None;
     let mut counts = LoopCounts::default();
     let mut second = LoopCounts::default();
     let mut variant = u32::MAX;
     let started = Instant::now();
+    let started_wall = SystemTime::now();
     let mut next_second = started + Duration::from_secs(1);
     let mut peers_seen = [false; 2];
-    let mut dead_peers = Vec::new();
     let mut last_error = 0.0f64;
     let mut stop_requested_at: Option<Instant> = None;
     let mut allocations_mark = None;
     let mut record_path = torqueloop_rt::AllocationCounts::default();
+    let mut disk_path = torqueloop_rt::AllocationCounts::default();
+    let report_now = |counts: &LoopCounts,
+                      stages: &[StageRecorder],
+                      swap_notices: &[String],
+                      dead_peers: &[String],
+                      not_listed: u64,
+                      allocations: torqueloop_rt::AllocationCounts,
+                      record_path: torqueloop_rt::AllocationCounts,
+                      resumed: u32,
+                      complete: bool| {
+        let wall_s = started.elapsed().as_secs_f64();
+        let cpu_s = torqueloop_rt::host::process_cpu_s();
+        SupervisorReport {
+            complete,
+            resumed,
+            cycles_seen: counts.cycles,
+            counts: *counts,
+            latency_ns: stages
+                .iter()
+                .map(|s| (s.stage.name().to_owned(), Percentiles::of(&s.total)))
+                .collect(),
+            dead_peers: dead_peers.to_vec(),
+            swap_notices: swap_notices.to_vec(),
+            not_listed,
+            loop_allocations: Allocations {
+                requests: allocations.requests,
+                system: allocations.system,
+            },
+            record_path_allocations: Allocations {
+                requests: record_path.requests,
+                system: record_path.system,
+            },
+            cpu_s,
+            wall_s,
+            cpu_share: cpu_s / wall_s.max(1e-9),
+            heap_live_bytes: torqueloop_rt::live_heap_bytes(),
+        }
+    };
     loop {
         let mut got = 0;
         // Counted from the batch after the first record: connecting to the plant allocates.
@@ -273,28 +384,40 @@ pub fn run(
                 variant = r.variant;
             }
             last_error = r.error[0].hypot(r.error[1]);
-            records.push(r);
             previous = Some(r);
+            if let Some(f) = &mut files {
+                // The row goes to the file's buffer (the disk path, counted apart).
+                let mark = torqueloop_rt::AllocationCounts::now();
+                f.cycles.write(&CycleRow::from(&r))?;
+                let spent = mark.elapsed();
+                disk_path.requests += spent.requests;
+                disk_path.system += spent.system;
+            }
             allocations_mark.get_or_insert_with(torqueloop_rt::AllocationCounts::now);
         }
         if counting {
             let spent = before.elapsed();
-            record_path.requests += spent.requests;
-            record_path.system += spent.system;
+            record_path.requests += spent.requests.saturating_sub(disk_path.requests);
+            record_path.system += spent.system.saturating_sub(disk_path.system);
         }
+        disk_path = torqueloop_rt::AllocationCounts::default();
         while let Ok(Some(_)) = status_sub.receive() {}
         while let Ok(Some(n)) = notice_sub.receive() {
             let line = notice_line(&n, cfg.r#loop.period_s);
             if !quiet {
                 println!("{line}");
             }
-            swap_notices.push(line);
+            if swap_notices.len() < SupervisorReport::MAX_LISTED {
+                swap_notices.push(line);
+            } else {
+                not_listed += 1;
+            }
         }
         let now = Instant::now();
         if now >= next_second {
             let at = next_second - Duration::from_secs(1) - started;
             for s in stages.iter_mut() {
-                s.close_interval(at, Duration::from_secs(1));
+                s.close_interval(started_wall + at, Duration::from_secs(1))?;
             }
             if !quiet {
                 println!(
@@ -318,8 +441,27 @@ pub fn run(
                 } else if peers_seen[i] {
                     peers_seen[i] = false;
                     eprintln!("supervisor: {name} is gone (its node is dead or was removed)");
-                    dead_peers.push(name.to_string());
+                    if dead_peers.len() < SupervisorReport::MAX_LISTED {
+                        dead_peers.push(name.to_string());
+                    } else {
+                        not_listed += 1;
+                    }
                 }
+            }
+            if let Some(f) = &mut files {
+                let report = report_now(
+                    &counts,
+                    &stages,
+                    &swap_notices,
+                    &dead_peers,
+                    not_listed,
+                    allocations_mark
+                        .map_or_else(Default::default, torqueloop_rt::AllocationCounts::elapsed),
+                    record_path,
+                    f.resumed,
+                    false,
+                );
+                f.checkpoint(&stages, &report)?;
             }
         }
         if shutdown.requested() {
@@ -336,65 +478,24 @@ pub fn run(
     let partial = started.elapsed().saturating_sub(at);
     for s in stages.iter_mut() {
         if !s.interval.is_empty() {
-            s.close_interval(at, partial);
+            s.close_interval(started_wall + at, partial)?;
         }
     }
-    let report = SupervisorReport {
-        cycles_seen: counts.cycles,
-        counts,
-        latency_ns: stages
-            .iter()
-            .map(|s| (s.stage.name().to_owned(), Percentiles::of(&s.total)))
-            .collect(),
-        dead_peers,
-        swap_notices,
-        loop_allocations: allocations_mark
-            .map_or_else(Default::default, torqueloop_rt::AllocationCounts::elapsed),
-        record_path_allocations: record_path,
-        cpu_s: torqueloop_rt::host::process_cpu_s(),
-        wall_s: started.elapsed().as_secs_f64(),
-        cpu_share: torqueloop_rt::host::process_cpu_s() / started.elapsed().as_secs_f64().max(1e-9),
-    };
-    if let Some(dir) = out {
-        write_files(dir, &stages, &records, &report)?;
+    let report = report_now(
+        &counts,
+        &stages,
+        &swap_notices,
+        &dead_peers,
+        not_listed,
+        allocations_mark.map_or_else(Default::default, torqueloop_rt::AllocationCounts::elapsed),
+        record_path,
+        files.as_ref().map_or(0, |f| f.resumed),
+        true,
+    );
+    if let Some(f) = &mut files {
+        f.checkpoint(&stages, &report)?;
     }
     Ok(report)
-}
-
-fn write_files(
-    dir: &Path,
-    stages: &[StageRecorder],
-    records: &[CycleRecord],
-    report: &SupervisorReport,
-) -> anyhow::Result<()> {
-    let hist_dir = dir.join("latency");
-    std::fs::create_dir_all(&hist_dir)
-        .with_context(|| format!("cannot create {}", hist_dir.display()))?;
-    for s in stages {
-        let name = s.stage.name();
-        let path = hist_dir.join(format!("{name}.hlog"));
-        let mut file = std::io::BufWriter::new(
-            std::fs::File::create(&path)
-                .with_context(|| format!("cannot write {}", path.display()))?,
-        );
-        torqueloop_report::write_interval_log(&mut file, name, &s.intervals)?;
-        file.flush()?;
-        let path = hist_dir.join(format!("{name}.hgrm"));
-        let mut file = std::io::BufWriter::new(
-            std::fs::File::create(&path)
-                .with_context(|| format!("cannot write {}", path.display()))?,
-        );
-        torqueloop_report::write_percentile_distribution(&s.total, &mut file, 1000.0)?;
-        file.flush()?;
-    }
-    let mut csv = std::io::BufWriter::new(std::fs::File::create(dir.join("cycles.csv"))?);
-    torqueloop_report::write_cycles_csv(records, &mut csv)?;
-    csv.flush()?;
-    std::fs::write(
-        dir.join("supervisor.json"),
-        serde_json::to_string_pretty(report)? + "\n",
-    )?;
-    Ok(())
 }
 
 #[cfg(test)]

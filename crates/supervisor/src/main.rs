@@ -18,9 +18,14 @@ struct Args {
     /// No per-second line.
     #[arg(long)]
     quiet: bool,
-    /// Write histograms (latency/*.hlog), cycles.csv and supervisor.json here at the end.
+    /// Stream histograms (latency/*.hlog, *.hgrm), cycles.csv and supervisor.json here as the
+    /// run goes.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Append to the files an earlier supervisor left in --out (a restart) instead of starting
+    /// them anew.
+    #[arg(long, requires = "out")]
+    resume: bool,
 }
 
 #[global_allocator]
@@ -46,6 +51,12 @@ fn run() -> anyhow::Result<()> {
     std::thread::Builder::new()
         .name("commands".into())
         .spawn(move || torqueloop_supervisor::commands::serve_stdin(instance, loop_cores))?;
-    torqueloop_supervisor::run(&cfg, &shutdown, args.quiet, args.out.as_deref())?;
+    torqueloop_supervisor::run(
+        &cfg,
+        &shutdown,
+        args.quiet,
+        args.out.as_deref(),
+        args.resume,
+    )?;
     Ok(())
 }

@@ -71,6 +71,19 @@ enum Cmd {
         #[arg(long, default_value_t = 50)]
         count: u32,
     },
+    /// A long realtime run (`torqueloop run --duration 0`) sampling every process's RSS and the
+    /// output size once a minute, beside an OS baseline: growth per hour, misses per hour.
+    Soak {
+        /// Minutes of loop (after the baseline).
+        #[arg(long, default_value_t = 60)]
+        minutes: u64,
+        /// Keep the run's files in DIR (default: a fresh temporary directory).
+        #[arg(long, value_name = "DIR")]
+        out: Option<PathBuf>,
+        /// Seconds of OS baseline first (empty wake-ups on the plant's core).
+        #[arg(long, default_value_t = 60.0)]
+        baseline_s: f64,
+    },
     /// All of them.
     All,
     /// (internal) the pong side of the ping-pong.
@@ -687,6 +700,257 @@ fn handovers(count: u32) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The live children of `pid` as (pid, executable name), from a scan of /proc.
+fn children_of(pid: u32) -> Vec<(u32, String)> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").into_iter().flatten().flatten() {
+        let Some(child) = e.file_name().to_str().and_then(|n| n.parse::<u32>().ok()) else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{child}/stat")) else {
+            continue;
+        };
+        let mut rest = stat
+            .rsplit_once(')')
+            .map_or("", |(_, r)| r)
+            .split_whitespace();
+        let (state, ppid) = (rest.next(), rest.next().and_then(|p| p.parse::<u32>().ok()));
+        if ppid != Some(pid) || state == Some("Z") {
+            continue;
+        }
+        let cmdline = std::fs::read(format!("/proc/{child}/cmdline")).unwrap_or_default();
+        let argv0 = cmdline.split(|&b| b == 0).next().unwrap_or_default();
+        let name = String::from_utf8_lossy(argv0);
+        out.push((
+            child,
+            name.rsplit('/').next().unwrap_or_default().to_string(),
+        ));
+    }
+    out
+}
+
+/// VmRSS of `pid` in bytes.
+fn rss_bytes(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+/// Bytes of all files under `dir`.
+fn dir_bytes(dir: &std::path::Path) -> u64 {
+    let mut total = 0;
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        match e.metadata() {
+            Ok(m) if m.is_dir() => total += dir_bytes(&e.path()),
+            Ok(m) => total += m.len(),
+            Err(_) => {}
+        }
+    }
+    total
+}
+
+/// One soak sample: seconds into the loop, RSS per process, output bytes.
+struct SoakSample {
+    t_s: f64,
+    rss: Vec<(String, u64)>,
+    /// Heap bytes in use per process, as its JSON file last said (requested, not freed).
+    heap: Vec<(String, u64)>,
+    out_bytes: u64,
+}
+
+/// `heap_live_bytes` of each process's JSON file in `dir` (rewritten every second).
+fn heap_in_use(dir: &std::path::Path) -> Vec<(String, u64)> {
+    ["controller", "plant", "supervisor"]
+        .iter()
+        .filter_map(|name| {
+            let text = std::fs::read_to_string(dir.join(format!("{name}.json"))).ok()?;
+            let v: Value = serde_json::from_str(&text).ok()?;
+            Some((name.to_string(), v["heap_live_bytes"].as_u64()?))
+        })
+        .collect()
+}
+
+fn soak(minutes: u64, out: Option<PathBuf>, baseline_s: f64) -> anyhow::Result<()> {
+    if minutes == 0 {
+        bail!("--minutes must be at least 1");
+    }
+    let pid = std::process::id();
+    let dir = out.unwrap_or_else(|| std::env::temp_dir().join(format!("loopbench-soak-{pid}")));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let cores = [
+        "--set".to_string(),
+        "rt.plant_core=0".into(),
+        "--set".into(),
+        "rt.controller_core=1".into(),
+    ];
+    // The OS baseline: empty wake-ups on the plant's core, then one second of loop.
+    let mut base_args: Vec<String> = [
+        "run",
+        "--baseline",
+        "--json",
+        "--quiet",
+        "--duration",
+        "1",
+        "--set",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    base_args.push(format!("plant.baseline_s={baseline_s}"));
+    base_args.extend(["--set".into(), format!("ipc.instance=soakbl{pid}")]);
+    base_args.extend(cores.iter().cloned());
+    let mut args: Vec<String> = [
+        "run",
+        "--mode",
+        "realtime",
+        "--duration",
+        "0",
+        "--json",
+        "--quiet",
+        "--out",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    args.push(dir.display().to_string());
+    args.extend(["--set".into(), format!("ipc.instance=soak{pid}")]);
+    args.extend(cores.iter().cloned());
+    let exe = torqueloop()?;
+    println!("soak: {minutes} min of loop, RSS and output size per minute, beside an OS baseline");
+    println!("baseline: {} {}", exe.display(), base_args.join(" "));
+    println!("loop:     {} {}", exe.display(), args.join(" "));
+    println!("          (stopped with SIGINT after {minutes} min)");
+
+    let base = run_json(&base_args)?;
+    let base_misses = base["baseline"]["deadline_misses"].as_u64().unwrap_or(0);
+    let base_per_h = base_misses as f64 / baseline_s * 3600.0;
+    println!(
+        "baseline: {base_misses} deadline misses in {baseline_s} s ({base_per_h:.1} per hour)"
+    );
+
+    let mut launcher = Command::new(&exe)
+        .args(&args)
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .context("cannot start torqueloop run")?;
+    let started = std::time::Instant::now();
+    let mut samples: Vec<SoakSample> = Vec::new();
+    let mb = |b: u64| b as f64 / 1e6;
+    let mut at: Vec<u64> = vec![10];
+    at.extend((1..=minutes).map(|m| m * 60));
+    for t in at {
+        while started.elapsed().as_secs() < t {
+            if let Some(status) = launcher.try_wait()? {
+                bail!("torqueloop run stopped by itself ({status}) after {:.0} s; see its files in {}", started.elapsed().as_secs_f64(), dir.display());
+            }
+            std::thread::sleep(std::time::Duration::from_millis(200));
+        }
+        let mut rss = vec![(
+            "torqueloop".to_string(),
+            rss_bytes(launcher.id()).unwrap_or(0),
+        )];
+        let mut kids = children_of(launcher.id());
+        kids.sort_by(|a, b| a.1.cmp(&b.1));
+        for (p, name) in kids {
+            rss.push((
+                name.trim_start_matches("torqueloop-").to_string(),
+                rss_bytes(p).unwrap_or(0),
+            ));
+        }
+        let s = SoakSample {
+            t_s: started.elapsed().as_secs_f64(),
+            rss,
+            heap: heap_in_use(&dir),
+            out_bytes: dir_bytes(&dir),
+        };
+        let line: Vec<String> = s
+            .rss
+            .iter()
+            .map(|(n, b)| format!("{n} {:.1} MB", mb(*b)))
+            .collect();
+        let heap: Vec<String> = s
+            .heap
+            .iter()
+            .map(|(n, b)| format!("{n} {:.3} MB", mb(*b)))
+            .collect();
+        println!(
+            "  t = {:>6.0} s   RSS {}   heap in use {}   output {:.2} MB",
+            s.t_s,
+            line.join(", "),
+            heap.join(", "),
+            mb(s.out_bytes)
+        );
+        samples.push(s);
+    }
+    torqueloop_rt::signal_process(launcher.id(), true)?;
+    let output = launcher.wait_with_output()?;
+    let loop_s = started.elapsed().as_secs_f64();
+    if !output.status.success() {
+        bail!(
+            "torqueloop run failed after SIGINT ({}); its files are in {}",
+            output.status,
+            dir.display()
+        );
+    }
+    let report: Value =
+        serde_json::from_slice(&output.stdout).context("the run's report is not JSON")?;
+    let misses = report["deadline_misses"].as_u64().unwrap_or(0);
+
+    let first = samples
+        .iter()
+        .find(|s| s.t_s >= 59.0)
+        .unwrap_or(&samples[0]);
+    let last = samples.last().unwrap_or(first);
+    let hours_after = (last.t_s - first.t_s) / 3600.0;
+    println!();
+    println!(
+        "process          RSS at {:>4.0} s   RSS at {:>5.0} s   growth after it",
+        first.t_s, last.t_s
+    );
+    for (name, end) in &last.rss {
+        let start = first.rss.iter().find(|(n, _)| n == name).map(|(_, b)| *b);
+        let growth = match start {
+            Some(b) if hours_after > 0.0 => {
+                format!("{:+.2} MB/hour", (mb(*end) - mb(b)) / hours_after)
+            }
+            _ => "n/a (needs 2 minutes)".into(),
+        };
+        println!(
+            "  {name:<14} {:>10.1} MB {:>13.1} MB   {growth}",
+            start.map_or(f64::NAN, mb),
+            mb(*end)
+        );
+    }
+    for (name, end) in &last.heap {
+        let start = first.heap.iter().find(|(n, _)| n == name).map(|(_, b)| *b);
+        if let Some(b) = start.filter(|_| hours_after > 0.0) {
+            println!(
+                "  {name:<14} heap in use {:.3} MB → {:.3} MB: {:+.3} MB/hour",
+                mb(b),
+                mb(*end),
+                (mb(*end) - mb(b)) / hours_after
+            );
+        }
+    }
+    println!(
+        "output           {:.2} MB in {:.1} min: {:.0} bytes per minute",
+        mb(last.out_bytes),
+        last.t_s / 60.0,
+        last.out_bytes as f64 / (last.t_s / 60.0)
+    );
+    println!(
+        "deadline misses  loop {misses} in {:.1} min ({:.1} per hour), OS baseline {:.1} per hour",
+        loop_s / 60.0,
+        misses as f64 / loop_s * 3600.0,
+        base_per_h
+    );
+    println!("restarts         {}", report["restarts"]);
+    println!("files            {}", dir.display());
+    Ok(())
+}
+
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Cmd::Lockstep { duration, runs } => lockstep(duration, runs),
@@ -698,6 +962,11 @@ fn main() -> anyhow::Result<()> {
         Cmd::Baseline { wait, duration } => baseline(&wait, duration),
         Cmd::Swaps { count } => swaps(count),
         Cmd::Handovers { count } => handovers(count),
+        Cmd::Soak {
+            minutes,
+            out,
+            baseline_s,
+        } => soak(minutes, out, baseline_s),
         Cmd::All => {
             handovers(50)?;
             println!();

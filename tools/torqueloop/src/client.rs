@@ -4,7 +4,7 @@
 use clap::Args;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use torqueloop_config::Config;
+use torqueloop_config::{limits, Config};
 
 /// Which running loop to talk to, and how.
 #[derive(Debug, Args)]
@@ -18,9 +18,45 @@ pub struct ClientArgs {
     /// Print the answer as one JSON object.
     #[arg(long)]
     pub json: bool,
-    /// How long to wait for a server to take the request (s).
-    #[arg(long, default_value_t = 15.0)]
+    /// How long to wait for a server to take the request (s; > 0, at most 3600).
+    #[arg(long, default_value_t = 15.0, allow_negative_numbers = true, value_parser = parse_timeout_s)]
     pub timeout_s: f64,
+}
+
+/// `--timeout-s`: a finite number of seconds, > 0 and at most an hour.
+pub fn parse_timeout_s(text: &str) -> Result<f64, String> {
+    let value: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("--timeout-s takes a number of seconds, got `{text}`"))?;
+    limits::check_timeout_s("--timeout-s", value)
+}
+
+/// `--duration`: a finite number of seconds, ≥ 0 (0 runs until stopped) and at most a year.
+pub fn parse_duration_s(text: &str) -> Result<f64, String> {
+    let value: f64 = text
+        .trim()
+        .parse()
+        .map_err(|_| format!("--duration takes a number of seconds, got `{text}`"))?;
+    limits::check_duration_s("--duration", value)
+}
+
+/// The `--set` that makes a run `duration_s` long. Written with `{:?}` so that TOML reads a
+/// float (`1e30` would print as a 31-digit integer, which TOML refuses as a type error).
+pub fn duration_override(duration_s: f64) -> String {
+    format!("loop.duration_s={duration_s:?}")
+}
+
+/// A `--at-seq` as given: `u64::MAX` is the wire's "next cycle", so it is refused as a seq.
+pub fn check_at_seq(at_seq: Option<u64>) -> anyhow::Result<u64> {
+    match at_seq {
+        Some(u64::MAX) => anyhow::bail!(
+            "--at-seq {} is reserved for \"the next cycle\"; leave --at-seq out for that",
+            u64::MAX
+        ),
+        Some(seq) => Ok(seq),
+        None => Ok(u64::MAX),
+    }
 }
 
 impl ClientArgs {
@@ -33,6 +69,12 @@ impl ClientArgs {
 
     /// When the wait for a server (and for its answer) gives up.
     pub fn deadline(&self) -> Instant {
-        Instant::now() + Duration::from_secs_f64(self.timeout_s)
+        // `parse_timeout_s` bounds it; a value set in code is clamped all the same.
+        let secs = if self.timeout_s.is_finite() {
+            self.timeout_s.clamp(0.0, limits::MAX_TIMEOUT_S)
+        } else {
+            limits::MAX_TIMEOUT_S
+        };
+        Instant::now() + Duration::from_secs_f64(secs)
     }
 }

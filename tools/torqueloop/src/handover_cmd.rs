@@ -12,11 +12,13 @@ pub struct HandoverArgs {
     /// The source to make active: the --source-id of a `torqueloop-controller --standby`.
     #[arg(long)]
     pub to_source: u32,
-    /// The first seq the new source may be applied at (default: the next cycle). The plant
-    /// switches at the first seq from here for which the new source's command is valid.
+    /// The first seq the new source may be applied at (default: the next cycle; at most one
+    /// hour of cycles ahead of the plant). The plant switches at the first seq from here for
+    /// which the new source's command is valid.
     #[arg(long)]
     pub at_seq: Option<u64>,
-    /// Cycles from the first seq to wait for a valid command of the new source before refusing.
+    /// Cycles from the first seq to wait for a valid command of the new source before refusing
+    /// (at most one minute of cycles at the plant's period).
     #[arg(long, default_value_t = 400)]
     pub window_cycles: u32,
     #[command(flatten)]
@@ -28,14 +30,15 @@ pub fn run(args: &HandoverArgs) -> anyhow::Result<ExitCode> {
     let req = HandoverRequest {
         layout_version: LAYOUT_VERSION,
         to_source: args.to_source,
-        at_seq: args.at_seq.unwrap_or(u64::MAX),
+        at_seq: crate::client::check_at_seq(args.at_seq)?,
         window_cycles: args.window_cycles,
         reserved: 0,
     };
     let until = args.client.deadline();
-    // The plant answers once the handover took effect or the window ran out.
-    let answer_until =
-        until + Duration::from_secs_f64(f64::from(args.window_cycles) * cfg.r#loop.period_s);
+    // The plant answers once the handover took effect or the window ran out; it refuses a
+    // window past the limit at once, so the wait is never longer than the limit's.
+    let window = args.window_cycles.min(cfg.max_window_cycles());
+    let answer_until = until + Duration::from_secs_f64(f64::from(window) * cfg.r#loop.period_s);
     let response =
         ipc::request_handover(&instance, "torqueloop-handover", req, until, answer_until)
             .map_err(anyhow::Error::msg)?;
@@ -56,7 +59,7 @@ pub fn run(args: &HandoverArgs) -> anyhow::Result<ExitCode> {
                 "from_source": accepted.then_some(response.from_source),
                 "requested_seq": accepted.then_some(response.requested_seq),
                 "effective_seq": accepted.then_some(response.effective_seq),
-                "latency_cycles": accepted.then(|| response.effective_seq - response.requested_seq),
+                "latency_cycles": accepted.then(|| response.effective_seq.saturating_sub(response.requested_seq)),
                 "latency_ns": accepted.then_some(response.latency_ns),
                 "bump": if accepted { bump } else { None },
             })

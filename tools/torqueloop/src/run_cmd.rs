@@ -1,15 +1,58 @@
-//! `torqueloop run`: start the supervisor, the controller and the plant with one config, wait
-//! for the run, stop them in the right order, and print the report.
+//! `torqueloop run`: start the supervisor, the controller and the plant with one config, watch
+//! them for the run, stop them in the right order, and print the report.
+//!
+//! The launcher supervises its children:
+//!
+//! * each child runs in its own process group, so a terminal's Ctrl-C (SIGINT to the
+//!   foreground group) reaches only the launcher, which then stops them in order: the plant
+//!   first with SIGINT (it writes its files and applies zero torque), then the controller, then
+//!   the supervisor (which drains the last records). SIGTERM to the launcher does the same; a
+//!   second signal kills the children at once;
+//! * each child gets `SIGTERM` when the launcher dies ([`torqueloop_rt::process::die_with_parent`]),
+//!   so a `kill -9` of the launcher leaves no loop running;
+//! * a dead supervisor is restarted with `--resume` (up to [`SUPERVISOR_MAX_RESTARTS`] times);
+//!   the loop does not depend on it;
+//! * a dead controller leaves the plant to hold and then go safe; `--restart on-failure` (the
+//!   default) brings one back with the same arguments, up to `--max-restarts`;
+//! * the plant dying ends the run: the others are stopped and the report is rebuilt from the
+//!   files, with the plant's failure, and the launcher exits non-zero;
+//! * a second run on the same instance is refused before any of its processes starts (an
+//!   exclusive per-instance lock held for the whole run, [`torqueloop_rt::process::InstanceLock`],
+//!   and no live plant node on the instance).
+//!
+//! Every restart is listed in the report (`restarts`).
 
 use crate::sim_cmd::ConfigArgs;
 use anyhow::{bail, Context};
-use clap::Args;
+use clap::{Args, ValueEnum};
+use serde::Serialize;
 use serde_json::{json, Map, Value};
 use std::fs;
+use std::io::{BufRead, Write};
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitCode, ExitStatus, Stdio};
+use std::process::{Child, ChildStdin, Command, ExitCode, ExitStatus, Stdio};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+use torqueloop_proto::nodes;
+use torqueloop_rt::process::{die_with_parent, InstanceLock, LockError};
 use torqueloop_rt::{signal_process, Shutdown};
+
+/// How many times a dead supervisor is restarted in one run.
+pub const SUPERVISOR_MAX_RESTARTS: u32 = 10;
+/// How long the plant has to stop after SIGINT before it is killed.
+const PLANT_STOP_GRACE: Duration = Duration::from_secs(10);
+/// How long the controller and the supervisor have to stop after SIGTERM.
+const STOP_GRACE: Duration = Duration::from_secs(5);
+
+/// When the launcher brings a dead controller back.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum RestartPolicy {
+    /// Never: the plant holds, then applies safe torque until the run ends.
+    Never,
+    /// When it was killed, failed, or stopped while no other controller serves the instance.
+    OnFailure,
+}
 
 /// `torqueloop run` arguments.
 #[derive(Debug, Args)]
@@ -19,8 +62,8 @@ pub struct RunArgs {
     /// `realtime` (Ts of wall time per cycle) or `lockstep` (simulated time, deterministic).
     #[arg(long)]
     pub mode: Option<String>,
-    /// Run length in seconds (overrides loop.duration_s).
-    #[arg(long)]
+    /// Run length in seconds (overrides loop.duration_s); 0 runs until stopped (Ctrl-C or SIGTERM).
+    #[arg(long, allow_negative_numbers = true, value_parser = crate::client::parse_duration_s)]
     pub duration: Option<f64>,
     /// Print one JSON object on stdout instead of the text report.
     #[arg(long)]
@@ -38,14 +81,41 @@ pub struct RunArgs {
     /// priority and period), then the loop, and report the loop's overhead above it.
     #[arg(long)]
     pub baseline: bool,
+    /// Bring a dead controller back (`on-failure`) or leave the plant on safe torque (`never`).
+    #[arg(long, value_enum, default_value_t = RestartPolicy::OnFailure)]
+    pub restart: RestartPolicy,
+    /// Restarts of the controller allowed in one run (with `--restart on-failure`).
+    #[arg(long, value_name = "N", default_value_t = 3)]
+    pub max_restarts: u32,
 }
+
+/// One restart the launcher made (or declined), as the report lists it.
+#[derive(Debug, Clone, Serialize)]
+struct RestartRecord {
+    /// The process that stopped.
+    process: &'static str,
+    /// Seconds since the launcher started the children.
+    at_s: f64,
+    /// How it stopped (`killed by signal 9`, `exit status 2`).
+    status: String,
+    /// Whether a new one was started.
+    restarted: bool,
+}
+
+/// The supervisor's stdin: the launcher's stdin is forwarded to whichever supervisor runs, so
+/// that swap commands typed into the terminal reach it while it stays out of the terminal's
+/// process group.
+type Feed = Arc<Mutex<Option<ChildStdin>>>;
 
 struct Proc {
     name: &'static str,
+    args: Vec<String>,
+    terminal: bool,
     child: Child,
     log: PathBuf,
-    /// It stopped and the run goes on without it (a controller handed over to another).
+    /// It stopped and the run goes on without it.
     done: bool,
+    restarts: u32,
 }
 
 impl Proc {
@@ -69,29 +139,83 @@ fn sibling(name: &str) -> anyhow::Result<PathBuf> {
     Ok(path)
 }
 
-/// Starts `name`; with `terminal` its stdout and stdin are the launcher's (the supervisor's
-/// live view, and the swap commands typed into it), else stdout goes to its log.
-fn spawn(name: &'static str, args: &[String], dir: &Path, terminal: bool) -> anyhow::Result<Proc> {
+/// Starts `name` in its own process group, dying with the launcher. With `terminal` its stdout
+/// is the launcher's and its stdin the feed (the supervisor's live view, and the swap commands
+/// typed into it), else stdout goes to its log. `append` keeps the log of an earlier instance.
+fn start(
+    name: &'static str,
+    args: &[String],
+    dir: &Path,
+    terminal: bool,
+    append: bool,
+    feed: &Feed,
+) -> anyhow::Result<(Child, PathBuf)> {
     let log = dir.join(format!("{name}.log"));
-    let err = fs::File::create(&log).with_context(|| format!("cannot create {}", log.display()))?;
+    let err = fs::OpenOptions::new()
+        .create(true)
+        .write(true)
+        .append(append)
+        .truncate(!append)
+        .open(&log)
+        .with_context(|| format!("cannot create {}", log.display()))?;
     let (stdout, stdin) = if terminal {
-        (Stdio::inherit(), Stdio::inherit())
+        (Stdio::inherit(), Stdio::piped())
     } else {
         (Stdio::from(err.try_clone()?), Stdio::null())
     };
-    let child = Command::new(sibling(name)?)
-        .args(args)
+    let mut cmd = Command::new(sibling(name)?);
+    cmd.args(args)
         .stdin(stdin)
         .stdout(stdout)
         .stderr(err)
+        .process_group(0);
+    die_with_parent(&mut cmd);
+    let mut child = cmd
         .spawn()
         .with_context(|| format!("cannot start {name}"))?;
+    if let Some(stdin) = child.stdin.take() {
+        *feed.lock().unwrap_or_else(|e| e.into_inner()) = Some(stdin);
+    }
+    Ok((child, log))
+}
+
+fn spawn(
+    name: &'static str,
+    args: Vec<String>,
+    dir: &Path,
+    terminal: bool,
+    feed: &Feed,
+) -> anyhow::Result<Proc> {
+    let (child, log) = start(name, &args, dir, terminal, false, feed)?;
     Ok(Proc {
         name,
+        args,
+        terminal,
         child,
         log,
         done: false,
+        restarts: 0,
     })
+}
+
+/// Forwards the launcher's stdin, line by line, to the supervisor of the moment; at its end the
+/// supervisor's stdin is closed, as it would be without the launcher in between.
+fn forward_stdin(feed: Feed) {
+    let _ = std::thread::Builder::new()
+        .name("stdin".into())
+        .spawn(move || {
+            let mut line = String::new();
+            let stdin = std::io::stdin();
+            let mut stdin = stdin.lock();
+            while matches!(stdin.read_line(&mut line), Ok(n) if n > 0) {
+                if let Some(w) = feed.lock().unwrap_or_else(|e| e.into_inner()).as_mut() {
+                    let _ = w.write_all(line.as_bytes());
+                    let _ = w.flush();
+                }
+                line.clear();
+            }
+            *feed.lock().unwrap_or_else(|e| e.into_inner()) = None;
+        });
 }
 
 fn describe(status: ExitStatus) -> String {
@@ -103,11 +227,12 @@ fn describe(status: ExitStatus) -> String {
     }
 }
 
-fn stop(p: &mut Proc, grace: Duration) {
+/// Asks `p` to stop (SIGINT with `interrupt`, else SIGTERM), waits up to `grace`, then kills it.
+fn stop(p: &mut Proc, interrupt: bool, grace: Duration) {
     if let Ok(Some(_)) = p.child.try_wait() {
         return;
     }
-    let _ = signal_process(p.child.id(), false);
+    let _ = signal_process(p.child.id(), interrupt);
     let until = Instant::now() + grace;
     while Instant::now() < until {
         if let Ok(Some(_)) = p.child.try_wait() {
@@ -125,123 +250,182 @@ fn read_json(path: &Path) -> anyhow::Result<Value> {
     serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))
 }
 
-/// Runs the three processes and returns the merged report.
-pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
-    let mut set = args.config.set.clone();
-    if let Some(mode) = &args.mode {
-        set.push(format!("plant.mode={mode}"));
-    }
-    if let Some(d) = args.duration {
-        set.push(format!("loop.duration_s={d}"));
-    }
-    if args.baseline {
-        set.push("plant.baseline=true".into());
-    }
-    let cfg = ConfigArgs {
-        config: args.config.config.clone(),
-        set,
-    }
-    .load()?;
-    cfg.check_conditions()?;
-    let dir = match &args.out {
-        Some(d) => d.clone(),
-        None => std::env::temp_dir().join(format!("torqueloop-run-{}", std::process::id())),
+/// Refuses a second run on `instance`: takes the instance's lock (held by the returned guard for
+/// the whole run) and checks that no plant started by hand is alive on it.
+fn claim_instance(instance: &str) -> anyhow::Result<InstanceLock> {
+    let lock = match InstanceLock::acquire(instance) {
+        Ok(lock) => lock,
+        Err(LockError::Held { path, pid }) => bail!(
+            "instance `{instance}` is already running (launcher pid {} holds {}): stop it first, or give this run another ipc.instance",
+            pid.map_or_else(|| "?".to_string(), |p| p.to_string()),
+            path.display()
+        ),
+        Err(e) => bail!("cannot claim instance `{instance}` for this run: {e}"),
     };
-    fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let config_path = dir.join("config.toml");
-    fs::write(&config_path, cfg.to_toml()?)?;
-    let base = vec!["--config".to_string(), config_path.display().to_string()];
-    let out = vec!["--out".to_string(), dir.display().to_string()];
-    let shutdown = Shutdown::install()?;
+    if torqueloop_proto::ipc::node_alive(instance, nodes::PLANT) {
+        bail!(
+            "instance `{instance}` is already running (a torqueloop-plant is alive on it): stop it first, or give this run another ipc.instance"
+        );
+    }
+    Ok(lock)
+}
 
-    let mut procs: Vec<Proc> = Vec::new();
-    let supervised = !args.no_supervisor;
-    let result = (|| -> anyhow::Result<()> {
-        if supervised {
-            let mut a = base.clone();
-            a.extend(out.clone());
-            if args.quiet || args.json {
-                a.push("--quiet".into());
+/// How the watched run ended.
+enum Ending {
+    /// The plant ran its duration and exited cleanly.
+    Finished,
+    /// A signal asked for a stop; the plant stopped cleanly.
+    Interrupted,
+    /// The plant died or failed: the message says how.
+    PlantFailed(String),
+    /// A second signal: every child was killed.
+    Killed,
+}
+
+/// Watches the children until the run ends, restarting the supervisor and (by policy) the
+/// controller; `restarts` collects every restart made or declined.
+fn watch(
+    procs: &mut [Proc],
+    args: &RunArgs,
+    instance: &str,
+    dir: &Path,
+    shutdown: &Shutdown,
+    feed: &Feed,
+    restarts: &mut Vec<RestartRecord>,
+) -> anyhow::Result<Ending> {
+    let started = Instant::now();
+    let plant = procs
+        .iter()
+        .position(|p| p.name == nodes::PLANT)
+        .context("no plant was started")?;
+    let mut stopping: Option<Instant> = None;
+    loop {
+        if shutdown.take() {
+            if stopping.is_some() {
+                eprintln!("torqueloop: second interrupt: killing every process of the run now");
+                for p in procs.iter_mut() {
+                    let _ = p.child.kill();
+                    let _ = p.child.wait();
+                }
+                return Ok(Ending::Killed);
             }
-            procs.push(spawn(
-                "torqueloop-supervisor",
-                &a,
-                &dir,
-                !(args.quiet || args.json),
-            )?);
-        }
-        let mut a = base.clone();
-        a.extend(out.clone());
-        procs.push(spawn("torqueloop-controller", &a, &dir, false)?);
-        let mut a = base.clone();
-        a.extend(out.clone());
-        if supervised {
-            a.push("--wait-supervisor".into());
-        }
-        procs.push(spawn("torqueloop-plant", &a, &dir, false)?);
-        let plant = procs.len() - 1;
-        let mut interrupted = false;
-        loop {
-            if shutdown.requested() && !interrupted {
-                interrupted = true;
-                let _ = signal_process(procs[plant].child.id(), true);
+            if !args.quiet && !args.json {
+                eprintln!("torqueloop: stopping (the plant first, then the controller and the supervisor); interrupt again to stop at once");
             }
-            for p in procs.iter_mut().filter(|p| !p.done) {
-                if let Some(status) = p.child.try_wait()? {
-                    // After a handover the launched controller may be stopped: another
-                    // controller serves the instance, and the run goes on.
-                    if p.name == "torqueloop-controller"
-                        && status.success()
-                        && torqueloop_proto::ipc::node_alive(
-                            &cfg.ipc.instance,
-                            torqueloop_proto::nodes::CONTROLLER,
-                        )
-                    {
-                        eprintln!("torqueloop: the launched controller stopped; another controller serves instance `{}`, the run goes on", cfg.ipc.instance);
-                        p.done = true;
-                        continue;
-                    }
-                    if p.name == "torqueloop-plant" {
-                        if status.success() {
-                            return Ok(());
-                        }
-                        bail!(
-                            "torqueloop-plant failed ({}):\n{}",
-                            describe(status),
-                            p.tail()
-                        );
-                    }
-                    bail!(
-                        "{} stopped before the run ended ({}):\n{}",
-                        p.name,
-                        describe(status),
-                        p.tail()
+            stopping = Some(Instant::now());
+            let _ = signal_process(procs[plant].child.id(), true);
+        }
+        if stopping.is_some_and(|t| t.elapsed() > PLANT_STOP_GRACE) {
+            let _ = procs[plant].child.kill();
+        }
+        if let Some(status) = procs[plant].child.try_wait()? {
+            if status.success() {
+                return Ok(if stopping.is_some() {
+                    Ending::Interrupted
+                } else {
+                    Ending::Finished
+                });
+            }
+            return Ok(Ending::PlantFailed(format!(
+                "torqueloop-plant failed ({}):\n{}",
+                describe(status),
+                procs[plant].tail()
+            )));
+        }
+        for p in procs
+            .iter_mut()
+            .filter(|p| !p.done && p.name != nodes::PLANT)
+        {
+            let Some(status) = p.child.try_wait()? else {
+                continue;
+            };
+            if stopping.is_some() {
+                p.done = true;
+                continue;
+            }
+            // After a handover the launched controller may be stopped: another controller
+            // serves the instance, and the run goes on.
+            if p.name == nodes::CONTROLLER
+                && status.success()
+                && torqueloop_proto::ipc::node_alive(instance, nodes::CONTROLLER)
+            {
+                eprintln!("torqueloop: the launched controller stopped; another controller serves instance `{instance}`, the run goes on");
+                p.done = true;
+                continue;
+            }
+            let at_s = started.elapsed().as_secs_f64();
+            let (allowed, limit, why_not) = if p.name == nodes::SUPERVISOR {
+                (true, SUPERVISOR_MAX_RESTARTS, "")
+            } else {
+                (
+                    args.restart == RestartPolicy::OnFailure,
+                    args.max_restarts,
+                    "; the plant holds, then applies safe torque",
+                )
+            };
+            let mut record = RestartRecord {
+                process: p.name,
+                at_s,
+                status: describe(status),
+                restarted: false,
+            };
+            if !allowed || p.restarts >= limit {
+                let reason = if allowed {
+                    format!("it was restarted {limit} times already")
+                } else {
+                    "--restart never".to_string()
+                };
+                eprintln!(
+                    "torqueloop: {} stopped at {at_s:.2} s ({}); not restarted ({reason}){why_not}:\n{}",
+                    p.name,
+                    record.status,
+                    p.tail()
+                );
+                p.done = true;
+                restarts.push(record);
+                continue;
+            }
+            let mut a = p.args.clone();
+            if p.name == nodes::SUPERVISOR && !a.iter().any(|x| x == "--resume") {
+                a.push("--resume".into());
+            }
+            match start(p.name, &a, dir, p.terminal, true, feed) {
+                Ok((child, _)) => {
+                    p.child = child;
+                    p.args = a;
+                    p.restarts += 1;
+                    record.restarted = true;
+                    eprintln!(
+                        "torqueloop: {} stopped at {at_s:.2} s ({}); restarted it ({} of {limit})",
+                        p.name, record.status, p.restarts
                     );
                 }
+                Err(e) => {
+                    eprintln!(
+                        "torqueloop: {} stopped at {at_s:.2} s ({}) and could not be restarted: {e:#}",
+                        p.name, record.status
+                    );
+                    p.done = true;
+                }
             }
-            std::thread::sleep(Duration::from_millis(5));
+            restarts.push(record);
         }
-    })();
-    // Stop in order: the plant has ended (or failed); then the controller, then the supervisor,
-    // which drains the last records and writes its files.
-    for name in [
-        "torqueloop-plant",
-        "torqueloop-controller",
-        "torqueloop-supervisor",
-    ] {
-        if let Some(p) = procs.iter_mut().find(|p| p.name == name) {
-            stop(p, Duration::from_secs(5));
-        }
+        std::thread::sleep(Duration::from_millis(5));
     }
-    result?;
+}
 
-    // The figures come from the recorded cycles (trajectory.csv, cycles.csv), exactly as
-    // `torqueloop report DIR` rebuilds them; the plant adds what only it knows.
-    let mut report: Map<String, Value> = match torqueloop_report::rebuild(&dir)? {
+/// The run's report: the figures from the recorded cycles (trajectory.csv, cycles.csv), exactly
+/// as `torqueloop report DIR` rebuilds them, plus what only the processes know.
+fn merged_report(dir: &Path, supervised: bool, plant_required: bool) -> anyhow::Result<Value> {
+    let mut report: Map<String, Value> = match torqueloop_report::rebuild(dir)? {
         Value::Object(m) => m,
         _ => bail!("the rebuilt report is not an object"),
     };
-    let plant = read_json(&dir.join("plant.json"))?;
+    let plant = match read_json(&dir.join("plant.json")) {
+        Ok(v) => v,
+        Err(e) if plant_required => return Err(e),
+        Err(_) => json!({}),
+    };
     for key in [
         "final_tau",
         "cycles_per_s",
@@ -283,25 +467,156 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Value> {
         }),
     );
     report.insert("out_dir".into(), json!(dir.display().to_string()));
-    let value = Value::Object(report);
-    if args.out.is_some() {
+    Ok(Value::Object(report))
+}
+
+/// A run's result: the report (when one could be built) and, when the run failed, why.
+pub struct Outcome {
+    /// The report, also written to report.json.
+    pub report: Option<Value>,
+    /// Why the run failed (the plant died, or the run was killed), if it did.
+    pub failure: Option<String>,
+}
+
+/// Runs the three processes, watches them, and returns the merged report.
+pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
+    let mut set = args.config.set.clone();
+    if let Some(mode) = &args.mode {
+        set.push(format!("plant.mode={mode}"));
+    }
+    if let Some(d) = args.duration {
+        set.push(crate::client::duration_override(d));
+    }
+    if args.baseline {
+        set.push("plant.baseline=true".into());
+    }
+    let cfg = ConfigArgs {
+        config: args.config.config.clone(),
+        set,
+    }
+    .load()?;
+    cfg.check_conditions()?;
+    let instance = cfg.ipc.instance.clone();
+    // Before anything is written or started: a second run must not touch the first one.
+    let _lock = claim_instance(&instance)?;
+    let dir = match &args.out {
+        Some(d) => d.clone(),
+        None => std::env::temp_dir().join(format!("torqueloop-run-{}", std::process::id())),
+    };
+    fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let config_path = dir.join("config.toml");
+    fs::write(&config_path, cfg.to_toml()?)?;
+    let mut base = vec!["--config".to_string(), config_path.display().to_string()];
+    base.extend(["--out".to_string(), dir.display().to_string()]);
+    let shutdown = Shutdown::install()?;
+    let feed: Feed = Arc::new(Mutex::new(None));
+
+    let mut procs: Vec<Proc> = Vec::new();
+    let mut restarts = Vec::new();
+    let supervised = !args.no_supervisor;
+    let terminal = !(args.quiet || args.json);
+    let ending = (|| -> anyhow::Result<Ending> {
+        if supervised {
+            let mut a = base.clone();
+            if !terminal {
+                a.push("--quiet".into());
+            }
+            procs.push(spawn(nodes::SUPERVISOR, a, &dir, terminal, &feed)?);
+            if terminal {
+                forward_stdin(Arc::clone(&feed));
+            }
+        }
+        procs.push(spawn(nodes::CONTROLLER, base.clone(), &dir, false, &feed)?);
+        let mut a = base.clone();
+        if supervised {
+            a.push("--wait-supervisor".into());
+        }
+        procs.push(spawn(nodes::PLANT, a, &dir, false, &feed)?);
+        watch(
+            &mut procs,
+            args,
+            &instance,
+            &dir,
+            &shutdown,
+            &feed,
+            &mut restarts,
+        )
+    })();
+    // Stop in order: the plant has ended (or failed); then the controller, then the supervisor,
+    // which drains the last records and writes its files.
+    for (name, interrupt, grace) in [
+        (nodes::PLANT, true, PLANT_STOP_GRACE),
+        (nodes::CONTROLLER, false, STOP_GRACE),
+        (nodes::SUPERVISOR, false, STOP_GRACE),
+    ] {
+        if let Some(p) = procs.iter_mut().find(|p| p.name == name) {
+            stop(p, interrupt, grace);
+        }
+    }
+    let ending = ending?;
+    let restarts = serde_json::to_value(&restarts)?;
+    let interrupted = matches!(ending, Ending::Interrupted);
+    let failure = match ending {
+        Ending::Finished | Ending::Interrupted => None,
+        Ending::PlantFailed(why) => Some(why),
+        Ending::Killed => {
+            return Ok(Outcome {
+                report: None,
+                failure: Some(format!(
+                    "stopped at once by a second interrupt; `torqueloop report {}` rebuilds what reached the files",
+                    dir.display()
+                )),
+            })
+        }
+    };
+    let mut report = match merged_report(&dir, supervised, failure.is_none()) {
+        Ok(r) => r,
+        Err(e) => match failure {
+            Some(why) => {
+                return Ok(Outcome {
+                    report: None,
+                    failure: Some(format!(
+                        "{why}\nand no report could be rebuilt from {}: {e:#}",
+                        dir.display()
+                    )),
+                })
+            }
+            None => return Err(e),
+        },
+    };
+    report["restarts"] = restarts;
+    if interrupted {
+        report["interrupted"] = json!(true);
+    }
+    if let Some(why) = &failure {
+        report["plant_failure"] = json!(why);
+    }
+    if args.out.is_some() && failure.is_none() {
         crate::plot_cmd::draw(&dir, &torqueloop_report::Stage::ALL)?;
     }
     fs::write(
         dir.join("report.json"),
-        serde_json::to_string_pretty(&value)? + "\n",
+        serde_json::to_string_pretty(&report)? + "\n",
     )?;
-    Ok(value)
+    Ok(Outcome {
+        report: Some(report),
+        failure,
+    })
 }
 
 pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
-    let report = launch(args)?;
-    if args.json {
-        println!("{}", serde_json::to_string(&report)?);
-        return Ok(ExitCode::SUCCESS);
+    let outcome = launch(args)?;
+    if let Some(report) = &outcome.report {
+        if args.json {
+            println!("{}", serde_json::to_string(report)?);
+        } else {
+            print_report(report)?;
+        }
     }
-    print_report(&report)?;
-    Ok(ExitCode::SUCCESS)
+    match outcome.failure {
+        None => Ok(ExitCode::SUCCESS),
+        Some(why) => bail!("{why}"),
+    }
 }
 
 /// The text form of a run's JSON report (`torqueloop run` and `torqueloop report`).
@@ -365,6 +680,30 @@ pub fn print_report(report: &Value) -> anyhow::Result<()> {
             );
             row("overhead", &over[stage], None);
         }
+    }
+    if report["interrupted"] == json!(true) {
+        println!("interrupted:    yes (stopped by a signal before its duration)");
+    }
+    if report["cut_short"] == json!(true) {
+        println!(
+            "cut short:      yes ({})",
+            report["cut_short_reason"]
+                .as_str()
+                .unwrap_or("rebuilt from the files of a run that did not end cleanly")
+        );
+    }
+    for r in report["restarts"].as_array().into_iter().flatten() {
+        println!(
+            "restart:        {} stopped at {:.2} s ({}), {}",
+            r["process"].as_str().unwrap_or("?"),
+            r["at_s"].as_f64().unwrap_or(f64::NAN),
+            r["status"].as_str().unwrap_or("?"),
+            if r["restarted"] == json!(true) {
+                "restarted"
+            } else {
+                "not restarted"
+            }
+        );
     }
     if let Some(dir) = report["out_dir"].as_str() {
         println!("files:          {dir}");

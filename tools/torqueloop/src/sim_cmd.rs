@@ -3,13 +3,13 @@
 use anyhow::Context;
 use clap::Args;
 use std::fs;
-use std::io::{BufWriter, Write};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use torqueloop_config::Config;
 use torqueloop_control::presets;
 use torqueloop_control::Variant;
-use torqueloop_sim::{simulate, write_csv, Metrics};
+use torqueloop_report::artifacts::{self, TrajectoryRow};
+use torqueloop_sim::{simulate, Metrics};
 
 /// Arguments shared by every command that reads a configuration.
 #[derive(Debug, Args)]
@@ -42,20 +42,31 @@ pub struct SimArgs {
     pub out: Option<PathBuf>,
 }
 
+/// The longest offline simulation (s of loop time): it keeps every sample in memory for the
+/// report and the CSV (about 250 MB per hour at the rig's 2.5 ms).
+const MAX_SIM_DURATION_S: f64 = 3600.0;
+
 pub fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
     let cfg = args.config.load()?;
+    if cfg.runs_until_stopped() {
+        anyhow::bail!(
+            "loop.duration_s = 0 means run until stopped, which only `torqueloop run` does; give `torqueloop sim` a length, e.g. --set loop.duration_s=10"
+        );
+    }
+    if cfg.r#loop.duration_s > MAX_SIM_DURATION_S {
+        anyhow::bail!(
+            "loop.duration_s = {} s is longer than `torqueloop sim` simulates (at most {MAX_SIM_DURATION_S} s: it keeps every sample in memory); use `torqueloop run --mode lockstep` for longer runs",
+            cfg.r#loop.duration_s
+        );
+    }
     let run = simulate(&cfg)?;
     for w in run.conditions.warnings() {
         eprintln!("torqueloop: warning: {w}");
     }
     if let Some(dir) = &args.out {
         fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        let csv = dir.join("trajectory.csv");
-        let mut w = BufWriter::new(
-            fs::File::create(&csv).with_context(|| format!("cannot write {}", csv.display()))?,
-        );
-        write_csv(&run.samples, &mut w)?;
-        w.flush()?;
+        let rows: Vec<TrajectoryRow> = run.samples.iter().map(TrajectoryRow::from).collect();
+        artifacts::write_all(&dir.join(artifacts::TRAJECTORY_CSV), &rows)?;
         fs::write(
             dir.join("report.json"),
             serde_json::to_string_pretty(&run.metrics)? + "\n",

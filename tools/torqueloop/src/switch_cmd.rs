@@ -15,10 +15,11 @@ pub struct SwitchArgs {
     /// Change one of the new law's `[controller]` keys from its Table I value (repeatable).
     #[arg(long = "set", value_name = "controller.KEY=VALUE")]
     pub set: Vec<String>,
-    /// Take effect at this seq (default: the next cycle).
+    /// Take effect at this seq (default: the next cycle; at most one hour of cycles ahead of
+    /// the controller).
     #[arg(long)]
     pub at_seq: Option<u64>,
-    /// Blend the output from the old law's to the new law's over N cycles.
+    /// Blend the output from the old law's to the new law's over N cycles (at most 100000).
     #[arg(long, default_value_t = 0)]
     pub blend_cycles: u32,
     #[command(flatten)]
@@ -38,7 +39,7 @@ pub fn run(args: &SwitchArgs) -> anyhow::Result<ExitCode> {
     let mut req = SwitchRequest {
         layout_version: LAYOUT_VERSION,
         variant: u32::from(variant.wire_id()),
-        at_seq: args.at_seq.unwrap_or(u64::MAX),
+        at_seq: crate::client::check_at_seq(args.at_seq)?,
         blend_cycles: args.blend_cycles,
         ..Default::default()
     };

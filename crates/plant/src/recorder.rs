@@ -1,0 +1,392 @@
+//! The plant's recorder: what leaves the hard thread each cycle, and the non-RT thread that
+//! streams it to disk.
+//!
+//! The hard thread pushes one [`Recorded`] per cycle into a preallocated wait-free SPSC ring
+//! ([`rtrb`]): a push is a few atomic loads and one store, never allocates, never blocks. In
+//! realtime a full ring drops the cycle's row and counts it (`records_dropped`); lockstep has no
+//! deadline, so there the hard thread waits for room instead and nothing is lost. The recorder
+//! thread appends each row to trajectory.csv, keeps the run's figures incrementally
+//! ([`MetricsAccumulator`], counts, the first handovers), flushes the rows and rewrites
+//! plant.json once a second — so memory stays fixed however long the run and a SIGKILL of the
+//! plant loses at most the last second.
+
+use crate::sources::HandoverEvent;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use torqueloop_model::Vector;
+use torqueloop_proto::cycle_flags;
+use torqueloop_report::artifacts::{
+    write_json_atomic, Allocations, CsvAppender, HandoverRow, PlantFile, TrajectoryRow, PLANT_JSON,
+    TRAJECTORY_CSV,
+};
+use torqueloop_report::ReportError;
+use torqueloop_sim::{CycleSample, MetricsAccumulator};
+
+/// Rows the ring holds: 20 s at 400 Hz, so a recorder stalled by a slow disk for seconds
+/// loses nothing.
+pub const RING_ROWS: usize = 8192;
+/// How often the recorder flushes rows and rewrites plant.json.
+pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
+
+/// One cycle as the hard thread hands it over (plain data, copied into the ring).
+#[derive(Debug, Clone, Copy)]
+pub struct Recorded {
+    /// The closed-loop sample.
+    pub sample: CycleSample,
+    /// The cycle's [`cycle_flags`].
+    pub flags: u32,
+    /// Commands refused this cycle.
+    pub rejected_count: u32,
+    /// Of those, impostors (a source id claimed from another port).
+    pub impostor_count: u32,
+    /// Standby/backup commands this cycle.
+    pub standby: u32,
+    /// The source active after this cycle.
+    pub active_source: u32,
+    /// A handover or fallback decided this cycle.
+    pub event: Option<HandoverEvent>,
+    /// A handover request refused as it reached the loop this cycle.
+    pub refused_plan: Option<HandoverEvent>,
+}
+
+/// Counters only the hard thread knows, read by the recorder for plant.json.
+#[derive(Debug, Default)]
+pub struct HardCounters {
+    /// Wake-ups more than one period late.
+    pub overruns: AtomicU64,
+    /// Samples or records that could not be sent.
+    pub publish_failures: AtomicU64,
+    /// Rows dropped because the ring was full (realtime only).
+    pub records_dropped: AtomicU64,
+    /// Set by the hard thread when the run stopped on a signal.
+    pub interrupted: AtomicBool,
+}
+
+/// The hard thread's end of the ring.
+pub struct RecordSender {
+    producer: rtrb::Producer<Recorded>,
+    counters: Arc<HardCounters>,
+    wait_for_room: bool,
+}
+
+impl RecordSender {
+    /// Hands over one cycle. Realtime: never waits (a full ring drops the row, counted).
+    /// Lockstep: waits for room, yielding.
+    ///
+    /// Cost: one atomic load of the reader's index, a copy of ~300 bytes and one release store;
+    /// no allocation, no lock, no system call (lockstep's wait yields only when the ring is
+    /// full).
+    pub fn send(&mut self, row: Recorded) {
+        let mut row = row;
+        loop {
+            match self.producer.push(row) {
+                Ok(()) => return,
+                Err(rtrb::PushError::Full(back)) if self.wait_for_room => {
+                    row = back;
+                    std::thread::yield_now();
+                }
+                Err(rtrb::PushError::Full(_)) => {
+                    self.counters
+                        .records_dropped
+                        .fetch_add(1, Ordering::Relaxed);
+                    return;
+                }
+            }
+        }
+    }
+
+    /// The counters the hard thread updates.
+    pub fn counters(&self) -> &HardCounters {
+        &self.counters
+    }
+
+    /// The same, shared.
+    pub fn counters_arc(&self) -> &Arc<HardCounters> {
+        &self.counters
+    }
+}
+
+/// What the recorder knows of the run: the summary without the hard thread's final words.
+pub struct Recorder {
+    consumer: rtrb::Consumer<Recorded>,
+    counters: Arc<HardCounters>,
+    trajectory: Option<CsvAppender<TrajectoryRow>>,
+    out: Option<PathBuf>,
+    summary: PlantFile,
+    metrics: MetricsAccumulator,
+    variant: String,
+    period_s: f64,
+    started: Instant,
+}
+
+/// The two ends: the sender for the hard thread, the recorder for its own thread.
+pub fn channel(
+    cfg: &torqueloop_config::Config,
+    out: Option<&Path>,
+    lockstep: bool,
+) -> Result<(RecordSender, Recorder), ReportError> {
+    let (producer, consumer) = rtrb::RingBuffer::new(RING_ROWS);
+    let counters = Arc::new(HardCounters::default());
+    let trajectory = out
+        .map(|dir| CsvAppender::create(&dir.join(TRAJECTORY_CSV)))
+        .transpose()?;
+    let variant = cfg.controller.variant.id().to_owned();
+    let metrics = MetricsAccumulator::new(Vector::<2>::from(cfg.board.torque_limit), &cfg.metrics);
+    let summary = PlantFile {
+        complete: false,
+        mode: if lockstep { "lockstep" } else { "realtime" }.into(),
+        metrics: metrics.metrics(&variant, cfg.r#loop.period_s),
+        deadline_misses: 0,
+        rejected_commands: 0,
+        impostor_commands: 0,
+        standby_commands: 0,
+        handovers: Vec::new(),
+        handovers_not_listed: 0,
+        final_source: cfg.ipc.active_source,
+        safe_torque_cycles: 0,
+        held_cycles: 0,
+        overruns: 0,
+        final_tau: [0.0; 2],
+        cycles_per_s: 0.0,
+        interrupted: false,
+        publish_failures: 0,
+        records_dropped: 0,
+        loop_allocations: Allocations::default(),
+        heap_live_bytes: 0,
+    };
+    Ok((
+        RecordSender {
+            producer,
+            counters: counters.clone(),
+            wait_for_room: lockstep,
+        },
+        Recorder {
+            consumer,
+            counters,
+            trajectory,
+            out: out.map(Path::to_path_buf),
+            summary,
+            metrics,
+            variant,
+            period_s: cfg.r#loop.period_s,
+            started: Instant::now(),
+        },
+    ))
+}
+
+/// A handover event as plant.json lists it.
+pub fn handover_row(e: &HandoverEvent) -> HandoverRow {
+    HandoverRow {
+        id: e.id,
+        kind: e.kind.to_owned(),
+        from_source: e.from_source,
+        to_source: e.to_source,
+        requested_seq: e.requested_seq,
+        effective_seq: e.effective_seq,
+        latency_cycles: e.latency_cycles,
+        bump: e.bump,
+        refused: e.refused.map(|r| r.to_string()),
+    }
+}
+
+impl Recorder {
+    /// Streams rows until the hard thread drops its sender, then returns the summary so far
+    /// (`complete: false`; [`Recorder::finish`] completes it).
+    pub fn run(mut self) -> Result<Self, ReportError> {
+        let mut next_flush = Instant::now() + FLUSH_EVERY;
+        loop {
+            let abandoned = self.consumer.is_abandoned();
+            let mut got = 0usize;
+            while let Ok(row) = self.consumer.pop() {
+                self.take(&row)?;
+                got += 1;
+            }
+            if abandoned && self.consumer.is_empty() {
+                break;
+            }
+            if Instant::now() >= next_flush {
+                self.checkpoint()?;
+                next_flush += FLUSH_EVERY;
+                if next_flush < Instant::now() {
+                    next_flush = Instant::now() + FLUSH_EVERY;
+                }
+            }
+            if got == 0 {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+        }
+        self.refresh();
+        Ok(self)
+    }
+
+    fn take(&mut self, row: &Recorded) -> Result<(), ReportError> {
+        self.metrics.push(&row.sample);
+        let s = &mut self.summary;
+        s.deadline_misses += u64::from(row.flags & cycle_flags::DEADLINE_MISSED != 0);
+        s.safe_torque_cycles += u64::from(row.flags & cycle_flags::SAFE_TORQUE != 0);
+        s.held_cycles += u64::from(row.flags & cycle_flags::HELD != 0);
+        s.rejected_commands += u64::from(row.rejected_count);
+        s.impostor_commands += u64::from(row.impostor_count);
+        s.standby_commands += u64::from(row.standby);
+        s.final_source = row.active_source;
+        for e in row.refused_plan.iter().chain(&row.event) {
+            if s.handovers.len() < PlantFile::MAX_HANDOVERS {
+                s.handovers.push(handover_row(e));
+            } else {
+                s.handovers_not_listed += 1;
+            }
+        }
+        if let Some(w) = &mut self.trajectory {
+            w.write(&TrajectoryRow::from(&row.sample))?;
+        }
+        Ok(())
+    }
+
+    fn refresh(&mut self) {
+        let c = &self.counters;
+        let s = &mut self.summary;
+        s.metrics = self.metrics.metrics(&self.variant, self.period_s);
+        s.overruns = c.overruns.load(Ordering::Relaxed);
+        s.publish_failures = c.publish_failures.load(Ordering::Relaxed);
+        s.records_dropped = c.records_dropped.load(Ordering::Relaxed);
+        s.interrupted = c.interrupted.load(Ordering::Relaxed);
+        s.heap_live_bytes = torqueloop_rt::live_heap_bytes();
+        let wall_s = self.started.elapsed().as_secs_f64();
+        s.cycles_per_s = if wall_s > 0.0 {
+            s.metrics.cycles as f64 / wall_s
+        } else {
+            0.0
+        };
+    }
+
+    /// Flushes the rows and rewrites plant.json (`complete: false`).
+    fn checkpoint(&mut self) -> Result<(), ReportError> {
+        self.refresh();
+        if let Some(w) = &mut self.trajectory {
+            w.flush()?;
+        }
+        if let Some(dir) = &self.out {
+            write_json_atomic(&dir.join(PLANT_JSON), &self.summary)?;
+        }
+        Ok(())
+    }
+
+    /// Flushes the rows and leaves plant.json as of now, not complete: the run failed.
+    pub fn abandon(mut self) -> Result<(), ReportError> {
+        self.checkpoint()
+    }
+
+    /// Restarts the wall clock behind `cycles_per_s` (at the loop's first tick).
+    pub fn restart_clock(&mut self) {
+        self.started = Instant::now();
+    }
+
+    /// The hard thread's final words: drives at `final_tau`, its loop allocations. Flushes
+    /// everything and writes the complete plant.json.
+    pub fn finish(
+        mut self,
+        final_tau: [f64; 2],
+        loop_allocations: Allocations,
+    ) -> Result<PlantFile, ReportError> {
+        self.refresh();
+        self.summary.final_tau = final_tau;
+        self.summary.loop_allocations = loop_allocations;
+        self.summary.complete = true;
+        if let Some(w) = &mut self.trajectory {
+            w.flush()?;
+        }
+        if let Some(dir) = &self.out {
+            write_json_atomic(&dir.join(PLANT_JSON), &self.summary)?;
+        }
+        Ok(self.summary)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(seq: u64, flags: u32) -> Recorded {
+        Recorded {
+            sample: CycleSample {
+                seq,
+                t: seq as f64 * 0.0025,
+                q: [0.0; 2],
+                qd: [0.0; 2],
+                error: [0.1, 0.0],
+                u: [1.0, 2.0],
+                tau: [1.0, 2.0],
+                theta_hat: [0.0; 7],
+                saturated: 0,
+            },
+            flags,
+            rejected_count: 1,
+            impostor_count: 0,
+            standby: 0,
+            active_source: 1,
+            event: None,
+            refused_plan: None,
+        }
+    }
+
+    fn cfg() -> torqueloop_config::Config {
+        torqueloop_config::Config::load_or_builtin(None, &[]).unwrap()
+    }
+
+    #[test]
+    fn a_full_realtime_ring_drops_and_counts_and_never_blocks() {
+        let (mut tx, rx) = channel(&cfg(), None, false).unwrap();
+        for k in 0..(RING_ROWS as u64 + 10) {
+            tx.send(row(k, cycle_flags::APPLIED));
+        }
+        assert_eq!(tx.counters().records_dropped.load(Ordering::Relaxed), 10);
+        drop(tx);
+        let summary = rx
+            .run()
+            .unwrap()
+            .finish([0.0; 2], Allocations::default())
+            .unwrap();
+        assert_eq!(summary.metrics.cycles, RING_ROWS as u64);
+        assert_eq!(summary.records_dropped, 10);
+        assert_eq!(summary.rejected_commands, RING_ROWS as u64);
+    }
+
+    #[test]
+    fn lockstep_waits_for_the_recorder_and_the_files_hold_every_row_as_it_goes() {
+        let dir = std::env::temp_dir().join(format!("torqueloop-recorder-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (mut tx, rx) = channel(&cfg(), Some(&dir), true).unwrap();
+        let recorder = std::thread::spawn(move || rx.run());
+        let n = 3 * RING_ROWS as u64;
+        for k in 0..n {
+            let flags = if k % 100 == 0 {
+                cycle_flags::DEADLINE_MISSED | cycle_flags::HELD
+            } else {
+                cycle_flags::APPLIED
+            };
+            tx.send(row(k, flags));
+        }
+        drop(tx);
+        let summary = recorder
+            .join()
+            .unwrap()
+            .unwrap()
+            .finish([0.0; 2], Allocations::default())
+            .unwrap();
+        assert_eq!(summary.metrics.cycles, n);
+        assert_eq!(summary.records_dropped, 0);
+        assert_eq!(summary.deadline_misses, n.div_ceil(100));
+        assert_eq!(summary.held_cycles, n.div_ceil(100));
+        let rows: Vec<TrajectoryRow> =
+            torqueloop_report::artifacts::read_all(&dir.join(TRAJECTORY_CSV)).unwrap();
+        assert_eq!(rows.len() as u64, n);
+        assert!(rows.iter().enumerate().all(|(k, r)| r.seq == k as u64));
+        let file: PlantFile =
+            torqueloop_report::artifacts::read_json(&dir.join(PLANT_JSON)).unwrap();
+        assert!(file.complete);
+        assert_eq!(file, summary);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

@@ -1,0 +1,720 @@
+//! The run directory's files, typed: one serde row struct per CSV file, one struct per JSON
+//! summary, the appending CSV writer the processes stream with, and the streaming readers
+//! [`crate::rebuild`] uses.
+//!
+//! Every file is written as the run goes — rows as they arrive, flushed at least once a
+//! second; the JSON summaries rewritten whole (write to a temporary file, then rename) once a
+//! second with `complete: false`, and a last time with `complete: true` — so a process killed
+//! with SIGKILL leaves everything but its last second on disk, and the reader skips a row the
+//! kill cut in half.
+
+use crate::{LoopCounts, Percentiles, ReportError};
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fs::{File, OpenOptions};
+use std::io::{Read, Seek, SeekFrom, Write};
+use std::marker::PhantomData;
+use std::path::{Path, PathBuf};
+use torqueloop_proto::CycleRecord;
+use torqueloop_sim::{CycleSample, Metrics};
+
+/// The plant's closed-loop samples.
+pub const TRAJECTORY_CSV: &str = "trajectory.csv";
+/// The supervisor's cycle records.
+pub const CYCLES_CSV: &str = "cycles.csv";
+/// The OS baseline's ticks.
+pub const BASELINE_CSV: &str = "baseline.csv";
+/// The plant's summary.
+pub const PLANT_JSON: &str = "plant.json";
+/// The supervisor's summary.
+pub const SUPERVISOR_JSON: &str = "supervisor.json";
+/// The (launched) controller's summary.
+pub const CONTROLLER_JSON: &str = "controller.json";
+
+/// One row of trajectory.csv: one control instant as the plant recorded it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)] // The columns are CycleSample's fields, flattened per joint/parameter.
+pub struct TrajectoryRow {
+    pub seq: u64,
+    pub t: f64,
+    pub q1: f64,
+    pub q2: f64,
+    pub qd1: f64,
+    pub qd2: f64,
+    pub e1: f64,
+    pub e2: f64,
+    pub u1: f64,
+    pub u2: f64,
+    pub tau1: f64,
+    pub tau2: f64,
+    pub theta_hat1: f64,
+    pub theta_hat2: f64,
+    pub theta_hat3: f64,
+    pub theta_hat4: f64,
+    pub theta_hat5: f64,
+    pub theta_hat6: f64,
+    pub theta_hat7: f64,
+    pub saturated: u32,
+}
+
+impl From<&CycleSample> for TrajectoryRow {
+    fn from(s: &CycleSample) -> Self {
+        let th = s.theta_hat;
+        Self {
+            seq: s.seq,
+            t: s.t,
+            q1: s.q[0],
+            q2: s.q[1],
+            qd1: s.qd[0],
+            qd2: s.qd[1],
+            e1: s.error[0],
+            e2: s.error[1],
+            u1: s.u[0],
+            u2: s.u[1],
+            tau1: s.tau[0],
+            tau2: s.tau[1],
+            theta_hat1: th[0],
+            theta_hat2: th[1],
+            theta_hat3: th[2],
+            theta_hat4: th[3],
+            theta_hat5: th[4],
+            theta_hat6: th[5],
+            theta_hat7: th[6],
+            saturated: s.saturated,
+        }
+    }
+}
+
+impl From<TrajectoryRow> for CycleSample {
+    fn from(r: TrajectoryRow) -> Self {
+        Self {
+            seq: r.seq,
+            t: r.t,
+            q: [r.q1, r.q2],
+            qd: [r.qd1, r.qd2],
+            error: [r.e1, r.e2],
+            u: [r.u1, r.u2],
+            tau: [r.tau1, r.tau2],
+            theta_hat: [
+                r.theta_hat1,
+                r.theta_hat2,
+                r.theta_hat3,
+                r.theta_hat4,
+                r.theta_hat5,
+                r.theta_hat6,
+                r.theta_hat7,
+            ],
+            saturated: r.saturated,
+        }
+    }
+}
+
+/// One row of cycles.csv: a [`CycleRecord`] as the supervisor received it (θ̂ is in
+/// trajectory.csv).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)] // The columns are CycleRecord's fields (docs/protocol.md), per joint.
+pub struct CycleRow {
+    pub seq: u64,
+    pub ideal_tick_ns: u64,
+    pub actual_tick_ns: u64,
+    pub sample_publish_ns: u64,
+    pub command_arrival_ns: u64,
+    pub controller_receive_ns: u64,
+    pub controller_send_ns: u64,
+    pub flags: u32,
+    pub rejected: u32,
+    pub rejected_count: u32,
+    pub saturated: u32,
+    pub active_source: u32,
+    pub variant: u32,
+    pub q1: f64,
+    pub q2: f64,
+    pub e1: f64,
+    pub e2: f64,
+    pub u1: f64,
+    pub u2: f64,
+    pub tau1: f64,
+    pub tau2: f64,
+    pub standby_commands: u32,
+}
+
+impl From<&CycleRecord> for CycleRow {
+    fn from(r: &CycleRecord) -> Self {
+        Self {
+            seq: r.seq,
+            ideal_tick_ns: r.ideal_tick_ns,
+            actual_tick_ns: r.actual_tick_ns,
+            sample_publish_ns: r.sample_publish_ns,
+            command_arrival_ns: r.command_arrival_ns,
+            controller_receive_ns: r.controller_receive_ns,
+            controller_send_ns: r.controller_send_ns,
+            flags: r.flags,
+            rejected: r.rejected,
+            rejected_count: r.rejected_count,
+            saturated: r.saturated,
+            active_source: r.active_source,
+            variant: r.variant,
+            q1: r.q[0],
+            q2: r.q[1],
+            e1: r.error[0],
+            e2: r.error[1],
+            u1: r.u[0],
+            u2: r.u[1],
+            tau1: r.tau[0],
+            tau2: r.tau[1],
+            standby_commands: r.standby_commands,
+        }
+    }
+}
+
+impl From<CycleRow> for CycleRecord {
+    fn from(r: CycleRow) -> Self {
+        Self {
+            layout_version: torqueloop_proto::LAYOUT_VERSION,
+            flags: r.flags,
+            seq: r.seq,
+            ideal_tick_ns: r.ideal_tick_ns,
+            actual_tick_ns: r.actual_tick_ns,
+            sample_publish_ns: r.sample_publish_ns,
+            command_arrival_ns: r.command_arrival_ns,
+            controller_receive_ns: r.controller_receive_ns,
+            controller_send_ns: r.controller_send_ns,
+            active_source: r.active_source,
+            variant: r.variant,
+            rejected: r.rejected,
+            rejected_count: r.rejected_count,
+            saturated: r.saturated,
+            standby_commands: r.standby_commands,
+            q: [r.q1, r.q2],
+            error: [r.e1, r.e2],
+            u: [r.u1, r.u2],
+            tau: [r.tau1, r.tau2],
+            theta_hat: [0.0; 7],
+        }
+    }
+}
+
+/// One row of baseline.csv: one empty wake-up of the OS baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct BaselineRow {
+    /// Wake-up number.
+    pub tick: u64,
+    /// When it should have woken (CLOCK_MONOTONIC ns).
+    pub ideal_tick_ns: u64,
+    /// When it woke.
+    pub actual_tick_ns: u64,
+}
+
+/// Heap allocation counts of a loop (the processes' `loop_allocations`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Allocations {
+    /// Requests, recycled cells included.
+    pub requests: u64,
+    /// Requests that reached `malloc`.
+    pub system: u64,
+}
+
+/// A handover (carried out or refused) or a fallback, as plant.json lists it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct HandoverRow {
+    /// The request's id (0 for a fallback).
+    pub id: u64,
+    /// `handover` or `fallback`.
+    pub kind: String,
+    /// The source that was active.
+    pub from_source: u32,
+    /// The source asked for, or fallen back to.
+    pub to_source: u32,
+    /// The seq it was requested for (a fallback: the seq of the miss).
+    pub requested_seq: u64,
+    /// The first seq applied from `to_source`; `None` if refused.
+    pub effective_seq: Option<u64>,
+    /// effective − requested.
+    pub latency_cycles: Option<u64>,
+    /// |u_new − u_old| per joint on the effective cycle, where both answered.
+    pub bump: Option<[f64; 2]>,
+    /// Why it was refused; `None`: carried out.
+    pub refused: Option<String>,
+}
+
+/// plant.json: what the plant knows of the run, rewritten every second while it runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlantFile {
+    /// `false` while the run goes on (or if the plant was killed); `true` once it stopped and
+    /// wrote everything.
+    pub complete: bool,
+    /// `realtime` or `lockstep`.
+    pub mode: String,
+    /// Closed-loop figures of the cycles recorded so far.
+    #[serde(flatten)]
+    pub metrics: Metrics,
+    /// Cycles without a valid command by the deadline.
+    pub deadline_misses: u64,
+    /// Commands refused (late, stale, foreign, impostor, non-finite, wrong version).
+    pub rejected_commands: u64,
+    /// Of those, commands claiming a source id bound to another port.
+    #[serde(default)]
+    pub impostor_commands: u64,
+    /// Commands from standby or backup sources (not applied, not refused).
+    pub standby_commands: u64,
+    /// Handovers (carried out or refused) and fallbacks, in order (the first
+    /// [`PlantFile::MAX_HANDOVERS`]).
+    pub handovers: Vec<HandoverRow>,
+    /// Handovers and fallbacks after the first [`PlantFile::MAX_HANDOVERS`] (counted only).
+    #[serde(default)]
+    pub handovers_not_listed: u64,
+    /// The source applied last.
+    pub final_source: u32,
+    /// Cycles where zero torque was applied after the hold ran out.
+    pub safe_torque_cycles: u64,
+    /// Cycles where the last valid torque was held.
+    pub held_cycles: u64,
+    /// Wake-ups more than one period late (ticks skipped).
+    pub overruns: u64,
+    /// The torque written to the drives when the plant stopped (always zero).
+    pub final_tau: [f64; 2],
+    /// Cycles per second of wall time.
+    pub cycles_per_s: f64,
+    /// Whether the run stopped early (signal).
+    pub interrupted: bool,
+    /// Samples or cycle records that could not be loaned or sent (lost, never waited for).
+    pub publish_failures: u64,
+    /// Cycles whose trajectory row the hard thread could not hand to the recorder (its ring
+    /// was full; realtime only — lockstep waits for the recorder).
+    #[serde(default)]
+    pub records_dropped: u64,
+    /// Allocation requests in the loop after its first cycle.
+    pub loop_allocations: Allocations,
+    /// Heap bytes the process had in use (requested, not freed) when this was written: flat
+    /// over a long run means no leak (RSS also counts the allocator's fragmentation).
+    #[serde(default)]
+    pub heap_live_bytes: u64,
+}
+
+impl PlantFile {
+    /// Handovers and fallbacks listed one by one; more are counted.
+    pub const MAX_HANDOVERS: usize = 1024;
+}
+
+/// supervisor.json: the supervisor's view, rewritten every second while it runs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SupervisorFile {
+    /// `false` while it runs (or if it was killed); `true` once it stopped and wrote everything.
+    pub complete: bool,
+    /// How many supervisors wrote into this directory before this one (`--resume`).
+    #[serde(default)]
+    pub resumed: u32,
+    /// Records received (by this supervisor).
+    pub cycles_seen: u64,
+    /// Counts over the records received.
+    #[serde(flatten)]
+    pub counts: LoopCounts,
+    /// Per stage percentiles (ns) over the records received.
+    pub latency_ns: BTreeMap<String, Percentiles>,
+    /// Peers seen dying (the first [`SupervisorFile::MAX_LISTED`]).
+    pub dead_peers: Vec<String>,
+    /// Swap, handover and fallback notices as the live view printed them (the first
+    /// [`SupervisorFile::MAX_LISTED`]).
+    pub swap_notices: Vec<String>,
+    /// Notices and dead peers after the first [`SupervisorFile::MAX_LISTED`] (counted only).
+    #[serde(default)]
+    pub not_listed: u64,
+    /// Heap allocations after the first record, all of them.
+    pub loop_allocations: Allocations,
+    /// Of those, the ones made while receiving and recording cycle records.
+    pub record_path_allocations: Allocations,
+    /// CPU time the supervisor used (s).
+    pub cpu_s: f64,
+    /// Wall time it ran (s).
+    pub wall_s: f64,
+    /// cpu_s / wall_s: its share of one core.
+    pub cpu_share: f64,
+    /// Heap bytes the process had in use (requested, not freed) when this was written: flat
+    /// over a long run means no leak (RSS also counts the allocator's fragmentation).
+    #[serde(default)]
+    pub heap_live_bytes: u64,
+}
+
+impl SupervisorFile {
+    /// Notices and dead peers listed one by one; more are counted.
+    pub const MAX_LISTED: usize = 1024;
+}
+
+/// A swap the controller carried out, as controller.json lists it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SwapRow {
+    /// `swap`.
+    pub kind: String,
+    /// The requester's id.
+    pub id: u64,
+    /// The new law.
+    pub variant: String,
+    /// The law it replaced.
+    pub from: String,
+    /// The seq the swap was asked for.
+    pub requested_seq: u64,
+    /// The first seq computed by the new law.
+    pub effective_seq: u64,
+    /// effective − requested.
+    pub latency_cycles: u64,
+    /// |u_new − u_old| per joint on the switching cycle.
+    pub bump: [f64; 2],
+    /// max_j |θ̂_new,j − θ̂_old,j| right after the transfer.
+    pub estimate_jump: f64,
+    /// Blend length.
+    pub blend_cycles: u32,
+    /// Always `None` here (refusals are in `refused_swaps`).
+    pub refused: Option<String>,
+}
+
+/// A swap request the controller refused.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RefusedSwapRow {
+    /// The variant asked for.
+    pub variant: String,
+    /// The cycle the loop was at.
+    pub requested_seq: u64,
+    /// Why.
+    pub refused: String,
+}
+
+/// controller.json: the launched controller's summary.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ControllerFile {
+    /// `false` while it runs (or if it was killed); `true` once it stopped.
+    #[serde(default)]
+    pub complete: bool,
+    /// Its command source id.
+    pub source_id: u32,
+    /// The law it started with.
+    pub variant: String,
+    /// Commands sent.
+    pub cycles: u64,
+    /// Started as a standby.
+    pub standby: bool,
+    /// Times a standby took θ̂ from the incumbent's status.
+    pub estimate_syncs: u64,
+    /// Swaps carried out, in order.
+    pub swaps: Vec<SwapRow>,
+    /// Swap requests refused.
+    pub refused_swaps: Vec<RefusedSwapRow>,
+    /// Commands or status samples that could not be loaned or sent.
+    pub publish_failures: u64,
+    /// Allocation requests between the first and the last command.
+    pub loop_allocations: Allocations,
+    /// Heap bytes the process had in use (requested, not freed) when this was written: flat
+    /// over a long run means no leak (RSS also counts the allocator's fragmentation).
+    #[serde(default)]
+    pub heap_live_bytes: u64,
+}
+
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> ReportError + '_ {
+    move |source| ReportError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+fn csv_error(path: &Path, e: csv::Error) -> ReportError {
+    let line = e.position().map_or(0, |p| p.line() as usize);
+    match e.into_kind() {
+        csv::ErrorKind::Io(source) => ReportError::Io {
+            path: path.display().to_string(),
+            source,
+        },
+        kind => ReportError::Malformed {
+            path: path.display().to_string(),
+            line,
+            what: format!("{kind:?}"),
+        },
+    }
+}
+
+/// Writes `value` as pretty JSON to `path` atomically: a reader (or a crash) sees the old file
+/// or the new one, never half of one.
+pub fn write_json_atomic(path: &Path, value: &impl Serialize) -> Result<(), ReportError> {
+    let tmp = path.with_extension("json.tmp");
+    let text = serde_json::to_string_pretty(value).map_err(|e| ReportError::Malformed {
+        path: path.display().to_string(),
+        line: 0,
+        what: format!("cannot serialise: {e}"),
+    })? + "\n";
+    std::fs::write(&tmp, text).map_err(io_error(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(io_error(path))
+}
+
+/// Reads a JSON summary of a run.
+pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, ReportError> {
+    let text = std::fs::read_to_string(path).map_err(io_error(path))?;
+    serde_json::from_str(&text).map_err(|e| ReportError::Malformed {
+        path: path.display().to_string(),
+        line: e.line(),
+        what: e.to_string(),
+    })
+}
+
+/// Reads a JSON summary if the run left one.
+pub fn read_json_if_present<T: DeserializeOwned>(path: &Path) -> Result<Option<T>, ReportError> {
+    if path.is_file() {
+        read_json(path).map(Some)
+    } else {
+        Ok(None)
+    }
+}
+
+/// A CSV file of rows `R` written as the run goes: one row per call, flushed to the kernel by
+/// [`CsvAppender::flush`] (call it at least once a second), so a crash of the writer loses at
+/// most the rows since.
+pub struct CsvAppender<R> {
+    writer: csv::Writer<File>,
+    path: PathBuf,
+    _row: PhantomData<R>,
+}
+
+impl<R: Serialize> CsvAppender<R> {
+    /// Creates (or truncates) `path`; the header goes out with the first row.
+    pub fn create(path: &Path) -> Result<Self, ReportError> {
+        let file = File::create(path).map_err(io_error(path))?;
+        Ok(Self::over(file, path, true))
+    }
+
+    /// Opens `path` to append to the rows an earlier writer left (a restarted process); a row
+    /// cut in half by that writer's crash is cut off first. Creates the file if missing.
+    pub fn append(path: &Path) -> Result<Self, ReportError> {
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .map_err(io_error(path))?;
+        let whole = complete_length(&mut file).map_err(io_error(path))?;
+        file.set_len(whole).map_err(io_error(path))?;
+        file.seek(SeekFrom::End(0)).map_err(io_error(path))?;
+        Ok(Self::over(file, path, whole == 0))
+    }
+
+    fn over(file: File, path: &Path, header: bool) -> Self {
+        let writer = csv::WriterBuilder::new()
+            .has_headers(header)
+            .buffer_capacity(64 * 1024)
+            .from_writer(file);
+        Self {
+            writer,
+            path: path.to_path_buf(),
+            _row: PhantomData,
+        }
+    }
+
+    /// Appends one row (buffered).
+    pub fn write(&mut self, row: &R) -> Result<(), ReportError> {
+        self.writer
+            .serialize(row)
+            .map_err(|e| csv_error(&self.path, e))
+    }
+
+    /// Hands the buffered rows to the kernel: they survive a crash of this process.
+    pub fn flush(&mut self) -> Result<(), ReportError> {
+        self.writer.flush().map_err(io_error(&self.path))
+    }
+}
+
+/// The length of `file` up to and including its last newline: what a killed writer left whole.
+fn complete_length(file: &mut File) -> std::io::Result<u64> {
+    let len = file.metadata()?.len();
+    let mut end = len;
+    let mut buf = [0u8; 4096];
+    while end > 0 {
+        let start = end.saturating_sub(buf.len() as u64);
+        let chunk = &mut buf[..(end - start) as usize];
+        file.seek(SeekFrom::Start(start))?;
+        file.read_exact(chunk)?;
+        if let Some(i) = chunk.iter().rposition(|&b| b == b'\n') {
+            return Ok(start + i as u64 + 1);
+        }
+        end = start;
+    }
+    Ok(0)
+}
+
+/// The rows of a CSV file of `R`, read one at a time (O(1) memory in the file's length). A
+/// last row without its newline — cut in half by a killed writer — is skipped and counted in
+/// [`CsvRows::torn_rows`].
+pub struct CsvRows<R> {
+    rows: csv::DeserializeRecordsIntoIter<std::io::Take<File>, R>,
+    path: PathBuf,
+    torn: u64,
+}
+
+impl<R> CsvRows<R> {
+    /// 1 if the file ended in a half-written row (skipped), else 0.
+    pub fn torn_rows(&self) -> u64 {
+        self.torn
+    }
+}
+
+impl<R: DeserializeOwned> Iterator for CsvRows<R> {
+    type Item = Result<R, ReportError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        self.rows
+            .next()
+            .map(|r| r.map_err(|e| csv_error(&self.path, e)))
+    }
+}
+
+/// Opens `path` for reading rows of `R`; the header must name `R`'s fields.
+pub fn read_csv<R: DeserializeOwned>(path: &Path) -> Result<CsvRows<R>, ReportError> {
+    let mut file = File::open(path).map_err(io_error(path))?;
+    let len = file.metadata().map_err(io_error(path))?.len();
+    let whole = complete_length(&mut file).map_err(io_error(path))?;
+    file.seek(SeekFrom::Start(0)).map_err(io_error(path))?;
+    let rows = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .from_reader(file.take(whole))
+        .into_deserialize();
+    Ok(CsvRows {
+        rows,
+        path: path.to_path_buf(),
+        torn: u64::from(whole < len),
+    })
+}
+
+/// Reads every row of `path` into memory (for files that stay small, and for tests).
+pub fn read_all<R: DeserializeOwned>(path: &Path) -> Result<Vec<R>, ReportError> {
+    read_csv(path)?.collect()
+}
+
+/// Writes `rows` to `path` as a new CSV file.
+pub fn write_all<'a, R: Serialize + 'a>(
+    path: &Path,
+    rows: impl IntoIterator<Item = &'a R>,
+) -> Result<(), ReportError> {
+    let mut w = CsvAppender::create(path)?;
+    for r in rows {
+        w.write(r)?;
+    }
+    w.flush()
+}
+
+/// Writes `rows` as CSV with a header to any writer (e.g. `torqueloop sim --out`).
+pub fn write_rows<'a, R: Serialize + 'a>(
+    w: impl Write,
+    rows: impl IntoIterator<Item = &'a R>,
+) -> std::io::Result<()> {
+    let mut csv = csv::Writer::from_writer(w);
+    for r in rows {
+        csv.serialize(r).map_err(std::io::Error::other)?;
+    }
+    csv.flush()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn dir(tag: &str) -> PathBuf {
+        let d =
+            std::env::temp_dir().join(format!("torqueloop-artifacts-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn row(seq: u64) -> BaselineRow {
+        BaselineRow {
+            tick: seq,
+            ideal_tick_ns: seq * 10,
+            actual_tick_ns: seq * 10 + 3,
+        }
+    }
+
+    #[test]
+    fn a_row_cut_in_half_by_a_crash_is_skipped_on_read_and_cut_off_on_append() {
+        let d = dir("torn");
+        let path = d.join("b.csv");
+        let mut w = CsvAppender::create(&path).unwrap();
+        for k in 0..3 {
+            w.write(&row(k)).unwrap();
+        }
+        w.flush().unwrap();
+        drop(w);
+        // A writer killed mid-row.
+        let mut f = OpenOptions::new().append(true).open(&path).unwrap();
+        f.write_all(b"3,30").unwrap();
+        drop(f);
+        let mut rows = read_csv::<BaselineRow>(&path).unwrap();
+        let got: Vec<_> = rows.by_ref().map(Result::unwrap).collect();
+        assert_eq!(got, vec![row(0), row(1), row(2)]);
+        assert_eq!(rows.torn_rows(), 1);
+
+        // A restarted writer appends after the last whole row, without a second header.
+        let mut w = CsvAppender::append(&path).unwrap();
+        w.write(&row(3)).unwrap();
+        w.flush().unwrap();
+        let mut rows = read_csv::<BaselineRow>(&path).unwrap();
+        let got: Vec<_> = rows.by_ref().map(Result::unwrap).collect();
+        assert_eq!(got, (0..4).map(row).collect::<Vec<_>>());
+        assert_eq!(rows.torn_rows(), 0);
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(text.matches("tick,").count(), 1, "{text}");
+    }
+
+    #[test]
+    fn rows_round_trip_bit_for_bit_and_a_foreign_header_is_refused() {
+        let d = dir("rows");
+        let sample = CycleSample {
+            seq: 7,
+            t: 0.0175,
+            q: [0.1 + 0.2, -1e-300],
+            qd: [f64::MIN_POSITIVE, 3.0],
+            error: [1.0 / 3.0, -2.0 / 3.0],
+            u: [149.99999999999997, -15.0],
+            tau: [150.0, -15.0],
+            theta_hat: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, std::f64::consts::PI],
+            saturated: 2,
+        };
+        let path = d.join(TRAJECTORY_CSV);
+        write_all(&path, &[TrajectoryRow::from(&sample)]).unwrap();
+        let back: Vec<TrajectoryRow> = read_all(&path).unwrap();
+        assert_eq!(CycleSample::from(back[0]), sample);
+
+        let err = read_all::<CycleRow>(&path).unwrap_err().to_string();
+        assert!(
+            err.contains("trajectory.csv") && err.contains("ideal_tick_ns"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn json_summaries_are_replaced_whole() {
+        let d = dir("json");
+        let path = d.join("x.json");
+        write_json_atomic(
+            &path,
+            &Allocations {
+                requests: 1,
+                system: 0,
+            },
+        )
+        .unwrap();
+        write_json_atomic(
+            &path,
+            &Allocations {
+                requests: 2,
+                system: 1,
+            },
+        )
+        .unwrap();
+        let back: Allocations = read_json(&path).unwrap();
+        assert_eq!(
+            back,
+            Allocations {
+                requests: 2,
+                system: 1
+            }
+        );
+        assert!(!d.join("x.json.tmp").exists());
+    }
+}

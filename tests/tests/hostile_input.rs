@@ -1,0 +1,290 @@
+//! Input a hostile or careless user gives: requests whose seq or window no run reaches, and
+//! command-line values that are not numbers a run can use. Each is refused with the limit named,
+//! nothing hangs, and the processes still stop on SIGINT within a second.
+
+use std::path::Path;
+use std::process::{Child, Output, Stdio};
+use std::time::{Duration, Instant};
+use torqueloop_system_tests::{
+    binary, json, process_args, run, spawn_quiet, temp_dir, wait_with_timeout, KillOnDrop,
+};
+
+fn instance(tag: &str) -> String {
+    format!("t{}{tag}", std::process::id())
+}
+
+fn log(dir: &Path, name: &str) -> String {
+    std::fs::read_to_string(dir.join(name)).unwrap_or_default()
+}
+
+/// Runs a request subcommand of `torqueloop`, failing (not hanging) if it takes longer than
+/// `limit`: a request the old code accepted waited for days.
+fn request(inst: &str, args: &[&str], limit: Duration) -> Output {
+    let child = binary("torqueloop")
+        .args(args)
+        .args(["--json", "--instance", inst, "--timeout-s", "10"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("torqueloop starts");
+    finish(child, limit, &args.join(" "))
+}
+
+fn finish(mut child: Child, limit: Duration, what: &str) -> Output {
+    let until = Instant::now() + limit;
+    while child.try_wait().expect("child status").is_none() {
+        if Instant::now() > until {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("`torqueloop {what}` got no answer within {limit:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.wait_with_output().expect("output")
+}
+
+/// Sends SIGINT to `child` and returns how long it took to exit (at most `limit`; panics past).
+fn interrupt(child: &mut Child, limit: Duration) -> Duration {
+    let sent = Instant::now();
+    torqueloop_rt::signal_process(child.id(), true).unwrap();
+    let _ = wait_with_timeout(child, limit);
+    sent.elapsed()
+}
+
+fn refusal(out: &Output) -> String {
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "refused requests exit 3:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    json(out)["refused"]
+        .as_str()
+        .expect("a refusal says why")
+        .to_owned()
+}
+
+#[test]
+fn unreachable_seqs_and_windows_are_refused_and_sigint_still_stops_plant_and_controller() {
+    let inst = instance("hos");
+    let dir = temp_dir("hostile-requests");
+    // Realtime: the far-ahead requests below stay pending while the processes are stopped.
+    let common = process_args(
+        "paper-spd.toml",
+        &inst,
+        &["loop.duration_s=60", "plant.mode=realtime"],
+    );
+    let mut controller = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
+    let mut plant = spawn_quiet("torqueloop-plant", &common, &dir.join("p.log"));
+    let _reaper = KillOnDrop(vec![controller.id(), plant.id()]);
+    let logs = || {
+        format!(
+            "plant:\n{}\ncontroller:\n{}",
+            log(&dir, "p.log"),
+            log(&dir, "c.log")
+        )
+    };
+
+    // A window of 2^32 − 1 cycles (124 days) and a swap at seq 2^64 − 2: refused at once, the
+    // limit named.
+    let window = request(
+        &inst,
+        &[
+            "handover",
+            "--to-source",
+            "98",
+            "--window-cycles",
+            "4294967295",
+        ],
+        Duration::from_secs(20),
+    );
+    let why = refusal(&window);
+    assert!(
+        why.contains("window_cycles 4294967295") && why.contains("limit of 24000 cycles"),
+        "{why}\n{}",
+        logs()
+    );
+    let at = request(
+        &inst,
+        &[
+            "switch",
+            "--variant",
+            "spdhc",
+            "--at-seq",
+            "18446744073709551614",
+        ],
+        Duration::from_secs(20),
+    );
+    let why = refusal(&at);
+    assert!(
+        why.contains("at_seq 18446744073709551614") && why.contains("limit is 1440000 cycles"),
+        "{why}\n{}",
+        logs()
+    );
+    let blend = request(
+        &inst,
+        &[
+            "switch",
+            "--variant",
+            "spdhc",
+            "--blend-cycles",
+            "4294967295",
+        ],
+        Duration::from_secs(20),
+    );
+    assert!(refusal(&blend).contains("limit of 100000 cycles"));
+
+    // The controller still answers a valid swap.
+    let valid = request(
+        &inst,
+        &["switch", "--variant", "spdhc"],
+        Duration::from_secs(20),
+    );
+    assert!(
+        valid.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&valid.stderr),
+        logs()
+    );
+    assert_eq!(json(&valid)["accepted"], true);
+
+    // Requests within the limits but far ahead (seq 10^6, 40 minutes away) wait in the plant's
+    // and the controller's request threads while both are stopped.
+    let spawn = |args: &[&str]| {
+        binary("torqueloop")
+            .args(args)
+            .args(["--json", "--instance", &inst, "--timeout-s", "10"])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("torqueloop starts")
+    };
+    let pending_handover = spawn(&["handover", "--to-source", "98", "--at-seq", "1000000"]);
+    let pending_switch = spawn(&["switch", "--variant", "spd", "--at-seq", "1000000"]);
+    std::thread::sleep(Duration::from_millis(700));
+
+    let plant_stop = interrupt(&mut plant, Duration::from_secs(10));
+    let controller_stop = interrupt(&mut controller, Duration::from_secs(10));
+    assert!(
+        plant_stop < Duration::from_secs(3),
+        "plant stopped {plant_stop:?} after SIGINT\n{}",
+        logs()
+    );
+    assert!(
+        controller_stop < Duration::from_secs(3),
+        "controller stopped {controller_stop:?} after SIGINT\n{}",
+        logs()
+    );
+    // The pending requests end too, without a panic: the swap was waiting in the controller's
+    // request thread when it stopped, and says so; the handover says why it was refused (the
+    // plant stopping, or a source that never proved itself).
+    for (child, what, why) in [
+        (pending_handover, "pending handover", ""),
+        (
+            pending_switch,
+            "pending switch",
+            "the controller is stopping",
+        ),
+    ] {
+        let out = finish(child, Duration::from_secs(20), what);
+        assert!(
+            !String::from_utf8_lossy(&out.stderr).contains("panicked"),
+            "{what}: {out:?}"
+        );
+        assert!(refusal(&out).contains(why), "{what}: {out:?}");
+    }
+    for name in ["p.log", "c.log"] {
+        assert!(!log(&dir, name).contains("panicked"), "{}", logs());
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `torqueloop ARGS`: exits 2 with a one-line error naming `expect`, and no panic.
+fn assert_usage_error(args: &[&str], expect: &[&str]) {
+    let out = run(binary("torqueloop").args(args));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+    for e in expect {
+        assert!(
+            stderr.contains(e),
+            "{args:?}: `{e}` missing from:\n{stderr}"
+        );
+    }
+}
+
+#[test]
+fn bad_numbers_on_the_command_line_are_refused_with_the_limit_not_a_panic() {
+    let inst = instance("hoc");
+    let set_inst = format!("ipc.instance={inst}");
+    for d in ["-3", "1e30", "nan"] {
+        assert_usage_error(
+            &["run", "--set", &set_inst, "--duration", d],
+            &[
+                "--duration must be ≥ 0 s (0 runs until stopped) and at most 31536000 s",
+                &format!("got {}", if d == "nan" { "NaN" } else { d }),
+            ],
+        );
+    }
+    for t in ["nan", "1e30", "-1", "0"] {
+        assert_usage_error(
+            &[
+                "switch",
+                "--instance",
+                &inst,
+                "--variant",
+                "spd",
+                "--timeout-s",
+                t,
+            ],
+            &["--timeout-s must be a number of seconds > 0 and at most 3600"],
+        );
+        assert_usage_error(
+            &[
+                "handover",
+                "--instance",
+                &inst,
+                "--to-source",
+                "2",
+                "--timeout-s",
+                t,
+            ],
+            &["--timeout-s must be a number of seconds > 0 and at most 3600"],
+        );
+    }
+    assert_usage_error(
+        &["sim", "--set", "board.hold_periods=4294967295"],
+        &[
+            "`board.hold_periods` = 4294967295",
+            "at most 400",
+            "one second",
+        ],
+    );
+    assert_usage_error(
+        &[
+            "run",
+            "--set",
+            &set_inst,
+            "--set",
+            "board.hold_periods=4294967295",
+        ],
+        &["`board.hold_periods` = 4294967295", "at most 400"],
+    );
+    assert_usage_error(
+        &[
+            "switch",
+            "--instance",
+            &inst,
+            "--variant",
+            "spd",
+            "--at-seq",
+            "18446744073709551615",
+        ],
+        &["--at-seq 18446744073709551615 is reserved"],
+    );
+    assert_usage_error(
+        &["sim", "--set", "loop.duration_s=0"],
+        &["run until stopped", "torqueloop run"],
+    );
+}

@@ -37,7 +37,7 @@ fn simulated(duration_s: u32) -> serde_json::Value {
         &[format!("loop.duration_s={duration_s}")],
     )
     .unwrap();
-    serde_json::to_value(torqueloop_sim::simulate(&cfg).unwrap().metrics).unwrap()
+    serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap()
 }
 
 /// A process on the command service that, once the plant's seq reaches `from_seq`, answers

@@ -32,7 +32,7 @@ fn sim_json_has_every_key_and_matches_the_library() {
         assert_eq!(j["cycles"], 4000);
         assert_eq!(j["saturated_cycles"], 0);
         let cfg = torqueloop_config::Config::load(&path, &[]).unwrap();
-        let lib = torqueloop_sim::simulate(&cfg).unwrap().metrics;
+        let lib = torqueloop_cycle::simulate(&cfg).unwrap().metrics;
         assert_eq!(
             j["rms_error"].as_f64(),
             lib.rms_error,

@@ -50,7 +50,7 @@ fn lockstep_reproduces_the_offline_simulation_bit_for_bit() {
         let inst = instance(&format!("ls{preset}"));
         let j = lockstep_report(preset, &inst, &[]);
         let cfg = Config::load(&config(&format!("paper-{preset}.toml")), &[]).unwrap();
-        let sim = serde_json::to_value(torqueloop_sim::simulate(&cfg).unwrap().metrics).unwrap();
+        let sim = serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap();
         assert_eq!(
             closed_loop_figures(&j),
             closed_loop_figures(&sim),
@@ -280,7 +280,7 @@ fn foreign_and_non_finite_commands_are_never_applied() {
     let cfg =
         torqueloop_config::Config::load(&config("paper-spd.toml"), &["loop.duration_s=2".into()])
             .unwrap();
-    let sim = serde_json::to_value(torqueloop_sim::simulate(&cfg).unwrap().metrics).unwrap();
+    let sim = serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap();
     assert_eq!(
         closed_loop_figures(&j),
         closed_loop_figures(&sim),
@@ -358,7 +358,7 @@ fn lockstep_results_survive_the_supervisor_being_killed_mid_run() {
         &["loop.duration_s=200".into(), "plant.mode=lockstep".into()],
     )
     .unwrap();
-    let sim = serde_json::to_value(torqueloop_sim::simulate(&cfg).unwrap().metrics).unwrap();
+    let sim = serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap();
     assert_eq!(closed_loop_figures(&j), closed_loop_figures(&sim));
     assert_eq!(j["deadline_misses"], 0);
     // The killed supervisor's files go when a node of the instance cleans up (the others do on
@@ -910,7 +910,7 @@ fn a_swap_schedule_in_lockstep_is_deterministic_bumpless_and_matches_sim() {
     );
     assert!(a["rms_error"].as_f64().unwrap() < 0.01, "keeps tracking");
     let cfg = torqueloop_config::Config::load(&path, &[]).unwrap();
-    let sim = torqueloop_sim::simulate(&cfg).unwrap();
+    let sim = torqueloop_cycle::simulate(&cfg).unwrap();
     let sim_json = serde_json::to_value(&sim.metrics).unwrap();
     assert_eq!(
         closed_loop_figures(&a),

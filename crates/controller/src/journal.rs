@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use torqueloop_report::artifacts::{
     write_json_atomic, ControllerFile, RefusedSwapRow, SwapRow, CONTROLLER_JSON,
 };
-use torqueloop_sim::swap::SwapEvent;
+use torqueloop_cycle::swap::SwapEvent;
 
 /// Swaps and refusals listed one by one; more are carried out (or refused) but not listed.
 pub const MAX_LISTED: usize = 1024;

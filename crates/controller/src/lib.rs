@@ -16,8 +16,8 @@ use torqueloop_control::ControlLaw;
 use torqueloop_model::Vector;
 use torqueloop_proto::{ipc, nodes, ControllerStatus, TorqueCommand, LAYOUT_VERSION};
 use torqueloop_rt::{monotonic_ns, RtRequest, Shutdown};
-use torqueloop_sim::swap::{feed, scheduled_swaps, SwapEvent, Swapper};
-use torqueloop_sim::ControllerCore;
+use torqueloop_cycle::swap::{feed, scheduled_swaps, SwapEvent, Swapper};
+use torqueloop_cycle::ControllerCore;
 
 pub mod journal;
 pub mod switch;
@@ -132,7 +132,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     // Swap requests are parsed, built and checked on a worker thread; ready laws reach the
     // loop through a one-slot channel, and the loop sends back what each swap did.
     let (to_loop, swap_requests) =
-        std::sync::mpsc::sync_channel::<torqueloop_sim::swap::PendingSwap>(1);
+        std::sync::mpsc::sync_channel::<torqueloop_cycle::swap::PendingSwap>(1);
     let (swap_done, from_loop) = std::sync::mpsc::sync_channel::<SwapEvent>(16);
     let current_seq = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let cycles_sent = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));

@@ -20,8 +20,8 @@ use torqueloop_proto::{
     get_text, ipc, notice_kind, put_text, SwapNotice, SwitchRequest, SwitchResponse, LAYOUT_VERSION,
 };
 use torqueloop_rt::monotonic_ns;
-use torqueloop_sim::swap::{PendingSwap, SwapEvent};
-use torqueloop_sim::ControllerCore;
+use torqueloop_cycle::swap::{PendingSwap, SwapEvent};
+use torqueloop_cycle::ControllerCore;
 
 /// The longest a wait of the worker goes without looking at the stop flag.
 pub const STOP_POLL: Duration = Duration::from_millis(50);

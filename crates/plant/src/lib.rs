@@ -27,7 +27,7 @@ use torqueloop_proto::{
     TorqueCommand, LAYOUT_VERSION,
 };
 use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
-use torqueloop_sim::{control_instant, record, PlantCore};
+use torqueloop_cycle::{control_instant, record, PlantCore};
 
 /// Lockstep: how long the plant waits for command k before sending sample k again.
 const LOCKSTEP_RESEND_NS: u64 = 50_000_000;

@@ -22,7 +22,7 @@ use torqueloop_report::artifacts::{
     TRAJECTORY_CSV,
 };
 use torqueloop_report::ReportError;
-use torqueloop_sim::{CycleSample, MetricsAccumulator};
+use torqueloop_cycle::{CycleSample, MetricsAccumulator};
 
 /// Rows the ring holds: 20 s at 400 Hz, so a recorder stalled by a slow disk for seconds
 /// loses nothing.

@@ -17,7 +17,7 @@ use std::io::{Read, Seek, SeekFrom, Write};
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use torqueloop_proto::CycleRecord;
-use torqueloop_sim::{CycleSample, Metrics};
+use torqueloop_cycle::{CycleSample, Metrics};
 
 /// The plant's closed-loop samples.
 pub const TRAJECTORY_CSV: &str = "trajectory.csv";

@@ -16,7 +16,7 @@ use std::path::PathBuf;
 use torqueloop_config::Config;
 use torqueloop_model::Vector;
 use torqueloop_proto::{cycle_flags, CycleRecord};
-use torqueloop_sim::{CycleSample, MetricsAccumulator};
+use torqueloop_cycle::{CycleSample, MetricsAccumulator};
 
 /// The loop's event counts over recorded cycles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]

@@ -4,7 +4,7 @@ use anyhow::{anyhow, Context};
 use plotters::prelude::*;
 use std::path::Path;
 use std::sync::OnceLock;
-use torqueloop_sim::CycleSample;
+use torqueloop_cycle::CycleSample;
 
 const FONT_CANDIDATES: &[&str] = &[
     "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",

@@ -621,7 +621,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
 
 /// The text form of a run's JSON report (`torqueloop run` and `torqueloop report`).
 pub fn print_report(report: &Value) -> anyhow::Result<()> {
-    let metrics: torqueloop_sim::Metrics = serde_json::from_value(report.clone())?;
+    let metrics: torqueloop_cycle::Metrics = serde_json::from_value(report.clone())?;
     print!("{}", crate::sim_cmd::text_report(&metrics));
     let num = |k: &str| report.get(k).and_then(Value::as_u64).unwrap_or(0);
     println!("mode:           {}", report["mode"].as_str().unwrap_or("?"));

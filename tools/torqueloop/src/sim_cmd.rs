@@ -9,7 +9,7 @@ use torqueloop_config::Config;
 use torqueloop_control::presets;
 use torqueloop_control::Variant;
 use torqueloop_report::artifacts::{self, TrajectoryRow};
-use torqueloop_sim::{simulate, Metrics};
+use torqueloop_cycle::{simulate, Metrics};
 
 /// Arguments shared by every command that reads a configuration.
 #[derive(Debug, Args)]

@@ -11,7 +11,7 @@
 //! ```
 //! use torqueloop_config::Config;
 //! let cfg = Config::builtin(&["loop.duration_s=1.0".into()]).unwrap();
-//! let run = torqueloop_sim::simulate(&cfg).unwrap();
+//! let run = torqueloop_cycle::simulate(&cfg).unwrap();
 //! assert_eq!(run.metrics.cycles, 400);
 //! assert_eq!(run.metrics.saturated_cycles, 0);
 //! ```

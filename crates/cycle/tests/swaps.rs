@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 use torqueloop_config::Config;
-use torqueloop_sim::simulate;
+use torqueloop_cycle::simulate;
 
 fn preset(v: &str) -> String {
     std::fs::read_to_string(
@@ -124,7 +124,7 @@ fn blending_bounds_the_per_cycle_change_of_u() {
         blended.swaps[0].bump, bump,
         "the same switching cycle, the same bump"
     );
-    let u = |r: &torqueloop_sim::SimRun, a: usize, b: usize| -> Vec<[f64; 2]> {
+    let u = |r: &torqueloop_cycle::SimRun, a: usize, b: usize| -> Vec<[f64; 2]> {
         r.samples[a..b].iter().map(|s| s.u).collect()
     };
     for (joint, &joint_bump) in bump.iter().enumerate() {

@@ -9,7 +9,7 @@
 //! * `experiment_10s`: the whole [`simulate`] of the 4,000-cycle experiment for each preset
 //!   config of `configs/`. Target: ≤ 20 ms.
 //!
-//! `cargo bench -p torqueloop-sim --bench loop`
+//! `cargo bench -p torqueloop-cycle --bench loop`
 #![allow(missing_docs)] // criterion_group! generates an undocumented pub fn
 
 use criterion::{criterion_group, criterion_main, Criterion};
@@ -18,7 +18,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 use torqueloop_config::Config;
 use torqueloop_model::Vector;
-use torqueloop_sim::{simulate, PlantCore};
+use torqueloop_cycle::{simulate, PlantCore};
 
 const PRESETS: [&str; 4] = ["paper-spsd", "paper-spd", "paper-spdhc", "paper-de99"];
 

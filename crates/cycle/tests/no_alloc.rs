@@ -12,7 +12,7 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use torqueloop_config::Config;
 use torqueloop_control::{ControlLaw, Variant};
-use torqueloop_sim::{ControllerCore, PlantCore};
+use torqueloop_cycle::{ControllerCore, PlantCore};
 
 /// `System`, counting every allocation (alloc, alloc_zeroed, realloc) made while the calling
 /// thread has counting enabled.

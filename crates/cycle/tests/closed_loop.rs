@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 use torqueloop_config::Config;
 use torqueloop_control::presets::{MA, THETA_MIN};
-use torqueloop_sim::{simulate, SimRun};
+use torqueloop_cycle::{simulate, SimRun};
 
 const PRESETS: [&str; 4] = ["spsd", "spd", "spdhc", "de99"];
 

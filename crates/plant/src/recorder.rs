@@ -81,6 +81,11 @@ impl RecordSender {
     pub fn send(&mut self, row: Recorded) {
         let mut row = row;
         loop {
+            if self.producer.is_abandoned() {
+                // The recorder stopped (it said why): the loop goes on, the rows are lost.
+                self.counters.records_dropped.fetch_add(1, Ordering::Relaxed);
+                return;
+            }
             match self.producer.push(row) {
                 Ok(()) => return,
                 Err(rtrb::PushError::Full(back)) if self.wait_for_room => {
@@ -194,7 +199,13 @@ pub fn handover_row(e: &HandoverEvent) -> HandoverRow {
 impl Recorder {
     /// Streams rows until the hard thread drops its sender, then returns the summary so far
     /// (`complete: false`; [`Recorder::finish`] completes it).
-    pub fn run(mut self) -> Result<Self, ReportError> {
+    pub fn run(self) -> Result<Self, ReportError> {
+        self.stream().inspect_err(|e| {
+            eprintln!("plant: the recorder stopped: {e}; the loop goes on without its files");
+        })
+    }
+
+    fn stream(mut self) -> Result<Self, ReportError> {
         let mut next_flush = Instant::now() + FLUSH_EVERY;
         loop {
             let abandoned = self.consumer.is_abandoned();
@@ -333,6 +344,19 @@ mod tests {
 
     fn cfg() -> torqueloop_config::Config {
         torqueloop_config::Config::load_or_builtin(None, &[]).unwrap()
+    }
+
+    #[test]
+    fn a_stopped_recorder_never_blocks_even_a_lockstep_loop() {
+        let (mut tx, rx) = channel(&cfg(), None, true).unwrap();
+        drop(rx);
+        for k in 0..(2 * RING_ROWS as u64) {
+            tx.send(row(k, cycle_flags::APPLIED));
+        }
+        assert_eq!(
+            tx.counters().records_dropped.load(Ordering::Relaxed),
+            2 * RING_ROWS as u64
+        );
     }
 
     #[test]

@@ -16,12 +16,12 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use torqueloop_config::{limits, Config, VariantId};
 use torqueloop_control::Variant;
+use torqueloop_cycle::swap::{PendingSwap, SwapEvent};
+use torqueloop_cycle::ControllerCore;
 use torqueloop_proto::{
     get_text, ipc, notice_kind, put_text, SwapNotice, SwitchRequest, SwitchResponse, LAYOUT_VERSION,
 };
 use torqueloop_rt::monotonic_ns;
-use torqueloop_cycle::swap::{PendingSwap, SwapEvent};
-use torqueloop_cycle::ControllerCore;
 
 /// The longest a wait of the worker goes without looking at the stop flag.
 pub const STOP_POLL: Duration = Duration::from_millis(50);
@@ -139,14 +139,8 @@ impl Worker {
         let instance = self.cfg.ipc.instance.clone();
         let mut refused = Vec::new();
         let ports = ipc::node(&instance, "torqueloop-controller-switch").and_then(|node| {
-            let server = ipc::switch(&node, &instance)?
-                .server_builder()
-                .create()
-                .map_err(|e| format!("cannot serve swap requests: {e:?}"))?;
-            let notices = ipc::swap_events(&node, &instance)?
-                .publisher_builder()
-                .create()
-                .map_err(|e| format!("cannot publish swap notices: {e:?}"))?;
+            let server = ipc::server(&ipc::switch(&node, &instance)?)?;
+            let notices = ipc::publisher(&ipc::swap_events(&node, &instance)?)?;
             Ok((node, server, notices))
         });
         let (_node, server, notices) = match ports {

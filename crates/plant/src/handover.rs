@@ -97,14 +97,8 @@ impl Worker {
             eprintln!("plant: no core off the loop's for the handover thread");
         }
         let ports = ipc::node(&self.instance, "torqueloop-plant-handover").and_then(|node| {
-            let server = ipc::handover(&node, &self.instance)?
-                .server_builder()
-                .create()
-                .map_err(|e| format!("cannot serve handover requests: {e:?}"))?;
-            let notices = ipc::swap_events(&node, &self.instance)?
-                .publisher_builder()
-                .create()
-                .map_err(|e| format!("cannot publish swap notices: {e:?}"))?;
+            let server = ipc::server(&ipc::handover(&node, &self.instance)?)?;
+            let notices = ipc::publisher(&ipc::swap_events(&node, &self.instance)?)?;
             Ok((node, server, notices))
         });
         let (_node, server, notices) = match ports {

@@ -277,27 +277,17 @@ pub fn run(
     resume: bool,
 ) -> anyhow::Result<SupervisorReport> {
     let instance = cfg.ipc.instance.as_str();
-    let node = ipc::node(instance, nodes::SUPERVISOR).map_err(anyhow::Error::msg)?;
+    let node = ipc::node(instance, nodes::SUPERVISOR)?;
     // Status first: the launcher's plant starts once the cycle subscriber exists, and a
     // subscriber that appears after the loop has started makes the publisher build a connection
     // (and allocate) on its next send.
-    let status = ipc::status(&node, instance).map_err(anyhow::Error::msg)?;
-    let status_sub = status
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to status: {e:?}"))?;
-    let cycle = ipc::cycle(&node, instance).map_err(anyhow::Error::msg)?;
-    let cycle_sub = cycle
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to cycle records: {e:?}"))?;
+    let status = ipc::status(&node, instance)?;
+    let status_sub = ipc::subscriber(&status)?;
+    let cycle = ipc::cycle(&node, instance)?;
+    let cycle_sub = ipc::subscriber(&cycle)?;
     // Swap notices come from the controllers' and the plant's helper threads, never from a
     // hard thread, so this subscriber may appear at any time.
-    let notice_sub = ipc::swap_events(&node, instance)
-        .map_err(anyhow::Error::msg)?
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to swap notices: {e:?}"))?;
+    let notice_sub = ipc::subscriber(&ipc::swap_events(&node, instance)?)?;
     keep_off_the_loop_cores(cfg);
     let mut swap_notices = Vec::new();
     let mut dead_peers = Vec::new();

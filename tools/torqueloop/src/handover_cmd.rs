@@ -40,8 +40,7 @@ pub fn run(args: &HandoverArgs) -> anyhow::Result<ExitCode> {
     let window = args.window_cycles.min(cfg.max_window_cycles());
     let answer_until = until + Duration::from_secs_f64(f64::from(window) * cfg.r#loop.period_s);
     let response =
-        ipc::request_handover(&instance, "torqueloop-handover", req, until, answer_until)
-            .map_err(anyhow::Error::msg)?;
+        ipc::request_handover(&instance, "torqueloop-handover", req, until, answer_until)?;
     let message = get_text(&response.message, response.message_len);
     let accepted = response.accepted == 1;
     let bump = response

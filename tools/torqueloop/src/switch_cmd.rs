@@ -44,8 +44,8 @@ pub fn run(args: &SwitchArgs) -> anyhow::Result<ExitCode> {
         ..Default::default()
     };
     req.overrides_len = put_text(&mut req.overrides, &text);
-    let response = ipc::request_switch(&instance, "torqueloop-switch", req, args.client.deadline())
-        .map_err(anyhow::Error::msg)?;
+    let response =
+        ipc::request_switch(&instance, "torqueloop-switch", req, args.client.deadline())?;
     let message = get_text(&response.message, response.message_len);
     let accepted = response.accepted == 1;
     if args.client.json {

@@ -1,0 +1,500 @@
+//! The hard path over iceoryx2 0.10's blackboard pattern.
+//!
+//! # Services
+//!
+//! | service | key (u64) → value | writer (iceoryx2 allows exactly 1) | readers |
+//! |---|---|---|---|
+//! | `torqueloop/<instance>/sensor` | 0 → `torqueloop::SensorSample` | the plant | controllers, monitors: ≤ [`SENSOR_MAX_READERS`] |
+//! | `torqueloop/<instance>/command/<source>` | 0 → `torqueloop::TorqueCommand` | the controller with `--source-id <source>` | the plant (a monitor): ≤ [`COMMAND_MAX_READERS`] |
+//! | `torqueloop/<instance>/sample-ready` (event) | — | the plant notifies after each sample | controllers with `ipc.wait = "event"` |
+//!
+//! (Blackboard services are told apart from the pub/sub services of the same name by their
+//! messaging pattern, which is part of iceoryx2's service hash.)
+//!
+//! # Who creates what
+//!
+//! Either side opens a board or, if it does not exist yet, creates it, with the same limits
+//! (readers as above, ≤ [`MAX_NODES`] nodes) and the initial value `Default::default()` (all
+//! zero: `layout_version` 0, `publish_ns`/`send_ns` 0), so start-up order does not matter:
+//! the plant creates the sensor board and the boards of the sources it watches if it comes
+//! first, a controller creates the sensor board and its own command board if it does. A board
+//! lives while any process holds it; a value outlives its writer (a restarted controller finds
+//! the last command of its predecessor there; the plant, having marked it seen, ignores it).
+//!
+//! # New values
+//!
+//! A reader keeps the last `BlackboardValue` it copied and first asks the entry whether it is
+//! still current (`is_up_to_date`: one atomic load of the generation counter, no copy). Only if
+//! not does it copy the value (`get`), and it hands the value out only if its identity differs
+//! from the last handed out: `(seq, publish_ns)` for samples, `(seq, send_ns)` for commands
+//! (the generation counter may report a change that is not one; the identity filters those, and
+//! a restarted plant's seq 0 is still new). The sensor board's initial value (`publish_ns` 0) is
+//! never handed out; a command board's value when the plant starts watching counts as seen.
+//!
+//! # Authority
+//!
+//! iceoryx2 gives a blackboard one writer slot: while a controller of source s lives, creating a
+//! second writer on `…/command/s` fails (`WriterCreateError::ExceedsMaxSupportedWriters`;
+//! [`CommandTx::open`] reports [`TransportError::WriterTaken`] with the holder's name and
+//! pid), and the same holds for a second plant on the sensor board. So a command read from
+//! board s was written by the process that holds s: its port is [`PortId::board`]`(s)`, and a
+//! `source_id` other than s is an impostor.
+
+use std::time::Duration;
+
+use iceoryx2::node::Node;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::reader::{BlackboardValue, EntryHandle, Reader};
+use iceoryx2::port::writer::{EntryHandleMut, Writer, WriterCreateError};
+use iceoryx2::prelude::{PortFactory as _, ZeroCopySend};
+use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
+use iceoryx2::service::port_factory::blackboard::PortFactory;
+use iceoryx2::service::service_name::ServiceName;
+use torqueloop_proto::{services, SensorSample, TorqueCommand};
+
+use crate::{PortId, SensorOptions, Service, TransportError, MAX_WATCHED};
+
+/// The board key of the one entry of every board.
+pub const KEY: u64 = 0;
+/// Readers a sensor board admits (controllers, monitors).
+pub const SENSOR_MAX_READERS: usize = 8;
+/// Readers a command board admits (the plant, a monitor, spares).
+pub const COMMAND_MAX_READERS: usize = 4;
+/// Nodes that may hold one board.
+pub const MAX_NODES: usize = 16;
+/// Tries of open-or-create before giving up (a board being created or torn down by another
+/// process at the same moment).
+const OPEN_TRIES: u32 = 50;
+
+/// A blackboard service of this protocol (u64 keys).
+pub type Board = PortFactory<Service, u64>;
+/// A writer with its entry handle (the entry first: it must drop before the writer).
+type WriterPort<T> = (EntryHandleMut<Service, u64, T>, Writer<Service, u64>);
+/// A reader with its entry handle.
+type ReaderPort<T> = (EntryHandle<Service, u64, T>, Reader<Service, u64>);
+
+/// `torqueloop/<instance>/command/<source>`.
+pub fn command_board_name(instance: &str, source: u32) -> String {
+    services::name(instance, &format!("command/{source}"))
+}
+
+/// `torqueloop/<instance>/sensor`.
+pub fn sensor_board_name(instance: &str) -> String {
+    services::sensor(instance)
+}
+
+/// Opens board `name` or creates it with one entry [`KEY`] → `T::default()`.
+pub fn open_or_create<T: ZeroCopySend + Copy + Default + 'static>(
+    node: &Node<Service>,
+    name: &str,
+    max_readers: usize,
+) -> Result<Board, TransportError> {
+    let error = |reason: String| TransportError::Service {
+        service: name.to_owned(),
+        reason,
+    };
+    let service_name: ServiceName = name
+        .try_into()
+        .map_err(|e| error(format!("invalid service name: {e:?}")))?;
+    let mut last = String::new();
+    for _ in 0..OPEN_TRIES {
+        match node
+            .service_builder(&service_name)
+            .blackboard_opener::<u64>()
+            .max_readers(max_readers)
+            .max_nodes(MAX_NODES)
+            .open()
+        {
+            Ok(board) => return Ok(board),
+            Err(BlackboardOpenError::DoesNotExist) => {}
+            Err(
+                e @ (BlackboardOpenError::IsMarkedForDestruction
+                | BlackboardOpenError::HangsInCreation
+                | BlackboardOpenError::InternalFailure),
+            ) => {
+                last = format!("{e:?}");
+                std::thread::sleep(Duration::from_millis(2));
+                continue;
+            }
+            Err(e) => {
+                return Err(error(format!(
+                    "{e:?} (another process created it with other limits, types or iceoryx2 version; stop it or use another ipc.instance)"
+                )))
+            }
+        }
+        match node
+            .service_builder(&service_name)
+            .blackboard_creator::<u64>()
+            .max_readers(max_readers)
+            .max_nodes(MAX_NODES)
+            .add_with_default::<T>(KEY)
+            .create()
+        {
+            Ok(board) => return Ok(board),
+            Err(
+                e @ (BlackboardCreateError::AlreadyExists
+                | BlackboardCreateError::IsBeingCreatedByAnotherInstance),
+            ) => {
+                last = format!("{e:?}");
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            Err(e) => return Err(error(format!("{e:?}"))),
+        }
+    }
+    Err(error(format!(
+        "still racing with another process after {OPEN_TRIES} tries: {last}"
+    )))
+}
+
+/// The writer of `board` with its entry, or [`TransportError::WriterTaken`] naming the holder.
+/// A holder that died is cleaned up (iceoryx2's dead-node detection) and the creation retried.
+fn writer<T: ZeroCopySend + Copy + 'static>(
+    node: &Node<Service>,
+    instance: &str,
+    board: &Board,
+    name: &str,
+) -> Result<WriterPort<T>, TransportError> {
+    let port_error = |reason: String| TransportError::Port {
+        port: "writer",
+        service: name.to_owned(),
+        reason,
+    };
+    let mut created = board.writer_builder().create();
+    if matches!(created, Err(WriterCreateError::ExceedsMaxSupportedWriters)) {
+        let _ = node.try_cleanup_dead_nodes();
+        created = board.writer_builder().create();
+    }
+    let writer = match created {
+        Ok(w) => w,
+        Err(WriterCreateError::ExceedsMaxSupportedWriters) => {
+            let mut ids = Vec::new();
+            board.dynamic_config().list_writers(|w| {
+                ids.push(w.node_id.value());
+                iceoryx2::prelude::CallbackProgression::Continue
+            });
+            return Err(TransportError::WriterTaken {
+                service: name.to_owned(),
+                holders: crate::holders(instance, &ids),
+            });
+        }
+        Err(e) => return Err(port_error(format!("{e:?}"))),
+    };
+    let entry = writer
+        .entry::<T>(&KEY)
+        .map_err(|e| port_error(format!("entry {KEY}: {e:?}")))?;
+    Ok((entry, writer))
+}
+
+/// A reader of `board` with its entry.
+fn reader<T: ZeroCopySend + Copy + 'static>(
+    board: &Board,
+    name: &str,
+) -> Result<ReaderPort<T>, TransportError> {
+    let port_error = |reason: String| TransportError::Port {
+        port: "reader",
+        service: name.to_owned(),
+        reason,
+    };
+    let reader = board
+        .reader_builder()
+        .create()
+        .map_err(|e| port_error(format!("{e:?}")))?;
+    let entry = reader.entry::<T>(&KEY).map_err(|e| {
+        port_error(format!(
+            "entry {KEY}: {e:?} (not a {})",
+            core::any::type_name::<T>()
+        ))
+    })?;
+    Ok((entry, reader))
+}
+
+/// The plant's writer on the sensor board. Fields drop in order: entry, writer, board.
+pub struct SensorTx {
+    entry: EntryHandleMut<Service, u64, SensorSample>,
+    notifier: Option<Notifier<Service>>,
+    _writer: Writer<Service, u64>,
+    board: Board,
+}
+
+impl SensorTx {
+    /// Opens (or creates) the sensor board and takes its one writer slot: a second plant on
+    /// the instance gets [`TransportError::WriterTaken`].
+    pub fn open(
+        node: &Node<Service>,
+        instance: &str,
+        options: SensorOptions,
+    ) -> Result<Self, TransportError> {
+        let name = sensor_board_name(instance);
+        let board = open_or_create::<SensorSample>(node, &name, SENSOR_MAX_READERS)?;
+        let (entry, writer) = writer::<SensorSample>(node, instance, &board, &name)?;
+        Ok(Self {
+            entry,
+            notifier: crate::notifier(node, instance, options)?,
+            _writer: writer,
+            board,
+        })
+    }
+}
+
+impl crate::SensorTx for SensorTx {
+    #[inline]
+    fn publish(&mut self, sample: &SensorSample) -> bool {
+        self.entry.update_with_copy(*sample);
+        if let Some(n) = &self.notifier {
+            let _ = n.notify();
+        }
+        true
+    }
+    fn readers(&self) -> usize {
+        self.board.dynamic_config().number_of_readers()
+    }
+}
+
+/// The newest value of an entry if it is not the last one handed out.
+struct Follower<T: Copy> {
+    last: Option<BlackboardValue<T>>,
+    handed: (u64, u64),
+}
+
+impl<T: Copy> Follower<T> {
+    #[inline]
+    fn poll(
+        &mut self,
+        entry: &EntryHandle<Service, u64, T>,
+        identity: impl Fn(&T) -> (u64, u64),
+    ) -> Option<T> {
+        if let Some(last) = &self.last {
+            if entry.is_up_to_date(last) {
+                return None;
+            }
+        }
+        let value = entry.get();
+        let v = *value;
+        self.last = Some(value);
+        let id = identity(&v);
+        if id == self.handed {
+            return None;
+        }
+        self.handed = id;
+        Some(v)
+    }
+}
+
+/// A controller's reader on the sensor board.
+pub struct SensorRx {
+    follower: Follower<SensorSample>,
+    entry: EntryHandle<Service, u64, SensorSample>,
+    listener: Option<Listener<Service>>,
+    _reader: Reader<Service, u64>,
+    board: Board,
+}
+
+impl SensorRx {
+    /// Opens (or creates) the sensor board and a reader.
+    pub fn open(
+        node: &Node<Service>,
+        instance: &str,
+        options: SensorOptions,
+    ) -> Result<Self, TransportError> {
+        let name = sensor_board_name(instance);
+        let board = open_or_create::<SensorSample>(node, &name, SENSOR_MAX_READERS)?;
+        let (entry, reader) = reader::<SensorSample>(&board, &name)?;
+        Ok(Self {
+            // (seq 0, publish_ns 0): the board's initial value, never handed out.
+            follower: Follower {
+                last: None,
+                handed: (0, 0),
+            },
+            entry,
+            listener: crate::listener(node, instance, options)?,
+            _reader: reader,
+            board,
+        })
+    }
+}
+
+impl crate::SensorRx for SensorRx {
+    #[inline]
+    fn receive(&mut self) -> Option<SensorSample> {
+        self.follower.poll(&self.entry, |s| (s.seq, s.publish_ns))
+    }
+    fn wait_event(&self, timeout: Duration) -> bool {
+        crate::wait_on(self.listener.as_ref(), timeout)
+    }
+    fn plant_present(&self) -> bool {
+        self.board.dynamic_config().number_of_writers() > 0
+    }
+}
+
+/// A controller's writer on its own command board.
+pub struct CommandTx {
+    source: u32,
+    entry: EntryHandleMut<Service, u64, TorqueCommand>,
+    _writer: Writer<Service, u64>,
+    _board: Board,
+}
+
+impl CommandTx {
+    /// Opens (or creates) `torqueloop/<instance>/command/<source>` and takes its one writer
+    /// slot: while another live process holds it, [`TransportError::WriterTaken`].
+    pub fn open(node: &Node<Service>, instance: &str, source: u32) -> Result<Self, TransportError> {
+        let name = command_board_name(instance, source);
+        let board = open_or_create::<TorqueCommand>(node, &name, COMMAND_MAX_READERS)?;
+        let (entry, writer) = writer::<TorqueCommand>(node, instance, &board, &name)?;
+        Ok(Self {
+            source,
+            entry,
+            _writer: writer,
+            _board: board,
+        })
+    }
+}
+
+impl crate::CommandTx for CommandTx {
+    #[inline]
+    fn publish(&mut self, command: &TorqueCommand) -> bool {
+        self.entry.update_with_copy(*command);
+        true
+    }
+    fn source(&self) -> u32 {
+        self.source
+    }
+}
+
+/// One watched command board.
+struct Watched {
+    source: u32,
+    follower: Follower<TorqueCommand>,
+    entry: EntryHandle<Service, u64, TorqueCommand>,
+    _reader: Reader<Service, u64>,
+    board: Board,
+}
+
+/// The plant's readers on the command boards of the sources it watches (≤ [`MAX_WATCHED`]).
+pub struct CommandRx {
+    slots: [Option<Watched>; MAX_WATCHED],
+    node: Node<Service>,
+    instance: String,
+}
+
+impl CommandRx {
+    /// Node name of the plant's command readers (its own node: iceoryx2 nodes are not shared
+    /// between owners, and [`crate::CommandRx::watch`] opens boards on it later).
+    pub const NODE: &'static str = "torqueloop-plant-commands";
+
+    /// Watching nothing yet, on a node of its own ([`CommandRx::NODE`]) of `instance`.
+    pub fn new(instance: &str) -> Result<Self, TransportError> {
+        let node = torqueloop_proto::ipc::node(instance, Self::NODE).map_err(|e| {
+            TransportError::Service {
+                service: format!("node {} of instance {instance}", Self::NODE),
+                reason: e.to_string(),
+            }
+        })?;
+        Ok(Self {
+            slots: Default::default(),
+            node,
+            instance: instance.to_owned(),
+        })
+    }
+
+    /// The watched sources, in slot order.
+    pub fn sources(&self) -> impl Iterator<Item = u32> + '_ {
+        self.slots.iter().flatten().map(|w| w.source)
+    }
+
+    /// Whether `source`'s board has a writer (its controller is up). A few atomic loads.
+    pub fn writer_present(&self, source: u32) -> bool {
+        self.slots
+            .iter()
+            .flatten()
+            .any(|w| w.source == source && w.board.dynamic_config().number_of_writers() > 0)
+    }
+}
+
+impl crate::CommandRx for CommandRx {
+    #[inline]
+    fn drain(&mut self, mut f: impl FnMut(&TorqueCommand, PortId)) -> usize {
+        let mut n = 0;
+        for w in self.slots.iter_mut().flatten() {
+            if let Some(cmd) = w.follower.poll(&w.entry, |c| (c.seq, c.send_ns)) {
+                f(&cmd, PortId::board(w.source));
+                n += 1;
+            }
+        }
+        n
+    }
+    fn writers(&self) -> usize {
+        self.slots
+            .iter()
+            .flatten()
+            .map(|w| w.board.dynamic_config().number_of_writers())
+            .sum()
+    }
+    fn watch(&mut self, source: u32) -> Result<(), TransportError> {
+        if self.watches(source) {
+            return Ok(());
+        }
+        let Some(free) = self.slots.iter().position(Option::is_none) else {
+            return Err(TransportError::TooManySources {
+                source_id: source,
+                max: MAX_WATCHED,
+            });
+        };
+        let name = command_board_name(&self.instance, source);
+        let board = open_or_create::<TorqueCommand>(&self.node, &name, COMMAND_MAX_READERS)?;
+        let (entry, reader) = reader::<TorqueCommand>(&board, &name)?;
+        // What is on the board now was written before the plant listened: seen.
+        let now = entry.get();
+        let handed = (now.seq, now.send_ns);
+        self.slots[free] = Some(Watched {
+            source,
+            follower: Follower {
+                last: Some(now),
+                handed,
+            },
+            entry,
+            _reader: reader,
+            board,
+        });
+        Ok(())
+    }
+    fn unwatch(&mut self, source: u32) {
+        for slot in &mut self.slots {
+            if slot.as_ref().is_some_and(|w| w.source == source) {
+                *slot = None;
+            }
+        }
+    }
+    fn watches(&self, source: u32) -> bool {
+        self.sources().any(|s| s == source)
+    }
+}
+
+/// The command sources whose boards exist on `instance` now (their controllers are up, or
+/// were, or the plant watches them), sorted. Lists the instance's services: allocates; for a
+/// helper thread or start-up, e.g. to find a standby before a handover.
+pub fn command_sources(instance: &str) -> Vec<u32> {
+    use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
+    use iceoryx2::service::Service as _;
+    let prefix = command_board_name(instance, 0);
+    let prefix = &prefix[..prefix.len() - 1];
+    let mut found = Vec::new();
+    let _ = Service::list(&torqueloop_proto::ipc::config(instance), |s| {
+        let c = &s.static_details;
+        if matches!(c.messaging_pattern(), MessagingPattern::Blackboard(_)) {
+            if let Some(id) = c
+                .name()
+                .as_str()
+                .strip_prefix(prefix)
+                .and_then(|rest| rest.parse::<u32>().ok())
+            {
+                found.push(id);
+            }
+        }
+        iceoryx2::prelude::CallbackProgression::Continue
+    });
+    found.sort_unstable();
+    found.dedup();
+    found
+}

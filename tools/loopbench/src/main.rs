@@ -5,7 +5,10 @@
 //!   (`torqueloop run --mode lockstep`, the loop's throughput figure);
 //! * `loopbench roundtrip` — realtime round trip (sample published → command at the plant) with
 //!   a given wait strategy, beside a raw shared-memory spin ping-pong between two processes (the
-//!   floor), as a ratio.
+//!   floor), as a ratio;
+//! * `loopbench ladder` — the floor ladder at the loop's cadence (raw shm, bare iceoryx2 pub/sub
+//!   and blackboard ping-pongs, then the loop per transport) and the highest rate within the OS
+//!   baseline's deadline-miss rate (see `ladder.rs`).
 //!
 //! Run it from a release build: `cargo build --release --workspace && target/release/loopbench all`.
 
@@ -17,6 +20,8 @@ use std::path::PathBuf;
 use std::process::Command;
 use std::sync::atomic::{AtomicU64, Ordering};
 use torqueloop_rt::monotonic_ns;
+
+mod ladder;
 
 #[derive(Debug, Parser)]
 #[command(name = "loopbench")]
@@ -84,11 +89,18 @@ enum Cmd {
         #[arg(long, default_value_t = 60.0)]
         baseline_s: f64,
     },
+    /// The floor ladder at the loop's cadence: raw shm, bare iceoryx2 pub/sub and blackboard
+    /// ping-pongs, then the loop per transport, per rate; and the highest rate within the OS
+    /// baseline's deadline-miss rate.
+    Ladder(ladder::LadderArgs),
     /// All of them.
     All,
     /// (internal) the pong side of the ping-pong.
     #[command(hide = true)]
     Pong { path: PathBuf },
+    /// (internal) the responder of a ladder floor.
+    #[command(hide = true)]
+    LadderPong(ladder::PongArgs),
 }
 
 fn torqueloop() -> anyhow::Result<PathBuf> {
@@ -981,5 +993,7 @@ fn main() -> anyhow::Result<()> {
             roundtrip("hybrid", 5.0, 200_000)
         }
         Cmd::Pong { path } => pong(&path),
+        Cmd::Ladder(args) => ladder::ladder(&args),
+        Cmd::LadderPong(args) => ladder::pong_main(&args),
     }
 }

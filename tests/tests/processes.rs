@@ -64,13 +64,24 @@ fn lockstep_reproduces_the_offline_simulation_bit_for_bit() {
         // sample (two publishes per cycle in the plant and in the controller); the allocator
         // recycles them. An iceoryx2 that stops doing so shows up here.
         let a = &j["loop_allocations"];
-        let per_loop = 2 * (4000 - 1);
+        let per_loop = 2 * (4000 - 1u64);
         for process in ["plant", "controller"] {
             assert_eq!(
                 a[process]["system"], 0,
                 "{preset}: {process} called malloc: {a}"
             );
-            assert_eq!(a[process]["requests"], per_loop, "{preset}: {process}: {a}");
+            // A lockstep plant sends a sample again when its answer is slow (a loaded host):
+            // one more publish each.
+            let resends = if process == "plant" {
+                j["sample_resends"].as_u64().unwrap()
+            } else {
+                0
+            };
+            assert_eq!(
+                a[process]["requests"],
+                per_loop + resends,
+                "{preset}: {process}: {a}"
+            );
         }
         assert_eq!(a["supervisor_record_path"]["requests"], 0, "{preset}: {a}");
         for stage in ["sample_to_controller", "compute", "round_trip"] {

@@ -412,6 +412,17 @@ pub enum WaitStrategy {
     Event,
 }
 
+/// Which iceoryx2 messaging pattern carries the hard path (sample plant → controllers,
+/// command controller → plant). The fan-out to monitors is publish-subscribe either way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum TransportKind {
+    /// Publish-subscribe (loans, queues; a subscriber per controller).
+    Pubsub,
+    /// Blackboard: one board per hop (a command board per source), polled for a new seq.
+    Blackboard,
+}
+
 /// `[ipc]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -421,6 +432,12 @@ pub struct IpcSection {
     pub instance: String,
     /// `spin`, `hybrid` or `event`.
     pub wait: WaitStrategy,
+    /// `pubsub` or `blackboard`: the hard path's iceoryx2 pattern (every process of an
+    /// instance must use the same).
+    pub transport: TransportKind,
+    /// Blackboard: the command sources the plant reads (each has its own board; a handover
+    /// can go only to one of these). At most 4.
+    pub sources: Vec<u32>,
     /// How early the hybrid wait stops sleeping (µs).
     pub hybrid_margin_us: u64,
     /// This controller's command source id.
@@ -443,6 +460,8 @@ impl Default for IpcSection {
         Self {
             instance: "default".into(),
             wait: WaitStrategy::Hybrid,
+            transport: TransportKind::Pubsub,
+            sources: vec![1, 2, 3, 4],
             hybrid_margin_us: 200,
             source_id: 1,
             active_source: 1,

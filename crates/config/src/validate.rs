@@ -257,6 +257,30 @@ pub(crate) fn validate(
             &format!("must be at most {MAX_HANDOVER_MIN_VALID_CYCLES} (a minute at 1 kHz)"),
         ));
     }
+    let distinct = ipc
+        .sources
+        .iter()
+        .enumerate()
+        .all(|(i, s)| !ipc.sources[..i].contains(s));
+    if ipc.sources.is_empty() || ipc.sources.len() > 4 || !distinct {
+        return Err(c.fail(
+            "ipc.sources",
+            format!("{:?}", ipc.sources),
+            "must list 1 to 4 distinct source ids (the command boards the plant reads)",
+        ));
+    }
+    if ipc.transport == super::TransportKind::Blackboard
+        && !ipc.sources.contains(&ipc.active_source)
+    {
+        return Err(c.fail(
+            "ipc.sources",
+            format!("{:?}", ipc.sources),
+            &format!(
+                "must contain ipc.active_source ({}): the plant reads only these boards",
+                ipc.active_source
+            ),
+        ));
+    }
     let p = &cfg.plant;
     if !(p.deadline_fraction > 0.0 && p.deadline_fraction < 1.0) {
         return Err(c.fail(

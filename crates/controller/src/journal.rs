@@ -7,10 +7,10 @@
 use crate::switch::RefusedSwap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+use torqueloop_cycle::swap::SwapEvent;
 use torqueloop_report::artifacts::{
     write_json_atomic, ControllerFile, RefusedSwapRow, SwapRow, CONTROLLER_JSON,
 };
-use torqueloop_cycle::swap::SwapEvent;
 
 /// Swaps and refusals listed one by one; more are carried out (or refused) but not listed.
 pub const MAX_LISTED: usize = 1024;

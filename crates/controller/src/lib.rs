@@ -10,17 +10,26 @@
 
 use iceoryx2::port::update_connections::UpdateConnections;
 use std::time::Duration;
-use torqueloop_board::Measurement;
 use torqueloop_config::{Config, WaitStrategy};
 use torqueloop_control::ControlLaw;
-use torqueloop_model::Vector;
-use torqueloop_proto::{ipc, nodes, ControllerStatus, TorqueCommand, LAYOUT_VERSION};
+use torqueloop_cycle::swap::SwapEvent;
+use torqueloop_cycle::{Admission, ControllerCycle};
+use torqueloop_proto::{ipc, nodes, ControllerStatus, LAYOUT_VERSION};
 use torqueloop_rt::{monotonic_ns, RtRequest, Shutdown};
-use torqueloop_cycle::swap::{feed, scheduled_swaps, SwapEvent, Swapper};
-use torqueloop_cycle::ControllerCore;
+use torqueloop_transport::{
+    CommandTx as _, CommandWriter, SensorOptions, SensorReader, SensorRx as _, Transport,
+};
 
 pub mod journal;
 pub mod switch;
+
+/// The configured hard-path transport.
+fn transport_of(cfg: &Config) -> Transport {
+    match cfg.ipc.transport {
+        torqueloop_config::TransportKind::Pubsub => Transport::PubSub,
+        torqueloop_config::TransportKind::Blackboard => Transport::Blackboard,
+    }
+}
 
 /// How long without a sample before the plant counts as gone.
 const PLANT_SILENCE_NS: u64 = 500_000_000;
@@ -122,13 +131,12 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     if let Some(other) = ipc::live_nodes(instance, |n| n == node_name).first() {
         anyhow::bail!(id_taken(source_id, instance, other.pid));
     }
-    let mut core = ControllerCore::new(cfg)?;
-    for w in core.conditions().warnings() {
+    let mut cycle = ControllerCycle::new(cfg, source_id, role.standby)?;
+    for w in cycle.core().conditions().warnings() {
         eprintln!("controller: warning: {w}");
     }
     // The worker thread is spawned before this thread takes its core and SCHED_FIFO, so it
     // inherits neither.
-    let schedule = scheduled_swaps(cfg)?;
     // Swap requests are parsed, built and checked on a worker thread; ready laws reach the
     // loop through a one-slot channel, and the loop sends back what each swap did.
     let (to_loop, swap_requests) =
@@ -167,19 +175,24 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     {
         anyhow::bail!(id_taken(source_id, instance, other.pid));
     }
-    let sensor = ipc::sensor(&node, instance).map_err(anyhow::Error::msg)?;
-    let sample_sub = sensor
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to samples: {e:?}"))?;
-    let command = ipc::command(&node, instance).map_err(anyhow::Error::msg)?;
-    let command_pub = command.publisher_builder().create().map_err(|e| {
-        anyhow::anyhow!(
-            "cannot publish commands on instance `{instance}` ({e:?}): its {} command publisher slots are held by {}; stop one of them",
-            torqueloop_proto::services::MAX_COMMAND_PUBLISHERS,
-            ipc::publisher_holders(&command, instance).join(", ")
-        )
-    })?;
+    // The hard path's two hops (ipc.transport): the samples in, this source's commands out.
+    let transport = transport_of(cfg);
+    let options = SensorOptions {
+        event: cfg.ipc.wait == WaitStrategy::Event,
+    };
+    let mut sensor_rx = SensorReader::open(transport, &node, instance, options)?;
+    let mut command_tx =
+        CommandWriter::open(transport, &node, instance, source_id).map_err(|e| match transport {
+            Transport::PubSub => match ipc::command(&node, instance) {
+                Ok(command) => anyhow::anyhow!(
+                    "cannot publish commands on instance `{instance}` ({e}): its {} command publisher slots are held by {}; stop one of them",
+                    torqueloop_proto::services::MAX_COMMAND_PUBLISHERS,
+                    ipc::publisher_holders(&command, instance).join(", ")
+                ),
+                Err(_) => e.into(),
+            },
+            Transport::Blackboard => e.into(),
+        })?;
     let status = ipc::status(&node, instance).map_err(anyhow::Error::msg)?;
     let status_pub = status
         .publisher_builder()
@@ -191,19 +204,9 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow::anyhow!("cannot subscribe to status: {e:?}"))?;
-    let listener = match cfg.ipc.wait {
-        WaitStrategy::Event => Some(
-            ipc::sample_event(&node, instance)
-                .map_err(anyhow::Error::msg)?
-                .listener_builder()
-                .create()
-                .map_err(|e| anyhow::anyhow!("cannot listen for samples: {e:?}"))?,
-        ),
-        _ => None,
-    };
-    let _ = command_pub.update_connections();
+    command_tx.connect();
     let _ = status_pub.update_connections();
-    let _ = sample_sub.update_connections();
+    sensor_rx.connect();
 
     let outcome = torqueloop_rt::apply(&rt_request(cfg, core_id));
     eprintln!("controller: {outcome}");
@@ -213,15 +216,10 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     }
     eprintln!(
         "controller: {} as {}source {source_id} on instance `{instance}`, waiting for samples ({:?})",
-        core.law().variant().title(),
+        cycle.core().law().variant().title(),
         if role.standby { "standby " } else { "" },
         cfg.ipc.wait
     );
-    let command_flags = if role.standby {
-        torqueloop_proto::command_flags::STANDBY
-    } else {
-        0
-    };
     // A standby steps its law only once its estimate is the incumbent's.
     let mut synced = !role.standby;
     // Whether it answers samples at all (a fresh standby: not before its first sync).
@@ -232,17 +230,12 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
 
     let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
     let margin_ns = cfg.ipc.hybrid_margin_us * 1000;
-    let mut next_swap = 0;
-    let mut swapper = Swapper::default();
-    let mut swaps: Vec<SwapEvent> = Vec::with_capacity(schedule.len() + 1024);
+    let mut swaps: Vec<SwapEvent> = Vec::with_capacity(cycle.schedule_len() + 1024);
     let mut last_sample_ns = 0u64;
     let mut lockstep = false;
     let mut plant_present = false;
     let mut cycles = 0u64;
-    let mut last_answered_seq: Option<u64> = None;
-    let mut last_seen_seq: Option<u64> = None;
     let mut publish_failures = 0u64;
-    let mut pending_command: Option<ipc::Loan<TorqueCommand>> = None;
     let mut pending_status: Option<ipc::Loan<ControllerStatus>> = None;
     let mut spins = 0u32;
     // Counted between the first and the last command sent: connecting to, and losing, a
@@ -261,24 +254,20 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
                 }
             }
             WaitStrategy::Event => {
-                if let Some(l) = &listener {
-                    let _ = l.timed_wait(|_| {}, Duration::from_millis(50));
-                }
+                let _ = sensor_rx.wait_event(Duration::from_millis(50));
             }
             _ => {}
         }
         loop {
             // While waiting, hold the loans the answer will be written into: the publishers'
             // structures stay warm and the answer costs no loan after the sample arrives.
-            if pending_command.is_none() {
-                pending_command = command_pub.loan_uninit().ok();
-            }
+            command_tx.prepare();
             if pending_status.is_none() {
                 pending_status = status_pub.loan_uninit().ok();
             }
 
-            while let Ok(Some(s)) = sample_sub.receive() {
-                latest = Some(*s);
+            if let Some(s) = sensor_rx.receive() {
+                latest = Some(s);
             }
             if latest.is_some() || shutdown.requested() {
                 break;
@@ -305,16 +294,12 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         }
         last_sample_ns = sample.publish_ns.min(receive_ns);
         lockstep = sample.status & torqueloop_proto::sensor_status::LOCKSTEP != 0;
-        if sample.layout_version != LAYOUT_VERSION {
-            continue;
-        }
-        // A lockstep plant sends a sample again when its answer is slow to come; the law must
-        // step once per seq, so a repeat of the seq just answered is ignored.
-        if last_answered_seq == Some(sample.seq) {
-            continue;
-        }
-        let missed_sample = last_seen_seq.is_some_and(|s| sample.seq > s + 1);
-        last_seen_seq = Some(sample.seq);
+        // Cycle step 1: a sample of another layout, or a repeat of the seq just answered (a
+        // lockstep plant resends when its answer is slow), is not answered.
+        let missed_sample = match cycle.admit(&sample) {
+            Admission::Answer { missed } => missed,
+            Admission::WrongLayout | Admission::Repeat => continue,
+        };
         // The plant names its active source in every sample; the request thread reads it too.
         let active = sample.active_source;
         active_source.store(active, std::sync::atomic::Ordering::Relaxed);
@@ -352,8 +337,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
                 }
                 match previous {
                     Some(st) => {
-                        core.law_mut()
-                            .adopt_estimate(&Vector::<7>::from(st.theta_hat));
+                        cycle.adopt_estimate(&st.theta_hat);
                         synced = true;
                         answers = true;
                         estimate_syncs += 1;
@@ -374,48 +358,10 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
                 continue;
             }
         }
-        let m = Measurement {
-            q: Vector::<2>::from(sample.q),
-            dq: Vector::<2>::from(sample.dq),
-        };
         current_seq.store(sample.seq, std::sync::atomic::Ordering::Relaxed);
-        // A swap scheduled for the very first cycles is offered here; later ones are taken
-        // after the previous cycle's command went out.
-        feed(&mut swapper, &schedule, &mut next_swap);
-        let (step, event) = swapper.step(&mut core, sample.seq, &m);
-        let variant = u32::from(core.law().variant().wire_id());
-        let theta_hat = core.law().adaptation().theta_hat;
-        let mut th = [0.0; 7];
-        th.copy_from_slice(theta_hat.as_slice());
-        let send_ns = monotonic_ns();
-        let cmd = TorqueCommand {
-            layout_version: LAYOUT_VERSION,
-            source_id,
-            seq: sample.seq,
-            variant,
-            flags: command_flags,
-            u: [step.u[0], step.u[1]],
-            theta_hat: th,
-            receive_ns,
-            send_ns,
-        };
-        let sent = match pending_command.take() {
-            Some(loan) => ipc::send_loaned(loan, cmd),
-            None => ipc::publish(&command_pub, cmd),
-        };
-        publish_failures += u64::from(!sent);
-        last_answered_seq = Some(sample.seq);
-        let st = ControllerStatus {
-            layout_version: LAYOUT_VERSION,
-            variant,
-            seq: sample.seq,
-            source_id,
-            reserved: 0,
-            compute_ns: send_ns - receive_ns,
-            error: [step.error[0], step.error[1]],
-            u: cmd.u,
-            theta_hat: th,
-        };
+        // Cycle step 2: the law's step, the command and the status.
+        let (cmd, st) = cycle.step(&sample, receive_ns, monotonic_ns);
+        publish_failures += u64::from(!command_tx.publish(&cmd));
         let sent = match pending_status.take() {
             Some(loan) => ipc::send_loaned(loan, st),
             None => ipc::publish(&status_pub, st),
@@ -423,20 +369,14 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         publish_failures += u64::from(!sent);
         // Swap bookkeeping waits until the command is out: handing the event to the request
         // thread may wake it (a syscall), and preparing the next swap touches a cold law.
-        if let Some(e) = event.or_else(|| swapper.finish(&core)) {
+        // Cycle step 4.
+        if let Some(e) = cycle.after_send(|| swap_requests.try_recv().ok()) {
             if swaps.len() < swaps.capacity() {
                 swaps.push(e);
             }
             // Requests wait for their event; scheduled swaps become notices.
             let _ = swap_done.try_send(e);
         }
-        if !swapper.busy() {
-            if let Ok(request) = swap_requests.try_recv() {
-                swapper.offer(request);
-            }
-        }
-        feed(&mut swapper, &schedule, &mut next_swap);
-        swapper.prepare(&core, sample.seq + 1);
         cycles += 1;
         cycles_sent.store(cycles, std::sync::atomic::Ordering::Relaxed);
         allocations_at_last_command = torqueloop_rt::AllocationCounts::now();
@@ -456,7 +396,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     Ok(ControllerSummary {
         refused_swaps,
         source_id,
-        variant: core.law().variant().id(),
+        variant: cycle.core().law().variant().id(),
         cycles,
         standby: role.standby,
         estimate_syncs,

@@ -17,8 +17,8 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::{Duration, Instant};
 use torqueloop_config::Config;
-use torqueloop_model::Vector;
 use torqueloop_cycle::{simulate, PlantCore};
+use torqueloop_model::Vector;
 
 const PRESETS: [&str; 4] = ["paper-spsd", "paper-spd", "paper-spdhc", "paper-de99"];
 

@@ -18,8 +18,13 @@
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod controller_cycle;
 mod metrics;
+pub mod plant_cycle;
 pub mod swap;
+
+pub use controller_cycle::{Admission, ControllerCycle};
+pub use plant_cycle::{judge, Decision, PlantCycle, PlantStep, Stamps, TorqueHold, Verdict};
 
 pub use metrics::{Metrics, MetricsAccumulator, MetricsError};
 
@@ -261,30 +266,28 @@ pub fn record(
     }
 }
 
-/// Runs the configured experiment offline: law, board and arm in one thread, no IPC.
+/// Runs the configured experiment offline: the plant's and the controller's cycles wired
+/// directly, in one thread, no IPC — the same cycle functions, in the same order, as the
+/// processes call, so a lockstep run reproduces this bit for bit.
 pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
-    let mut plant = PlantCore::new(cfg);
-    let mut controller = ControllerCore::new(cfg)?;
+    let active = cfg.ipc.active_source;
+    let mut plant = PlantCycle::new(cfg);
+    let mut controller = ControllerCycle::new(cfg, active, false)?;
     let cycles = cfg.cycles();
+    let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
     // `cycles` is u64::MAX for a run until stopped: never a size to allocate by.
     let mut samples = Vec::with_capacity(cycles.min(1 << 20) as usize);
-    let schedule = swap::scheduled_swaps(cfg).map_err(Box::new)?;
-    let (mut swapper, mut next, mut swaps) = (swap::Swapper::default(), 0, Vec::new());
+    let mut swaps = Vec::new();
     for seq in 0..cycles {
-        let m = plant.sample();
-        swap::feed(&mut swapper, &schedule, &mut next);
-        let (step, event) = swapper.step(&mut controller, seq, &m);
-        swaps.extend(event.or_else(|| swapper.finish(&controller)));
-        let drive = plant.apply(&step.u);
-        samples.push(record(
-            seq,
-            controller.time_of(seq),
-            &m,
-            &step.desired.q,
-            &step.u,
-            &drive,
-            arr(&controller.law().adaptation().theta_hat),
-        ));
+        let sample = plant.measure(seq, seq * period_ns, active);
+        let (cmd, _status) = controller.step(&sample, 0, || 0);
+        let verdict = Verdict {
+            valid: (judge(&cmd, seq, active) == 0).then_some(cmd),
+            active_source: active,
+            ..Default::default()
+        };
+        samples.push(plant.finish(seq, &verdict, Stamps::default()).sample);
+        swaps.extend(controller.after_send(|| None));
     }
     let variant: Variant = cfg.controller.variant.into();
     let metrics = Metrics::from_samples(
@@ -297,7 +300,7 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
     Ok(SimRun {
         samples,
         metrics,
-        conditions: controller.conditions().clone(),
+        conditions: controller.core().conditions().clone(),
         swaps,
     })
 }

@@ -20,14 +20,14 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::PortFactory as _;
 use sources::{HandoverEvent, Sources};
 use std::path::Path;
-use torqueloop_config::{Config, RunMode, WaitStrategy};
-use torqueloop_model::Vector;
-use torqueloop_proto::{
-    cycle_flags, ipc, nodes, reject_reason, sensor_status, CycleRecord, SensorSample,
-    TorqueCommand, LAYOUT_VERSION,
-};
+use torqueloop_config::{Config, RunMode, TransportKind, WaitStrategy};
+use torqueloop_cycle::{PlantCycle, PlantStep, Stamps, Verdict};
+use torqueloop_proto::{cycle_flags, ipc, nodes, reject_reason, TorqueCommand, LAYOUT_VERSION};
 use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
-use torqueloop_cycle::{control_instant, record, PlantCore};
+use torqueloop_transport::{
+    CommandReader, CommandRx as _, SensorOptions, SensorTx as _, SensorWriter, Transport,
+    TransportError,
+};
 
 /// Lockstep: how long the plant waits for command k before sending sample k again.
 const LOCKSTEP_RESEND_NS: u64 = 50_000_000;
@@ -38,90 +38,7 @@ const LOCKSTEP_SECOND_SOURCE_NS: u64 = 500_000_000;
 /// What the plant reports (`plant.json`, rewritten every second while it runs).
 pub type PlantSummary = torqueloop_report::artifacts::PlantFile;
 
-/// Why a command is refused, as [`reject_reason`] bits; 0 if it is valid for `seq` from
-/// `active_source`.
-pub fn judge(cmd: &TorqueCommand, seq: u64, active_source: u32) -> u32 {
-    let mut why = 0;
-    if cmd.layout_version != LAYOUT_VERSION {
-        why |= reject_reason::VERSION;
-    }
-    if cmd.source_id != active_source {
-        why |= reject_reason::FOREIGN;
-    }
-    if cmd.seq < seq {
-        why |= reject_reason::LATE;
-    } else if cmd.seq > seq {
-        why |= reject_reason::STALE;
-    }
-    if !cmd.u.iter().all(|x| x.is_finite()) {
-        why |= reject_reason::NON_FINITE;
-    }
-    why
-}
-
-/// The plant's hold/safe-torque logic, separate from I/O so it can be tested.
-#[derive(Debug, Clone)]
-pub struct TorqueHold {
-    hold_periods: u32,
-    held: u32,
-    last_u: [f64; 2],
-    last_theta_hat: [f64; 7],
-}
-
-/// What [`TorqueHold::next`] decided.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Decision {
-    /// u to write.
-    pub u: [f64; 2],
-    /// θ̂ to record.
-    pub theta_hat: [f64; 7],
-    /// [`cycle_flags`] bits: APPLIED, HELD or SAFE_TORQUE.
-    pub flags: u32,
-}
-
-impl TorqueHold {
-    /// Hold for `hold_periods`, starting from zero torque.
-    pub fn new(hold_periods: u32) -> Self {
-        Self {
-            hold_periods,
-            held: hold_periods,
-            last_u: [0.0; 2],
-            last_theta_hat: [0.0; 7],
-        }
-    }
-
-    /// The torque for this cycle given the valid command, if one came.
-    pub fn next(&mut self, valid: Option<&TorqueCommand>) -> Decision {
-        match valid {
-            Some(cmd) => {
-                self.held = 0;
-                self.last_u = cmd.u;
-                self.last_theta_hat = cmd.theta_hat;
-                Decision {
-                    u: cmd.u,
-                    theta_hat: cmd.theta_hat,
-                    flags: cycle_flags::APPLIED,
-                }
-            }
-            None if self.held < self.hold_periods => {
-                self.held += 1;
-                Decision {
-                    u: self.last_u,
-                    theta_hat: self.last_theta_hat,
-                    flags: cycle_flags::HELD,
-                }
-            }
-            None => {
-                self.last_u = [0.0; 2];
-                Decision {
-                    u: [0.0; 2],
-                    theta_hat: self.last_theta_hat,
-                    flags: cycle_flags::SAFE_TORQUE,
-                }
-            }
-        }
-    }
-}
+pub use torqueloop_cycle::{judge, Decision, TorqueHold};
 
 /// Stops and joins the handover worker however `run` returns.
 struct StopOnDrop {
@@ -135,6 +52,49 @@ impl Drop for StopOnDrop {
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
+    }
+}
+
+/// The configured hard-path transport.
+pub fn transport_of(cfg: &Config) -> Transport {
+    match cfg.ipc.transport {
+        TransportKind::Pubsub => Transport::PubSub,
+        TransportKind::Blackboard => Transport::Blackboard,
+    }
+}
+
+/// Why the plant could not take the sensor's one writer slot, naming who holds it.
+fn sensor_slot_taken(
+    node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    instance: &str,
+    transport: Transport,
+    e: TransportError,
+) -> anyhow::Error {
+    let holders = match (&e, transport) {
+        (TransportError::WriterTaken { holders, .. }, _) => {
+            holders.split(", ").map(str::to_owned).collect()
+        }
+        (_, Transport::PubSub) => ipc::sensor(node, instance)
+            .map(|s| ipc::publisher_holders(&s, instance))
+            .unwrap_or_default(),
+        _ => Vec::new(),
+    };
+    if holders.is_empty() {
+        return e.into();
+    }
+    if holders
+        .iter()
+        .all(|h| h.starts_with(&format!("{} (", nodes::PLANT)))
+    {
+        anyhow::anyhow!(
+            "another torqueloop-plant is already running on instance `{instance}` ({}; {e}): only one plant may drive an arm; stop it, or give this one another ipc.instance",
+            holders.join(", ")
+        )
+    } else {
+        anyhow::anyhow!(
+            "the sensor publisher slot of instance `{instance}` is held by {}, not a torqueloop-plant ({e}): stop that process, or give this plant another ipc.instance",
+            holders.join(", ")
+        )
     }
 }
 
@@ -190,31 +150,16 @@ pub fn run(
 ) -> anyhow::Result<PlantSummary> {
     let instance = cfg.ipc.instance.as_str();
     let node = ipc::node(instance, nodes::PLANT).map_err(anyhow::Error::msg)?;
-    let sensor = ipc::sensor(&node, instance).map_err(anyhow::Error::msg)?;
-    let sample_pub = match sensor.publisher_builder().create() {
-        Ok(p) => p,
-        Err(e) => {
-            let holders = ipc::publisher_holders(&sensor, instance);
-            if holders
-                .iter()
-                .all(|h| h.starts_with(&format!("{} (", nodes::PLANT)))
-            {
-                bail!(
-                    "another torqueloop-plant is already running on instance `{instance}` ({}; {e:?}): only one plant may drive an arm; stop it, or give this one another ipc.instance",
-                    holders.join(", ")
-                )
-            }
-            bail!(
-                "the sensor publisher slot of instance `{instance}` is held by {}, not a torqueloop-plant ({e:?}): stop that process, or give this plant another ipc.instance",
-                holders.join(", ")
-            )
-        }
-    };
-    let command = ipc::command(&node, instance).map_err(anyhow::Error::msg)?;
-    let command_sub = command
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to commands: {e:?}"))?;
+    // The hard path's two hops (ipc.transport): the sample out, the commands in.
+    let transport = transport_of(cfg);
+    let event = cfg.ipc.wait == WaitStrategy::Event;
+    let mut sensor_tx = SensorWriter::open(transport, &node, instance, SensorOptions { event })
+        .map_err(|e| sensor_slot_taken(&node, instance, transport, e))?;
+    let mut command_rx = CommandReader::open(transport, &node, instance)?;
+    // A blackboard has one board per source: the plant reads the configured ones.
+    for &source in &cfg.ipc.sources {
+        command_rx.watch(source)?;
+    }
     let cycle = ipc::cycle(&node, instance).map_err(anyhow::Error::msg)?;
     let cycle_pub = cycle.publisher_builder().create().map_err(|e| {
         anyhow::anyhow!(
@@ -222,17 +167,6 @@ pub fn run(
             ipc::publisher_holders(&cycle, instance).join(", ")
         )
     })?;
-    let notifier = match cfg.ipc.wait {
-        WaitStrategy::Event => Some(
-            ipc::sample_event(&node, instance)
-                .map_err(anyhow::Error::msg)?
-                .notifier_builder()
-                .create()
-                .map_err(|e| anyhow::anyhow!("cannot create the sample-ready notifier: {e:?}"))?,
-        ),
-        _ => None,
-    };
-
     // The handover worker is spawned before this thread takes its core and SCHED_FIFO, so it
     // inherits neither.
     let (plans_to_loop, plans) = std::sync::mpsc::sync_channel(1);
@@ -286,8 +220,8 @@ pub fn run(
     // published into the void.
     let startup_deadline = monotonic_ns() + (cfg.ipc.startup_timeout_s * 1e9) as u64;
     loop {
-        let controllers = command.dynamic_config().number_of_publishers();
-        let readers = sensor.dynamic_config().number_of_subscribers();
+        let controllers = command_rx.writers();
+        let readers = sensor_tx.readers();
         let supervisors = cycle.dynamic_config().number_of_subscribers();
         if controllers >= 1 && readers >= 1 && (!wait_for_supervisor || supervisors >= 1) {
             break;
@@ -303,7 +237,8 @@ pub fn run(
         }
         std::thread::sleep(std::time::Duration::from_millis(2));
     }
-    let _ = sample_pub.update_connections();
+    sensor_tx.connect();
+    command_rx.connect();
     let _ = cycle_pub.update_connections();
     recorder.restart_clock();
     let recorder_thread = std::thread::Builder::new()
@@ -314,14 +249,11 @@ pub fn run(
     let deadline_ns = (cfg.r#loop.period_s * cfg.plant.deadline_fraction * 1e9) as u64;
     let lockstep_timeout_ns = (cfg.ipc.lockstep_timeout_s * 1e9) as u64;
     let cycles = cfg.cycles();
-    let trajectory = cfg.trajectory();
     let mut sources = Sources::new(cfg.ipc.active_source, sources::HandoverRules::of(cfg));
 
-    let mut core = PlantCore::new(cfg);
-    let mut hold = TorqueHold::new(cfg.board.hold_periods);
+    let mut cycle = PlantCycle::new(cfg);
     // Counted here for the last words; the recorder counts the rest from the rows.
     let (mut misses, mut rejected_total, mut cycles_done) = (0u64, 0u64, 0u64);
-    let mut status = if lockstep { sensor_status::LOCKSTEP } else { 0 };
     let loop_started_ns = monotonic_ns();
     let mut clock = PeriodicClock::new(
         period_ns,
@@ -333,7 +265,6 @@ pub fn run(
     let mut publish_failures = 0u64;
     let mut overruns = 0u64;
     let mut failure: Option<anyhow::Error> = None;
-    let mut pending_loan: Option<ipc::Loan<SensorSample>> = None;
     // Counted from the end of cycle 0: the first send may set up connections lazily.
     let mut allocations_mark = None;
 
@@ -347,39 +278,19 @@ pub fn run(
         } else {
             // In the spin margin, loan the sample to come and poll the command port, so the
             // first accesses after the tick hit warm caches.
-            let tick = clock.wait_next_with(|| {
-                if pending_loan.is_none() {
-                    pending_loan = sample_pub.loan_uninit().ok();
-                }
-                let _ = command_sub.has_samples();
-            });
+            let tick = clock.wait_next_with(|| sensor_tx.prepare());
             overruns += tick.overruns;
             counters
                 .overruns
                 .store(overruns, std::sync::atomic::Ordering::Relaxed);
             (tick.ideal_ns, tick.actual_ns)
         };
-        let m = core.sample();
+        // Cycle step 1: the encoders, the sample.
+        let mut sample = cycle.measure(seq, ideal_ns, sources.active());
         let publish_ns = monotonic_ns();
-        let sample = SensorSample {
-            layout_version: LAYOUT_VERSION,
-            status,
-            seq,
-            sample_time_ns: ideal_ns,
-            publish_ns,
-            q: [m.q[0], m.q[1]],
-            dq: [m.dq[0], m.dq[1]],
-            active_source: sources.active(),
-            reserved: 0,
-        };
-        let sent = match pending_loan.take() {
-            Some(loan) => ipc::send_loaned(loan, sample),
-            None => ipc::publish(&sample_pub, sample),
-        };
-        publish_failures += u64::from(!sent);
-        if let Some(n) = &notifier {
-            let _ = n.notify();
-        }
+        sample.publish_ns = publish_ns;
+        // Publishes (the loan prepared in the spin margin) and, with `event`, notifies.
+        publish_failures += u64::from(!sensor_tx.publish(&sample));
 
         let mut last_sent_ns = publish_ns;
         let wait_until = if lockstep {
@@ -412,27 +323,38 @@ pub fn run(
         let (mut rejected, mut rejected_count, mut standby) = (0u32, 0u32, 0u32);
         let mut impostors = 0u32;
         loop {
-            while let Ok(Some(received)) = command_sub.receive() {
+            command_rx.drain(|received, port| {
                 let cmd = *received;
                 // Authority first: an id bound to another port (or a port bound to another id)
-                // is refused whatever it holds, and tells the sources nothing.
+                // is refused whatever it holds, and tells the sources nothing. A blackboard is
+                // its source's port (one writer per board); a pub/sub publisher is bound to the
+                // id it claimed first.
                 if cmd.layout_version == LAYOUT_VERSION {
-                    let port = received.header().publisher_id().value();
                     let claims = cmd.u.iter().all(|x| x.is_finite());
-                    match bindings.admit(cmd.source_id, port, claims, &*live_ports, monotonic_ns())
-                    {
+                    let verdict = match port.board_source() {
+                        Some(board) if board == cmd.source_id => authority::Verdict::Admit,
+                        Some(_) => authority::Verdict::Impostor,
+                        None => bindings.admit(
+                            cmd.source_id,
+                            port.value(),
+                            claims,
+                            &*live_ports,
+                            monotonic_ns(),
+                        ),
+                    };
+                    match verdict {
                         authority::Verdict::Admit => {}
                         authority::Verdict::Impostor => {
                             rejected |= reject_reason::IMPOSTOR;
                             rejected_count += 1;
                             impostors += 1;
-                            continue;
+                            return;
                         }
                         // A restarted controller before the old port is seen gone: not
                         // applied, not refused (counted with the standby commands).
                         authority::Verdict::Unverified => {
                             standby += 1;
-                            continue;
+                            return;
                         }
                     }
                 }
@@ -463,7 +385,7 @@ pub fn run(
                         rejected_count += 1;
                     }
                 }
-            }
+            });
             if primary.is_some() && (!wanted.both || secondary.is_some()) {
                 break;
             }
@@ -499,7 +421,10 @@ pub fn run(
             // seq once.
             if lockstep && now - last_sent_ns > LOCKSTEP_RESEND_NS {
                 last_sent_ns = now;
-                publish_failures += u64::from(!ipc::publish(&sample_pub, sample));
+                publish_failures += u64::from(!sensor_tx.publish(&sample));
+                counters
+                    .sample_resends
+                    .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             }
             torqueloop_rt::relax(&mut spins);
         }
@@ -509,10 +434,10 @@ pub fn run(
             (Some(_), _, Some((_, at))) => at,
             _ => 0,
         };
-        let mut flags = if lockstep { cycle_flags::LOCKSTEP } else { 0 };
+        let mut source_change = 0;
         if let Some(e) = event {
             if e.refused.is_none() {
-                flags |= if e.kind == "fallback" {
+                source_change = if e.kind == "fallback" {
                     cycle_flags::FALLBACK
                 } else {
                     cycle_flags::HANDOVER
@@ -528,62 +453,34 @@ pub fn run(
             ));
             break;
         }
-        if valid.is_none() {
-            flags |= cycle_flags::DEADLINE_MISSED;
-            misses += 1;
-        }
-        let decision = hold.next(valid.as_ref());
-        flags |= decision.flags;
-        status = if lockstep { sensor_status::LOCKSTEP } else { 0 };
-        if decision.flags & cycle_flags::SAFE_TORQUE != 0 {
-            status |= sensor_status::SAFE_TORQUE;
-        }
-        if decision.flags & cycle_flags::HELD != 0 {
-            status |= sensor_status::HELD;
-        }
+        misses += u64::from(valid.is_none());
         rejected_total += u64::from(rejected_count);
-
-        let u = Vector::<2>::from(decision.u);
-        let drive = core.apply(&u);
-        let t = control_instant(seq, cfg.r#loop.period_s);
-        let cycle = record(
-            seq,
-            t,
-            &m,
-            &trajectory.at(t).q,
-            &u,
-            &drive,
-            decision.theta_hat,
-        );
-        let record = CycleRecord {
-            layout_version: LAYOUT_VERSION,
-            flags,
-            seq,
+        // Cycle step 3: hold or safe torque, the DAC, the arm over the period, the record.
+        let verdict = Verdict {
+            valid,
+            active_source: sources.active(),
+            rejected,
+            rejected_count,
+            standby,
+            source_change,
+        };
+        let stamps = Stamps {
             ideal_tick_ns: ideal_ns,
             actual_tick_ns: actual_ns,
             sample_publish_ns: publish_ns,
             command_arrival_ns: arrival_ns,
-            controller_receive_ns: valid.map_or(0, |c| c.receive_ns),
-            controller_send_ns: valid.map_or(0, |c| c.send_ns),
-            active_source: valid.map_or(sources.active(), |c| c.source_id),
-            variant: valid.map_or(u32::MAX, |c| c.variant),
-            rejected,
-            rejected_count,
-            saturated: drive.saturated,
-            standby_commands: standby,
-            q: cycle.q,
-            error: cycle.error,
-            u: cycle.u,
-            tau: cycle.tau,
-            theta_hat: cycle.theta_hat,
         };
+        let PlantStep {
+            record,
+            sample: row,
+        } = cycle.finish(seq, &verdict, stamps);
         publish_failures += u64::from(!ipc::publish(&cycle_pub, record));
         counters
             .publish_failures
             .store(publish_failures, std::sync::atomic::Ordering::Relaxed);
         recorded.send(recorder::Recorded {
-            sample: cycle,
-            flags,
+            sample: row,
+            flags: record.flags,
             rejected_count,
             impostor_count: impostors,
             standby,
@@ -597,7 +494,7 @@ pub fn run(
     let loop_allocations =
         allocations_mark.map_or_else(Default::default, torqueloop_rt::AllocationCounts::elapsed);
     // The drives end at zero torque whatever happened.
-    let final_tau = core.board().drive(&Vector::<2>::zeros()).tau;
+    let final_tau = cycle.stop_torque();
     counters
         .interrupted
         .store(interrupted, std::sync::atomic::Ordering::Relaxed);
@@ -621,63 +518,4 @@ pub fn run(
         "plant: stopped after {cycles_done} cycles ({misses} deadline misses, {rejected_total} rejected commands); drives at zero torque"
     );
     Ok(summary)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn cmd(seq: u64, source: u32, u: [f64; 2]) -> TorqueCommand {
-        TorqueCommand {
-            layout_version: LAYOUT_VERSION,
-            source_id: source,
-            seq,
-            u,
-            ..Default::default()
-        }
-    }
-
-    #[test]
-    fn judge_refuses_each_kind_of_bad_command() {
-        assert_eq!(judge(&cmd(5, 1, [1.0, 2.0]), 5, 1), 0);
-        assert_eq!(judge(&cmd(4, 1, [1.0, 2.0]), 5, 1), reject_reason::LATE);
-        assert_eq!(judge(&cmd(6, 1, [1.0, 2.0]), 5, 1), reject_reason::STALE);
-        assert_eq!(judge(&cmd(5, 2, [1.0, 2.0]), 5, 1), reject_reason::FOREIGN);
-        assert_eq!(
-            judge(&cmd(5, 1, [f64::NAN, 2.0]), 5, 1),
-            reject_reason::NON_FINITE
-        );
-        assert_eq!(
-            judge(&cmd(5, 1, [0.0, f64::INFINITY]), 5, 1),
-            reject_reason::NON_FINITE
-        );
-        let mut old = cmd(5, 1, [0.0; 2]);
-        old.layout_version = 0;
-        assert_eq!(judge(&old, 5, 1), reject_reason::VERSION);
-    }
-
-    #[test]
-    fn hold_then_safe_torque_then_rearm() {
-        let mut hold = TorqueHold::new(2);
-        assert_eq!(
-            hold.next(None).flags,
-            cycle_flags::SAFE_TORQUE,
-            "nothing to hold at start"
-        );
-        let good = cmd(0, 1, [10.0, -1.0]);
-        assert_eq!(hold.next(Some(&good)).u, [10.0, -1.0]);
-        let d1 = hold.next(None);
-        let d2 = hold.next(None);
-        let d3 = hold.next(None);
-        assert_eq!((d1.flags, d1.u), (cycle_flags::HELD, [10.0, -1.0]));
-        assert_eq!((d2.flags, d2.u), (cycle_flags::HELD, [10.0, -1.0]));
-        assert_eq!((d3.flags, d3.u), (cycle_flags::SAFE_TORQUE, [0.0, 0.0]));
-        let again = cmd(9, 1, [3.0, 3.0]);
-        assert_eq!(
-            hold.next(Some(&again)).flags,
-            cycle_flags::APPLIED,
-            "a valid command re-arms"
-        );
-        assert_eq!(hold.next(None).u, [3.0, 3.0]);
-    }
 }

@@ -15,6 +15,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
+use torqueloop_cycle::{CycleSample, MetricsAccumulator};
 use torqueloop_model::Vector;
 use torqueloop_proto::cycle_flags;
 use torqueloop_report::artifacts::{
@@ -22,7 +23,6 @@ use torqueloop_report::artifacts::{
     TRAJECTORY_CSV,
 };
 use torqueloop_report::ReportError;
-use torqueloop_cycle::{CycleSample, MetricsAccumulator};
 
 /// Rows the ring holds: 20 s at 400 Hz, so a recorder stalled by a slow disk for seconds
 /// loses nothing.
@@ -62,6 +62,8 @@ pub struct HardCounters {
     pub records_dropped: AtomicU64,
     /// Set by the hard thread when the run stopped on a signal.
     pub interrupted: AtomicBool,
+    /// Lockstep samples sent again because their answer was slow.
+    pub sample_resends: AtomicU64,
 }
 
 /// The hard thread's end of the ring.
@@ -83,7 +85,9 @@ impl RecordSender {
         loop {
             if self.producer.is_abandoned() {
                 // The recorder stopped (it said why): the loop goes on, the rows are lost.
-                self.counters.records_dropped.fetch_add(1, Ordering::Relaxed);
+                self.counters
+                    .records_dropped
+                    .fetch_add(1, Ordering::Relaxed);
                 return;
             }
             match self.producer.push(row) {
@@ -158,6 +162,7 @@ pub fn channel(
         interrupted: false,
         publish_failures: 0,
         records_dropped: 0,
+        sample_resends: 0,
         loop_allocations: Allocations::default(),
         heap_live_bytes: 0,
     };
@@ -262,6 +267,7 @@ impl Recorder {
         s.overruns = c.overruns.load(Ordering::Relaxed);
         s.publish_failures = c.publish_failures.load(Ordering::Relaxed);
         s.records_dropped = c.records_dropped.load(Ordering::Relaxed);
+        s.sample_resends = c.sample_resends.load(Ordering::Relaxed);
         s.interrupted = c.interrupted.load(Ordering::Relaxed);
         s.heap_live_bytes = torqueloop_rt::live_heap_bytes();
         let wall_s = self.started.elapsed().as_secs_f64();

@@ -16,8 +16,8 @@ use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
-use torqueloop_proto::CycleRecord;
 use torqueloop_cycle::{CycleSample, Metrics};
+use torqueloop_proto::CycleRecord;
 
 /// The plant's closed-loop samples.
 pub const TRAJECTORY_CSV: &str = "trajectory.csv";
@@ -284,6 +284,9 @@ pub struct PlantFile {
     /// was full; realtime only — lockstep waits for the recorder).
     #[serde(default)]
     pub records_dropped: u64,
+    /// Lockstep samples sent again because their answer was slow (each one more publish).
+    #[serde(default)]
+    pub sample_resends: u64,
     /// Allocation requests in the loop after its first cycle.
     pub loop_allocations: Allocations,
     /// Heap bytes the process had in use (requested, not freed) when this was written: flat

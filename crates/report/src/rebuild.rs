@@ -14,9 +14,9 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::path::PathBuf;
 use torqueloop_config::Config;
+use torqueloop_cycle::{CycleSample, MetricsAccumulator};
 use torqueloop_model::Vector;
 use torqueloop_proto::{cycle_flags, CycleRecord};
-use torqueloop_cycle::{CycleSample, MetricsAccumulator};
 
 /// The loop's event counts over recorded cycles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]

@@ -35,6 +35,10 @@ use std::process::{Child, ChildStdin, Command, ExitCode, ExitStatus, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use torqueloop_proto::nodes;
+use torqueloop_report::artifacts::{
+    read_json_if_present, ControllerFile, PlantFile, SupervisorFile, CONTROLLER_JSON, PLANT_JSON,
+    SUPERVISOR_JSON,
+};
 use torqueloop_rt::process::{die_with_parent, InstanceLock, LockError};
 use torqueloop_rt::{signal_process, Shutdown};
 
@@ -244,12 +248,6 @@ fn stop(p: &mut Proc, interrupt: bool, grace: Duration) {
     let _ = p.child.wait();
 }
 
-fn read_json(path: &Path) -> anyhow::Result<Value> {
-    let text =
-        fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-    serde_json::from_str(&text).with_context(|| format!("{} is not JSON", path.display()))
-}
-
 /// Refuses a second run on `instance`: takes the instance's lock (held by the returned guard for
 /// the whole run) and checks that no plant started by hand is alive on it.
 fn claim_instance(instance: &str) -> anyhow::Result<InstanceLock> {
@@ -421,49 +419,46 @@ fn merged_report(dir: &Path, supervised: bool, plant_required: bool) -> anyhow::
         Value::Object(m) => m,
         _ => bail!("the rebuilt report is not an object"),
     };
-    let plant = match read_json(&dir.join("plant.json")) {
-        Ok(v) => v,
-        Err(e) if plant_required => return Err(e),
-        Err(_) => json!({}),
+    let plant: Option<PlantFile> = match read_json_if_present(&dir.join(PLANT_JSON)) {
+        Ok(None) if plant_required => bail!(
+            "{} holds no plant.json: the plant wrote nothing",
+            dir.display()
+        ),
+        Ok(p) => p,
+        Err(e) if plant_required => return Err(e.into()),
+        Err(_) => None,
     };
-    for key in [
-        "final_tau",
-        "cycles_per_s",
-        "interrupted",
-        "overruns",
-        "publish_failures",
-    ] {
-        if let Some(v) = plant.get(key) {
-            report.insert(key.into(), v.clone());
-        }
+    if let Some(p) = &plant {
+        report.insert("final_tau".into(), json!(p.final_tau));
+        report.insert("cycles_per_s".into(), json!(p.cycles_per_s));
+        report.insert("interrupted".into(), json!(p.interrupted));
+        report.insert("overruns".into(), json!(p.overruns));
+        report.insert("publish_failures".into(), json!(p.publish_failures));
+        report.insert("sample_resends".into(), json!(p.sample_resends));
     }
-    let supervisor = if supervised {
-        read_json(&dir.join("supervisor.json")).ok()
+    let supervisor: Option<SupervisorFile> = if supervised {
+        read_json_if_present(&dir.join(SUPERVISOR_JSON))
+            .ok()
+            .flatten()
     } else {
         None
     };
-    let controller = read_json(&dir.join("controller.json")).ok();
-    if let Some(share) = supervisor
-        .as_ref()
-        .and_then(|s| s.get("cpu_share").cloned())
-    {
-        report.insert("supervisor_cpu_share".into(), share);
+    let controller: Option<ControllerFile> = read_json_if_present(&dir.join(CONTROLLER_JSON))
+        .ok()
+        .flatten();
+    if let Some(s) = &supervisor {
+        report.insert("supervisor_cpu_share".into(), json!(s.cpu_share));
     }
-    let latency = supervisor
-        .as_ref()
-        .and_then(|s| s.get("latency_ns").cloned())
-        .unwrap_or_else(|| json!({}));
-    report.insert("latency_ns".into(), latency);
+    // latency_ns stays the rebuilt one: cycles.csv holds every supervisor's records (a restarted
+    // one appends), supervisor.json only the last one's.
     // Each process counts the heap allocations its loop made after the first cycle.
-    let allocations =
-        |v: &Option<Value>| v.as_ref().and_then(|v| v.get("loop_allocations").cloned());
     report.insert(
         "loop_allocations".into(),
         json!({
-            "plant": plant.get("loop_allocations").cloned(),
-            "controller": allocations(&controller),
-            "supervisor": allocations(&supervisor),
-            "supervisor_record_path": supervisor.as_ref().and_then(|s| s.get("record_path_allocations").cloned()),
+            "plant": plant.as_ref().map(|p| p.loop_allocations),
+            "controller": controller.as_ref().map(|c| c.loop_allocations),
+            "supervisor": supervisor.as_ref().map(|s| s.loop_allocations),
+            "supervisor_record_path": supervisor.as_ref().map(|s| s.record_path_allocations),
         }),
     );
     report.insert("out_dir".into(), json!(dir.display().to_string()));

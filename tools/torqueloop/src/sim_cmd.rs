@@ -8,8 +8,8 @@ use std::process::ExitCode;
 use torqueloop_config::Config;
 use torqueloop_control::presets;
 use torqueloop_control::Variant;
-use torqueloop_report::artifacts::{self, TrajectoryRow};
 use torqueloop_cycle::{simulate, Metrics};
+use torqueloop_report::artifacts::{self, TrajectoryRow};
 
 /// Arguments shared by every command that reads a configuration.
 #[derive(Debug, Args)]

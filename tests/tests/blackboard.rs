@@ -53,13 +53,13 @@ fn lockstep_over_the_blackboard_reproduces_the_offline_simulation_bit_for_bit() 
         assert_eq!(figures(&j), figures(&sim), "{preset}");
         assert_eq!(j["deadline_misses"], 0, "{preset}");
         assert_eq!(j["rejected_commands"], 0, "{preset}");
-        // The hops themselves allocate nothing; what is left per cycle is the pub/sub fan-out
-        // on the hard threads (the plant's cycle record, the controller's status).
+        // The hops allocate nothing, and the plant's cycle records leave from its recorder
+        // thread: its hard thread asks for no memory at all. What is left is the controller's
+        // status, published per cycle over pub/sub (one loan).
         let a = &j["loop_allocations"];
-        let resends = j["sample_resends"].as_u64().unwrap();
-        assert_eq!(a["plant"]["system"], 0, "{preset}: {a}");
-        assert_eq!(a["plant"]["requests"], 3999 + resends, "{preset}: {a}");
+        assert_eq!(a["plant"]["requests"], 0, "{preset}: {a}");
         assert_eq!(a["controller"]["requests"], 3999, "{preset}: {a}");
+        assert_eq!(a["controller"]["system"], 0, "{preset}: {a}");
     }
 }
 

@@ -61,11 +61,11 @@ fn lockstep_reproduces_the_offline_simulation_bit_for_bit() {
         assert_eq!(j["rejected_commands"], 0, "{preset}");
         assert_eq!(j["cycles"], 4000, "{preset}: the cycle count is exact");
         // No process's loop reaches malloc. iceoryx2 0.10 asks for one small block per loaned
-        // sample (two publishes per cycle in the plant and in the controller); the allocator
-        // recycles them. An iceoryx2 that stops doing so shows up here.
+        // sample (pub/sub: the plant's sample, the controller's command and status; the cycle
+        // records leave from the plant's recorder thread); the allocator recycles them. An
+        // iceoryx2 that stops doing so shows up here.
         let a = &j["loop_allocations"];
-        let per_loop = 2 * (4000 - 1u64);
-        for process in ["plant", "controller"] {
+        for (process, per_loop) in [("plant", 4000 - 1u64), ("controller", 2 * (4000 - 1u64))] {
             assert_eq!(
                 a[process]["system"], 0,
                 "{preset}: {process} called malloc: {a}"

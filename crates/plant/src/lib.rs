@@ -16,7 +16,6 @@ pub mod recorder;
 pub mod sources;
 
 use anyhow::{bail, Context};
-use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::PortFactory as _;
 use sources::{HandoverEvent, Sources};
 use std::path::Path;
@@ -160,13 +159,9 @@ pub fn run(
     for &source in &cfg.ipc.sources {
         command_rx.watch(source)?;
     }
-    let cycle = ipc::cycle(&node, instance).map_err(anyhow::Error::msg)?;
-    let cycle_pub = cycle.publisher_builder().create().map_err(|e| {
-        anyhow::anyhow!(
-            "cannot publish cycle records on instance `{instance}`: its one publisher slot is held by {} ({e:?}); stop that process, or give this plant another ipc.instance",
-            ipc::publisher_holders(&cycle, instance).join(", ")
-        )
-    })?;
+    // The cycle records go out from the recorder thread (its own node and publisher); the
+    // hard thread only looks at who subscribes, before the loop.
+    let cycle = ipc::cycle(&node, instance)?;
     // The handover worker is spawned before this thread takes its core and SCHED_FIFO, so it
     // inherits neither.
     let (plans_to_loop, plans) = std::sync::mpsc::sync_channel(1);
@@ -203,8 +198,27 @@ pub fn run(
     if let Some(dir) = out {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let (mut recorded, mut recorder) = recorder::channel(cfg, out, lockstep)?;
+    let (mut recorded, recorder) = recorder::channel(cfg, out, lockstep)?;
     let counters = std::sync::Arc::clone(recorded.counters_arc());
+    // It starts streaming (and creates its cycle-record publisher) once the loop is about to
+    // start; `false`, or a dropped sender, means it never will.
+    let (start_recorder, recorder_go) = std::sync::mpsc::sync_channel::<bool>(1);
+    let (fan_out_ready, fan_out) = std::sync::mpsc::sync_channel(1);
+    let recorder_thread = std::thread::Builder::new().name("recorder".into()).spawn({
+        let instance = instance.to_owned();
+        let loop_cores = vec![cfg.rt.plant_core, cfg.rt.controller_core];
+        move || {
+            if torqueloop_rt::host::keep_off(&loop_cores).is_err() {
+                eprintln!("plant: no core off the loop's for the recorder thread");
+            }
+            let mut recorder = recorder;
+            if recorder_go.recv() != Ok(true) {
+                return Ok(recorder);
+            }
+            recorder.restart_clock();
+            recorder.run_publishing(Some((instance, fan_out_ready)))
+        }
+    })?;
     let outcome = torqueloop_rt::apply(&rt_request(cfg));
     eprintln!("plant: {outcome}");
     // The default 50 µs timer slack would be added to every sleep of the loop.
@@ -239,11 +253,12 @@ pub fn run(
     }
     sensor_tx.connect();
     command_rx.connect();
-    let _ = cycle_pub.update_connections();
-    recorder.restart_clock();
-    let recorder_thread = std::thread::Builder::new()
-        .name("recorder".into())
-        .spawn(move || recorder.run())?;
+    let _ = start_recorder.send(true);
+    match fan_out.recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => bail!(e),
+        Err(_) => bail!("the recorder thread stopped before it could publish cycle records"),
+    }
 
     let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
     let deadline_ns = (cfg.r#loop.period_s * cfg.plant.deadline_fraction * 1e9) as u64;
@@ -474,11 +489,11 @@ pub fn run(
             record,
             sample: row,
         } = cycle.finish(seq, &verdict, stamps);
-        publish_failures += u64::from(!ipc::publish(&cycle_pub, record));
         counters
             .publish_failures
             .store(publish_failures, std::sync::atomic::Ordering::Relaxed);
         recorded.send(recorder::Recorded {
+            record,
             sample: row,
             flags: record.flags,
             rejected_count,

@@ -2,7 +2,10 @@
 //! streams it to disk.
 //!
 //! The hard thread pushes one [`Recorded`] per cycle into a preallocated wait-free SPSC ring
-//! ([`rtrb`]): a push is a few atomic loads and one store, never allocates, never blocks. In
+//! ([`rtrb`]): a push is a few atomic loads and one store, never allocates, never blocks. The
+//! recorder thread also publishes each cycle's [`CycleRecord`] on the `cycle` pub/sub service
+//! (the supervisor's and any monitor's feed), so a subscriber that joins or leaves mid-run costs
+//! the hard thread nothing: the publisher and its connections live here. In
 //! realtime a full ring drops the cycle's row and counts it (`records_dropped`); lockstep has no
 //! deadline, so there the hard thread waits for room instead and nothing is lost. The recorder
 //! thread appends each row to trajectory.csv, keeps the run's figures incrementally
@@ -17,7 +20,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use torqueloop_cycle::{CycleSample, MetricsAccumulator};
 use torqueloop_model::Vector;
-use torqueloop_proto::cycle_flags;
+use torqueloop_proto::{cycle_flags, ipc, CycleRecord};
 use torqueloop_report::artifacts::{
     write_json_atomic, Allocations, CsvAppender, HandoverRow, PlantFile, TrajectoryRow, PLANT_JSON,
     TRAJECTORY_CSV,
@@ -33,6 +36,8 @@ pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 /// One cycle as the hard thread hands it over (plain data, copied into the ring).
 #[derive(Debug, Clone, Copy)]
 pub struct Recorded {
+    /// The record for the supervisor and monitors (published from the recorder thread).
+    pub record: CycleRecord,
     /// The closed-loop sample.
     pub sample: CycleSample,
     /// The cycle's [`cycle_flags`].
@@ -119,6 +124,7 @@ impl RecordSender {
 
 /// What the recorder knows of the run: the summary without the hard thread's final words.
 pub struct Recorder {
+    fan_out_failures: u64,
     consumer: rtrb::Consumer<Recorded>,
     counters: Arc<HardCounters>,
     trajectory: Option<CsvAppender<TrajectoryRow>>,
@@ -173,6 +179,7 @@ pub fn channel(
             wait_for_room: lockstep,
         },
         Recorder {
+            fan_out_failures: 0,
             consumer,
             counters,
             trajectory,
@@ -205,18 +212,58 @@ impl Recorder {
     /// Streams rows until the hard thread drops its sender, then returns the summary so far
     /// (`complete: false`; [`Recorder::finish`] completes it).
     pub fn run(self) -> Result<Self, ReportError> {
-        self.stream().inspect_err(|e| {
+        self.run_publishing(None)
+    }
+
+    /// [`Recorder::run`], also publishing every record on `instance`'s `cycle` service from
+    /// this thread: the publisher is created here first and `ready` says whether it could be.
+    pub fn run_publishing(
+        self,
+        fan_out: Option<(String, std::sync::mpsc::SyncSender<Result<(), String>>)>,
+    ) -> Result<Self, ReportError> {
+        // Kept for the whole run, on this thread (iceoryx2 ports are not `Send`).
+        let mut _node = None;
+        let mut publisher = None;
+        if let Some((instance, ready)) = fan_out {
+            let opened = ipc::node(&instance, "torqueloop-plant-records")
+                .map_err(|e| e.to_string())
+                .and_then(|node| {
+                    let service = ipc::cycle(&node, &instance).map_err(|e| e.to_string())?;
+                    let publisher = service.publisher_builder().create().map_err(|e| {
+                        format!(
+                            "cannot publish cycle records on instance `{instance}`: its one publisher slot is held by {} ({e:?}); stop that process, or give this plant another ipc.instance",
+                            ipc::publisher_holders(&service, &instance).join(", ")
+                        )
+                    })?;
+                    Ok((node, publisher))
+                });
+            match opened {
+                Ok((node, p)) => {
+                    publisher = Some(p);
+                    _node = Some(node);
+                    let _ = ready.send(Ok(()));
+                }
+                Err(e) => {
+                    let _ = ready.send(Err(e));
+                    return Ok(self);
+                }
+            }
+        }
+        self.stream(publisher.as_ref()).inspect_err(|e| {
             eprintln!("plant: the recorder stopped: {e}; the loop goes on without its files");
         })
     }
 
-    fn stream(mut self) -> Result<Self, ReportError> {
+    fn stream(
+        mut self,
+        fan_out: Option<&ipc::Publisher<CycleRecord>>,
+    ) -> Result<Self, ReportError> {
         let mut next_flush = Instant::now() + FLUSH_EVERY;
         loop {
             let abandoned = self.consumer.is_abandoned();
             let mut got = 0usize;
             while let Ok(row) = self.consumer.pop() {
-                self.take(&row)?;
+                self.take(&row, fan_out)?;
                 got += 1;
             }
             if abandoned && self.consumer.is_empty() {
@@ -237,7 +284,14 @@ impl Recorder {
         Ok(self)
     }
 
-    fn take(&mut self, row: &Recorded) -> Result<(), ReportError> {
+    fn take(
+        &mut self,
+        row: &Recorded,
+        fan_out: Option<&ipc::Publisher<CycleRecord>>,
+    ) -> Result<(), ReportError> {
+        if let Some(p) = fan_out {
+            self.fan_out_failures += u64::from(!ipc::publish(p, row.record));
+        }
         self.metrics.push(&row.sample);
         let s = &mut self.summary;
         s.deadline_misses += u64::from(row.flags & cycle_flags::DEADLINE_MISSED != 0);
@@ -265,7 +319,7 @@ impl Recorder {
         let s = &mut self.summary;
         s.metrics = self.metrics.metrics(&self.variant, self.period_s);
         s.overruns = c.overruns.load(Ordering::Relaxed);
-        s.publish_failures = c.publish_failures.load(Ordering::Relaxed);
+        s.publish_failures = c.publish_failures.load(Ordering::Relaxed) + self.fan_out_failures;
         s.records_dropped = c.records_dropped.load(Ordering::Relaxed);
         s.sample_resends = c.sample_resends.load(Ordering::Relaxed);
         s.interrupted = c.interrupted.load(Ordering::Relaxed);
@@ -327,6 +381,7 @@ mod tests {
 
     fn row(seq: u64, flags: u32) -> Recorded {
         Recorded {
+            record: CycleRecord::default(),
             sample: CycleSample {
                 seq,
                 t: seq as f64 * 0.0025,

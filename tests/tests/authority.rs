@@ -17,6 +17,12 @@ fn instance(tag: &str) -> String {
     format!("t{}{tag}", std::process::id())
 }
 
+/// The tests that inject pub/sub traffic themselves (the rogue, the squatter) test the pub/sub
+/// authority (port binding, `IMPOSTOR`): their processes run over pub/sub whatever the default
+/// `ipc.transport` is. (Over the blackboard the services they write are not read;
+/// `blackboard.rs` has that transport's authority tests.)
+const PUBSUB: &str = "ipc.transport=pubsub";
+
 fn closed_loop_figures(j: &serde_json::Value) -> Vec<serde_json::Value> {
     [
         "rms_error",
@@ -135,7 +141,7 @@ fn wait_for_controller(inst: &str) {
 fn a_rogue_publisher_claiming_the_active_source_id_is_never_applied() {
     let inst = instance("imp");
     let dir = temp_dir("authority-impostor");
-    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=20"]);
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=20", PUBSUB]);
     let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
     wait_for_controller(&inst);
     // It speaks as source 1 once the real controller has claimed it (seq 0).
@@ -210,7 +216,7 @@ fn a_second_controller_with_a_taken_source_id_is_refused_at_start_and_the_run_go
 fn handovers_to_a_silent_source_or_past_the_bump_limit_are_refused_naming_the_reason() {
     let inst = instance("hauth");
     let dir = temp_dir("authority-handover");
-    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=200"]);
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=200", PUBSUB]);
     let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
     wait_for_controller(&inst);
     // Source 9: a standby whose every command is far from the incumbent's.
@@ -290,7 +296,7 @@ fn a_squatter_on_the_sensor_slot_or_the_command_slots_is_named_and_nothing_start
     // The only sensor publisher slot, taken by something that is not a plant.
     let sensor = ipc::sensor(&node, &inst).unwrap();
     let squatting = sensor.publisher_builder().create().unwrap();
-    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=2"]);
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=2", PUBSUB]);
     let mut plant = spawn_quiet("torqueloop-plant", &common, &dir.join("p.log"));
     let _reaper = KillOnDrop(vec![plant.id()]);
     let status = wait_with_timeout(&mut plant, Duration::from_secs(20));

@@ -1,11 +1,15 @@
 //! The hard path over iceoryx2's blackboard pattern (`ipc.transport = "blackboard"`): the same
 //! loop, the same figures, the same handover, a board per command source.
 
-use std::time::Duration;
+use iceoryx2::prelude::PortFactory as _;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 use torqueloop_config::Config;
+use torqueloop_proto::{ipc, reject_reason, services, SensorSample, TorqueCommand, LAYOUT_VERSION};
 use torqueloop_system_tests::{
     binary, config, json, process_args, read_json_file, run, spawn_quiet, temp_dir,
-    wait_with_timeout, KillOnDrop,
+    wait_with_timeout, Csv, KillOnDrop,
 };
 
 fn instance(tag: &str) -> String {
@@ -53,13 +57,11 @@ fn lockstep_over_the_blackboard_reproduces_the_offline_simulation_bit_for_bit() 
         assert_eq!(figures(&j), figures(&sim), "{preset}");
         assert_eq!(j["deadline_misses"], 0, "{preset}");
         assert_eq!(j["rejected_commands"], 0, "{preset}");
-        // The hops allocate nothing, and the plant's cycle records leave from its recorder
-        // thread: its hard thread asks for no memory at all. What is left is the controller's
-        // status, published per cycle over pub/sub (one loan).
+        // The hops allocate nothing, and the cycle records and statuses leave from helper
+        // threads: neither hard thread asks for any memory, not even a recycled cell.
         let a = &j["loop_allocations"];
         assert_eq!(a["plant"]["requests"], 0, "{preset}: {a}");
-        assert_eq!(a["controller"]["requests"], 3999, "{preset}: {a}");
-        assert_eq!(a["controller"]["system"], 0, "{preset}: {a}");
+        assert_eq!(a["controller"]["requests"], 0, "{preset}: {a}");
     }
 }
 
@@ -152,5 +154,307 @@ fn a_handover_over_the_blackboard_goes_to_the_standbys_board_at_its_seq() {
     assert_eq!(p["final_source"], 2, "{p}");
     assert_eq!(p["deadline_misses"], 0, "{p}");
     assert_eq!(p["rejected_commands"], 0, "{p}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+// The boards as `torqueloop_transport::blackboard` lays them out (this crate talks to them
+// through iceoryx2 directly): u64 keys, one entry 0, these limits.
+const KEY: u64 = 0;
+const SENSOR_MAX_READERS: usize = 8;
+const COMMAND_MAX_READERS: usize = 4;
+const MAX_NODES: usize = 16;
+
+type Board = iceoryx2::service::port_factory::blackboard::PortFactory<ipc::Service, u64>;
+
+fn command_board_name(inst: &str, source: u32) -> String {
+    services::name(inst, &format!("command/{source}"))
+}
+
+/// Opens board `name` if it exists (with the transport's limits).
+fn open_board(
+    node: &iceoryx2::node::Node<ipc::Service>,
+    name: &str,
+    readers: usize,
+) -> Option<Board> {
+    let service: iceoryx2::service::service_name::ServiceName = name.try_into().unwrap();
+    node.service_builder(&service)
+        .blackboard_opener::<u64>()
+        .max_readers(readers)
+        .max_nodes(MAX_NODES)
+        .open()
+        .ok()
+}
+
+/// Opens board `name` or creates it with entry 0 → `T::default()`, as either side of the
+/// transport does, retrying while another process is creating it.
+fn open_or_create_board<T: iceoryx2::prelude::ZeroCopySend + Copy + Default + 'static>(
+    node: &iceoryx2::node::Node<ipc::Service>,
+    name: &str,
+    readers: usize,
+) -> Board {
+    let service: iceoryx2::service::service_name::ServiceName = name.try_into().unwrap();
+    let until = Instant::now() + Duration::from_secs(10);
+    loop {
+        if let Some(b) = open_board(node, name, readers) {
+            return b;
+        }
+        if let Ok(b) = node
+            .service_builder(&service)
+            .blackboard_creator::<u64>()
+            .max_readers(readers)
+            .max_nodes(MAX_NODES)
+            .add_with_default::<T>(KEY)
+            .create()
+        {
+            return b;
+        }
+        assert!(Instant::now() < until, "cannot open or create {name}");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Waits until `board`'s one writer slot is taken.
+fn wait_for_writer(node: &iceoryx2::node::Node<ipc::Service>, name: &str, readers: usize) -> Board {
+    let until = Instant::now() + Duration::from_secs(20);
+    loop {
+        if let Some(b) = open_board(node, name, readers) {
+            if b.dynamic_config().number_of_writers() > 0 {
+                return b;
+            }
+        }
+        assert!(Instant::now() < until, "nobody writes {name}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+#[test]
+fn a_second_writer_on_a_controllers_command_board_is_refused_naming_the_holder() {
+    let inst = instance("bbtaken");
+    let dir = temp_dir("blackboard-taken");
+    let common = process_args(
+        "paper-spd.toml",
+        &inst,
+        &["loop.duration_s=20", "ipc.startup_timeout_s=30", BLACKBOARD],
+    );
+    let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
+    let _reaper = KillOnDrop(vec![ctl.id()]);
+    let node = ipc::node(&inst, "rogue").unwrap();
+    let name = command_board_name(&inst, 1);
+    let board = wait_for_writer(&node, &name, COMMAND_MAX_READERS);
+    // iceoryx2 admits one writer per board: a second one, from another process, is refused.
+    match board.writer_builder().create() {
+        Err(iceoryx2::port::writer::WriterCreateError::ExceedsMaxSupportedWriters) => {}
+        Err(e) => panic!("wrong error: {e:?}"),
+        Ok(_) => panic!("a second writer was admitted on {name}"),
+    }
+    // ... and the holder of the slot is the controller of source 1, by name and pid (what
+    // `TransportError::WriterTaken` names).
+    let mut ids = Vec::new();
+    board.dynamic_config().list_writers(|w| {
+        ids.push(w.node_id.value());
+        iceoryx2::prelude::CallbackProgression::Continue
+    });
+    assert_eq!(ids.len(), 1, "{ids:?}");
+    let nodes = ipc::live_nodes(&inst, |_| true);
+    let holder = nodes
+        .iter()
+        .find(|n| n.id == ids[0])
+        .unwrap_or_else(|| panic!("the writer is no live node: {ids:?}"));
+    assert_eq!(
+        holder.name,
+        torqueloop_proto::nodes::controller(1),
+        "{holder}"
+    );
+    assert!(
+        holder.to_string().starts_with("torqueloop-controller"),
+        "{holder}"
+    );
+    assert_eq!(holder.pid, ctl.id(), "{holder}");
+    // Another source has a board of its own.
+    let other = open_or_create_board::<TorqueCommand>(
+        &node,
+        &command_board_name(&inst, 7),
+        COMMAND_MAX_READERS,
+    );
+    let writer = other.writer_builder().create().expect("board 7 is free");
+    drop(writer);
+    torqueloop_rt::signal_process(ctl.id(), false).unwrap();
+    let _ = wait_with_timeout(&mut ctl, Duration::from_secs(10));
+    // Once the controller has gone the slot is free again.
+    let again = board.writer_builder().create();
+    assert!(
+        again.is_ok(),
+        "the slot is free once its controller left: {:?}",
+        again.err()
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_command_claiming_another_source_on_a_watched_board_is_refused_as_impostor() {
+    const DURATION: &str = "loop.duration_s=5";
+    let inst = instance("bbimp");
+    let dir = temp_dir("blackboard-impostor");
+    // A process that writes board 3 (one of ipc.sources, so the plant reads it) and answers
+    // every sample as source 1 with a torque far from the controller's.
+    let (stop, sent) = (
+        Arc::new(AtomicBool::new(false)),
+        Arc::new(AtomicU64::new(0)),
+    );
+    let rogue = std::thread::spawn({
+        let (inst, stop, sent) = (inst.clone(), stop.clone(), sent.clone());
+        move || {
+            let node = ipc::node(&inst, "rogue").unwrap();
+            // Once the real controller holds board 1, so the plant's first sample has a reader
+            // that answers it.
+            let _board1 =
+                wait_for_writer(&node, &command_board_name(&inst, 1), COMMAND_MAX_READERS);
+            let sensor = open_or_create_board::<SensorSample>(
+                &node,
+                &services::sensor(&inst),
+                SENSOR_MAX_READERS,
+            );
+            let reader = sensor.reader_builder().create().unwrap();
+            let samples = reader.entry::<SensorSample>(&KEY).unwrap();
+            let board3 = open_or_create_board::<TorqueCommand>(
+                &node,
+                &command_board_name(&inst, 3),
+                COMMAND_MAX_READERS,
+            );
+            let writer = board3.writer_builder().create().unwrap();
+            let commands = writer.entry::<TorqueCommand>(&KEY).unwrap();
+            let mut last = (0, 0);
+            while !stop.load(Ordering::Relaxed) {
+                let s = *samples.get();
+                if s.publish_ns != 0 && (s.seq, s.publish_ns) != last {
+                    last = (s.seq, s.publish_ns);
+                    commands.update_with_copy(TorqueCommand {
+                        layout_version: LAYOUT_VERSION,
+                        source_id: 1,
+                        seq: s.seq,
+                        u: [1.0e6, 1.0e6],
+                        send_ns: s.publish_ns + 1,
+                        ..Default::default()
+                    });
+                    sent.fetch_add(1, Ordering::Relaxed);
+                }
+                std::thread::yield_now();
+            }
+            // The entry handles drop before their ports.
+            drop(commands);
+            drop(writer);
+            drop(samples);
+            drop(reader);
+        }
+    });
+    let out = run(binary("torqueloop")
+        .args(["run", "--mode", "lockstep", "--json", "--quiet", "--config"])
+        .arg(config("paper-spd.toml"))
+        .args([
+            "--set",
+            &format!("ipc.instance={inst}"),
+            "--set",
+            BLACKBOARD,
+            "--set",
+            DURATION,
+            "--out",
+        ])
+        .arg(&dir));
+    stop.store(true, Ordering::Relaxed);
+    rogue.join().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let sent = sent.load(Ordering::Relaxed);
+    assert!(sent > 100, "the rogue sent only {sent} commands");
+    let j = json(&out);
+    let cfg = Config::load(&config("paper-spd.toml"), &[DURATION.into()]).unwrap();
+    let sim = serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap();
+    assert_eq!(
+        figures(&j),
+        figures(&sim),
+        "no impostor command may reach the drives"
+    );
+    let p = read_json_file(&dir.join("plant.json"));
+    let impostors = p["impostor_commands"].as_u64().unwrap();
+    assert!(impostors > 0, "{p}");
+    assert!(impostors <= sent, "{p}");
+    assert!(p["rejected_commands"].as_u64().unwrap() >= impostors, "{p}");
+    assert_eq!(p["final_source"], 1, "{p}");
+    let cycles = Csv::read(&dir.join("cycles.csv"));
+    let rejected =
+        (0..cycles.rows.len()).fold(0u32, |acc, i| acc | cycles.get::<u32>(i, "rejected"));
+    assert_ne!(
+        rejected & reject_reason::IMPOSTOR,
+        0,
+        "the cycle records name the impostor"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn neither_hard_thread_allocates_while_a_supervisor_and_a_monitor_join_mid_run() {
+    let inst = instance("bbjoin");
+    let dir = temp_dir("blackboard-join");
+    let common = process_args(
+        "paper-spd.toml",
+        &inst,
+        &["loop.duration_s=150", BLACKBOARD],
+    );
+    let out = ["--out".to_string(), dir.display().to_string()];
+    let mut ctl_args = common.clone();
+    ctl_args.extend(out.clone());
+    let mut controller = spawn_quiet("torqueloop-controller", &ctl_args, &dir.join("c.log"));
+    let mut plant_args = common.clone();
+    plant_args.extend(["--mode".into(), "lockstep".into()]);
+    plant_args.extend(out.clone());
+    let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("p.log"));
+    let _reaper = KillOnDrop(vec![controller.id(), plant.id()]);
+    // Mid-run: a supervisor, and a monitor of our own on the cycle and status services.
+    std::thread::sleep(Duration::from_millis(400));
+    let mut sup_args = common.clone();
+    sup_args.push("--quiet".into());
+    let mut supervisor = spawn_quiet("torqueloop-supervisor", &sup_args, &dir.join("s.log"));
+    let _reaper2 = KillOnDrop(vec![supervisor.id()]);
+    let node = torqueloop_proto::ipc::node(&inst, "monitor").unwrap();
+    let cycles =
+        torqueloop_proto::ipc::subscriber(&torqueloop_proto::ipc::cycle(&node, &inst).unwrap())
+            .unwrap();
+    let statuses =
+        torqueloop_proto::ipc::subscriber(&torqueloop_proto::ipc::status(&node, &inst).unwrap())
+            .unwrap();
+    let (mut seen_cycles, mut seen_status) = (0u64, 0u64);
+    let mid_run = plant.try_wait().unwrap().is_none();
+    while plant.try_wait().unwrap().is_none() {
+        while let Ok(Some(_)) = cycles.receive() {
+            seen_cycles += 1;
+        }
+        while let Ok(Some(_)) = statuses.receive() {
+            seen_status += 1;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    assert!(mid_run, "the plant ended before the monitors joined");
+    assert!(
+        seen_cycles > 1000 && seen_status > 1000,
+        "{seen_cycles} {seen_status}"
+    );
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(60));
+    assert!(
+        status.success(),
+        "{}",
+        std::fs::read_to_string(dir.join("p.log")).unwrap()
+    );
+    for c in [&mut controller, &mut supervisor] {
+        torqueloop_rt::signal_process(c.id(), false).unwrap();
+        let _ = wait_with_timeout(c, Duration::from_secs(10));
+    }
+    let p = read_json_file(&dir.join("plant.json"));
+    let c = read_json_file(&dir.join("controller.json"));
+    assert_eq!(p["cycles"], 60000, "{p}");
+    assert_eq!(p["loop_allocations"]["requests"], 0, "plant: {p}");
+    assert_eq!(c["loop_allocations"]["requests"], 0, "controller: {c}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -60,28 +60,13 @@ fn lockstep_reproduces_the_offline_simulation_bit_for_bit() {
         assert_eq!(j["deadline_misses"], 0, "{preset}");
         assert_eq!(j["rejected_commands"], 0, "{preset}");
         assert_eq!(j["cycles"], 4000, "{preset}: the cycle count is exact");
-        // No process's loop reaches malloc. iceoryx2 0.10 asks for one small block per loaned
-        // sample (pub/sub: the plant's sample, the controller's command and status; the cycle
-        // records leave from the plant's recorder thread); the allocator recycles them. An
-        // iceoryx2 that stops doing so shows up here.
+        // Neither hard thread asks for memory: over the blackboard (the default) the hops
+        // loan nothing, and cycle records and statuses leave from helper threads. (Over pub/sub
+        // iceoryx2 0.10 asks for one small block per loan: tests/tests/blackboard.rs and
+        // docs/benchmarks.md.)
         let a = &j["loop_allocations"];
-        for (process, per_loop) in [("plant", 4000 - 1u64), ("controller", 2 * (4000 - 1u64))] {
-            assert_eq!(
-                a[process]["system"], 0,
-                "{preset}: {process} called malloc: {a}"
-            );
-            // A lockstep plant sends a sample again when its answer is slow (a loaded host):
-            // one more publish each.
-            let resends = if process == "plant" {
-                j["sample_resends"].as_u64().unwrap()
-            } else {
-                0
-            };
-            assert_eq!(
-                a[process]["requests"],
-                per_loop + resends,
-                "{preset}: {process}: {a}"
-            );
+        for process in ["plant", "controller"] {
+            assert_eq!(a[process]["requests"], 0, "{preset}: {process}: {a}");
         }
         assert_eq!(a["supervisor_record_path"]["requests"], 0, "{preset}: {a}");
         for stage in ["sample_to_controller", "compute", "round_trip"] {
@@ -269,6 +254,9 @@ fn foreign_and_non_finite_commands_are_never_applied() {
         "loop.duration_s=2".into(),
         "--set".into(),
         "plant.mode=lockstep".into(),
+        // The rogue writes the pub/sub command service, which only the pub/sub transport reads.
+        "--set".into(),
+        "ipc.transport=pubsub".into(),
     ];
     let mut plant_args = args.clone();
     plant_args.extend(["--out".into(), dir.display().to_string()]);

@@ -460,7 +460,7 @@ impl Default for IpcSection {
         Self {
             instance: "default".into(),
             wait: WaitStrategy::Hybrid,
-            transport: TransportKind::Pubsub,
+            transport: TransportKind::Blackboard,
             sources: vec![1, 2, 3, 4],
             hybrid_margin_us: 200,
             source_id: 1,

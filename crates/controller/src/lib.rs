@@ -8,14 +8,14 @@
 //! those two transitions.
 #![deny(missing_docs)]
 
-use iceoryx2::port::update_connections::UpdateConnections;
 use std::time::Duration;
 use torqueloop_config::{Config, WaitStrategy};
 use torqueloop_control::ControlLaw;
 use torqueloop_cycle::swap::SwapEvent;
 use torqueloop_cycle::{Admission, ControllerCycle};
-use torqueloop_proto::{ipc, nodes, ControllerStatus, LAYOUT_VERSION};
+use torqueloop_proto::{ipc, nodes, ControllerStatus};
 use torqueloop_rt::{monotonic_ns, RtRequest, Shutdown};
+use torqueloop_transport::blackboard::{StatusRx, StatusTx};
 use torqueloop_transport::{
     CommandTx as _, CommandWriter, SensorOptions, SensorReader, SensorRx as _, Transport,
 };
@@ -108,6 +108,47 @@ fn join_within<T>(thread: std::thread::JoinHandle<T>, limit: Duration) -> Option
     thread.join().ok()
 }
 
+/// Statuses the hard thread may hand the status thread ahead of it (2.5 s at 400 Hz).
+const STATUS_RING: usize = 1024;
+
+/// The status thread: publishes every status the hard thread pushes into `ring` on the
+/// instance's `status` service until `stop` (then drains what is left).
+fn publish_statuses(
+    instance: &str,
+    mut ring: rtrb::Consumer<ControllerStatus>,
+    stop: &std::sync::atomic::AtomicBool,
+    loop_cores: &[i64],
+    ready: std::sync::mpsc::SyncSender<Result<(), String>>,
+) {
+    if torqueloop_rt::host::keep_off(loop_cores).is_err() {
+        eprintln!("controller: no core off the loop's for the status thread");
+    }
+    let ports = ipc::node(instance, "torqueloop-controller-status").and_then(|node| {
+        let publisher = ipc::publisher(&ipc::status(&node, instance)?)?;
+        Ok((node, publisher))
+    });
+    let (_node, publisher) = match ports {
+        Ok(p) => {
+            let _ = ready.send(Ok(()));
+            p
+        }
+        Err(e) => {
+            let _ = ready.send(Err(format!("cannot publish status: {e}")));
+            return;
+        }
+    };
+    loop {
+        let stopping = stop.load(std::sync::atomic::Ordering::Relaxed);
+        while let Ok(st) = ring.pop() {
+            let _ = ipc::publish(&publisher, st);
+        }
+        if stopping {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
 /// The refusal of a second controller with a source id that a live one has.
 fn id_taken(source_id: u32, instance: &str, pid: u32) -> String {
     format!(
@@ -166,6 +207,23 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             };
             move || w.run()
         })?;
+    // The status thread, spawned (like the worker) before this thread takes its core and
+    // SCHED_FIFO: it publishes the statuses the hard thread hands it, so a monitor joining or
+    // leaving the status service costs the hard thread nothing.
+    let (mut status_ring, status_out) = rtrb::RingBuffer::<ControllerStatus>::new(STATUS_RING);
+    let stop_status = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (status_ready, status_started) = std::sync::mpsc::sync_channel(1);
+    let status_thread = std::thread::Builder::new().name("status".into()).spawn({
+        let instance = instance.to_owned();
+        let stop = stop_status.clone();
+        let loop_cores = [cfg.rt.plant_core, cfg.rt.controller_core];
+        move || publish_statuses(&instance, status_out, &stop, &loop_cores, status_ready)
+    })?;
+    match status_started.recv() {
+        Ok(Ok(())) => {}
+        Ok(Err(e)) => anyhow::bail!(e),
+        Err(_) => anyhow::bail!("the status thread stopped before it could publish"),
+    }
     let node = ipc::node(instance, &node_name).map_err(anyhow::Error::msg)?;
     // Started at the same moment as another with this id: both see each other and both stop.
     let own = node.id().value();
@@ -193,19 +251,14 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             },
             Transport::Blackboard => e.into(),
         })?;
-    let status = ipc::status(&node, instance).map_err(anyhow::Error::msg)?;
-    let status_pub = status
-        .publisher_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot publish status: {e:?}"))?;
-    // A standby starts from the incumbent's θ̂, read from its status; any controller that is
-    // not the active one keeps its estimate the active one's (a backup, after a handover).
-    let incumbent_status = status
-        .subscriber_builder()
-        .create()
-        .map_err(|e| anyhow::anyhow!("cannot subscribe to status: {e:?}"))?;
+    // This controller's status: on its status board for the standbys that follow it (written
+    // on this thread, no loan), and through a ring to the status thread, which publishes it on
+    // the `status` pub/sub service for the supervisor and monitors.
+    let mut status_board = StatusTx::open(&node, instance, source_id)?;
+    // A standby starts from the incumbent's θ̂, read from its status board; any controller that
+    // is not the active one keeps its estimate the active one's (a backup, after a handover).
+    let status_rx = StatusRx::open(&node, instance, &cfg.ipc.sources)?;
     command_tx.connect();
-    let _ = status_pub.update_connections();
     sensor_rx.connect();
 
     let outcome = torqueloop_rt::apply(&rt_request(cfg, core_id));
@@ -226,7 +279,6 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     let mut answers = !role.standby;
     let mut unsynced_samples = 0u32;
     let mut estimate_syncs = 0u64;
-    let mut incumbent: Option<ControllerStatus> = None;
 
     let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
     let margin_ns = cfg.ipc.hybrid_margin_us * 1000;
@@ -236,7 +288,6 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     let mut plant_present = false;
     let mut cycles = 0u64;
     let mut publish_failures = 0u64;
-    let mut pending_status: Option<ipc::Loan<ControllerStatus>> = None;
     let mut spins = 0u32;
     // Counted between the first and the last command sent: connecting to, and losing, a
     // plant allocates, serving one does not.
@@ -262,9 +313,6 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             // While waiting, hold the loans the answer will be written into: the publishers'
             // structures stay warm and the answer costs no loan after the sample arrives.
             command_tx.prepare();
-            if pending_status.is_none() {
-                pending_status = status_pub.loan_uninit().ok();
-            }
 
             if let Some(s) = sensor_rx.receive() {
                 latest = Some(s);
@@ -306,34 +354,26 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         let follower = active != source_id;
         if follower {
             // Not applied: keep the estimate the incumbent's (a missed sample would leave
-            // this law one adaptation step behind). The status stream is read every cycle,
-            // so its backlog stays at a sample or two; the status for k − 1 may also have
-            // been read while looking at an earlier copy of sample k.
-            let mut previous = incumbent.filter(|st| st.seq + 1 == sample.seq);
-            let mut read_status = |incumbent: &mut Option<ControllerStatus>| {
-                while let Ok(Some(st)) = incumbent_status.receive() {
-                    if st.source_id == active && st.layout_version == LAYOUT_VERSION {
-                        if st.seq + 1 == sample.seq {
-                            previous = Some(*st);
-                        }
-                        *incumbent = Some(*st);
-                    }
-                }
-            };
-            read_status(&mut incumbent);
+            // this law one adaptation step behind): its θ̂ before step k is in its status of
+            // k − 1, on its status board (two entries by parity: still there while the
+            // incumbent computes k).
+            let want = sample.seq.wrapping_sub(1);
+            let mut previous = status_rx.of(active, want);
             if missed_sample {
                 synced = false;
             }
             if !synced {
-                // The incumbent publishes its status for k − 1 just after its command, so
-                // it may trail sample k by a few µs: look again briefly before giving up
-                // on this seq (a lockstep plant sends the sample again later).
+                // The incumbent writes its status for k − 1 just after its command, so it may
+                // trail sample k by a few µs: while its k − 2 is there and k − 1 is not, look
+                // again briefly before giving up on this seq (a lockstep plant sends the sample
+                // again later).
                 let look_until = monotonic_ns() + STANDBY_STATUS_WAIT_NS;
-                while incumbent.is_some_and(|st| st.seq + 2 == sample.seq)
+                while previous.is_none()
+                    && status_rx.of(active, want.wrapping_sub(1)).is_some()
                     && monotonic_ns() < look_until
                 {
                     std::hint::spin_loop();
-                    read_status(&mut incumbent);
+                    previous = status_rx.of(active, want);
                 }
                 match previous {
                     Some(st) => {
@@ -362,11 +402,9 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         // Cycle step 2: the law's step, the command and the status.
         let (cmd, st) = cycle.step(&sample, receive_ns, monotonic_ns);
         publish_failures += u64::from(!command_tx.publish(&cmd));
-        let sent = match pending_status.take() {
-            Some(loan) => ipc::send_loaned(loan, st),
-            None => ipc::publish(&status_pub, st),
-        };
-        publish_failures += u64::from(!sent);
+        status_board.publish(&st);
+        // A full ring (the status thread stalled) drops the status for the monitors only.
+        publish_failures += u64::from(status_ring.push(st).is_err());
         // Swap bookkeeping waits until the command is out: handing the event to the request
         // thread may wake it (a syscall), and preparing the next swap touches a cold law.
         // Cycle step 4.
@@ -393,6 +431,8 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     );
     stop_worker.store(true, std::sync::atomic::Ordering::Relaxed);
     let refused_swaps = join_within(worker, WORKER_STOP).unwrap_or_default();
+    stop_status.store(true, std::sync::atomic::Ordering::Relaxed);
+    let _ = join_within(status_thread, WORKER_STOP);
     Ok(ControllerSummary {
         refused_swaps,
         source_id,

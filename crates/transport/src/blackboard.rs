@@ -51,12 +51,18 @@ use iceoryx2::prelude::{PortFactory as _, ZeroCopySend};
 use iceoryx2::service::builder::blackboard::{BlackboardCreateError, BlackboardOpenError};
 use iceoryx2::service::port_factory::blackboard::PortFactory;
 use iceoryx2::service::service_name::ServiceName;
-use torqueloop_proto::{services, SensorSample, TorqueCommand};
+use torqueloop_proto::{services, ControllerStatus, SensorSample, TorqueCommand};
 
 use crate::{PortId, SensorOptions, Service, TransportError, MAX_WATCHED};
 
-/// The board key of the one entry of every board.
+/// The board key of the first entry of every board.
 pub const KEY: u64 = 0;
+/// Writer generations of every board: a writer killed with SIGKILL keeps its entry's
+/// producer flag (iceoryx2 0.10 does not release it when it cleans up the dead node), so each
+/// board has this many sets of entries and a new writer takes the first free set. A board
+/// outlives its writers while any reader holds it: after this many killed writers, restart the
+/// readers (the plant for a command board, the controllers for the sensor board).
+pub const GENERATIONS: u64 = 8;
 /// Readers a sensor board admits (controllers, monitors).
 pub const SENSOR_MAX_READERS: usize = 8;
 /// Readers a command board admits (the plant, a monitor, spares).
@@ -69,10 +75,6 @@ const OPEN_TRIES: u32 = 50;
 
 /// A blackboard service of this protocol (u64 keys).
 pub type Board = PortFactory<Service, u64>;
-/// A writer with its entry handle (the entry first: it must drop before the writer).
-type WriterPort<T> = (EntryHandleMut<Service, u64, T>, Writer<Service, u64>);
-/// A reader with its entry handle.
-type ReaderPort<T> = (EntryHandle<Service, u64, T>, Reader<Service, u64>);
 
 /// `torqueloop/<instance>/command/<source>`.
 pub fn command_board_name(instance: &str, source: u32) -> String {
@@ -89,6 +91,17 @@ pub fn open_or_create<T: ZeroCopySend + Copy + Default + 'static>(
     node: &Node<Service>,
     name: &str,
     max_readers: usize,
+) -> Result<Board, TransportError> {
+    let keys: Vec<u64> = (0..GENERATIONS).collect();
+    open_or_create_keys::<T>(node, name, max_readers, &keys)
+}
+
+/// Opens board `name` or creates it with an entry `key` → `T::default()` per key.
+pub fn open_or_create_keys<T: ZeroCopySend + Copy + Default + 'static>(
+    node: &Node<Service>,
+    name: &str,
+    max_readers: usize,
+    keys: &[u64],
 ) -> Result<Board, TransportError> {
     let error = |reason: String| TransportError::Service {
         service: name.to_owned(),
@@ -123,14 +136,15 @@ pub fn open_or_create<T: ZeroCopySend + Copy + Default + 'static>(
                 )))
             }
         }
-        match node
+        let mut creator = node
             .service_builder(&service_name)
             .blackboard_creator::<u64>()
             .max_readers(max_readers)
-            .max_nodes(MAX_NODES)
-            .add_with_default::<T>(KEY)
-            .create()
-        {
+            .max_nodes(MAX_NODES);
+        for key in keys {
+            creator = creator.add_with_default::<T>(*key);
+        }
+        match creator.create() {
             Ok(board) => return Ok(board),
             Err(
                 e @ (BlackboardCreateError::AlreadyExists
@@ -147,21 +161,29 @@ pub fn open_or_create<T: ZeroCopySend + Copy + Default + 'static>(
     )))
 }
 
-/// The writer of `board` with its entry, or [`TransportError::WriterTaken`] naming the holder.
-/// A holder that died is cleaned up (iceoryx2's dead-node detection) and the creation retried.
+/// The writer of `board` and the entries of the first free generation (`per` entries per
+/// generation, keys `g·per … g·per + per − 1`), or [`TransportError::WriterTaken`] naming the
+/// holder. A holder that died is cleaned up (iceoryx2's dead-node detection) and the creation
+/// retried.
 fn writer<T: ZeroCopySend + Copy + 'static>(
     node: &Node<Service>,
     instance: &str,
     board: &Board,
     name: &str,
-) -> Result<WriterPort<T>, TransportError> {
+    per: u64,
+) -> Result<(Vec<EntryHandleMut<Service, u64, T>>, Writer<Service, u64>), TransportError> {
     let port_error = |reason: String| TransportError::Port {
         port: "writer",
         service: name.to_owned(),
         reason,
     };
+    let _ = node.try_cleanup_dead_nodes();
     let mut created = board.writer_builder().create();
-    if matches!(created, Err(WriterCreateError::ExceedsMaxSupportedWriters)) {
+    for _ in 0..20 {
+        if !matches!(created, Err(WriterCreateError::ExceedsMaxSupportedWriters)) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
         let _ = node.try_cleanup_dead_nodes();
         created = board.writer_builder().create();
     }
@@ -180,17 +202,25 @@ fn writer<T: ZeroCopySend + Copy + 'static>(
         }
         Err(e) => return Err(port_error(format!("{e:?}"))),
     };
-    let entry = writer
-        .entry::<T>(&KEY)
-        .map_err(|e| port_error(format!("entry {KEY}: {e:?}")))?;
-    Ok((entry, writer))
+    for g in 0..GENERATIONS {
+        let entries: Result<Vec<_>, _> = (0..per)
+            .map(|k| writer.entry::<T>(&(g * per + k)))
+            .collect();
+        if let Ok(entries) = entries {
+            return Ok((entries, writer));
+        }
+    }
+    Err(port_error(format!(
+        "all {GENERATIONS} writer generations of the board are held by writers that were killed (iceoryx2 0.10 keeps a killed writer's entry); stop the processes that read it (for a command board the plant, for the sensor board the controllers) so the board is made anew"
+    )))
 }
 
-/// A reader of `board` with its entry.
-fn reader<T: ZeroCopySend + Copy + 'static>(
+/// A reader of `board` with the entries of every generation (`per` per generation).
+fn reader_all<T: ZeroCopySend + Copy + 'static>(
     board: &Board,
     name: &str,
-) -> Result<ReaderPort<T>, TransportError> {
+    per: u64,
+) -> Result<(Vec<EntryHandle<Service, u64, T>>, Reader<Service, u64>), TransportError> {
     let port_error = |reason: String| TransportError::Port {
         port: "reader",
         service: name.to_owned(),
@@ -200,18 +230,23 @@ fn reader<T: ZeroCopySend + Copy + 'static>(
         .reader_builder()
         .create()
         .map_err(|e| port_error(format!("{e:?}")))?;
-    let entry = reader.entry::<T>(&KEY).map_err(|e| {
-        port_error(format!(
-            "entry {KEY}: {e:?} (not a {})",
-            core::any::type_name::<T>()
-        ))
-    })?;
-    Ok((entry, reader))
+    let entries = (0..GENERATIONS * per)
+        .map(|key| {
+            reader.entry::<T>(&key).map_err(|e| {
+                port_error(format!(
+                    "entry {key}: {e:?} (not a {} board of this build)",
+                    core::any::type_name::<T>()
+                ))
+            })
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok((entries, reader))
 }
 
 /// The plant's writer on the sensor board. Fields drop in order: entry, writer, board.
 pub struct SensorTx {
     entry: EntryHandleMut<Service, u64, SensorSample>,
+    _spare: Vec<EntryHandleMut<Service, u64, SensorSample>>,
     notifier: Option<Notifier<Service>>,
     _writer: Writer<Service, u64>,
     board: Board,
@@ -227,9 +262,10 @@ impl SensorTx {
     ) -> Result<Self, TransportError> {
         let name = sensor_board_name(instance);
         let board = open_or_create::<SensorSample>(node, &name, SENSOR_MAX_READERS)?;
-        let (entry, writer) = writer::<SensorSample>(node, instance, &board, &name)?;
+        let (mut entries, writer) = writer::<SensorSample>(node, instance, &board, &name, 1)?;
         Ok(Self {
-            entry,
+            entry: entries.remove(0),
+            _spare: entries,
             notifier: crate::notifier(node, instance, options)?,
             _writer: writer,
             board,
@@ -283,8 +319,9 @@ impl<T: Copy> Follower<T> {
 
 /// A controller's reader on the sensor board.
 pub struct SensorRx {
-    follower: Follower<SensorSample>,
-    entry: EntryHandle<Service, u64, SensorSample>,
+    /// One per generation: only the live writer's entry changes.
+    followers: Vec<Follower<SensorSample>>,
+    entries: Vec<EntryHandle<Service, u64, SensorSample>>,
     listener: Option<Listener<Service>>,
     _reader: Reader<Service, u64>,
     board: Board,
@@ -299,14 +336,38 @@ impl SensorRx {
     ) -> Result<Self, TransportError> {
         let name = sensor_board_name(instance);
         let board = open_or_create::<SensorSample>(node, &name, SENSOR_MAX_READERS)?;
-        let (entry, reader) = reader::<SensorSample>(&board, &name)?;
+        let (entries, reader) = reader_all::<SensorSample>(&board, &name, 1)?;
+        // The newest sample on the board is the live plant's (a lockstep plant waits for its
+        // answer): handed out at the first receive. What dead plants left on the other
+        // generations is old: seen. (seq 0, publish_ns 0), the initial value, is never handed.
+        let newest = entries
+            .iter()
+            .map(|e| e.get().publish_ns)
+            .enumerate()
+            .max_by_key(|&(_, ns)| ns)
+            .map(|(i, _)| i);
+        let followers = entries
+            .iter()
+            .enumerate()
+            .map(|(i, e)| {
+                let now = e.get();
+                if Some(i) == newest {
+                    Follower {
+                        last: None,
+                        handed: (0, 0),
+                    }
+                } else {
+                    let handed = (now.seq, now.publish_ns);
+                    Follower {
+                        last: Some(now),
+                        handed,
+                    }
+                }
+            })
+            .collect();
         Ok(Self {
-            // (seq 0, publish_ns 0): the board's initial value, never handed out.
-            follower: Follower {
-                last: None,
-                handed: (0, 0),
-            },
-            entry,
+            followers,
+            entries,
             listener: crate::listener(node, instance, options)?,
             _reader: reader,
             board,
@@ -317,7 +378,13 @@ impl SensorRx {
 impl crate::SensorRx for SensorRx {
     #[inline]
     fn receive(&mut self) -> Option<SensorSample> {
-        self.follower.poll(&self.entry, |s| (s.seq, s.publish_ns))
+        let mut newest = None;
+        for (f, e) in self.followers.iter_mut().zip(&self.entries) {
+            if let Some(s) = f.poll(e, |s| (s.seq, s.publish_ns)) {
+                newest = Some(s);
+            }
+        }
+        newest
     }
     fn wait_event(&self, timeout: Duration) -> bool {
         crate::wait_on(self.listener.as_ref(), timeout)
@@ -331,6 +398,7 @@ impl crate::SensorRx for SensorRx {
 pub struct CommandTx {
     source: u32,
     entry: EntryHandleMut<Service, u64, TorqueCommand>,
+    _spare: Vec<EntryHandleMut<Service, u64, TorqueCommand>>,
     _writer: Writer<Service, u64>,
     _board: Board,
 }
@@ -341,10 +409,11 @@ impl CommandTx {
     pub fn open(node: &Node<Service>, instance: &str, source: u32) -> Result<Self, TransportError> {
         let name = command_board_name(instance, source);
         let board = open_or_create::<TorqueCommand>(node, &name, COMMAND_MAX_READERS)?;
-        let (entry, writer) = writer::<TorqueCommand>(node, instance, &board, &name)?;
+        let (mut entries, writer) = writer::<TorqueCommand>(node, instance, &board, &name, 1)?;
         Ok(Self {
             source,
-            entry,
+            entry: entries.remove(0),
+            _spare: entries,
             _writer: writer,
             _board: board,
         })
@@ -365,8 +434,9 @@ impl crate::CommandTx for CommandTx {
 /// One watched command board.
 struct Watched {
     source: u32,
-    follower: Follower<TorqueCommand>,
-    entry: EntryHandle<Service, u64, TorqueCommand>,
+    /// One per generation: only the live writer's entry changes.
+    followers: Vec<Follower<TorqueCommand>>,
+    entries: Vec<EntryHandle<Service, u64, TorqueCommand>>,
     _reader: Reader<Service, u64>,
     board: Board,
 }
@@ -417,9 +487,11 @@ impl crate::CommandRx for CommandRx {
     fn drain(&mut self, mut f: impl FnMut(&TorqueCommand, PortId)) -> usize {
         let mut n = 0;
         for w in self.slots.iter_mut().flatten() {
-            if let Some(cmd) = w.follower.poll(&w.entry, |c| (c.seq, c.send_ns)) {
-                f(&cmd, PortId::board(w.source));
-                n += 1;
+            for (follower, entry) in w.followers.iter_mut().zip(&w.entries) {
+                if let Some(cmd) = follower.poll(entry, |c| (c.seq, c.send_ns)) {
+                    f(&cmd, PortId::board(w.source));
+                    n += 1;
+                }
             }
         }
         n
@@ -443,17 +515,23 @@ impl crate::CommandRx for CommandRx {
         };
         let name = command_board_name(&self.instance, source);
         let board = open_or_create::<TorqueCommand>(&self.node, &name, COMMAND_MAX_READERS)?;
-        let (entry, reader) = reader::<TorqueCommand>(&board, &name)?;
+        let (entries, reader) = reader_all::<TorqueCommand>(&board, &name, 1)?;
         // What is on the board now was written before the plant listened: seen.
-        let now = entry.get();
-        let handed = (now.seq, now.send_ns);
+        let followers = entries
+            .iter()
+            .map(|e| {
+                let now = e.get();
+                let handed = (now.seq, now.send_ns);
+                Follower {
+                    last: Some(now),
+                    handed,
+                }
+            })
+            .collect();
         self.slots[free] = Some(Watched {
             source,
-            follower: Follower {
-                last: Some(now),
-                handed,
-            },
-            entry,
+            followers,
+            entries,
             _reader: reader,
             board,
         });
@@ -497,4 +575,109 @@ pub fn command_sources(instance: &str) -> Vec<u32> {
     found.sort_unstable();
     found.dedup();
     found
+}
+
+/// `torqueloop/<instance>/status/<source>`: the latest [`ControllerStatus`] of one source.
+pub fn status_board_name(instance: &str, source: u32) -> String {
+    services::name(instance, &format!("status/{source}"))
+}
+
+/// Readers a status board admits (standbys and backups following the incumbent, monitors).
+pub const STATUS_MAX_READERS: usize = 8;
+
+/// A controller's own status board: written on its hard thread after each command, so a
+/// standby that follows it reads θ̂ at once, with no loan and no queue. Two entries per writer
+/// generation, by `seq % 2`: the status of seq k − 1 stays readable while the writer is already
+/// at k, which is what a follower computing k needs. Fields drop in order.
+pub struct StatusTx {
+    entries: Vec<EntryHandleMut<Service, u64, ControllerStatus>>,
+    _writer: Writer<Service, u64>,
+    _board: Board,
+}
+
+fn status_board(
+    node: &Node<Service>,
+    instance: &str,
+    source: u32,
+) -> Result<Board, TransportError> {
+    let keys: Vec<u64> = (0..2 * GENERATIONS).collect();
+    open_or_create_keys::<ControllerStatus>(
+        node,
+        &status_board_name(instance, source),
+        STATUS_MAX_READERS,
+        &keys,
+    )
+}
+
+impl StatusTx {
+    /// Takes the writer of `source`'s status board (refused while another live process holds
+    /// it: [`TransportError::WriterTaken`]).
+    pub fn open(node: &Node<Service>, instance: &str, source: u32) -> Result<Self, TransportError> {
+        let name = status_board_name(instance, source);
+        let board = status_board(node, instance, source)?;
+        let (entries, writer) = writer::<ControllerStatus>(node, instance, &board, &name, 2)?;
+        Ok(Self {
+            entries,
+            _writer: writer,
+            _board: board,
+        })
+    }
+
+    /// Writes `status` (into its generation's entry `status.seq % 2`). Cost: one copy into
+    /// shared memory and a generation-counter update; no allocation, no system call.
+    #[inline]
+    pub fn publish(&mut self, status: &ControllerStatus) {
+        self.entries[(status.seq % 2) as usize].update_with_copy(*status);
+    }
+}
+
+/// One status board being read: every generation's two entries.
+struct StatusReader {
+    source: u32,
+    entries: Vec<EntryHandle<Service, u64, ControllerStatus>>,
+    _reader: Reader<Service, u64>,
+    _board: Board,
+}
+
+/// Readers of the status boards of a fixed set of sources (at most [`MAX_WATCHED`]), opened at
+/// start-up: what a standby reads to follow whichever of them is active.
+pub struct StatusRx {
+    slots: [Option<StatusReader>; MAX_WATCHED],
+}
+
+impl StatusRx {
+    /// Opens (or creates) the status boards of `sources` (the first [`MAX_WATCHED`]).
+    pub fn open(
+        node: &Node<Service>,
+        instance: &str,
+        sources: &[u32],
+    ) -> Result<Self, TransportError> {
+        let mut slots: [Option<StatusReader>; MAX_WATCHED] = Default::default();
+        for (slot, &source) in slots.iter_mut().zip(sources) {
+            let name = status_board_name(instance, source);
+            let board = status_board(node, instance, source)?;
+            let (entries, reader) = reader_all::<ControllerStatus>(&board, &name, 2)?;
+            *slot = Some(StatusReader {
+                source,
+                entries,
+                _reader: reader,
+                _board: board,
+            });
+        }
+        Ok(Self { slots })
+    }
+
+    /// The status `source` published for `seq`, if it is one of the boards read and an entry
+    /// of that parity holds it (a newer seq of the same parity overwrites it). Cost: one copy
+    /// out of shared memory per writer generation; no allocation.
+    #[inline]
+    pub fn of(&self, source: u32, seq: u64) -> Option<ControllerStatus> {
+        let r = self.slots.iter().flatten().find(|r| r.source == source)?;
+        r.entries
+            .iter()
+            .skip((seq % 2) as usize)
+            .step_by(2)
+            .map(|e| *e.get())
+            .find(|st| st.layout_version != 0 && st.seq == seq && st.source_id == source)
+    }
 }

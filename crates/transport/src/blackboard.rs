@@ -75,6 +75,10 @@ const OPEN_TRIES: u32 = 50;
 
 /// A blackboard service of this protocol (u64 keys).
 pub type Board = PortFactory<Service, u64>;
+/// A writer with the entry handles of its generation (the entries first: they drop first).
+type WriterPorts<T> = (Vec<EntryHandleMut<Service, u64, T>>, Writer<Service, u64>);
+/// A reader with the entry handles of every generation.
+type ReaderPorts<T> = (Vec<EntryHandle<Service, u64, T>>, Reader<Service, u64>);
 
 /// `torqueloop/<instance>/command/<source>`.
 pub fn command_board_name(instance: &str, source: u32) -> String {
@@ -171,7 +175,7 @@ fn writer<T: ZeroCopySend + Copy + 'static>(
     board: &Board,
     name: &str,
     per: u64,
-) -> Result<(Vec<EntryHandleMut<Service, u64, T>>, Writer<Service, u64>), TransportError> {
+) -> Result<WriterPorts<T>, TransportError> {
     let port_error = |reason: String| TransportError::Port {
         port: "writer",
         service: name.to_owned(),
@@ -220,7 +224,7 @@ fn reader_all<T: ZeroCopySend + Copy + 'static>(
     board: &Board,
     name: &str,
     per: u64,
-) -> Result<(Vec<EntryHandle<Service, u64, T>>, Reader<Service, u64>), TransportError> {
+) -> Result<ReaderPorts<T>, TransportError> {
     let port_error = |reason: String| TransportError::Port {
         port: "reader",
         service: name.to_owned(),

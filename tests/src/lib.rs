@@ -287,3 +287,20 @@ pub fn signal_group(pgid: u32, signal: &str) {
         .expect("kill(1) starts");
     assert!(status.success(), "kill -{signal} -- -{pgid} failed");
 }
+
+/// The closed-loop figures of a report (or of `torqueloop sim`'s metrics) that a lockstep run
+/// must reproduce bit for bit.
+pub fn closed_loop_figures(j: &serde_json::Value) -> Vec<serde_json::Value> {
+    [
+        "rms_error",
+        "max_abs_u",
+        "max_abs_tau",
+        "settle_time_s",
+        "theta_hat_final",
+        "cycles",
+        "saturated_cycles",
+    ]
+    .iter()
+    .map(|k| j[k].clone())
+    .collect()
+}

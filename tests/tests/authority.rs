@@ -9,8 +9,8 @@ use std::sync::Arc;
 use std::time::Duration;
 use torqueloop_proto::{command_flags, ipc, reject_reason, TorqueCommand, LAYOUT_VERSION};
 use torqueloop_system_tests::{
-    binary, json, process_args, read_json_file, run, spawn_quiet, temp_dir, wait_with_timeout,
-    KillOnDrop,
+    binary, closed_loop_figures, json, process_args, read_json_file, run, spawn_quiet, temp_dir,
+    wait_with_timeout, KillOnDrop,
 };
 
 fn instance(tag: &str) -> String {
@@ -22,19 +22,6 @@ fn instance(tag: &str) -> String {
 /// `ipc.transport` is. (Over the blackboard the services they write are not read;
 /// `blackboard.rs` has that transport's authority tests.)
 const PUBSUB: &str = "ipc.transport=pubsub";
-
-fn closed_loop_figures(j: &serde_json::Value) -> Vec<serde_json::Value> {
-    [
-        "rms_error",
-        "max_abs_u",
-        "max_abs_tau",
-        "theta_hat_final",
-        "cycles",
-    ]
-    .iter()
-    .map(|k| j[k].clone())
-    .collect()
-}
 
 /// What `torqueloop sim` gives for paper-spd with `duration_s`.
 fn simulated(duration_s: u32) -> serde_json::Value {

@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use torqueloop_config::Config;
 use torqueloop_proto::{ipc, reject_reason, services, SensorSample, TorqueCommand, LAYOUT_VERSION};
 use torqueloop_system_tests::{
-    binary, config, json, process_args, read_json_file, run, spawn_quiet, temp_dir,
-    wait_with_timeout, Csv, KillOnDrop,
+    binary, closed_loop_figures, config, json, process_args, read_json_file, run, spawn_quiet,
+    temp_dir, wait_with_timeout, Csv, KillOnDrop,
 };
 
 fn instance(tag: &str) -> String {
@@ -17,21 +17,6 @@ fn instance(tag: &str) -> String {
 }
 
 const BLACKBOARD: &str = "ipc.transport=blackboard";
-
-fn figures(j: &serde_json::Value) -> Vec<serde_json::Value> {
-    [
-        "rms_error",
-        "max_abs_u",
-        "max_abs_tau",
-        "settle_time_s",
-        "theta_hat_final",
-        "cycles",
-        "saturated_cycles",
-    ]
-    .iter()
-    .map(|k| j[k].clone())
-    .collect()
-}
 
 #[test]
 fn lockstep_over_the_blackboard_reproduces_the_offline_simulation_bit_for_bit() {
@@ -54,7 +39,11 @@ fn lockstep_over_the_blackboard_reproduces_the_offline_simulation_bit_for_bit() 
         let j = json(&out);
         let cfg = Config::load(&config(&format!("paper-{preset}.toml")), &[]).unwrap();
         let sim = serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap();
-        assert_eq!(figures(&j), figures(&sim), "{preset}");
+        assert_eq!(
+            closed_loop_figures(&j),
+            closed_loop_figures(&sim),
+            "{preset}"
+        );
         assert_eq!(j["deadline_misses"], 0, "{preset}");
         assert_eq!(j["rejected_commands"], 0, "{preset}");
         // The hops allocate nothing, and the cycle records and statuses leave from helper
@@ -373,8 +362,8 @@ fn a_command_claiming_another_source_on_a_watched_board_is_refused_as_impostor()
     let cfg = Config::load(&config("paper-spd.toml"), &[DURATION.into()]).unwrap();
     let sim = serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap();
     assert_eq!(
-        figures(&j),
-        figures(&sim),
+        closed_loop_figures(&j),
+        closed_loop_figures(&sim),
         "no impostor command may reach the drives"
     );
     let p = read_json_file(&dir.join("plant.json"));

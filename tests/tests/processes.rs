@@ -6,8 +6,8 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 use torqueloop_config::Config;
 use torqueloop_system_tests::{
-    binary, config, json, process_args, read_json_file, run, run_json, spawn_quiet, temp_dir,
-    wait_with_timeout,
+    binary, closed_loop_figures, config, json, process_args, read_json_file, run, run_json,
+    spawn_quiet, temp_dir, wait_with_timeout,
 };
 
 fn instance(tag: &str) -> String {
@@ -27,21 +27,6 @@ fn lockstep_report(preset: &str, inst: &str, extra: &[&str]) -> serde_json::Valu
         String::from_utf8_lossy(&out.stderr)
     );
     json(&out)
-}
-
-fn closed_loop_figures(j: &serde_json::Value) -> Vec<serde_json::Value> {
-    [
-        "rms_error",
-        "max_abs_u",
-        "max_abs_tau",
-        "settle_time_s",
-        "theta_hat_final",
-        "cycles",
-        "saturated_cycles",
-    ]
-    .iter()
-    .map(|k| j[k].clone())
-    .collect()
 }
 
 #[test]

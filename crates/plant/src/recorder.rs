@@ -261,10 +261,8 @@ impl Recorder {
         let mut next_flush = Instant::now() + FLUSH_EVERY;
         loop {
             let abandoned = self.consumer.is_abandoned();
-            let mut got = 0usize;
             while let Ok(row) = self.consumer.pop() {
                 self.take(&row, fan_out)?;
-                got += 1;
             }
             if abandoned && self.consumer.is_empty() {
                 break;
@@ -276,9 +274,10 @@ impl Recorder {
                     next_flush = Instant::now() + FLUSH_EVERY;
                 }
             }
-            if got == 0 {
-                std::thread::sleep(Duration::from_millis(2));
-            }
+            // Drained: sleep whether or not there was work, so the recorder wakes in batches
+            // (~500 times a second) instead of staying runnable beside two spinning hard
+            // threads; the ring holds 8192 rows, 50 ms of the fastest lockstep run.
+            std::thread::sleep(Duration::from_millis(2));
         }
         self.refresh();
         Ok(self)

@@ -380,6 +380,9 @@ fn a_command_claiming_another_source_on_a_watched_board_is_refused_as_impostor()
         0,
         "the cycle records name the impostor"
     );
+    // The report counts them (the supervisor's live line shows the same count).
+    assert!(j["impostor_cycles"].as_u64().unwrap() > 0, "{j}");
+    assert_eq!(j["impostor_commands"], p["impostor_commands"], "{j}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -35,6 +35,10 @@ pub struct LoopCounts {
     pub held_cycles: u64,
     /// Seqs missing between records (the recorder fell behind).
     pub records_lost: u64,
+    /// Cycles where a command was refused as an impostor (a source id claimed from a port
+    /// that is not that source's).
+    #[serde(default)]
+    pub impostor_cycles: u64,
 }
 
 impl LoopCounts {
@@ -57,6 +61,8 @@ impl LoopCounts {
         self.held_cycles += u64::from(r.flags & cycle_flags::HELD != 0);
         self.saturated_cycles += u64::from(r.saturated != 0);
         self.rejected_commands += u64::from(r.rejected_count);
+        self.impostor_cycles +=
+            u64::from(r.rejected & torqueloop_proto::reject_reason::IMPOSTOR != 0);
         if let Some(p) = previous_seq {
             self.records_lost += r.seq.saturating_sub(p + 1);
         }
@@ -151,6 +157,7 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         );
         report.insert("held_cycles".into(), json!(counts.held_cycles));
         report.insert("records_lost".into(), json!(counts.records_lost));
+        report.insert("impostor_cycles".into(), json!(counts.impostor_cycles));
         report.insert(
             "latency_ns".into(),
             json!(latency_report(&stages.into_map())),

@@ -169,12 +169,12 @@ fn live_line(
         .and_then(Variant::from_wire_id)
         .map_or("—", |v| v.id());
     format!(
-        "T+{:>4}s {variant:<11} | late p99/max {:>6.1}/{:>7.1} us (run {:>6.1}/{:>7.1}) | rtt p99/max {:>6.1}/{:>7.1} us (run {:>6.1}/{:>7.1}) | misses {:>3} (run {:>4}) rejected {:>3} (run {:>4}) | ‖q̄‖ {:.5} rad",
+        "T+{:>4}s {variant:<11} | late p99/max {:>6.1}/{:>7.1} us (run {:>6.1}/{:>7.1}) | rtt p99/max {:>6.1}/{:>7.1} us (run {:>6.1}/{:>7.1}) | misses {:>3} (run {:>4}) rejected {:>3} (run {:>4}, impostor {}) | ‖q̄‖ {:.5} rad",
         at.as_secs(),
         us(late_s.p99), us(late_s.max), us(late_a.p99), us(late_a.max),
         us(rtt_s.p99), us(rtt_s.max), us(rtt_a.p99), us(rtt_a.max),
         second.deadline_misses, counts.deadline_misses,
-        second.rejected_commands, counts.rejected_commands,
+        second.rejected_commands, counts.rejected_commands, counts.impostor_cycles,
         error
     )
 }
@@ -189,6 +189,8 @@ fn count(c: &mut LoopCounts, r: &CycleRecord, previous: Option<&CycleRecord>) {
             + u64::from(r.flags & cycle_flags::SAFE_TORQUE != 0),
         held_cycles: c.held_cycles + u64::from(r.flags & cycle_flags::HELD != 0),
         records_lost: c.records_lost + previous.map_or(0, |p| r.seq.saturating_sub(p.seq + 1)),
+        impostor_cycles: c.impostor_cycles
+            + u64::from(r.rejected & torqueloop_proto::reject_reason::IMPOSTOR != 0),
     };
 }
 

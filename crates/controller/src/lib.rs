@@ -20,6 +20,7 @@ use torqueloop_transport::{
     CommandTx as _, CommandWriter, SensorOptions, SensorReader, SensorRx as _, Transport,
 };
 
+pub mod follow;
 pub mod journal;
 pub mod switch;
 
@@ -33,9 +34,6 @@ fn transport_of(cfg: &Config) -> Transport {
 
 /// How long without a sample before the plant counts as gone.
 const PLANT_SILENCE_NS: u64 = 500_000_000;
-/// A standby that has seen this many samples without the incumbent's status starts from its
-/// configured estimate.
-const STANDBY_SYNC_SAMPLES: u32 = 400;
 
 /// How long a standby waits for the incumbent's status of the previous seq (ns).
 const STANDBY_STATUS_WAIT_NS: u64 = 200_000;
@@ -273,12 +271,8 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         if role.standby { "standby " } else { "" },
         cfg.ipc.wait
     );
-    // A standby steps its law only once its estimate is the incumbent's.
-    let mut synced = !role.standby;
-    // Whether it answers samples at all (a fresh standby: not before its first sync).
-    let mut answers = !role.standby;
-    let mut unsynced_samples = 0u32;
-    let mut estimate_syncs = 0u64;
+    // A standby steps its law only once its estimate is the incumbent's (follow.rs).
+    let mut follow = follow::Follow::new(role.standby);
 
     let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
     let margin_ns = cfg.ipc.hybrid_margin_us * 1000;
@@ -359,10 +353,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             // incumbent computes k).
             let want = sample.seq.wrapping_sub(1);
             let mut previous = status_rx.of(active, want);
-            if missed_sample {
-                synced = false;
-            }
-            if !synced {
+            if follow.needs_status(missed_sample) {
                 // The incumbent writes its status for k − 1 just after its command, so it may
                 // trail sample k by a few µs: while its k − 2 is there and k − 1 is not, look
                 // again briefly before giving up on this seq (a lockstep plant sends the sample
@@ -375,26 +366,15 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
                     std::hint::spin_loop();
                     previous = status_rx.of(active, want);
                 }
-                match previous {
-                    Some(st) => {
-                        cycle.adopt_estimate(&st.theta_hat);
-                        synced = true;
-                        answers = true;
-                        estimate_syncs += 1;
-                        unsynced_samples = 0;
-                    }
-                    _ if unsynced_samples == STANDBY_SYNC_SAMPLES && !answers => {
-                        answers = true;
-                        eprintln!("controller: no status of the active source to follow; going on with this law's own estimate");
-                        synced = true;
-                    }
-                    _ => unsynced_samples = unsynced_samples.saturating_add(1),
-                }
             }
-            // A standby answers once its estimate has been the incumbent's (or it waited long
-            // enough); after that it answers every sample, from its own estimate where it
-            // could not follow, so that as a backup it is there when the active one is not.
-            if !synced && !answers {
+            let followed = follow.on_sample(previous.as_ref());
+            if let Some(theta_hat) = followed.adopt {
+                cycle.adopt_estimate(&theta_hat);
+            }
+            if followed.gave_up {
+                eprintln!("controller: no status of the active source to follow; going on with this law's own estimate");
+            }
+            if !followed.answer {
                 continue;
             }
         }
@@ -439,7 +419,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         variant: cycle.core().law().variant().id(),
         cycles,
         standby: role.standby,
-        estimate_syncs,
+        estimate_syncs: follow.estimate_syncs(),
         swaps,
         publish_failures,
         loop_allocations,

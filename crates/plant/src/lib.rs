@@ -11,17 +11,19 @@
 #![deny(missing_docs)]
 
 pub mod authority;
+pub mod collect;
 pub mod handover;
 pub mod recorder;
 pub mod sources;
 
 use anyhow::{bail, Context};
+use collect::Collection;
 use iceoryx2::prelude::PortFactory as _;
 use sources::{HandoverEvent, Sources};
 use std::path::Path;
 use torqueloop_config::{Config, RunMode, TransportKind, WaitStrategy};
 use torqueloop_cycle::{PlantCycle, PlantStep, Stamps, Verdict};
-use torqueloop_proto::{cycle_flags, ipc, nodes, reject_reason, TorqueCommand, LAYOUT_VERSION};
+use torqueloop_proto::{cycle_flags, ipc, nodes};
 use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
 use torqueloop_transport::{
     CommandReader, CommandRx as _, SensorOptions, SensorTx as _, SensorWriter, Transport,
@@ -30,9 +32,6 @@ use torqueloop_transport::{
 
 /// Lockstep: how long the plant waits for command k before sending sample k again.
 const LOCKSTEP_RESEND_NS: u64 = 50_000_000;
-/// Lockstep: once one of the two sources collected has answered, how long the other gets if it
-/// is present (a lockstep run has no deadline to fall back at).
-const LOCKSTEP_SECOND_SOURCE_NS: u64 = 500_000_000;
 
 /// What the plant reports (`plant.json`, rewritten every second while it runs).
 pub type PlantSummary = torqueloop_report::artifacts::PlantFile;
@@ -332,101 +331,18 @@ pub fn run(
                 let _ = events_to_worker.try_send(refusal);
             }
         }
-        let wanted = sources.wanted(seq);
-        let mut primary: Option<(TorqueCommand, u64)> = None;
-        let mut secondary: Option<(TorqueCommand, u64)> = None;
-        let (mut rejected, mut rejected_count, mut standby) = (0u32, 0u32, 0u32);
-        let mut impostors = 0u32;
+        let mut collected = Collection::new(seq, sources.wanted(seq));
         loop {
-            command_rx.drain(|received, port| {
-                let cmd = *received;
-                // Authority first: an id bound to another port (or a port bound to another id)
-                // is refused whatever it holds, and tells the sources nothing. A blackboard is
-                // its source's port (one writer per board); a pub/sub publisher is bound to the
-                // id it claimed first.
-                if cmd.layout_version == LAYOUT_VERSION {
-                    let claims = cmd.u.iter().all(|x| x.is_finite());
-                    let verdict = match port.board_source() {
-                        Some(board) if board == cmd.source_id => authority::Verdict::Admit,
-                        Some(_) => authority::Verdict::Impostor,
-                        None => bindings.admit(
-                            cmd.source_id,
-                            port.value(),
-                            claims,
-                            &*live_ports,
-                            monotonic_ns(),
-                        ),
-                    };
-                    match verdict {
-                        authority::Verdict::Admit => {}
-                        authority::Verdict::Impostor => {
-                            rejected |= reject_reason::IMPOSTOR;
-                            rejected_count += 1;
-                            impostors += 1;
-                            return;
-                        }
-                        // A restarted controller before the old port is seen gone: not
-                        // applied, not refused (counted with the standby commands).
-                        authority::Verdict::Unverified => {
-                            standby += 1;
-                            return;
-                        }
-                    }
-                }
-                sources.heard(cmd.source_id, seq);
-                let own = judge(&cmd, seq, cmd.source_id) & !reject_reason::LATE;
-                sources.observe(cmd.source_id, cmd.seq, seq, own == 0);
-                let slot = if cmd.source_id == wanted.primary {
-                    Some(&mut primary)
-                } else if Some(cmd.source_id) == wanted.secondary {
-                    Some(&mut secondary)
-                } else {
-                    None
-                };
-                let why = judge(
-                    &cmd,
-                    seq,
-                    slot.as_ref().map_or(wanted.primary, |_| cmd.source_id),
-                );
-                match slot {
-                    Some(slot) if why == 0 => {
-                        if slot.is_none() {
-                            *slot = Some((cmd, monotonic_ns()));
-                        }
-                    }
-                    _ if sources.is_standby(&cmd) => standby += 1,
-                    _ => {
-                        rejected |= why;
-                        rejected_count += 1;
-                    }
-                }
+            command_rx.drain(|cmd, port| {
+                let verdict =
+                    collect::port_verdict(cmd, port, &mut bindings, &*live_ports, monotonic_ns());
+                collected.take(cmd, verdict, &mut sources, monotonic_ns());
             });
-            if primary.is_some() && (!wanted.both || secondary.is_some()) {
+            if collected.complete() {
                 break;
             }
             let now = monotonic_ns();
-            // Lockstep has no deadline: once one of two sources has answered, the other gets
-            // a bounded wait, then the cycle goes on with what came.
-            let first_arrival = match (primary, secondary) {
-                (Some((_, a)), Some((_, b))) => Some(a.min(b)),
-                (Some((_, a)), None) | (None, Some((_, a))) => Some(a),
-                (None, None) => None,
-            };
-            let missing = if primary.is_none() {
-                Some(wanted.primary)
-            } else {
-                wanted.secondary
-            };
-            let until = match (first_arrival, missing) {
-                (Some(a), Some(m)) if lockstep => {
-                    if sources.present(m, seq) {
-                        wait_until.min(a + LOCKSTEP_SECOND_SOURCE_NS)
-                    } else {
-                        a
-                    }
-                }
-                _ => wait_until,
-            };
+            let until = collected.until(wait_until, lockstep, &sources);
             if now > until || shutdown.requested() {
                 break;
             }
@@ -443,12 +359,19 @@ pub fn run(
             }
             torqueloop_rt::relax(&mut spins);
         }
-        let (valid, event) = sources.decide(seq, primary.map(|p| p.0), secondary.map(|s| s.0));
-        let arrival_ns = match (valid, primary, secondary) {
-            (Some(v), Some((p, at)), _) if p.source_id == v.source_id => at,
-            (Some(_), _, Some((_, at))) => at,
-            _ => 0,
-        };
+        let (valid, event) = sources.decide(
+            seq,
+            collected.primary.map(|p| p.0),
+            collected.secondary.map(|s| s.0),
+        );
+        let arrival_ns = collected.arrival_ns(valid.as_ref());
+        let Collection {
+            rejected,
+            rejected_count,
+            standby,
+            impostors,
+            ..
+        } = collected;
         let mut source_change = 0;
         if let Some(e) = event {
             if e.refused.is_none() {

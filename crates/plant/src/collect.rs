@@ -1,0 +1,270 @@
+//! One cycle's command collection, pure: which commands that arrive for seq k are kept (the
+//! wanted sources' valid ones), counted as standby, or refused (and why), and until when the
+//! plant keeps collecting. The plant's shell feeds it what its command port drains and asks it
+//! when to stop; nothing here allocates or reads a clock (times come in as arguments).
+
+use crate::authority::{Bindings, PortLiveness, Verdict};
+use crate::sources::{Sources, Wanted};
+use torqueloop_cycle::judge;
+use torqueloop_proto::{reject_reason, TorqueCommand, LAYOUT_VERSION};
+use torqueloop_transport::PortId;
+
+/// Lockstep: once one of the two sources collected has answered, how long the other gets if it
+/// is present (a lockstep run has no deadline to fall back at).
+pub const LOCKSTEP_SECOND_SOURCE_NS: u64 = 500_000_000;
+
+/// Whether a command that came through `port` may speak for its `source_id`: on a blackboard
+/// the board is its source's port (one writer per board), so any other id is an impostor; a
+/// pub/sub publisher is bound to the id it claimed first ([`Bindings`]).
+pub fn port_verdict(
+    cmd: &TorqueCommand,
+    port: PortId,
+    bindings: &mut Bindings,
+    live: &impl PortLiveness,
+    now_ns: u64,
+) -> Verdict {
+    if cmd.layout_version != LAYOUT_VERSION {
+        // Judged (and refused) as a wrong layout below; it claims nothing.
+        return Verdict::Admit;
+    }
+    match port.board_source() {
+        Some(board) if board == cmd.source_id => Verdict::Admit,
+        Some(_) => Verdict::Impostor,
+        None => {
+            let claims = cmd.u.iter().all(|x| x.is_finite());
+            bindings.admit(cmd.source_id, port.value(), claims, live, now_ns)
+        }
+    }
+}
+
+/// What one cycle collected.
+#[derive(Debug, Clone, Copy)]
+pub struct Collection {
+    seq: u64,
+    wanted: Wanted,
+    /// The wanted primary source's valid command, and when it arrived.
+    pub primary: Option<(TorqueCommand, u64)>,
+    /// The wanted secondary source's valid command, and when it arrived.
+    pub secondary: Option<(TorqueCommand, u64)>,
+    /// [`reject_reason`] bits of the refused commands.
+    pub rejected: u32,
+    /// Commands refused.
+    pub rejected_count: u32,
+    /// Commands of standby or backup sources (and unverified claims): not applied, not refused.
+    pub standby: u32,
+    /// Of the refused, impostors.
+    pub impostors: u32,
+}
+
+impl Collection {
+    /// Nothing collected yet for `seq`, wanting what [`Sources::wanted`] named.
+    pub fn new(seq: u64, wanted: Wanted) -> Self {
+        Self {
+            seq,
+            wanted,
+            primary: None,
+            secondary: None,
+            rejected: 0,
+            rejected_count: 0,
+            standby: 0,
+            impostors: 0,
+        }
+    }
+
+    /// Takes one command that arrived at `now_ns`, with its port's `verdict`; tells `sources`
+    /// what it heard.
+    pub fn take(
+        &mut self,
+        cmd: &TorqueCommand,
+        verdict: Verdict,
+        sources: &mut Sources,
+        now_ns: u64,
+    ) {
+        match verdict {
+            Verdict::Admit => {}
+            // An id bound to another port (or a port bound to another id) is refused whatever
+            // it holds, and tells the sources nothing.
+            Verdict::Impostor => {
+                self.rejected |= reject_reason::IMPOSTOR;
+                self.rejected_count += 1;
+                self.impostors += 1;
+                return;
+            }
+            // A restarted controller before its old port is seen gone: not applied, not
+            // refused (counted with the standby commands).
+            Verdict::Unverified => {
+                self.standby += 1;
+                return;
+            }
+        }
+        let seq = self.seq;
+        sources.heard(cmd.source_id, seq);
+        let own = judge(cmd, seq, cmd.source_id) & !reject_reason::LATE;
+        sources.observe(cmd.source_id, cmd.seq, seq, own == 0);
+        let slot = if cmd.source_id == self.wanted.primary {
+            Some(&mut self.primary)
+        } else if Some(cmd.source_id) == self.wanted.secondary {
+            Some(&mut self.secondary)
+        } else {
+            None
+        };
+        let why = judge(
+            cmd,
+            seq,
+            slot.as_ref().map_or(self.wanted.primary, |_| cmd.source_id),
+        );
+        match slot {
+            Some(slot) if why == 0 => {
+                if slot.is_none() {
+                    *slot = Some((*cmd, now_ns));
+                }
+            }
+            _ if sources.is_standby(cmd) => self.standby += 1,
+            _ => {
+                self.rejected |= why;
+                self.rejected_count += 1;
+            }
+        }
+    }
+
+    /// Whether everything wanted came (the primary, and the secondary on a handover cycle).
+    pub fn complete(&self) -> bool {
+        self.primary.is_some() && (!self.wanted.both || self.secondary.is_some())
+    }
+
+    /// Until when to keep collecting: `deadline_ns`, but in lockstep (which has no deadline),
+    /// once one of two sources answered, the other gets [`LOCKSTEP_SECOND_SOURCE_NS`] if it is
+    /// present and nothing if it is not.
+    pub fn until(&self, deadline_ns: u64, lockstep: bool, sources: &Sources) -> u64 {
+        let first_arrival = match (self.primary, self.secondary) {
+            (Some((_, a)), Some((_, b))) => Some(a.min(b)),
+            (Some((_, a)), None) | (None, Some((_, a))) => Some(a),
+            (None, None) => None,
+        };
+        let missing = if self.primary.is_none() {
+            Some(self.wanted.primary)
+        } else {
+            self.wanted.secondary
+        };
+        match (first_arrival, missing) {
+            (Some(a), Some(m)) if lockstep => {
+                if sources.present(m, self.seq) {
+                    deadline_ns.min(a + LOCKSTEP_SECOND_SOURCE_NS)
+                } else {
+                    a
+                }
+            }
+            _ => deadline_ns,
+        }
+    }
+
+    /// When the command `valid` (the one [`Sources::decide`] picked) arrived; 0 for none.
+    pub fn arrival_ns(&self, valid: Option<&TorqueCommand>) -> u64 {
+        match (valid, self.primary, self.secondary) {
+            (Some(v), Some((p, at)), _) if p.source_id == v.source_id => at,
+            (Some(_), _, Some((_, at))) => at,
+            _ => 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sources::HandoverRules;
+
+    fn cmd(seq: u64, source: u32) -> TorqueCommand {
+        TorqueCommand {
+            layout_version: LAYOUT_VERSION,
+            source_id: source,
+            seq,
+            u: [1.0, 2.0],
+            ..Default::default()
+        }
+    }
+
+    fn sources() -> Sources {
+        let cfg = torqueloop_config::Config::builtin(&[]).unwrap();
+        Sources::new(1, HandoverRules::of(&cfg))
+    }
+
+    #[test]
+    fn the_first_valid_command_of_the_wanted_source_is_kept_and_the_rest_refused_with_reasons() {
+        let mut s = sources();
+        let mut c = Collection::new(7, s.wanted(7));
+        assert!(!c.complete());
+        c.take(&cmd(6, 1), Verdict::Admit, &mut s, 10);
+        c.take(&cmd(8, 1), Verdict::Admit, &mut s, 11);
+        c.take(&cmd(7, 5), Verdict::Admit, &mut s, 12);
+        assert!(!c.complete());
+        c.take(&cmd(7, 1), Verdict::Admit, &mut s, 13);
+        c.take(&cmd(7, 1), Verdict::Admit, &mut s, 14);
+        assert!(c.complete());
+        assert_eq!(c.primary.map(|p| p.1), Some(13), "the first one counts");
+        assert_eq!(c.rejected_count, 3);
+        assert_eq!(
+            c.rejected,
+            reject_reason::LATE | reject_reason::AHEAD | reject_reason::FOREIGN
+        );
+        assert_eq!(c.arrival_ns(c.primary.map(|p| p.0).as_ref()), 13);
+    }
+
+    #[test]
+    fn impostors_are_refused_and_unverified_claims_wait_without_telling_the_sources() {
+        let mut s = sources();
+        let mut c = Collection::new(3, s.wanted(3));
+        c.take(&cmd(3, 1), Verdict::Impostor, &mut s, 1);
+        c.take(&cmd(3, 1), Verdict::Unverified, &mut s, 2);
+        assert!(!c.complete());
+        assert_eq!((c.rejected_count, c.impostors, c.standby), (1, 1, 1));
+        assert_eq!(c.rejected, reject_reason::IMPOSTOR);
+        assert!(!s.present(1, 3), "neither claim was heard");
+    }
+
+    #[test]
+    fn a_board_speaks_only_for_its_own_source() {
+        let mut bindings = Bindings::new();
+        struct Nobody;
+        impl PortLiveness for Nobody {
+            fn lookup(&self, _: u128) -> Option<(u64, bool)> {
+                None
+            }
+        }
+        let board = PortId::board(3);
+        assert_eq!(
+            port_verdict(&cmd(0, 3), board, &mut bindings, &Nobody, 0),
+            Verdict::Admit
+        );
+        assert_eq!(
+            port_verdict(&cmd(0, 1), board, &mut bindings, &Nobody, 0),
+            Verdict::Impostor
+        );
+    }
+
+    #[test]
+    fn lockstep_gives_a_present_second_source_a_bounded_wait_and_an_absent_one_none() {
+        let s = sources();
+        let mut c = Collection::new(9, s.wanted(9));
+        c.primary = Some((cmd(9, 1), 1_000));
+        // Nothing wanted is missing: the deadline.
+        assert_eq!(c.until(u64::MAX, true, &s), u64::MAX);
+        assert_eq!(c.until(5_000, false, &s), 5_000);
+        let wanted = Wanted {
+            primary: 2,
+            secondary: Some(1),
+            both: true,
+        };
+        let mut c = Collection::new(9, wanted);
+        c.secondary = Some((cmd(9, 1), 1_000));
+        assert_eq!(
+            c.until(u64::MAX, true, &s),
+            1_000,
+            "source 2 was never heard"
+        );
+        assert_eq!(
+            c.until(u64::MAX, false, &s),
+            u64::MAX,
+            "realtime waits to its deadline"
+        );
+    }
+}

@@ -15,6 +15,7 @@ pub mod collect;
 pub mod handover;
 pub mod recorder;
 pub mod sources;
+pub mod startup;
 
 use anyhow::{bail, Context};
 use collect::Collection;
@@ -233,18 +234,20 @@ pub fn run(
     // published into the void.
     let startup_deadline = monotonic_ns() + (cfg.ipc.startup_timeout_s * 1e9) as u64;
     loop {
-        let controllers = command_rx.writers();
-        let readers = sensor_tx.readers();
-        let supervisors = cycle.dynamic_config().number_of_subscribers();
-        if controllers >= 1 && readers >= 1 && (!wait_for_supervisor || supervisors >= 1) {
+        let peers = startup::Peers {
+            controllers: command_rx.writers(),
+            sample_readers: sensor_tx.readers(),
+            record_subscribers: cycle.dynamic_config().number_of_subscribers(),
+        };
+        let Some(missing) = peers.missing(wait_for_supervisor) else {
             break;
-        }
+        };
         if shutdown.requested() {
-            bail!("stopped before a controller connected");
+            bail!("stopped before the loop started ({missing})");
         }
         if monotonic_ns() > startup_deadline {
             bail!(
-                "no controller connected to instance `{instance}` within {} s (ipc.startup_timeout_s); start torqueloop-controller with the same config",
+                "no controller connected to instance `{instance}` within {} s (ipc.startup_timeout_s; {missing}); start torqueloop-controller with the same config",
                 cfg.ipc.startup_timeout_s
             );
         }

@@ -450,3 +450,35 @@ fn neither_hard_thread_allocates_while_a_supervisor_and_a_monitor_join_mid_run()
     assert_eq!(c["loop_allocations"]["requests"], 0, "controller: {c}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn every_wait_strategy_closes_the_loop_over_the_blackboard() {
+    // hybrid is the default (the other tests); spin polls the board, event blocks on the
+    // sample-ready event beside it.
+    for wait in ["spin", "event"] {
+        let inst = instance(&format!("bbw{wait}"));
+        let out = run(binary("torqueloop")
+            .args(["run", "--mode", "lockstep", "--json", "--quiet", "--config"])
+            .arg(config("paper-spd.toml"))
+            .args([
+                "--set",
+                &format!("ipc.instance={inst}"),
+                "--set",
+                BLACKBOARD,
+                "--set",
+                &format!("ipc.wait={wait}"),
+                "--set",
+                "loop.duration_s=2",
+            ]));
+        assert!(
+            out.status.success(),
+            "{wait}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let j = json(&out);
+        let cfg = Config::load(&config("paper-spd.toml"), &["loop.duration_s=2".into()]).unwrap();
+        let sim = serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap();
+        assert_eq!(closed_loop_figures(&j), closed_loop_figures(&sim), "{wait}");
+        assert_eq!(j["deadline_misses"], 0, "{wait}");
+    }
+}

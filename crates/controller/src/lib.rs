@@ -1,5 +1,7 @@
-//! The hard-loop controller process: wait for sample k, compute u with the configured law,
-//! publish the command for seq k and the status.
+//! The hard-loop controller process, a thin shell around [`torqueloop_cycle::ControllerCycle`]:
+//! wait for sample k, compute u with the configured law, write the command for seq k (over the
+//! configured transport, `ipc.transport`), write the status on its status board for standbys
+//! and hand it to the status thread, which publishes it for monitors.
 //!
 //! Waiting is a setting (`ipc.wait`): `spin` polls, `hybrid` sleeps until `ipc.hybrid_margin_us`
 //! before the next sample is due and then polls, `event` blocks on the plant's "sample ready"
@@ -304,8 +306,8 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             _ => {}
         }
         loop {
-            // While waiting, hold the loans the answer will be written into: the publishers'
-            // structures stay warm and the answer costs no loan after the sample arrives.
+            // While waiting, prepare the answer's port (pub/sub: hold its loan), so the answer
+            // costs no loan after the sample arrives.
             command_tx.prepare();
 
             if let Some(s) = sensor_rx.receive() {

@@ -1,8 +1,10 @@
 //! The plant process: the rig's DSP board and the arm it drives, and the loop's clock master.
 //!
-//! Every period it samples the encoders, publishes `SensorSample{seq: k}`, waits for
-//! `TorqueCommand{seq: k}` from the active source until the deadline, writes the DAC, integrates
-//! the arm over the period, and publishes the `CycleRecord`. A command that is late, answers
+//! A thin shell around [`torqueloop_cycle::PlantCycle`]: every period it samples the encoders,
+//! publishes `SensorSample{seq: k}` (over the configured transport, `ipc.transport`), collects
+//! `TorqueCommand{seq: k}` from the active source until the deadline ([`collect`]), writes the
+//! DAC, integrates the arm over the period, and hands the `CycleRecord` to its recorder thread,
+//! which publishes it and streams the files ([`recorder`]). A command that is late, answers
 //! another seq, comes from another source or holds NaN/∞ is never applied: the board holds the
 //! last valid torque for `board.hold_periods`, then applies zero torque and flags it.
 //!
@@ -293,8 +295,8 @@ pub fn run(
         let (ideal_ns, actual_ns) = if lockstep {
             (seq * period_ns, monotonic_ns())
         } else {
-            // In the spin margin, loan the sample to come and poll the command port, so the
-            // first accesses after the tick hit warm caches.
+            // In the spin margin, prepare the sample to come (pub/sub: its loan), so the first
+            // accesses after the tick hit warm caches.
             let tick = clock.wait_next_with(|| sensor_tx.prepare());
             overruns += tick.overruns;
             counters

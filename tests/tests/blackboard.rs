@@ -482,3 +482,39 @@ fn every_wait_strategy_closes_the_loop_over_the_blackboard() {
         assert_eq!(j["deadline_misses"], 0, "{wait}");
     }
 }
+
+#[test]
+fn a_plant_killed_and_started_again_is_served_on_the_boards_next_writer_generation() {
+    let inst = instance("bbkp");
+    let dir = temp_dir("blackboard-kill-plant");
+    let common = process_args("paper-spd.toml", &inst, &[BLACKBOARD]);
+    let mut controller = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
+    let mut first_args = common.clone();
+    first_args.extend(["--set".into(), "loop.duration_s=60".into()]);
+    let mut first = spawn_quiet("torqueloop-plant", &first_args, &dir.join("p1.log"));
+    let _reaper = KillOnDrop(vec![controller.id(), first.id()]);
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(first.try_wait().unwrap().is_none(), "the first plant runs");
+    let _ = first.kill();
+    let _ = first.wait();
+    // The killed plant's claim on the sensor board's entry stays (iceoryx2 0.10): the new one
+    // writes the next generation, and the controller serves it, every cycle, in lockstep.
+    let mut second_args = common.clone();
+    second_args
+        .extend(["--set", "loop.duration_s=2", "--mode", "lockstep", "--out"].map(String::from));
+    second_args.push(dir.display().to_string());
+    let mut second = spawn_quiet("torqueloop-plant", &second_args, &dir.join("p2.log"));
+    let _reaper2 = KillOnDrop(vec![second.id()]);
+    let status = wait_with_timeout(&mut second, Duration::from_secs(60));
+    assert!(
+        status.success(),
+        "{}",
+        std::fs::read_to_string(dir.join("p2.log")).unwrap_or_default()
+    );
+    torqueloop_rt::signal_process(controller.id(), false).unwrap();
+    let _ = wait_with_timeout(&mut controller, Duration::from_secs(10));
+    let p = read_json_file(&dir.join("plant.json"));
+    assert_eq!(p["cycles"], 800, "{p}");
+    assert_eq!(p["deadline_misses"], 0, "{p}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -118,7 +118,11 @@ impl IntervalLogAppender {
             file,
             tag: tag.to_owned(),
             serializer: V2Serializer::new(),
-            start_time: SystemTime::UNIX_EPOCH + Duration::from_secs_f64(secs.max(0.0)),
+            // A start time no clock could have written (NaN, huge) is replaced by ours.
+            start_time: Duration::try_from_secs_f64(secs)
+                .ok()
+                .and_then(|d| SystemTime::UNIX_EPOCH.checked_add(d))
+                .unwrap_or(start_time),
         })
     }
 

@@ -187,14 +187,16 @@ fn open_or_create_board<T: iceoryx2::prelude::ZeroCopySend + Copy + Default + 's
         if let Some(b) = open_board(node, name, readers) {
             return b;
         }
-        if let Ok(b) = node
+        // Every key the torqueloop processes expect: one entry per writer generation.
+        let mut creator = node
             .service_builder(&service)
             .blackboard_creator::<u64>()
             .max_readers(readers)
-            .max_nodes(MAX_NODES)
-            .add_with_default::<T>(KEY)
-            .create()
-        {
+            .max_nodes(MAX_NODES);
+        for key in 0..torqueloop_transport::blackboard::GENERATIONS {
+            creator = creator.add_with_default::<T>(key);
+        }
+        if let Ok(b) = creator.create() {
             return b;
         }
         assert!(Instant::now() < until, "cannot open or create {name}");

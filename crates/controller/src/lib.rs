@@ -26,14 +26,6 @@ pub mod follow;
 pub mod journal;
 pub mod switch;
 
-/// The configured hard-path transport.
-fn transport_of(cfg: &Config) -> Transport {
-    match cfg.ipc.transport {
-        torqueloop_config::TransportKind::Pubsub => Transport::PubSub,
-        torqueloop_config::TransportKind::Blackboard => Transport::Blackboard,
-    }
-}
-
 /// How long without a sample before the plant counts as gone.
 const PLANT_SILENCE_NS: u64 = 500_000_000;
 
@@ -234,7 +226,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         anyhow::bail!(id_taken(source_id, instance, other.pid));
     }
     // The hard path's two hops (ipc.transport): the samples in, this source's commands out.
-    let transport = transport_of(cfg);
+    let transport = Transport::from(cfg.ipc.transport);
     let options = SensorOptions {
         event: cfg.ipc.wait == WaitStrategy::Event,
     };

@@ -24,7 +24,7 @@ use collect::Collection;
 use iceoryx2::prelude::PortFactory as _;
 use sources::{HandoverEvent, Sources};
 use std::path::Path;
-use torqueloop_config::{Config, RunMode, TransportKind, WaitStrategy};
+use torqueloop_config::{Config, RunMode, WaitStrategy};
 use torqueloop_cycle::{PlantCycle, PlantStep, Stamps, Verdict};
 use torqueloop_proto::{cycle_flags, ipc, nodes};
 use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
@@ -53,14 +53,6 @@ impl Drop for StopOnDrop {
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
-    }
-}
-
-/// The configured hard-path transport.
-pub fn transport_of(cfg: &Config) -> Transport {
-    match cfg.ipc.transport {
-        TransportKind::Pubsub => Transport::PubSub,
-        TransportKind::Blackboard => Transport::Blackboard,
     }
 }
 
@@ -152,7 +144,7 @@ pub fn run(
     let instance = cfg.ipc.instance.as_str();
     let node = ipc::node(instance, nodes::PLANT).map_err(anyhow::Error::msg)?;
     // The hard path's two hops (ipc.transport): the sample out, the commands in.
-    let transport = transport_of(cfg);
+    let transport = Transport::from(cfg.ipc.transport);
     let event = cfg.ipc.wait == WaitStrategy::Event;
     let mut sensor_tx = SensorWriter::open(transport, &node, instance, SensorOptions { event })
         .map_err(|e| sensor_slot_taken(&node, instance, transport, e))?;
@@ -271,8 +263,6 @@ pub fn run(
     let mut sources = Sources::new(cfg.ipc.active_source, sources::HandoverRules::of(cfg));
 
     let mut cycle = PlantCycle::new(cfg);
-    // Counted here for the last words; the recorder counts the rest from the rows.
-    let (mut misses, mut rejected_total, mut cycles_done) = (0u64, 0u64, 0u64);
     let loop_started_ns = monotonic_ns();
     let mut clock = PeriodicClock::new(
         period_ns,
@@ -396,8 +386,6 @@ pub fn run(
             ));
             break;
         }
-        misses += u64::from(valid.is_none());
-        rejected_total += u64::from(rejected_count);
         // Cycle step 3: hold or safe torque, the DAC, the arm over the period, the record.
         let verdict = Verdict {
             valid,
@@ -423,15 +411,10 @@ pub fn run(
         recorded.send(recorder::Recorded {
             record,
             sample: row,
-            flags: record.flags,
-            rejected_count,
             impostor_count: impostors,
-            standby,
-            active_source: record.active_source,
             event,
             refused_plan,
         });
-        cycles_done += 1;
         allocations_mark.get_or_insert_with(torqueloop_rt::AllocationCounts::now);
     }
     let loop_allocations =
@@ -458,7 +441,8 @@ pub fn run(
         },
     )?;
     eprintln!(
-        "plant: stopped after {cycles_done} cycles ({misses} deadline misses, {rejected_total} rejected commands); drives at zero torque"
+        "plant: stopped after {} cycles ({} deadline misses, {} rejected commands); drives at zero torque",
+        summary.metrics.cycles, summary.deadline_misses, summary.rejected_commands
     );
     Ok(summary)
 }

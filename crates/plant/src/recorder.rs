@@ -40,16 +40,9 @@ pub struct Recorded {
     pub record: CycleRecord,
     /// The closed-loop sample.
     pub sample: CycleSample,
-    /// The cycle's [`cycle_flags`].
-    pub flags: u32,
-    /// Commands refused this cycle.
-    pub rejected_count: u32,
-    /// Of those, impostors (a source id claimed from another port).
+    /// Of the commands refused this cycle (`record.rejected_count`), impostors (a source id
+    /// claimed from another port).
     pub impostor_count: u32,
-    /// Standby/backup commands this cycle.
-    pub standby: u32,
-    /// The source active after this cycle.
-    pub active_source: u32,
     /// A handover or fallback decided this cycle.
     pub event: Option<HandoverEvent>,
     /// A handover request refused as it reached the loop this cycle.
@@ -293,13 +286,14 @@ impl Recorder {
         }
         self.metrics.push(&row.sample);
         let s = &mut self.summary;
-        s.deadline_misses += u64::from(row.flags & cycle_flags::DEADLINE_MISSED != 0);
-        s.safe_torque_cycles += u64::from(row.flags & cycle_flags::SAFE_TORQUE != 0);
-        s.held_cycles += u64::from(row.flags & cycle_flags::HELD != 0);
-        s.rejected_commands += u64::from(row.rejected_count);
+        let r = &row.record;
+        s.deadline_misses += u64::from(r.flags & cycle_flags::DEADLINE_MISSED != 0);
+        s.safe_torque_cycles += u64::from(r.flags & cycle_flags::SAFE_TORQUE != 0);
+        s.held_cycles += u64::from(r.flags & cycle_flags::HELD != 0);
+        s.rejected_commands += u64::from(r.rejected_count);
         s.impostor_commands += u64::from(row.impostor_count);
-        s.standby_commands += u64::from(row.standby);
-        s.final_source = row.active_source;
+        s.standby_commands += u64::from(r.standby_commands);
+        s.final_source = r.active_source;
         for e in row.refused_plan.iter().chain(&row.event) {
             if s.handovers.len() < PlantFile::MAX_HANDOVERS {
                 s.handovers.push(handover_row(e));
@@ -380,7 +374,13 @@ mod tests {
 
     fn row(seq: u64, flags: u32) -> Recorded {
         Recorded {
-            record: CycleRecord::default(),
+            record: CycleRecord {
+                seq,
+                flags,
+                rejected_count: 1,
+                active_source: 1,
+                ..Default::default()
+            },
             sample: CycleSample {
                 seq,
                 t: seq as f64 * 0.0025,
@@ -392,11 +392,7 @@ mod tests {
                 theta_hat: [0.0; 7],
                 saturated: 0,
             },
-            flags,
-            rejected_count: 1,
             impostor_count: 0,
-            standby: 0,
-            active_source: 1,
             event: None,
             refused_plan: None,
         }

@@ -179,21 +179,6 @@ fn live_line(
     )
 }
 
-fn count(c: &mut LoopCounts, r: &CycleRecord, previous: Option<&CycleRecord>) {
-    *c = LoopCounts {
-        cycles: c.cycles + 1,
-        deadline_misses: c.deadline_misses + u64::from(r.flags & cycle_flags::DEADLINE_MISSED != 0),
-        rejected_commands: c.rejected_commands + u64::from(r.rejected_count),
-        saturated_cycles: c.saturated_cycles + u64::from(r.saturated != 0),
-        safe_torque_cycles: c.safe_torque_cycles
-            + u64::from(r.flags & cycle_flags::SAFE_TORQUE != 0),
-        held_cycles: c.held_cycles + u64::from(r.flags & cycle_flags::HELD != 0),
-        records_lost: c.records_lost + previous.map_or(0, |p| r.seq.saturating_sub(p.seq + 1)),
-        impostor_cycles: c.impostor_cycles
-            + u64::from(r.rejected & torqueloop_proto::reject_reason::IMPOSTOR != 0),
-    };
-}
-
 /// The files the supervisor streams into its `--out` directory.
 struct Files {
     dir: PathBuf,
@@ -370,8 +355,8 @@ pub fn run(
                     s.record(v);
                 }
             }
-            count(&mut counts, &r, previous.as_ref());
-            count(&mut second, &r, previous.as_ref());
+            counts.push(&r, previous.map(|p| p.seq));
+            second.push(&r, previous.map(|p| p.seq));
             if r.flags & cycle_flags::APPLIED != 0 {
                 variant = r.variant;
             }

@@ -75,6 +75,16 @@ impl core::str::FromStr for Transport {
     }
 }
 
+impl From<torqueloop_config::TransportKind> for Transport {
+    /// The transport `ipc.transport` names.
+    fn from(kind: torqueloop_config::TransportKind) -> Self {
+        match kind {
+            torqueloop_config::TransportKind::Pubsub => Self::PubSub,
+            torqueloop_config::TransportKind::Blackboard => Self::Blackboard,
+        }
+    }
+}
+
 /// What went wrong setting up a port. Every message says what to do.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum TransportError {

@@ -304,3 +304,20 @@ pub fn closed_loop_figures(j: &serde_json::Value) -> Vec<serde_json::Value> {
     .map(|k| j[k].clone())
     .collect()
 }
+
+/// `torqueloop run --mode lockstep --json` of `configs/paper-<preset>.toml` on instance `inst`
+/// with `extra` arguments; panics with its stderr unless it succeeds, returns its report.
+pub fn lockstep_report(preset: &str, inst: &str, extra: &[&str]) -> serde_json::Value {
+    let mut cmd = binary("torqueloop");
+    cmd.args(["run", "--mode", "lockstep", "--json", "--quiet", "--config"])
+        .arg(config(&format!("paper-{preset}.toml")))
+        .args(["--set", &format!("ipc.instance={inst}")])
+        .args(extra);
+    let out = run(&mut cmd);
+    assert!(
+        out.status.success(),
+        "{preset}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    json(&out)
+}

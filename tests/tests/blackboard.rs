@@ -8,8 +8,8 @@ use std::time::{Duration, Instant};
 use torqueloop_config::Config;
 use torqueloop_proto::{ipc, reject_reason, services, SensorSample, TorqueCommand, LAYOUT_VERSION};
 use torqueloop_system_tests::{
-    binary, closed_loop_figures, config, json, process_args, read_json_file, run, spawn_quiet,
-    temp_dir, wait_with_timeout, Csv, KillOnDrop,
+    binary, closed_loop_figures, config, json, lockstep_report, process_args, read_json_file, run,
+    spawn_quiet, temp_dir, wait_with_timeout, Csv, KillOnDrop,
 };
 
 fn instance(tag: &str) -> String {
@@ -22,21 +22,7 @@ const BLACKBOARD: &str = "ipc.transport=blackboard";
 fn lockstep_over_the_blackboard_reproduces_the_offline_simulation_bit_for_bit() {
     for preset in ["spd", "spdhc"] {
         let inst = instance(&format!("bb{preset}"));
-        let out = run(binary("torqueloop")
-            .args(["run", "--mode", "lockstep", "--json", "--quiet", "--config"])
-            .arg(config(&format!("paper-{preset}.toml")))
-            .args([
-                "--set",
-                &format!("ipc.instance={inst}"),
-                "--set",
-                BLACKBOARD,
-            ]));
-        assert!(
-            out.status.success(),
-            "{}",
-            String::from_utf8_lossy(&out.stderr)
-        );
-        let j = json(&out);
+        let j = lockstep_report(preset, &inst, &["--set", BLACKBOARD]);
         let cfg = Config::load(&config(&format!("paper-{preset}.toml")), &[]).unwrap();
         let sim = serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap();
         assert_eq!(
@@ -459,25 +445,19 @@ fn every_wait_strategy_closes_the_loop_over_the_blackboard() {
     // sample-ready event beside it.
     for wait in ["spin", "event"] {
         let inst = instance(&format!("bbw{wait}"));
-        let out = run(binary("torqueloop")
-            .args(["run", "--mode", "lockstep", "--json", "--quiet", "--config"])
-            .arg(config("paper-spd.toml"))
-            .args([
-                "--set",
-                &format!("ipc.instance={inst}"),
+        let wait_set = format!("ipc.wait={wait}");
+        let j = lockstep_report(
+            "spd",
+            &inst,
+            &[
                 "--set",
                 BLACKBOARD,
                 "--set",
-                &format!("ipc.wait={wait}"),
+                &wait_set,
                 "--set",
                 "loop.duration_s=2",
-            ]));
-        assert!(
-            out.status.success(),
-            "{wait}: {}",
-            String::from_utf8_lossy(&out.stderr)
+            ],
         );
-        let j = json(&out);
         let cfg = Config::load(&config("paper-spd.toml"), &["loop.duration_s=2".into()]).unwrap();
         let sim = serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap();
         assert_eq!(closed_loop_figures(&j), closed_loop_figures(&sim), "{wait}");

@@ -6,27 +6,12 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 use torqueloop_config::Config;
 use torqueloop_system_tests::{
-    binary, closed_loop_figures, config, json, process_args, read_json_file, run, run_json,
-    spawn_quiet, temp_dir, wait_with_timeout,
+    binary, closed_loop_figures, config, json, lockstep_report, process_args, read_json_file, run,
+    run_json, spawn_quiet, temp_dir, wait_with_timeout,
 };
 
 fn instance(tag: &str) -> String {
     format!("t{}{tag}", std::process::id())
-}
-
-fn lockstep_report(preset: &str, inst: &str, extra: &[&str]) -> serde_json::Value {
-    let mut cmd = binary("torqueloop");
-    cmd.args(["run", "--mode", "lockstep", "--json", "--quiet", "--config"])
-        .arg(config(&format!("paper-{preset}.toml")))
-        .args(["--set", &format!("ipc.instance={inst}")])
-        .args(extra);
-    let out = run(&mut cmd);
-    assert!(
-        out.status.success(),
-        "{preset}: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    json(&out)
 }
 
 #[test]

@@ -92,8 +92,9 @@ pub struct Worker {
 }
 
 /// The notice of a swap carried out by `source` (`latency_ns` from the request, 0 for a
-/// scheduled swap).
-fn notice(e: &SwapEvent, source: u32, latency_ns: u64) -> SwapNotice {
+/// scheduled swap). Its message is the law it replaced, then the new law's `--set` overrides a
+/// line each, and its blend: what a replay needs to swap the same way at the same seq.
+fn notice(e: &SwapEvent, source: u32, latency_ns: u64, overrides: &str) -> SwapNotice {
     let mut n = SwapNotice {
         kind: notice_kind::SWAP,
         requested_seq: e.requested_seq,
@@ -104,10 +105,25 @@ fn notice(e: &SwapEvent, source: u32, latency_ns: u64) -> SwapNotice {
         from_source: source,
         to_source: source,
         bump: e.bump,
+        blend_cycles: e.blend_cycles,
         ..Default::default()
     };
-    n.message_len = put_text(&mut n.message, e.from);
+    let message = if overrides.is_empty() {
+        e.from.to_owned()
+    } else {
+        format!("{}\n{overrides}", e.from)
+    };
+    n.message_len = put_text(&mut n.message, &message);
     n
+}
+
+/// A request's `--set` overrides, one per line, trimmed, blank lines dropped.
+fn normalized_overrides(text: &str) -> Vec<String> {
+    text.lines()
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .map(String::from)
+        .collect()
 }
 
 fn respond(
@@ -150,8 +166,24 @@ impl Worker {
                 return refused;
             }
         };
+        // The overrides of the request being served (its id and text), for its notice.
+        let serving = std::cell::RefCell::new((u64::MAX, String::new()));
         let publish = |e: &SwapEvent, latency_ns: u64| {
-            let _ = ipc::publish(&notices, notice(e, self.source_id, latency_ns));
+            let overrides = match usize::try_from(e.id)
+                .ok()
+                .and_then(|i| self.cfg.swap.get(i))
+            {
+                Some(entry) if e.id < REQUEST_ID => entry.set.join("\n"),
+                _ => {
+                    let serving = serving.borrow();
+                    if serving.0 == e.id {
+                        serving.1.clone()
+                    } else {
+                        String::new()
+                    }
+                }
+            };
+            let _ = ipc::publish(&notices, notice(e, self.source_id, latency_ns, &overrides));
             if let Some(j) = journal.borrow_mut().as_mut() {
                 j.swap(e);
             }
@@ -187,6 +219,10 @@ impl Worker {
                 }
                 let req: SwitchRequest = *active;
                 let received = monotonic_ns();
+                *serving.borrow_mut() = (
+                    next_id,
+                    normalized_overrides(&get_text(&req.overrides, req.overrides_len)).join("\n"),
+                );
                 let (accepted, message, event) = self.handle(&req, next_id, &publish);
                 next_id += 1;
                 if !accepted {
@@ -258,13 +294,7 @@ impl Worker {
         else {
             return (false, format!("unknown variant #{}", req.variant), None);
         };
-        let text = get_text(&req.overrides, req.overrides_len);
-        let overrides: Vec<String> = text
-            .lines()
-            .map(str::trim)
-            .filter(|l| !l.is_empty())
-            .map(String::from)
-            .collect();
+        let overrides = normalized_overrides(&get_text(&req.overrides, req.overrides_len));
         let swap_cfg = match self.cfg.for_swap(VariantId::from(variant), &overrides) {
             Ok(c) => c,
             Err(e) => return (false, e.to_string(), None),

@@ -119,7 +119,9 @@ impl ControllerCycle {
             variant,
             seq: sample.seq,
             source_id: self.source_id,
-            reserved: 0,
+            gap: self.last_answered.map_or(0, |last| {
+                u32::try_from(sample.seq.saturating_sub(last)).unwrap_or(u32::MAX)
+            }),
             compute_ns: send_ns.saturating_sub(receive_ns),
             error: [step.error[0], step.error[1]],
             u: cmd.u,
@@ -200,7 +202,10 @@ mod tests {
         );
         assert!(cmd.u.iter().all(|u| u.is_finite()));
         assert_eq!(c.admit(&sample(0)), Admission::Repeat);
+        assert_eq!(st.gap, 0, "the first step follows no other");
         assert_eq!(c.admit(&sample(3)), Admission::Answer { missed: true });
+        let (_, st) = c.step(&sample(3), 300, || 400);
+        assert_eq!(st.gap, 3, "seqs 1 and 2 were never stepped on");
         let mut old = sample(4);
         old.layout_version = 1;
         assert_eq!(c.admit(&old), Admission::WrongLayout);

@@ -126,8 +126,9 @@ pub struct ControllerStatus {
     pub seq: u64,
     /// This controller's source id.
     pub source_id: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// Seqs since the previous sample this controller stepped on (1 when it missed none; 0 on
+    /// its first step): a recording tells from it which samples the law saw.
+    pub gap: u32,
     /// Time spent computing u (ns).
     pub compute_ns: u64,
     /// q̄ (rad).
@@ -324,9 +325,10 @@ pub struct SwapNotice {
     pub bump: [f64; JOINTS],
     /// Bytes used in `message`.
     pub message_len: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
-    /// Why it was refused; UTF-8.
+    /// A swap's blend length in cycles (0 otherwise).
+    pub blend_cycles: u32,
+    /// Why it was refused; for a swap carried out, the law it replaced, then the new law's
+    /// `--set` overrides, a line each. UTF-8.
     pub message: [u8; NOTICE_MESSAGE],
 }
 
@@ -344,7 +346,7 @@ impl Default for SwapNotice {
             to_source: 0,
             bump: [f64::NAN; JOINTS],
             message_len: 0,
-            reserved: 0,
+            blend_cycles: 0,
             message: [0; NOTICE_MESSAGE],
         }
     }
@@ -388,7 +390,7 @@ pin_layout!(CycleRecord, size 208, align 8, {
     saturated @ 80, standby_commands @ 84, q @ 88, error @ 104, u @ 120, tau @ 136, theta_hat @ 152,
 });
 pin_layout!(ControllerStatus, size 120, align 8, {
-    layout_version @ 0, variant @ 4, seq @ 8, source_id @ 16, reserved @ 20, compute_ns @ 24,
+    layout_version @ 0, variant @ 4, seq @ 8, source_id @ 16, gap @ 20, compute_ns @ 24,
     error @ 32, u @ 48, theta_hat @ 64,
 });
 pin_layout!(SwitchRequest, size 2072, align 8, {});
@@ -420,7 +422,7 @@ mod tests {
                 sample_publish_ns, command_arrival_ns, controller_receive_ns, controller_send_ns,
                 active_source, variant, rejected, rejected_count, saturated, standby_commands, q, error, u,
                 tau, theta_hat),
-            fields!(ControllerStatus: layout_version, variant, seq, source_id, reserved,
+            fields!(ControllerStatus: layout_version, variant, seq, source_id, gap,
                 compute_ns, error, u, theta_hat),
         ];
         let doc = include_str!("../../../docs/protocol.md");

@@ -6,7 +6,7 @@ use crate::ReportError;
 use hdrhistogram::serialization::interval_log::{
     IntervalLogIterator, IntervalLogWriterBuilder, LogEntry, Tag,
 };
-use hdrhistogram::serialization::{Deserializer, V2Serializer};
+use hdrhistogram::serialization::{Deserializer, V2DeflateSerializer};
 use hdrhistogram::Histogram;
 use std::io::{self, Write};
 use std::path::Path;
@@ -42,16 +42,35 @@ pub fn write_interval_log(
     tag: &str,
     intervals: &[(Duration, Duration, Histogram<u64>)],
 ) -> io::Result<()> {
-    let mut serializer = V2Serializer::new();
-    let mut log = IntervalLogWriterBuilder::new()
-        .add_comment(&format!("torqueloop stage {tag}, values in ns"))
-        .with_start_time(SystemTime::now())
-        .begin_log_with(w, &mut serializer)?;
+    let mut serializer = V2DeflateSerializer::new();
+    let mut header = Vec::new();
+    write_log_header(&mut header, tag, SystemTime::now())?;
+    w.write_all(&header)?;
+    let mut log = IntervalLogWriterBuilder::new().begin_log_with(w, &mut serializer)?;
     for (start, length, h) in intervals {
         log.write_histogram(h, *start, *length, Tag::new(tag))
             .map_err(|e| io::Error::other(format!("cannot write interval of {tag}: {e:?}")))?;
     }
     Ok(())
+}
+
+/// The header of an interval log as HdrHistogram's own implementations write it: the format
+/// version, `StartTime` and `BaseTime` (both the run's start, so interval timestamps are seconds
+/// since it), and the column legend. The intervals that follow carry compressed V2 payloads
+/// (`HISTFAAA…`, what every HdrHistogram reader decodes).
+fn write_log_header(w: &mut impl Write, tag: &str, start_time: SystemTime) -> io::Result<()> {
+    let secs = start_time
+        .duration_since(SystemTime::UNIX_EPOCH)
+        .unwrap_or_default()
+        .as_secs_f64();
+    writeln!(w, "#[torqueloop stage {tag}, values in ns]")?;
+    writeln!(w, "#[Histogram log format version 1.3]")?;
+    writeln!(w, "#[StartTime: {secs:.3} (seconds since epoch)]")?;
+    writeln!(w, "#[BaseTime: {secs:.3} (seconds since epoch)]")?;
+    writeln!(
+        w,
+        "\"StartTimestamp\",\"Interval_Length\",\"Interval_Max\",\"Interval_Compressed_Histogram\""
+    )
 }
 
 /// An HdrHistogram interval log written as the run goes: the header once, then one interval
@@ -60,7 +79,7 @@ pub fn write_interval_log(
 pub struct IntervalLogAppender {
     file: io::BufWriter<std::fs::File>,
     tag: String,
-    serializer: V2Serializer,
+    serializer: V2DeflateSerializer,
     start_time: SystemTime,
 }
 
@@ -74,18 +93,14 @@ impl IntervalLogAppender {
         let mut log = Self {
             file: io::BufWriter::new(file),
             tag: tag.to_owned(),
-            serializer: V2Serializer::new(),
+            serializer: V2DeflateSerializer::new(),
             start_time,
         };
         let io = |source| ReportError::Io {
             path: path.display().to_string(),
             source,
         };
-        IntervalLogWriterBuilder::new()
-            .add_comment(&format!("torqueloop stage {tag}, values in ns"))
-            .with_start_time(start_time)
-            .begin_log_with(&mut log.file, &mut log.serializer)
-            .map_err(io)?;
+        write_log_header(&mut log.file, tag, start_time).map_err(io)?;
         log.file.flush().map_err(io)?;
         Ok(log)
     }
@@ -117,7 +132,7 @@ impl IntervalLogAppender {
         Ok(Self {
             file,
             tag: tag.to_owned(),
-            serializer: V2Serializer::new(),
+            serializer: V2DeflateSerializer::new(),
             // A start time no clock could have written (NaN, huge) is replaced by ours.
             start_time: Duration::try_from_secs_f64(secs)
                 .ok()

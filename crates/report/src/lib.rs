@@ -531,6 +531,29 @@ mod file_tests {
         std::fs::write(&path, &log).unwrap();
         let back = read_interval_log(&path).unwrap();
         assert_eq!(back.iter().map(|h| h.len()).collect::<Vec<_>>(), [1, 2]);
+        // The format as HdrHistogram's other implementations write it: version, StartTime and
+        // BaseTime headers, the legend, and compressed V2 payloads (cookie 0x1c849314).
+        let text = String::from_utf8(log.clone()).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert!(
+            lines.contains(&"#[Histogram log format version 1.3]"),
+            "{text}"
+        );
+        assert!(
+            lines.iter().any(|l| l.starts_with("#[StartTime: ")),
+            "{text}"
+        );
+        assert!(
+            lines.iter().any(|l| l.starts_with("#[BaseTime: ")),
+            "{text}"
+        );
+        assert!(
+            lines.iter().any(|l| l.starts_with("\"StartTimestamp\"")),
+            "{text}"
+        );
+        let intervals: Vec<&&str> = lines.iter().filter(|l| l.starts_with("Tag=")).collect();
+        assert_eq!(intervals.len(), 2, "{text}");
+        assert!(intervals.iter().all(|l| l.contains(",HISTFAAA")), "{text}");
         // A cut log is refused, not half read.
         std::fs::write(&path, &log[..log.len() - 10]).unwrap();
         assert!(read_interval_log(&path).is_err());

@@ -32,7 +32,12 @@ pub type SupervisorReport = torqueloop_report::artifacts::SupervisorFile;
 /// The live view's line for one swap, handover or fallback: when requested, when effective,
 /// the switch latency in cycles and µs, the bump, or the refusal and its reason.
 pub fn notice_line(n: &SwapNotice, period_s: f64) -> String {
-    let message = get_text(&n.message, n.message_len);
+    let text = get_text(&n.message, n.message_len);
+    // A swap carried out says the law it replaced on its first line (its overrides follow).
+    let message = match (n.kind, n.accepted == 1) {
+        (notice_kind::SWAP, true) => text.lines().next().unwrap_or_default().to_owned(),
+        _ => text,
+    };
     let variant = u8::try_from(n.variant)
         .ok()
         .and_then(Variant::from_wire_id)

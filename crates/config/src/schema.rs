@@ -30,6 +30,10 @@ pub struct Config {
     pub plant: PlantSection,
     /// `[rt]`: cores, priorities and memory locking of the three processes.
     pub rt: RtSection,
+    /// `[record]`: the run's MCAP recording.
+    pub record: RecordSection,
+    /// `[live]`: the Foxglove WebSocket live view.
+    pub live: LiveSection,
     /// `[[swap]]`: variant swaps at fixed times, carried out by the controller.
     pub swap: Vec<SwapSection>,
 }
@@ -47,7 +51,57 @@ impl Default for Config {
             ipc: IpcSection::default(),
             plant: PlantSection::default(),
             rt: RtSection::default(),
+            record: RecordSection::default(),
+            live: LiveSection::default(),
             swap: Vec::new(),
+        }
+    }
+}
+
+/// `[record]`: the MCAP recording the plant's recorder thread writes (`run.mcap` in the run
+/// directory, or `--record FILE`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordSection {
+    /// Write `run.mcap` beside the other files when the run has an output directory.
+    pub mcap: bool,
+    /// Start a new file once this one holds this many MiB (0: never).
+    pub rotate_mib: u64,
+    /// Start a new file after this many seconds of loop time (0: never).
+    pub rotate_s: u64,
+    /// Bytes of messages per compressed chunk (KiB): a chunk is also closed every second, so a
+    /// kill loses at most the last second.
+    pub chunk_kib: u64,
+}
+
+impl Default for RecordSection {
+    fn default() -> Self {
+        Self {
+            mcap: true,
+            // ~1.4 KiB a cycle before compression, ~0.3 after: 1 GiB holds about a day at 400 Hz.
+            rotate_mib: 1024,
+            rotate_s: 0,
+            chunk_kib: 256,
+        }
+    }
+}
+
+/// `[live]`: what the live view (`--live ADDR`) sends.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LiveSection {
+    /// Cycle records and statuses sent per second (decimated; latency summaries and events are
+    /// always sent).
+    pub rate_hz: f64,
+    /// Accept a listen address that is not loopback (the view has no authentication).
+    pub allow_remote: bool,
+}
+
+impl Default for LiveSection {
+    fn default() -> Self {
+        Self {
+            rate_hz: 50.0,
+            allow_remote: false,
         }
     }
 }

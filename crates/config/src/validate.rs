@@ -11,6 +11,13 @@ use crate::{Config, ConfigError};
 const MAX_HANDOVER_MIN_VALID_CYCLES: u32 = 60_000;
 use toml::de::{DeTable, DeValue};
 
+/// The largest recording file before rotation (MiB).
+const MAX_ROTATE_MIB: u64 = 1 << 20;
+/// The largest compressed chunk of a recording (KiB).
+const MAX_CHUNK_KIB: u64 = 64 * 1024;
+/// The most cycle records a second the live view may send.
+const MAX_LIVE_RATE_HZ: f64 = 1000.0;
+
 /// The most stack a loop process may prefault (KiB).
 const MAX_PREFAULT_STACK_KIB: u64 = 64 * 1024;
 
@@ -347,6 +354,39 @@ pub(crate) fn validate(
                 &format!("must be ≤ {MAX_BLEND_CYCLES}"),
             ));
         }
+    }
+
+    let r = &cfg.record;
+    if r.rotate_mib > MAX_ROTATE_MIB {
+        return Err(c.fail(
+            "record.rotate_mib",
+            r.rotate_mib,
+            &format!("must be 0 (never rotate) or at most {MAX_ROTATE_MIB} (1 TiB)"),
+        ));
+    }
+    if r.rotate_s > MAX_DURATION_S as u64 {
+        return Err(c.fail(
+            "record.rotate_s",
+            r.rotate_s,
+            "must be 0 (never rotate) or at most a year of seconds",
+        ));
+    }
+    if !(4..=MAX_CHUNK_KIB).contains(&r.chunk_kib) {
+        return Err(c.fail(
+            "record.chunk_kib",
+            r.chunk_kib,
+            &format!(
+                "must be in 4..={MAX_CHUNK_KIB} (a chunk is held in memory until it is written)"
+            ),
+        ));
+    }
+    let live = &cfg.live;
+    if !(live.rate_hz.is_finite() && live.rate_hz > 0.0 && live.rate_hz <= MAX_LIVE_RATE_HZ) {
+        return Err(c.fail(
+            "live.rate_hz",
+            live.rate_hz,
+            &format!("must be > 0 and at most {MAX_LIVE_RATE_HZ} messages per second per channel"),
+        ));
     }
 
     let m = &cfg.metrics;

@@ -82,6 +82,26 @@ impl Variant {
         Self::ALL.get(usize::from(id)).copied()
     }
 
+    /// The variant number reserved for a law outside torqueloop: an external controller (such
+    /// as `clients/python`'s) puts it in `TorqueCommand::variant`. No [`Variant`] has it, so
+    /// it is never selectable (`--variant`, `[[swap]]`, switch requests refuse it); live lines
+    /// and reports show it as [`Variant::EXTERNAL_NAME`].
+    pub const EXTERNAL_WIRE_ID: u8 = 255;
+
+    /// How live lines and reports name [`Variant::EXTERNAL_WIRE_ID`].
+    pub const EXTERNAL_NAME: &'static str = "external";
+
+    /// The name to show for the variant number `id` a sample carries: a variant's id (`spd`),
+    /// [`Variant::EXTERNAL_NAME`] for [`Variant::EXTERNAL_WIRE_ID`], `None` for a number no law
+    /// has (such as `u32::MAX`, a cycle without an applied command).
+    pub fn wire_name(id: u32) -> Option<&'static str> {
+        match u8::try_from(id) {
+            Ok(Self::EXTERNAL_WIRE_ID) => Some(Self::EXTERNAL_NAME),
+            Ok(id) => Self::from_wire_id(id).map(Self::id),
+            Err(_) => None,
+        }
+    }
+
     /// Whether the law uses the exact parameters instead of estimating them.
     pub fn is_exact(self) -> bool {
         matches!(
@@ -220,5 +240,32 @@ impl<const N: usize, const P: usize> LawSpec<N, P> {
     pub fn with_variant(mut self, variant: Variant) -> Self {
         self.variant = variant;
         self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_external_variant_number_is_reserved_and_named() {
+        assert!(Variant::ALL
+            .iter()
+            .all(|v| v.wire_id() != Variant::EXTERNAL_WIRE_ID));
+        assert_eq!(Variant::from_wire_id(Variant::EXTERNAL_WIRE_ID), None);
+        assert!(
+            Variant::from_id(Variant::EXTERNAL_NAME).is_err(),
+            "not selectable"
+        );
+        assert_eq!(
+            Variant::wire_name(u32::from(Variant::EXTERNAL_WIRE_ID)),
+            Some("external")
+        );
+        for v in Variant::ALL {
+            assert_eq!(Variant::wire_name(u32::from(v.wire_id())), Some(v.id()));
+        }
+        assert_eq!(Variant::wire_name(7), None);
+        assert_eq!(Variant::wire_name(u32::MAX), None);
+        assert_eq!(Variant::wire_name(256 + 255), None);
     }
 }

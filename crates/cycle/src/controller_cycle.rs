@@ -56,6 +56,17 @@ impl ControllerCycle {
     /// flagged `STANDBY` if `standby`).
     pub fn new(cfg: &Config, source_id: u32, standby: bool) -> Result<Self, SetupError> {
         let schedule = crate::swap::scheduled_swaps(cfg).map_err(Box::new)?;
+        Self::with_schedule(cfg, source_id, standby, schedule)
+    }
+
+    /// The law of `cfg` swapping by `schedule` (in seq order) instead of its `[[swap]]`
+    /// entries: a replay of a recorded run ([`crate::swap::recorded_swaps`]).
+    pub fn with_schedule(
+        cfg: &Config,
+        source_id: u32,
+        standby: bool,
+        schedule: Vec<PendingSwap>,
+    ) -> Result<Self, SetupError> {
         Ok(Self {
             core: ControllerCore::new(cfg)?,
             swapper: Swapper::default(),

@@ -25,6 +25,7 @@ pub mod swap;
 
 pub use controller_cycle::{Admission, ControllerCycle};
 pub use plant_cycle::{judge, Decision, PlantCycle, PlantStep, Stamps, TorqueHold, Verdict};
+pub use swap::{recorded_swaps, RecordedSwap};
 
 pub use metrics::{Metrics, MetricsAccumulator, MetricsError};
 

@@ -287,6 +287,56 @@ pub fn scheduled_swaps(cfg: &Config) -> Result<Vec<PendingSwap>, ScheduleError> 
     Ok(out)
 }
 
+/// A swap as a recording tells it, to be carried out again at the same seq: the law, its
+/// overrides and blend, and the first seq it computed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordedSwap {
+    /// The first seq under the new law.
+    pub effective_seq: u64,
+    /// The new law.
+    pub variant: torqueloop_config::VariantId,
+    /// Its `controller.*` overrides of the Table I preset.
+    pub set: Vec<String>,
+    /// Its blend length.
+    pub blend_cycles: u32,
+}
+
+/// The schedule that swaps as `swaps` did (in seq order), each law built and checked as the
+/// controller built it. A swap prepared for its seq transfers θ̂ exactly as one requested for
+/// the next cycle, so replaying a run's requests and its `[[swap]]` entries alike this way
+/// computes the same commands.
+pub fn recorded_swaps(
+    cfg: &Config,
+    swaps: &[RecordedSwap],
+) -> Result<Vec<PendingSwap>, ScheduleError> {
+    let mut order: Vec<&RecordedSwap> = swaps.iter().collect();
+    order.sort_by_key(|s| s.effective_seq);
+    order
+        .into_iter()
+        .enumerate()
+        .map(|(index, s)| {
+            let fail = |reason: String| ScheduleError {
+                index,
+                at_s: s.effective_seq as f64 * cfg.r#loop.period_s,
+                variant: s.variant.id(),
+                reason,
+            };
+            let swap_cfg = cfg
+                .for_swap(s.variant, &s.set)
+                .map_err(|e| fail(e.to_string()))?;
+            let core =
+                ControllerCore::new(&swap_cfg).map_err(|e: SetupError| fail(e.to_string()))?;
+            Ok(PendingSwap {
+                id: index as u64,
+                law: *core.law(),
+                at_seq: Some(s.effective_seq),
+                blend_cycles: s.blend_cycles,
+                requested_seq: None,
+            })
+        })
+        .collect()
+}
+
 /// Offers the next scheduled swap when none is in progress (`schedule` is in time order).
 #[inline]
 pub fn feed(swapper: &mut Swapper, schedule: &[PendingSwap], next: &mut usize) {

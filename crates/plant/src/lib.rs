@@ -16,6 +16,7 @@ pub mod authority;
 pub mod collect;
 pub mod handover;
 pub mod recorder;
+pub mod recording;
 pub mod sources;
 pub mod startup;
 
@@ -134,12 +135,14 @@ fn run_baseline(cfg: &Config, shutdown: &Shutdown, out: Option<&Path>) -> anyhow
 }
 
 /// Runs the plant until the configured number of cycles or a shutdown request; writes
-/// `plant.json` and `trajectory.csv` into `out` if given.
+/// `plant.json` and `trajectory.csv` into `out` if given, and the MCAP recording to `record`
+/// (default: `run.mcap` in `out`, see [`recording::path_of`]).
 pub fn run(
     cfg: &Config,
     shutdown: &Shutdown,
     wait_for_supervisor: bool,
     out: Option<&Path>,
+    record: Option<&Path>,
 ) -> anyhow::Result<PlantSummary> {
     let instance = cfg.ipc.instance.as_str();
     let node = ipc::node(instance, nodes::PLANT).map_err(anyhow::Error::msg)?;
@@ -192,7 +195,15 @@ pub fn run(
     if let Some(dir) = out {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     }
-    let (mut recorded, recorder) = recorder::channel(cfg, out, lockstep)?;
+    let record = recording::path_of(cfg, out, record);
+    if let Some(dir) = record.as_deref().and_then(Path::parent) {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+    }
+    let (mut recorded, recorder) =
+        recorder::channel_recording(cfg, out, record.as_deref(), lockstep)?;
     let counters = std::sync::Arc::clone(recorded.counters_arc());
     // It starts streaming (and creates its cycle-record publisher) once the loop is about to
     // start; `false`, or a dropped sender, means it never will.
@@ -360,6 +371,11 @@ pub fn run(
             collected.secondary.map(|s| s.0),
         );
         let arrival_ns = collected.arrival_ns(valid.as_ref());
+        let commands = [
+            collected.primary.map(|p| p.0),
+            collected.secondary.map(|s| s.0),
+        ];
+        let applied_source = valid.map(|v| v.source_id);
         let Collection {
             rejected,
             rejected_count,
@@ -411,6 +427,9 @@ pub fn run(
         recorded.send(recorder::Recorded {
             record,
             sample: row,
+            sensor: sample,
+            commands,
+            applied_source,
             impostor_count: impostors,
             event,
             refused_plan,

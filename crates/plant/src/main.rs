@@ -21,9 +21,12 @@ struct Args {
     /// Wait for a supervisor to subscribe before the first tick.
     #[arg(long)]
     wait_supervisor: bool,
-    /// Write plant.json and trajectory.csv here at the end.
+    /// Write plant.json, trajectory.csv and run.mcap here, as the run goes.
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Record the run to this MCAP file (default: run.mcap in --out, unless record.mcap = false).
+    #[arg(long, value_name = "FILE")]
+    record: Option<PathBuf>,
 }
 
 #[global_allocator]
@@ -47,6 +50,12 @@ fn run() -> anyhow::Result<()> {
     }
     let cfg = Config::load_or_builtin(args.config.as_deref(), &set)?;
     let shutdown = torqueloop_rt::Shutdown::install()?;
-    torqueloop_plant::run(&cfg, &shutdown, args.wait_supervisor, args.out.as_deref())?;
+    torqueloop_plant::run(
+        &cfg,
+        &shutdown,
+        args.wait_supervisor,
+        args.out.as_deref(),
+        args.record.as_deref(),
+    )?;
     Ok(())
 }

@@ -13,6 +13,7 @@
 //! plant.json once a second — so memory stays fixed however long the run and a SIGKILL of the
 //! plant loses at most the last second.
 
+use crate::recording::Recording;
 use crate::sources::HandoverEvent;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -20,12 +21,18 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use torqueloop_cycle::{CycleSample, MetricsAccumulator};
 use torqueloop_model::Vector;
-use torqueloop_proto::{cycle_flags, ipc, CycleRecord};
+use torqueloop_proto::{cycle_flags, ipc, CycleRecord, SensorSample, TorqueCommand};
 use torqueloop_report::artifacts::{
     write_json_atomic, Allocations, CsvAppender, HandoverRow, PlantFile, TrajectoryRow, PLANT_JSON,
     TRAJECTORY_CSV,
 };
 use torqueloop_report::ReportError;
+
+/// The recording's subscriptions: controller statuses and swap notices.
+type Feeds = (
+    ipc::Subscriber<torqueloop_proto::ControllerStatus>,
+    ipc::Subscriber<torqueloop_proto::SwapNotice>,
+);
 
 /// Rows the ring holds: 20 s at 400 Hz, so a recorder stalled by a slow disk for seconds
 /// loses nothing.
@@ -40,6 +47,13 @@ pub struct Recorded {
     pub record: CycleRecord,
     /// The closed-loop sample.
     pub sample: CycleSample,
+    /// The sensor sample as published (what the controllers computed on).
+    pub sensor: SensorSample,
+    /// The commands kept from the wanted sources this cycle (the active one, and a standby or
+    /// a handover's new source), applied or not.
+    pub commands: [Option<TorqueCommand>; 2],
+    /// The source whose command was applied, if one was.
+    pub applied_source: Option<u32>,
     /// Of the commands refused this cycle (`record.rejected_count`), impostors (a source id
     /// claimed from another port).
     pub impostor_count: u32,
@@ -127,6 +141,7 @@ pub struct Recorder {
     variant: String,
     period_s: f64,
     started: Instant,
+    recording: Option<Recording>,
 }
 
 /// The two ends: the sender for the hard thread, the recorder for its own thread.
@@ -135,10 +150,28 @@ pub fn channel(
     out: Option<&Path>,
     lockstep: bool,
 ) -> Result<(RecordSender, Recorder), ReportError> {
+    channel_recording(cfg, out, None, lockstep)
+}
+
+/// [`channel`], also writing the MCAP recording to `record` (see [`crate::recording::path_of`]).
+pub fn channel_recording(
+    cfg: &torqueloop_config::Config,
+    out: Option<&Path>,
+    record: Option<&Path>,
+    lockstep: bool,
+) -> Result<(RecordSender, Recorder), ReportError> {
     let (producer, consumer) = rtrb::RingBuffer::new(RING_ROWS);
     let counters = Arc::new(HardCounters::default());
     let trajectory = out
         .map(|dir| CsvAppender::create(&dir.join(TRAJECTORY_CSV)))
+        .transpose()?;
+    let recording = record
+        .map(|path| {
+            Recording::create(path, cfg, lockstep).map_err(|e| ReportError::Io {
+                path: path.display().to_string(),
+                source: std::io::Error::other(e.to_string()),
+            })
+        })
         .transpose()?;
     let variant = cfg.controller.variant.id().to_owned();
     let metrics = MetricsAccumulator::new(Vector::<2>::from(cfg.board.torque_limit), &cfg.metrics);
@@ -164,6 +197,9 @@ pub fn channel(
         sample_resends: 0,
         loop_allocations: Allocations::default(),
         heap_live_bytes: 0,
+        recording: record.map(|p| p.display().to_string()),
+        recording_bytes: 0,
+        recording_error: None,
     };
     Ok((
         RecordSender {
@@ -182,6 +218,7 @@ pub fn channel(
             variant,
             period_s: cfg.r#loop.period_s,
             started: Instant::now(),
+            recording,
         },
     ))
 }
@@ -217,6 +254,7 @@ impl Recorder {
         // Kept for the whole run, on this thread (iceoryx2 ports are not `Send`).
         let mut _node = None;
         let mut publisher = None;
+        let mut feeds = None;
         if let Some((instance, ready)) = fan_out {
             let opened = ipc::node(&instance, "torqueloop-plant-records")
                 .map_err(|e| e.to_string())
@@ -233,6 +271,12 @@ impl Recorder {
             match opened {
                 Ok((node, p)) => {
                     publisher = Some(p);
+                    // A recording also takes every controller's status and every notice
+                    // (fan-out services: a subscriber more costs the loop nothing), subscribed
+                    // before the loop starts so that the first statuses are not lost.
+                    if self.recording.is_some() {
+                        feeds = Self::subscribe_feeds(&node, &instance);
+                    }
                     _node = Some(node);
                     let _ = ready.send(Ok(()));
                 }
@@ -242,20 +286,46 @@ impl Recorder {
                 }
             }
         }
-        self.stream(publisher.as_ref()).inspect_err(|e| {
-            eprintln!("plant: the recorder stopped: {e}; the loop goes on without its files");
-        })
+        self.stream(publisher.as_ref(), feeds.as_ref())
+            .inspect_err(|e| {
+                eprintln!("plant: the recorder stopped: {e}; the loop goes on without its files");
+            })
+    }
+
+    fn subscribe_feeds(node: &iceoryx2::node::Node<ipc::Service>, instance: &str) -> Option<Feeds> {
+        let opened = ipc::status(node, instance)
+            .and_then(|s| ipc::subscriber(&s))
+            .and_then(|status| {
+                let notices = ipc::subscriber(&ipc::swap_events(node, instance)?)?;
+                Ok((status, notices))
+            });
+        opened
+            .inspect_err(|e| {
+                eprintln!("plant: the recording gets no controller status or notices: {e}")
+            })
+            .ok()
     }
 
     fn stream(
         mut self,
         fan_out: Option<&ipc::Publisher<CycleRecord>>,
+        feeds: Option<&Feeds>,
     ) -> Result<Self, ReportError> {
         let mut next_flush = Instant::now() + FLUSH_EVERY;
         loop {
             let abandoned = self.consumer.is_abandoned();
             while let Ok(row) = self.consumer.pop() {
                 self.take(&row, fan_out)?;
+            }
+            if let Some((status, notices)) = feeds {
+                while let Ok(Some(s)) = status.receive() {
+                    let s = *s;
+                    self.recorded(|r| r.status(&s));
+                }
+                while let Ok(Some(n)) = notices.receive() {
+                    let n = *n;
+                    self.recorded(|r| r.notice(&n));
+                }
             }
             if abandoned && self.consumer.is_empty() {
                 break;
@@ -276,6 +346,22 @@ impl Recorder {
         Ok(self)
     }
 
+    /// Writes to the recording; a failure (a full disk) ends the recording, said once and in
+    /// plant.json, and the run goes on.
+    fn recorded(
+        &mut self,
+        write: impl FnOnce(&mut Recording) -> Result<(), torqueloop_record::RecordError>,
+    ) {
+        if let Some(r) = &mut self.recording {
+            if let Err(e) = write(r) {
+                eprintln!("plant: the recording stopped: {e}; the run goes on without it");
+                self.summary.recording_bytes = r.bytes_written();
+                self.summary.recording_error = Some(e.to_string());
+                self.recording = None;
+            }
+        }
+    }
+
     fn take(
         &mut self,
         row: &Recorded,
@@ -284,6 +370,7 @@ impl Recorder {
         if let Some(p) = fan_out {
             self.fan_out_failures += u64::from(!ipc::publish(p, row.record));
         }
+        self.recorded(|r| r.cycle(row));
         self.metrics.push(&row.sample);
         let s = &mut self.summary;
         let r = &row.record;
@@ -317,6 +404,9 @@ impl Recorder {
         s.sample_resends = c.sample_resends.load(Ordering::Relaxed);
         s.interrupted = c.interrupted.load(Ordering::Relaxed);
         s.heap_live_bytes = torqueloop_rt::live_heap_bytes();
+        if let Some(r) = &self.recording {
+            s.recording_bytes = r.bytes_written();
+        }
         let wall_s = self.started.elapsed().as_secs_f64();
         s.cycles_per_s = if wall_s > 0.0 {
             s.metrics.cycles as f64 / wall_s
@@ -327,6 +417,7 @@ impl Recorder {
 
     /// Flushes the rows and rewrites plant.json (`complete: false`).
     fn checkpoint(&mut self) -> Result<(), ReportError> {
+        self.recorded(Recording::flush);
         self.refresh();
         if let Some(w) = &mut self.trajectory {
             w.flush()?;
@@ -354,6 +445,7 @@ impl Recorder {
         final_tau: [f64; 2],
         loop_allocations: Allocations,
     ) -> Result<PlantFile, ReportError> {
+        self.recorded(Recording::finish);
         self.refresh();
         self.summary.final_tau = final_tau;
         self.summary.loop_allocations = loop_allocations;
@@ -392,6 +484,12 @@ mod tests {
                 theta_hat: [0.0; 7],
                 saturated: 0,
             },
+            sensor: SensorSample {
+                seq,
+                ..Default::default()
+            },
+            commands: [None; 2],
+            applied_source: None,
             impostor_count: 0,
             event: None,
             refused_plan: None,

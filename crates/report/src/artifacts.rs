@@ -293,6 +293,15 @@ pub struct PlantFile {
     /// over a long run means no leak (RSS also counts the allocator's fragmentation).
     #[serde(default)]
     pub heap_live_bytes: u64,
+    /// The MCAP recording, if one was written: its first file.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording: Option<String>,
+    /// Bytes of the recording on disk (all its files).
+    #[serde(default)]
+    pub recording_bytes: u64,
+    /// Why the recording stopped before the run did (the run went on without it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recording_error: Option<String>,
 }
 
 impl PlantFile {

@@ -259,9 +259,7 @@ fn swaps(
             let variant = h
                 .effective_seq
                 .and_then(|seq| handover_variants.get(&seq).copied().flatten())
-                .and_then(|w| u8::try_from(w).ok())
-                .and_then(torqueloop_control::Variant::from_wire_id)
-                .map(|v| v.id());
+                .and_then(torqueloop_control::Variant::wire_name);
             v["variant"] = json!(variant);
             swaps.push(v);
         }

@@ -10,6 +10,7 @@
 #![deny(missing_docs)]
 
 pub mod commands;
+pub mod live;
 
 use anyhow::Context;
 use hdrhistogram::Histogram;
@@ -38,10 +39,8 @@ pub fn notice_line(n: &SwapNotice, period_s: f64) -> String {
         (notice_kind::SWAP, true) => text.lines().next().unwrap_or_default().to_owned(),
         _ => text,
     };
-    let variant = u8::try_from(n.variant)
-        .ok()
-        .and_then(Variant::from_wire_id)
-        .map_or_else(|| format!("#{}", n.variant), |v| v.id().to_owned());
+    let variant =
+        Variant::wire_name(n.variant).map_or_else(|| format!("#{}", n.variant), str::to_owned);
     let bump = if n.bump.iter().all(|b| b.is_finite()) {
         format!("bump |Δu| = ({:.3e}, {:.3e}) N·m", n.bump[0], n.bump[1])
     } else {
@@ -169,10 +168,7 @@ fn live_line(
     let last = |i: usize| stages[i].last_second;
     let all = |i: usize| Percentiles::of(&stages[i].total);
     let (late_s, late_a, rtt_s, rtt_a) = (last(0), all(0), last(4), all(4));
-    let variant = u8::try_from(variant)
-        .ok()
-        .and_then(Variant::from_wire_id)
-        .map_or("—", |v| v.id());
+    let variant = Variant::wire_name(variant).unwrap_or("—");
     format!(
         "T+{:>4}s {variant:<11} | late p99/max {:>6.1}/{:>7.1} us (run {:>6.1}/{:>7.1}) | rtt p99/max {:>6.1}/{:>7.1} us (run {:>6.1}/{:>7.1}) | misses {:>3} (run {:>4}) rejected {:>3} (run {:>4}, impostor {}) | ‖q̄‖ {:.5} rad",
         at.as_secs(),
@@ -267,8 +263,19 @@ pub fn run(
     quiet: bool,
     out: Option<&Path>,
     resume: bool,
+    live: Option<std::net::SocketAddr>,
 ) -> anyhow::Result<SupervisorReport> {
     let instance = cfg.ipc.instance.as_str();
+    // The live view first: a port already taken is refused before anything is subscribed.
+    let mut live = live
+        .map(|addr| live::LiveView::bind(addr, cfg))
+        .transpose()?;
+    if let Some(l) = &live {
+        eprintln!(
+            "supervisor: live view (Foxglove WebSocket) on ws://{}",
+            l.local_addr()
+        );
+    }
     let node = ipc::node(instance, nodes::SUPERVISOR)?;
     // Status first: the launcher's plant starts once the cycle subscriber exists, and a
     // subscriber that appears after the loop has started makes the publisher build a connection
@@ -352,9 +359,14 @@ pub fn run(
         // Counted from the batch after the first record: connecting to the plant allocates.
         let counting = allocations_mark.is_some();
         let before = torqueloop_rt::AllocationCounts::now();
+        // The live view's record of this batch, sent after the record path is counted.
+        let mut live_cycle: Option<(CycleRecord, Option<CycleRecord>)> = None;
         while let Ok(Some(r)) = cycle_sub.receive() {
             let r = *r;
             got += 1;
+            if live.is_some() {
+                live_cycle = Some((r, previous));
+            }
             for s in stages.iter_mut() {
                 if let Some(v) = s.stage.value(&r, previous.as_ref()) {
                     s.record(v);
@@ -383,8 +395,18 @@ pub fn run(
             record_path.system += spent.system.saturating_sub(disk_path.system);
         }
         disk_path = torqueloop_rt::AllocationCounts::default();
-        while let Ok(Some(_)) = status_sub.receive() {}
+        if let (Some(l), Some((r, p))) = (&mut live, &live_cycle) {
+            l.cycle(r, p.as_ref());
+        }
+        while let Ok(Some(st)) = status_sub.receive() {
+            if let Some(l) = &mut live {
+                l.status(&st);
+            }
+        }
         while let Ok(Some(n)) = notice_sub.receive() {
+            if let Some(l) = &mut live {
+                l.notice(&n);
+            }
             let line = notice_line(&n, cfg.r#loop.period_s);
             if !quiet {
                 println!("{line}");
@@ -399,6 +421,9 @@ pub fn run(
         if now >= next_second {
             let at = next_second - Duration::from_secs(1) - started;
             for s in stages.iter_mut() {
+                if let Some(l) = &mut live {
+                    l.latency(s.stage, started_wall + at, &s.interval);
+                }
                 s.close_interval(started_wall + at, Duration::from_secs(1))?;
             }
             if !quiet {

@@ -26,6 +26,14 @@ struct Args {
     /// them anew.
     #[arg(long, requires = "out")]
     resume: bool,
+    /// Serve the live view (Foxglove WebSocket protocol) on ADDR, e.g. 127.0.0.1:8765 or :8765
+    /// (loopback unless live.allow_remote = true).
+    #[arg(long, value_name = "ADDR", value_parser = parse_live)]
+    live: Option<std::net::SocketAddr>,
+}
+
+fn parse_live(text: &str) -> Result<std::net::SocketAddr, String> {
+    torqueloop_live::parse_listen(text).map_err(|e| e.to_string())
 }
 
 #[global_allocator]
@@ -57,6 +65,7 @@ fn run() -> anyhow::Result<()> {
         args.quiet,
         args.out.as_deref(),
         args.resume,
+        args.live,
     )?;
     Ok(())
 }

@@ -9,6 +9,7 @@ mod client;
 mod handover_cmd;
 mod plot;
 mod plot_cmd;
+mod replay_cmd;
 mod report_cmd;
 mod run_cmd;
 mod sim_cmd;
@@ -41,6 +42,9 @@ enum Command {
     Switch(switch_cmd::SwitchArgs),
     /// Ask the plant to apply a standby controller's commands from a named seq.
     Handover(handover_cmd::HandoverArgs),
+    /// Feed a recording's samples to a law offline: reproduce its commands bit for bit, or
+    /// show what another law would have commanded.
+    Replay(replay_cmd::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -53,6 +57,7 @@ fn main() -> ExitCode {
         Command::CheckRt(args) => check_rt::run(&args),
         Command::Switch(args) => switch_cmd::run(&args),
         Command::Handover(args) => handover_cmd::run(&args),
+        Command::Replay(args) => replay_cmd::run(&args),
     };
     match result {
         Ok(code) => code,

@@ -91,6 +91,17 @@ pub struct RunArgs {
     /// Restarts of the controller allowed in one run (with `--restart on-failure`).
     #[arg(long, value_name = "N", default_value_t = 3)]
     pub max_restarts: u32,
+    /// Record the run to FILE (MCAP) instead of run.mcap in the run directory.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+    /// Serve the live view (Foxglove WebSocket protocol) on ADDR, e.g. 127.0.0.1:8765 or :8765
+    /// (loopback unless live.allow_remote = true); the supervisor serves it.
+    #[arg(long, value_name = "ADDR", value_parser = parse_live)]
+    pub live: Option<std::net::SocketAddr>,
+}
+
+fn parse_live(text: &str) -> Result<std::net::SocketAddr, String> {
+    torqueloop_live::parse_listen(text).map_err(|e| e.to_string())
 }
 
 /// One restart the launcher made (or declined), as the report lists it.
@@ -503,6 +514,9 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     fs::write(&config_path, cfg.to_toml()?)?;
     let mut base = vec!["--config".to_string(), config_path.display().to_string()];
     base.extend(["--out".to_string(), dir.display().to_string()]);
+    if args.live.is_some() && args.no_supervisor {
+        anyhow::bail!("--live is served by the supervisor: leave out --no-supervisor");
+    }
     let shutdown = Shutdown::install()?;
     let feed: Feed = Arc::new(Mutex::new(None));
 
@@ -516,6 +530,9 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
             if !terminal {
                 a.push("--quiet".into());
             }
+            if let Some(addr) = args.live {
+                a.extend(["--live".to_string(), addr.to_string()]);
+            }
             procs.push(spawn(nodes::SUPERVISOR, a, &dir, terminal, &feed)?);
             if terminal {
                 forward_stdin(Arc::clone(&feed));
@@ -525,6 +542,10 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
         let mut a = base.clone();
         if supervised {
             a.push("--wait-supervisor".into());
+        }
+        if let Some(file) = &args.record {
+            let file = std::path::absolute(file).unwrap_or_else(|_| file.clone());
+            a.extend(["--record".to_string(), file.display().to_string()]);
         }
         procs.push(spawn(nodes::PLANT, a, &dir, false, &feed)?);
         watch(

@@ -1,0 +1,165 @@
+//! The run's MCAP recording, written by the recorder thread (never a hard thread): each cycle's
+//! sensor sample, the commands kept from every source, the cycle record, and — from the
+//! `status` and swap-notice services, which this thread subscribes to — every controller's
+//! status and every swap, handover and fallback; a latency summary per stage and second of
+//! loop time; the resolved config and the build identity as metadata.
+//!
+//! Log times are the run's start (wall clock) plus k · Ts, in lockstep and realtime alike, so a
+//! recording plays back at loop time and a replay lines up with it.
+
+use crate::recorder::Recorded;
+use std::path::{Path, PathBuf};
+use torqueloop_config::Config;
+use torqueloop_proto::{ControllerStatus, SwapNotice};
+use torqueloop_record::{
+    build_identity, CommandMsg, CycleStages, EventMsg, LatencyMsg, McapWriter, RecordError,
+    RecordOptions, SensorMsg, StatusMsg, BUILD_METADATA, CONFIG_METADATA, CONFIG_TOML_KEY,
+};
+use torqueloop_report::{histogram, record, Stage};
+
+/// The file name of the recording in a run directory.
+pub const RUN_MCAP: &str = "run.mcap";
+
+/// Where the recording goes: `--record FILE`, else `run.mcap` in the output directory when
+/// `record.mcap` is on, else nowhere.
+pub fn path_of(cfg: &Config, out: Option<&Path>, record: Option<&Path>) -> Option<PathBuf> {
+    record
+        .map(Path::to_path_buf)
+        .or_else(|| out.filter(|_| cfg.record.mcap).map(|d| d.join(RUN_MCAP)))
+}
+
+/// The writer's options from `[record]`.
+pub fn options(cfg: &Config) -> RecordOptions {
+    let r = &cfg.record;
+    RecordOptions {
+        chunk_size: r.chunk_kib * 1024,
+        rotate_bytes: (r.rotate_mib > 0).then(|| r.rotate_mib * 1024 * 1024),
+        rotate_secs: (r.rotate_s > 0).then_some(r.rotate_s),
+        ..RecordOptions::default()
+    }
+}
+
+/// An open recording.
+pub struct Recording {
+    writer: McapWriter,
+    stages: CycleStages,
+    period_s: f64,
+    period_ns: u64,
+    base_ns: u64,
+    /// Cycles per latency interval (one second of loop time) and the current interval.
+    interval_cycles: u64,
+    interval_seq: u64,
+    interval: Vec<hdrhistogram::Histogram<u64>>,
+}
+
+impl Recording {
+    /// Creates the recording at `path` for a run of `cfg`, its metadata written at once.
+    pub fn create(path: &Path, cfg: &Config, lockstep: bool) -> Result<Self, RecordError> {
+        let mut writer = McapWriter::create(path, options(cfg))?;
+        let toml = cfg
+            .to_toml()
+            .unwrap_or_else(|e| format!("# not serialisable: {e}"));
+        let config = [
+            (CONFIG_TOML_KEY.to_owned(), toml),
+            ("instance".to_owned(), cfg.ipc.instance.clone()),
+            (
+                "mode".to_owned(),
+                if lockstep { "lockstep" } else { "realtime" }.to_owned(),
+            ),
+        ]
+        .into_iter()
+        .collect();
+        writer.metadata(CONFIG_METADATA, config)?;
+        writer.metadata(BUILD_METADATA, build_identity())?;
+        let period_s = cfg.r#loop.period_s;
+        let base_ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64);
+        Ok(Self {
+            writer,
+            stages: CycleStages::new(period_s),
+            period_s,
+            period_ns: (period_s * 1e9).round() as u64,
+            base_ns,
+            interval_cycles: ((1.0 / period_s).round() as u64).max(1),
+            interval_seq: 0,
+            interval: Stage::ALL.iter().map(|_| histogram()).collect(),
+        })
+    }
+
+    fn log_time(&self, seq: u64) -> u64 {
+        self.base_ns
+            .saturating_add(seq.saturating_mul(self.period_ns))
+    }
+
+    /// One cycle: its sample, the commands kept, its record; closes the latency interval it
+    /// ends.
+    pub fn cycle(&mut self, row: &Recorded) -> Result<(), RecordError> {
+        let seq = row.record.seq;
+        let t = self.log_time(seq);
+        self.writer
+            .record(t, &SensorMsg::new(&row.sensor, self.period_s))?;
+        for cmd in row.commands.iter().flatten() {
+            let applied = row.applied_source == Some(cmd.source_id);
+            self.writer.record(t, &CommandMsg::new(cmd, applied))?;
+        }
+        let msg = self.stages.message(&row.record);
+        for (i, stage) in Stage::ALL.iter().enumerate() {
+            if let Some(v) = msg.latency_ns.get(*stage) {
+                record(&mut self.interval[i], v);
+            }
+        }
+        self.writer.record(t, &msg)?;
+        if seq + 1 >= self.interval_seq + self.interval_cycles {
+            self.close_interval(seq + 1)?;
+        }
+        Ok(())
+    }
+
+    /// Writes the latency summaries of the interval that ends before `next_seq`.
+    fn close_interval(&mut self, next_seq: u64) -> Result<(), RecordError> {
+        let start = self.log_time(self.interval_seq);
+        for (i, stage) in Stage::ALL.iter().enumerate() {
+            let msg = LatencyMsg::from_histogram(*stage, start, &self.interval[i]);
+            self.writer.record(start, &msg)?;
+            self.interval[i].reset();
+        }
+        self.interval_seq = next_seq;
+        Ok(())
+    }
+
+    /// A controller's status.
+    pub fn status(&mut self, s: &ControllerStatus) -> Result<(), RecordError> {
+        self.writer
+            .record(self.log_time(s.seq), &StatusMsg::from(s))
+    }
+
+    /// A swap, handover or fallback notice.
+    pub fn notice(&mut self, n: &SwapNotice) -> Result<(), RecordError> {
+        let seq = if n.effective_seq == u64::MAX {
+            n.requested_seq
+        } else {
+            n.effective_seq
+        };
+        self.writer.record(self.log_time(seq), &EventMsg::from(n))
+    }
+
+    /// Closes the open chunk and hands it to the kernel (once a second).
+    pub fn flush(&mut self) -> Result<(), RecordError> {
+        self.writer.flush()
+    }
+
+    /// The last (partial) latency interval, then the summary and footer.
+    pub fn finish(&mut self) -> Result<(), RecordError> {
+        if self.interval.iter().any(|h| !h.is_empty()) {
+            let next = self.interval_seq + self.interval_cycles;
+            self.close_interval(next)?;
+        }
+        self.writer.finish()
+    }
+
+    /// Bytes on disk so far (all parts).
+    pub fn bytes_written(&self) -> u64 {
+        self.writer.bytes_written()
+    }
+}

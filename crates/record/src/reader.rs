@@ -1,0 +1,240 @@
+//! Reading a recording back: its parts in order, their messages, their metadata.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{self, BufReader, Read};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use mcap::records::{op, Record};
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use serde::de::DeserializeOwned;
+
+use crate::RecordError;
+
+/// The path of part `index` of the recording whose first file is `first` (index 0: `first`
+/// itself; `run.mcap` → `run-0001.mcap`, `run-0002.mcap`, …).
+pub fn part_path(first: &Path, index: u32) -> PathBuf {
+    if index == 0 {
+        return first.to_path_buf();
+    }
+    let stem = first
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let name = match first.extension() {
+        Some(ext) => format!("{stem}-{index:04}.{}", ext.to_string_lossy()),
+        None => format!("{stem}-{index:04}"),
+    };
+    first.with_file_name(name)
+}
+
+/// The rotated parts of a recording at `first` that exist, `<stem>-0001.<ext>` on up to the
+/// first missing one, whether or not `first` exists: what a new recording at `first` removes.
+pub(crate) fn rotated_siblings(first: &Path) -> Vec<PathBuf> {
+    (1..)
+        .map(|i| part_path(first, i))
+        .take_while(|p| p.exists())
+        .collect()
+}
+
+/// The files of the recording whose first file is `first`, in order: `first` (if it exists)
+/// and its rotated siblings `<stem>-0001.<ext>`, … up to the first one missing.
+pub fn parts(first: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    if !first.exists() {
+        return out;
+    }
+    out.push(first.to_path_buf());
+    out.extend(rotated_siblings(first));
+    out
+}
+
+/// Decodes a message payload (JSON) into `T`.
+pub fn decode<T: DeserializeOwned>(payload: &[u8]) -> Result<T, RecordError> {
+    Ok(serde_json::from_slice(payload)?)
+}
+
+/// One message of a recording.
+#[derive(Debug, Clone)]
+pub struct Recorded {
+    channel: Arc<mcap::Channel<'static>>,
+    /// The MCAP sequence (the low 32 bits of the loop's seq, or the channel's running count).
+    pub sequence: u32,
+    /// The log time (ns).
+    pub log_time_ns: u64,
+    /// The JSON payload.
+    pub payload: Vec<u8>,
+}
+
+impl Recorded {
+    /// Its topic.
+    pub fn topic(&self) -> &str {
+        &self.channel.topic
+    }
+
+    /// Its channel's schema name (`torqueloop.SensorMsg`, …), if it has a schema.
+    pub fn schema_name(&self) -> Option<&str> {
+        self.channel.schema.as_ref().map(|s| s.name.as_str())
+    }
+
+    /// The payload decoded into `T`.
+    pub fn decode<T: DeserializeOwned>(&self) -> Result<T, RecordError> {
+        decode(&self.payload)
+    }
+}
+
+/// Where and why reading stopped short.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Damage {
+    /// The part.
+    pub path: PathBuf,
+    /// What the MCAP reader (or the file system) said.
+    pub reason: String,
+}
+
+type PartReader = mcap::io::MessageReader<BufReader<File>>;
+
+/// Streams the messages of every part of a recording in order, tolerant of a recording cut
+/// short by a kill.
+///
+/// Memory is one chunk at a time (chunks are checked against their CRC before any message in
+/// them is yielded), not the file. A part without its footer, with a torn last chunk, or a part
+/// that cannot be read, ends the iteration after the last complete chunk: [`truncated`] turns
+/// true and [`damage`] says where. Later parts are not read then (a gap would break a replay).
+///
+/// [`truncated`]: RecordingReader::truncated
+/// [`damage`]: RecordingReader::damage
+pub struct RecordingReader {
+    parts: Vec<PathBuf>,
+    next_part: usize,
+    current: Option<(PathBuf, PartReader)>,
+    damage: Option<Damage>,
+}
+
+impl RecordingReader {
+    /// A reader over the recording whose first file is `first` (and its rotated parts).
+    pub fn open(first: impl AsRef<Path>) -> Result<Self, RecordError> {
+        let first = first.as_ref();
+        // Fail now, with the reason, if the first file is not there.
+        File::open(first).map_err(|e| RecordError::io(first, e))?;
+        Ok(Self {
+            parts: parts(first),
+            next_part: 0,
+            current: None,
+            damage: None,
+        })
+    }
+
+    /// The parts this reader reads, in order.
+    pub fn parts(&self) -> &[PathBuf] {
+        &self.parts
+    }
+
+    /// Whether the recording ended short of a clean finish (no footer, torn chunk, unreadable
+    /// part). Final once the iterator has returned `None`.
+    pub fn truncated(&self) -> bool {
+        self.damage.is_some()
+    }
+
+    /// Where and why reading stopped short, if it did.
+    pub fn damage(&self) -> Option<&Damage> {
+        self.damage.as_ref()
+    }
+
+    fn stop(&mut self, path: PathBuf, reason: String) {
+        self.damage = Some(Damage { path, reason });
+        self.current = None;
+        self.next_part = self.parts.len();
+    }
+}
+
+impl Iterator for RecordingReader {
+    type Item = Recorded;
+
+    fn next(&mut self) -> Option<Recorded> {
+        loop {
+            if self.damage.is_some() {
+                return None;
+            }
+            if self.current.is_none() {
+                let path = self.parts.get(self.next_part)?.clone();
+                self.next_part += 1;
+                match File::open(&path) {
+                    Ok(f) => {
+                        let options = LinearReaderOptions::default()
+                            .with_prevalidate_chunk_crcs(true)
+                            .with_validate_summary_section_crc(true);
+                        let reader = mcap::io::MessageReader::new_with_options(
+                            BufReader::with_capacity(64 * 1024, f),
+                            options,
+                        );
+                        self.current = Some((path, reader));
+                    }
+                    Err(e) => {
+                        self.stop(path, e.to_string());
+                        return None;
+                    }
+                }
+            }
+            let (path, reader) = self.current.as_mut().expect("opened above");
+            match reader.next() {
+                Some(Ok(m)) => {
+                    return Some(Recorded {
+                        channel: m.channel,
+                        sequence: m.sequence,
+                        log_time_ns: m.log_time,
+                        payload: m.data.into_owned(),
+                    })
+                }
+                Some(Err(e)) => {
+                    let path = path.clone();
+                    self.stop(path, e.to_string());
+                    return None;
+                }
+                None => self.current = None,
+            }
+        }
+    }
+}
+
+/// The metadata records of one file: name → key → value. Tolerant of a file cut short (what
+/// precedes the cut is returned); an error only if the file cannot be opened or read.
+pub fn metadata(
+    path: impl AsRef<Path>,
+) -> Result<BTreeMap<String, BTreeMap<String, String>>, RecordError> {
+    let path = path.as_ref();
+    let mut file = File::open(path).map_err(|e| RecordError::io(path, e))?;
+    let mut out = BTreeMap::new();
+    // Chunks are passed over whole (not decompressed): metadata records sit between them.
+    let mut reader =
+        LinearReader::new_with_options(LinearReaderOptions::default().with_emit_chunks(true));
+    while let Some(event) = reader.next_event() {
+        match event {
+            Ok(LinearReadEvent::ReadRequest(need)) => {
+                let n = read_retrying(&mut file, reader.insert(need))
+                    .map_err(|e| RecordError::io(path, e))?;
+                reader.notify_read(n);
+            }
+            Ok(LinearReadEvent::Record { opcode, data }) => {
+                if opcode == op::METADATA {
+                    if let Ok(Record::Metadata(m)) = mcap::parse_record(opcode, data) {
+                        out.insert(m.name, m.metadata);
+                    }
+                }
+            }
+            // A cut-short file: keep what came before the cut.
+            Err(_) => break,
+        }
+    }
+    Ok(out)
+}
+
+fn read_retrying(file: &mut File, buf: &mut [u8]) -> io::Result<usize> {
+    loop {
+        match file.read(buf) {
+            Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
+            r => return r,
+        }
+    }
+}

@@ -1,0 +1,119 @@
+//! Python's PyPI `mcap` reader decodes a recording (what a user outside Rust gets).
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::process::Command;
+
+use common::*;
+use torqueloop_record::*;
+
+/// Counts messages per topic with `mcap.reader.make_reader` (summary and chunk indexes: the
+/// seeking path) and again with the stream reader (the linear path), decodes each payload with
+/// `json.loads`, and prints the counts and the bits of the first sample's q[0].
+const SCRIPT: &str = r#"
+import json, struct, sys
+from collections import Counter
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap.records import Channel, Message
+
+counts = Counter()
+encodings = set()
+q0 = None
+with open(sys.argv[1], "rb") as f:
+    for schema, channel, message in make_reader(f).iter_messages():
+        encodings.add((schema.encoding, channel.message_encoding))
+        body = json.loads(message.data)
+        counts[channel.topic] += 1
+        if channel.topic == "/sensor" and q0 is None:
+            q0 = struct.unpack("<Q", struct.pack("<d", body["q"][0]))[0]
+
+streamed = Counter()
+topics = {}
+with open(sys.argv[1], "rb") as f:
+    for record in StreamReader(f).records:
+        if isinstance(record, Channel):
+            topics[record.id] = record.topic
+        elif isinstance(record, Message):
+            json.loads(record.data)
+            streamed[topics[record.channel_id]] += 1
+
+print(json.dumps({"counts": counts, "streamed": streamed, "q0_bits": q0,
+                  "encodings": sorted(map(list, encodings))}))
+"#;
+
+#[test]
+fn python_mcap_reads_the_recording() {
+    let probe = Command::new("python3")
+        .args(["-c", "import mcap, zstandard"])
+        .output();
+    match probe {
+        Ok(o) if o.status.success() => {}
+        Ok(o) => panic!(
+            "python3 cannot import mcap/zstandard ({}): run `pip install mcap zstandard`",
+            String::from_utf8_lossy(&o.stderr).trim()
+        ),
+        Err(e) => panic!("python3 not found ({e}): install it, then `pip install mcap zstandard`"),
+    }
+
+    let dir = TempDir::new("python");
+    let path = dir.join("py.mcap");
+    let mut w = McapWriter::create(&path, RecordOptions::default()).unwrap();
+    w.metadata(BUILD_METADATA, build_identity()).unwrap();
+    let mut stages = CycleStages::new(PERIOD_S);
+    let mut first = SensorMsg::new(&sample(0), PERIOD_S);
+    first.q[0] = 0.1 + 0.2;
+    for seq in 0..120u64 {
+        let t = seq * PERIOD_NS;
+        let s = if seq == 0 {
+            first.clone()
+        } else {
+            SensorMsg::new(&sample(seq), PERIOD_S)
+        };
+        w.record(t, &s).unwrap();
+        w.record(t, &CommandMsg::new(&command(seq, 1), true))
+            .unwrap();
+        if seq % 3 == 0 {
+            w.record(t, &CommandMsg::new(&command(seq, 2), false))
+                .unwrap();
+        }
+        w.record(t, &StatusMsg::from(&status(seq, 1))).unwrap();
+        w.record(t, &stages.message(&cycle(seq))).unwrap();
+        if seq % 40 == 39 {
+            w.flush().unwrap();
+        }
+    }
+    w.record(0, &EventMsg::from(&torqueloop_proto::SwapNotice::default()))
+        .unwrap();
+    w.finish().unwrap();
+
+    let out = Command::new("python3")
+        .args(["-c", SCRIPT])
+        .arg(&path)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "python failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let expected: BTreeMap<String, u64> = [
+        ("/sensor", 120),
+        ("/source/1/command", 120),
+        ("/source/2/command", 40),
+        ("/controller/1/status", 120),
+        ("/cycle", 120),
+        ("/events", 1),
+    ]
+    .into_iter()
+    .map(|(k, n)| (k.to_owned(), n))
+    .collect();
+    for key in ["counts", "streamed"] {
+        let got: BTreeMap<String, u64> = serde_json::from_value(v[key].clone()).unwrap();
+        assert_eq!(got, expected, "{key}");
+    }
+    assert_eq!(v["q0_bits"], (0.1f64 + 0.2).to_bits());
+    assert_eq!(v["encodings"], serde_json::json!([["jsonschema", "json"]]));
+}

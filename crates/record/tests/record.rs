@@ -1,0 +1,619 @@
+//! Round trips, rotation, crash tolerance and compression of recordings.
+
+mod common;
+
+use std::collections::{BTreeMap, BTreeSet};
+
+use common::*;
+use hdrhistogram::Histogram;
+use mcap::records::{op, Record};
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use serde_json::Value;
+use torqueloop_proto::{notice_kind, put_text, SwapNotice, NOTICE_MESSAGE};
+use torqueloop_record::*;
+use torqueloop_report::Stage;
+
+fn config_metadata() -> BTreeMap<String, String> {
+    BTreeMap::from([(
+        CONFIG_TOML_KEY.to_owned(),
+        "[loop]\nperiod_s = 0.0025\n".to_owned(),
+    )])
+}
+
+fn notice(kind: u32, accepted: bool) -> SwapNotice {
+    let mut n = SwapNotice {
+        kind,
+        requested_seq: 400,
+        effective_seq: if accepted { 401 } else { u64::MAX },
+        latency_ns: 12_345,
+        variant: 2,
+        accepted: u32::from(accepted),
+        from_source: 1,
+        to_source: 2,
+        ..Default::default()
+    };
+    n.message_len = put_text(&mut n.message[..NOTICE_MESSAGE], "refused: (11) fails");
+    n
+}
+
+/// Every message of the recording at `first`, with the reader's verdict.
+fn read_all(first: &std::path::Path) -> (Vec<Recorded>, bool) {
+    let mut r = RecordingReader::open(first).unwrap();
+    let all: Vec<Recorded> = r.by_ref().collect();
+    (all, r.truncated())
+}
+
+#[test]
+fn every_message_type_round_trips_bit_exact() {
+    let dir = TempDir::new("roundtrip");
+    let path = dir.join("run.mcap");
+    let mut w = McapWriter::create(&path, RecordOptions::default()).unwrap();
+    w.metadata(BUILD_METADATA, build_identity()).unwrap();
+    w.metadata(CONFIG_METADATA, config_metadata()).unwrap();
+
+    let mut s = SensorMsg::new(&sample(7), PERIOD_S);
+    s.q = [0.1 + 0.2, 1e-300];
+    s.dq = [-0.0, f64::MIN_POSITIVE / 4.0]; // a subnormal too
+    let mut c = CommandMsg::new(&command(7, 3), true);
+    c.u = [-0.0, 1e300];
+    let st = StatusMsg::from(&status(7, 3));
+    let mut stages = CycleStages::new(PERIOD_S);
+    let _ = stages.message(&cycle(6));
+    let mut cy = stages.message(&cycle(7));
+    cy.tau = [0.1 + 0.2, -1e-300];
+    let ev = EventMsg::from(&notice(notice_kind::HANDOVER, true));
+    let mut h = Histogram::<u64>::new(3).unwrap();
+    for v in [1000, 2000, 3000, 50_000] {
+        h.record(v).unwrap();
+    }
+    let lat = LatencyMsg::from_histogram(Stage::RoundTrip, 1_000_000_000, &h);
+
+    w.record(10, &s).unwrap();
+    w.record(11, &c).unwrap();
+    w.record(12, &st).unwrap();
+    w.record(13, &cy).unwrap();
+    w.record(14, &ev).unwrap();
+    w.record(15, &lat).unwrap();
+    w.write("/sensor/copy", 99, 16, &s).unwrap();
+    assert_eq!(w.messages_written(), 7);
+    w.finish().unwrap();
+    assert!(
+        w.record(17, &s).is_err(),
+        "a finished writer refuses writes"
+    );
+
+    let (all, truncated) = read_all(&path);
+    assert!(!truncated);
+    let topics: Vec<&str> = all.iter().map(Recorded::topic).collect();
+    assert_eq!(
+        topics,
+        [
+            "/sensor",
+            "/source/3/command",
+            "/controller/3/status",
+            "/cycle",
+            "/events",
+            "/latency",
+            "/sensor/copy"
+        ]
+    );
+    assert_eq!(
+        all.iter().map(|m| m.log_time_ns).collect::<Vec<_>>(),
+        [10, 11, 12, 13, 14, 15, 16]
+    );
+    assert_eq!(all[0].sequence, 7);
+    assert_eq!(all[6].sequence, 99);
+    assert_eq!(all[0].schema_name(), Some("torqueloop.SensorMsg"));
+
+    let s2: SensorMsg = all[0].decode().unwrap();
+    assert_eq!(s2, s);
+    assert_eq!(bits(&s2.q), bits(&s.q));
+    assert_eq!(bits(&s2.dq), bits(&s.dq));
+    assert_eq!(s2.q[0], 0.30000000000000004);
+    assert!(s2.dq[0].is_sign_negative() && s2.dq[0] == 0.0);
+    assert_eq!(s2.t.to_bits(), (7.0 * PERIOD_S).to_bits());
+    let c2: CommandMsg = all[1].decode().unwrap();
+    assert_eq!(c2, c);
+    assert_eq!(bits(&c2.u), bits(&c.u));
+    assert_eq!(bits(&c2.theta_hat), bits(&c.theta_hat));
+    assert_eq!(c2.variant_name, "spd");
+    assert!(c2.applied);
+    let st2: StatusMsg = all[2].decode().unwrap();
+    assert_eq!(st2, st);
+    assert_eq!(st2.gap, 1);
+    assert_eq!(st2.variant_name, "spdhc");
+    let cy2: CycleMsg = all[3].decode().unwrap();
+    assert_eq!(cy2, cy);
+    assert_eq!(bits(&cy2.tau), bits(&cy.tau));
+    assert_eq!(
+        cy2.latency_ns.get(Stage::Period),
+        Some(cycle(7).actual_tick_ns - cycle(6).actual_tick_ns)
+    );
+    assert_eq!(cy2.latency_ns.get(Stage::RoundTrip), Some(17_000));
+    let ev2: EventMsg = all[4].decode().unwrap();
+    assert_eq!(ev2, ev);
+    assert_eq!(ev2.kind, "handover");
+    assert_eq!(ev2.effective_seq, Some(401));
+    let lat2: LatencyMsg = all[5].decode().unwrap();
+    assert_eq!(lat2, lat);
+    assert_eq!(lat2.count, 4);
+    assert!(lat2.max.unwrap() >= 50_000);
+
+    let meta = metadata(&path).unwrap();
+    assert_eq!(meta[BUILD_METADATA], build_identity());
+    assert_eq!(meta[CONFIG_METADATA], config_metadata());
+}
+
+#[test]
+fn non_finite_floats_become_null_and_read_back_as_nan() {
+    let ev = EventMsg::from(&SwapNotice::default()); // bump NaN: unknown
+    assert_eq!(ev.bump, [None, None]);
+    assert_eq!(ev.effective_seq, None, "refused: no effective seq");
+    let json: Value = serde_json::to_value(&ev).unwrap();
+    assert_eq!(json["bump"], serde_json::json!([null, null]));
+    assert_eq!(json["effective_seq"], Value::Null);
+
+    let mut cy = CycleMsg::new(&cycle(3), None, PERIOD_S);
+    cy.q = [f64::NAN, f64::INFINITY];
+    cy.t = f64::NEG_INFINITY;
+    let text = serde_json::to_string(&cy).unwrap();
+    assert!(text.contains("\"q\":[null,null]"), "{text}");
+    assert!(text.contains("\"t\":null"), "{text}");
+    // Period needs the previous record: none here.
+    assert!(text.contains("\"period\":null"), "{text}");
+
+    let dir = TempDir::new("nan");
+    let path = dir.join("nan.mcap");
+    let mut w = McapWriter::create(&path, RecordOptions::default()).unwrap();
+    w.record(1, &ev).unwrap();
+    w.record(2, &cy).unwrap();
+    drop(w); // Drop finishes the file
+    let (all, truncated) = read_all(&path);
+    assert!(!truncated);
+    let ev2: EventMsg = all[0].decode().unwrap();
+    assert_eq!(ev2.bump, [None, None]);
+    let cy2: CycleMsg = all[1].decode().unwrap();
+    assert!(cy2.q.iter().all(|x| x.is_nan()) && cy2.t.is_nan());
+    assert_eq!(cy2.latency_ns.get(Stage::Period), None);
+}
+
+/// The schema of `T` lists exactly the fields `sample` serializes, each with one plain type.
+fn check_schema<T: Recordable>(sample: &T) {
+    let schema: Value = serde_json::from_str(T::schema()).unwrap();
+    assert_eq!(schema["title"], T::SCHEMA_NAME);
+    let props = schema["properties"].as_object().unwrap();
+    let value = serde_json::to_value(sample).unwrap();
+    let fields: BTreeSet<&String> = value.as_object().unwrap().keys().collect();
+    let declared: BTreeSet<&String> = props.keys().collect();
+    assert_eq!(fields, declared, "{}", T::SCHEMA_NAME);
+    let required: BTreeSet<&str> = schema["required"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap())
+        .collect();
+    assert_eq!(required.len(), declared.len());
+    for (name, p) in props {
+        // Foxglove's JSON Schema reader wants one type name per field.
+        assert!(p["type"].is_string(), "{} {name}", T::SCHEMA_NAME);
+        if p["type"] == "array" {
+            assert_eq!(
+                value[name.as_str()].as_array().unwrap().len() as u64,
+                p["maxItems"]
+            );
+        }
+    }
+}
+
+#[test]
+fn schemas_name_the_fields_the_messages_have() {
+    check_schema(&SensorMsg::new(&sample(1), PERIOD_S));
+    check_schema(&CommandMsg::new(&command(1, 1), false));
+    check_schema(&StatusMsg::from(&status(1, 1)));
+    let cy = CycleMsg::new(&cycle(1), None, PERIOD_S);
+    check_schema(&cy);
+    check_schema(&EventMsg::from(&notice(notice_kind::SWAP, true)));
+    check_schema(&LatencyMsg::from_histogram(
+        Stage::Compute,
+        0,
+        &Histogram::new(3).unwrap(),
+    ));
+
+    let schema: Value = serde_json::from_str(CycleMsg::schema()).unwrap();
+    let stages: BTreeSet<&str> = schema["properties"]["latency_ns"]["properties"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    let names: BTreeSet<&str> = Stage::ALL.iter().map(|s| s.name()).collect();
+    assert_eq!(stages, names);
+    let value = serde_json::to_value(&cy).unwrap();
+    let sent: BTreeSet<&str> = value["latency_ns"]
+        .as_object()
+        .unwrap()
+        .keys()
+        .map(String::as_str)
+        .collect();
+    assert_eq!(sent, names);
+}
+
+#[test]
+fn names_of_variants_kinds_and_empty_intervals() {
+    assert_eq!(variant_name(0), "spsd");
+    assert_eq!(variant_name(1), "spd");
+    assert_eq!(variant_name(6), "de99");
+    assert_eq!(variant_name(7), "—");
+    assert_eq!(variant_name(u32::MAX), "—");
+    assert_eq!(
+        EventMsg::from(&notice(notice_kind::SWAP, true)).kind,
+        "swap"
+    );
+    assert_eq!(
+        EventMsg::from(&notice(notice_kind::FALLBACK, true)).kind,
+        "fallback"
+    );
+    assert_eq!(EventMsg::from(&notice(77, true)).kind, "—");
+    let refused = EventMsg::from(&notice(notice_kind::SWAP, false));
+    assert!(!refused.accepted);
+    assert_eq!(refused.effective_seq, None);
+    assert_eq!(refused.message, "refused: (11) fails");
+    let empty = LatencyMsg::from_histogram(Stage::Period, 5, &Histogram::new(3).unwrap());
+    assert_eq!(
+        (empty.count, empty.min, empty.p99, empty.max),
+        (0, None, None, None)
+    );
+    assert_eq!(command_topic(4), "/source/4/command");
+    assert_eq!(status_topic(4), "/controller/4/status");
+    let id = build_identity();
+    assert_eq!(id["version"], env!("CARGO_PKG_VERSION"));
+    assert!(id["target"].contains(std::env::consts::OS));
+}
+
+#[test]
+fn rotation_by_bytes_gives_parts_that_each_open_alone() {
+    let dir = TempDir::new("rotate");
+    let path = dir.join("run.mcap");
+    // A stale part of an earlier, longer recording must not join this one.
+    std::fs::write(dir.join("run-0001.mcap"), b"stale").unwrap();
+    std::fs::write(dir.join("run-0002.mcap"), b"stale").unwrap();
+    let options = RecordOptions {
+        chunk_size: 4 * 1024,
+        rotate_bytes: Some(16 * 1024),
+        ..RecordOptions::default()
+    };
+    let mut w = McapWriter::create(&path, options).unwrap();
+    assert!(!dir.join("run-0001.mcap").exists() && !dir.join("run-0002.mcap").exists());
+    w.metadata(BUILD_METADATA, build_identity()).unwrap();
+    w.metadata(CONFIG_METADATA, config_metadata()).unwrap();
+    let n = 3000u64;
+    for seq in 0..n {
+        let t = seq * PERIOD_NS;
+        w.record(t, &SensorMsg::new(&sample(seq), PERIOD_S))
+            .unwrap();
+        w.record(
+            t,
+            &CommandMsg::new(&command(seq, 1 + (seq % 2) as u32), seq % 2 == 0),
+        )
+        .unwrap();
+        if seq % 400 == 399 {
+            w.flush().unwrap();
+        }
+    }
+    w.finish().unwrap();
+    let files = parts(&path);
+    assert!(files.len() >= 3, "{files:?}");
+    assert_eq!(files.len() as u32, w.part_count());
+    assert_eq!(files[1], dir.join("run-0001.mcap"));
+    assert_eq!(files[2], dir.join("run-0002.mcap"));
+    let on_disk: u64 = files
+        .iter()
+        .map(|f| std::fs::metadata(f).unwrap().len())
+        .sum();
+    assert_eq!(on_disk, w.bytes_written());
+
+    let mut total = 0;
+    for f in &files {
+        let bytes = std::fs::read(f).unwrap();
+        // A complete MCAP on its own: summary and footer, and every message readable.
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+        let count = mcap::MessageStream::new(&bytes).unwrap().count();
+        assert_eq!(
+            summary.stats.as_ref().unwrap().message_count,
+            count as u64,
+            "{f:?}"
+        );
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            assert_eq!(m.channel.message_encoding, "json");
+            assert_eq!(m.channel.schema.as_ref().unwrap().encoding, "jsonschema");
+        }
+        total += count;
+        let meta = metadata(f).unwrap();
+        assert_eq!(meta[CONFIG_METADATA], config_metadata(), "{f:?}");
+        assert_eq!(meta[BUILD_METADATA], build_identity(), "{f:?}");
+    }
+    assert_eq!(total as u64, 2 * n);
+
+    let (all, truncated) = read_all(&path);
+    assert!(!truncated);
+    let seqs: Vec<u64> = all
+        .iter()
+        .filter(|m| m.topic() == SENSOR_TOPIC)
+        .map(|m| m.decode::<SensorMsg>().unwrap().seq)
+        .collect();
+    assert_eq!(seqs, (0..n).collect::<Vec<_>>());
+    let commands = all
+        .iter()
+        .filter(|m| m.topic() == "/source/2/command")
+        .count();
+    assert_eq!(commands as u64, n / 2);
+}
+
+#[test]
+fn rotation_by_log_time() {
+    let dir = TempDir::new("rotate-secs");
+    let path = dir.join("timed.mcap");
+    let options = RecordOptions {
+        rotate_secs: Some(1),
+        ..RecordOptions::default()
+    };
+    let mut w = McapWriter::create(&path, options).unwrap();
+    for seq in 0..1000u64 {
+        w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq), PERIOD_S))
+            .unwrap();
+    }
+    w.finish().unwrap();
+    let files = parts(&path);
+    assert_eq!(files.len(), 3, "{files:?}"); // 400 + 400 + 200 messages
+    let (all, truncated) = read_all(&path);
+    assert!(!truncated);
+    assert_eq!(all.len(), 1000);
+    let first_of_second: SensorMsg = {
+        let mut r = RecordingReader::open(&files[1]).unwrap();
+        r.next().unwrap().decode().unwrap()
+    };
+    assert_eq!(first_of_second.seq, 400);
+}
+
+#[test]
+fn a_file_cut_short_reads_back_what_was_flushed() {
+    let dir = TempDir::new("cut");
+    let path = dir.join("live.mcap");
+    let options = RecordOptions {
+        chunk_size: 1 << 20,
+        ..RecordOptions::default()
+    };
+    let mut w = McapWriter::create(&path, options).unwrap();
+    w.metadata(BUILD_METADATA, build_identity()).unwrap();
+    // (file length, messages flushed) after each flush: one "second" of 50 cycles each.
+    let mut marks = vec![(w.bytes_written(), 0u64)];
+    let mut seq = 0u64;
+    for _ in 0..6 {
+        for _ in 0..50 {
+            w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq), PERIOD_S))
+                .unwrap();
+            seq += 1;
+        }
+        w.flush().unwrap();
+        marks.push((w.bytes_written(), seq));
+    }
+    // Written but not flushed: still in the open chunk, as a kill would leave it.
+    for _ in 0..30 {
+        w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq), PERIOD_S))
+            .unwrap();
+        seq += 1;
+    }
+    let live = std::fs::read(&path).unwrap(); // what a kill -9 now leaves on disk
+    assert_eq!(live.len() as u64, marks.last().unwrap().0);
+    drop(w);
+
+    let mut cuts: Vec<usize> = vec![0, 3, 8, 20];
+    for pair in marks.windows(2) {
+        let (a, b) = (pair[0].0 as usize, pair[1].0 as usize);
+        cuts.extend([a, a + 1, a + 30, (a + b) / 2, b - 1]);
+    }
+    cuts.push(live.len());
+    cuts.sort_unstable();
+    cuts.dedup();
+    for cut in cuts {
+        let cut_path = dir.join("cut.mcap");
+        std::fs::write(&cut_path, &live[..cut]).unwrap();
+        let (all, truncated) = read_all(&cut_path);
+        assert!(truncated, "cut at {cut}");
+        // Every message of every flush that ended at or before the cut, nothing torn.
+        let flushed = marks
+            .iter()
+            .filter(|(len, _)| *len as usize <= cut)
+            .map(|(_, n)| *n)
+            .max()
+            .unwrap_or(0);
+        let next = marks
+            .iter()
+            .map(|(_, n)| *n)
+            .find(|&n| n > flushed)
+            .unwrap_or(flushed);
+        let n = all.len() as u64;
+        assert!(
+            n == flushed || n == next,
+            "cut at {cut}: {n} messages, flushed {flushed}"
+        );
+        for (i, m) in all.iter().enumerate() {
+            assert_eq!(m.decode::<SensorMsg>().unwrap().seq, i as u64);
+        }
+        if cut == live.len() {
+            assert_eq!(n, 300, "a kill loses only what was not flushed");
+        }
+        let r = RecordingReader::open(&cut_path).unwrap();
+        let _ = r.count();
+        if cut as u64 >= marks[0].0 {
+            let meta = metadata(&cut_path).unwrap();
+            assert_eq!(meta[BUILD_METADATA], build_identity(), "cut at {cut}");
+        }
+    }
+
+    // The finished file (Drop finished it) reads whole.
+    let (all, truncated) = read_all(&path);
+    assert!(!truncated);
+    assert_eq!(all.len() as u64, seq);
+}
+
+#[test]
+fn truncation_in_a_later_part_keeps_the_earlier_parts() {
+    let dir = TempDir::new("cut-part");
+    let path = dir.join("run.mcap");
+    let options = RecordOptions {
+        rotate_secs: Some(1),
+        ..RecordOptions::default()
+    };
+    let mut w = McapWriter::create(&path, options).unwrap();
+    for seq in 0..500u64 {
+        w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq), PERIOD_S))
+            .unwrap();
+    }
+    w.flush().unwrap();
+    let second = w.current_path();
+    let live = std::fs::read(&second).unwrap();
+    drop(w);
+    // Cut inside the second part's only chunk (just past its header records).
+    std::fs::write(&second, &live[..100]).unwrap();
+    let mut r = RecordingReader::open(&path).unwrap();
+    assert_eq!(r.parts().len(), 2);
+    let n = r.by_ref().count();
+    assert_eq!(
+        n, 400,
+        "the first part whole, the torn chunk of the second dropped"
+    );
+    assert!(r.truncated());
+    assert_eq!(r.damage().unwrap().path, second);
+}
+
+/// Compression named in each chunk header of `bytes`.
+fn chunk_compressions(bytes: &[u8]) -> Vec<String> {
+    let mut reader =
+        LinearReader::new_with_options(LinearReaderOptions::default().with_emit_chunks(true));
+    let mut fed = 0;
+    let mut out = Vec::new();
+    while let Some(event) = reader.next_event() {
+        match event.unwrap() {
+            LinearReadEvent::ReadRequest(need) => {
+                let n = need.min(bytes.len() - fed);
+                reader.insert(n).copy_from_slice(&bytes[fed..fed + n]);
+                reader.notify_read(n);
+                fed += n;
+            }
+            LinearReadEvent::Record { opcode, data } => {
+                if opcode == op::CHUNK {
+                    if let Record::Chunk { header, .. } = mcap::parse_record(opcode, data).unwrap()
+                    {
+                        out.push(header.compression);
+                    }
+                }
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn chunks_are_zstd_compressed() {
+    let dir = TempDir::new("zstd");
+    let path = dir.join("z.mcap");
+    let mut w = McapWriter::create(&path, RecordOptions::default()).unwrap();
+    let mut stages = CycleStages::new(PERIOD_S);
+    let mut json = 0usize;
+    for seq in 0..4000u64 {
+        let m = stages.message(&cycle(seq));
+        json += serde_json::to_vec(&m).unwrap().len();
+        w.record(seq * PERIOD_NS, &m).unwrap();
+        if seq % 400 == 399 {
+            w.flush().unwrap();
+        }
+    }
+    w.finish().unwrap();
+    let file = std::fs::metadata(&path).unwrap().len() as usize;
+    eprintln!("{json} bytes of JSON in a {file}-byte file");
+    assert!(
+        file * 3 < json,
+        "file {file} bytes for {json} bytes of JSON: not compressed"
+    );
+    let compressions = chunk_compressions(&std::fs::read(&path).unwrap());
+    assert_eq!(compressions.len(), 10);
+    assert!(compressions.iter().all(|c| c == "zstd"), "{compressions:?}");
+
+    let plain = dir.join("plain.mcap");
+    let mut w = McapWriter::create(
+        &plain,
+        RecordOptions {
+            zstd: false,
+            ..RecordOptions::default()
+        },
+    )
+    .unwrap();
+    w.record(0, &stages.message(&cycle(1))).unwrap();
+    w.finish().unwrap();
+    assert_eq!(chunk_compressions(&std::fs::read(&plain).unwrap()), [""]);
+}
+
+#[test]
+fn a_part_holds_at_most_max_chunks_per_part_chunks() {
+    let dir = TempDir::new("chunk-cap");
+    let path = dir.join("capped.mcap");
+    let options = RecordOptions {
+        chunk_size: 2048,
+        max_chunks_per_part: 4,
+        ..RecordOptions::default()
+    };
+    let mut w = McapWriter::create(&path, options).unwrap();
+    for seq in 0..600u64 {
+        w.record(seq, &SensorMsg::new(&sample(seq), PERIOD_S))
+            .unwrap();
+        w.record(
+            seq,
+            &CommandMsg::new(&command(seq, 1 + (seq % 3) as u32), true),
+        )
+        .unwrap();
+        if seq % 50 == 49 {
+            w.flush().unwrap();
+        }
+    }
+    w.finish().unwrap();
+    let files = parts(&path);
+    assert!(files.len() > 3, "{files:?}");
+    for (i, f) in files.iter().enumerate() {
+        let chunks = chunk_compressions(&std::fs::read(f).unwrap()).len();
+        // Every part but the last is full, none over.
+        assert!(chunks <= 4, "{f:?}: {chunks} chunks");
+        if i + 1 < files.len() {
+            assert_eq!(chunks, 4, "{f:?}");
+        }
+    }
+    let (all, truncated) = read_all(&path);
+    assert!(!truncated);
+    assert_eq!(all.len(), 1200);
+}
+
+#[test]
+fn tiny_rotation_limits_still_put_a_message_in_each_part() {
+    let dir = TempDir::new("tiny");
+    let path = dir.join("tiny.mcap");
+    let options = RecordOptions {
+        rotate_bytes: Some(1),
+        ..RecordOptions::default()
+    };
+    let mut w = McapWriter::create(&path, options).unwrap();
+    for seq in 0..5u64 {
+        w.record(seq, &SensorMsg::new(&sample(seq), PERIOD_S))
+            .unwrap();
+    }
+    w.finish().unwrap();
+    assert_eq!(parts(&path).len(), 5);
+    assert_eq!(read_all(&path).0.len(), 5);
+}
+
+#[test]
+fn the_writer_can_move_to_a_recorder_thread() {
+    fn send<T: Send>() {}
+    send::<McapWriter>();
+    send::<RecordingReader>();
+}

@@ -1,0 +1,186 @@
+//! Reading a recording into a [`Replayer`], and writing the replay as an MCAP file of its own.
+
+use crate::{recorded_config, ReplayError, ReplayOptions, ReplayReport, Replayer};
+use serde::Serialize;
+use std::path::Path;
+use std::sync::OnceLock;
+use std::time::Instant;
+use torqueloop_record::{
+    build_identity, metadata, status_topic, EventMsg, McapWriter, RecordOptions, Recordable,
+    RecordingReader, Route, SensorMsg, StatusMsg, BUILD_METADATA, CONFIG_METADATA, CONFIG_TOML_KEY,
+    EVENTS_TOPIC, SENSOR_TOPIC,
+};
+
+/// The topic of a replay's commands.
+pub const REPLAY_TOPIC: &str = "/replay/command";
+
+/// One replayed command beside the recorded one. Topic [`REPLAY_TOPIC`].
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ReplayMsg {
+    /// The sample it answers.
+    pub seq: u64,
+    /// k · Ts (s).
+    pub t: f64,
+    /// u the replayed law computed (N·m).
+    pub u: [f64; 2],
+    /// u as recorded (N·m), where the recording has it.
+    pub recorded_u: Option<[f64; 2]>,
+    /// u − recorded u (N·m).
+    pub du: Option<[f64; 2]>,
+}
+
+impl Recordable for ReplayMsg {
+    const SCHEMA_NAME: &'static str = "torqueloop.ReplayMsg";
+
+    fn schema() -> &'static str {
+        static SCHEMA: OnceLock<String> = OnceLock::new();
+        SCHEMA.get_or_init(|| {
+            let pair = serde_json::json!({"type": "array", "items": {"type": "number"}});
+            serde_json::json!({
+                "title": "torqueloop.ReplayMsg",
+                "description": "A command a replayed law computed on a recorded sample, beside the recorded one (null where the recording has none).",
+                "type": "object",
+                "properties": {
+                    "seq": {"type": "integer"},
+                    "t": {"type": "number", "description": "k · Ts (s)"},
+                    "u": pair,
+                    "recorded_u": pair,
+                    "du": pair,
+                }
+            })
+            .to_string()
+        })
+    }
+
+    fn route(&self) -> Route {
+        Route::Fixed(REPLAY_TOPIC)
+    }
+
+    fn sequence(&self) -> Option<u64> {
+        Some(self.seq)
+    }
+}
+
+/// Writes a replay's commands, streamed as they are computed, with the same time base as the
+/// recording (log time = the run's start + k · Ts), so both open side by side.
+pub struct ReplayWriter {
+    writer: McapWriter,
+    period_s: f64,
+    base_ns: u64,
+}
+
+impl ReplayWriter {
+    /// Creates `path` for a replay of a run with period `period_s` whose recording's first log
+    /// time was `base_ns`; `about` goes into its metadata.
+    pub fn create(
+        path: &Path,
+        period_s: f64,
+        base_ns: u64,
+        about: std::collections::BTreeMap<String, String>,
+    ) -> Result<Self, ReplayError> {
+        let mut writer = McapWriter::create(path, RecordOptions::default())?;
+        writer.metadata(BUILD_METADATA, build_identity())?;
+        writer.metadata("replay", about)?;
+        Ok(Self {
+            writer,
+            period_s,
+            base_ns,
+        })
+    }
+
+    /// One step.
+    pub fn step(
+        &mut self,
+        seq: u64,
+        u: [f64; 2],
+        recorded: Option<[f64; 2]>,
+    ) -> Result<(), ReplayError> {
+        let msg = ReplayMsg {
+            seq,
+            t: seq as f64 * self.period_s,
+            u,
+            recorded_u: recorded,
+            du: recorded.map(|r| [u[0] - r[0], u[1] - r[1]]),
+        };
+        let log_time = self.base_ns + (seq as f64 * self.period_s * 1e9).round() as u64;
+        self.writer.record(log_time, &msg)?;
+        Ok(())
+    }
+
+    /// Writes the summary and footer.
+    pub fn finish(&mut self) -> Result<(), ReplayError> {
+        self.writer.finish()?;
+        Ok(())
+    }
+}
+
+fn malformed(path: &Path, topic: &str, e: impl std::fmt::Display) -> ReplayError {
+    ReplayError::Malformed {
+        path: path.display().to_string(),
+        topic: topic.to_owned(),
+        message: e.to_string(),
+    }
+}
+
+/// Replays the recording whose first file is `path`: a first pass reads its events (swaps),
+/// the second feeds its samples and the replayed source's statuses to a [`Replayer`].
+pub fn replay_file(path: &Path, options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
+    let started = Instant::now();
+    let meta = metadata(path)?;
+    let toml = meta
+        .get(CONFIG_METADATA)
+        .and_then(|m| m.get(CONFIG_TOML_KEY))
+        .map(String::as_str);
+    let cfg = recorded_config(path, toml)?;
+
+    let mut events: Vec<EventMsg> = Vec::new();
+    let mut base_ns = None;
+    for m in RecordingReader::open(path)? {
+        base_ns.get_or_insert(m.log_time_ns);
+        if m.topic() == EVENTS_TOPIC {
+            events.push(m.decode().map_err(|e| malformed(path, EVENTS_TOPIC, e))?);
+        }
+    }
+    let mut replayer = Replayer::new(cfg, &events, options)?;
+    let period_s = replayer.config().r#loop.period_s;
+    if let Some(out) = &options.write {
+        let about = [
+            ("recording".to_owned(), path.display().to_string()),
+            ("mode".to_owned(), replayer.report.mode.to_owned()),
+            ("variant".to_owned(), replayer.report.variant.clone()),
+            ("source".to_owned(), replayer.source().to_string()),
+        ]
+        .into_iter()
+        .collect();
+        replayer.write_to(ReplayWriter::create(
+            out,
+            period_s,
+            base_ns.unwrap_or(0),
+            about,
+        )?);
+    }
+    let status = status_topic(replayer.source());
+    let mut reader = RecordingReader::open(path)?;
+    for m in &mut reader {
+        let topic = m.topic();
+        if topic == SENSOR_TOPIC {
+            let s: SensorMsg = m.decode().map_err(|e| malformed(path, topic, e))?;
+            replayer.sample(&s)?;
+        } else if topic == status {
+            let s: StatusMsg = m.decode().map_err(|e| malformed(path, topic, e))?;
+            replayer.status(s)?;
+        }
+    }
+    let truncated = reader.truncated();
+    let files = reader.parts().len();
+    let mut report = replayer.finish(truncated)?;
+    report.recording = path.display().to_string();
+    report.files = files;
+    let wall_s = started.elapsed().as_secs_f64();
+    report.steps_per_s = if wall_s > 0.0 {
+        report.steps as f64 / wall_s
+    } else {
+        0.0
+    };
+    Ok(report)
+}

@@ -1,0 +1,490 @@
+//! Replays a recording offline: the recorded sensor samples go through a control law, with no
+//! process, no IPC and no clock.
+//!
+//! * **Same law** (the default): the recorded configuration's law, swapping where the run
+//!   swapped (its `/events`: scheduled `[[swap]]` entries and requests alike, each at its
+//!   effective seq with its overrides and blend), steps on exactly the samples the recorded
+//!   controller stepped on (its `/controller/<id>/status`, whose `gap` tells a sample it missed
+//!   from a status that was lost). Each command is compared with the recorded one **bit for
+//!   bit**: the controller's arithmetic is the same code on the same inputs, so any difference
+//!   is a finding (a controller started with other settings, a lost sample).
+//! * **What if** (`variant`, `set`): another law on the same samples, open loop — what it would
+//!   have commanded where the recorded law commanded.
+//! * **Closed loop**: the other law (or the same) re-simulated from the recorded initial state
+//!   for as many cycles as the run had, its commands compared with the recorded ones seq by seq.
+//!
+//! Replay streams: it holds the samples and statuses not matched yet (the recorder writes a
+//! controller's statuses a little after the samples they answer), never the run.
+
+#![deny(missing_docs)]
+
+use serde::Serialize;
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use torqueloop_config::{Config, RunMode, VariantId};
+use torqueloop_cycle::{
+    recorded_swaps, ControllerCycle, PlantCycle, RecordedSwap, Stamps, Verdict,
+};
+use torqueloop_proto::{SensorSample, LAYOUT_VERSION};
+use torqueloop_record::{EventMsg, SensorMsg, StatusMsg};
+
+mod io;
+pub use io::{replay_file, ReplayMsg, ReplayWriter, REPLAY_TOPIC};
+
+/// What to replay.
+#[derive(Debug, Clone, Default)]
+pub struct ReplayOptions {
+    /// The source whose commands to reproduce (default: the run's first active source).
+    pub source: Option<u32>,
+    /// Another law (what if); `None`: the recorded one, with the run's swaps.
+    pub variant: Option<VariantId>,
+    /// `controller.*` overrides of the other law's Table I preset.
+    pub set: Vec<String>,
+    /// Re-simulate the arm from the recorded initial state instead of feeding the recorded
+    /// samples.
+    pub closed_loop: bool,
+    /// Also write the replay's commands beside the recorded ones to this MCAP file.
+    pub write: Option<PathBuf>,
+}
+
+/// Why a replay could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// The recording could not be read.
+    #[error(transparent)]
+    Record(#[from] torqueloop_record::RecordError),
+    /// It has no configuration to replay with.
+    #[error("{path}: no `config` metadata; is it a torqueloop recording (run.mcap)?")]
+    NoConfig {
+        /// The file.
+        path: String,
+    },
+    /// Its configuration, or the options, are refused.
+    #[error("{0}")]
+    Config(String),
+    /// A message does not decode.
+    #[error("{path}: a {topic} message does not decode: {message}")]
+    Malformed {
+        /// The file.
+        path: String,
+        /// Its topic.
+        topic: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// The differences between the replayed and the recorded commands.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct Differences {
+    /// Commands compared.
+    pub compared: u64,
+    /// Of those, bit-identical on both joints.
+    pub identical: u64,
+    /// max |Δu| per joint (N·m).
+    pub max_abs_du: [f64; 2],
+    /// rms |Δu| per joint (N·m).
+    pub rms_du: [f64; 2],
+    /// The first seq whose command differs in any bit.
+    pub first_divergent_seq: Option<u64>,
+    #[serde(skip)]
+    sum_sq: [f64; 2],
+}
+
+impl Differences {
+    fn add(&mut self, seq: u64, replayed: &[f64; 2], recorded: &[f64; 2]) {
+        self.compared += 1;
+        let same = replayed
+            .iter()
+            .zip(recorded)
+            .all(|(a, b)| a.to_bits() == b.to_bits());
+        if same {
+            self.identical += 1;
+        } else if self.first_divergent_seq.is_none() {
+            self.first_divergent_seq = Some(seq);
+        }
+        for j in 0..2 {
+            let d = (replayed[j] - recorded[j]).abs();
+            // NaN in either is a difference as large as it gets.
+            let d = if d.is_nan() { f64::INFINITY } else { d };
+            self.max_abs_du[j] = self.max_abs_du[j].max(d);
+            self.sum_sq[j] += d * d;
+        }
+    }
+
+    fn close(&mut self) {
+        for j in 0..2 {
+            self.rms_du[j] = if self.compared == 0 {
+                0.0
+            } else {
+                (self.sum_sq[j] / self.compared as f64).sqrt()
+            };
+        }
+    }
+}
+
+/// What a replay did and found.
+#[derive(Debug, Clone, Default, PartialEq, Serialize)]
+pub struct ReplayReport {
+    /// The recording (its first file).
+    pub recording: String,
+    /// Its files (the first and its rotated parts).
+    pub files: usize,
+    /// `same-law`, `open-loop` or `closed-loop`.
+    pub mode: &'static str,
+    /// The source whose commands were reproduced.
+    pub source: u32,
+    /// The law replayed (at the start).
+    pub variant: String,
+    /// Sensor samples in the recording.
+    pub samples: u64,
+    /// Law steps replayed.
+    pub steps: u64,
+    /// Samples the recorded controller never stepped on (it missed them), so neither did the
+    /// replay.
+    pub skipped: u64,
+    /// Steps whose recorded status was lost: replayed, not compared.
+    pub unverified: u64,
+    /// Recorded statuses whose sample is not in the recording (the law could not step there).
+    pub missing_samples: u64,
+    /// Times the recorded controller started afresh (a restart): the replayed law did too.
+    pub restarts: u64,
+    /// Recorded swaps carried out again (same law only).
+    pub swaps: usize,
+    /// The replayed commands against the recorded ones.
+    pub differences: Differences,
+    /// Every compared command bit-identical (and at least one compared).
+    pub bit_for_bit: bool,
+    /// The recording ended in a torn chunk (a killed process): what was complete was replayed.
+    pub truncated: bool,
+    /// Law steps per second of replay (reading and decoding included).
+    pub steps_per_s: f64,
+}
+
+/// A replay in progress: feed it the recording's messages in file order
+/// ([`Replayer::message`]), then [`Replayer::finish`].
+pub struct Replayer {
+    cfg: Config,
+    law_cfg: Config,
+    schedule: Vec<RecordedSwap>,
+    source: u32,
+    cycle: ControllerCycle,
+    started: bool,
+    plant: Option<PlantCycle>,
+    /// Closed loop: the next seq to simulate, and the last command simulated.
+    next_sim_seq: u64,
+    closed_loop_u: Option<(u64, [f64; 2])>,
+    samples: VecDeque<SensorSample>,
+    statuses: VecDeque<StatusMsg>,
+    last_sample: Option<u64>,
+    report: ReplayReport,
+    /// The replay's own recording, if one is written.
+    writer: Option<ReplayWriter>,
+}
+
+/// Swaps that `events` say `source` carried out, in the form [`recorded_swaps`] takes. A swap
+/// notice's message is the law it replaced, then the new law's overrides a line each.
+pub fn swaps_of(events: &[EventMsg], source: u32) -> Result<Vec<RecordedSwap>, ReplayError> {
+    let mut out = Vec::new();
+    for e in events {
+        if e.kind != "swap" || !e.accepted || e.to_source != source {
+            continue;
+        }
+        let Some(effective_seq) = e.effective_seq else {
+            continue;
+        };
+        let variant = u8::try_from(e.variant)
+            .ok()
+            .and_then(torqueloop_control::Variant::from_wire_id)
+            .ok_or_else(|| {
+                ReplayError::Config(format!(
+                    "the swap at seq {effective_seq} names law #{}, which this build does not know",
+                    e.variant
+                ))
+            })?;
+        out.push(RecordedSwap {
+            effective_seq,
+            variant: variant.into(),
+            set: e.message.lines().skip(1).map(str::to_owned).collect(),
+            blend_cycles: e.blend_cycles,
+        });
+    }
+    Ok(out)
+}
+
+impl Replayer {
+    /// A replay of a run recorded with `cfg` whose events were `events` (read beforehand: a
+    /// swap's notice may be written after the samples it changed the law on).
+    pub fn new(
+        cfg: Config,
+        events: &[EventMsg],
+        options: &ReplayOptions,
+    ) -> Result<Self, ReplayError> {
+        let source = options.source.unwrap_or(cfg.ipc.active_source);
+        let config_error = |e: &dyn std::fmt::Display| ReplayError::Config(e.to_string());
+        let (law_cfg, schedule, mode) = match options.variant {
+            None if options.set.is_empty() => {
+                let mut c = cfg.clone();
+                c.swap.clear();
+                (c, swaps_of(events, source)?, "same-law")
+            }
+            variant => {
+                let variant = variant.unwrap_or(cfg.controller.variant);
+                let c = cfg
+                    .for_swap(variant, &options.set)
+                    .map_err(|e| config_error(&e))?;
+                let mode = if options.closed_loop {
+                    "closed-loop"
+                } else {
+                    "open-loop"
+                };
+                (c, Vec::new(), mode)
+            }
+        };
+        let mode = if options.closed_loop {
+            "closed-loop"
+        } else {
+            mode
+        };
+        let cycle = Self::fresh_cycle(&law_cfg, &schedule, source, 0)?;
+        let report = ReplayReport {
+            mode,
+            source,
+            variant: law_cfg.controller.variant.id().to_owned(),
+            ..Default::default()
+        };
+        let plant = options.closed_loop.then(|| {
+            let mut c = cfg.clone();
+            c.plant.mode = RunMode::Lockstep;
+            PlantCycle::new(&c)
+        });
+        Ok(Self {
+            schedule,
+            source,
+            cycle,
+            started: false,
+            plant,
+            next_sim_seq: 0,
+            closed_loop_u: None,
+            samples: VecDeque::new(),
+            statuses: VecDeque::new(),
+            last_sample: None,
+            report,
+            writer: None,
+            law_cfg,
+            cfg,
+        })
+    }
+
+    /// The law as the controller built it, with the swaps due from `from_seq` on.
+    fn fresh_cycle(
+        law_cfg: &Config,
+        schedule: &[RecordedSwap],
+        source: u32,
+        from_seq: u64,
+    ) -> Result<ControllerCycle, ReplayError> {
+        let due: Vec<RecordedSwap> = schedule
+            .iter()
+            .filter(|s| s.effective_seq >= from_seq)
+            .cloned()
+            .collect();
+        let swaps =
+            recorded_swaps(law_cfg, &due).map_err(|e| ReplayError::Config(e.to_string()))?;
+        ControllerCycle::with_schedule(law_cfg, source, false, swaps)
+            .map_err(|e| ReplayError::Config(e.to_string()))
+    }
+
+    /// The recording's configuration.
+    pub fn config(&self) -> &Config {
+        &self.cfg
+    }
+
+    /// The source replayed.
+    pub fn source(&self) -> u32 {
+        self.source
+    }
+
+    /// Takes one sample.
+    pub fn sample(&mut self, s: &SensorMsg) -> Result<(), ReplayError> {
+        self.report.samples += 1;
+        if self.last_sample.is_some_and(|last| s.seq <= last) {
+            return Ok(());
+        }
+        self.last_sample = Some(s.seq);
+        if self.plant.is_some() {
+            return Ok(());
+        }
+        self.samples.push_back(SensorSample {
+            layout_version: LAYOUT_VERSION,
+            status: s.status,
+            seq: s.seq,
+            sample_time_ns: s.sample_time_ns,
+            publish_ns: s.publish_ns,
+            q: s.q,
+            dq: s.dq,
+            active_source: s.active_source,
+            reserved: 0,
+        });
+        self.drain()
+    }
+
+    /// Takes one status of the replayed source.
+    pub fn status(&mut self, s: StatusMsg) -> Result<(), ReplayError> {
+        if s.source_id != self.source {
+            return Ok(());
+        }
+        if self.plant.is_some() {
+            self.closed_loop_to(s.seq);
+            let replayed = self.closed_loop_u.take();
+            if let Some((seq, u)) = replayed.filter(|(seq, _)| *seq == s.seq) {
+                self.report.differences.add(seq, &u, &s.u);
+                self.written(seq, u, Some(s.u))?;
+            } else {
+                self.report.missing_samples += 1;
+            }
+            return Ok(());
+        }
+        if s.gap == 0 && self.started {
+            // A controller that started afresh (restarted): so does the law.
+            self.restart(s.seq)?;
+        }
+        self.statuses.push_back(s);
+        self.drain()
+    }
+
+    /// Writes the replay's steps to `writer` as they are computed.
+    pub fn write_to(&mut self, writer: ReplayWriter) {
+        self.writer = Some(writer);
+    }
+
+    fn written(
+        &mut self,
+        seq: u64,
+        u: [f64; 2],
+        recorded: Option<[f64; 2]>,
+    ) -> Result<(), ReplayError> {
+        match &mut self.writer {
+            Some(w) => w.step(seq, u, recorded),
+            None => Ok(()),
+        }
+    }
+
+    fn restart(&mut self, from_seq: u64) -> Result<(), ReplayError> {
+        // Samples before the restart that no status claimed were not stepped on.
+        while let Some(x) = self.samples.front() {
+            if x.seq >= from_seq {
+                break;
+            }
+            self.samples.pop_front();
+            self.report.skipped += 1;
+        }
+        while let Some(s) = self.statuses.pop_front() {
+            self.match_status(s)?;
+        }
+        self.cycle = Self::fresh_cycle(&self.law_cfg, &self.schedule, self.source, from_seq)?;
+        self.report.restarts += 1;
+        Ok(())
+    }
+
+    /// Matches samples with statuses, in seq order, while both have some.
+    fn drain(&mut self) -> Result<(), ReplayError> {
+        while let (Some(x), Some(s)) = (self.samples.front(), self.statuses.front()) {
+            let (xs, ss) = (x.seq, s.seq);
+            if xs < ss {
+                // No status for sample xs: the controller missed it (it lies in the gap before
+                // this status), or stepped on it and its status was lost.
+                let sample = self.samples.pop_front().expect("front");
+                let stepped_before = ss.saturating_sub(u64::from(s.gap));
+                if xs <= stepped_before && s.gap > 0 {
+                    self.step(&sample, None)?;
+                    self.report.unverified += 1;
+                } else {
+                    self.report.skipped += 1;
+                }
+            } else {
+                let s = self.statuses.pop_front().expect("front");
+                self.match_status(s)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn match_status(&mut self, s: StatusMsg) -> Result<(), ReplayError> {
+        match self.samples.front() {
+            Some(x) if x.seq == s.seq => {
+                let sample = self.samples.pop_front().expect("front");
+                self.step(&sample, Some(&s.u))
+            }
+            _ => {
+                self.report.missing_samples += 1;
+                Ok(())
+            }
+        }
+    }
+
+    fn step(
+        &mut self,
+        sample: &SensorSample,
+        recorded: Option<&[f64; 2]>,
+    ) -> Result<(), ReplayError> {
+        self.started = true;
+        let (cmd, _) = self.cycle.step(sample, 0, || 0);
+        if let Some(event) = self.cycle.after_send(|| None) {
+            self.report.swaps += usize::from(event.refused.is_none());
+        }
+        self.report.steps += 1;
+        if let Some(r) = recorded {
+            self.report.differences.add(sample.seq, &cmd.u, r);
+        }
+        self.written(sample.seq, cmd.u, recorded.copied())
+    }
+
+    /// Closed loop: simulates plant and law up to and including `seq`.
+    fn closed_loop_to(&mut self, seq: u64) {
+        let Some(plant) = &mut self.plant else {
+            return;
+        };
+        let active = self.source;
+        let period_ns = (self.cfg.r#loop.period_s * 1e9).round() as u64;
+        while self.next_sim_seq <= seq {
+            let k = self.next_sim_seq;
+            let sample = plant.measure(k, k * period_ns, active);
+            let (cmd, _) = self.cycle.step(&sample, 0, || 0);
+            let verdict = Verdict {
+                valid: (torqueloop_cycle::judge(&cmd, k, active) == 0).then_some(cmd),
+                active_source: active,
+                ..Default::default()
+            };
+            plant.finish(k, &verdict, Stamps::default());
+            self.cycle.after_send(|| None);
+            self.report.steps += 1;
+            self.closed_loop_u = Some((k, cmd.u));
+            self.next_sim_seq += 1;
+        }
+    }
+
+    /// Ends the replay: the samples left after the last status were never answered.
+    pub fn finish(mut self, truncated: bool) -> Result<ReplayReport, ReplayError> {
+        while let Some(s) = self.statuses.pop_front() {
+            self.match_status(s)?;
+        }
+        self.report.skipped += self.samples.len() as u64;
+        self.report.differences.close();
+        self.report.truncated = truncated;
+        self.report.bit_for_bit = self.report.differences.compared > 0
+            && self.report.differences.identical == self.report.differences.compared;
+        if let Some(w) = &mut self.writer {
+            w.finish()?;
+        }
+        Ok(self.report)
+    }
+}
+
+/// Loads the configuration a recording was made with from its `config` metadata.
+pub fn recorded_config(path: &Path, toml: Option<&str>) -> Result<Config, ReplayError> {
+    let text = toml.ok_or_else(|| ReplayError::NoConfig {
+        path: path.display().to_string(),
+    })?;
+    Config::from_toml_str(text, &format!("{} (recorded config)", path.display()), &[])
+        .map_err(|e| ReplayError::Config(e.to_string()))
+}

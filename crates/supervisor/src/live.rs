@@ -1,0 +1,158 @@
+//! The live view: the supervisor's feeds served over the Foxglove WebSocket protocol
+//! ([`torqueloop_live`]), with the recording's channels and messages ([`torqueloop_record`]),
+//! so Foxglove's Plot panel shows the same fields live as it does in a recording.
+//!
+//! `/cycle` and `/controller/<id>/status` are decimated to `live.rate_hz` messages a second
+//! (wall time); `/events` and `/latency` (per stage and second) are sent whole. Nothing is
+//! serialised for a channel no client subscribes to. It all runs on the supervisor's thread,
+//! after the records are taken, so it never touches the loop.
+
+use std::net::SocketAddr;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use torqueloop_config::Config;
+use torqueloop_live::{ChannelId, ChannelSpec, LiveOptions, LiveServer};
+use torqueloop_proto::{ControllerStatus, CycleRecord, SwapNotice};
+use torqueloop_record::{
+    status_topic, CycleMsg, EventMsg, LatencyMsg, Recordable, StatusMsg, CYCLE_TOPIC, EVENTS_TOPIC,
+    LATENCY_TOPIC,
+};
+use torqueloop_report::Stage;
+
+fn spec<T: Recordable>(topic: &str) -> ChannelSpec {
+    ChannelSpec {
+        topic: topic.to_owned(),
+        schema_name: T::SCHEMA_NAME.to_owned(),
+        schema: T::schema().to_owned(),
+    }
+}
+
+fn now_ns() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// The server and what it sent last.
+pub struct LiveView {
+    server: LiveServer,
+    cycle: ChannelId,
+    events: ChannelId,
+    latency: ChannelId,
+    statuses: Vec<(u32, ChannelId, Option<Instant>)>,
+    every: Duration,
+    last_cycle: Option<Instant>,
+    period_s: f64,
+    scratch: Vec<u8>,
+}
+
+impl LiveView {
+    /// Serves on `addr`: `/cycle`, `/events`, `/latency` and the status of each configured
+    /// source (`ipc.sources`).
+    pub fn bind(addr: SocketAddr, cfg: &Config) -> anyhow::Result<Self> {
+        let mut specs = vec![
+            spec::<CycleMsg>(CYCLE_TOPIC),
+            spec::<EventMsg>(EVENTS_TOPIC),
+            spec::<LatencyMsg>(LATENCY_TOPIC),
+        ];
+        for &source in &cfg.ipc.sources {
+            specs.push(spec::<StatusMsg>(&status_topic(source)));
+        }
+        let options = LiveOptions {
+            server_name: format!("torqueloop {}", cfg.ipc.instance),
+            allow_remote: cfg.live.allow_remote,
+            ..LiveOptions::default()
+        };
+        let server = LiveServer::bind(addr, specs, options).map_err(|e| match e {
+            torqueloop_live::LiveError::NotLoopback { .. } => anyhow::anyhow!(
+                "{e}; the live view has no authentication: to serve it beyond this host anyway, set live.allow_remote = true"
+            ),
+            e => anyhow::Error::from(e),
+        })?;
+        let id = |topic: &str| server.channel(topic).expect("advertised above");
+        let (cycle, events, latency) = (id(CYCLE_TOPIC), id(EVENTS_TOPIC), id(LATENCY_TOPIC));
+        let statuses = cfg
+            .ipc
+            .sources
+            .iter()
+            .map(|&s| (s, id(&status_topic(s)), None))
+            .collect();
+        Ok(Self {
+            server,
+            cycle,
+            events,
+            latency,
+            statuses,
+            every: Duration::from_secs_f64(1.0 / cfg.live.rate_hz),
+            last_cycle: None,
+            period_s: cfg.r#loop.period_s,
+            scratch: Vec::with_capacity(4096),
+        })
+    }
+
+    /// Where it listens.
+    pub fn local_addr(&self) -> SocketAddr {
+        self.server.local_addr()
+    }
+
+    fn send<T: serde::Serialize>(&mut self, channel: ChannelId, msg: &T) {
+        self.scratch.clear();
+        if serde_json::to_writer(&mut self.scratch, msg).is_ok() {
+            self.server.publish(channel, now_ns(), &self.scratch);
+        }
+    }
+
+    fn due(last: &mut Option<Instant>, every: Duration) -> bool {
+        let now = Instant::now();
+        if last.is_some_and(|t| now.duration_since(t) < every) {
+            return false;
+        }
+        *last = Some(now);
+        true
+    }
+
+    /// A cycle record (and the one before it, for the period stage); sent if one is due.
+    pub fn cycle(&mut self, r: &CycleRecord, previous: Option<&CycleRecord>) {
+        if !self.server.wanted(self.cycle) || !Self::due(&mut self.last_cycle, self.every) {
+            return;
+        }
+        let msg = CycleMsg::new(r, previous, self.period_s);
+        self.send(self.cycle, &msg);
+    }
+
+    /// A controller's status; sent if one of its source is due.
+    pub fn status(&mut self, s: &ControllerStatus) {
+        let every = self.every;
+        let Some(slot) = self
+            .statuses
+            .iter_mut()
+            .find(|(id, _, _)| *id == s.source_id)
+        else {
+            return;
+        };
+        let channel = slot.1;
+        if !self.server.wanted(channel) || !Self::due(&mut slot.2, every) {
+            return;
+        }
+        self.send(channel, &StatusMsg::from(s));
+    }
+
+    /// A swap, handover or fallback.
+    pub fn notice(&mut self, n: &SwapNotice) {
+        if self.server.wanted(self.events) {
+            self.send(self.events, &EventMsg::from(n));
+        }
+    }
+
+    /// The closed second of one stage, which began at `start`.
+    pub fn latency(&mut self, stage: Stage, start: SystemTime, h: &hdrhistogram::Histogram<u64>) {
+        if self.server.wanted(self.latency) {
+            let start_ns = start
+                .duration_since(UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as u64);
+            self.send(
+                self.latency,
+                &LatencyMsg::from_histogram(stage, start_ns, h),
+            );
+        }
+    }
+}

@@ -1,0 +1,150 @@
+//! `torqueloop replay RUN.mcap`: feed a recording's sensor samples to a law offline and compare
+//! its commands with the recorded ones.
+
+use anyhow::Context;
+use clap::Args;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use torqueloop_config::VariantId;
+use torqueloop_replay::{replay_file, ReplayOptions, ReplayReport};
+
+/// `torqueloop replay` arguments.
+#[derive(Debug, Args)]
+pub struct ReplayArgs {
+    /// The recording (run.mcap, or a run directory holding one); its rotated parts follow.
+    pub recording: PathBuf,
+    /// Replay another law (open loop: what it would have commanded on the same samples):
+    /// spsd, spd, spdhc, spsd-exact, spd-exact, spdhc-exact or de99.
+    #[arg(long)]
+    pub variant: Option<String>,
+    /// Change one of the other law's `[controller]` keys from its Table I value (repeatable).
+    #[arg(long = "set", value_name = "controller.KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Re-simulate the arm from the recorded initial state under the law instead of feeding it
+    /// the recorded samples.
+    #[arg(long)]
+    pub closed_loop: bool,
+    /// The source whose commands to reproduce (default: the run's first active source).
+    #[arg(long)]
+    pub source: Option<u32>,
+    /// Write the replay as MCAP (/replay/command: u beside the recorded u) to FILE, or beside
+    /// the recording as <name>.replay.mcap.
+    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "")]
+    pub write: Option<PathBuf>,
+    /// Print one JSON object instead of the text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The recording a path names: the file itself, or run.mcap in a run directory.
+fn recording_of(path: &Path) -> anyhow::Result<PathBuf> {
+    if path.is_dir() {
+        let file = path.join("run.mcap");
+        anyhow::ensure!(
+            file.is_file(),
+            "{} has no run.mcap (was it recorded with record.mcap = false?)",
+            path.display()
+        );
+        return Ok(file);
+    }
+    anyhow::ensure!(
+        path.is_file(),
+        "{} does not exist; give a run.mcap or the run directory that holds it",
+        path.display()
+    );
+    Ok(path.to_path_buf())
+}
+
+fn text(r: &ReplayReport) -> String {
+    let d = &r.differences;
+    let mode = match r.mode {
+        "same-law" => format!("the recorded law ({})", r.variant),
+        "open-loop" => format!("{} on the recorded samples (open loop)", r.variant),
+        _ => format!(
+            "{} re-simulated from the recorded start (closed loop)",
+            r.variant
+        ),
+    };
+    let mut out = format!(
+        "replay of {} ({} file{}), source {}: {mode}\n",
+        r.recording,
+        r.files,
+        if r.files == 1 { "" } else { "s" },
+        r.source
+    );
+    let verdict = if r.bit_for_bit {
+        "bit for bit".to_owned()
+    } else if d.compared == 0 {
+        "nothing to compare (no recorded command of this source)".to_owned()
+    } else {
+        format!(
+            "differs, first at seq {}",
+            d.first_divergent_seq.map_or("—".into(), |s| s.to_string())
+        )
+    };
+    out += &format!(
+        "  {} steps, {} compared with the recorded commands: {} identical — {verdict}\n",
+        r.steps, d.compared, d.identical
+    );
+    out += &format!(
+        "  max |Δu| = ({:.3e}, {:.3e}) N·m, rms |Δu| = ({:.3e}, {:.3e}) N·m\n",
+        d.max_abs_du[0], d.max_abs_du[1], d.rms_du[0], d.rms_du[1]
+    );
+    out += &format!(
+        "  samples {}, skipped (never stepped on) {}, unverified (status lost) {}, missing samples {}, restarts {}, swaps carried out again {}\n",
+        r.samples, r.skipped, r.unverified, r.missing_samples, r.restarts, r.swaps
+    );
+    if r.truncated {
+        out += "  the recording ends in a torn chunk (a killed run): replayed up to there\n";
+    }
+    out += &format!("  {:.0} steps/s", r.steps_per_s);
+    out
+}
+
+/// Runs `torqueloop replay`. Exit 0; with the recorded law, 1 when a command differs.
+pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
+    let recording = recording_of(&args.recording)?;
+    let variant = args
+        .variant
+        .as_deref()
+        .map(|v| {
+            torqueloop_control::Variant::from_id(v)
+                .map(VariantId::from)
+                .map_err(anyhow::Error::from)
+        })
+        .transpose()?;
+    let write = args.write.as_ref().map(|w| {
+        if w.as_os_str().is_empty() {
+            recording.with_extension("replay.mcap")
+        } else {
+            w.clone()
+        }
+    });
+    let options = ReplayOptions {
+        source: args.source,
+        variant,
+        set: args.set.clone(),
+        closed_loop: args.closed_loop,
+        write: write.clone(),
+    };
+    let report = replay_file(&recording, &options)
+        .with_context(|| format!("cannot replay {}", recording.display()))?;
+    if args.json {
+        let mut j = serde_json::to_value(&report)?;
+        if let Some(w) = &write {
+            j["written"] = serde_json::Value::from(w.display().to_string());
+        }
+        println!("{j}");
+    } else {
+        println!("{}", text(&report));
+        if let Some(w) = &write {
+            println!("  written to {}", w.display());
+        }
+    }
+    let diverged = report.mode == "same-law" && !report.bit_for_bit;
+    Ok(if diverged {
+        ExitCode::from(1)
+    } else {
+        ExitCode::SUCCESS
+    })
+}

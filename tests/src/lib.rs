@@ -321,3 +321,34 @@ pub fn lockstep_report(preset: &str, inst: &str, extra: &[&str]) -> serde_json::
     );
     json(&out)
 }
+
+/// Runs the Python program `script` with `args` (python3, the packages CI installs) and
+/// returns its stdout as JSON; panics with its stderr — and how to install what is missing —
+/// unless it succeeds. An interop test fails, never skips, without its independent reader.
+pub fn python_json(script: &str, args: &[&str]) -> serde_json::Value {
+    let out = Command::new("python3")
+        .arg("-c")
+        .arg(script)
+        .args(args)
+        .output()
+        .expect("python3 starts (install Python 3)");
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "python3 failed{}:\n{stderr}",
+        if stderr.contains("ModuleNotFoundError") {
+            " (install the independent readers: pip install -r tests/requirements.txt)"
+        } else {
+            ""
+        }
+    );
+    json(&out)
+}
+
+/// A TCP port on 127.0.0.1 that was free a moment ago.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .expect("a free port")
+        .port()
+}

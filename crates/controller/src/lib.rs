@@ -377,8 +377,23 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         let (cmd, st) = cycle.step(&sample, receive_ns, monotonic_ns);
         publish_failures += u64::from(!command_tx.publish(&cmd));
         status_board.publish(&st);
-        // A full ring (the status thread stalled) drops the status for the monitors only.
-        publish_failures += u64::from(status_ring.push(st).is_err());
+        // A full ring (the status thread stalled) drops the status for the monitors only; in
+        // lockstep, which has no deadline, the loop waits for room instead, so a recording
+        // holds every status (what a replay compares against).
+        let mut pending = st;
+        loop {
+            match status_ring.push(pending) {
+                Ok(()) => break,
+                Err(rtrb::PushError::Full(back)) if lockstep && !status_ring.is_abandoned() => {
+                    pending = back;
+                    std::thread::yield_now();
+                }
+                Err(_) => {
+                    publish_failures += 1;
+                    break;
+                }
+            }
+        }
         // Swap bookkeeping waits until the command is out: handing the event to the request
         // thread may wake it (a syscall), and preparing the next swap touches a cold law.
         // Cycle step 4.

@@ -40,12 +40,10 @@ pub fn status_topic(source_id: u32) -> String {
 }
 
 /// The name of the law with wire id `variant` (`Variant::wire_id`), as configs and reports spell
-/// it (`spd`, `spdhc-exact`, …); `"—"` for an id this build does not know.
+/// it (`spd`, `spdhc-exact`, …), `external` for an external law's reserved number; `"—"` for
+/// an id this build does not know.
 pub fn variant_name(variant: u32) -> &'static str {
-    u8::try_from(variant)
-        .ok()
-        .and_then(Variant::from_wire_id)
-        .map_or("—", Variant::id)
+    Variant::wire_name(variant).unwrap_or("—")
 }
 
 /// Which channel a message goes to, without formatting a topic string per message.

@@ -1,0 +1,492 @@
+//! Recordings the ecosystem opens, checked with someone else's readers: run.mcap with PyPI
+//! `mcap`, the interval logs with PyPI `hdrhistogram`, the live view with a WebSocket client
+//! speaking the Foxglove protocol; and `torqueloop replay` reproducing the recorded commands.
+
+use std::path::Path;
+use std::process::{Child, Stdio};
+use std::time::{Duration, Instant};
+use torqueloop_system_tests::{
+    binary, config, free_port, json, python_json, read_json_file, run, run_json, temp_dir,
+    wait_with_timeout, KillOnDrop,
+};
+
+fn instance(tag: &str) -> String {
+    format!("t{}{tag}", std::process::id())
+}
+
+/// Per topic: message count and the first message; the metadata records; and a check that
+/// every channel is JSON with a JSON Schema (what Foxglove shows without a plugin).
+const MCAP_SUMMARY: &str = r#"
+import json, sys, collections
+from mcap.reader import make_reader
+counts, first, seqs = collections.Counter(), {}, collections.defaultdict(list)
+with open(sys.argv[1], "rb") as f:
+    reader = make_reader(f)
+    for schema, channel, message in reader.iter_messages():
+        assert channel.message_encoding == "json", channel
+        assert schema.encoding == "jsonschema", schema
+        json.loads(schema.data)
+        msg = json.loads(message.data)
+        counts[channel.topic] += 1
+        first.setdefault(channel.topic, msg)
+        if "seq" in msg and channel.topic in ("/sensor", "/cycle"):
+            seqs[channel.topic].append(msg["seq"])
+    meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+in_order = {t: s == list(range(s[0], s[0] + len(s))) for t, s in seqs.items()}
+print(json.dumps({"counts": counts, "first": first, "metadata": meta, "in_order": in_order}))
+"#;
+
+/// Per interval log in a directory: intervals and the total count, as HdrHistogram's Python
+/// implementation decodes them.
+const HLOG_TOTALS: &str = r#"
+import glob, json, os, sys
+from hdrh.histogram import HdrHistogram
+from hdrh.log import HistogramLogReader
+out = {}
+for path in sorted(glob.glob(os.path.join(sys.argv[1], "*.hlog"))):
+    reader = HistogramLogReader(path, HdrHistogram(1, 3600 * 10**9, 3))
+    intervals, total = 0, 0
+    while True:
+        h = reader.get_next_interval_histogram()
+        if h is None:
+            break
+        intervals += 1
+        total += h.get_total_count()
+    out[os.path.basename(path)[:-5]] = {"intervals": intervals, "total": total}
+print(json.dumps(out))
+"#;
+
+fn mcap_summary(path: &Path) -> serde_json::Value {
+    python_json(MCAP_SUMMARY, &[path.to_str().unwrap()])
+}
+
+fn replay(args: &[&str]) -> (Option<i32>, serde_json::Value) {
+    let out = run(binary("torqueloop").arg("replay").args(args).arg("--json"));
+    assert!(
+        out.status.code().is_some_and(|c| c <= 1),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (out.status.code(), json(&out))
+}
+
+fn lockstep_run(dir: &Path, inst: &str, cfg: &Path, extra: &[&str]) -> serde_json::Value {
+    run_json(
+        binary("torqueloop")
+            .args(["run", "--mode", "lockstep", "--json", "--quiet", "--config"])
+            .arg(cfg)
+            .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+            .arg(dir)
+            .args(extra),
+    )
+}
+
+#[test]
+fn a_lockstep_recording_opens_in_pypi_mcap_with_a_message_per_cycle_and_replays_bit_for_bit() {
+    let dir = temp_dir("rec-lockstep");
+    let report = lockstep_run(&dir, &instance("rl"), &config("paper-spd.toml"), &[]);
+    let cycles = report["cycles"].as_u64().unwrap();
+    assert_eq!(cycles, 4000, "10 s at 400 Hz");
+    let mcap = dir.join("run.mcap");
+    let s = mcap_summary(&mcap);
+    for topic in [
+        "/sensor",
+        "/cycle",
+        "/controller/1/status",
+        "/source/1/command",
+    ] {
+        assert_eq!(s["counts"][topic], cycles, "{topic}: {}", s["counts"]);
+    }
+    assert_eq!(s["in_order"]["/sensor"], true);
+    assert_eq!(s["in_order"]["/cycle"], true);
+    // One latency summary per stage and second of loop time.
+    assert_eq!(s["counts"]["/latency"], 5 * 10, "{}", s["counts"]);
+    assert_eq!(s["first"]["/cycle"]["variant_name"], "spd");
+    assert!(s["first"]["/cycle"]["latency_ns"]["round_trip"].is_u64());
+    assert_eq!(s["first"]["/source/1/command"]["applied"], true);
+    assert_eq!(s["first"]["/controller/1/status"]["gap"], 0);
+    let recorded_cfg = s["metadata"]["config"]["toml"].as_str().unwrap();
+    assert!(recorded_cfg.contains("variant = \"spd\""), "{recorded_cfg}");
+    assert_eq!(s["metadata"]["config"]["mode"], "lockstep");
+    assert!(
+        s["metadata"]["build"]["version"].is_string(),
+        "{}",
+        s["metadata"]
+    );
+    let plant = read_json_file(&dir.join("plant.json"));
+    assert!(plant["recording_bytes"].as_u64().unwrap() > 0, "{plant}");
+
+    // The recorded law on the recorded samples: every command, bit for bit.
+    let (code, r) = replay(&[dir.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{r}");
+    assert_eq!(r["mode"], "same-law");
+    assert_eq!(r["bit_for_bit"], true, "{r}");
+    assert_eq!(r["differences"]["compared"], cycles);
+    assert_eq!(r["differences"]["identical"], cycles);
+    assert_eq!(r["skipped"], 0);
+    assert_eq!(r["truncated"], false);
+
+    // Closed loop with the recorded law re-simulates the same run: the same commands.
+    let (code, r) = replay(&[mcap.to_str().unwrap(), "--closed-loop"]);
+    assert_eq!((code, &r["bit_for_bit"]), (Some(0), &true.into()), "{r}");
+
+    // What SPDhc+ would have commanded on the same samples: other commands, told apart.
+    let written = dir.join("what-if.mcap");
+    let (code, r) = replay(&[
+        mcap.to_str().unwrap(),
+        "--variant",
+        "spdhc",
+        "--write",
+        written.to_str().unwrap(),
+    ]);
+    assert_eq!(code, Some(0), "a what-if is not a failure: {r}");
+    assert_eq!(r["mode"], "open-loop");
+    assert_eq!(r["variant"], "spdhc");
+    assert_eq!(r["bit_for_bit"], false);
+    assert_eq!(r["differences"]["compared"], cycles);
+    assert_eq!(r["differences"]["first_divergent_seq"], 0);
+    let max = r["differences"]["max_abs_du"].as_array().unwrap();
+    assert!(max.iter().all(|d| d.as_f64().unwrap() > 0.0), "{r}");
+    assert!(
+        max.iter().all(|d| d.as_f64().unwrap() < 200.0),
+        "within the torque bounds' reach: {r}"
+    );
+    let w = mcap_summary(&written);
+    assert_eq!(w["counts"]["/replay/command"], cycles, "{}", w["counts"]);
+    assert_eq!(w["first"]["/replay/command"]["seq"], 0);
+    assert_eq!(w["metadata"]["replay"]["variant"], "spdhc");
+
+    // An unknown law and a file that is not a recording are refused, saying so.
+    let out =
+        run(binary("torqueloop").args(["replay", mcap.to_str().unwrap(), "--variant", "pid"]));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown variant `pid`"));
+    let out = run(binary("torqueloop").args(["replay", dir.join("plant.json").to_str().unwrap()]));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("cannot replay"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_run_with_a_swap_schedule_and_switch_requests_replays_bit_for_bit_across_every_swap() {
+    let dir = temp_dir("rec-swaps");
+    let inst = instance("rs");
+    let schedule = "\n[[swap]]\nat_s = 2.0\nvariant = \"spdhc\"\n[[swap]]\nat_s = 4.0\nvariant = \"spsd\"\nblend_cycles = 40\nset = [\"controller.kd=[30.0, 1.5]\"]\n";
+    let cfg = dir.join("swaps.toml");
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(config("paper-spd.toml")).unwrap() + schedule,
+    )
+    .unwrap();
+    // A long lockstep run, swapped by request too while it runs.
+    let mut launcher = binary("torqueloop")
+        .args(["run", "--mode", "lockstep", "--json", "--quiet", "--config"])
+        .arg(&cfg)
+        .args([
+            "--duration",
+            "400",
+            "--set",
+            &format!("ipc.instance={inst}"),
+            "--out",
+        ])
+        .arg(&dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let switch = |args: &[&str]| {
+        run(binary("torqueloop")
+            .args(["switch", "--json", "--instance", &inst])
+            .args(args))
+    };
+    // The first is answered once carried out; the second takes the next cycle after it
+    // arrives, wherever that falls (the recording says where).
+    let first = switch(&[
+        "--variant",
+        "de99",
+        "--at-seq",
+        "100000",
+        "--set",
+        "controller.de99.lambda_p=[20.0, 20.0]",
+    ]);
+    assert!(
+        first.status.success(),
+        "{}",
+        String::from_utf8_lossy(&first.stderr)
+    );
+    let second = switch(&["--variant", "spd", "--blend-cycles", "25"]);
+    assert!(
+        second.status.success(),
+        "{}",
+        String::from_utf8_lossy(&second.stderr)
+    );
+    let out = launcher.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = json(&out);
+    assert_eq!(
+        report["swap_stats"]["carried_out"], 4,
+        "{}",
+        report["swaps"]
+    );
+
+    let (code, r) = replay(&[dir.join("run.mcap").to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{r}");
+    assert_eq!(r["swaps"], 4, "every swap carried out again: {r}");
+    assert_eq!(r["bit_for_bit"], true, "{r}");
+    assert_eq!(r["differences"]["compared"], report["cycles"]);
+    let s = mcap_summary(&dir.join("run.mcap"));
+    assert_eq!(s["counts"]["/events"], 4, "{}", s["counts"]);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_realtime_recording_has_every_cycle_its_hlogs_decode_in_pypi_hdrhistogram_and_it_replays() {
+    let dir = temp_dir("rec-realtime");
+    let inst = instance("rt");
+    let mut launcher = binary("torqueloop")
+        .args(["run", "--json", "--quiet", "--duration", "4", "--config"])
+        .arg(config("paper-spd.toml"))
+        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+        .arg(&dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // A swap by request, while it runs in real time.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        let out = run(binary("torqueloop").args([
+            "switch",
+            "--json",
+            "--instance",
+            &inst,
+            "--variant",
+            "spdhc",
+            "--timeout-s",
+            "2",
+        ]));
+        if out.status.success() {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let out = launcher.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = json(&out);
+    let cycles = report["cycles"].as_u64().unwrap();
+    assert_eq!(cycles, 1600);
+    let s = mcap_summary(&dir.join("run.mcap"));
+    assert_eq!(s["counts"]["/sensor"], cycles, "{}", s["counts"]);
+    assert_eq!(s["counts"]["/cycle"], cycles, "{}", s["counts"]);
+    assert_eq!(s["metadata"]["config"]["mode"], "realtime");
+    // The commands the plant collected: one per cycle unless one came too late.
+    let commands = s["counts"]["/source/1/command"].as_u64().unwrap();
+    assert!(commands + report["deadline_misses"].as_u64().unwrap() >= cycles);
+
+    let (code, r) = replay(&[dir.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{r}");
+    assert_eq!(r["bit_for_bit"], true, "{r}");
+    assert_eq!(r["swaps"], 1, "{r}");
+    assert_eq!(
+        r["differences"]["compared"].as_u64().unwrap() + r["unverified"].as_u64().unwrap(),
+        r["steps"].as_u64().unwrap()
+    );
+    // Each sample was stepped on (as the controller did) or skipped (one it missed).
+    assert_eq!(r["samples"], cycles);
+    assert_eq!(
+        r["steps"].as_u64().unwrap() + r["skipped"].as_u64().unwrap(),
+        cycles,
+        "{r}"
+    );
+    assert!(
+        r["differences"]["compared"].as_u64().unwrap() >= cycles / 2,
+        "{r}"
+    );
+
+    // HdrHistogram's Python implementation reads every interval log, to the report's counts.
+    let totals = python_json(HLOG_TOTALS, &[dir.join("latency").to_str().unwrap()]);
+    let latency = &read_json_file(&dir.join("supervisor.json"))["latency_ns"];
+    for stage in [
+        "round_trip",
+        "sample_to_controller",
+        "tick_lateness",
+        "period",
+        "compute",
+    ] {
+        assert_eq!(
+            totals[stage]["total"], latency[stage]["count"],
+            "{stage}: {totals}"
+        );
+        assert!(
+            totals[stage]["intervals"].as_u64().unwrap() >= 3,
+            "{totals}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Subscribes to `/cycle` and `/latency` through the Foxglove WebSocket protocol and reports
+/// what arrived: the server's info, the advertised topics, and the decoded messages.
+const FOXGLOVE_CLIENT: &str = r#"
+import json, struct, sys, time
+import websocket
+url, want = sys.argv[1], int(sys.argv[2])
+deadline = time.time() + 30
+while True:
+    try:
+        ws = websocket.create_connection(url, subprotocols=["foxglove.websocket.v1"], timeout=10)
+        break
+    except OSError:
+        if time.time() > deadline:
+            raise
+        time.sleep(0.1)
+info = json.loads(ws.recv())
+advertise = json.loads(ws.recv())
+channels = {c["topic"]: c for c in advertise["channels"]}
+subs = {1: "/cycle", 2: "/latency"}
+ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+    {"id": i, "channelId": channels[t]["id"]} for i, t in subs.items()]}))
+got = {"/cycle": [], "/latency": []}
+while (len(got["/cycle"]) < want or len(got["/latency"]) < 5) and time.time() < deadline:
+    data = ws.recv()
+    if isinstance(data, str):
+        continue
+    assert data[0] == 1, data[:1]
+    sub, stamp = struct.unpack("<IQ", data[1:13])
+    got[subs[sub]].append(json.loads(data[13:]))
+ws.close()
+print(json.dumps({
+    "op": info["op"], "name": info["name"], "protocol": ws.subprotocol,
+    "topics": sorted(channels), "encodings": sorted({c["encoding"] for c in channels.values()}),
+    "cycles": len(got["/cycle"]), "cycle_seqs_increase": all(
+        a["seq"] < b["seq"] for a, b in zip(got["/cycle"], got["/cycle"][1:])),
+    "first_cycle": got["/cycle"][0] if got["/cycle"] else None,
+    "latency_stages": sorted({m["stage"] for m in got["/latency"]}),
+}))
+"#;
+
+#[test]
+fn the_live_view_serves_cycle_records_and_latency_to_a_foxglove_websocket_client() {
+    let dir = temp_dir("rec-live");
+    let inst = instance("lv");
+    let port = free_port();
+    let launcher: Child = binary("torqueloop")
+        .args(["run", "--json", "--quiet", "--duration", "8", "--live"])
+        .arg(format!("127.0.0.1:{port}"))
+        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+        .arg(&dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let _guard = KillOnDrop(vec![launcher.id()]);
+    let got = python_json(FOXGLOVE_CLIENT, &[&format!("ws://127.0.0.1:{port}"), "20"]);
+    assert_eq!(got["op"], "serverInfo");
+    assert!(got["name"].as_str().unwrap().contains(&inst), "{got}");
+    assert_eq!(got["encodings"], serde_json::json!(["json"]));
+    for topic in ["/cycle", "/events", "/latency", "/controller/1/status"] {
+        assert!(
+            got["topics"].as_array().unwrap().iter().any(|t| t == topic),
+            "{got}"
+        );
+    }
+    assert!(got["cycles"].as_u64().unwrap() >= 20, "{got}");
+    assert_eq!(got["cycle_seqs_increase"], true, "{got}");
+    assert_eq!(got["first_cycle"]["variant_name"], "spd", "{got}");
+    assert!(got["latency_stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .any(|s| s == "round_trip"));
+    let mut launcher = launcher;
+    let status = wait_with_timeout(&mut launcher, Duration::from_secs(60));
+    assert!(status.success());
+    // A second server on a port that is taken is refused before the run starts.
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let out = run(binary("torqueloop-supervisor")
+        .args(["--quiet", "--live"])
+        .arg(taken.local_addr().unwrap().to_string())
+        .args(["--set", &format!("ipc.instance={inst}x")]));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("cannot listen"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // A non-loopback address without live.allow_remote is refused, saying how to allow it.
+    let out = run(binary("torqueloop-supervisor")
+        .args(["--quiet", "--live", "0.0.0.0:0"])
+        .args(["--set", &format!("ipc.instance={inst}y")]));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("live.allow_remote"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_plant_killed_mid_recording_leaves_a_file_that_replays_up_to_the_kill() {
+    let dir = temp_dir("rec-kill");
+    let inst = instance("rk");
+    let cfg = dir.join("config.toml");
+    let c = torqueloop_config::Config::load(
+        &config("paper-spd.toml"),
+        &[
+            format!("ipc.instance={inst}"),
+            "plant.mode=lockstep".into(),
+            "loop.duration_s=0".into(),
+        ],
+    )
+    .unwrap();
+    std::fs::write(&cfg, c.to_toml().unwrap()).unwrap();
+    let args = |extra: &[&str]| {
+        let mut a = vec!["--config".to_string(), cfg.display().to_string()];
+        a.extend(extra.iter().map(|s| (*s).to_string()));
+        a
+    };
+    let controller = binary("torqueloop-controller")
+        .args(args(&[]))
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut plant = binary("torqueloop-plant")
+        .args(args(&["--out", dir.to_str().unwrap()]))
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let _guard = KillOnDrop(vec![controller.id(), plant.id()]);
+    // Until at least three seconds of chunks are on disk.
+    let mcap = dir.join("run.mcap");
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while std::fs::metadata(&mcap).map_or(0, |m| m.len()) < 600_000 {
+        assert!(Instant::now() < deadline, "the recording does not grow");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    plant.kill().unwrap();
+    plant.wait().unwrap();
+    let (code, r) = replay(&[mcap.to_str().unwrap()]);
+    assert_eq!(code, Some(0), "{r}");
+    assert_eq!(r["truncated"], true, "no footer after a kill: {r}");
+    assert_eq!(r["bit_for_bit"], true, "{r}");
+    assert!(r["differences"]["compared"].as_u64().unwrap() > 1000, "{r}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -70,6 +70,58 @@ fn replay(args: &[&str]) -> (Option<i32>, serde_json::Value) {
     (out.status.code(), json(&out))
 }
 
+/// Every path the shipped Foxglove layout plots names a recorded topic and a field its
+/// messages have (a message path: `/topic{filter}.field.sub[i]`), so the layout cannot drift
+/// from the recording.
+fn layout_paths_resolve(summary: &serde_json::Value) {
+    let layout = read_json_file(
+        &torqueloop_system_tests::workspace_root().join("docs/foxglove-layout.json"),
+    );
+    let mut checked = 0;
+    for (id, panel) in layout["configById"].as_object().unwrap() {
+        let paths: Vec<String> = match panel["paths"].as_array() {
+            Some(p) => p
+                .iter()
+                .map(|p| p["value"].as_str().unwrap().to_owned())
+                .collect(),
+            None => vec![panel["topicPath"].as_str().unwrap().to_owned()],
+        };
+        for path in paths {
+            let topic_end = path.find(['.', '{']).unwrap_or(path.len());
+            let topic = &path[..topic_end];
+            let mut msg = summary["first"][topic].clone();
+            if msg.is_null() && topic == "/events" {
+                // Recorded only when something happens; this run swapped nothing.
+                continue;
+            }
+            assert!(!msg.is_null(), "{id}: `{path}` names no recorded topic");
+            let rest = path[topic_end..]
+                .split_once('}')
+                .map_or(&path[topic_end..], |(_, r)| r);
+            for part in rest.split('.').filter(|p| !p.is_empty()) {
+                let (field, index) = match part.split_once('[') {
+                    Some((f, i)) => (f, Some(i.trim_end_matches(']').parse::<usize>().unwrap())),
+                    None => (part, None),
+                };
+                assert!(
+                    msg.as_object().is_some_and(|o| o.contains_key(field)),
+                    "{id}: `{path}`: no `{field}` in the recorded {topic} message {msg}"
+                );
+                msg = msg[field].clone();
+                if let Some(i) = index {
+                    assert!(
+                        msg.as_array().is_some_and(|a| i < a.len()),
+                        "{id}: `{path}`: `{field}` has no element {i}"
+                    );
+                    msg = msg[i].clone();
+                }
+            }
+            checked += 1;
+        }
+    }
+    assert!(checked >= 20, "the layout plots {checked} paths");
+}
+
 fn lockstep_run(dir: &Path, inst: &str, cfg: &Path, extra: &[&str]) -> serde_json::Value {
     run_json(
         binary("torqueloop")
@@ -115,6 +167,7 @@ fn a_lockstep_recording_opens_in_pypi_mcap_with_a_message_per_cycle_and_replays_
     );
     let plant = read_json_file(&dir.join("plant.json"));
     assert!(plant["recording_bytes"].as_u64().unwrap() > 0, "{plant}");
+    layout_paths_resolve(&s);
 
     // The recorded law on the recorded samples: every command, bit for bit.
     let (code, r) = replay(&[dir.to_str().unwrap()]);

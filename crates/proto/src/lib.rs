@@ -23,6 +23,7 @@ pub mod access;
 pub mod error;
 pub mod flags;
 pub mod ipc;
+pub mod layouts;
 pub mod nodes;
 pub mod request;
 pub mod services;
@@ -33,4 +34,5 @@ pub use flags::{
     command_flags, cycle_flags, notice_kind, reject_reason, sensor_status, CommandFlags,
     CycleFlags, NoticeKind, RejectReasons, SensorStatus,
 };
+pub use layouts::{FieldLayout, TypeLayout};
 pub use wire::*;

@@ -1,0 +1,259 @@
+"""The numbers of torqueloop's wire protocol (docs/protocol.md), as the Rust side defines them.
+
+Everything here mirrors ``crates/proto`` (``wire.rs``, ``flags.rs``, ``services.rs``) and
+``crates/control/src/law.rs``; ``python3 -m torqueloop_client.layout_check FILE`` compares it
+with what the Rust code exports (``tests/tests/python_client.rs`` runs it), so it cannot drift
+silently.
+"""
+
+from dataclasses import dataclass
+from enum import IntEnum, IntFlag
+
+__all__ = [
+    "LAYOUT_VERSION", "JOINTS", "PARAMS", "SWITCH_TEXT", "SWITCH_MESSAGE", "NOTICE_MESSAGE",
+    "U64_MAX", "NEXT_CYCLE", "NO_VARIANT", "EXTERNAL_VARIANT", "EXTERNAL_VARIANT_NAME",
+    "VARIANTS", "DEFAULT_SOURCE_ID", "DEFAULT_ACTIVE_SOURCE", "DEFAULT_PERIOD_S",
+    "DEFAULT_INSTANCE", "LOCKSTEP_RESEND_S", "DEFAULT_LOCKSTEP_TIMEOUT_S", "variant_name",
+    "SensorStatus", "CommandFlags", "CycleFlags", "RejectReason", "NoticeKind",
+    "sensor_status", "command_flags", "cycle_flags", "reject_reason", "notice_kind",
+    "PubSubQos", "RequestResponseQos", "SENSOR", "COMMAND", "CYCLE", "STATUS", "SWAP_EVENTS",
+    "PUBSUB", "SWITCH", "HANDOVER", "REQUEST_RESPONSE", "service_name", "prefix",
+    "named_constants",
+]
+
+#: Bumped on the Rust side whenever any layout changes; a peer of another version is refused.
+LAYOUT_VERSION = 3
+#: Joints of the arm on the wire.
+JOINTS = 2
+#: Parameters of the arm on the wire (θ̂).
+PARAMS = 7
+#: Bytes of ``--set`` text a SwitchRequest carries.
+SWITCH_TEXT = 2048
+#: Bytes of message a SwitchResponse / HandoverResponse carries.
+SWITCH_MESSAGE = 1024
+#: Bytes of message a SwapNotice carries.
+NOTICE_MESSAGE = 256
+
+#: ``u64::MAX``: "at the next cycle" (``at_seq``), "refused" (``effective_seq``).
+U64_MAX = (1 << 64) - 1
+NEXT_CYCLE = U64_MAX
+#: ``CycleRecord.variant`` of a cycle without an applied command.
+NO_VARIANT = (1 << 32) - 1
+
+#: The variant number reserved for a law outside torqueloop (``Variant::EXTERNAL_WIRE_ID``):
+#: what an external controller puts in ``TorqueCommand.variant``; shown as "external".
+EXTERNAL_VARIANT = 255
+#: The name live lines and reports give it (``Variant::EXTERNAL_NAME``).
+EXTERNAL_VARIANT_NAME = "external"
+#: torqueloop's own laws by wire id (``Variant::ALL``; the index is the wire id).
+VARIANTS = ("spsd", "spd", "spdhc", "spsd-exact", "spd-exact", "spdhc-exact", "de99")
+
+#: Defaults a client needs (``crates/config``): this controller's source id and the source
+#: the plant applies at start (``ipc.source_id``, ``ipc.active_source``), the period
+#: (``loop.period_s``), the instance (``ipc.instance``).
+DEFAULT_SOURCE_ID = 1
+DEFAULT_ACTIVE_SOURCE = 1
+DEFAULT_PERIOD_S = 0.0025
+DEFAULT_INSTANCE = "default"
+#: A lockstep plant publishes the sample again after this long without an answer
+#: (``LOCKSTEP_RESEND_NS``): answer each (seq, publish_ns) once.
+LOCKSTEP_RESEND_S = 0.05
+#: A lockstep plant ends the run after this long without a valid command
+#: (``ipc.lockstep_timeout_s``).
+DEFAULT_LOCKSTEP_TIMEOUT_S = 5.0
+
+
+def variant_name(wire_id):
+    """The name to show for a variant number: a law's id, "external", or None."""
+    if wire_id == EXTERNAL_VARIANT:
+        return EXTERNAL_VARIANT_NAME
+    if 0 <= wire_id < len(VARIANTS):
+        return VARIANTS[wire_id]
+    return None
+
+
+class SensorStatus(IntFlag):
+    """Bits of ``SensorSample.status``."""
+
+    #: The clock is simulated (``plant.mode = "lockstep"``): sample_time_ns is k·Ts.
+    LOCKSTEP = 1 << 0
+    #: The previous period applied the safe (zero) torque.
+    SAFE_TORQUE = 1 << 1
+    #: The previous period reused a held torque.
+    HELD = 1 << 2
+
+
+class CommandFlags(IntFlag):
+    """Bits of ``TorqueCommand.flags``."""
+
+    #: Sent by a standby: while its source is not active the plant counts, never applies it.
+    STANDBY = 1 << 0
+
+
+class CycleFlags(IntFlag):
+    """Bits of ``CycleRecord.flags``."""
+
+    DEADLINE_MISSED = 1 << 0
+    HELD = 1 << 1
+    SAFE_TORQUE = 1 << 2
+    APPLIED = 1 << 3
+    LOCKSTEP = 1 << 4
+    HANDOVER = 1 << 5
+    FALLBACK = 1 << 6
+
+
+class RejectReason(IntFlag):
+    """Bits of ``CycleRecord.rejected``: why the commands seen in a cycle were refused."""
+
+    #: Answered a newer seq than the plant's cycle.
+    AHEAD = 1 << 0
+    #: Its source is not the active one (and it is no standby).
+    FOREIGN = 1 << 1
+    #: u held NaN or ∞.
+    NON_FINITE = 1 << 2
+    #: Answered an older seq: it came after its own cycle's deadline.
+    LATE = 1 << 3
+    #: Its layout_version is not LAYOUT_VERSION.
+    VERSION = 1 << 4
+    #: Its source id is bound to another publisher (or its publisher to another id).
+    IMPOSTOR = 1 << 5
+
+
+class NoticeKind(IntEnum):
+    """``SwapNotice.kind``."""
+
+    SWAP = 0
+    HANDOVER = 1
+    FALLBACK = 2
+
+
+# The Rust modules' names, for code that reads like the Rust side.
+sensor_status = SensorStatus
+command_flags = CommandFlags
+cycle_flags = CycleFlags
+reject_reason = RejectReason
+notice_kind = NoticeKind
+
+
+@dataclass(frozen=True)
+class PubSubQos:
+    """The limits of one publish-subscribe service (``services::PubSubQos``).
+
+    iceoryx2 refuses to open a service whose limits differ from the ones it was created with,
+    and whoever comes first creates it: every process must use exactly these.
+    """
+
+    leaf: str
+    max_publishers: int
+    max_subscribers: int
+    max_nodes: int
+    subscriber_buffer: int
+    history: int
+    safe_overflow: bool
+
+
+@dataclass(frozen=True)
+class RequestResponseQos:
+    """The limits of one request-response service."""
+
+    leaf: str
+    max_servers: int
+    max_clients: int
+
+
+CONTROL_BUFFER = 2
+LOG_BUFFER = 16384
+MAX_COMMAND_PUBLISHERS = 4
+MAX_SUBSCRIBERS = 8
+MAX_NODES = 16
+NOTICE_BUFFER = 64
+NOTICE_HISTORY = 16
+MAX_CLIENTS = 8
+MAX_SWITCH_SERVERS = 4
+MAX_HANDOVER_SERVERS = 1
+
+#: ``sensor``: the plant publishes (one publisher: a second plant is refused).
+SENSOR = PubSubQos("sensor", 1, MAX_SUBSCRIBERS, MAX_NODES, CONTROL_BUFFER, 0, True)
+#: ``command``: controllers publish, the plant subscribes.
+COMMAND = PubSubQos(
+    "command",
+    MAX_COMMAND_PUBLISHERS,
+    MAX_SUBSCRIBERS,
+    MAX_NODES,
+    CONTROL_BUFFER * MAX_COMMAND_PUBLISHERS,
+    0,
+    True,
+)
+#: ``cycle``: the plant's recorder publishes a CycleRecord per cycle.
+CYCLE = PubSubQos("cycle", 1, MAX_SUBSCRIBERS, MAX_NODES, LOG_BUFFER, 0, True)
+#: ``status``: each controller publishes a ControllerStatus per cycle.
+STATUS = PubSubQos(
+    "status", MAX_COMMAND_PUBLISHERS, MAX_SUBSCRIBERS, MAX_NODES, LOG_BUFFER, 0, True
+)
+#: ``swap-events``: controllers and the plant publish SwapNotices (16 kept for late subscribers).
+SWAP_EVENTS = PubSubQos(
+    "swap-events",
+    MAX_COMMAND_PUBLISHERS + 1,
+    MAX_SUBSCRIBERS,
+    MAX_NODES,
+    NOTICE_BUFFER,
+    NOTICE_HISTORY,
+    True,
+)
+#: Every publish-subscribe service by leaf.
+PUBSUB = {q.leaf: q for q in (SENSOR, COMMAND, CYCLE, STATUS, SWAP_EVENTS)}
+
+#: ``switch``: SwitchRequest → SwitchResponse, served by the controllers.
+SWITCH = RequestResponseQos("switch", MAX_SWITCH_SERVERS, MAX_CLIENTS)
+#: ``handover``: HandoverRequest → HandoverResponse, served by the plant.
+HANDOVER = RequestResponseQos("handover", MAX_HANDOVER_SERVERS, MAX_CLIENTS)
+REQUEST_RESPONSE = {q.leaf: q for q in (SWITCH, HANDOVER)}
+
+
+def service_name(instance, leaf):
+    """``torqueloop/<instance>/<leaf>``."""
+    return f"torqueloop/{instance}/{leaf}"
+
+
+def prefix(instance):
+    """The iceoryx2 ``global.prefix`` of an instance: every file of it starts with this."""
+    return f"tl_{instance}_"
+
+
+def named_constants():
+    """Every number above under the names ``layouts::constants()`` gives them on the Rust side
+    (and ``variants.<id>`` for the variant numbers)."""
+    c = {
+        "LAYOUT_VERSION": LAYOUT_VERSION,
+        "JOINTS": JOINTS,
+        "PARAMS": PARAMS,
+        "SWITCH_TEXT": SWITCH_TEXT,
+        "SWITCH_MESSAGE": SWITCH_MESSAGE,
+        "NOTICE_MESSAGE": NOTICE_MESSAGE,
+    }
+    for group, flags in (
+        ("sensor_status", SensorStatus),
+        ("command_flags", CommandFlags),
+        ("cycle_flags", CycleFlags),
+        ("reject_reason", RejectReason),
+        ("notice_kind", NoticeKind),
+    ):
+        for member in flags:
+            c[f"{group}.{member.name}"] = int(member)
+    for q in PUBSUB.values():
+        for limit in (
+            "max_publishers",
+            "max_subscribers",
+            "max_nodes",
+            "subscriber_buffer",
+            "history",
+            "safe_overflow",
+        ):
+            c[f"services.{q.leaf}.{limit}"] = int(getattr(q, limit))
+    for q in REQUEST_RESPONSE.values():
+        c[f"services.{q.leaf}.max_servers"] = q.max_servers
+        c[f"services.{q.leaf}.max_clients"] = q.max_clients
+    for wire_id, name in enumerate(VARIANTS):
+        c[f"variants.{name}"] = wire_id
+    c[f"variants.{EXTERNAL_VARIANT_NAME}"] = EXTERNAL_VARIANT
+    return c

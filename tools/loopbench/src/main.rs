@@ -8,7 +8,9 @@
 //!   floor), as a ratio;
 //! * `loopbench ladder` — the floor ladder at the loop's cadence (raw shm, bare iceoryx2 pub/sub
 //!   and blackboard ping-pongs, then the loop per transport) and the highest rate within the OS
-//!   baseline's deadline-miss rate (see `ladder.rs`).
+//!   baseline's deadline-miss rate (see `ladder.rs`);
+//! * `loopbench recording` — the MCAP recording's cost on the hard threads (realtime and
+//!   lockstep, recording off / on), its bytes per cycle, and replay speed (see `recording.rs`).
 //!
 //! Run it from a release build: `cargo build --release --workspace && target/release/loopbench all`.
 
@@ -22,6 +24,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use torqueloop_rt::monotonic_ns;
 
 mod ladder;
+mod recording;
 
 #[derive(Debug, Parser)]
 #[command(name = "loopbench")]
@@ -93,6 +96,9 @@ enum Cmd {
     /// ping-pongs, then the loop per transport, per rate; and the highest rate within the OS
     /// baseline's deadline-miss rate.
     Ladder(ladder::LadderArgs),
+    /// The MCAP recording: its cost on the hard threads (realtime off/on pairs, lockstep
+    /// throughput), bytes per cycle per channel, and replay speed (end to end and per part).
+    Recording(recording::RecordingArgs),
     /// All of them.
     All,
     /// (internal) the pong side of the ping-pong.
@@ -994,6 +1000,7 @@ fn main() -> anyhow::Result<()> {
         }
         Cmd::Pong { path } => pong(&path),
         Cmd::Ladder(args) => ladder::ladder(&args),
+        Cmd::Recording(args) => recording::recording(&args),
         Cmd::LadderPong(args) => ladder::pong_main(&args),
     }
 }

@@ -228,6 +228,7 @@ impl Default for TrajectorySection {
 
 /// A variant id as written in configs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum VariantId {
     /// Adaptive SP-SD+.
@@ -456,6 +457,7 @@ pub struct SwapSection {
 
 /// How the controller waits for the next sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum WaitStrategy {
     /// Poll continuously.
@@ -469,6 +471,7 @@ pub enum WaitStrategy {
 /// Which iceoryx2 messaging pattern carries the hard path (sample plant → controllers,
 /// command controller → plant). The fan-out to monitors is publish-subscribe either way.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum TransportKind {
     /// Publish-subscribe (loans, queues; a subscriber per controller).
@@ -532,6 +535,7 @@ impl Default for IpcSection {
 
 /// The plant's clock.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum RunMode {
     /// Ts of wall time per cycle, real deadlines.

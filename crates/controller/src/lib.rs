@@ -22,6 +22,7 @@ use torqueloop_transport::{
     CommandTx as _, CommandWriter, SensorOptions, SensorReader, SensorRx as _, Transport,
 };
 
+pub mod cli;
 pub mod follow;
 pub mod journal;
 pub mod switch;

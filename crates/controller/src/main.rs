@@ -1,36 +1,8 @@
 //! `torqueloop-controller`: the hard loop running the configured bounded adaptive law.
 
 use clap::Parser;
-use std::path::PathBuf;
 use std::process::ExitCode;
-use torqueloop_config::Config;
-
-/// The hard-loop controller.
-#[derive(Debug, Parser)]
-#[command(name = "torqueloop-controller", version)]
-struct Args {
-    /// Configuration file (TOML); the built-in default if omitted.
-    #[arg(long, short = 'c')]
-    config: Option<PathBuf>,
-    /// Override one key (repeatable).
-    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
-    set: Vec<String>,
-    /// This controller's command source id (overrides ipc.source_id).
-    #[arg(long)]
-    source_id: Option<u32>,
-    /// Start as a standby: compute on the same samples without being applied (commands flagged
-    /// STANDBY, under --source-id), starting from the incumbent's published θ̂, until
-    /// `torqueloop handover` makes the plant apply this source.
-    #[arg(long, requires = "source_id")]
-    standby: bool,
-    /// The core of the hard thread (overrides rt.controller_core; a standby beside the
-    /// incumbent wants its own).
-    #[arg(long)]
-    core: Option<i64>,
-    /// Keep controller.json current here while it runs (complete once it stopped).
-    #[arg(long)]
-    out: Option<PathBuf>,
-}
+use torqueloop_controller::cli::ControllerArgs as Args;
 
 #[global_allocator]
 static ALLOCATOR: torqueloop_rt::CountingAllocator = torqueloop_rt::CountingAllocator;
@@ -47,7 +19,7 @@ fn main() -> ExitCode {
 
 fn run() -> anyhow::Result<()> {
     let args = Args::parse();
-    let cfg = Config::load_or_builtin(args.config.as_deref(), &args.set)?;
+    let cfg = args.config.load()?;
     let shutdown = torqueloop_rt::Shutdown::install()?;
     if let Some(dir) = &args.out {
         std::fs::create_dir_all(dir)?;

@@ -13,6 +13,7 @@
 #![deny(missing_docs)]
 
 pub mod authority;
+pub mod cli;
 pub mod collect;
 pub mod handover;
 pub mod recorder;

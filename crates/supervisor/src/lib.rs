@@ -9,6 +9,7 @@
 //! subscribers), so if it stalls, dies or restarts, the loop goes on.
 #![deny(missing_docs)]
 
+pub mod cli;
 pub mod commands;
 pub mod live;
 

@@ -136,3 +136,61 @@ fn check_rt_reports_every_item_and_fails_on_a_missing_core() {
         "{text}"
     );
 }
+
+#[test]
+fn completions_and_man_pages_come_from_the_binaries_own_command_lines() {
+    let dir = temp_dir("man");
+    let out = run(binary("torqueloop").args(["man", "--out"]).arg(&dir));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let page = |name: &str| {
+        std::fs::read_to_string(dir.join(format!("{name}.1")))
+            .unwrap_or_else(|e| panic!("{name}.1: {e}"))
+    };
+    assert!(page("torqueloop").contains("replay"));
+    assert!(
+        page("torqueloop-run").contains("\\-\\-live"),
+        "{}",
+        page("torqueloop-run")
+    );
+    assert!(page("torqueloop-replay").contains("\\-\\-closed\\-loop"));
+    assert!(
+        page("torqueloop-plant").contains("lockstep"),
+        "the modes are listed"
+    );
+    assert!(page("torqueloop-controller").contains("\\-\\-standby"));
+    assert!(page("torqueloop-supervisor").contains("\\-\\-resume"));
+    // The shared configuration arguments, in every process binary.
+    for name in [
+        "torqueloop-plant",
+        "torqueloop-controller",
+        "torqueloop-supervisor",
+    ] {
+        assert!(page(name).contains("\\-\\-set"), "{name}");
+    }
+
+    let bash = run(binary("torqueloop").args(["completions", "bash"]));
+    assert!(bash.status.success());
+    let script = String::from_utf8(bash.stdout).unwrap();
+    assert!(script.contains("replay") && script.contains("--closed-loop"));
+    let path = dir.join("torqueloop.bash");
+    std::fs::write(&path, &script).unwrap();
+    let syntax = run(std::process::Command::new("bash").arg("-n").arg(&path));
+    assert!(
+        syntax.status.success(),
+        "{}",
+        String::from_utf8_lossy(&syntax.stderr)
+    );
+    let zsh =
+        run(binary("torqueloop").args(["completions", "zsh", "--binary", "torqueloop-plant"]));
+    let script = String::from_utf8(zsh.stdout).unwrap();
+    assert!(script.starts_with("#compdef torqueloop-plant"), "{script}");
+    assert!(script.contains("realtime") && script.contains("lockstep"));
+    let bad = run(binary("torqueloop").args(["completions", "tcsh"]));
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("possible values"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

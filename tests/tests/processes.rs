@@ -755,7 +755,12 @@ fn plot_draws_every_figure_and_refuses_unknown_stages() {
         .args(["plot", "--stage", "jitter"])
         .arg(&dir));
     assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown stage `jitter`"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("invalid value 'jitter' for '--stage <STAGE>'")
+            && stderr.contains("round_trip"),
+        "names the stages there are: {stderr}"
+    );
     let empty = temp_dir("plot-empty");
     let out = run(binary("torqueloop").arg("plot").arg(&empty));
     assert!(!out.status.success());

@@ -213,7 +213,12 @@ fn a_lockstep_recording_opens_in_pypi_mcap_with_a_message_per_cycle_and_replays_
     let out =
         run(binary("torqueloop").args(["replay", mcap.to_str().unwrap(), "--variant", "pid"]));
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown variant `pid`"));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        stderr.contains("invalid value 'pid' for '--variant <VARIANT>'")
+            && stderr.contains("spdhc-exact"),
+        "names the laws there are: {stderr}"
+    );
     let out = run(binary("torqueloop").args(["replay", dir.join("plant.json").to_str().unwrap()]));
     assert_eq!(out.status.code(), Some(2));
     assert!(
@@ -236,7 +241,7 @@ fn a_run_with_a_swap_schedule_and_switch_requests_replays_bit_for_bit_across_eve
     )
     .unwrap();
     // A long lockstep run, swapped by request too while it runs.
-    let mut launcher = binary("torqueloop")
+    let launcher = binary("torqueloop")
         .args(["run", "--mode", "lockstep", "--json", "--quiet", "--config"])
         .arg(&cfg)
         .args([
@@ -304,7 +309,7 @@ fn a_run_with_a_swap_schedule_and_switch_requests_replays_bit_for_bit_across_eve
 fn a_realtime_recording_has_every_cycle_its_hlogs_decode_in_pypi_hdrhistogram_and_it_replays() {
     let dir = temp_dir("rec-realtime");
     let inst = instance("rt");
-    let mut launcher = binary("torqueloop")
+    let launcher = binary("torqueloop")
         .args(["run", "--json", "--quiet", "--duration", "4", "--config"])
         .arg(config("paper-spd.toml"))
         .args(["--set", &format!("ipc.instance={inst}"), "--out"])
@@ -516,7 +521,7 @@ fn a_plant_killed_mid_recording_leaves_a_file_that_replays_up_to_the_kill() {
         a.extend(extra.iter().map(|s| (*s).to_string()));
         a
     };
-    let controller = binary("torqueloop-controller")
+    let mut controller = binary("torqueloop-controller")
         .args(args(&[]))
         .stderr(Stdio::null())
         .spawn()
@@ -541,5 +546,8 @@ fn a_plant_killed_mid_recording_leaves_a_file_that_replays_up_to_the_kill() {
     assert_eq!(r["truncated"], true, "no footer after a kill: {r}");
     assert_eq!(r["bit_for_bit"], true, "{r}");
     assert!(r["differences"]["compared"].as_u64().unwrap() > 1000, "{r}");
+    // Its plant gone, the controller is stopped too.
+    let _ = controller.kill();
+    let _ = controller.wait();
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -62,6 +62,11 @@ pub enum ReportError {
 
 /// A loop stage the supervisor measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+#[cfg_attr(
+    feature = "cli",
+    derive(clap::ValueEnum),
+    value(rename_all = "snake_case")
+)]
 pub enum Stage {
     /// Actual wake-up − ideal tick (realtime only).
     TickLateness,

@@ -1,5 +1,6 @@
 //! What the request-response subcommands (`switch`, `handover`) share: how they find the
-//! instance and how long they wait.
+//! instance and how long they wait, and where a remote request goes (`--connect`: through a
+//! Zenoh bridge, carried by the `torqueloop-bridge` binary, see [`crate::remote`]).
 
 use clap::Args;
 use std::path::PathBuf;
@@ -21,6 +22,34 @@ pub struct ClientArgs {
     /// How long to wait for a server to take the request (s; > 0, at most 3600).
     #[arg(long, default_value_t = 15.0, allow_negative_numbers = true, value_parser = parse_timeout_s)]
     pub timeout_s: f64,
+    #[command(flatten)]
+    pub remote: RemoteArgs,
+}
+
+/// `--connect` and what goes with it: the request travels over Zenoh to the bridge of the
+/// instance's host, which forwards it to the same request-response service. These arguments
+/// are parsed here only to be listed in `--help`; `torqueloop-bridge` reads them.
+#[derive(Debug, Args)]
+#[allow(dead_code)] // read by torqueloop-bridge, which gets the same arguments
+pub struct RemoteArgs {
+    /// Send the request through the Zenoh bridge reachable at ENDPOINT (e.g.
+    /// tcp/rig1.lab:7447) instead of over this host's shared memory (needs the
+    /// torqueloop-bridge binary beside this one).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub connect: Option<String>,
+    /// The host whose instance is meant (the bridge's --host; default: the one host that
+    /// runs the instance).
+    #[arg(long, requires = "connect")]
+    pub host: Option<String>,
+    /// The Zenoh user to authenticate as (the bridge's --auth-file has its password).
+    #[arg(long, requires = "connect")]
+    pub user: Option<String>,
+    /// The user's password.
+    #[arg(long, requires = "user")]
+    pub password: Option<String>,
+    /// A Zenoh configuration (JSON5) to start from: a TLS client certificate, say.
+    #[arg(long, value_name = "FILE", requires = "connect")]
+    pub zenoh_config: Option<PathBuf>,
 }
 
 /// `--timeout-s`: a finite number of seconds, > 0 and at most an hour.

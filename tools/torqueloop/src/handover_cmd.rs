@@ -1,10 +1,11 @@
 //! `torqueloop handover`: ask the plant to apply another controller process's commands from a
-//! named seq, and say what happened.
+//! named seq, and say what happened. With `--connect`, through a Zenoh bridge instead
+//! (`torqueloop-bridge handover`, same words: [`torqueloop_proto::request::handover_answer`]).
 
 use clap::Args;
 use std::process::ExitCode;
 use std::time::Duration;
-use torqueloop_proto::{get_text, ipc, HandoverRequest, LAYOUT_VERSION};
+use torqueloop_proto::{ipc, HandoverRequest, LAYOUT_VERSION};
 
 /// `torqueloop handover` arguments.
 #[derive(Debug, Args)]
@@ -26,6 +27,9 @@ pub struct HandoverArgs {
 }
 
 pub fn run(args: &HandoverArgs) -> anyhow::Result<ExitCode> {
+    if args.client.remote.connect.is_some() {
+        return crate::remote::exec_bridge();
+    }
     let (cfg, instance) = args.client.resolve()?;
     let req = HandoverRequest {
         layout_version: LAYOUT_VERSION,
@@ -41,49 +45,7 @@ pub fn run(args: &HandoverArgs) -> anyhow::Result<ExitCode> {
     let answer_until = until + Duration::from_secs_f64(f64::from(window) * cfg.r#loop.period_s);
     let response =
         ipc::request_handover(&instance, "torqueloop-handover", req, until, answer_until)?;
-    let message = get_text(&response.message, response.message_len);
-    let accepted = response.accepted == 1;
-    let bump = response
-        .bump
-        .iter()
-        .all(|b| b.is_finite())
-        .then_some(response.bump);
-    if args.client.json {
-        println!(
-            "{}",
-            serde_json::json!({
-                "to_source": args.to_source,
-                "accepted": accepted,
-                "refused": (!accepted).then_some(&message),
-                "from_source": accepted.then_some(response.from_source),
-                "requested_seq": accepted.then_some(response.requested_seq),
-                "effective_seq": accepted.then_some(response.effective_seq),
-                "latency_cycles": accepted.then(|| response.effective_seq.saturating_sub(response.requested_seq)),
-                "latency_ns": accepted.then_some(response.latency_ns),
-                "bump": if accepted { bump } else { None },
-            })
-        );
-    } else if accepted {
-        let bump = bump.map_or("the old source had not answered that seq".into(), |b| {
-            format!("bump |Δu| = ({:.4}, {:.4}) N·m", b[0], b[1])
-        });
-        println!(
-            "source {} is active from seq {} (requested at seq {}, {:.1} ms after the request); source {} is its backup; {bump}",
-            response.to_source,
-            response.effective_seq,
-            response.requested_seq,
-            response.latency_ns as f64 / 1e6,
-            response.from_source,
-        );
-    } else {
-        eprintln!(
-            "torqueloop: handover to source {} refused: {message}",
-            args.to_source
-        );
-    }
-    Ok(if accepted {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(3)
-    })
+    let answer = torqueloop_proto::request::handover_answer(args.to_source, &response);
+    answer.print(args.client.json);
+    Ok(ExitCode::from(answer.exit_code()))
 }

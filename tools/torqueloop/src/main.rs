@@ -6,16 +6,18 @@
 
 mod check_rt;
 mod client;
+mod docs_cmd;
 mod handover_cmd;
 mod plot;
 mod plot_cmd;
+mod remote;
 mod replay_cmd;
 mod report_cmd;
 mod run_cmd;
 mod sim_cmd;
 mod switch_cmd;
 
-use clap::{Parser, Subcommand};
+use clap::{CommandFactory, Parser, Subcommand};
 use std::process::ExitCode;
 
 /// Bounded adaptive tracking control of a 2-DOF direct-drive arm, measured.
@@ -45,6 +47,15 @@ enum Command {
     /// Feed a recording's samples to a law offline: reproduce its commands bit for bit, or
     /// show what another law would have commanded.
     Replay(replay_cmd::ReplayArgs),
+    /// Print the shell completion script of this or a process binary.
+    Completions(docs_cmd::CompletionsArgs),
+    /// Print the man page, or write every binary's and subcommand's pages into a directory.
+    Man(docs_cmd::ManArgs),
+    /// List the instances that answer through a Zenoh bridge (--connect ENDPOINT), with their
+    /// live line (runs torqueloop-bridge, built apart).
+    Fleet(remote::PassThrough),
+    /// Follow one instance through a Zenoh bridge: a line per second (runs torqueloop-bridge).
+    Watch(remote::PassThrough),
 }
 
 fn main() -> ExitCode {
@@ -58,6 +69,10 @@ fn main() -> ExitCode {
         Command::Switch(args) => switch_cmd::run(&args),
         Command::Handover(args) => handover_cmd::run(&args),
         Command::Replay(args) => replay_cmd::run(&args),
+        Command::Completions(args) => docs_cmd::completions(&args, Cli::command()),
+        Command::Man(args) => docs_cmd::man(&args, Cli::command()),
+        Command::Fleet(args) => args.run("fleet"),
+        Command::Watch(args) => args.run("watch"),
     };
     match result {
         Ok(code) => code,

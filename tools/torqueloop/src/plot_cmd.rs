@@ -15,8 +15,8 @@ pub struct PlotArgs {
     /// The run directory (`torqueloop run --out DIR` or `torqueloop sim --out DIR`).
     pub dir: PathBuf,
     /// Only these stages in percentiles.png (repeatable); all by default.
-    #[arg(long = "stage", value_name = "NAME")]
-    pub stages: Vec<String>,
+    #[arg(long = "stage", value_name = "STAGE", value_enum)]
+    pub stages: Vec<Stage>,
 }
 
 /// Draws every figure the files in `dir` allow; returns the files written.
@@ -106,10 +106,7 @@ pub fn run(args: &PlotArgs) -> anyhow::Result<ExitCode> {
     let stages = if args.stages.is_empty() {
         Stage::ALL.to_vec()
     } else {
-        args.stages
-            .iter()
-            .map(|s| Stage::from_name(s))
-            .collect::<Result<Vec<_>, _>>()?
+        args.stages.clone()
     };
     for f in draw(&args.dir, &stages)? {
         println!("{}", f.display());

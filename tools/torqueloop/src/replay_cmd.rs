@@ -13,10 +13,9 @@ use torqueloop_replay::{replay_file, ReplayOptions, ReplayReport};
 pub struct ReplayArgs {
     /// The recording (run.mcap, or a run directory holding one); its rotated parts follow.
     pub recording: PathBuf,
-    /// Replay another law (open loop: what it would have commanded on the same samples):
-    /// spsd, spd, spdhc, spsd-exact, spd-exact, spdhc-exact or de99.
-    #[arg(long)]
-    pub variant: Option<String>,
+    /// Replay another law (open loop: what it would have commanded on the same samples).
+    #[arg(long, value_enum)]
+    pub variant: Option<VariantId>,
     /// Change one of the other law's `[controller]` keys from its Table I value (repeatable).
     #[arg(long = "set", value_name = "controller.KEY=VALUE")]
     pub set: Vec<String>,
@@ -104,15 +103,7 @@ fn text(r: &ReplayReport) -> String {
 /// Runs `torqueloop replay`. Exit 0; with the recorded law, 1 when a command differs.
 pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     let recording = recording_of(&args.recording)?;
-    let variant = args
-        .variant
-        .as_deref()
-        .map(|v| {
-            torqueloop_control::Variant::from_id(v)
-                .map(VariantId::from)
-                .map_err(anyhow::Error::from)
-        })
-        .transpose()?;
+    let variant = args.variant;
     let write = args.write.as_ref().map(|w| {
         if w.as_os_str().is_empty() {
             recording.with_extension("replay.mcap")

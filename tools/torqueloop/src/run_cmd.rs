@@ -63,9 +63,9 @@ pub enum RestartPolicy {
 pub struct RunArgs {
     #[command(flatten)]
     pub config: ConfigArgs,
-    /// `realtime` (Ts of wall time per cycle) or `lockstep` (simulated time, deterministic).
-    #[arg(long)]
-    pub mode: Option<String>,
+    /// Run in real time or in lockstep (simulated time, deterministic); overrides plant.mode.
+    #[arg(long, value_enum)]
+    pub mode: Option<torqueloop_config::RunMode>,
     /// Run length in seconds (overrides loop.duration_s); 0 runs until stopped (Ctrl-C or SIGTERM).
     #[arg(long, allow_negative_numbers = true, value_parser = crate::client::parse_duration_s)]
     pub duration: Option<f64>,
@@ -487,14 +487,19 @@ pub struct Outcome {
 /// Runs the three processes, watches them, and returns the merged report.
 pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     let mut set = args.config.set.clone();
-    if let Some(mode) = &args.mode {
-        set.push(format!("plant.mode={mode}"));
+    if let Some(mode) = args.mode {
+        set.push(torqueloop_config::cli::set_enum("plant.mode", mode));
     }
     if let Some(d) = args.duration {
         set.push(crate::client::duration_override(d));
     }
     if args.baseline {
         set.push("plant.baseline=true".into());
+    }
+    if args.out.is_none() && args.record.is_none() {
+        // The files of a run without --out go to a scratch directory: no recording there,
+        // which would grow by ~0.3 KB a cycle for nobody.
+        set.push("record.mcap=false".into());
     }
     let cfg = ConfigArgs {
         config: args.config.config.clone(),

@@ -5,29 +5,14 @@ use clap::Args;
 use std::fs;
 use std::path::PathBuf;
 use std::process::ExitCode;
-use torqueloop_config::Config;
 use torqueloop_control::presets;
 use torqueloop_control::Variant;
 use torqueloop_cycle::{simulate, Metrics};
 use torqueloop_report::artifacts::{self, TrajectoryRow};
 
-/// Arguments shared by every command that reads a configuration.
-#[derive(Debug, Args)]
-pub struct ConfigArgs {
-    /// Configuration file (TOML); the built-in default (SPD+ on the paper's rig) if omitted.
-    #[arg(long, short = 'c', value_name = "FILE")]
-    pub config: Option<PathBuf>,
-    /// Override one key, e.g. `--set controller.kp=[1000,200]` (repeatable).
-    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
-    pub set: Vec<String>,
-}
-
-impl ConfigArgs {
-    /// Loads and validates the configuration.
-    pub fn load(&self) -> anyhow::Result<Config> {
-        Ok(Config::load_or_builtin(self.config.as_deref(), &self.set)?)
-    }
-}
+/// Arguments shared by every command that reads a configuration (the four process binaries
+/// take the same).
+pub use torqueloop_config::cli::ConfigArgs;
 
 /// `torqueloop sim` arguments.
 #[derive(Debug, Args)]

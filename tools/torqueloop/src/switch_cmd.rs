@@ -1,10 +1,12 @@
 //! `torqueloop switch`: ask a running controller to swap its law, and say what happened.
+//! With `--connect`, the request goes through a Zenoh bridge instead (`torqueloop-bridge
+//! switch`, which says it in the same words: [`torqueloop_proto::request::switch_answer`]).
 
 use anyhow::bail;
 use clap::Args;
 use std::process::ExitCode;
 use torqueloop_control::Variant;
-use torqueloop_proto::{get_text, ipc, put_text, SwitchRequest, LAYOUT_VERSION, SWITCH_TEXT};
+use torqueloop_proto::{ipc, put_text, SwitchRequest, LAYOUT_VERSION, SWITCH_TEXT};
 
 /// `torqueloop switch` arguments.
 #[derive(Debug, Args)]
@@ -27,6 +29,9 @@ pub struct SwitchArgs {
 }
 
 pub fn run(args: &SwitchArgs) -> anyhow::Result<ExitCode> {
+    if args.client.remote.connect.is_some() {
+        return crate::remote::exec_bridge();
+    }
     let variant = Variant::from_id(&args.variant)?;
     let (_, instance) = args.client.resolve()?;
     let text = args.set.join("\n");
@@ -46,41 +51,7 @@ pub fn run(args: &SwitchArgs) -> anyhow::Result<ExitCode> {
     req.overrides_len = put_text(&mut req.overrides, &text);
     let response =
         ipc::request_switch(&instance, "torqueloop-switch", req, args.client.deadline())?;
-    let message = get_text(&response.message, response.message_len);
-    let accepted = response.accepted == 1;
-    if args.client.json {
-        println!(
-            "{}",
-            serde_json::json!({
-                "variant": variant.id(),
-                "accepted": accepted,
-                "refused": (!accepted).then_some(&message),
-                "requested_seq": accepted.then_some(response.requested_seq),
-                "effective_seq": accepted.then_some(response.effective_seq),
-                "latency_ns": accepted.then_some(response.latency_ns),
-                "bump": accepted.then_some(response.bump),
-                "message": message,
-            })
-        );
-    } else if accepted {
-        println!(
-            "{} took effect at seq {} (requested at seq {}), {:.1} µs after the request; bump |Δu| = ({:.4}, {:.4}) N·m",
-            variant.title(),
-            response.effective_seq,
-            response.requested_seq,
-            response.latency_ns as f64 / 1e3,
-            response.bump[0],
-            response.bump[1]
-        );
-        if !message.is_empty() {
-            println!("{message}");
-        }
-    } else {
-        eprintln!("torqueloop: switch to {} refused: {message}", variant.id());
-    }
-    Ok(if accepted {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::from(3)
-    })
+    let answer = torqueloop_proto::request::switch_answer(variant.id(), variant.title(), &response);
+    answer.print(args.client.json);
+    Ok(ExitCode::from(answer.exit_code()))
 }

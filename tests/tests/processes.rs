@@ -951,7 +951,11 @@ fn switch_requests_are_checked_carried_out_at_their_seq_and_reported() {
         .contains("controller.kp"));
     let unknown =
         run(binary("torqueloop").args(["switch", "--instance", &inst, "--variant", "pid"]));
-    assert!(String::from_utf8_lossy(&unknown.stderr).contains("unknown variant `pid`"));
+    let stderr = String::from_utf8_lossy(&unknown.stderr);
+    assert!(
+        stderr.contains("invalid value 'pid' for '--variant <VARIANT>'") && stderr.contains("de99"),
+        "{stderr}"
+    );
     let accepted = switch(&[
         "--variant",
         "spdhc",

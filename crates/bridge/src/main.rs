@@ -10,7 +10,8 @@ use torqueloop_bridge::control::{HandoverQuery, SwitchQuery};
 use torqueloop_bridge::discover::Filter;
 use torqueloop_bridge::security::SessionOptions;
 use torqueloop_bridge::serve::{self, BridgeOptions};
-use torqueloop_config::{limits, Config};
+use torqueloop_config::cli::ConfigArgs;
+use torqueloop_config::{limits, Config, VariantId};
 
 /// Republishes this host's torqueloop instances on Zenoh (read-only unless
 /// --allow-remote-control), or, with a subcommand, talks to bridges.
@@ -29,13 +30,11 @@ struct Cli {
 
 #[derive(Debug, Args)]
 struct ServeArgs {
-    /// Configuration file (TOML): its rt.plant_core and rt.controller_core are kept off, its
-    /// loop.period_s is assumed until an instance's records tell its own.
-    #[arg(long, short = 'c')]
-    config: Option<PathBuf>,
-    /// Override one key (repeatable).
-    #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
-    set: Vec<String>,
+    /// The configuration (`--config FILE`, `--set SECTION.KEY=VALUE`): its rt.plant_core and
+    /// rt.controller_core are kept off, its loop.period_s is assumed until an instance's
+    /// records tell its own.
+    #[command(flatten)]
+    config: ConfigArgs,
     /// Listen on this Zenoh endpoint (repeatable; default tcp/127.0.0.1:7447, loopback only).
     #[arg(long, value_name = "ENDPOINT")]
     listen: Vec<String>,
@@ -173,9 +172,9 @@ impl RequestArgs {
 
 #[derive(Debug, Args)]
 struct SwitchArgs {
-    /// The new law: spsd, spd, spdhc, spsd-exact, spd-exact, spdhc-exact or de99.
-    #[arg(long)]
-    variant: String,
+    /// The new law.
+    #[arg(long, value_enum)]
+    variant: VariantId,
     /// Change one of the new law's `[controller]` keys from its Table I value (repeatable).
     #[arg(long = "set", value_name = "controller.KEY=VALUE")]
     set: Vec<String>,
@@ -244,7 +243,7 @@ fn hostname() -> String {
 }
 
 fn serve(a: &ServeArgs) -> anyhow::Result<ExitCode> {
-    let cfg = Config::load_or_builtin(a.config.as_deref(), &a.set)?;
+    let cfg = a.config.load()?;
     let opts = BridgeOptions {
         host: a.host.clone().unwrap_or_else(hostname),
         session: SessionOptions {
@@ -281,7 +280,7 @@ fn command(c: &Command) -> anyhow::Result<ExitCode> {
         Command::Switch(a) => {
             let (_, instance) = a.request.resolve()?;
             let q = SwitchQuery {
-                variant: a.variant.clone(),
+                variant: a.variant.id().to_owned(),
                 set: a.set.clone(),
                 at_seq: a.at_seq,
                 blend_cycles: a.blend_cycles,

@@ -11,9 +11,9 @@ use torqueloop_proto::{ipc, put_text, SwitchRequest, LAYOUT_VERSION, SWITCH_TEXT
 /// `torqueloop switch` arguments.
 #[derive(Debug, Args)]
 pub struct SwitchArgs {
-    /// The new law: spsd, spd, spdhc, spsd-exact, spd-exact, spdhc-exact or de99.
-    #[arg(long)]
-    pub variant: String,
+    /// The new law.
+    #[arg(long, value_enum)]
+    pub variant: torqueloop_config::VariantId,
     /// Change one of the new law's `[controller]` keys from its Table I value (repeatable).
     #[arg(long = "set", value_name = "controller.KEY=VALUE")]
     pub set: Vec<String>,
@@ -32,7 +32,7 @@ pub fn run(args: &SwitchArgs) -> anyhow::Result<ExitCode> {
     if args.client.remote.connect.is_some() {
         return crate::remote::exec_bridge();
     }
-    let variant = Variant::from_id(&args.variant)?;
+    let variant = Variant::from(args.variant);
     let (_, instance) = args.client.resolve()?;
     let text = args.set.join("\n");
     if text.len() > SWITCH_TEXT {

@@ -162,7 +162,7 @@ pub struct ReplayReport {
 }
 
 /// A replay in progress: feed it the recording's messages in file order
-/// ([`Replayer::message`]), then [`Replayer::finish`].
+/// ([`Replayer::sample`], [`Replayer::status`]), then [`Replayer::finish`].
 pub struct Replayer {
     cfg: Config,
     law_cfg: Config,

@@ -44,7 +44,7 @@ pub struct CompletionsArgs {
 /// `torqueloop man` arguments.
 #[derive(Debug, Args)]
 pub struct ManArgs {
-    /// Write every page (torqueloop.1, torqueloop-<subcommand>.1 and one per process binary)
+    /// Write every page (torqueloop.1, torqueloop-SUBCOMMAND.1 and one per process binary)
     /// into DIR; without it, print torqueloop.1.
     #[arg(long, value_name = "DIR")]
     pub out: Option<PathBuf>,

@@ -27,7 +27,7 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub source: Option<u32>,
     /// Write the replay as MCAP (/replay/command: u beside the recorded u) to FILE, or beside
-    /// the recording as <name>.replay.mcap.
+    /// the recording as NAME.replay.mcap.
     #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "")]
     pub write: Option<PathBuf>,
     /// Print one JSON object instead of the text.

@@ -72,16 +72,35 @@ pub struct RecordSection {
     /// Bytes of messages per compressed chunk (KiB): a chunk is also closed every second, so a
     /// kill loses at most the last second.
     pub chunk_kib: u64,
+    /// How chunks are compressed: `zstd` (the default, level 1), `lz4` (~20 % cheaper for the
+    /// recorder thread and twice as fast to decompress, for ~60 % more bytes) or `none`. Every
+    /// MCAP reader decodes all three (PyPI `mcap` needs `zstandard` or `lz4`).
+    pub compression: RecordCompression,
+}
+
+/// `record.compression`: how the recording's chunks are compressed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum RecordCompression {
+    /// zstd (level 1).
+    Zstd,
+    /// LZ4 frames.
+    Lz4,
+    /// None.
+    None,
 }
 
 impl Default for RecordSection {
     fn default() -> Self {
         Self {
             mcap: true,
-            // ~1.4 KiB a cycle before compression, ~0.3 after: 1 GiB holds about a day at 400 Hz.
+            // ~1.5 KiB a cycle before compression, ~0.35 after with zstd (~0.6 with lz4): a
+            // 1 GiB part holds ~2 h at 400 Hz (~1.3 h with lz4).
             rotate_mib: 1024,
             rotate_s: 0,
             chunk_kib: 256,
+            compression: RecordCompression::Zstd,
         }
     }
 }

@@ -9,11 +9,12 @@
 
 use crate::recorder::Recorded;
 use std::path::{Path, PathBuf};
-use torqueloop_config::Config;
+use torqueloop_config::{Config, RecordCompression};
 use torqueloop_proto::{ControllerStatus, SwapNotice};
 use torqueloop_record::{
-    build_identity, CommandMsg, CycleStages, EventMsg, LatencyMsg, McapWriter, RecordError,
-    RecordOptions, SensorMsg, StatusMsg, BUILD_METADATA, CONFIG_METADATA, CONFIG_TOML_KEY,
+    build_identity, CommandMsg, Compression, CycleStages, EventMsg, LatencyMsg, McapWriter,
+    RecordError, RecordOptions, SensorMsg, StatusMsg, BUILD_METADATA, CONFIG_METADATA,
+    CONFIG_TOML_KEY,
 };
 use torqueloop_report::{histogram, record, Stage};
 
@@ -35,6 +36,11 @@ pub fn options(cfg: &Config) -> RecordOptions {
         chunk_size: r.chunk_kib * 1024,
         rotate_bytes: (r.rotate_mib > 0).then(|| r.rotate_mib * 1024 * 1024),
         rotate_secs: (r.rotate_s > 0).then_some(r.rotate_s),
+        compression: match r.compression {
+            RecordCompression::Lz4 => Compression::Lz4,
+            RecordCompression::Zstd => Compression::Zstd,
+            RecordCompression::None => Compression::None,
+        },
         ..RecordOptions::default()
     }
 }

@@ -3,7 +3,8 @@
 //!
 //! This crate's one job is the recording: the message types and their JSON Schemas ([`msg`]),
 //! a streaming, rotating writer ([`McapWriter`]) and a reader that survives a cut-short file
-//! ([`RecordingReader`]).
+//! ([`RecordingReader`]: an iterator over owned messages, and [`RecordingReader::visit`], which
+//! lends the payloads of the topics asked for and decompresses only the chunks holding them).
 //!
 //! # Channels
 //!
@@ -23,7 +24,11 @@
 //! every value reads back bit-exact — which `torqueloop replay` needs to reproduce commands bit
 //! for bit from the recorded samples. JSON has no NaN or ∞: a non-finite float is written as
 //! `null` and reads back as NaN (the swap bump as `None`), so serialization never fails.
-//! zstd chunks take back most of what the text costs.
+//! The per-cycle messages are written by a direct JSON writer that emits exactly serde_json's
+//! bytes ([`Recordable::write_json`]); the fields a replay reads have fast decoders
+//! ([`SensorMsg::from_json`], [`StatusStep::from_json`]) that fall back to serde_json on
+//! anything unexpected. Compressed chunks ([`Compression`]: zstd by default, lz4 or none) take
+//! back most of what the text costs.
 //! Log times are the caller's (CLOCK_MONOTONIC, or k · Ts in lockstep, in ns). Foxglove reads
 //! JSON integers as doubles: ns stamps stay exact there up to 2^53 ns (about 104 days).
 //!
@@ -38,8 +43,10 @@
 //!
 //! # Crashes
 //!
-//! Messages go into chunks that reach the file whole once closed; [`McapWriter::flush`], once
-//! a second, closes the open chunk and hands the bytes to the kernel. A `kill -9` therefore
+//! Messages go into chunks that reach the file whole once closed — the messages a replay reads
+//! (`/sensor`, the statuses, `/events`) in chunks of their own, the others in theirs;
+//! [`McapWriter::flush`], once a second, closes the open chunks and hands the bytes to the
+//! kernel. A `kill -9` therefore
 //! loses at most the last second: the file then lacks its summary and footer and may end in a
 //! torn chunk. [`RecordingReader`] yields every message of every complete (CRC-checked) chunk
 //! and then reports [`truncated`](RecordingReader::truncated) instead of failing.
@@ -48,16 +55,22 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+mod codec;
+mod format;
+mod json;
 pub mod msg;
 mod reader;
+mod scan;
 mod writer;
 
+pub use codec::{Compression, ZSTD_LEVEL};
 pub use msg::{
     command_topic, status_topic, variant_name, CommandMsg, CycleMsg, CycleStages, EventMsg,
-    LatencyMsg, Recordable, Route, SensorMsg, StageLatencies, StatusMsg, CYCLE_TOPIC, EVENTS_TOPIC,
-    LATENCY_TOPIC, SENSOR_TOPIC,
+    LatencyMsg, Recordable, Route, SensorMsg, StageLatencies, StatusMsg, StatusStep, CYCLE_TOPIC,
+    EVENTS_TOPIC, LATENCY_TOPIC, SENSOR_TOPIC,
 };
 pub use reader::{decode, metadata, part_path, parts, Damage, Recorded, RecordingReader};
+pub use scan::MessageRef;
 pub use writer::{McapWriter, RecordOptions};
 
 /// The metadata name for the run's resolved configuration (key [`CONFIG_TOML_KEY`]).
@@ -101,19 +114,12 @@ impl RecordError {
             source,
         }
     }
-
-    fn mcap(path: &Path, source: mcap::McapError) -> Self {
-        Self::Mcap {
-            path: path.display().to_string(),
-            source,
-        }
-    }
 }
 
 /// Which build wrote a recording, for its [`BUILD_METADATA`] record: `package`, `version`,
 /// `target` (`<arch>-<os>`, from `std::env::consts`), `target_family`, `profile`
-/// (`debug`/`release`), `mcap_library`, and `git_commit` when `TORQUELOOP_GIT_COMMIT` was set
-/// while this crate was built.
+/// (`debug`/`release`), `mcap_library` (the writer's MCAP library string, this crate's), and
+/// `git_commit` when `TORQUELOOP_GIT_COMMIT` was set while this crate was built.
 pub fn build_identity() -> BTreeMap<String, String> {
     use std::env::consts;
     let mut m = BTreeMap::new();
@@ -130,7 +136,7 @@ pub fn build_identity() -> BTreeMap<String, String> {
         "release"
     };
     put("profile", profile.to_owned());
-    put("mcap_library", mcap::LIBRARY_IDENTIFIER.to_owned());
+    put("mcap_library", writer::LIBRARY.to_owned());
     if let Some(commit) = option_env!("TORQUELOOP_GIT_COMMIT") {
         put("git_commit", commit.to_owned());
     }

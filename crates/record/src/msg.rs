@@ -12,6 +12,8 @@ use std::sync::OnceLock;
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Map, Value};
+
+use crate::json::{Out, Parser, Seen};
 use torqueloop_control::Variant;
 use torqueloop_proto::{
     ControllerStatus, CycleRecord, NoticeKind, SensorSample, SwapNotice, TorqueCommand, JOINTS,
@@ -68,6 +70,36 @@ impl Route {
     }
 }
 
+/// The fields of a [`SensorMsg`] a sample has (serde_json passes over `t` and anything else).
+#[derive(Deserialize)]
+struct SensorLean {
+    seq: u64,
+    sample_time_ns: u64,
+    publish_ns: u64,
+    #[serde(with = "floats")]
+    q: [f64; JOINTS],
+    #[serde(with = "floats")]
+    dq: [f64; JOINTS],
+    active_source: u32,
+    status: u32,
+}
+
+impl SensorLean {
+    fn sample(&self) -> SensorSample {
+        SensorSample {
+            layout_version: torqueloop_proto::LAYOUT_VERSION,
+            status: self.status,
+            seq: self.seq,
+            sample_time_ns: self.sample_time_ns,
+            publish_ns: self.publish_ns,
+            q: self.q,
+            dq: self.dq,
+            active_source: self.active_source,
+            reserved: 0,
+        }
+    }
+}
+
 /// A message type with a channel of its own: its schema, topic and MCAP sequence number.
 pub trait Recordable: Serialize {
     /// The MCAP schema name (`torqueloop.SensorMsg`, …).
@@ -79,6 +111,25 @@ pub trait Recordable: Serialize {
     /// The value of the MCAP `sequence` field: the loop's seq (MCAP keeps its low 32 bits), or
     /// `None` for the channel's running message count.
     fn sequence(&self) -> Option<u64>;
+    /// Appends the message's JSON to `out`: by default `serde_json::to_writer`. The per-cycle
+    /// messages override it with a direct writer that emits the same bytes, several times faster
+    /// (no serde machinery, keys as literals).
+    fn write_json(&self, out: &mut Vec<u8>) -> Result<(), serde_json::Error> {
+        serde_json::to_writer(out, self)
+    }
+}
+
+/// Decodes with the fast path `fast`, or, where it gives up, with serde_json (which then gives
+/// the value or the error).
+fn fast_or_serde<T: serde::de::DeserializeOwned>(
+    payload: &[u8],
+    fast: impl FnOnce(&mut Parser<'_>) -> Option<T>,
+) -> Result<T, serde_json::Error> {
+    let mut p = Parser::new(payload);
+    match fast(&mut p).filter(|_| p.end().is_some()) {
+        Some(v) => Ok(v),
+        None => serde_json::from_slice(payload),
+    }
 }
 
 /// `f64` ↔ JSON number, non-finite ↔ `null` (read back as NaN).
@@ -178,6 +229,131 @@ pub struct SensorMsg {
 }
 
 impl SensorMsg {
+    /// Decodes a `/sensor` payload: a fast path for the fields as this crate writes them (in
+    /// any order, unknown fields skipped), serde_json for anything else. Bit-exact either way.
+    pub fn from_json(payload: &[u8]) -> Result<Self, serde_json::Error> {
+        // As this crate writes it: the keys in order, no whitespace.
+        let mut p = Parser::new(payload);
+        let ordered = (|| {
+            p.lit(b"{\"seq\":")?;
+            let seq = p.u64()?;
+            p.lit(b",\"t\":")?;
+            let t = p.f64()?;
+            p.lit(b",\"sample_time_ns\":")?;
+            let sample_time_ns = p.u64()?;
+            p.lit(b",\"publish_ns\":")?;
+            let publish_ns = p.u64()?;
+            p.lit(b",\"q\":")?;
+            let q = p.f64s()?;
+            p.lit(b",\"dq\":")?;
+            let dq = p.f64s()?;
+            p.lit(b",\"active_source\":")?;
+            let active_source = p.u32()?;
+            p.lit(b",\"status\":")?;
+            let status = p.u32()?;
+            p.lit(b"}")?;
+            p.end()?;
+            Some(SensorMsg {
+                seq,
+                t,
+                sample_time_ns,
+                publish_ns,
+                q,
+                dq,
+                active_source,
+                status,
+            })
+        })();
+        if let Some(m) = ordered {
+            return Ok(m);
+        }
+        fast_or_serde(payload, |p| {
+            let mut m = SensorMsg {
+                seq: 0,
+                t: 0.0,
+                sample_time_ns: 0,
+                publish_ns: 0,
+                q: [0.0; JOINTS],
+                dq: [0.0; JOINTS],
+                active_source: 0,
+                status: 0,
+            };
+            let mut seen = Seen::default();
+            p.object(|p, key| {
+                match key {
+                    b"seq" => (seen.mark(0)?, m.seq = p.u64()?),
+                    b"t" => (seen.mark(1)?, m.t = p.f64()?),
+                    b"sample_time_ns" => (seen.mark(2)?, m.sample_time_ns = p.u64()?),
+                    b"publish_ns" => (seen.mark(3)?, m.publish_ns = p.u64()?),
+                    b"q" => (seen.mark(4)?, m.q = p.f64s()?),
+                    b"dq" => (seen.mark(5)?, m.dq = p.f64s()?),
+                    b"active_source" => (seen.mark(6)?, m.active_source = p.u32()?),
+                    b"status" => (seen.mark(7)?, m.status = p.u32()?),
+                    _ => ((), p.skip()?),
+                };
+                Some(())
+            })?;
+            seen.all(8).then_some(m)
+        })
+    }
+
+    /// Decodes a `/sensor` payload straight into the sample a controller steps on (`t`, which
+    /// the sample does not have, is passed over unread): what a replay needs. The same fast
+    /// path and fallback as [`SensorMsg::from_json`], bit-exact.
+    pub fn sample_from_json(payload: &[u8]) -> Result<SensorSample, serde_json::Error> {
+        let mut p = Parser::new(payload);
+        let ordered = (|| {
+            p.lit(b"{\"seq\":")?;
+            let seq = p.u64()?;
+            p.lit(b",\"t\":")?;
+            p.skip()?;
+            p.lit(b",\"sample_time_ns\":")?;
+            let sample_time_ns = p.u64()?;
+            p.lit(b",\"publish_ns\":")?;
+            let publish_ns = p.u64()?;
+            p.lit(b",\"q\":")?;
+            let q = p.f64s()?;
+            p.lit(b",\"dq\":")?;
+            let dq = p.f64s()?;
+            p.lit(b",\"active_source\":")?;
+            let active_source = p.u32()?;
+            p.lit(b",\"status\":")?;
+            let status = p.u32()?;
+            p.lit(b"}")?;
+            p.end()?;
+            Some(SensorSample {
+                layout_version: torqueloop_proto::LAYOUT_VERSION,
+                status,
+                seq,
+                sample_time_ns,
+                publish_ns,
+                q,
+                dq,
+                active_source,
+                reserved: 0,
+            })
+        })();
+        match ordered {
+            Some(s) => Ok(s),
+            None => serde_json::from_slice::<SensorLean>(payload).map(|m| m.sample()),
+        }
+    }
+
+    /// The sample this message records.
+    pub fn sample(&self) -> SensorSample {
+        SensorSample {
+            layout_version: torqueloop_proto::LAYOUT_VERSION,
+            status: self.status,
+            seq: self.seq,
+            sample_time_ns: self.sample_time_ns,
+            publish_ns: self.publish_ns,
+            q: self.q,
+            dq: self.dq,
+            active_source: self.active_source,
+            reserved: 0,
+        }
+    }
+
     /// The message for `s`, with the loop period `period_s` (for `t`).
     pub fn new(s: &SensorSample, period_s: f64) -> Self {
         Self {
@@ -275,6 +451,93 @@ impl From<&ControllerStatus> for StatusMsg {
             error: s.error,
             u: s.u,
             theta_hat: s.theta_hat,
+            gap: s.gap,
+        }
+    }
+}
+
+/// The fields of a [`StatusMsg`] a replay steps with, decoded without the others
+/// ([`StatusStep::from_json`]).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+pub struct StatusStep {
+    /// k.
+    pub seq: u64,
+    /// The controller's source id.
+    pub source_id: u32,
+    /// u (N·m).
+    #[serde(with = "floats")]
+    pub u: [f64; JOINTS],
+    /// Seqs since the previous sample this controller stepped on (1: none missed; 0: its first).
+    pub gap: u32,
+}
+
+impl StatusStep {
+    /// Decodes the replay's fields of a `/controller/<id>/status` payload: a fast path that
+    /// passes over the other fields, serde_json (ignoring them) for anything it does not expect.
+    pub fn from_json(payload: &[u8]) -> Result<Self, serde_json::Error> {
+        // As this crate writes it: the keys in order, no whitespace; the fields not read are
+        // passed over without being looked at.
+        let mut p = Parser::new(payload);
+        let ordered = (|| {
+            p.lit(b"{\"seq\":")?;
+            let seq = p.u64()?;
+            p.lit(b",\"variant\":")?;
+            p.digits()?;
+            p.lit(b",\"variant_name\":\"")?;
+            p.past(b'"')?;
+            p.lit(b",\"source_id\":")?;
+            let source_id = p.u32()?;
+            p.lit(b",\"compute_ns\":")?;
+            p.digits()?;
+            p.lit(b",\"error\":[")?;
+            p.past(b']')?;
+            p.lit(b",\"u\":")?;
+            let u = p.f64s()?;
+            p.lit(b",\"theta_hat\":[")?;
+            p.past(b']')?;
+            p.lit(b",\"gap\":")?;
+            let gap = p.u32()?;
+            p.lit(b"}")?;
+            p.end()?;
+            Some(StatusStep {
+                seq,
+                source_id,
+                u,
+                gap,
+            })
+        })();
+        if let Some(m) = ordered {
+            return Ok(m);
+        }
+        fast_or_serde(payload, |p| {
+            let mut m = StatusStep {
+                seq: 0,
+                source_id: 0,
+                u: [0.0; JOINTS],
+                gap: 0,
+            };
+            let mut seen = Seen::default();
+            p.object(|p, key| {
+                match key {
+                    b"seq" => (seen.mark(0)?, m.seq = p.u64()?),
+                    b"source_id" => (seen.mark(1)?, m.source_id = p.u32()?),
+                    b"u" => (seen.mark(2)?, m.u = p.f64s()?),
+                    b"gap" => (seen.mark(3)?, m.gap = p.u32()?),
+                    _ => ((), p.skip()?),
+                };
+                Some(())
+            })?;
+            seen.all(4).then_some(m)
+        })
+    }
+}
+
+impl From<&StatusMsg> for StatusStep {
+    fn from(s: &StatusMsg) -> Self {
+        Self {
+            seq: s.seq,
+            source_id: s.source_id,
+            u: s.u,
             gap: s.gap,
         }
     }
@@ -588,6 +851,27 @@ impl Recordable for SensorMsg {
     fn sequence(&self) -> Option<u64> {
         Some(self.seq)
     }
+    fn write_json(&self, out: &mut Vec<u8>) -> Result<(), serde_json::Error> {
+        Out(out)
+            .raw(b"{\"seq\":")
+            .u64(self.seq)
+            .raw(b",\"t\":")
+            .f64(self.t)
+            .raw(b",\"sample_time_ns\":")
+            .u64(self.sample_time_ns)
+            .raw(b",\"publish_ns\":")
+            .u64(self.publish_ns)
+            .raw(b",\"q\":")
+            .f64s(&self.q)
+            .raw(b",\"dq\":")
+            .f64s(&self.dq)
+            .raw(b",\"active_source\":")
+            .u32(self.active_source)
+            .raw(b",\"status\":")
+            .u32(self.status)
+            .raw(b"}");
+        Ok(())
+    }
 }
 
 impl Recordable for CommandMsg {
@@ -618,6 +902,31 @@ impl Recordable for CommandMsg {
     }
     fn sequence(&self) -> Option<u64> {
         Some(self.seq)
+    }
+    fn write_json(&self, out: &mut Vec<u8>) -> Result<(), serde_json::Error> {
+        Out(out)
+            .raw(b"{\"seq\":")
+            .u64(self.seq)
+            .raw(b",\"source_id\":")
+            .u32(self.source_id)
+            .raw(b",\"variant\":")
+            .u32(self.variant)
+            .raw(b",\"variant_name\":")
+            .str(&self.variant_name)
+            .raw(b",\"flags\":")
+            .u32(self.flags)
+            .raw(b",\"u\":")
+            .f64s(&self.u)
+            .raw(b",\"theta_hat\":")
+            .f64s(&self.theta_hat)
+            .raw(b",\"receive_ns\":")
+            .u64(self.receive_ns)
+            .raw(b",\"send_ns\":")
+            .u64(self.send_ns)
+            .raw(b",\"applied\":")
+            .bool(self.applied)
+            .raw(b"}");
+        Ok(())
     }
 }
 
@@ -651,6 +960,29 @@ impl Recordable for StatusMsg {
     }
     fn sequence(&self) -> Option<u64> {
         Some(self.seq)
+    }
+    fn write_json(&self, out: &mut Vec<u8>) -> Result<(), serde_json::Error> {
+        Out(out)
+            .raw(b"{\"seq\":")
+            .u64(self.seq)
+            .raw(b",\"variant\":")
+            .u32(self.variant)
+            .raw(b",\"variant_name\":")
+            .str(&self.variant_name)
+            .raw(b",\"source_id\":")
+            .u32(self.source_id)
+            .raw(b",\"compute_ns\":")
+            .u64(self.compute_ns)
+            .raw(b",\"error\":")
+            .f64s(&self.error)
+            .raw(b",\"u\":")
+            .f64s(&self.u)
+            .raw(b",\"theta_hat\":")
+            .f64s(&self.theta_hat)
+            .raw(b",\"gap\":")
+            .u32(self.gap)
+            .raw(b"}");
+        Ok(())
     }
 }
 
@@ -703,6 +1035,48 @@ impl Recordable for CycleMsg {
     }
     fn sequence(&self) -> Option<u64> {
         Some(self.seq)
+    }
+    fn write_json(&self, out: &mut Vec<u8>) -> Result<(), serde_json::Error> {
+        let mut o = Out(out);
+        o.raw(b"{\"seq\":")
+            .u64(self.seq)
+            .raw(b",\"t\":")
+            .f64(self.t)
+            .raw(b",\"flags\":")
+            .u32(self.flags)
+            .raw(b",\"active_source\":")
+            .u32(self.active_source)
+            .raw(b",\"variant\":")
+            .u32(self.variant)
+            .raw(b",\"variant_name\":")
+            .str(&self.variant_name)
+            .raw(b",\"rejected\":")
+            .u32(self.rejected)
+            .raw(b",\"rejected_count\":")
+            .u32(self.rejected_count)
+            .raw(b",\"saturated\":")
+            .u32(self.saturated)
+            .raw(b",\"standby_commands\":")
+            .u32(self.standby_commands)
+            .raw(b",\"q\":")
+            .f64s(&self.q)
+            .raw(b",\"error\":")
+            .f64s(&self.error)
+            .raw(b",\"u\":")
+            .f64s(&self.u)
+            .raw(b",\"tau\":")
+            .f64s(&self.tau)
+            .raw(b",\"theta_hat\":")
+            .f64s(&self.theta_hat)
+            .raw(b",\"latency_ns\":{");
+        for (i, (stage, v)) in Stage::ALL.iter().zip(&self.latency_ns.0).enumerate() {
+            if i > 0 {
+                o.raw(b",");
+            }
+            o.str(stage.name()).raw(b":").opt_u64(*v);
+        }
+        o.raw(b"}}");
+        Ok(())
     }
 }
 
@@ -773,5 +1147,281 @@ impl Recordable for LatencyMsg {
     }
     fn sequence(&self) -> Option<u64> {
         None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// xorshift64*: reproducible values without a dependency.
+    struct Rng(u64);
+
+    impl Rng {
+        fn u64(&mut self) -> u64 {
+            self.0 ^= self.0 >> 12;
+            self.0 ^= self.0 << 25;
+            self.0 ^= self.0 >> 27;
+            self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+        }
+        fn u32(&mut self) -> u32 {
+            match self.u64() % 4 {
+                0 => 0,
+                1 => u32::MAX,
+                _ => self.u64() as u32,
+            }
+        }
+        fn big(&mut self) -> u64 {
+            match self.u64() % 4 {
+                0 => 0,
+                1 => u64::MAX,
+                2 => self.u64() % 1000,
+                _ => self.u64(),
+            }
+        }
+        /// Any float: every bit pattern (NaN, ∞, subnormals), loop-like values, edge cases.
+        fn f64(&mut self) -> f64 {
+            match self.u64() % 8 {
+                0 => f64::from_bits(self.u64()),
+                1 => [
+                    0.0,
+                    -0.0,
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    f64::NAN,
+                    f64::MIN_POSITIVE,
+                    f64::MAX,
+                    f64::MIN,
+                    5e-324,
+                    1e16,
+                    1e-7,
+                    0.1 + 0.2,
+                ][(self.u64() % 12) as usize],
+                2 => (self.u64() % 100_000) as f64 * 0.0025,
+                3 => (self.u64() % 2000) as f64 - 1000.0,
+                _ => {
+                    (self.u64() as f64 / u64::MAX as f64 - 0.5)
+                        * 10f64.powi((self.u64() % 40) as i32 - 20)
+                }
+            }
+        }
+        fn f64s<const N: usize>(&mut self) -> [f64; N] {
+            std::array::from_fn(|_| self.f64())
+        }
+        fn name(&mut self) -> Cow<'static, str> {
+            match self.u64() % 4 {
+                0 => Cow::Borrowed("spd"),
+                1 => Cow::Borrowed("—"),
+                2 => Cow::Borrowed("spdhc-exact"),
+                _ => {
+                    let pool = [
+                        '"', '\\', '\n', '\t', '\u{1}', '\u{1f}', '\u{7f}', 'é', '—', 'a', '\r',
+                        '\u{8}', '\u{c}',
+                    ];
+                    let n = self.u64() % 8;
+                    Cow::Owned(
+                        (0..n)
+                            .map(|_| pool[(self.u64() % pool.len() as u64) as usize])
+                            .collect(),
+                    )
+                }
+            }
+        }
+    }
+
+    fn sensor(r: &mut Rng) -> SensorMsg {
+        SensorMsg {
+            seq: r.big(),
+            t: r.f64(),
+            sample_time_ns: r.big(),
+            publish_ns: r.big(),
+            q: r.f64s(),
+            dq: r.f64s(),
+            active_source: r.u32(),
+            status: r.u32(),
+        }
+    }
+
+    fn status(r: &mut Rng) -> StatusMsg {
+        StatusMsg {
+            seq: r.big(),
+            variant: r.u32(),
+            variant_name: r.name(),
+            source_id: r.u32(),
+            compute_ns: r.big(),
+            error: r.f64s(),
+            u: r.f64s(),
+            theta_hat: r.f64s(),
+            gap: r.u32(),
+        }
+    }
+
+    fn same<T: Recordable>(m: &T) {
+        let mut fast = Vec::new();
+        m.write_json(&mut fast).unwrap();
+        let serde = serde_json::to_vec(m).unwrap();
+        assert_eq!(
+            String::from_utf8_lossy(&fast),
+            String::from_utf8_lossy(&serde)
+        );
+    }
+
+    #[test]
+    fn the_fast_writer_writes_what_serde_json_writes() {
+        let mut r = Rng(0x9e37_79b9_7f4a_7c15);
+        for _ in 0..20_000 {
+            same(&sensor(&mut r));
+            same(&status(&mut r));
+            same(&CommandMsg {
+                seq: r.big(),
+                source_id: r.u32(),
+                variant: r.u32(),
+                variant_name: r.name(),
+                flags: r.u32(),
+                u: r.f64s(),
+                theta_hat: r.f64s(),
+                receive_ns: r.big(),
+                send_ns: r.big(),
+                applied: r.u64() % 2 == 0,
+            });
+            same(&CycleMsg {
+                seq: r.big(),
+                t: r.f64(),
+                flags: r.u32(),
+                active_source: r.u32(),
+                variant: r.u32(),
+                variant_name: r.name(),
+                rejected: r.u32(),
+                rejected_count: r.u32(),
+                saturated: r.u32(),
+                standby_commands: r.u32(),
+                q: r.f64s(),
+                error: r.f64s(),
+                u: r.f64s(),
+                tau: r.f64s(),
+                theta_hat: r.f64s(),
+                latency_ns: StageLatencies(std::array::from_fn(|_| {
+                    (r.u64() % 3 != 0).then(|| r.big())
+                })),
+            });
+        }
+    }
+
+    fn bits<const N: usize>(v: &[f64; N]) -> [u64; N] {
+        v.map(f64::to_bits)
+    }
+
+    fn sensor_bits(m: &SensorMsg) -> (u64, u64, u64, u64, [u64; 2], [u64; 2], u32, u32) {
+        (
+            m.seq,
+            m.t.to_bits(),
+            m.sample_time_ns,
+            m.publish_ns,
+            bits(&m.q),
+            bits(&m.dq),
+            m.active_source,
+            m.status,
+        )
+    }
+
+    /// The fast decoders give serde_json's answer, bit for bit, value or error.
+    fn decodes_as_serde(payload: &[u8]) {
+        let sample = |s: SensorSample| {
+            (
+                s.seq,
+                s.sample_time_ns,
+                s.publish_ns,
+                bits(&s.q),
+                bits(&s.dq),
+                s.active_source,
+                s.status,
+            )
+        };
+        let lean = SensorMsg::sample_from_json(payload).map(sample);
+        let whole = serde_json::from_slice::<SensorLean>(payload).map(|m| sample(m.sample()));
+        match (&lean, &whole) {
+            (Ok(a), Ok(b)) => assert_eq!(a, b, "{}", String::from_utf8_lossy(payload)),
+            (Err(_), Err(_)) => {}
+            _ => panic!(
+                "{lean:?} vs {whole:?}: {}",
+                String::from_utf8_lossy(payload)
+            ),
+        }
+        let fast = SensorMsg::from_json(payload).map(|m| sensor_bits(&m));
+        let slow = serde_json::from_slice::<SensorMsg>(payload).map(|m| sensor_bits(&m));
+        match (&fast, &slow) {
+            (Ok(a), Ok(b)) => assert_eq!(a, b, "{}", String::from_utf8_lossy(payload)),
+            (Err(_), Err(_)) => {}
+            _ => panic!("{fast:?} vs {slow:?}: {}", String::from_utf8_lossy(payload)),
+        }
+    }
+
+    fn status_decodes_as_serde(payload: &[u8]) {
+        let key = |s: StatusStep| (s.seq, s.source_id, bits(&s.u), s.gap);
+        let fast = StatusStep::from_json(payload).map(key);
+        let slow = serde_json::from_slice::<StatusStep>(payload).map(key);
+        match (&fast, &slow) {
+            (Ok(a), Ok(b)) => assert_eq!(a, b, "{}", String::from_utf8_lossy(payload)),
+            (Err(_), Err(_)) => {}
+            _ => panic!("{fast:?} vs {slow:?}: {}", String::from_utf8_lossy(payload)),
+        }
+    }
+
+    #[test]
+    fn the_fast_decoders_read_what_serde_json_reads() {
+        let mut r = Rng(0x0123_4567_89ab_cdef);
+        for _ in 0..20_000 {
+            let s = sensor(&mut r);
+            let mut p = Vec::new();
+            s.write_json(&mut p).unwrap();
+            decodes_as_serde(&p);
+            // Other spellings of the same message: the generic path or serde_json.
+            decodes_as_serde(&serde_json::to_vec_pretty(&s).unwrap());
+            let sorted: Value = serde_json::from_slice(&p).unwrap();
+            decodes_as_serde(&serde_json::to_vec(&sorted).unwrap());
+            let st = status(&mut r);
+            let mut p = Vec::new();
+            st.write_json(&mut p).unwrap();
+            status_decodes_as_serde(&p);
+            let mut expected = StatusStep::from(&st);
+            expected.u = expected.u.map(|x| if x.is_finite() { x } else { f64::NAN });
+            let got = StatusStep::from_json(&p).unwrap();
+            assert_eq!(
+                (got.seq, got.source_id, bits(&got.u), got.gap),
+                (
+                    expected.seq,
+                    expected.source_id,
+                    bits(&expected.u),
+                    expected.gap
+                )
+            );
+            status_decodes_as_serde(&serde_json::to_vec_pretty(&st).unwrap());
+        }
+        for odd in [
+            &br#"{"seq":1,"t":0.5,"sample_time_ns":2,"publish_ns":3,"q":[1,2],"dq":[0.5,0.25],"active_source":1,"status":0}"#[..],
+            br#"{"seq":1,"t":1e400,"sample_time_ns":2,"publish_ns":3,"q":[1.0,2.0],"dq":[0.5,0.25],"active_source":1,"status":0}"#,
+            br#"{"seq":1,"t":1e-400,"sample_time_ns":2,"publish_ns":3,"q":[1.0,2.0],"dq":[0.5,0.25],"active_source":1,"status":0}"#,
+            br#"{"seq":1,"seq":1,"t":0.5,"sample_time_ns":2,"publish_ns":3,"q":[1.0,2.0],"dq":[0.5,0.25],"active_source":1,"status":0}"#,
+            br#"{"seq":1,"t":0.5,"sample_time_ns":2,"publish_ns":3,"q":[1.0,2.0],"dq":[0.5,0.25],"active_source":1}"#,
+            br#"{"seq":1,"t":0.5,"sample_time_ns":2,"publish_ns":3,"q":[1.0,2.0,3.0],"dq":[0.5,0.25],"active_source":1,"status":0}"#,
+            br#"{"seq":-1,"t":0.5,"sample_time_ns":2,"publish_ns":3,"q":[1.0,2.0],"dq":[0.5,0.25],"active_source":1,"status":0}"#,
+            br#"{"seq":1.0,"t":0.5,"sample_time_ns":2,"publish_ns":3,"q":[1.0,2.0],"dq":[0.5,0.25],"active_source":1,"status":0}"#,
+            br#"{"seq":01,"t":0.5,"sample_time_ns":2,"publish_ns":3,"q":[1.0,2.0],"dq":[0.5,0.25],"active_source":1,"status":0}"#,
+            br#"{"seq":1,"t":-0.0,"sample_time_ns":2,"publish_ns":3,"q":[null,2E5],"dq":[0.5,-0],"active_source":4294967296,"status":0}"#,
+            br#"{"seq":1,"t":0.5,"sample_time_ns":2,"publish_ns":3,"q":[1.0,2.0],"dq":[0.5,0.25],"active_source":1,"status":0,"extra":[1,"x"]} "#,
+            br#"{"seq":1,"t":0.5,"sample_time_ns":2,"publish_ns":3,"q":[1.0,2.0],"dq":[0.5,0.25],"active_source":1,"status":0}x"#,
+            br#"{"seq":18446744073709551616,"t":0.5,"sample_time_ns":2,"publish_ns":3,"q":[1.0,2.0],"dq":[0.5,0.25],"active_source":1,"status":0}"#,
+        ] {
+            decodes_as_serde(odd);
+        }
+        for odd in [
+            &br#"{"seq":1,"variant":2,"variant_name":"a\"b","source_id":1,"compute_ns":5,"error":[0.5,0.5],"u":[1.5,2.5],"theta_hat":[1.0],"gap":1}"#[..],
+            br#"{"seq":1,"variant":2,"variant_name":"ab","source_id":1,"compute_ns":5,"error":[0.5,0.5],"u":[1.5,2.5],"theta_hat":[1.0],"gap":1,"gap":2}"#,
+            br#"{"seq":1,"variant":2,"variant_name":"ab","source_id":1,"compute_ns":5,"error":[0.5,0.5],"u":[1,2.5],"theta_hat":[1.0],"gap":1}"#,
+            br#"{"gap":1,"u":[1.5,2.5],"source_id":1,"seq":1}"#,
+            br#"{"seq":1,"source_id":1,"u":[1.5,2.5]}"#,
+        ] {
+            status_decodes_as_serde(odd);
+        }
     }
 }

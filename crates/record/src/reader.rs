@@ -2,14 +2,14 @@
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::{self, BufReader, Read};
+use std::io::BufReader;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use mcap::records::{op, Record};
-use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use mcap::sans_io::LinearReaderOptions;
 use serde::de::DeserializeOwned;
 
+use crate::scan::{scan_part, visit_parts, Buffers, MessageRef, Out, Stop};
 use crate::RecordError;
 
 /// The path of part `index` of the recording whose first file is `first` (index 0: `first`
@@ -142,6 +142,47 @@ impl RecordingReader {
         self.damage.as_ref()
     }
 
+    /// Reads the parts not begun yet, handing `f` each message whose topic `wants` accepts
+    /// (asked once per channel), in file order, its payload borrowed from the chunk: nothing is
+    /// copied, and a chunk that holds none of the wanted topics (its message indexes say so) is
+    /// not even read from the file.
+    ///
+    /// The file is checked as the iterator checks it: every chunk read is CRC-checked before
+    /// any of its messages is handed out, and reading stops at the first damage (a torn record,
+    /// no footer, a bad CRC), after which [`truncated`](Self::truncated) is true. A chunk that is
+    /// passed over is not checked. An error from `f` stops the reading and is returned.
+    ///
+    /// Passing over chunks needs to know every channel before its chunk: it is done for files
+    /// this crate wrote (their channel records are outside the chunks) and for files with a
+    /// summary; any other file has all its chunks decompressed.
+    ///
+    /// The reading (file, decompression, CRC) runs on a second thread a few chunks ahead of the
+    /// visitor, in bounded memory; `wants` is asked on both.
+    pub fn visit<E>(
+        &mut self,
+        wants: impl Fn(&str) -> bool + Sync,
+        mut f: impl FnMut(&MessageRef<'_>) -> Result<(), E>,
+    ) -> Result<(), E> {
+        self.current = None;
+        if self.damage.is_some() {
+            return Ok(());
+        }
+        let first = self.next_part;
+        let parts = &self.parts[first.min(self.parts.len())..];
+        let visited = visit_parts(parts, &wants, &mut f);
+        self.next_part = first + visited.begun;
+        if let Some(e) = visited.error {
+            return Err(e);
+        }
+        if let Some((i, reason)) = visited.damage {
+            let path = self.parts[first + i].clone();
+            self.stop(path, reason);
+        } else {
+            self.next_part = self.parts.len();
+        }
+        Ok(())
+    }
+
     fn stop(&mut self, path: PathBuf, reason: String) {
         self.damage = Some(Damage { path, reason });
         self.current = None;
@@ -199,42 +240,31 @@ impl Iterator for RecordingReader {
 }
 
 /// The metadata records of one file: name → key → value. Tolerant of a file cut short (what
-/// precedes the cut is returned); an error only if the file cannot be opened or read.
+/// precedes the cut is returned); an error only if the file cannot be opened. Only the records
+/// outside the chunks are read: chunks are passed over unread.
 pub fn metadata(
     path: impl AsRef<Path>,
 ) -> Result<BTreeMap<String, BTreeMap<String, String>>, RecordError> {
     let path = path.as_ref();
-    let mut file = File::open(path).map_err(|e| RecordError::io(path, e))?;
-    let mut out = BTreeMap::new();
-    // Chunks are passed over whole (not decompressed): metadata records sit between them.
-    let mut reader =
-        LinearReader::new_with_options(LinearReaderOptions::default().with_emit_chunks(true));
-    while let Some(event) = reader.next_event() {
-        match event {
-            Ok(LinearReadEvent::ReadRequest(need)) => {
-                let n = read_retrying(&mut file, reader.insert(need))
-                    .map_err(|e| RecordError::io(path, e))?;
-                reader.notify_read(n);
-            }
-            Ok(LinearReadEvent::Record { opcode, data }) => {
-                if opcode == op::METADATA {
-                    if let Ok(Record::Metadata(m)) = mcap::parse_record(opcode, data) {
-                        out.insert(m.name, m.metadata);
-                    }
-                }
-            }
-            // A cut-short file: keep what came before the cut.
-            Err(_) => break,
+    File::open(path).map_err(|e| RecordError::io(path, e))?;
+    struct Collect(BTreeMap<String, BTreeMap<String, String>>);
+    impl Out for Collect {
+        fn channel(&mut self, _: &[u8]) -> Result<(), Stop<()>> {
+            Ok(())
+        }
+        fn records(&mut self, _: &mut Vec<u8>) -> Result<(), Stop<()>> {
+            Ok(())
+        }
+        fn message(&mut self, _: &[u8]) -> Result<(), Stop<()>> {
+            Ok(())
+        }
+        fn metadata(&mut self, name: &str, map: BTreeMap<String, String>) {
+            self.0.insert(name.to_owned(), map);
         }
     }
+    let mut out = Collect(BTreeMap::new());
+    // A cut-short file: keep what came before the cut.
+    let _ = scan_part(path, &|_| false, false, &mut out, &mut Buffers::default());
+    let out = out.0;
     Ok(out)
-}
-
-fn read_retrying(file: &mut File, buf: &mut [u8]) -> io::Result<usize> {
-    loop {
-        match file.read(buf) {
-            Err(e) if e.kind() == io::ErrorKind::Interrupted => continue,
-            r => return r,
-        }
-    }
 }

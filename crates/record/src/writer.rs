@@ -2,16 +2,12 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::{self, BufWriter, Seek, SeekFrom, Write};
+use std::io::{self, BufWriter, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
 
-use mcap::records::{MessageHeader, Metadata};
-use mcap::{Compression, WriteOptions};
-use serde::Serialize;
-
-use crate::msg::{Recordable, Route};
+use crate::codec::{Compression, Compressor};
+use crate::format::{op, Enc, MAGIC, RECORD_PREFIX};
+use crate::msg::{Recordable, Route, EVENTS_TOPIC, SENSOR_TOPIC};
 use crate::reader::{part_path, rotated_siblings};
 use crate::RecordError;
 
@@ -21,16 +17,20 @@ pub struct RecordOptions {
     /// Target uncompressed chunk size (bytes): a chunk is closed once it grows past it (and at
     /// every [`McapWriter::flush`]). Default 256 KiB.
     pub chunk_size: u64,
-    /// zstd-compress the chunks. Default on.
-    pub zstd: bool,
+    /// How chunks are compressed. Default zstd.
+    pub compression: Compression,
+    /// The codec's level: zstd 1..=22 or a negative "fast" level, lz4 0 (fast; negative
+    /// accelerates further, 3 and up is LZ4-HC). `None`: zstd [`ZSTD_LEVEL`](crate::ZSTD_LEVEL),
+    /// lz4 0.
+    pub level: Option<i32>,
     /// Start the next part once the current one has this many bytes on disk (checked before
     /// each message, so a part ends at the first chunk boundary past it).
     pub rotate_bytes: Option<u64>,
     /// Start the next part once a message's log time is this many seconds past the part's
     /// first message (log time, i.e. run time: lockstep runs rotate on simulated seconds).
     pub rotate_secs: Option<u64>,
-    /// Start the next part after this many chunks. The MCAP writer keeps one chunk index entry
-    /// (a few hundred bytes) per chunk until the file is finished; this bound keeps a writer
+    /// Start the next part after this many chunks. The writer keeps one chunk index entry
+    /// (about a hundred bytes) per chunk until the file is finished; this bound keeps a writer
     /// that runs for days at a fixed memory. Default 16384 (over an hour at 400 Hz with one
     /// flush a second).
     pub max_chunks_per_part: u64,
@@ -40,7 +40,8 @@ impl Default for RecordOptions {
     fn default() -> Self {
         Self {
             chunk_size: 256 * 1024,
-            zstd: true,
+            compression: Compression::default(),
+            level: None,
             rotate_bytes: None,
             rotate_secs: None,
             max_chunks_per_part: 16384,
@@ -48,36 +49,73 @@ impl Default for RecordOptions {
     }
 }
 
-/// The underlying file: a buffered writer that knows its position (so the MCAP writer's
-/// `stream_position` calls never flush the buffer) and publishes its length.
+/// The writer's `library` in the MCAP header. The parenthesis tells
+/// [`RecordingReader`](crate::RecordingReader) that every schema and channel record of the file
+/// is outside the
+/// chunks, so a chunk of unwanted topics can be passed over without decompressing it even when
+/// the file has no summary (a run that was killed).
+pub(crate) const LIBRARY: &str = concat!(
+    "torqueloop-record/",
+    env!("CARGO_PKG_VERSION"),
+    " (channels outside chunks)"
+);
+
+/// The chunk groups: messages a replay reads (`/sensor`, the statuses, `/events`) go into
+/// chunks of their own, so a replay decompresses about a third of the file.
+const GROUPS: usize = 2;
+
+/// The chunk group of a topic.
+fn group_of_topic(topic: &str) -> usize {
+    let status = topic.starts_with("/controller/") && topic.ends_with("/status");
+    usize::from(!(topic == SENSOR_TOPIC || topic == EVENTS_TOPIC || status))
+}
+
+fn group_of_route(route: Route) -> usize {
+    match route {
+        Route::Fixed(t) => group_of_topic(t),
+        Route::Status(_) => 0,
+        Route::Command(_) => 1,
+    }
+}
+
+/// The file being written: buffered, with its position and the data section's CRC.
 struct Sink {
     out: BufWriter<File>,
     pos: u64,
-    len: Arc<AtomicU64>,
+    crc: crc32fast::Hasher,
 }
 
-impl Write for Sink {
-    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
-        let n = self.out.write(buf)?;
-        self.pos += n as u64;
-        self.len.fetch_max(self.pos, Ordering::Relaxed);
-        Ok(n)
-    }
-
-    fn flush(&mut self) -> io::Result<()> {
-        self.out.flush()
+impl Sink {
+    fn put(&mut self, b: &[u8]) -> io::Result<()> {
+        self.out.write_all(b)?;
+        self.crc.update(b);
+        self.pos += b.len() as u64;
+        Ok(())
     }
 }
 
-impl Seek for Sink {
-    fn seek(&mut self, pos: SeekFrom) -> io::Result<u64> {
-        if pos == SeekFrom::Current(0) {
-            return Ok(self.pos);
-        }
-        // Not reached with buffered chunks (the chunk is patched in memory); kept correct anyway.
-        self.pos = self.out.seek(pos)?;
-        Ok(self.pos)
-    }
+/// An open chunk: its records, uncompressed, and their message index.
+#[derive(Default)]
+struct Chunk {
+    records: Vec<u8>,
+    start: u64,
+    end: u64,
+    messages: u64,
+    /// Per channel in it: (channel id, (log time, offset in `records`) per message).
+    index: Vec<(u16, Vec<(u64, u64)>)>,
+}
+
+/// What the summary says about a chunk written.
+struct ChunkIndex {
+    start: u64,
+    end: u64,
+    offset: u64,
+    length: u64,
+    message_index_offsets: Vec<(u16, u64)>,
+    message_index_length: u64,
+    compression: &'static str,
+    compressed_size: u64,
+    uncompressed_size: u64,
 }
 
 /// A registered channel of the current part.
@@ -89,22 +127,29 @@ struct Chan {
 
 /// One file of the recording.
 struct Part {
-    mcap: mcap::Writer<Sink>,
+    sink: Sink,
     path: PathBuf,
-    len: Arc<AtomicU64>,
     routes: HashMap<Route, Chan>,
     topics: HashMap<String, Chan>,
-    /// Schemas written to this part (MCAP writes a schema once, however many channels use it).
-    schemas: Vec<&'static str>,
+    /// Schemas written to this part (one record per schema, however many channels use it).
+    schemas: Vec<(&'static str, u16)>,
+    /// The schema and channel records, again for the summary.
+    schema_records: Vec<u8>,
+    channel_records: Vec<u8>,
+    channel_count: u32,
+    chunks: [Chunk; GROUPS],
+    chunk_indexes: Vec<ChunkIndex>,
+    /// (offset, length, name) of each metadata record.
+    metadata_indexes: Vec<(u64, u64, String)>,
+    messages: u64,
+    log_time_bounds: Option<(u64, u64)>,
     first_log_time: Option<u64>,
-    /// Chunks closed so far, counted the way the MCAP writer closes them (see `note_message`).
-    chunks: u64,
-    /// Uncompressed bytes in the open chunk, as the MCAP writer counts them.
-    open_chunk: u64,
+    /// Chunks written so far.
+    chunks_written: u64,
+    scratch: Vec<u8>,
+    compressed: Vec<u8>,
 }
 
-/// Bytes of a message record besides its data: opcode, length, channel, sequence, two times.
-const MESSAGE_OVERHEAD: u64 = 1 + 8 + 2 + 4 + 8 + 8;
 /// The schema encoding of every channel.
 const SCHEMA_ENCODING: &str = "jsonschema";
 /// The message encoding of every channel.
@@ -113,46 +158,56 @@ const MESSAGE_ENCODING: &str = "json";
 impl Part {
     fn open(
         path: PathBuf,
-        options: &RecordOptions,
         metadata: &[(String, BTreeMap<String, String>)],
     ) -> Result<Self, RecordError> {
         let file = File::create(&path).map_err(|e| RecordError::io(&path, e))?;
-        let len = Arc::new(AtomicU64::new(0));
         let sink = Sink {
             out: BufWriter::with_capacity(64 * 1024, file),
             pos: 0,
-            len: Arc::clone(&len),
+            crc: crc32fast::Hasher::new(),
         };
-        let write_options = WriteOptions::new()
-            .library(concat!("torqueloop-record/", env!("CARGO_PKG_VERSION")))
-            .compression(options.zstd.then_some(Compression::Zstd))
-            .chunk_size(Some(options.chunk_size))
-            // Buffered chunks: a chunk reaches the file whole, in one write, once closed; the
-            // file never holds a half-written chunk with a placeholder header, only (after a
-            // kill) a torn tail.
-            .disable_seeking(true)
-            // Compress on the calling thread: no zstd worker threads landing on loop cores.
-            .compression_threads(0);
-        let mcap = write_options
-            .create(sink)
-            .map_err(|e| RecordError::mcap(&path, e))?;
         let mut part = Self {
-            mcap,
+            sink,
             path,
-            len,
             routes: HashMap::new(),
             topics: HashMap::new(),
             schemas: Vec::new(),
+            schema_records: Vec::new(),
+            channel_records: Vec::new(),
+            channel_count: 0,
+            chunks: Default::default(),
+            chunk_indexes: Vec::new(),
+            metadata_indexes: Vec::new(),
+            messages: 0,
+            log_time_bounds: None,
             first_log_time: None,
-            chunks: 0,
-            open_chunk: 0,
+            chunks_written: 0,
+            scratch: Vec::with_capacity(4096),
+            compressed: Vec::new(),
         };
+        let r = part.put_magic_and_header();
+        part.io(r)?;
         for (name, map) in metadata {
             part.write_metadata(name, map)?;
         }
         // The header and metadata reach the kernel before any message.
-        part.flush()?;
+        part.flush_file()?;
         Ok(part)
+    }
+
+    fn io<T>(&self, r: io::Result<T>) -> Result<T, RecordError> {
+        r.map_err(|e| RecordError::io(&self.path, e))
+    }
+
+    fn put_magic_and_header(&mut self) -> io::Result<()> {
+        self.sink.put(MAGIC)?;
+        let b = &mut self.scratch;
+        b.clear();
+        let mut e = Enc(b);
+        let at = e.begin_record(op::HEADER);
+        e.str("").str(LIBRARY);
+        e.end_record(at);
+        self.sink.put(&self.scratch)
     }
 
     fn write_metadata(
@@ -160,69 +215,282 @@ impl Part {
         name: &str,
         map: &BTreeMap<String, String>,
     ) -> Result<(), RecordError> {
-        self.close_chunk();
-        let m = Metadata {
-            name: name.to_owned(),
-            metadata: map.clone(),
+        let b = &mut self.scratch;
+        b.clear();
+        let mut e = Enc(b);
+        let at = e.begin_record(op::METADATA);
+        e.str(name);
+        let m = e.len_placeholder();
+        for (k, v) in map {
+            e.str(k).str(v);
+        }
+        e.patch_len(m);
+        e.end_record(at);
+        let offset = self.sink.pos;
+        let r = self.sink.put(&self.scratch);
+        self.io(r)?;
+        let length = self.scratch.len() as u64;
+        self.metadata_indexes
+            .push((offset, length, name.to_owned()));
+        Ok(())
+    }
+
+    /// Closes both chunks and hands the bytes to the kernel.
+    fn flush(&mut self, compressor: &mut Compressor) -> Result<(), RecordError> {
+        for g in 0..GROUPS {
+            self.close_chunk(g, compressor)?;
+        }
+        self.flush_file()
+    }
+
+    fn flush_file(&mut self) -> Result<(), RecordError> {
+        let r = self.sink.out.flush();
+        self.io(r)
+    }
+
+    /// Writes chunk `g` (if it holds anything) and its message indexes.
+    fn close_chunk(&mut self, g: usize, compressor: &mut Compressor) -> Result<(), RecordError> {
+        if self.chunks[g].messages == 0 {
+            return Ok(());
+        }
+        let r = self.write_chunk(g, compressor);
+        self.io(r)?;
+        let c = &mut self.chunks[g];
+        c.records.clear();
+        c.messages = 0;
+        for (_, entries) in &mut c.index {
+            entries.clear();
+        }
+        self.chunks_written += 1;
+        Ok(())
+    }
+
+    fn write_chunk(&mut self, g: usize, compressor: &mut Compressor) -> io::Result<()> {
+        let chunk = &self.chunks[g];
+        let crc = crc32fast::hash(&chunk.records);
+        compressor.compress(&chunk.records, &mut self.compressed)?;
+        let data: &[u8] = match compressor.compression() {
+            Compression::None => &chunk.records,
+            _ => &self.compressed,
         };
-        self.mcap
-            .write_metadata(&m)
-            .map_err(|e| RecordError::mcap(&self.path, e))
-    }
+        let name = compressor.compression().mcap_name();
+        let b = &mut self.scratch;
+        b.clear();
+        let mut e = Enc(b);
+        let body = 8 + 8 + 8 + 4 + 4 + name.len() + 8 + data.len();
+        e.u8(op::CHUNK)
+            .u64(body as u64)
+            .u64(chunk.start)
+            .u64(chunk.end)
+            .u64(chunk.records.len() as u64)
+            .u32(crc)
+            .str(name)
+            .u64(data.len() as u64);
+        let offset = self.sink.pos;
+        self.sink.put(&self.scratch)?;
+        self.sink.put(data)?;
+        let length = (RECORD_PREFIX + body) as u64;
 
-    fn flush(&mut self) -> Result<(), RecordError> {
-        self.close_chunk();
-        self.mcap
-            .flush()
-            .map_err(|e| RecordError::mcap(&self.path, e))
-    }
-
-    fn close_chunk(&mut self) {
-        if self.open_chunk > 0 {
-            self.chunks += 1;
-            self.open_chunk = 0;
+        let mut index = ChunkIndex {
+            start: chunk.start,
+            end: chunk.end,
+            offset,
+            length,
+            message_index_offsets: Vec::with_capacity(chunk.index.len()),
+            message_index_length: 0,
+            compression: name,
+            compressed_size: data.len() as u64,
+            uncompressed_size: chunk.records.len() as u64,
+        };
+        let mut channels: Vec<usize> = (0..chunk.index.len())
+            .filter(|&i| !chunk.index[i].1.is_empty())
+            .collect();
+        channels.sort_by_key(|&i| chunk.index[i].0);
+        let index_start = self.sink.pos;
+        for i in channels {
+            let (id, entries) = &self.chunks[g].index[i];
+            let b = &mut self.scratch;
+            b.clear();
+            let mut e = Enc(b);
+            e.u8(op::MESSAGE_INDEX)
+                .u64((2 + 4 + 16 * entries.len()) as u64)
+                .u16(*id)
+                .u32((16 * entries.len()) as u32);
+            for &(t, off) in entries {
+                e.u64(t).u64(off);
+            }
+            index.message_index_offsets.push((*id, self.sink.pos));
+            self.sink.put(&self.scratch)?;
         }
+        index.message_index_length = self.sink.pos - index_start;
+        self.chunk_indexes.push(index);
+        Ok(())
     }
 
-    /// Mirrors the MCAP writer's rule: a chunk past the target is closed before the next message.
-    fn note_message(&mut self, data_len: usize, chunk_size: u64) {
-        if self.open_chunk > chunk_size {
-            self.close_chunk();
-        }
-        self.open_chunk += MESSAGE_OVERHEAD + data_len as u64;
-    }
-
+    /// Registers a channel (and its schema, once), both as records outside the chunks.
     fn register(
         &mut self,
         topic: &str,
         schema_name: &'static str,
         schema: &str,
     ) -> Result<u16, RecordError> {
-        let schema_id = self
-            .mcap
-            .add_schema(schema_name, SCHEMA_ENCODING, schema.as_bytes())
-            .map_err(|e| RecordError::mcap(&self.path, e))?;
-        if !self.schemas.contains(&schema_name) {
-            self.schemas.push(schema_name);
-            // Schema record: opcode, length, id, then three length-prefixed fields.
-            self.open_chunk +=
-                (9 + 2 + 12 + schema_name.len() + SCHEMA_ENCODING.len() + schema.len()) as u64;
-        }
-        let id = self
-            .mcap
-            .add_channel(schema_id, topic, MESSAGE_ENCODING, &BTreeMap::new())
-            .map_err(|e| RecordError::mcap(&self.path, e))?;
-        // Channel record: opcode, length, id, schema id, topic, encoding, empty metadata map.
-        self.open_chunk += (9 + 2 + 2 + 12 + topic.len() + MESSAGE_ENCODING.len()) as u64;
+        let schema_id = match self.schemas.iter().find(|(n, _)| *n == schema_name) {
+            Some(&(_, id)) => id,
+            None => {
+                let id = self.schemas.len() as u16 + 1;
+                let b = &mut self.scratch;
+                b.clear();
+                let mut e = Enc(b);
+                let at = e.begin_record(op::SCHEMA);
+                e.u16(id)
+                    .str(schema_name)
+                    .str(SCHEMA_ENCODING)
+                    .u32(schema.len() as u32)
+                    .bytes(schema.as_bytes());
+                e.end_record(at);
+                let r = self.sink.put(&self.scratch);
+                self.io(r)?;
+                self.schema_records.extend_from_slice(&self.scratch);
+                self.schemas.push((schema_name, id));
+                id
+            }
+        };
+        let id = u16::try_from(self.channel_count)
+            .ok()
+            .filter(|&id| id < u16::MAX)
+            .ok_or_else(|| {
+                RecordError::io(&self.path, io::Error::other("more than 65535 channels"))
+            })?;
+        let b = &mut self.scratch;
+        b.clear();
+        let mut e = Enc(b);
+        let at = e.begin_record(op::CHANNEL);
+        e.u16(id)
+            .u16(schema_id)
+            .str(topic)
+            .str(MESSAGE_ENCODING)
+            .u32(0);
+        e.end_record(at);
+        let r = self.sink.put(&self.scratch);
+        self.io(r)?;
+        self.channel_records.extend_from_slice(&self.scratch);
+        self.channel_count += 1;
         Ok(id)
     }
 
+    /// The data end, the summary (schemas, channels, statistics, chunk and metadata indexes),
+    /// its offsets, the footer and the closing magic.
+    fn finish(&mut self, compressor: &mut Compressor) -> Result<(), RecordError> {
+        for g in 0..GROUPS {
+            self.close_chunk(g, compressor)?;
+        }
+        let r = self.write_summary();
+        self.io(r)?;
+        self.flush_file()
+    }
+
+    fn write_summary(&mut self) -> io::Result<()> {
+        let data_crc = std::mem::take(&mut self.sink.crc).finalize();
+        let mut b = Vec::with_capacity(64 + 120 * self.chunk_indexes.len());
+        let mut e = Enc(&mut b);
+        e.u8(op::DATA_END).u64(4).u32(data_crc);
+        self.sink.put(&b)?;
+        // From here the sink's CRC is the summary section's.
+        self.sink.crc = crc32fast::Hasher::new();
+        let summary_start = self.sink.pos;
+        let mut groups: Vec<(u8, u64, u64)> = Vec::new();
+
+        let mut group = |sink: &mut Sink, opcode: u8, bytes: &[u8]| -> io::Result<()> {
+            if !bytes.is_empty() {
+                let start = sink.pos;
+                sink.put(bytes)?;
+                groups.push((opcode, start, bytes.len() as u64));
+            }
+            Ok(())
+        };
+        group(&mut self.sink, op::SCHEMA, &self.schema_records)?;
+        group(&mut self.sink, op::CHANNEL, &self.channel_records)?;
+
+        b.clear();
+        let mut e = Enc(&mut b);
+        let at = e.begin_record(op::STATISTICS);
+        let (start, end) = self.log_time_bounds.unwrap_or((0, 0));
+        e.u64(self.messages)
+            .u16(self.schemas.len() as u16)
+            .u32(self.channel_count)
+            .u32(0)
+            .u32(self.metadata_indexes.len() as u32)
+            .u32(self.chunks_written as u32)
+            .u64(start)
+            .u64(end);
+        let m = e.len_placeholder();
+        let mut counts: Vec<(u16, u64)> = (self.routes.values())
+            .chain(self.topics.values())
+            .filter(|c| c.count > 0)
+            .map(|c| (c.id, c.count))
+            .collect();
+        counts.sort_unstable();
+        for (id, n) in counts {
+            e.u16(id).u64(n);
+        }
+        e.patch_len(m);
+        e.end_record(at);
+        group(&mut self.sink, op::STATISTICS, &b)?;
+
+        b.clear();
+        let mut e = Enc(&mut b);
+        for c in &self.chunk_indexes {
+            let at = e.begin_record(op::CHUNK_INDEX);
+            e.u64(c.start).u64(c.end).u64(c.offset).u64(c.length);
+            let m = e.len_placeholder();
+            for &(id, off) in &c.message_index_offsets {
+                e.u16(id).u64(off);
+            }
+            e.patch_len(m);
+            e.u64(c.message_index_length)
+                .str(c.compression)
+                .u64(c.compressed_size)
+                .u64(c.uncompressed_size);
+            e.end_record(at);
+        }
+        group(&mut self.sink, op::CHUNK_INDEX, &b)?;
+
+        b.clear();
+        let mut e = Enc(&mut b);
+        for (offset, length, name) in &self.metadata_indexes {
+            let at = e.begin_record(op::METADATA_INDEX);
+            e.u64(*offset).u64(*length).str(name);
+            e.end_record(at);
+        }
+        group(&mut self.sink, op::METADATA_INDEX, &b)?;
+
+        let summary_offset_start = self.sink.pos;
+        b.clear();
+        let mut e = Enc(&mut b);
+        for &(opcode, start, length) in &groups {
+            e.u8(op::SUMMARY_OFFSET)
+                .u64(17)
+                .u8(opcode)
+                .u64(start)
+                .u64(length);
+        }
+        e.u8(op::FOOTER)
+            .u64(20)
+            .u64(summary_start)
+            .u64(summary_offset_start);
+        self.sink.put(&b)?;
+        let summary_crc = std::mem::take(&mut self.sink.crc).finalize();
+        self.sink.put(&summary_crc.to_le_bytes())?;
+        self.sink.put(MAGIC)
+    }
+
     fn bytes(&self) -> u64 {
-        self.len.load(Ordering::Relaxed)
+        self.sink.pos
     }
 }
 
 /// Where a message goes: a typed route (no topic string per message) or a topic.
+#[derive(Clone, Copy)]
 enum Key<'a> {
     Route(Route),
     Topic(&'a str),
@@ -231,10 +499,18 @@ enum Key<'a> {
 /// Writes a run's recording: one MCAP file (`run.mcap`), continued in `run-0001.mcap`,
 /// `run-0002.mcap`, … when a rotation limit is crossed.
 ///
-/// Streaming and fixed in memory (one chunk buffer, one serialization buffer, the channels of
-/// the current part, and the MCAP writer's per-chunk index, bounded by
-/// [`RecordOptions::max_chunks_per_part`]). File I/O and compression happen on the calling
-/// thread: call it from a recorder thread, never from a hard loop thread.
+/// Streaming and fixed in memory (two chunk buffers, the channels of the current part, and the
+/// per-chunk index, bounded by [`RecordOptions::max_chunks_per_part`]). Each message is
+/// serialized straight into its chunk; a chunk is compressed in one call when it is closed.
+/// File I/O and compression happen on the calling thread: call it from a recorder thread, never
+/// from a hard loop thread.
+///
+/// The file is plain MCAP (schemas and channels as records outside the chunks, chunks with
+/// message indexes, a summary with statistics, chunk and metadata indexes, summary offsets).
+/// Messages a replay reads — `/sensor`, `/controller/<id>/status`, `/events` — go into chunks
+/// of their own, beside the chunks of the other topics, so a replay decompresses only those;
+/// chunks of the two kinds overlap in log time, which MCAP readers handle (they merge by log
+/// time, or read in file order).
 pub struct McapWriter {
     first: PathBuf,
     options: RecordOptions,
@@ -243,7 +519,7 @@ pub struct McapWriter {
     /// `None` once finished (or when the next part could not be opened).
     part: Option<Part>,
     metadata: Vec<(String, BTreeMap<String, String>)>,
-    scratch: Vec<u8>,
+    compressor: Compressor,
     /// Bytes of the parts already finished.
     bytes_done: u64,
     messages: u64,
@@ -258,14 +534,14 @@ impl McapWriter {
         for stale in rotated_siblings(&first) {
             std::fs::remove_file(&stale).map_err(|e| RecordError::io(&stale, e))?;
         }
-        let part = Part::open(first.clone(), &options, &[])?;
+        let part = Part::open(first.clone(), &[])?;
         Ok(Self {
             first,
+            compressor: Compressor::new(options.compression, options.level),
             options,
             part_index: 0,
             part: Some(part),
             metadata: Vec::new(),
-            scratch: Vec::with_capacity(4096),
             bytes_done: 0,
             messages: 0,
         })
@@ -290,14 +566,7 @@ impl McapWriter {
     /// Writes `msg` on its own channel ([`Recordable::route`]: `/sensor`,
     /// `/source/<id>/command`, …), registering schema and channel on first use in this part.
     pub fn record<T: Recordable>(&mut self, log_time_ns: u64, msg: &T) -> Result<(), RecordError> {
-        self.write_keyed(
-            Key::Route(msg.route()),
-            T::SCHEMA_NAME,
-            T::schema(),
-            msg.sequence(),
-            log_time_ns,
-            msg,
-        )
+        self.write_keyed(Key::Route(msg.route()), msg.sequence(), log_time_ns, msg)
     }
 
     /// Writes `msg` on `topic` with MCAP sequence `sequence` (low 32 bits kept) and log time
@@ -309,28 +578,21 @@ impl McapWriter {
         log_time_ns: u64,
         msg: &T,
     ) -> Result<(), RecordError> {
-        self.write_keyed(
-            Key::Topic(topic),
-            T::SCHEMA_NAME,
-            T::schema(),
-            Some(sequence),
-            log_time_ns,
-            msg,
-        )
+        self.write_keyed(Key::Topic(topic), Some(sequence), log_time_ns, msg)
     }
 
-    fn write_keyed(
+    fn write_keyed<T: Recordable>(
         &mut self,
         key: Key<'_>,
-        schema_name: &'static str,
-        schema: &str,
         sequence: Option<u64>,
         log_time_ns: u64,
-        msg: &impl Serialize,
+        msg: &T,
     ) -> Result<(), RecordError> {
-        self.scratch.clear();
-        serde_json::to_writer(&mut self.scratch, msg)?;
-        self.rotate_if_due(log_time_ns)?;
+        let group = match &key {
+            Key::Route(r) => group_of_route(*r),
+            Key::Topic(t) => group_of_topic(t),
+        };
+        self.rotate_if_due(log_time_ns, group)?;
         let chunk_size = self.options.chunk_size;
         let part = self.part.as_mut().ok_or(RecordError::Closed)?;
 
@@ -343,36 +605,66 @@ impl McapWriter {
                 Key::Route(r) => r.topic(),
                 Key::Topic(t) => (*t).into(),
             };
-            let id = part.register(&topic, schema_name, schema)?;
+            let id = part.register(&topic, T::SCHEMA_NAME, T::schema())?;
             let chan = Chan { id, count: 0 };
             match key {
                 Key::Route(r) => part.routes.insert(r, chan),
                 Key::Topic(t) => part.topics.insert(t.to_owned(), chan),
             };
         }
+        // A chunk past the target is closed before the next message goes in.
+        if part.chunks[group].records.len() as u64 > chunk_size {
+            part.close_chunk(group, &mut self.compressor)?;
+        }
         let chan = match key {
             Key::Route(r) => part.routes.get_mut(&r),
             Key::Topic(t) => part.topics.get_mut(t),
         }
         .expect("registered above");
-        let header = MessageHeader {
-            channel_id: chan.id,
-            // MCAP's sequence is 32 bits: keep the low ones of the loop's seq.
-            sequence: sequence.unwrap_or(chan.count) as u32,
-            log_time: log_time_ns,
-            publish_time: log_time_ns,
-        };
+        let id = chan.id;
+        let chunk = &mut part.chunks[group];
+        let offset = chunk.records.len();
+        let mut e = Enc(&mut chunk.records);
+        let at = e.begin_record(op::MESSAGE);
+        // MCAP's sequence is 32 bits: keep the low ones of the loop's seq.
+        e.u16(id)
+            .u32(sequence.unwrap_or(chan.count) as u32)
+            .u64(log_time_ns)
+            .u64(log_time_ns);
+        if let Err(err) = msg.write_json(&mut chunk.records) {
+            chunk.records.truncate(offset);
+            return Err(err.into());
+        }
+        Enc(&mut chunk.records).end_record(at);
         chan.count += 1;
-        part.note_message(self.scratch.len(), chunk_size);
+
+        let entries = match chunk.index.iter().position(|(c, _)| *c == id) {
+            Some(i) => &mut chunk.index[i].1,
+            None => {
+                chunk.index.push((id, Vec::with_capacity(1024)));
+                &mut chunk.index.last_mut().expect("pushed").1
+            }
+        };
+        entries.push((log_time_ns, offset as u64));
+        if chunk.messages == 0 {
+            (chunk.start, chunk.end) = (log_time_ns, log_time_ns);
+        } else {
+            chunk.start = chunk.start.min(log_time_ns);
+            chunk.end = chunk.end.max(log_time_ns);
+        }
+        chunk.messages += 1;
+
+        part.messages += 1;
+        part.log_time_bounds = Some(match part.log_time_bounds {
+            None => (log_time_ns, log_time_ns),
+            Some((a, b)) => (a.min(log_time_ns), b.max(log_time_ns)),
+        });
         part.first_log_time.get_or_insert(log_time_ns);
-        part.mcap
-            .write_to_known_channel(&header, &self.scratch)
-            .map_err(|e| RecordError::mcap(&part.path, e))?;
         self.messages += 1;
         Ok(())
     }
 
-    fn rotate_if_due(&mut self, log_time_ns: u64) -> Result<(), RecordError> {
+    fn rotate_if_due(&mut self, log_time_ns: u64, group: usize) -> Result<(), RecordError> {
         let Some(part) = &self.part else {
             return Err(RecordError::Closed);
         };
@@ -385,32 +677,35 @@ impl McapWriter {
                 .is_some_and(|t0| log_time_ns.saturating_sub(t0) >= s.saturating_mul(1_000_000_000))
         });
         // Would this message start a chunk that takes the part past its chunk count?
-        let opens_chunk = part.open_chunk == 0 || part.open_chunk > o.chunk_size;
-        let chunks = part.chunks + u64::from(part.open_chunk > 0);
+        let open = &part.chunks[group];
+        let opens_chunk = open.messages == 0 || open.records.len() as u64 > o.chunk_size;
+        let open_chunks = part.chunks.iter().filter(|c| c.messages > 0).count() as u64;
+        let chunks = part.chunks_written + open_chunks;
         let by_chunks = opens_chunk && chunks >= o.max_chunks_per_part.max(1);
         if started && (by_bytes || by_time || by_chunks) {
             self.finish_part()?;
             self.part_index += 1;
             let path = part_path(&self.first, self.part_index);
-            self.part = Some(Part::open(path, &self.options, &self.metadata)?);
+            self.part = Some(Part::open(path, &self.metadata)?);
         }
         Ok(())
     }
 
     fn finish_part(&mut self) -> Result<(), RecordError> {
         if let Some(mut part) = self.part.take() {
-            let result = part.mcap.finish();
+            let result = part.finish(&mut self.compressor);
             self.bytes_done += part.bytes();
-            result.map_err(|e| RecordError::mcap(&part.path, e))?;
+            result?;
         }
         Ok(())
     }
 
-    /// Ends the current chunk and hands every byte written so far to the kernel (no fsync):
+    /// Ends the open chunks and hands every byte written so far to the kernel (no fsync):
     /// after it, a `kill -9` of the process loses nothing written before. Call it once a second;
-    /// each call ends a chunk, so calling it far more often costs compression and index memory.
+    /// each call ends the chunks, so calling it far more often costs compression and index memory.
     pub fn flush(&mut self) -> Result<(), RecordError> {
-        self.part.as_mut().ok_or(RecordError::Closed)?.flush()
+        let part = self.part.as_mut().ok_or(RecordError::Closed)?;
+        part.flush(&mut self.compressor)
     }
 
     /// Finishes the current file (summary section and footer). Later writes return
@@ -420,7 +715,7 @@ impl McapWriter {
     }
 
     /// Bytes written to the recording's files so far (including what sits in the write buffer,
-    /// not the open chunk).
+    /// not the open chunks).
     pub fn bytes_written(&self) -> u64 {
         self.bytes_done + self.part.as_ref().map_or(0, Part::bytes)
     }

@@ -46,20 +46,31 @@ print(json.dumps({"counts": counts, "streamed": streamed, "q0_bits": q0,
 #[test]
 fn python_mcap_reads_the_recording() {
     let probe = Command::new("python3")
-        .args(["-c", "import mcap, zstandard"])
+        .args(["-c", "import mcap, zstandard, lz4"])
         .output();
     match probe {
         Ok(o) if o.status.success() => {}
         Ok(o) => panic!(
-            "python3 cannot import mcap/zstandard ({}): run `pip install mcap zstandard`",
+            "python3 cannot import mcap/zstandard/lz4 ({}): run `pip install mcap zstandard lz4`",
             String::from_utf8_lossy(&o.stderr).trim()
         ),
-        Err(e) => panic!("python3 not found ({e}): install it, then `pip install mcap zstandard`"),
+        Err(e) => {
+            panic!("python3 not found ({e}): install it, then `pip install mcap zstandard lz4`")
+        }
     }
+    for compression in [Compression::Lz4, Compression::Zstd, Compression::None] {
+        python_reads(compression);
+    }
+}
 
+fn python_reads(compression: Compression) {
     let dir = TempDir::new("python");
     let path = dir.join("py.mcap");
-    let mut w = McapWriter::create(&path, RecordOptions::default()).unwrap();
+    let options = RecordOptions {
+        compression,
+        ..RecordOptions::default()
+    };
+    let mut w = McapWriter::create(&path, options).unwrap();
     w.metadata(BUILD_METADATA, build_identity()).unwrap();
     let mut stages = CycleStages::new(PERIOD_S);
     let mut first = SensorMsg::new(&sample(0), PERIOD_S);
@@ -95,7 +106,7 @@ fn python_mcap_reads_the_recording() {
         .unwrap();
     assert!(
         out.status.success(),
-        "python failed: {}",
+        "python failed on {compression:?} chunks: {}",
         String::from_utf8_lossy(&out.stderr)
     );
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
@@ -112,7 +123,7 @@ fn python_mcap_reads_the_recording() {
     .collect();
     for key in ["counts", "streamed"] {
         let got: BTreeMap<String, u64> = serde_json::from_value(v[key].clone()).unwrap();
-        assert_eq!(got, expected, "{key}");
+        assert_eq!(got, expected, "{key}, {compression:?}");
     }
     assert_eq!(v["q0_bits"], (0.1f64 + 0.2).to_bits());
     assert_eq!(v["encodings"], serde_json::json!([["jsonschema", "json"]]));

@@ -82,8 +82,53 @@ fn every_message_type_round_trips_bit_exact() {
         "a finished writer refuses writes"
     );
 
-    let (all, truncated) = read_all(&path);
+    let (mut all, truncated) = read_all(&path);
     assert!(!truncated);
+    // In the file, the messages a replay reads come in chunks of their own, first at a flush.
+    let topics: Vec<&str> = all.iter().map(Recorded::topic).collect();
+    assert_eq!(
+        topics,
+        [
+            "/sensor",
+            "/controller/3/status",
+            "/events",
+            "/source/3/command",
+            "/cycle",
+            "/latency",
+            "/sensor/copy"
+        ]
+    );
+    // The visitor hands out the same messages in the same order.
+    let mut visited = Vec::new();
+    let mut r = RecordingReader::open(&path).unwrap();
+    r.visit(
+        |_| true,
+        |m| {
+            visited.push((
+                m.topic.to_owned(),
+                m.sequence,
+                m.log_time_ns,
+                m.payload.to_vec(),
+            ));
+            Ok::<(), ()>(())
+        },
+    )
+    .unwrap();
+    assert!(!r.truncated(), "{:?}", r.damage());
+    let iterated: Vec<_> = all
+        .iter()
+        .map(|m| {
+            (
+                m.topic().to_owned(),
+                m.sequence,
+                m.log_time_ns,
+                m.payload.clone(),
+            )
+        })
+        .collect();
+    assert_eq!(visited, iterated);
+    // In log-time order (what Foxglove and `make_reader` show), as written.
+    all.sort_by_key(|m| m.log_time_ns);
     let topics: Vec<&str> = all.iter().map(Recorded::topic).collect();
     assert_eq!(
         topics,
@@ -107,6 +152,10 @@ fn every_message_type_round_trips_bit_exact() {
 
     let s2: SensorMsg = all[0].decode().unwrap();
     assert_eq!(s2, s);
+    let fast = SensorMsg::from_json(&all[0].payload).unwrap();
+    assert_eq!(bits(&fast.q), bits(&s.q));
+    assert_eq!(bits(&fast.dq), bits(&s.dq));
+    assert_eq!(fast, s);
     assert_eq!(bits(&s2.q), bits(&s.q));
     assert_eq!(bits(&s2.dq), bits(&s.dq));
     assert_eq!(s2.q[0], 0.30000000000000004);
@@ -120,6 +169,10 @@ fn every_message_type_round_trips_bit_exact() {
     assert!(c2.applied);
     let st2: StatusMsg = all[2].decode().unwrap();
     assert_eq!(st2, st);
+    assert_eq!(
+        StatusStep::from_json(&all[2].payload).unwrap(),
+        StatusStep::from(&st)
+    );
     assert_eq!(st2.gap, 1);
     assert_eq!(st2.variant_name, "spdhc");
     let cy2: CycleMsg = all[3].decode().unwrap();
@@ -490,8 +543,13 @@ fn truncation_in_a_later_part_keeps_the_earlier_parts() {
 
 /// Compression named in each chunk header of `bytes`.
 fn chunk_compressions(bytes: &[u8]) -> Vec<String> {
-    let mut reader =
-        LinearReader::new_with_options(LinearReaderOptions::default().with_emit_chunks(true));
+    // Every CRC checked: the chunks', the data section's, the summary's.
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_emit_chunks(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true),
+    );
     let mut fed = 0;
     let mut out = Vec::new();
     while let Some(event) = reader.next_event() {
@@ -516,43 +574,85 @@ fn chunk_compressions(bytes: &[u8]) -> Vec<String> {
 }
 
 #[test]
-fn chunks_are_zstd_compressed() {
-    let dir = TempDir::new("zstd");
-    let path = dir.join("z.mcap");
-    let mut w = McapWriter::create(&path, RecordOptions::default()).unwrap();
-    let mut stages = CycleStages::new(PERIOD_S);
-    let mut json = 0usize;
-    for seq in 0..4000u64 {
-        let m = stages.message(&cycle(seq));
-        json += serde_json::to_vec(&m).unwrap().len();
-        w.record(seq * PERIOD_NS, &m).unwrap();
-        if seq % 400 == 399 {
-            w.flush().unwrap();
-        }
-    }
-    w.finish().unwrap();
-    let file = std::fs::metadata(&path).unwrap().len() as usize;
-    eprintln!("{json} bytes of JSON in a {file}-byte file");
-    assert!(
-        file * 3 < json,
-        "file {file} bytes for {json} bytes of JSON: not compressed"
-    );
-    let compressions = chunk_compressions(&std::fs::read(&path).unwrap());
-    assert_eq!(compressions.len(), 10);
-    assert!(compressions.iter().all(|c| c == "zstd"), "{compressions:?}");
-
-    let plain = dir.join("plain.mcap");
-    let mut w = McapWriter::create(
-        &plain,
-        RecordOptions {
-            zstd: false,
+fn chunks_are_compressed_as_asked_zstd_by_default() {
+    let dir = TempDir::new("compression");
+    assert_eq!(RecordOptions::default().compression, Compression::Zstd);
+    for (compression, name, ratio) in [
+        (Compression::Lz4, "lz4", 2),
+        (Compression::Zstd, "zstd", 3),
+        (Compression::None, "", 0),
+    ] {
+        let path = dir.join(&format!("{}.mcap", compression.name()));
+        let options = RecordOptions {
+            compression,
             ..RecordOptions::default()
-        },
-    )
-    .unwrap();
-    w.record(0, &stages.message(&cycle(1))).unwrap();
-    w.finish().unwrap();
-    assert_eq!(chunk_compressions(&std::fs::read(&plain).unwrap()), [""]);
+        };
+        let mut w = McapWriter::create(&path, options).unwrap();
+        let mut stages = CycleStages::new(PERIOD_S);
+        let mut json = 0usize;
+        let mut written = Vec::new();
+        for seq in 0..4000u64 {
+            let m = stages.message(&cycle(seq));
+            json += serde_json::to_vec(&m).unwrap().len();
+            w.record(seq * PERIOD_NS, &m).unwrap();
+            written.push(m);
+            if seq % 400 == 399 {
+                w.flush().unwrap();
+            }
+        }
+        w.finish().unwrap();
+        let file = std::fs::metadata(&path).unwrap().len() as usize;
+        eprintln!("{name:?}: {json} bytes of JSON in a {file}-byte file");
+        assert!(
+            file * ratio < json,
+            "{name:?}: file {file} bytes for {json} bytes of JSON"
+        );
+        if ratio == 0 {
+            assert!(file > json, "uncompressed: {file} bytes for {json} of JSON");
+        }
+        let bytes = std::fs::read(&path).unwrap();
+        let compressions = chunk_compressions(&bytes);
+        assert_eq!(compressions.len(), 10, "{name:?}");
+        // The summary, as the mcap crate's indexed reader reads it.
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+        let stats = summary.stats.as_ref().unwrap();
+        assert_eq!(stats.message_count, 4000);
+        assert_eq!(stats.chunk_count, 10);
+        assert_eq!(stats.message_start_time, 0);
+        assert_eq!(stats.message_end_time, 3999 * PERIOD_NS);
+        assert_eq!(summary.chunk_indexes.len(), 10);
+        assert_eq!(summary.channels.len(), 1);
+        assert_eq!(summary.channels.values().next().unwrap().topic, CYCLE_TOPIC);
+        let mut indexed = 0;
+        for index in &summary.chunk_indexes {
+            for m in summary.stream_chunk(&bytes, index).unwrap() {
+                m.unwrap();
+                indexed += 1;
+            }
+            let offsets = summary.read_message_indexes(&bytes, index).unwrap();
+            assert_eq!(offsets.len(), 1);
+        }
+        assert_eq!(indexed, 4000);
+        assert_eq!(mcap::MessageStream::new(&bytes).unwrap().count(), 4000);
+        assert!(compressions.iter().all(|c| c == name), "{compressions:?}");
+        // Read back by both readers, bit for bit.
+        let (all, truncated) = read_all(&path);
+        assert!(!truncated);
+        let back: Vec<CycleMsg> = all.iter().map(|m| m.decode().unwrap()).collect();
+        assert_eq!(back, written, "{name:?}");
+        let mut seen = Vec::new();
+        let mut r = RecordingReader::open(&path).unwrap();
+        r.visit(
+            |_| true,
+            |m| {
+                seen.push(decode::<CycleMsg>(m.payload).unwrap());
+                Ok::<(), ()>(())
+            },
+        )
+        .unwrap();
+        assert!(!r.truncated(), "{:?}", r.damage());
+        assert_eq!(seen, written, "{name:?}");
+    }
 }
 
 #[test]
@@ -616,4 +716,216 @@ fn the_writer_can_move_to_a_recorder_thread() {
     fn send<T: Send>() {}
     send::<McapWriter>();
     send::<RecordingReader>();
+}
+
+/// Writes a recording with every kind of message, the way the plant does (a flush every 50
+/// cycles, a second source, an event).
+fn a_run(w: &mut McapWriter, cycles: u64) {
+    let mut stages = CycleStages::new(PERIOD_S);
+    for seq in 0..cycles {
+        let t = seq * PERIOD_NS;
+        w.record(t, &SensorMsg::new(&sample(seq), PERIOD_S))
+            .unwrap();
+        w.record(t, &CommandMsg::new(&command(seq, 1), true))
+            .unwrap();
+        if seq % 3 == 0 {
+            w.record(t, &CommandMsg::new(&command(seq, 2), false))
+                .unwrap();
+        }
+        w.record(t, &StatusMsg::from(&status(seq, 1))).unwrap();
+        w.record(t, &stages.message(&cycle(seq))).unwrap();
+        if seq == 70 {
+            w.record(t, &EventMsg::from(&notice(notice_kind::SWAP, true)))
+                .unwrap();
+        }
+        if seq % 50 == 49 {
+            w.flush().unwrap();
+        }
+    }
+}
+
+/// (topic, sequence, log time, payload) of what the visitor hands out for `wants`, and whether
+/// it found the file truncated.
+type Seen = Vec<(String, u32, u64, Vec<u8>)>;
+
+fn visited(path: &std::path::Path, wants: &(dyn Fn(&str) -> bool + Sync)) -> (Seen, bool) {
+    let mut out = Vec::new();
+    let mut r = RecordingReader::open(path).unwrap();
+    r.visit(wants, |m| {
+        out.push((
+            m.topic.to_owned(),
+            m.sequence,
+            m.log_time_ns,
+            m.payload.to_vec(),
+        ));
+        Ok::<(), ()>(())
+    })
+    .unwrap();
+    (out, r.truncated())
+}
+
+fn iterated(path: &std::path::Path, wants: &(dyn Fn(&str) -> bool + Sync)) -> (Seen, bool) {
+    let mut r = RecordingReader::open(path).unwrap();
+    let out = r
+        .by_ref()
+        .filter(|m| wants(m.topic()))
+        .map(|m| (m.topic().to_owned(), m.sequence, m.log_time_ns, m.payload))
+        .collect();
+    (out, r.truncated())
+}
+
+/// The visitor against the streaming reader (the mcap crate's), on `bytes` cut at many points:
+/// the same messages and the same verdict, whatever the topics asked for.
+fn visitor_matches_the_streaming_reader(dir: &TempDir, bytes: &[u8], step: usize) {
+    let wanted: [&(dyn Fn(&str) -> bool + Sync); 4] = [
+        &|_| true,
+        &|t| t == SENSOR_TOPIC || t == "/controller/1/status",
+        &|t| t == EVENTS_TOPIC,
+        &|t| t == CYCLE_TOPIC,
+    ];
+    let path = dir.join("cut.mcap");
+    let mut cuts: Vec<usize> = (0..bytes.len()).step_by(step).collect();
+    cuts.extend([bytes.len() - 1, bytes.len()]);
+    for cut in cuts {
+        std::fs::write(&path, &bytes[..cut]).unwrap();
+        for (k, wants) in wanted.iter().enumerate() {
+            let (a, ta) = visited(&path, wants);
+            let (b, tb) = iterated(&path, wants);
+            assert_eq!(
+                ta,
+                tb,
+                "cut at {cut} of {}, filter {k}: truncated",
+                bytes.len()
+            );
+            assert_eq!(
+                a.len(),
+                b.len(),
+                "cut at {cut} of {}, filter {k}",
+                bytes.len()
+            );
+            assert!(a == b, "cut at {cut}, filter {k}: different messages");
+        }
+        assert_eq!(cut == bytes.len(), !iterated(&path, &|_| true).1);
+    }
+}
+
+#[test]
+fn the_visitor_reads_what_the_streaming_reader_reads_from_cut_files() {
+    let dir = TempDir::new("visit");
+    let path = dir.join("run.mcap");
+    for compression in [Compression::Lz4, Compression::Zstd, Compression::None] {
+        let options = RecordOptions {
+            compression,
+            chunk_size: 8 * 1024,
+            ..RecordOptions::default()
+        };
+        let mut w = McapWriter::create(&path, options).unwrap();
+        w.metadata(BUILD_METADATA, build_identity()).unwrap();
+        a_run(&mut w, 200);
+        w.finish().unwrap();
+        drop(w);
+        let bytes = std::fs::read(&path).unwrap();
+        let step = (bytes.len() / 300).max(1);
+        visitor_matches_the_streaming_reader(&dir, &bytes, step);
+    }
+}
+
+/// A recording as the mcap crate's writer makes it (channels inside the chunks, one chunk
+/// group): what earlier builds wrote. The visitor reads it too, and skips chunks only where the
+/// summary has named every channel.
+#[test]
+fn the_visitor_reads_files_of_the_mcap_crates_writer() {
+    let dir = TempDir::new("visit-old");
+    let path = dir.join("old.mcap");
+    for compression in [
+        Some(mcap::Compression::Zstd),
+        Some(mcap::Compression::Lz4),
+        None,
+    ] {
+        let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
+        let mut w = mcap::WriteOptions::new()
+            .compression(compression)
+            .chunk_size(Some(8 * 1024))
+            .disable_seeking(true)
+            .compression_threads(0)
+            .create(NoSeek(file, 0))
+            .unwrap();
+        let mut ids = std::collections::HashMap::new();
+        let mut mine =
+            McapWriter::create(dir.join("scratch.mcap"), RecordOptions::default()).unwrap();
+        // Messages as this crate serializes them, written through the mcap crate.
+        let mut put = |w: &mut mcap::Writer<NoSeek>,
+                       topic: &str,
+                       name: &str,
+                       seq: u64,
+                       t: u64,
+                       json: Vec<u8>| {
+            let id = *ids.entry(topic.to_owned()).or_insert_with(|| {
+                let s = w.add_schema(name, "jsonschema", b"{}").unwrap();
+                w.add_channel(s, topic, "json", &BTreeMap::new()).unwrap()
+            });
+            let header = mcap::records::MessageHeader {
+                channel_id: id,
+                sequence: seq as u32,
+                log_time: t,
+                publish_time: t,
+            };
+            w.write_to_known_channel(&header, &json).unwrap();
+        };
+        let mut stages = CycleStages::new(PERIOD_S);
+        for seq in 0..200u64 {
+            let t = seq * PERIOD_NS;
+            let s = serde_json::to_vec(&SensorMsg::new(&sample(seq), PERIOD_S)).unwrap();
+            put(&mut w, SENSOR_TOPIC, "torqueloop.SensorMsg", seq, t, s);
+            let c = serde_json::to_vec(&stages.message(&cycle(seq))).unwrap();
+            put(&mut w, CYCLE_TOPIC, "torqueloop.CycleMsg", seq, t, c);
+            let st = serde_json::to_vec(&StatusMsg::from(&status(seq, 1))).unwrap();
+            put(
+                &mut w,
+                "/controller/1/status",
+                "torqueloop.StatusMsg",
+                seq,
+                t,
+                st,
+            );
+            if seq == 120 {
+                let e =
+                    serde_json::to_vec(&EventMsg::from(&notice(notice_kind::SWAP, true))).unwrap();
+                put(&mut w, EVENTS_TOPIC, "torqueloop.EventMsg", 0, t, e);
+            }
+            if seq % 50 == 49 {
+                w.flush().unwrap();
+            }
+        }
+        w.finish().unwrap();
+        drop(w);
+        mine.finish().unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        let step = (bytes.len() / 200).max(1);
+        visitor_matches_the_streaming_reader(&dir, &bytes, step);
+    }
+}
+
+/// A `Write + Seek` that only tells its position (the mcap writer with buffered chunks never
+/// seeks).
+struct NoSeek(std::io::BufWriter<std::fs::File>, u64);
+
+impl std::io::Write for NoSeek {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        let n = self.0.write(b)?;
+        self.1 += n as u64;
+        Ok(n)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.0.flush()
+    }
+}
+
+impl std::io::Seek for NoSeek {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        match pos {
+            std::io::SeekFrom::Current(0) => Ok(self.1),
+            _ => Err(std::io::Error::other("no seeking")),
+        }
+    }
 }

@@ -6,9 +6,9 @@ use std::path::Path;
 use std::sync::OnceLock;
 use std::time::Instant;
 use torqueloop_record::{
-    build_identity, metadata, status_topic, EventMsg, McapWriter, RecordOptions, Recordable,
-    RecordingReader, Route, SensorMsg, StatusMsg, BUILD_METADATA, CONFIG_METADATA, CONFIG_TOML_KEY,
-    EVENTS_TOPIC, SENSOR_TOPIC,
+    build_identity, decode, metadata, status_topic, EventMsg, McapWriter, RecordError,
+    RecordOptions, Recordable, RecordingReader, Route, SensorMsg, StatusStep, BUILD_METADATA,
+    CONFIG_METADATA, CONFIG_TOML_KEY, EVENTS_TOPIC, SENSOR_TOPIC,
 };
 
 /// The topic of a replay's commands.
@@ -122,8 +122,14 @@ fn malformed(path: &Path, topic: &str, e: impl std::fmt::Display) -> ReplayError
     }
 }
 
-/// Replays the recording whose first file is `path`: a first pass reads its events (swaps),
-/// the second feeds its samples and the replayed source's statuses to a [`Replayer`].
+/// Replays the recording whose first file is `path`.
+///
+/// The configuration comes from the first file's metadata (read without decompressing
+/// anything). A same-law replay needs the run's events before its samples (a swap's notice
+/// may be written after the samples it changed the law on): it reads `/events` first, which
+/// decompresses only the chunks that hold one. Then one pass feeds the samples and the replayed
+/// source's statuses to a [`Replayer`], decompressing only the chunks that hold them and
+/// decoding only the fields the law needs.
 pub fn replay_file(path: &Path, options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
     let started = Instant::now();
     let meta = metadata(path)?;
@@ -133,17 +139,32 @@ pub fn replay_file(path: &Path, options: &ReplayOptions) -> Result<ReplayReport,
         .map(String::as_str);
     let cfg = recorded_config(path, toml)?;
 
+    // What if (another law or other gains) needs no events: its law never swaps.
+    let same_law = options.variant.is_none() && options.set.is_empty();
     let mut events: Vec<EventMsg> = Vec::new();
-    let mut base_ns = None;
-    for m in RecordingReader::open(path)? {
-        base_ns.get_or_insert(m.log_time_ns);
-        if m.topic() == EVENTS_TOPIC {
-            events.push(m.decode().map_err(|e| malformed(path, EVENTS_TOPIC, e))?);
-        }
+    if same_law {
+        RecordingReader::open(path)?.visit(
+            |topic| topic == EVENTS_TOPIC,
+            |m| {
+                events.push(decode(m.payload).map_err(|e| malformed(path, EVENTS_TOPIC, e))?);
+                Ok::<(), ReplayError>(())
+            },
+        )?;
     }
     let mut replayer = Replayer::new(cfg, &events, options)?;
     let period_s = replayer.config().r#loop.period_s;
     if let Some(out) = &options.write {
+        // The recording's time base: its first message's log time.
+        let mut base_ns = None;
+        RecordingReader::open(path)?
+            .visit(
+                |_| true,
+                |m| {
+                    base_ns = Some(m.log_time_ns);
+                    Err(())
+                },
+            )
+            .ok();
         let about = [
             ("recording".to_owned(), path.display().to_string()),
             ("mode".to_owned(), replayer.report.mode.to_owned()),
@@ -161,16 +182,20 @@ pub fn replay_file(path: &Path, options: &ReplayOptions) -> Result<ReplayReport,
     }
     let status = status_topic(replayer.source());
     let mut reader = RecordingReader::open(path)?;
-    for m in &mut reader {
-        let topic = m.topic();
-        if topic == SENSOR_TOPIC {
-            let s: SensorMsg = m.decode().map_err(|e| malformed(path, topic, e))?;
-            replayer.sample(&s)?;
-        } else if topic == status {
-            let s: StatusMsg = m.decode().map_err(|e| malformed(path, topic, e))?;
-            replayer.status(s)?;
-        }
-    }
+    reader.visit(
+        |topic| topic == SENSOR_TOPIC || topic == status,
+        |m| {
+            if m.topic == SENSOR_TOPIC {
+                let s = SensorMsg::sample_from_json(m.payload)
+                    .map_err(|e| malformed(path, m.topic, RecordError::from(e)))?;
+                replayer.take_sample(s)
+            } else {
+                let s = StatusStep::from_json(m.payload)
+                    .map_err(|e| malformed(path, m.topic, RecordError::from(e)))?;
+                replayer.status_step(s)
+            }
+        },
+    )?;
     let truncated = reader.truncated();
     let files = reader.parts().len();
     let mut report = replayer.finish(truncated)?;

@@ -14,7 +14,10 @@
 //!   for as many cycles as the run had, its commands compared with the recorded ones seq by seq.
 //!
 //! Replay streams: it holds the samples and statuses not matched yet (the recorder writes a
-//! controller's statuses a little after the samples they answer), never the run.
+//! controller's statuses a little after the samples they answer), never the run. Reading a
+//! file ([`replay_file`]) is one pass over the chunks that hold the samples and statuses
+//! (the writer keeps them apart from the other topics), decoding only what the law needs; a
+//! same-law replay first reads the `/events`, which decompresses only the chunks that hold one.
 
 #![deny(missing_docs)]
 
@@ -26,7 +29,7 @@ use torqueloop_cycle::{
     recorded_swaps, ControllerCycle, PlantCycle, RecordedSwap, Stamps, Verdict,
 };
 use torqueloop_proto::{SensorSample, LAYOUT_VERSION};
-use torqueloop_record::{EventMsg, SensorMsg, StatusMsg};
+use torqueloop_record::{EventMsg, SensorMsg, StatusMsg, StatusStep};
 
 mod io;
 pub use io::{replay_file, ReplayMsg, ReplayWriter, REPLAY_TOPIC};
@@ -175,7 +178,7 @@ pub struct Replayer {
     next_sim_seq: u64,
     closed_loop_u: Option<(u64, [f64; 2])>,
     samples: VecDeque<SensorSample>,
-    statuses: VecDeque<StatusMsg>,
+    statuses: VecDeque<StatusStep>,
     last_sample: Option<u64>,
     report: ReplayReport,
     /// The replay's own recording, if one is written.
@@ -306,6 +309,11 @@ impl Replayer {
 
     /// Takes one sample.
     pub fn sample(&mut self, s: &SensorMsg) -> Result<(), ReplayError> {
+        self.take_sample(s.sample())
+    }
+
+    /// Takes one sample, as [`SensorMsg::sample_from_json`] decodes it.
+    pub fn take_sample(&mut self, s: SensorSample) -> Result<(), ReplayError> {
         self.report.samples += 1;
         if self.last_sample.is_some_and(|last| s.seq <= last) {
             return Ok(());
@@ -316,20 +324,20 @@ impl Replayer {
         }
         self.samples.push_back(SensorSample {
             layout_version: LAYOUT_VERSION,
-            status: s.status,
-            seq: s.seq,
-            sample_time_ns: s.sample_time_ns,
-            publish_ns: s.publish_ns,
-            q: s.q,
-            dq: s.dq,
-            active_source: s.active_source,
             reserved: 0,
+            ..s
         });
         self.drain()
     }
 
     /// Takes one status of the replayed source.
     pub fn status(&mut self, s: StatusMsg) -> Result<(), ReplayError> {
+        self.status_step(StatusStep::from(&s))
+    }
+
+    /// Takes one status of the replayed source, only the fields a replay steps with
+    /// ([`StatusStep::from_json`] decodes just those).
+    pub fn status_step(&mut self, s: StatusStep) -> Result<(), ReplayError> {
         if s.source_id != self.source {
             return Ok(());
         }
@@ -409,7 +417,7 @@ impl Replayer {
         Ok(())
     }
 
-    fn match_status(&mut self, s: StatusMsg) -> Result<(), ReplayError> {
+    fn match_status(&mut self, s: StatusStep) -> Result<(), ReplayError> {
         match self.samples.front() {
             Some(x) if x.seq == s.seq => {
                 let sample = self.samples.pop_front().expect("front");

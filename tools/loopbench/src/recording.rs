@@ -12,13 +12,18 @@
 //!    cost: lockstep waits for room in the recorder's ring.
 //! 2. **Bytes per cycle.** `run.mcap` size / cycles for a realtime and a lockstep run, and per
 //!    channel: messages, JSON payload bytes (uncompressed) and that channel's payloads
-//!    zstd-compressed alone (an estimate: in the file, chunks mix the channels).
+//!    zstd-compressed alone (an estimate: in the file, chunks mix the channels of a group).
+//!    Then the recorder's work offline: the long recording's per-cycle messages encoded alone
+//!    (serde_json and the writer's own JSON path) and written again through `McapWriter` with
+//!    each chunk compression (lz4, zstd at levels -3, 1 and 3, none): µs and bytes per cycle,
+//!    and each rewrite read back (the replay pass, every chunk) and replayed.
 //! 3. **Replay speed.** `torqueloop_replay::replay_file` on the long lockstep recording (same
 //!    law, bit for bit, and open loop), end to end; then each part timed alone: the metadata
-//!    pass, reading the file, MCAP framing, zstd decompression, a full reader pass (what
-//!    `replay_file` does twice), JSON decoding of the `/sensor` and status messages, feeding
-//!    the decoded messages to a `Replayer`, and the law alone (`ControllerCycle::step` on
-//!    pre-decoded samples).
+//!    pass, the events pass, the replay pass (the chunks holding samples and statuses read,
+//!    decompressed, CRC-checked and framed, payloads lent), JSON decoding of the `/sensor`
+//!    and status messages (the fast paths, and serde_json as before), feeding the decoded
+//!    messages to a `Replayer`, and the law alone (`ControllerCycle::step` on pre-decoded
+//!    samples).
 
 use anyhow::{bail, Context};
 use serde_json::{json, Value};
@@ -27,11 +32,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 use torqueloop_config::Config;
 use torqueloop_cycle::ControllerCycle;
-use torqueloop_proto::{SensorSample, LAYOUT_VERSION};
+use torqueloop_proto::SensorSample;
 use torqueloop_record::{
-    status_topic, CommandMsg, CycleMsg, EventMsg, McapWriter, RecordOptions, RecordingReader,
-    SensorMsg, StatusMsg, CONFIG_METADATA, CONFIG_TOML_KEY, CYCLE_TOPIC, EVENTS_TOPIC,
-    SENSOR_TOPIC,
+    decode, status_topic, CommandMsg, Compression, CycleMsg, EventMsg, McapWriter, RecordOptions,
+    Recordable, RecordingReader, SensorMsg, StatusMsg, StatusStep, CONFIG_METADATA,
+    CONFIG_TOML_KEY, CYCLE_TOPIC, EVENTS_TOPIC, SENSOR_TOPIC,
 };
 use torqueloop_replay::{replay_file, ReplayOptions, Replayer};
 
@@ -57,6 +62,13 @@ pub struct RecordingArgs {
     /// Repetitions of each replay measurement (the median is reported).
     #[arg(long, default_value_t = 3)]
     pub replays: usize,
+    /// `record.compression` of the "on" runs (default: the config's, zstd).
+    #[arg(long, value_name = "zstd|lz4|none")]
+    pub compression: Option<String>,
+    /// Skip the runs: only the offline parts (replay speed, the recorder's work) on this
+    /// recording.
+    #[arg(long, value_name = "RUN.mcap")]
+    pub offline: Option<PathBuf>,
     /// Print one JSON object instead of the tables.
     #[arg(long)]
     pub json: bool,
@@ -169,6 +181,7 @@ fn run_once(
     duration: f64,
     wait: Option<&str>,
     instance: &str,
+    compression: Option<&str>,
 ) -> anyhow::Result<Run> {
     let _ = std::fs::remove_dir_all(dir);
     std::fs::create_dir_all(dir)?;
@@ -198,6 +211,8 @@ fn run_once(
     }
     if !recording {
         args.extend(["--set".into(), "record.mcap=false".into()]);
+    } else if let Some(c) = compression {
+        args.extend(["--set".into(), format!("record.compression={c}")]);
     }
     let j = crate::run_json(&args)?;
     let stage = |s: &str| {
@@ -270,22 +285,8 @@ fn p50_stats(runs: &[&Run], f: impl Fn(&Run) -> u64) -> (f64, f64) {
 /// A message of the replayed kinds, decoded, in file order.
 #[derive(Clone)]
 enum Msg {
-    Sensor(SensorMsg),
-    Status(StatusMsg),
-}
-
-fn sample_of(s: &SensorMsg) -> SensorSample {
-    SensorSample {
-        layout_version: LAYOUT_VERSION,
-        status: s.status,
-        seq: s.seq,
-        sample_time_ns: s.sample_time_ns,
-        publish_ns: s.publish_ns,
-        q: s.q,
-        dq: s.dq,
-        active_source: s.active_source,
-        reserved: 0,
-    }
+    Sensor(SensorSample),
+    Status(StatusStep),
 }
 
 /// Times `f` `n` times; the median seconds and the last result.
@@ -304,7 +305,9 @@ fn timed<T>(n: usize, mut f: impl FnMut() -> anyhow::Result<T>) -> anyhow::Resul
 /// The replay figures of `path`.
 fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
     let file_bytes = mcap_bytes(path.parent().context("run dir")?);
-    // End to end: the library call as `torqueloop replay` makes it.
+    // End to end: the library call as `torqueloop replay` makes it (after one run that is not
+    // timed: the file in the page cache, the process warm, as for every later part).
+    replay_file(path, &ReplayOptions::default())?;
     let (e2e_s, same) = timed(n, || Ok(replay_file(path, &ReplayOptions::default())?))?;
     let meta = torqueloop_record::metadata(path)?;
     let toml = meta
@@ -320,65 +323,99 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
 
     // The parts.
     let (meta_s, _) = timed(n, || Ok(torqueloop_record::metadata(path)?))?;
-    let (read_s, bytes) = timed(n, || Ok(std::fs::read(path)?))?;
-    let (frame_s, chunks) = timed(n, || frame_chunks(&bytes))?;
-    let compressed: usize = chunks.iter().map(|(c, _)| c.len()).sum();
-    let (zstd_s, uncompressed) = timed(n, || {
-        let mut total = 0usize;
-        for (data, size) in &chunks {
-            total += zstd::bulk::decompress(data, *size)?.len();
-        }
-        Ok(total)
-    })?;
+    let (read_s, _) = timed(n, || Ok(std::fs::read(path)?.len()))?;
+    let summary = chunk_summary(&std::fs::read(path)?)?;
     let source = cfg.ipc.active_source;
     let status = status_topic(source);
-    // One reader pass as replay_file makes it (twice): every message of every chunk, CRCs
-    // checked, decompressed, its payload copied out; only the topic looked at.
-    let (pass_s, messages) = timed(n, || {
+    let replayed = |t: &str| t == SENSOR_TOPIC || t == status;
+    // The events pass of a same-law replay: only the chunks holding an event are decompressed.
+    let (events_s, events) = timed(n, || {
+        let mut events: Vec<EventMsg> = Vec::new();
+        RecordingReader::open(path)?.visit(
+            |t| t == EVENTS_TOPIC,
+            |m| {
+                events.push(decode(m.payload)?);
+                Ok::<(), anyhow::Error>(())
+            },
+        )?;
+        Ok(events)
+    })?;
+    // The replay pass without decoding: the chunks holding samples and statuses read,
+    // decompressed and CRC-checked, their messages framed; the payloads only lent.
+    let (pass_s, (messages, payload_bytes)) = timed(n, || {
+        let (mut k, mut b) = (0u64, 0u64);
+        RecordingReader::open(path)?.visit(
+            |t| replayed(t),
+            |m| {
+                k += 1;
+                b += m.payload.len() as u64;
+                Ok::<(), anyhow::Error>(())
+            },
+        )?;
+        Ok((k, b))
+    })?;
+    // Every chunk, every topic (what one pass cost before the replay chunks were kept apart).
+    let (pass_all_s, total_messages) = timed(n, || {
         let mut k = 0u64;
-        for m in RecordingReader::open(path)? {
-            k += u64::from(m.topic() == SENSOR_TOPIC || m.topic() == status);
-        }
+        RecordingReader::open(path)?.visit(
+            |_| true,
+            |_| {
+                k += 1;
+                Ok::<(), anyhow::Error>(())
+            },
+        )?;
         Ok(k)
     })?;
     let mut payloads: Vec<(bool, Vec<u8>)> = Vec::new();
-    let mut events: Vec<EventMsg> = Vec::new();
-    let mut total_messages = 0u64;
-    for m in RecordingReader::open(path)? {
-        total_messages += 1;
-        if m.topic() == SENSOR_TOPIC {
-            payloads.push((true, m.payload));
-        } else if m.topic() == status {
-            payloads.push((false, m.payload));
-        } else if m.topic() == EVENTS_TOPIC {
-            events.push(m.decode()?);
-        }
-    }
+    RecordingReader::open(path)?.visit(
+        |t| replayed(t),
+        |m| {
+            payloads.push((m.topic == SENSOR_TOPIC, m.payload.to_vec()));
+            Ok::<(), anyhow::Error>(())
+        },
+    )?;
     let sensor_payload_bytes: usize = payloads.iter().filter(|p| p.0).map(|p| p.1.len()).sum();
     let status_payload_bytes: usize = payloads.iter().filter(|p| !p.0).map(|p| p.1.len()).sum();
     let (sensor_decode_s, sensors) = timed(n, || {
+        let v: Vec<SensorSample> = payloads
+            .iter()
+            .filter(|p| p.0)
+            .map(|p| SensorMsg::sample_from_json(&p.1))
+            .collect::<Result<_, _>>()?;
+        Ok(v)
+    })?;
+    let (status_decode_s, statuses) = timed(n, || {
+        let v: Vec<StatusStep> = payloads
+            .iter()
+            .filter(|p| !p.0)
+            .map(|p| StatusStep::from_json(&p.1))
+            .collect::<Result<_, _>>()?;
+        Ok(v)
+    })?;
+    // serde_json, as replay decoded them before (whole structs, every field).
+    let (sensor_serde_s, _) = timed(n, || {
         let v: Vec<SensorMsg> = payloads
             .iter()
             .filter(|p| p.0)
             .map(|p| serde_json::from_slice(&p.1))
             .collect::<Result<_, _>>()?;
-        Ok(v)
+        Ok(v.len())
     })?;
-    let (status_decode_s, statuses) = timed(n, || {
+    let (status_serde_s, _) = timed(n, || {
         let v: Vec<StatusMsg> = payloads
             .iter()
             .filter(|p| !p.0)
             .map(|p| serde_json::from_slice(&p.1))
             .collect::<Result<_, _>>()?;
-        Ok(v)
+        Ok(v.len())
     })?;
     let mut msgs = Vec::with_capacity(payloads.len());
     let (mut si, mut ti) = (sensors.iter(), statuses.iter());
     for (is_sensor, _) in &payloads {
         msgs.push(if *is_sensor {
-            Msg::Sensor(si.next().context("sensor")?.clone())
+            Msg::Sensor(*si.next().context("sensor")?)
         } else {
-            Msg::Status(ti.next().context("status")?.clone())
+            Msg::Status(*ti.next().context("status")?)
         });
     }
     // The Replayer on decoded messages (cloned before the clock starts).
@@ -391,8 +428,8 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
             let t0 = Instant::now();
             for m in copy {
                 match m {
-                    Msg::Sensor(s) => r.sample(&s)?,
-                    Msg::Status(s) => r.status(s)?,
+                    Msg::Sensor(s) => r.take_sample(s)?,
+                    Msg::Status(s) => r.status_step(s)?,
                 }
             }
             let report = r.finish(false)?;
@@ -404,7 +441,7 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
     let (feed_same_s, feed_same_steps, feed_same_bits) = feed(&ReplayOptions::default())?;
     let (feed_open_s, feed_open_steps, _) = feed(&open_options)?;
     // The law alone: ControllerCycle::step (+ after_send) on pre-decoded samples.
-    let samples: Vec<SensorSample> = sensors.iter().map(sample_of).collect();
+    let samples = sensors;
     let mut law_cfg = cfg.clone();
     law_cfg.swap.clear();
     let mut us = vec![[0.0f64; 2]; samples.len()];
@@ -439,27 +476,32 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
     let parts = json!({
         "metadata_pass_s": meta_s,
         "file_read_s": read_s,
-        "mcap_framing_s": frame_s,
-        "zstd_decompress_s": zstd_s,
-        "reader_pass_s": pass_s,
-        "json_decode_sensor_s": sensor_decode_s,
-        "json_decode_status_s": status_decode_s,
+        "events_pass_s": events_s,
+        "replay_pass_s": pass_s,
+        "all_chunks_pass_s": pass_all_s,
+        "decode_sensor_s": sensor_decode_s,
+        "decode_status_s": status_decode_s,
+        "serde_decode_sensor_s": sensor_serde_s,
+        "serde_decode_status_s": status_serde_s,
         "replayer_same_law_s": feed_same_s,
         "replayer_open_loop_s": feed_open_s,
         "law_alone_s": law_s,
-        // replay_file = metadata + 2 reader passes (events, then samples) + decode + Replayer
-        "sum_of_parts_same_law_s": meta_s + 2.0 * pass_s + sensor_decode_s + status_decode_s + feed_same_s,
+        // replay_file = metadata + events pass (same law) + one replay pass + decode + Replayer
+        "sum_of_parts_same_law_s": meta_s + events_s + pass_s + sensor_decode_s + status_decode_s + feed_same_s,
     });
     Ok(json!({
         "recording": path.display().to_string(),
         "file_bytes": file_bytes,
-        "chunks": chunks.len(),
-        "compressed_chunk_bytes": compressed,
-        "uncompressed_chunk_bytes": uncompressed,
+        "chunks": summary.chunks,
+        "compression": summary.compression,
+        "compressed_chunk_bytes": summary.compressed,
+        "uncompressed_chunk_bytes": summary.uncompressed,
         "messages": total_messages,
         "replayed_messages": messages,
+        "replayed_payload_bytes": payload_bytes,
         "sensor_payload_bytes": sensor_payload_bytes,
         "status_payload_bytes": status_payload_bytes,
+        "events": events.len(),
         "steps": same.steps,
         "bit_for_bit": same.bit_for_bit,
         "end_to_end_same_law": {"s": e2e_s, "steps_per_s": rate(e2e_s, steps), "reported_steps_per_s": same.steps_per_s},
@@ -470,15 +512,14 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
         "parts": parts,
         "per_step_us": {
             "metadata_pass": per_step_us(meta_s),
-            "reader_passes_x2": per_step_us(2.0 * pass_s),
-            "of_which_zstd_x2": per_step_us(2.0 * zstd_s),
+            "events_pass": per_step_us(events_s),
+            "replay_pass": per_step_us(pass_s),
             "json_decode": per_step_us(sensor_decode_s + status_decode_s),
             "replayer": per_step_us(feed_same_s),
             "law_alone": per_step_us(law_s),
             "end_to_end": per_step_us(e2e_s),
         },
         "throughput_mib_s": {
-            "zstd_output": mib(uncompressed as f64, zstd_s),
             "json_decode_input": mib((sensor_payload_bytes + status_payload_bytes) as f64, sensor_decode_s + status_decode_s),
         },
     }))
@@ -492,9 +533,21 @@ enum Written {
     Cycle(CycleMsg),
 }
 
+/// The chunk options compared offline: (label, compression, level).
+const CODECS: [(&str, Compression, Option<i32>); 5] = [
+    ("lz4", Compression::Lz4, None),
+    ("zstd -3", Compression::Zstd, Some(-3)),
+    ("zstd 1", Compression::Zstd, None),
+    ("zstd 3", Compression::Zstd, Some(3)),
+    ("none", Compression::None, None),
+];
+
 /// The recorder thread's per-cycle work, offline: the per-cycle messages of `path` (sensor,
-/// commands, statuses, cycle) encoded to JSON alone, and written again through a
-/// [`McapWriter`] with and without zstd (the plant's chunk size, 256 KiB), into `scratch`.
+/// commands, statuses, cycle) encoded to JSON alone (serde_json, and the writer's own path),
+/// and written again through a [`McapWriter`] with each chunk compression (the plant's chunk
+/// size, 256 KiB; with the recording's config metadata, so each rewrite replays), into
+/// `scratch`; then each rewrite replayed (same law, open loop) and read (replay pass, every
+/// chunk).
 fn writer_bench(path: &Path, scratch: &Path, n: usize) -> anyhow::Result<Value> {
     let mut msgs: Vec<(u64, Written)> = Vec::new();
     let mut cycles = 0u64;
@@ -515,26 +568,54 @@ fn writer_bench(path: &Path, scratch: &Path, n: usize) -> anyhow::Result<Value> 
         };
         msgs.push((t, w));
     }
-    let (json_s, json_bytes) = timed(n, || {
+    let meta = torqueloop_record::metadata(path)?;
+    let (serde_s, json_bytes) = timed(n, || {
         let mut total = 0usize;
+        let mut buf = Vec::with_capacity(4096);
         for (_, w) in &msgs {
-            total += match w {
-                Written::Sensor(x) => serde_json::to_vec(x)?.len(),
-                Written::Command(x) => serde_json::to_vec(x)?.len(),
-                Written::Status(x) => serde_json::to_vec(x)?.len(),
-                Written::Cycle(x) => serde_json::to_vec(x)?.len(),
+            buf.clear();
+            match w {
+                Written::Sensor(x) => serde_json::to_writer(&mut buf, x)?,
+                Written::Command(x) => serde_json::to_writer(&mut buf, x)?,
+                Written::Status(x) => serde_json::to_writer(&mut buf, x)?,
+                Written::Cycle(x) => serde_json::to_writer(&mut buf, x)?,
             };
+            total += buf.len();
         }
         Ok(total)
     })?;
-    let out = scratch.join("rewrite.mcap");
-    let write = |zstd: bool| -> anyhow::Result<(f64, u64)> {
-        timed(n, || {
+    let (fast_s, fast_bytes) = timed(n, || {
+        let mut total = 0usize;
+        let mut buf = Vec::with_capacity(4096);
+        for (_, w) in &msgs {
+            buf.clear();
+            match w {
+                Written::Sensor(x) => x.write_json(&mut buf)?,
+                Written::Command(x) => x.write_json(&mut buf)?,
+                Written::Status(x) => x.write_json(&mut buf)?,
+                Written::Cycle(x) => x.write_json(&mut buf)?,
+            };
+            total += buf.len();
+        }
+        Ok(total)
+    })?;
+    if fast_bytes != json_bytes {
+        bail!("the fast JSON writer wrote {fast_bytes} bytes, serde_json {json_bytes}");
+    }
+    let per = |s: f64| s / cycles.max(1) as f64 * 1e6;
+    let mut codecs = Vec::new();
+    for (label, compression, level) in CODECS {
+        let out = scratch.join(format!("rewrite-{}.mcap", label.replace(' ', "")));
+        let (write_s, bytes) = timed(n, || {
             let options = RecordOptions {
-                zstd,
+                compression,
+                level,
                 ..RecordOptions::default()
             };
             let mut w = McapWriter::create(&out, options)?;
+            for (name, map) in &meta {
+                w.metadata(name, map.clone())?;
+            }
             for (t, m) in &msgs {
                 match m {
                     Written::Sensor(x) => w.record(*t, x)?,
@@ -545,33 +626,74 @@ fn writer_bench(path: &Path, scratch: &Path, n: usize) -> anyhow::Result<Value> 
             }
             w.finish()?;
             Ok(std::fs::metadata(&out)?.len())
-        })
-    };
-    let (zstd_s, zstd_bytes) = write(true)?;
-    let (plain_s, plain_bytes) = write(false)?;
-    let _ = std::fs::remove_file(&out);
-    let per = |s: f64| s / cycles.max(1) as f64 * 1e6;
+        })?;
+        let source = 1;
+        let status = status_topic(source);
+        let (pass_s, _) = timed(n, || {
+            let mut k = 0u64;
+            RecordingReader::open(&out)?.visit(
+                |t| t == SENSOR_TOPIC || t == status,
+                |_| {
+                    k += 1;
+                    Ok::<(), anyhow::Error>(())
+                },
+            )?;
+            Ok(k)
+        })?;
+        let (all_s, _) = timed(n, || {
+            let mut k = 0u64;
+            RecordingReader::open(&out)?.visit(
+                |_| true,
+                |_| {
+                    k += 1;
+                    Ok::<(), anyhow::Error>(())
+                },
+            )?;
+            Ok(k)
+        })?;
+        let (e2e_s, r) = timed(n, || Ok(replay_file(&out, &ReplayOptions::default())?))?;
+        let _ = std::fs::remove_file(&out);
+        codecs.push(json!({
+            "codec": label,
+            "write_us_per_cycle": per(write_s),
+            "bytes_per_cycle": bytes as f64 / cycles.max(1) as f64,
+            "replay_pass_us_per_cycle": per(pass_s),
+            "all_chunks_pass_us_per_cycle": per(all_s),
+            "replay_same_law_steps_per_s": if e2e_s > 0.0 { r.steps as f64 / e2e_s } else { 0.0 },
+            "replay_bit_for_bit": r.bit_for_bit,
+        }));
+    }
     Ok(json!({
         "cycles": cycles,
         "messages": msgs.len(),
-        "json_encode_us_per_cycle": per(json_s),
+        "json_encode_serde_us_per_cycle": per(serde_s),
+        "json_encode_us_per_cycle": per(fast_s),
         "json_bytes_per_cycle": json_bytes as f64 / cycles.max(1) as f64,
-        "write_zstd_us_per_cycle": per(zstd_s),
-        "write_zstd_bytes_per_cycle": zstd_bytes as f64 / cycles.max(1) as f64,
-        "write_uncompressed_us_per_cycle": per(plain_s),
-        "write_uncompressed_bytes_per_cycle": plain_bytes as f64 / cycles.max(1) as f64,
+        "codecs": codecs,
     }))
 }
 
-/// The chunk records of an MCAP file in memory: (compressed data, uncompressed size), framing
-/// only (no decompression, no CRC).
-fn frame_chunks(bytes: &[u8]) -> anyhow::Result<Vec<(Vec<u8>, usize)>> {
+/// Chunks of an MCAP file in memory, from its records (framing only): how many, their
+/// compression, their compressed and uncompressed bytes.
+struct ChunkSummary {
+    chunks: usize,
+    compression: String,
+    compressed: u64,
+    uncompressed: u64,
+}
+
+fn chunk_summary(bytes: &[u8]) -> anyhow::Result<ChunkSummary> {
     use mcap::records::{op, Record};
     use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
     let mut reader =
         LinearReader::new_with_options(LinearReaderOptions::default().with_emit_chunks(true));
     let mut pos = 0;
-    let mut out = Vec::new();
+    let mut out = ChunkSummary {
+        chunks: 0,
+        compression: String::new(),
+        compressed: 0,
+        uncompressed: 0,
+    };
     while let Some(event) = reader.next_event() {
         match event? {
             LinearReadEvent::ReadRequest(need) => {
@@ -581,11 +703,11 @@ fn frame_chunks(bytes: &[u8]) -> anyhow::Result<Vec<(Vec<u8>, usize)>> {
                 pos += n;
             }
             LinearReadEvent::Record { opcode, data } if opcode == op::CHUNK => {
-                if let Record::Chunk { header, data } = mcap::parse_record(opcode, data)? {
-                    if header.compression != "zstd" {
-                        bail!("chunk compression {:?}, not zstd", header.compression);
-                    }
-                    out.push((data.into_owned(), header.uncompressed_size as usize));
+                if let Record::Chunk { header, .. } = mcap::parse_record(opcode, data)? {
+                    out.chunks += 1;
+                    out.compressed += header.compressed_size;
+                    out.uncompressed += header.uncompressed_size;
+                    out.compression = header.compression;
                 }
             }
             LinearReadEvent::Record { .. } => {}
@@ -630,6 +752,18 @@ pub fn recording(a: &RecordingArgs) -> anyhow::Result<()> {
             eprintln!("{s}");
         }
     };
+    if let Some(path) = &a.offline {
+        let replay = replay_bench(path, a.replays)?;
+        let rewrite = writer_bench(path, &root, a.replays)?;
+        let _ = std::fs::remove_dir_all(&root);
+        let out = json!({"replay": replay, "lockstep": {"recorder_offline": rewrite}});
+        if a.json {
+            println!("{}", serde_json::to_string_pretty(&out)?);
+        } else {
+            print_offline(&out);
+        }
+        return Ok(());
+    }
     let mut rt: Vec<Run> = Vec::new();
     for k in 0..2 * a.pairs {
         let on = k % 2 == 1;
@@ -647,6 +781,7 @@ pub fn recording(a: &RecordingArgs) -> anyhow::Result<()> {
             a.duration,
             Some(&a.wait),
             &format!("benchrec{pid}rt{k}"),
+            a.compression.as_deref(),
         )?;
         rt.push(r);
     }
@@ -667,6 +802,7 @@ pub fn recording(a: &RecordingArgs) -> anyhow::Result<()> {
             a.lockstep_duration,
             None,
             &format!("benchrec{pid}ls{k}"),
+            a.compression.as_deref(),
         )?;
         ls.push(r);
     }
@@ -834,62 +970,98 @@ fn print_tables(out: &Value, rt: &[Run], ls: &[Run]) {
         f(&l["cycles_per_s_on_median"]),
         f(&l["on_over_off"])
     );
-    let w = &l["recorder_offline"];
-    println!(
-        "  the recorder's per-cycle work, offline (this recording's {} cycles written again, one thread): JSON encode {:.2} µs; McapWriter with zstd {:.2} µs ({:.0} bytes/cycle), without {:.2} µs ({:.0} bytes/cycle)",
-        w["cycles"],
-        f(&w["json_encode_us_per_cycle"]),
-        f(&w["write_zstd_us_per_cycle"]),
-        f(&w["write_zstd_bytes_per_cycle"]),
-        f(&w["write_uncompressed_us_per_cycle"]),
-        f(&w["write_uncompressed_bytes_per_cycle"])
-    );
+    print_recorder(&l["recorder_offline"]);
     println!();
     for mode in ["realtime", "lockstep"] {
         let z = &out["size"][mode];
         if z.is_null() {
             continue;
         }
-        println!(
-            "bytes on disk, {mode} run: run.mcap {} bytes / {} cycles = {:.1} bytes per cycle (zstd chunks)",
-            z["bytes"],
-            z["cycles"],
-            f(&z["bytes_per_cycle"])
-        );
-        println!("  channel                     messages   JSON bytes/msg   JSON bytes/cycle   alone zstd bytes/cycle");
-        if let Some(ch) = z["channels"].as_object() {
-            let mut total = (0.0, 0.0);
-            for (t, c) in ch {
-                total.0 += f(&c["payload_bytes_per_cycle"]);
-                total.1 += f(&c["compressed_alone_bytes_per_cycle"]);
-                println!(
-                    "  {t:<26} {:>9}   {:>14.1}   {:>16.1}   {:>22.1}",
-                    c["messages"],
-                    f(&c["payload_bytes_per_message"]),
-                    f(&c["payload_bytes_per_cycle"]),
-                    f(&c["compressed_alone_bytes_per_cycle"])
-                );
-            }
-            println!(
-                "  {:<26} {:>9}   {:>14}   {:>16.1}   {:>22.1}   (file: {:.1})",
-                "all",
-                "",
-                "",
-                total.0,
-                total.1,
-                f(&z["bytes_per_cycle"])
-            );
-        }
+        print_size(out, mode, z);
     }
     println!();
-    let p = &out["replay"];
+    print_replay(&out["replay"]);
+}
+
+fn print_offline(out: &Value) {
+    print_recorder(&out["lockstep"]["recorder_offline"]);
+    println!();
+    print_replay(&out["replay"]);
+}
+
+fn print_recorder(w: &Value) {
+    let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+    println!(
+        "  the recorder's per-cycle work, offline (this recording's {} cycles written again through McapWriter, one thread; JSON encode alone: {:.2} µs, serde_json {:.2} µs):",
+        w["cycles"],
+        f(&w["json_encode_us_per_cycle"]),
+        f(&w["json_encode_serde_us_per_cycle"]),
+    );
+    println!("    chunks      write µs/cycle   bytes/cycle   replay pass µs/step   all chunks µs/step   replay_file same law steps/s");
+    for c in w["codecs"].as_array().into_iter().flatten() {
+        println!(
+            "    {:<9} {:>16.2} {:>13.1} {:>21.3} {:>20.3} {:>18.0}{}",
+            c["codec"].as_str().unwrap_or(""),
+            f(&c["write_us_per_cycle"]),
+            f(&c["bytes_per_cycle"]),
+            f(&c["replay_pass_us_per_cycle"]),
+            f(&c["all_chunks_pass_us_per_cycle"]),
+            f(&c["replay_same_law_steps_per_s"]),
+            if c["replay_bit_for_bit"] == true {
+                ""
+            } else {
+                "  (not bit for bit!)"
+            },
+        );
+    }
+}
+
+fn print_size(out: &Value, mode: &str, z: &Value) {
+    let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
+    println!(
+        "bytes on disk, {mode} run: run.mcap {} bytes / {} cycles = {:.1} bytes per cycle ({} chunks)",
+        z["bytes"],
+        z["cycles"],
+        f(&z["bytes_per_cycle"]),
+        out["replay"]["compression"].as_str().unwrap_or("?")
+    );
+    println!("  channel                     messages   JSON bytes/msg   JSON bytes/cycle   alone zstd bytes/cycle");
+    if let Some(ch) = z["channels"].as_object() {
+        let mut total = (0.0, 0.0);
+        for (t, c) in ch {
+            total.0 += f(&c["payload_bytes_per_cycle"]);
+            total.1 += f(&c["compressed_alone_bytes_per_cycle"]);
+            println!(
+                "  {t:<26} {:>9}   {:>14.1}   {:>16.1}   {:>22.1}",
+                c["messages"],
+                f(&c["payload_bytes_per_message"]),
+                f(&c["payload_bytes_per_cycle"]),
+                f(&c["compressed_alone_bytes_per_cycle"])
+            );
+        }
+        println!(
+            "  {:<26} {:>9}   {:>14}   {:>16.1}   {:>22.1}   (file: {:.1})",
+            "all",
+            "",
+            "",
+            total.0,
+            total.1,
+            f(&z["bytes_per_cycle"])
+        );
+    }
+}
+
+fn print_replay(p: &Value) {
+    let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
     let parts = &p["parts"];
     println!(
-        "replay speed: {} ({} bytes, {} chunks, {} messages), {} law steps",
+        "replay speed: {} ({} bytes, {} {} chunks, {} messages, {} events), {} law steps",
         p["recording"].as_str().unwrap_or(""),
         p["file_bytes"],
         p["chunks"],
+        p["compression"].as_str().unwrap_or("?"),
         p["messages"],
+        p["events"],
         p["steps"]
     );
     let rate = |v: &Value| format!("{:>12.0} steps/s", f(&v["steps_per_s"]));
@@ -919,47 +1091,51 @@ fn print_tables(out: &Value, rt: &[Run], ls: &[Run]) {
     );
     println!("  where replay_file's time goes (median of runs):      ms   µs/step");
     let steps = f(&p["steps"]).max(1.0);
-    for (label, key, times) in [
-        ("metadata pass (chunks skipped)", "metadata_pass_s", 1.0),
+    for (label, key) in [
+        ("metadata pass (records outside chunks)", "metadata_pass_s"),
+        ("events pass (chunks with an event only)", "events_pass_s"),
+        ("replay pass (sample+status chunks: read,", "replay_pass_s"),
+        ("  decompress, CRC, frame; payloads lent)", ""),
         (
-            "reader pass ×2 (events, then samples)",
-            "reader_pass_s",
-            2.0,
+            "  (every chunk, every topic, for scale)",
+            "all_chunks_pass_s",
         ),
-        ("  of which zstd decompression ×2", "zstd_decompress_s", 2.0),
-        ("  (file read from page cache, ×1)", "file_read_s", 1.0),
-        ("  (MCAP framing without zstd, ×1)", "mcap_framing_s", 1.0),
-        ("JSON decode /sensor", "json_decode_sensor_s", 1.0),
+        ("  (file read from page cache, whole)", "file_read_s"),
         (
-            "JSON decode /controller/1/status",
-            "json_decode_status_s",
-            1.0,
+            "JSON decode /sensor into the sample (fast path)",
+            "decode_sensor_s",
         ),
+        ("JSON decode status, u/seq/gap only", "decode_status_s"),
+        ("  (serde_json /sensor, as before)", "serde_decode_sensor_s"),
         (
-            "Replayer (matching + law + compare)",
-            "replayer_same_law_s",
-            1.0,
+            "  (serde_json whole status, as before)",
+            "serde_decode_status_s",
         ),
-        ("  of which the law alone", "law_alone_s", 1.0),
+        ("Replayer (matching + law + compare)", "replayer_same_law_s"),
+        ("  of which the law alone", "law_alone_s"),
         (
-            "sum (metadata + 2 passes + decode + Replayer)",
+            "sum (metadata + events + pass + decode + Replayer)",
             "sum_of_parts_same_law_s",
-            1.0,
         ),
     ] {
-        let s = f(&parts[key]) * times;
-        println!("    {label:<46} {:>8.1} {:>8.3}", s * 1e3, s / steps * 1e6);
+        if key.is_empty() {
+            println!("    {label}");
+            continue;
+        }
+        let s = f(&parts[key]);
+        println!("    {label:<50} {:>8.1} {:>8.3}", s * 1e3, s / steps * 1e6);
     }
     println!(
-        "    {:<46} {:>8.1} {:>8.3}",
+        "    {:<50} {:>8.1} {:>8.3}",
         "end to end (replay_file)",
         f(&p["end_to_end_same_law"]["s"]) * 1e3,
         f(&p["end_to_end_same_law"]["s"]) / steps * 1e6
     );
     println!("  (the issue's target: ≥ 1,000,000 steps/s for open-loop replay of a law)");
     println!(
-        "  zstd output {:.0} MiB/s; JSON decode input {:.0} MiB/s",
-        f(&p["throughput_mib_s"]["zstd_output"]),
+        "  chunks: {} compressed / {} uncompressed bytes; JSON decode input {:.0} MiB/s",
+        p["compressed_chunk_bytes"],
+        p["uncompressed_chunk_bytes"],
         f(&p["throughput_mib_s"]["json_decode_input"])
     );
 }

@@ -498,8 +498,9 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     }
     if args.out.is_none() && args.record.is_none() {
         // The files of a run without --out go to a scratch directory: no recording there,
-        // which would grow by ~0.3 KB a cycle for nobody.
-        set.push("record.mcap=false".into());
+        // which would grow by ~0.35 KB a cycle for nobody (unless --set record.mcap=true,
+        // which comes later and wins).
+        set.insert(0, "record.mcap=false".into());
     }
     let cfg = ConfigArgs {
         config: args.config.config.clone(),

@@ -436,6 +436,7 @@ print(json.dumps({
     "cycles": len(got["/cycle"]), "cycle_seqs_increase": all(
         a["seq"] < b["seq"] for a, b in zip(got["/cycle"], got["/cycle"][1:])),
     "first_cycle": got["/cycle"][0] if got["/cycle"] else None,
+    "variant_names": sorted({c["variant_name"] for c in got["/cycle"]}),
     "latency_stages": sorted({m["stage"] for m in got["/latency"]}),
 }))
 "#;
@@ -467,7 +468,19 @@ fn the_live_view_serves_cycle_records_and_latency_to_a_foxglove_websocket_client
     }
     assert!(got["cycles"].as_u64().unwrap() >= 20, "{got}");
     assert_eq!(got["cycle_seqs_increase"], true, "{got}");
-    assert_eq!(got["first_cycle"]["variant_name"], "spd", "{got}");
+    // A cycle without an applied command (held on a missed deadline) has no variant ("—").
+    assert!(
+        got["variant_names"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|v| v == "spd"),
+        "{got}"
+    );
+    assert!(
+        got["first_cycle"]["q"].as_array().unwrap().len() == 2,
+        "{got}"
+    );
     assert!(got["latency_stages"]
         .as_array()
         .unwrap()

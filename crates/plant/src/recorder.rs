@@ -37,6 +37,8 @@ type Feeds = (
 /// Rows the ring holds: 20 s at 400 Hz, so a recorder stalled by a slow disk for seconds
 /// loses nothing.
 pub const RING_ROWS: usize = 8192;
+/// How long a stopping recorder waits for the status of the loop's last cycle.
+const STATUS_TAIL_WAIT: Duration = Duration::from_millis(500);
 /// How often the recorder flushes rows and rewrites plant.json.
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 
@@ -312,22 +314,43 @@ impl Recorder {
         feeds: Option<&Feeds>,
     ) -> Result<Self, ReportError> {
         let mut next_flush = Instant::now() + FLUSH_EVERY;
-        loop {
-            let abandoned = self.consumer.is_abandoned();
-            while let Ok(row) = self.consumer.pop() {
-                self.take(&row, fan_out)?;
-            }
+        // The last cycle taken, and the newest status seen of the source applied on it.
+        let mut last_cycle: Option<(u64, u32)> = None;
+        let mut newest_status = std::collections::HashMap::<u32, u64>::new();
+        let drain_feeds = |this: &mut Self, newest: &mut std::collections::HashMap<u32, u64>| {
             if let Some((status, notices)) = feeds {
                 while let Ok(Some(s)) = status.receive() {
                     let s = *s;
-                    self.recorded(|r| r.status(&s));
+                    newest.insert(s.source_id, s.seq);
+                    this.recorded(|r| r.status(&s));
                 }
                 while let Ok(Some(n)) = notices.receive() {
                     let n = *n;
-                    self.recorded(|r| r.notice(&n));
+                    this.recorded(|r| r.notice(&n));
                 }
             }
+        };
+        loop {
+            let abandoned = self.consumer.is_abandoned();
+            while let Ok(row) = self.consumer.pop() {
+                last_cycle = Some((row.record.seq, row.record.active_source));
+                self.take(&row, fan_out)?;
+            }
+            drain_feeds(&mut self, &mut newest_status);
             if abandoned && self.consumer.is_empty() {
+                // The controllers publish their statuses from a thread of their own, a moment
+                // after the commands: wait (briefly) for the status of the last cycle, so a
+                // recording ends with every step the loop took.
+                let give_up = Instant::now() + STATUS_TAIL_WAIT;
+                while let (Some((seq, source)), true) = (last_cycle, feeds.is_some()) {
+                    if newest_status.get(&source).is_some_and(|&s| s >= seq)
+                        || Instant::now() > give_up
+                    {
+                        break;
+                    }
+                    std::thread::sleep(Duration::from_millis(1));
+                    drain_feeds(&mut self, &mut newest_status);
+                }
                 break;
             }
             if Instant::now() >= next_flush {

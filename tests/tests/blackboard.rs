@@ -324,21 +324,48 @@ fn a_command_claiming_another_source_on_a_watched_board_is_refused_as_impostor()
             drop(reader);
         }
     });
-    let out = run(binary("torqueloop")
-        .args(["run", "--mode", "lockstep", "--json", "--quiet", "--config"])
-        .arg(config("paper-spd.toml"))
-        .args([
-            "--set",
-            &format!("ipc.instance={inst}"),
-            "--set",
-            BLACKBOARD,
-            "--set",
-            DURATION,
-            "--out",
-        ])
-        .arg(&dir));
+    // Started by hand, so the plant is not bound to its controller (`torqueloop run` binds it
+    // and never reads a plain board: control_authority.rs): the board's own rule is what is
+    // checked here.
+    let overrides = [
+        format!("ipc.instance={inst}"),
+        BLACKBOARD.to_string(),
+        DURATION.to_string(),
+        "plant.mode=lockstep".to_string(),
+    ];
+    let cfg_file = dir.join("config.toml");
+    std::fs::write(
+        &cfg_file,
+        Config::load(&config("paper-spd.toml"), &overrides)
+            .unwrap()
+            .to_toml()
+            .unwrap(),
+    )
+    .unwrap();
+    let base = vec!["--config".to_string(), cfg_file.display().to_string()];
+    let mut ctl = spawn_quiet("torqueloop-controller", &base, &dir.join("c.log"));
+    let mut with_out = base.clone();
+    with_out.extend(["--out".to_string(), dir.display().to_string()]);
+    let mut sup_args = with_out.clone();
+    sup_args.push("--quiet".into());
+    let mut sup = spawn_quiet("torqueloop-supervisor", &sup_args, &dir.join("s.log"));
+    let mut plant_args = with_out.clone();
+    plant_args.push("--wait-supervisor".into());
+    let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("p.log"));
+    let _reaper = KillOnDrop(vec![ctl.id(), sup.id(), plant.id()]);
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(60));
     stop.store(true, Ordering::Relaxed);
     rogue.join().unwrap();
+    for c in [&mut ctl, &mut sup] {
+        torqueloop_rt::signal_process(c.id(), false).unwrap();
+        let _ = wait_with_timeout(c, Duration::from_secs(10));
+    }
+    assert!(
+        status.success(),
+        "{}",
+        std::fs::read_to_string(dir.join("p.log")).unwrap_or_default()
+    );
+    let out = run(binary("torqueloop").args(["report", "--json"]).arg(&dir));
     assert!(
         out.status.success(),
         "{}",

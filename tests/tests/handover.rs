@@ -348,14 +348,30 @@ fn a_launched_run_goes_on_after_a_handover_when_its_controller_is_stopped() {
         );
         std::thread::sleep(Duration::from_millis(20));
     };
+    // The launcher's plant applies only the controllers it started and the standbys the owner
+    // names: the standby gets the run's key (kept beside the instance lock), the handover its
+    // pid.
+    let key = torqueloop_rt::process::InstanceLock::key_path(&inst);
     let standby_args: Vec<String> = ["--config", &config.display().to_string()]
         .into_iter()
-        .chain(["--standby", "--source-id", "2"])
+        .chain([
+            "--standby",
+            "--source-id",
+            "2",
+            "--board",
+            "0",
+            "--key-file",
+        ])
         .map(String::from)
+        .chain([key.display().to_string()])
         .collect();
     let mut standby = spawn_quiet("torqueloop-controller", &standby_args, &dir.join("b.log"));
     let _reaper = KillOnDrop(vec![launcher.id(), standby.id(), old]);
-    let accepted = handover(&inst, &["--to-source", "2", "--at-seq", "40000"]);
+    let pid = standby.id().to_string();
+    let accepted = handover(
+        &inst,
+        &["--to-source", "2", "--at-seq", "40000", "--pid", &pid],
+    );
     assert!(
         accepted.status.success(),
         "{}",

@@ -244,7 +244,7 @@ fn a_killed_controller_is_restarted_and_the_loop_closes_again() {
 }
 
 #[test]
-fn with_restart_never_a_killed_controller_leaves_safe_torque_to_the_end_of_the_run() {
+fn with_restart_never_a_killed_controller_leaves_safe_torque_to_the_end_and_the_run_fails() {
     let inst = instance("knev");
     let dir = temp_dir("launch-knev");
     let mut run = launcher(
@@ -269,13 +269,27 @@ fn with_restart_never_a_killed_controller_leaves_safe_torque_to_the_end_of_the_r
         .unwrap();
     let status = wait_with_timeout(&mut run, Duration::from_secs(20));
     let err = stderr_of(&mut run);
-    assert!(status.success(), "launcher: {status}\n{err}");
+    // A run that lost control never exits 0.
+    assert_eq!(status.code(), Some(2), "launcher: {status}\n{err}");
     assert!(err.contains("not restarted (--restart never)"), "{err}");
+    assert!(err.contains("the run lost control of the arm"), "{err}");
     let report = read_json_file(&dir.join("report.json"));
     let restarts = report["restarts"].as_array().unwrap();
     assert_eq!(restarts.len(), 1, "{restarts:?}");
     assert_eq!(restarts[0]["process"], CONTROLLER);
     assert_eq!(restarts[0]["restarted"], false);
+    assert_eq!(restarts[0]["not_restarted_because"], "--restart never");
+    assert_eq!(report["ended_in_control"], false, "{report}");
+    assert!(report["control_lost"].as_str().is_some(), "{report}");
+    // The period without control is in the report, open to the run's end.
+    let spans = report["uncontrolled"].as_array().unwrap();
+    let last = spans.last().expect("a period without control");
+    assert_eq!(last["open"], true, "{spans:?}");
+    assert_eq!(last["to_seq"], 1199, "{spans:?}");
+    assert!(
+        last["safe_torque_cycles"].as_u64().unwrap() > 200,
+        "{spans:?}"
+    );
     assert_eq!(report["cycles"].as_u64(), Some(1200), "ran to its end");
     assert!(
         report["safe_torque_cycles"].as_u64().unwrap() > 200,

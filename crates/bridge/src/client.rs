@@ -435,7 +435,7 @@ pub fn handover(
     max_window_cycles: u32,
     json: bool,
 ) -> anyhow::Result<ExitCode> {
-    crate::control::handover_request(q)?;
+    crate::control::handover_request(q, [0; 16])?;
     let window = q.window_cycles.min(max_window_cycles);
     let wait = Duration::from_secs_f64(q.timeout_s + f64::from(window) * period_s)
         + Duration::from_secs(5);

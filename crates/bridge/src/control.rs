@@ -58,6 +58,9 @@ pub struct HandoverQuery {
     pub window_cycles: u32,
     /// How long to wait for the plant to take the request (s).
     pub timeout_s: f64,
+    /// The standby's process id on the loop's host (a bound plant hands over only to it).
+    #[serde(default)]
+    pub pid: u32,
 }
 
 /// The answer's fields (a `SwitchResponse` or `HandoverResponse`, without the byte buffers).
@@ -194,14 +197,29 @@ pub fn switch_request(q: &SwitchQuery) -> anyhow::Result<(Variant, SwitchRequest
 }
 
 /// The handover request the local command would send for `q`.
-pub fn handover_request(q: &HandoverQuery) -> anyhow::Result<HandoverRequest> {
+/// `owner_token`: the instance owner's ([`launcher_owner_token`] on the loop's host).
+pub fn handover_request(
+    q: &HandoverQuery,
+    owner_token: [u8; 16],
+) -> anyhow::Result<HandoverRequest> {
     Ok(HandoverRequest {
         layout_version: LAYOUT_VERSION,
         to_source: q.to_source,
         at_seq: check_at_seq(q.at_seq)?,
         window_cycles: q.window_cycles,
-        reserved: 0,
+        standby_pid: q.pid,
+        owner_token,
     })
+}
+
+/// The owner token of the run key `torqueloop run` keeps for `instance` on this host (the
+/// bridge runs as the loop's user, so it asks as the owner); all zero when no launcher runs it.
+pub fn launcher_owner_token(instance: &str) -> anyhow::Result<[u8; 16]> {
+    let path = torqueloop_rt::process::InstanceLock::key_path(instance);
+    if !path.exists() {
+        return Ok([0; 16]);
+    }
+    Ok(torqueloop_proto::bind::RunKey::read(&path)?.owner_token())
 }
 
 /// When a wait of `timeout_s` (checked as the local `--timeout-s`) ends.
@@ -351,7 +369,7 @@ fn do_handover(
 ) -> anyhow::Result<(Answered, String)> {
     let q: HandoverQuery = serde_json::from_slice(payload)
         .map_err(|e| anyhow::anyhow!("not a handover request: {e}"))?;
-    let req = handover_request(&q)?;
+    let req = handover_request(&q, launcher_owner_token(instance)?)?;
     let until = deadline(q.timeout_s)?;
     // As the local command: the plant answers once the handover took effect or its window
     // (bounded by the limit it enforces) ran out.

@@ -199,6 +199,10 @@ struct HandoverArgs {
     /// Cycles from the first seq to wait for a valid command of the new source.
     #[arg(long, default_value_t = 400)]
     window_cycles: u32,
+    /// The standby's process id on the loop's host (a bound plant, e.g. under `torqueloop
+    /// run`, hands over only to the process named).
+    #[arg(long, value_name = "PID", default_value_t = 0)]
+    pid: u32,
     #[command(flatten)]
     request: RequestArgs,
 }
@@ -301,6 +305,7 @@ fn command(c: &Command) -> anyhow::Result<ExitCode> {
                 at_seq: a.at_seq,
                 window_cycles: a.window_cycles,
                 timeout_s: a.request.timeout_s,
+                pid: a.pid,
             };
             client::handover(
                 &a.request.conn.connection(),

@@ -26,4 +26,12 @@ pub struct ControllerArgs {
     /// Keep controller.json current here while it runs (complete once it stopped).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Write the keyed board of this run key (the plant's --key-file), which a bound plant
+    /// reads, instead of the plain `command/<source>` board (docs/running.md).
+    #[arg(long, value_name = "FILE")]
+    pub key_file: Option<PathBuf>,
+    /// With --key-file: which controller start of the run this is (0 first; each start needs
+    /// a board of its own, below the plant's --boards-per-source).
+    #[arg(long, value_name = "N", default_value_t = 0, requires = "key_file")]
+    pub board: u32,
 }

@@ -45,6 +45,10 @@ pub struct Role {
     pub core: Option<i64>,
     /// Keep controller.json current in this directory while it runs.
     pub out: Option<std::path::PathBuf>,
+    /// Write the keyed board of this run key instead of the plain board
+    /// (`torqueloop_proto::bind`): what a plant bound to the key reads. With the index of this
+    /// controller start (0 for the first; the launcher counts its restarts).
+    pub key: Option<(torqueloop_proto::bind::RunKey, u32)>,
 }
 
 fn rt_request(cfg: &Config, core: i64) -> RtRequest {
@@ -232,8 +236,18 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         event: cfg.ipc.wait == WaitStrategy::Event,
     };
     let mut sensor_rx = SensorReader::open(transport, &node, instance, options)?;
-    let mut command_tx =
-        CommandWriter::open(transport, &node, instance, source_id).map_err(|e| match transport {
+    let opened = match &role.key {
+        Some((key, board)) => {
+            let name = torqueloop_proto::bind::keyed_command_board_name(
+                instance,
+                source_id,
+                &key.board_tag(source_id, *board),
+            );
+            CommandWriter::open_keyed(transport, &node, instance, source_id, &name)
+        }
+        None => CommandWriter::open(transport, &node, instance, source_id),
+    };
+    let mut command_tx = opened.map_err(|e| match transport {
             Transport::PubSub => match ipc::command(&node, instance) {
                 Ok(command) => anyhow::anyhow!(
                     "cannot publish commands on instance `{instance}` ({e}): its {} command publisher slots are held by {}; stop one of them",
@@ -247,7 +261,18 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     // This controller's status: on its status board for the standbys that follow it (written
     // on this thread, no loan), and through a ring to the status thread, which publishes it on
     // the `status` pub/sub service for the supervisor and monitors.
-    let mut status_board = StatusTx::open(&node, instance, source_id)?;
+    // After eight controllers of this source were killed its status board has no writer
+    // generation left (iceoryx2 0.10 keeps a killed writer's entries, and the board lives while
+    // a standby reads it): this controller then drives the arm without it, and only a standby
+    // started afterwards (which makes the board anew) could follow its θ̂.
+    let mut status_board = match StatusTx::open(&node, instance, source_id) {
+        Ok(b) => Some(b),
+        Err(e @ torqueloop_transport::TransportError::Port { .. }) => {
+            eprintln!("controller: {e}; going on without a status board (no standby can follow this controller's estimate)");
+            None
+        }
+        Err(e) => return Err(e.into()),
+    };
     // A standby starts from the incumbent's θ̂, read from its status board; any controller that
     // is not the active one keeps its estimate the active one's (a backup, after a handover).
     let status_rx = StatusRx::open(&node, instance, &cfg.ipc.sources)?;
@@ -377,7 +402,9 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         // Cycle step 2: the law's step, the command and the status.
         let (cmd, st) = cycle.step(&sample, receive_ns, monotonic_ns);
         publish_failures += u64::from(!command_tx.publish(&cmd));
-        status_board.publish(&st);
+        if let Some(b) = &mut status_board {
+            b.publish(&st);
+        }
         // A full ring (the status thread stalled) drops the status for the monitors only; in
         // lockstep, which has no deadline, the loop waits for room instead, so a recording
         // holds every status (what a replay compares against).

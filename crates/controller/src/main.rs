@@ -18,6 +18,8 @@ fn main() -> ExitCode {
 }
 
 fn run() -> anyhow::Result<()> {
+    // controller.json and the journal are the owner's only, whatever the umask.
+    torqueloop_rt::process::owner_only_files();
     let args = Args::parse();
     let cfg = args.config.load()?;
     let shutdown = torqueloop_rt::Shutdown::install()?;
@@ -29,6 +31,12 @@ fn run() -> anyhow::Result<()> {
         standby: args.standby,
         core: args.core,
         out: args.out.clone(),
+        key: args
+            .key_file
+            .as_deref()
+            .map(torqueloop_proto::bind::RunKey::read)
+            .transpose()?
+            .map(|k| (k, args.board)),
     };
     let summary = torqueloop_controller::run(&cfg, &shutdown, role)?;
     if let Some(dir) = &args.out {

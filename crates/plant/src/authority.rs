@@ -49,6 +49,9 @@ pub enum Verdict {
     /// the next snapshot of the publishers): not applied, not refused; the next snapshot
     /// decides.
     Unverified,
+    /// It came from a board whose writer is not a process the plant is bound to
+    /// (`crate::trust`): refused as `UNBOUND`, never applied.
+    Unbound,
 }
 
 /// Whether a port is still on the service, as far as the plant knows.

@@ -5,6 +5,7 @@
 
 use crate::authority::{Bindings, PortLiveness, Verdict};
 use crate::sources::{Sources, Wanted};
+use crate::trust::{BoardState, TrustTable};
 use torqueloop_cycle::judge;
 use torqueloop_proto::{reject_reason, TorqueCommand, LAYOUT_VERSION};
 use torqueloop_transport::PortId;
@@ -14,15 +15,24 @@ use torqueloop_transport::PortId;
 pub const LOCKSTEP_SECOND_SOURCE_NS: u64 = 500_000_000;
 
 /// Whether a command that came through `port` may speak for its `source_id`: on a blackboard
-/// the board is its source's port (one writer per board), so any other id is an impostor; a
-/// pub/sub publisher is bound to the id it claimed first ([`Bindings`]).
+/// the board is its source's port (one writer per board), so any other id is an impostor, and
+/// a bound plant (`trust`) applies a board only while its writer is a process it is bound to;
+/// a pub/sub publisher is bound to the id it claimed first ([`Bindings`]).
 pub fn port_verdict(
     cmd: &TorqueCommand,
     port: PortId,
     bindings: &mut Bindings,
     live: &impl PortLiveness,
+    trust: Option<&TrustTable>,
     now_ns: u64,
 ) -> Verdict {
+    match trust.map(|t| t.state(port)) {
+        None | Some(BoardState::Trusted) => {}
+        // A controller that just took its board, before the trust thread saw who it is (at
+        // most `trust::WATCH_PERIOD`): not applied, not refused.
+        Some(BoardState::Unknown) => return Verdict::Unverified,
+        Some(BoardState::Foreign | BoardState::Retired) => return Verdict::Unbound,
+    }
     if cmd.layout_version != LAYOUT_VERSION {
         // Judged (and refused) as a wrong layout below; it claims nothing.
         return Verdict::Admit;
@@ -54,6 +64,8 @@ pub struct Collection {
     pub standby: u32,
     /// Of the refused, impostors.
     pub impostors: u32,
+    /// Of the refused, commands from boards whose writer the plant is not bound to.
+    pub unbound: u32,
 }
 
 impl Collection {
@@ -68,6 +80,7 @@ impl Collection {
             rejected_count: 0,
             standby: 0,
             impostors: 0,
+            unbound: 0,
         }
     }
 
@@ -94,6 +107,24 @@ impl Collection {
             // refused (counted with the standby commands).
             Verdict::Unverified => {
                 self.standby += 1;
+                return;
+            }
+            // Never applied. A standby's run of valid commands still counts (a handover that
+            // admits it keeps the valid-cycle gate); anything else unbound is refused.
+            Verdict::Unbound => {
+                if cmd.layout_version == LAYOUT_VERSION && cmd.source_id != self.wanted.primary {
+                    let own = judge(cmd, self.seq, cmd.source_id) & !reject_reason::LATE;
+                    sources.observe(cmd.source_id, cmd.seq, self.seq, own == 0);
+                }
+                if cmd.flags & torqueloop_proto::command_flags::STANDBY != 0
+                    && cmd.source_id != sources.active()
+                {
+                    self.standby += 1;
+                } else {
+                    self.rejected |= reject_reason::UNBOUND;
+                    self.rejected_count += 1;
+                    self.unbound += 1;
+                }
                 return;
             }
         }
@@ -232,13 +263,51 @@ mod tests {
         }
         let board = PortId::board(3);
         assert_eq!(
-            port_verdict(&cmd(0, 3), board, &mut bindings, &Nobody, 0),
+            port_verdict(&cmd(0, 3), board, &mut bindings, &Nobody, None, 0),
             Verdict::Admit
         );
         assert_eq!(
-            port_verdict(&cmd(0, 1), board, &mut bindings, &Nobody, 0),
+            port_verdict(&cmd(0, 1), board, &mut bindings, &Nobody, None, 0),
             Verdict::Impostor
         );
+    }
+
+    #[test]
+    fn a_bound_plant_refuses_every_command_of_a_board_it_does_not_trust_and_applies_none() {
+        struct Nobody;
+        impl PortLiveness for Nobody {
+            fn lookup(&self, _: u128) -> Option<(u64, bool)> {
+                None
+            }
+        }
+        let binding = crate::trust::Binding {
+            expected_pids: vec![1],
+            ..Default::default()
+        };
+        let table = TrustTable::new(&binding, "lab", &[1]);
+        let mut bindings = Bindings::new();
+        let board = PortId::board(1);
+        let v = port_verdict(&cmd(3, 1), board, &mut bindings, &Nobody, Some(&table), 0);
+        assert_eq!(
+            v,
+            Verdict::Unverified,
+            "not verified yet: neither applied nor refused"
+        );
+        table.boards()[0].set_for_test(BoardState::Foreign);
+        let v = port_verdict(&cmd(3, 1), board, &mut bindings, &Nobody, Some(&table), 0);
+        assert_eq!(v, Verdict::Unbound, "its writer is not bound");
+        let mut s = sources();
+        let mut c = Collection::new(3, s.wanted(3));
+        c.take(&cmd(3, 1), v, &mut s, 1);
+        assert!(!c.complete(), "never applied");
+        assert_eq!((c.rejected_count, c.unbound), (1, 1));
+        assert_eq!(c.rejected, reject_reason::UNBOUND);
+        // A standby's unbound commands are counted apart and still prove its valid run.
+        let mut standby = cmd(3, 2);
+        standby.flags = torqueloop_proto::command_flags::STANDBY;
+        c.take(&standby, Verdict::Unbound, &mut s, 2);
+        assert_eq!((c.rejected_count, c.standby), (1, 1));
+        assert_eq!(s.valid_run(2, 3), 1);
     }
 
     #[test]

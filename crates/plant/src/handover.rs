@@ -64,6 +64,37 @@ pub struct Worker {
     pub stop: Arc<AtomicBool>,
     /// The loop's cores, to keep off.
     pub loop_cores: Vec<i64>,
+    /// A bound plant's rules for handovers (`None`: unbound, any request of the protocol).
+    pub authority: Option<Authority>,
+}
+
+/// Who may ask a bound plant for a handover, and to whom.
+#[derive(Debug, Clone)]
+pub struct Authority {
+    /// The owner token requests must carry (`RunKey::owner_token`); `None`: the plant has no
+    /// run key (only expected pids), so any request that names a pid.
+    pub owner_token: Option<[u8; 16]>,
+    /// Where an accepted request admits its standby (source, pid) for the trust thread.
+    pub admitted: crate::trust::Admissions,
+}
+
+/// Refuses a request a bound plant may not carry out: one without the instance owner's token,
+/// or one that names no process for the new source.
+pub fn unauthorised(req: &HandoverRequest, authority: &Authority) -> Option<String> {
+    if let Some(token) = authority.owner_token {
+        if req.owner_token != token {
+            return Some(
+                "refused: this plant is bound to a run key and the request does not carry its owner token; ask as the user who started the run (`torqueloop handover` reads the key the launcher left for the instance, or give --key-file)".into(),
+            );
+        }
+    }
+    if req.standby_pid == 0 {
+        return Some(format!(
+            "refused: a bound plant hands over only to a process the operator names; give the standby's pid (torqueloop handover --pid PID, the controller started with --source-id {})",
+            req.to_source
+        ));
+    }
+    None
 }
 
 /// The notice of `e` (`latency_ns` from the request, 0 for a fallback).
@@ -143,6 +174,37 @@ impl Worker {
         id: u64,
         publish: &dyn Fn(&HandoverEvent, u64),
     ) -> HandoverResponse {
+        if let Some(why) = self.authority.as_ref().and_then(|a| unauthorised(req, a)) {
+            let mut r = HandoverResponse {
+                to_source: req.to_source,
+                ..Default::default()
+            };
+            r.message_len = put_text(&mut r.message, &why);
+            return r;
+        }
+        let r = self.carry_out(req, id, publish);
+        if r.accepted == 0 {
+            // A refused handover admits nobody: its standby is never applied, not even by a
+            // later fallback.
+            if let Some(authority) = &self.authority {
+                let mut admitted = authority.admitted.lock().unwrap_or_else(|e| e.into_inner());
+                if let Some(i) = admitted
+                    .iter()
+                    .rposition(|&a| a == (req.to_source, req.standby_pid))
+                {
+                    admitted.remove(i);
+                }
+            }
+        }
+        r
+    }
+
+    fn carry_out(
+        &self,
+        req: &HandoverRequest,
+        id: u64,
+        publish: &dyn Fn(&HandoverEvent, u64),
+    ) -> HandoverResponse {
         let refuse = |why: &str| {
             let mut r = HandoverResponse {
                 to_source: req.to_source,
@@ -161,6 +223,15 @@ impl Worker {
         let now = self.seq.load(Ordering::Relaxed);
         if let Some(why) = out_of_bounds(req, now, self.period_s) {
             return refuse(&why);
+        }
+        if let Some(authority) = &self.authority {
+            // The standby's board is applied only once the trust thread sees this process
+            // write it; until then its commands prove its valid run but are never applied.
+            authority
+                .admitted
+                .lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .push((req.to_source, req.standby_pid));
         }
         let at_seq = if req.at_seq == u64::MAX {
             now + 1
@@ -228,7 +299,7 @@ mod tests {
             to_source: 2,
             at_seq,
             window_cycles,
-            reserved: 0,
+            ..Default::default()
         }
     }
 

@@ -20,6 +20,7 @@ pub mod recorder;
 pub mod recording;
 pub mod sources;
 pub mod startup;
+pub mod trust;
 
 use anyhow::{bail, Context};
 use collect::Collection;
@@ -138,12 +139,17 @@ fn run_baseline(cfg: &Config, shutdown: &Shutdown, out: Option<&Path>) -> anyhow
 /// Runs the plant until the configured number of cycles or a shutdown request; writes
 /// `plant.json` and `trajectory.csv` into `out` if given, and the MCAP recording to `record`
 /// (default: `run.mcap` in `out`, see [`recording::path_of`]).
+///
+/// A `binding` that is [`trust::Binding::enabled`] makes the plant apply only the boards whose
+/// writer is a process it is bound to (the run key's keyed boards, expected pids, the
+/// launcher's children, standbys admitted by an authorised handover); see [`trust`].
 pub fn run(
     cfg: &Config,
     shutdown: &Shutdown,
     wait_for_supervisor: bool,
     out: Option<&Path>,
     record: Option<&Path>,
+    binding: &trust::Binding,
 ) -> anyhow::Result<PlantSummary> {
     let instance = cfg.ipc.instance.as_str();
     let node = ipc::node(instance, nodes::PLANT).map_err(anyhow::Error::msg)?;
@@ -153,10 +159,42 @@ pub fn run(
     let mut sensor_tx = SensorWriter::open(transport, &node, instance, SensorOptions { event })
         .map_err(|e| sensor_slot_taken(&node, instance, transport, e))?;
     let mut command_rx = CommandReader::open(transport, &node, instance)?;
-    // A blackboard has one board per source: the plant reads the configured ones.
-    for &source in &cfg.ipc.sources {
-        command_rx.watch(source)?;
+    if binding.enabled() && transport != Transport::Blackboard {
+        bail!("a plant bound to its controllers (--key-file, --expect-controller, --controllers-of) needs ipc.transport = \"blackboard\" (the default): a publish-subscribe service cannot tell whose commands it carries");
     }
+    // A blackboard has one board per source: the plant reads the configured ones (a bound
+    // plant: their keyed boards, one per controller start, all opened now).
+    for &source in &cfg.ipc.sources {
+        if binding.key.is_some() {
+            command_rx.watch_keyed(source, &binding.boards(instance, source))?;
+        } else {
+            command_rx.watch(source)?;
+        }
+    }
+    // Whose boards are applied: a helper verifies each board's writer; the loop reads one
+    // atomic per board.
+    let admitted: trust::Admissions = Default::default();
+    let foreign: std::sync::Arc<std::sync::Mutex<trust::ForeignLog>> = Default::default();
+    let trust_table = binding
+        .enabled()
+        .then(|| std::sync::Arc::new(trust::TrustTable::new(binding, instance, &cfg.ipc.sources)));
+    let _trust_watch = match &trust_table {
+        Some(table) => {
+            let (stop, thread) = trust::spawn_watch(
+                instance,
+                binding.clone(),
+                table.clone(),
+                admitted.clone(),
+                foreign.clone(),
+                vec![cfg.rt.plant_core, cfg.rt.controller_core],
+            )?;
+            Some(StopOnDrop {
+                stop,
+                thread: Some(thread),
+            })
+        }
+        None => None,
+    };
     // The cycle records go out from the recorder thread (its own node and publisher); the
     // hard thread only looks at who subscribes, before the loop.
     let cycle = ipc::cycle(&node, instance)?;
@@ -175,6 +213,10 @@ pub fn run(
             seq: current_seq.clone(),
             stop: stop_worker.clone(),
             loop_cores: vec![cfg.rt.plant_core, cfg.rt.controller_core],
+            authority: binding.enabled().then(|| handover::Authority {
+                owner_token: binding.key.as_ref().map(|k| k.owner_token()),
+                admitted: admitted.clone(),
+            }),
         };
         move || w.run()
     })?;
@@ -203,8 +245,11 @@ pub fn run(
                 .with_context(|| format!("cannot create {}", dir.display()))?;
         }
     }
-    let (mut recorded, recorder) =
+    let (mut recorded, mut recorder) =
         recorder::channel_recording(cfg, out, record.as_deref(), lockstep)?;
+    if binding.enabled() {
+        recorder.bind(foreign.clone());
+    }
     let counters = std::sync::Arc::clone(recorded.counters_arc());
     // It starts streaming (and creates its cycle-record publisher) once the loop is about to
     // start; `false`, or a dropped sender, means it never will.
@@ -240,11 +285,14 @@ pub fn run(
     // published into the void.
     let startup_deadline = monotonic_ns() + (cfg.ipc.startup_timeout_s * 1e9) as u64;
     loop {
-        let peers = startup::Peers {
+        let mut peers = startup::Peers {
             controllers: command_rx.writers(),
             sample_readers: sensor_tx.readers(),
             record_subscribers: cycle.dynamic_config().number_of_subscribers(),
         };
+        if let Some(table) = &trust_table {
+            peers = trust::peers(table, cfg.ipc.active_source, peers);
+        }
         let Some(missing) = peers.missing(wait_for_supervisor) else {
             break;
         };
@@ -252,9 +300,23 @@ pub fn run(
             bail!("stopped before the loop started ({missing})");
         }
         if monotonic_ns() > startup_deadline {
+            let foreign = foreign.lock().unwrap_or_else(|e| e.into_inner());
+            let named: Vec<String> = foreign
+                .listed
+                .iter()
+                .map(|w| format!("{} by {} (pid {})", w.board, w.name, w.pid))
+                .collect();
+            if trust_table.is_some() && !named.is_empty() {
+                bail!(
+                    "no controller this plant is bound to connected to instance `{instance}` within {} s (ipc.startup_timeout_s); never applied, written by processes it is not bound to: {}",
+                    cfg.ipc.startup_timeout_s,
+                    named.join("; ")
+                );
+            }
             bail!(
-                "no controller connected to instance `{instance}` within {} s (ipc.startup_timeout_s; {missing}); start torqueloop-controller with the same config",
-                cfg.ipc.startup_timeout_s
+                "no controller connected to instance `{instance}` within {} s (ipc.startup_timeout_s; {missing}); start torqueloop-controller with the same config{}",
+                cfg.ipc.startup_timeout_s,
+                if trust_table.is_some() { " and the plant's run key (--key-file) or an expected pid" } else { "" }
             );
         }
         std::thread::sleep(std::time::Duration::from_millis(2));
@@ -341,8 +403,14 @@ pub fn run(
         let mut collected = Collection::new(seq, sources.wanted(seq));
         loop {
             command_rx.drain(|cmd, port| {
-                let verdict =
-                    collect::port_verdict(cmd, port, &mut bindings, &*live_ports, monotonic_ns());
+                let verdict = collect::port_verdict(
+                    cmd,
+                    port,
+                    &mut bindings,
+                    &*live_ports,
+                    trust_table.as_deref(),
+                    monotonic_ns(),
+                );
                 collected.take(cmd, verdict, &mut sources, monotonic_ns());
             });
             if collected.complete() {
@@ -366,6 +434,12 @@ pub fn run(
             }
             torqueloop_rt::relax(&mut spins);
         }
+        if shutdown.requested() && !collected.complete() {
+            // The stop cut this cycle's wait short: it is not a cycle of the run (nothing was
+            // decided, the drives go to zero torque below).
+            interrupted = true;
+            break;
+        }
         let (valid, event) = sources.decide(
             seq,
             collected.primary.map(|p| p.0),
@@ -382,6 +456,7 @@ pub fn run(
             rejected_count,
             standby,
             impostors,
+            unbound,
             ..
         } = collected;
         let mut source_change = 0;
@@ -432,6 +507,7 @@ pub fn run(
             commands,
             applied_source,
             impostor_count: impostors,
+            unbound_count: unbound,
             event,
             refused_plan,
         });

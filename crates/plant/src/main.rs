@@ -18,6 +18,8 @@ fn main() -> ExitCode {
 }
 
 fn run() -> anyhow::Result<()> {
+    // Run files (plant.json, CSV, the recording) are the owner's only, whatever the umask.
+    torqueloop_rt::process::owner_only_files();
     let args = PlantArgs::parse();
     let cfg = args.load()?;
     let shutdown = torqueloop_rt::Shutdown::install()?;
@@ -27,6 +29,7 @@ fn run() -> anyhow::Result<()> {
         args.wait_supervisor,
         args.out.as_deref(),
         args.record.as_deref(),
+        &args.binding()?,
     )?;
     Ok(())
 }

@@ -23,8 +23,8 @@ use torqueloop_cycle::{CycleSample, MetricsAccumulator};
 use torqueloop_model::Vector;
 use torqueloop_proto::{cycle_flags, ipc, CycleRecord, SensorSample, TorqueCommand};
 use torqueloop_report::artifacts::{
-    write_json_atomic, Allocations, CsvAppender, HandoverRow, PlantFile, TrajectoryRow, PLANT_JSON,
-    TRAJECTORY_CSV,
+    write_json_atomic, Allocations, CsvAppender, HandoverRow, PlantFile, TrajectoryRow,
+    UncontrolledSpan, PLANT_JSON, TRAJECTORY_CSV,
 };
 use torqueloop_report::ReportError;
 
@@ -59,6 +59,8 @@ pub struct Recorded {
     /// Of the commands refused this cycle (`record.rejected_count`), impostors (a source id
     /// claimed from another port).
     pub impostor_count: u32,
+    /// Of those, commands from boards whose writer the plant is not bound to.
+    pub unbound_count: u32,
     /// A handover or fallback decided this cycle.
     pub event: Option<HandoverEvent>,
     /// A handover request refused as it reached the loop this cycle.
@@ -144,7 +146,19 @@ pub struct Recorder {
     period_s: f64,
     started: Instant,
     recording: Option<Recording>,
+    /// A bound plant's foreign writers, as its trust thread names them.
+    foreign: Option<Arc<std::sync::Mutex<crate::trust::ForeignLog>>>,
+    /// The refusal reasons seen during the open period without control.
+    span_rejected: u32,
+    /// Whether the last cycle taken had no valid command (a period without control is open).
+    in_span: bool,
+    /// The first seq of the open period without control.
+    span_start: u64,
 }
+
+/// A run that ends at safe torque after at least this long without a valid command ended
+/// without control (`PlantFile::ended_in_control`).
+pub const LOST_CONTROL_S: f64 = 0.1;
 
 /// The two ends: the sender for the hard thread, the recorder for its own thread.
 pub fn channel(
@@ -202,6 +216,12 @@ pub fn channel_recording(
         recording: record.map(|p| p.display().to_string()),
         recording_bytes: 0,
         recording_error: None,
+        unbound_commands: 0,
+        foreign_writers: Vec::new(),
+        bound: false,
+        uncontrolled: Vec::new(),
+        uncontrolled_not_listed: 0,
+        ended_in_control: false,
     };
     Ok((
         RecordSender {
@@ -221,8 +241,24 @@ pub fn channel_recording(
             period_s: cfg.r#loop.period_s,
             started: Instant::now(),
             recording,
+            foreign: None,
+            span_rejected: 0,
+            in_span: false,
+            span_start: 0,
         },
     ))
+}
+
+/// Why a period without control happened, from the refusal reasons of its cycles.
+fn uncontrolled_cause(rejected: u32) -> String {
+    if rejected == 0 {
+        "no command from the active source".into()
+    } else {
+        format!(
+            "commands refused: {}",
+            torqueloop_proto::RejectReasons::from(rejected)
+        )
+    }
 }
 
 /// A handover event as plant.json lists it.
@@ -402,7 +438,53 @@ impl Recorder {
         s.held_cycles += u64::from(r.flags & cycle_flags::HELD != 0);
         s.rejected_commands += u64::from(r.rejected_count);
         s.impostor_commands += u64::from(row.impostor_count);
+        s.unbound_commands += u64::from(row.unbound_count);
         s.standby_commands += u64::from(r.standby_commands);
+        // Periods without control, one entry each, the open one updated in place.
+        let applied = r.flags & cycle_flags::APPLIED != 0;
+        if applied {
+            if let Some(u) = s.uncontrolled.last_mut().filter(|u| u.open) {
+                u.open = false;
+            }
+            self.in_span = false;
+        } else {
+            if !self.in_span {
+                self.in_span = true;
+                self.span_start = r.seq;
+                self.span_rejected = 0;
+                if s.uncontrolled.len() < PlantFile::MAX_LISTED {
+                    s.uncontrolled.push(UncontrolledSpan {
+                        from_seq: r.seq,
+                        to_seq: r.seq,
+                        held_cycles: 0,
+                        safe_torque_cycles: 0,
+                        cause: uncontrolled_cause(0),
+                        open: true,
+                    });
+                } else {
+                    s.uncontrolled_not_listed += 1;
+                }
+            }
+            if let Some(u) = s.uncontrolled.last_mut().filter(|u| u.open) {
+                u.to_seq = r.seq;
+                u.held_cycles += u64::from(r.flags & cycle_flags::HELD != 0);
+                u.safe_torque_cycles += u64::from(r.flags & cycle_flags::SAFE_TORQUE != 0);
+                if self.span_rejected | r.rejected != self.span_rejected {
+                    self.span_rejected |= r.rejected;
+                    u.cause = uncontrolled_cause(self.span_rejected);
+                }
+            }
+        }
+        // A few late commands on a loaded host are held over (the board's hold) or even reach
+        // safe torque for a cycle or two; the run ended without control when it ended at safe
+        // torque inside a period without control of at least [`LOST_CONTROL_S`].
+        let span_cycles = if self.in_span {
+            r.seq.saturating_sub(self.span_start) + 1
+        } else {
+            0
+        };
+        s.ended_in_control = !(r.flags & cycle_flags::SAFE_TORQUE != 0
+            && span_cycles as f64 * self.period_s >= LOST_CONTROL_S);
         s.final_source = r.active_source;
         for e in row.refused_plan.iter().chain(&row.event) {
             if s.handovers.len() < PlantFile::MAX_HANDOVERS {
@@ -417,7 +499,19 @@ impl Recorder {
         Ok(())
     }
 
+    /// Makes plant.json name the foreign writers that `log` collects (a bound plant).
+    pub fn bind(&mut self, log: Arc<std::sync::Mutex<crate::trust::ForeignLog>>) {
+        self.summary.bound = true;
+        self.foreign = Some(log);
+    }
+
     fn refresh(&mut self) {
+        if let Some(log) = &self.foreign {
+            let log = log.lock().unwrap_or_else(|e| e.into_inner());
+            if log.listed.len() != self.summary.foreign_writers.len() {
+                self.summary.foreign_writers = log.listed.clone();
+            }
+        }
         let c = &self.counters;
         let s = &mut self.summary;
         s.metrics = self.metrics.metrics(&self.variant, self.period_s);
@@ -514,6 +608,7 @@ mod tests {
             commands: [None; 2],
             applied_source: None,
             impostor_count: 0,
+            unbound_count: 0,
             event: None,
             refused_plan: None,
         }
@@ -533,6 +628,51 @@ mod tests {
         assert_eq!(
             tx.counters().records_dropped.load(Ordering::Relaxed),
             2 * RING_ROWS as u64
+        );
+    }
+
+    #[test]
+    fn every_period_without_control_is_listed_with_its_seqs_and_cause_and_an_open_one_at_the_end() {
+        let (mut tx, rx) = channel(&cfg(), None, true).unwrap();
+        let recorder = std::thread::spawn(move || rx.run());
+        let held = cycle_flags::HELD | cycle_flags::DEADLINE_MISSED;
+        let safe = cycle_flags::SAFE_TORQUE | cycle_flags::DEADLINE_MISSED;
+        // The last period lasts 0.1 s (40 cycles at 2.5 ms): the run ended without control.
+        for k in 0..60u64 {
+            let mut r = match k {
+                3..=5 => row(k, held),
+                6..=7 => row(k, safe),
+                20 => row(k, held),
+                21..=59 => row(k, safe),
+                _ => row(k, cycle_flags::APPLIED),
+            };
+            r.record.rejected = if (20..=59).contains(&k) {
+                torqueloop_proto::reject_reason::UNBOUND
+            } else {
+                0
+            };
+            tx.send(r);
+        }
+        drop(tx);
+        let s = recorder
+            .join()
+            .unwrap()
+            .unwrap()
+            .finish([0.0; 2], Allocations::default())
+            .unwrap();
+        assert_eq!(s.uncontrolled.len(), 2, "{:?}", s.uncontrolled);
+        let first = &s.uncontrolled[0];
+        assert_eq!((first.from_seq, first.to_seq), (3, 7));
+        assert_eq!((first.held_cycles, first.safe_torque_cycles), (3, 2));
+        assert_eq!(first.cause, "no command from the active source");
+        assert!(!first.open);
+        let last = &s.uncontrolled[1];
+        assert_eq!((last.from_seq, last.to_seq, last.open), (20, 59, true));
+        assert_eq!((last.held_cycles, last.safe_torque_cycles), (1, 39));
+        assert_eq!(last.cause, "commands refused: unbound");
+        assert!(
+            !s.ended_in_control,
+            "the run ended inside a period without control"
         );
     }
 

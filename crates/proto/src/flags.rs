@@ -70,6 +70,10 @@ pub mod reject_reason {
     /// Its source id is bound to another iceoryx2 port (the publisher that claimed it first in
     /// this run), or its port is bound to another source id.
     pub const IMPOSTOR: u32 = 1 << 5;
+    /// It came from a board whose writer is not a process the plant is bound to (a plant
+    /// started with a run key or an expected controller: the launched controllers and the
+    /// standbys an authorised handover named), or whose writer is not verified yet.
+    pub const UNBOUND: u32 = 1 << 6;
 }
 
 /// What a [`SwapNotice`] reports.
@@ -242,6 +246,8 @@ flag_view! {
         is_version = reject_reason::VERSION, "version";
         /// [`reject_reason::IMPOSTOR`].
         is_impostor = reject_reason::IMPOSTOR, "impostor";
+        /// [`reject_reason::UNBOUND`].
+        is_unbound = reject_reason::UNBOUND, "unbound";
     }
 }
 
@@ -360,7 +366,7 @@ mod tests {
             }
         }
         assert_eq!(CycleFlags(u32::MAX).names().count(), 7);
-        assert_eq!(RejectReasons(u32::MAX).names().count(), 6);
+        assert_eq!(RejectReasons(u32::MAX).names().count(), 7);
     }
 
     #[test]

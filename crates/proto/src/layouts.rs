@@ -166,7 +166,8 @@ pub fn describe() -> Vec<TypeLayout> {
             to_source,
             at_seq,
             window_cycles,
-            reserved,
+            standby_pid,
+            owner_token,
         }),
         layout!(HandoverResponse {
             layout_version,

@@ -20,6 +20,7 @@
 #![deny(missing_docs)]
 
 pub mod access;
+pub mod bind;
 pub mod error;
 pub mod flags;
 pub mod ipc;

@@ -230,8 +230,13 @@ pub struct HandoverRequest {
     pub at_seq: u64,
     /// Cycles from `at_seq` to wait for a valid command of the new source before refusing.
     pub window_cycles: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// The process the operator names as the new source's controller: a plant bound to a run
+    /// key applies that source's board only while this process writes it. 0: none named (a
+    /// bound plant refuses the request).
+    pub standby_pid: u32,
+    /// Shows the request comes from the instance owner: `RunKey::owner_token` of the plant's
+    /// run key (`crate::bind`); all zero for a plant without one.
+    pub owner_token: [u8; 16],
 }
 
 impl Default for HandoverRequest {
@@ -241,7 +246,8 @@ impl Default for HandoverRequest {
             to_source: 0,
             at_seq: u64::MAX,
             window_cycles: 400,
-            reserved: 0,
+            standby_pid: 0,
+            owner_token: [0; 16],
         }
     }
 }
@@ -395,7 +401,7 @@ pin_layout!(ControllerStatus, size 120, align 8, {
 });
 pin_layout!(SwitchRequest, size 2072, align 8, {});
 pin_layout!(SwitchResponse, size 1080, align 8, {});
-pin_layout!(HandoverRequest, size 24, align 8, {});
+pin_layout!(HandoverRequest, size 40, align 8, {});
 pin_layout!(HandoverResponse, size 1088, align 8, {});
 pin_layout!(SwapNotice, size 328, align 8, {});
 

@@ -2,7 +2,7 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::{self, BufWriter, Write};
+use std::io::{self, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
 use crate::codec::{Compression, Compressor};
@@ -118,6 +118,45 @@ struct ChunkIndex {
     uncompressed_size: u64,
 }
 
+impl ChunkIndex {
+    /// The summary's chunk index record.
+    fn encode(&self, e: &mut Enc<'_>) {
+        let at = e.begin_record(op::CHUNK_INDEX);
+        e.u64(self.start)
+            .u64(self.end)
+            .u64(self.offset)
+            .u64(self.length);
+        let m = e.len_placeholder();
+        for &(id, off) in &self.message_index_offsets {
+            e.u16(id).u64(off);
+        }
+        e.patch_len(m);
+        e.u64(self.message_index_length)
+            .str(self.compression)
+            .u64(self.compressed_size)
+            .u64(self.uncompressed_size);
+        e.end_record(at);
+    }
+}
+
+/// An anonymous scratch file beside `part` (created, then unlinked at once: it goes with the
+/// process, however that ends), owner-only.
+fn spill_file(part: &Path) -> Result<File, RecordError> {
+    let name = part
+        .file_name()
+        .map_or_else(|| "recording".into(), |n| n.to_string_lossy().into_owned());
+    let path = part.with_file_name(format!(".{name}.chunk-index-{}", std::process::id()));
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .open(&path)
+        .map_err(|e| RecordError::io(&path, e))?;
+    std::fs::remove_file(&path).map_err(|e| RecordError::io(&path, e))?;
+    Ok(file)
+}
+
 /// A registered channel of the current part.
 struct Chan {
     id: u16,
@@ -138,7 +177,10 @@ struct Part {
     channel_records: Vec<u8>,
     channel_count: u32,
     chunks: [Chunk; GROUPS],
-    chunk_indexes: Vec<ChunkIndex>,
+    /// The summary's chunk index records, written as each chunk closes to an unlinked file
+    /// beside the part (copied into the summary when the part closes): the writer's memory
+    /// does not grow with the number of chunks.
+    chunk_index_spill: BufWriter<File>,
     /// (offset, length, name) of each metadata record.
     metadata_indexes: Vec<(u64, u64, String)>,
     messages: u64,
@@ -161,6 +203,7 @@ impl Part {
         metadata: &[(String, BTreeMap<String, String>)],
     ) -> Result<Self, RecordError> {
         let file = File::create(&path).map_err(|e| RecordError::io(&path, e))?;
+        let chunk_index_spill = BufWriter::with_capacity(16 * 1024, spill_file(&path)?);
         let sink = Sink {
             out: BufWriter::with_capacity(64 * 1024, file),
             pos: 0,
@@ -176,7 +219,7 @@ impl Part {
             channel_records: Vec::new(),
             channel_count: 0,
             chunks: Default::default(),
-            chunk_indexes: Vec::new(),
+            chunk_index_spill,
             metadata_indexes: Vec::new(),
             messages: 0,
             log_time_bounds: None,
@@ -323,8 +366,10 @@ impl Part {
             self.sink.put(&self.scratch)?;
         }
         index.message_index_length = self.sink.pos - index_start;
-        self.chunk_indexes.push(index);
-        Ok(())
+        let b = &mut self.scratch;
+        b.clear();
+        index.encode(&mut Enc(b));
+        self.chunk_index_spill.write_all(&self.scratch)
     }
 
     /// Registers a channel (and its schema, once), both as records outside the chunks.
@@ -391,7 +436,7 @@ impl Part {
 
     fn write_summary(&mut self) -> io::Result<()> {
         let data_crc = std::mem::take(&mut self.sink.crc).finalize();
-        let mut b = Vec::with_capacity(64 + 120 * self.chunk_indexes.len());
+        let mut b = Vec::with_capacity(4096);
         let mut e = Enc(&mut b);
         e.u8(op::DATA_END).u64(4).u32(data_crc);
         self.sink.put(&b)?;
@@ -400,16 +445,31 @@ impl Part {
         let summary_start = self.sink.pos;
         let mut groups: Vec<(u8, u64, u64)> = Vec::new();
 
-        let mut group = |sink: &mut Sink, opcode: u8, bytes: &[u8]| -> io::Result<()> {
+        fn group(
+            sink: &mut Sink,
+            groups: &mut Vec<(u8, u64, u64)>,
+            opcode: u8,
+            bytes: &[u8],
+        ) -> io::Result<()> {
             if !bytes.is_empty() {
                 let start = sink.pos;
                 sink.put(bytes)?;
                 groups.push((opcode, start, bytes.len() as u64));
             }
             Ok(())
-        };
-        group(&mut self.sink, op::SCHEMA, &self.schema_records)?;
-        group(&mut self.sink, op::CHANNEL, &self.channel_records)?;
+        }
+        group(
+            &mut self.sink,
+            &mut groups,
+            op::SCHEMA,
+            &self.schema_records,
+        )?;
+        group(
+            &mut self.sink,
+            &mut groups,
+            op::CHANNEL,
+            &self.channel_records,
+        )?;
 
         b.clear();
         let mut e = Enc(&mut b);
@@ -435,25 +495,27 @@ impl Part {
         }
         e.patch_len(m);
         e.end_record(at);
-        group(&mut self.sink, op::STATISTICS, &b)?;
+        group(&mut self.sink, &mut groups, op::STATISTICS, &b)?;
 
-        b.clear();
-        let mut e = Enc(&mut b);
-        for c in &self.chunk_indexes {
-            let at = e.begin_record(op::CHUNK_INDEX);
-            e.u64(c.start).u64(c.end).u64(c.offset).u64(c.length);
-            let m = e.len_placeholder();
-            for &(id, off) in &c.message_index_offsets {
-                e.u16(id).u64(off);
+        // The chunk indexes, from the spill file, in blocks.
+        self.chunk_index_spill.flush()?;
+        let spill = self.chunk_index_spill.get_mut();
+        let spilled = spill.seek(SeekFrom::End(0))?;
+        if spilled > 0 {
+            spill.seek(SeekFrom::Start(0))?;
+            let start = self.sink.pos;
+            let mut block = vec![0u8; 64 * 1024];
+            let mut left = spilled;
+            while left > 0 {
+                let n = spill.read(&mut block[..left.min(64 * 1024) as usize])?;
+                if n == 0 {
+                    return Err(io::Error::other("the chunk index spill file ended early"));
+                }
+                self.sink.put(&block[..n])?;
+                left -= n as u64;
             }
-            e.patch_len(m);
-            e.u64(c.message_index_length)
-                .str(c.compression)
-                .u64(c.compressed_size)
-                .u64(c.uncompressed_size);
-            e.end_record(at);
+            groups.push((op::CHUNK_INDEX, start, spilled));
         }
-        group(&mut self.sink, op::CHUNK_INDEX, &b)?;
 
         b.clear();
         let mut e = Enc(&mut b);
@@ -462,7 +524,7 @@ impl Part {
             e.u64(*offset).u64(*length).str(name);
             e.end_record(at);
         }
-        group(&mut self.sink, op::METADATA_INDEX, &b)?;
+        group(&mut self.sink, &mut groups, op::METADATA_INDEX, &b)?;
 
         let summary_offset_start = self.sink.pos;
         b.clear();

@@ -215,6 +215,42 @@ pub struct Allocations {
     pub system: u64,
 }
 
+/// A process that wrote a command board the plant watches (or, for a plant bound to a run
+/// key, the plain board of one of its sources) without being a controller the plant is bound
+/// to: its commands were never applied.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ForeignWriter {
+    /// The board (iceoryx2 service name).
+    pub board: String,
+    /// The source the board belongs to.
+    pub source: u32,
+    /// Its node's name (`?` if its node was not found alive).
+    pub name: String,
+    /// Its process id.
+    pub pid: u32,
+    /// Seconds after the plant started when it was first seen.
+    pub first_seen_s: f64,
+}
+
+/// A run of cycles in which no valid command was applied (the board held the last torque,
+/// then applied zero torque): a period without control.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct UncontrolledSpan {
+    /// Its first cycle.
+    pub from_seq: u64,
+    /// Its last cycle (so far, while `open`).
+    pub to_seq: u64,
+    /// Of its cycles, those that held the last torque.
+    pub held_cycles: u64,
+    /// Of its cycles, those at safe (zero) torque.
+    pub safe_torque_cycles: u64,
+    /// Why, as far as the plant could tell: `no command from the active source`, or the
+    /// reasons the commands that came were refused (`unbound`, `late`, …).
+    pub cause: String,
+    /// Whether the run ended (or the file was written) inside it.
+    pub open: bool,
+}
+
 /// A handover (carried out or refused) or a fallback, as plant.json lists it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HandoverRow {
@@ -256,6 +292,29 @@ pub struct PlantFile {
     /// Of those, commands claiming a source id bound to another port.
     #[serde(default)]
     pub impostor_commands: u64,
+    /// Of those, commands from a board whose writer is not a process the plant is bound to
+    /// (`reject_reason::UNBOUND`).
+    #[serde(default)]
+    pub unbound_commands: u64,
+    /// The processes that wrote a watched board without being bound to it (the first
+    /// [`PlantFile::MAX_LISTED`]); none of their commands was applied.
+    #[serde(default)]
+    pub foreign_writers: Vec<ForeignWriter>,
+    /// Whether the plant was bound (a run key or expected controllers): only bound
+    /// controllers' commands are applied.
+    #[serde(default)]
+    pub bound: bool,
+    /// Every period without control, in order (the first [`PlantFile::MAX_LISTED`]).
+    #[serde(default)]
+    pub uncontrolled: Vec<UncontrolledSpan>,
+    /// Periods without control after the first [`PlantFile::MAX_LISTED`] (counted only).
+    #[serde(default)]
+    pub uncontrolled_not_listed: u64,
+    /// `false` when the run ended without control: at safe torque, at the end of at least
+    /// 0.1 s without a valid command. A few late commands at the end (held over, or a cycle or
+    /// two at safe torque on a loaded host) do not count.
+    #[serde(default)]
+    pub ended_in_control: bool,
     /// Commands from standby or backup sources (not applied, not refused).
     pub standby_commands: u64,
     /// Handovers (carried out or refused) and fallbacks, in order (the first
@@ -307,6 +366,8 @@ pub struct PlantFile {
 impl PlantFile {
     /// Handovers and fallbacks listed one by one; more are counted.
     pub const MAX_HANDOVERS: usize = 1024;
+    /// Periods without control and foreign writers listed one by one; more are counted.
+    pub const MAX_LISTED: usize = 1024;
 }
 
 /// supervisor.json: the supervisor's view, rewritten every second while it runs.

@@ -39,6 +39,10 @@ pub struct LoopCounts {
     /// that is not that source's).
     #[serde(default)]
     pub impostor_cycles: u64,
+    /// Cycles where a command was refused as unbound (its board's writer is not a process the
+    /// plant is bound to).
+    #[serde(default)]
+    pub unbound_cycles: u64,
 }
 
 impl LoopCounts {
@@ -63,6 +67,8 @@ impl LoopCounts {
         self.rejected_commands += u64::from(r.rejected_count);
         self.impostor_cycles +=
             u64::from(r.rejected & torqueloop_proto::reject_reason::IMPOSTOR != 0);
+        self.unbound_cycles +=
+            u64::from(r.rejected & torqueloop_proto::reject_reason::UNBOUND != 0);
         if let Some(p) = previous_seq {
             self.records_lost += r.seq.saturating_sub(p + 1);
         }
@@ -158,6 +164,7 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         report.insert("held_cycles".into(), json!(counts.held_cycles));
         report.insert("records_lost".into(), json!(counts.records_lost));
         report.insert("impostor_cycles".into(), json!(counts.impostor_cycles));
+        report.insert("unbound_cycles".into(), json!(counts.unbound_cycles));
         report.insert(
             "latency_ns".into(),
             json!(latency_report(&stages.into_map())),

@@ -35,6 +35,22 @@ pub fn die_with_parent(cmd: &mut Command) -> &mut Command {
     }
 }
 
+/// Makes every file and directory this process creates from now on its owner's only (umask
+/// 077): a run's files (configuration copy, CSV, JSON, logs, histograms, recordings, plots)
+/// are 0600 and its directories 0700, whatever the umask it was started with. Every
+/// torqueloop binary calls it first thing.
+pub fn owner_only_files() {
+    // SAFETY: umask(2) only sets this process's file-mode mask; it cannot fail.
+    unsafe {
+        libc::umask(0o077);
+    }
+}
+
+/// Sets `dir` (which this process created or was given for its files) to 0700.
+pub fn owner_only_dir(dir: &Path) -> io::Result<()> {
+    std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))
+}
+
 /// Sends signal `sig` (a `libc::SIG*` number) to process `pid`.
 pub fn send_signal(pid: u32, sig: i32) -> io::Result<()> {
     let pid = libc::pid_t::try_from(pid)
@@ -98,6 +114,12 @@ impl InstanceLock {
             // SAFETY: getuid(2) takes no arguments and cannot fail.
             _ => std::env::temp_dir().join(format!("torqueloop-{}", unsafe { libc::getuid() })),
         }
+    }
+
+    /// Where the launcher of `instance` keeps the run key while it runs (beside the lock;
+    /// `torqueloop handover` and the bridge read it there to ask as the instance owner).
+    pub fn key_path(instance: &str) -> PathBuf {
+        Self::directory().join(format!("{instance}.key"))
     }
 
     /// Takes the lock of `instance` in [`InstanceLock::directory`], without waiting.

@@ -171,13 +171,43 @@ fn live_line(
     let (late_s, late_a, rtt_s, rtt_a) = (last(0), all(0), last(4), all(4));
     let variant = Variant::wire_name(variant).unwrap_or("—");
     format!(
-        "T+{:>4}s {variant:<11} | late p99/max {:>6.1}/{:>7.1} us (run {:>6.1}/{:>7.1}) | rtt p99/max {:>6.1}/{:>7.1} us (run {:>6.1}/{:>7.1}) | misses {:>3} (run {:>4}) rejected {:>3} (run {:>4}, impostor {}) | ‖q̄‖ {:.5} rad",
+        "T+{:>4}s {variant:<11} | late p99/max {:>6.1}/{:>7.1} us (run {:>6.1}/{:>7.1}) | rtt p99/max {:>6.1}/{:>7.1} us (run {:>6.1}/{:>7.1}) | misses {:>3} (run {:>4}) rejected {:>3} (run {:>4}, impostor {}, unbound {}) | ‖q̄‖ {:.5} rad",
         at.as_secs(),
         us(late_s.p99), us(late_s.max), us(late_a.p99), us(late_a.max),
         us(rtt_s.p99), us(rtt_s.max), us(rtt_a.p99), us(rtt_a.max),
         second.deadline_misses, counts.deadline_misses,
         second.rejected_commands, counts.rejected_commands, counts.impostor_cycles,
+        counts.unbound_cycles,
         error
+    )
+}
+
+/// The processes the plant (in the same run directory) found writing its boards without
+/// being bound to them, for the live line: ` | NOT APPLIED: <board> by <name> (pid N), …`.
+fn foreign_writers_note(dir: &Path) -> String {
+    let Ok(Some(plant)) = torqueloop_report::artifacts::read_json_if_present::<
+        torqueloop_report::artifacts::PlantFile,
+    >(&dir.join(torqueloop_report::artifacts::PLANT_JSON)) else {
+        return String::new();
+    };
+    if plant.foreign_writers.is_empty() {
+        return String::new();
+    }
+    let named: Vec<String> = plant
+        .foreign_writers
+        .iter()
+        .take(3)
+        .map(|w| format!("{} by {} (pid {})", w.board, w.name, w.pid))
+        .collect();
+    let more = plant.foreign_writers.len().saturating_sub(3);
+    format!(
+        " | NOT APPLIED (not bound): {}{}",
+        named.join(", "),
+        if more > 0 {
+            format!(" and {more} more")
+        } else {
+            String::new()
+        }
     )
 }
 
@@ -429,7 +459,7 @@ pub fn run(
             }
             if !quiet {
                 println!(
-                    "{}",
+                    "{}{}",
                     live_line(
                         at + Duration::from_secs(1),
                         &stages,
@@ -437,7 +467,8 @@ pub fn run(
                         &second,
                         variant,
                         last_error
-                    )
+                    ),
+                    out.map(foreign_writers_note).unwrap_or_default()
                 );
             }
             second = LoopCounts::default();

@@ -18,6 +18,8 @@ fn main() -> ExitCode {
 }
 
 fn run() -> anyhow::Result<()> {
+    // Histograms, logs and the trajectory are the owner's only, whatever the umask.
+    torqueloop_rt::process::owner_only_files();
     let args = Args::parse();
     let cfg = args.config.load()?;
     let shutdown = torqueloop_rt::Shutdown::install()?;

@@ -175,6 +175,7 @@ fn writer<T: ZeroCopySend + Copy + 'static>(
     board: &Board,
     name: &str,
     per: u64,
+    generations: u64,
 ) -> Result<WriterPorts<T>, TransportError> {
     let port_error = |reason: String| TransportError::Port {
         port: "writer",
@@ -206,13 +207,18 @@ fn writer<T: ZeroCopySend + Copy + 'static>(
         }
         Err(e) => return Err(port_error(format!("{e:?}"))),
     };
-    for g in 0..GENERATIONS {
+    for g in 0..generations {
         let entries: Result<Vec<_>, _> = (0..per)
             .map(|k| writer.entry::<T>(&(g * per + k)))
             .collect();
         if let Ok(entries) = entries {
             return Ok((entries, writer));
         }
+    }
+    if generations == 1 {
+        return Err(port_error(
+            "its one writer entry is held by a writer that was killed: this keyed board belongs to one controller start; start the controller with the next --board".into(),
+        ));
     }
     Err(port_error(format!(
         "all {GENERATIONS} writer generations of the board are held by writers that were killed (iceoryx2 0.10 keeps a killed writer's entry); stop the processes that read it (for a command board the plant, for the sensor board the controllers) so the board is made anew"
@@ -224,6 +230,7 @@ fn reader_all<T: ZeroCopySend + Copy + 'static>(
     board: &Board,
     name: &str,
     per: u64,
+    generations: u64,
 ) -> Result<ReaderPorts<T>, TransportError> {
     let port_error = |reason: String| TransportError::Port {
         port: "reader",
@@ -234,7 +241,7 @@ fn reader_all<T: ZeroCopySend + Copy + 'static>(
         .reader_builder()
         .create()
         .map_err(|e| port_error(format!("{e:?}")))?;
-    let entries = (0..GENERATIONS * per)
+    let entries = (0..generations * per)
         .map(|key| {
             reader.entry::<T>(&key).map_err(|e| {
                 port_error(format!(
@@ -266,7 +273,8 @@ impl SensorTx {
     ) -> Result<Self, TransportError> {
         let name = sensor_board_name(instance);
         let board = open_or_create::<SensorSample>(node, &name, SENSOR_MAX_READERS)?;
-        let (mut entries, writer) = writer::<SensorSample>(node, instance, &board, &name, 1)?;
+        let (mut entries, writer) =
+            writer::<SensorSample>(node, instance, &board, &name, 1, GENERATIONS)?;
         Ok(Self {
             entry: entries.remove(0),
             _spare: entries,
@@ -340,7 +348,7 @@ impl SensorRx {
     ) -> Result<Self, TransportError> {
         let name = sensor_board_name(instance);
         let board = open_or_create::<SensorSample>(node, &name, SENSOR_MAX_READERS)?;
-        let (entries, reader) = reader_all::<SensorSample>(&board, &name, 1)?;
+        let (entries, reader) = reader_all::<SensorSample>(&board, &name, 1, GENERATIONS)?;
         // The newest sample on the board is the live plant's (a lockstep plant waits for its
         // answer): handed out at the first receive. What dead plants left on the other
         // generations is old: seen. (seq 0, publish_ns 0), the initial value, is never handed.
@@ -412,8 +420,32 @@ impl CommandTx {
     /// slot: while another live process holds it, [`TransportError::WriterTaken`].
     pub fn open(node: &Node<Service>, instance: &str, source: u32) -> Result<Self, TransportError> {
         let name = command_board_name(instance, source);
-        let board = open_or_create::<TorqueCommand>(node, &name, COMMAND_MAX_READERS)?;
-        let (mut entries, writer) = writer::<TorqueCommand>(node, instance, &board, &name, 1)?;
+        Self::open_named(node, instance, source, &name, GENERATIONS)
+    }
+
+    /// Opens (or creates) the keyed board `name` (`torqueloop_proto::bind`) of `source`, with
+    /// its single writer entry: the board of one controller start, which nobody else can
+    /// write once this writer took it.
+    pub fn open_keyed(
+        node: &Node<Service>,
+        instance: &str,
+        source: u32,
+        name: &str,
+    ) -> Result<Self, TransportError> {
+        Self::open_named(node, instance, source, name, 1)
+    }
+
+    fn open_named(
+        node: &Node<Service>,
+        instance: &str,
+        source: u32,
+        name: &str,
+        generations: u64,
+    ) -> Result<Self, TransportError> {
+        let keys: Vec<u64> = (0..generations).collect();
+        let board = open_or_create_keys::<TorqueCommand>(node, name, COMMAND_MAX_READERS, &keys)?;
+        let (mut entries, writer) =
+            writer::<TorqueCommand>(node, instance, &board, name, 1, generations)?;
         Ok(Self {
             source,
             entry: entries.remove(0),
@@ -435,14 +467,54 @@ impl crate::CommandTx for CommandTx {
     }
 }
 
-/// One watched command board.
-struct Watched {
-    source: u32,
+/// One command board being read.
+struct BoardRead {
+    /// [`PortId::board_at`] of it.
+    port: PortId,
     /// One per generation: only the live writer's entry changes.
     followers: Vec<Follower<TorqueCommand>>,
     entries: Vec<EntryHandle<Service, u64, TorqueCommand>>,
     _reader: Reader<Service, u64>,
     board: Board,
+}
+
+impl BoardRead {
+    /// A reader of board `name` (`generations` entries): what is on it now was written
+    /// before the plant listened, so it counts as seen.
+    fn open(
+        node: &Node<Service>,
+        name: &str,
+        port: PortId,
+        generations: u64,
+    ) -> Result<Self, TransportError> {
+        let keys: Vec<u64> = (0..generations).collect();
+        let board = open_or_create_keys::<TorqueCommand>(node, name, COMMAND_MAX_READERS, &keys)?;
+        let (entries, reader) = reader_all::<TorqueCommand>(&board, name, 1, generations)?;
+        let followers = entries
+            .iter()
+            .map(|e| {
+                let now = e.get();
+                let handed = (now.seq, now.send_ns);
+                Follower {
+                    last: Some(now),
+                    handed,
+                }
+            })
+            .collect();
+        Ok(Self {
+            port,
+            followers,
+            entries,
+            _reader: reader,
+            board,
+        })
+    }
+}
+
+/// One watched source: its plain board, or its keyed boards (one per controller start).
+struct Watched {
+    source: u32,
+    boards: Vec<BoardRead>,
 }
 
 /// The plant's readers on the command boards of the sources it watches (≤ [`MAX_WATCHED`]).
@@ -479,10 +551,34 @@ impl CommandRx {
 
     /// Whether `source`'s board has a writer (its controller is up). A few atomic loads.
     pub fn writer_present(&self, source: u32) -> bool {
-        self.slots
+        self.slots.iter().flatten().any(|w| {
+            w.source == source
+                && w.boards
+                    .iter()
+                    .any(|b| b.board.dynamic_config().number_of_writers() > 0)
+        })
+    }
+
+    /// Watches `source` on its keyed boards (`names[i]` is the board of controller start i,
+    /// [`PortId::board_at`]`(source, i)`; `torqueloop_proto::bind`) instead of its plain one.
+    /// Opens every board now, at start-up: the loop never opens a service.
+    pub fn watch_keyed(&mut self, source: u32, names: &[String]) -> Result<(), TransportError> {
+        crate::CommandRx::unwatch(self, source);
+        let Some(free) = self.slots.iter().position(Option::is_none) else {
+            return Err(TransportError::TooManySources {
+                source_id: source,
+                max: MAX_WATCHED,
+            });
+        };
+        let boards = names
             .iter()
-            .flatten()
-            .any(|w| w.source == source && w.board.dynamic_config().number_of_writers() > 0)
+            .enumerate()
+            .map(|(i, name)| {
+                BoardRead::open(&self.node, name, PortId::board_at(source, i as u32), 1)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        self.slots[free] = Some(Watched { source, boards });
+        Ok(())
     }
 }
 
@@ -490,10 +586,15 @@ impl crate::CommandRx for CommandRx {
     #[inline]
     fn drain(&mut self, mut f: impl FnMut(&TorqueCommand, PortId)) -> usize {
         let mut n = 0;
-        for w in self.slots.iter_mut().flatten() {
-            for (follower, entry) in w.followers.iter_mut().zip(&w.entries) {
+        for b in self
+            .slots
+            .iter_mut()
+            .flatten()
+            .flat_map(|w| w.boards.iter_mut())
+        {
+            for (follower, entry) in b.followers.iter_mut().zip(&b.entries) {
                 if let Some(cmd) = follower.poll(entry, |c| (c.seq, c.send_ns)) {
-                    f(&cmd, PortId::board(w.source));
+                    f(&cmd, b.port);
                     n += 1;
                 }
             }
@@ -504,7 +605,8 @@ impl crate::CommandRx for CommandRx {
         self.slots
             .iter()
             .flatten()
-            .map(|w| w.board.dynamic_config().number_of_writers())
+            .flat_map(|w| w.boards.iter())
+            .map(|b| b.board.dynamic_config().number_of_writers())
             .sum()
     }
     fn watch(&mut self, source: u32) -> Result<(), TransportError> {
@@ -518,26 +620,10 @@ impl crate::CommandRx for CommandRx {
             });
         };
         let name = command_board_name(&self.instance, source);
-        let board = open_or_create::<TorqueCommand>(&self.node, &name, COMMAND_MAX_READERS)?;
-        let (entries, reader) = reader_all::<TorqueCommand>(&board, &name, 1)?;
-        // What is on the board now was written before the plant listened: seen.
-        let followers = entries
-            .iter()
-            .map(|e| {
-                let now = e.get();
-                let handed = (now.seq, now.send_ns);
-                Follower {
-                    last: Some(now),
-                    handed,
-                }
-            })
-            .collect();
+        let board = BoardRead::open(&self.node, &name, PortId::board(source), GENERATIONS)?;
         self.slots[free] = Some(Watched {
             source,
-            followers,
-            entries,
-            _reader: reader,
-            board,
+            boards: vec![board],
         });
         Ok(())
     }
@@ -619,7 +705,8 @@ impl StatusTx {
     pub fn open(node: &Node<Service>, instance: &str, source: u32) -> Result<Self, TransportError> {
         let name = status_board_name(instance, source);
         let board = status_board(node, instance, source)?;
-        let (entries, writer) = writer::<ControllerStatus>(node, instance, &board, &name, 2)?;
+        let (entries, writer) =
+            writer::<ControllerStatus>(node, instance, &board, &name, 2, GENERATIONS)?;
         Ok(Self {
             entries,
             _writer: writer,
@@ -660,7 +747,7 @@ impl StatusRx {
         for (slot, &source) in slots.iter_mut().zip(sources) {
             let name = status_board_name(instance, source);
             let board = status_board(node, instance, source)?;
-            let (entries, reader) = reader_all::<ControllerStatus>(&board, &name, 2)?;
+            let (entries, reader) = reader_all::<ControllerStatus>(&board, &name, 2, GENERATIONS)?;
             *slot = Some(StatusReader {
                 source,
                 entries,

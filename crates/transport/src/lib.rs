@@ -149,9 +149,18 @@ impl PortId {
     pub fn publisher(value: u128) -> Self {
         Self(value & !BOARD_TAG)
     }
-    /// The command board of `source`.
+    /// The (plain) command board of `source`.
     pub fn board(source: u32) -> Self {
-        Self(BOARD_TAG | u128::from(source))
+        Self::board_at(source, 0)
+    }
+    /// Board `index` of `source`: its keyed board of controller start `index`
+    /// (`torqueloop_proto::bind`); index 0 is also the plain board.
+    pub fn board_at(source: u32, index: u32) -> Self {
+        Self(BOARD_TAG | (u128::from(index) << 32) | u128::from(source))
+    }
+    /// The board index of a board port ([`PortId::board_at`]); `None` for a pub/sub publisher.
+    pub fn board_index(self) -> Option<u32> {
+        (self.0 & BOARD_TAG != 0).then_some((self.0 >> 32) as u32)
     }
     /// The raw value (what `Bindings::admit` takes as `port`).
     pub fn value(self) -> u128 {
@@ -360,6 +369,26 @@ impl CommandWriter {
             Transport::PubSub => Self::PubSub(pubsub::CommandTx::open(node, instance, source)?),
         })
     }
+
+    /// Opens the keyed command board `name` of `source` (`torqueloop_proto::bind`): blackboard
+    /// only, since a publish-subscribe service cannot be bound to one writer.
+    pub fn open_keyed(
+        transport: Transport,
+        node: &iceoryx2::node::Node<Service>,
+        instance: &str,
+        source: u32,
+        name: &str,
+    ) -> Result<Self, TransportError> {
+        match transport {
+            Transport::Blackboard => Ok(Self::Blackboard(blackboard::CommandTx::open_keyed(
+                node, instance, source, name,
+            )?)),
+            Transport::PubSub => Err(TransportError::Service {
+                service: name.to_owned(),
+                reason: "a run key binds a controller to a board of its own, which needs ipc.transport = \"blackboard\" (the default)".into(),
+            }),
+        }
+    }
 }
 
 impl CommandTx for CommandWriter {
@@ -403,6 +432,18 @@ impl CommandReader {
             Transport::Blackboard => Self::Blackboard(blackboard::CommandRx::new(instance)?),
             Transport::PubSub => Self::PubSub(pubsub::CommandRx::open(node, instance)?),
         })
+    }
+
+    /// Watches `source` on its keyed boards ([`blackboard::CommandRx::watch_keyed`]);
+    /// blackboard only.
+    pub fn watch_keyed(&mut self, source: u32, names: &[String]) -> Result<(), TransportError> {
+        match self {
+            Self::Blackboard(b) => b.watch_keyed(source, names),
+            Self::PubSub(_) => Err(TransportError::Service {
+                service: names.first().cloned().unwrap_or_default(),
+                reason: "a run key binds a controller to a board of its own, which needs ipc.transport = \"blackboard\" (the default)".into(),
+            }),
+        }
     }
 }
 

@@ -22,6 +22,14 @@ pub struct HandoverArgs {
     /// (at most one minute of cycles at the plant's period).
     #[arg(long, default_value_t = 400)]
     pub window_cycles: u32,
+    /// The standby's process id: a plant bound to its controllers (`torqueloop run`, or
+    /// --key-file/--expect-controller) hands over only to the process named here.
+    #[arg(long, value_name = "PID")]
+    pub pid: Option<u32>,
+    /// The run key to ask with, as the instance owner (default: the one `torqueloop run` keeps
+    /// for the instance, if it runs).
+    #[arg(long, value_name = "FILE")]
+    pub key_file: Option<std::path::PathBuf>,
     #[command(flatten)]
     pub client: crate::client::ClientArgs,
 }
@@ -36,7 +44,8 @@ pub fn run(args: &HandoverArgs) -> anyhow::Result<ExitCode> {
         to_source: args.to_source,
         at_seq: crate::client::check_at_seq(args.at_seq)?,
         window_cycles: args.window_cycles,
-        reserved: 0,
+        standby_pid: args.pid.unwrap_or(0),
+        owner_token: owner_token(&instance, args.key_file.as_deref())?,
     };
     let until = args.client.deadline();
     // The plant answers once the handover took effect or the window ran out; it refuses a
@@ -48,4 +57,20 @@ pub fn run(args: &HandoverArgs) -> anyhow::Result<ExitCode> {
     let answer = torqueloop_proto::request::handover_answer(args.to_source, &response);
     answer.print(args.client.json);
     Ok(ExitCode::from(answer.exit_code()))
+}
+
+/// The owner token of the run key in `key_file`, or of the launcher's key for `instance` if it
+/// runs; all zero without either (a plant that is not bound to a key needs none).
+pub fn owner_token(instance: &str, key_file: Option<&std::path::Path>) -> anyhow::Result<[u8; 16]> {
+    let path = match key_file {
+        Some(p) => p.to_path_buf(),
+        None => {
+            let p = torqueloop_rt::process::InstanceLock::key_path(instance);
+            if !p.exists() {
+                return Ok([0; 16]);
+            }
+            p
+        }
+    };
+    Ok(torqueloop_proto::bind::RunKey::read(&path)?.owner_token())
 }

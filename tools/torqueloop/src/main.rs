@@ -59,6 +59,8 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // A run's files (and a replay's, a plot's) are the owner's only, whatever the umask.
+    torqueloop_rt::process::owner_only_files();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Sim(args) => sim_cmd::run(&args),

@@ -48,6 +48,20 @@ pub const SUPERVISOR_MAX_RESTARTS: u32 = 10;
 const PLANT_STOP_GRACE: Duration = Duration::from_secs(10);
 /// How long the controller and the supervisor have to stop after SIGTERM.
 const STOP_GRACE: Duration = Duration::from_secs(5);
+/// The wait before a dead process's first restart; each further restart of it waits twice as
+/// long as the one before, up to [`RESTART_BACKOFF_MAX`].
+pub const RESTART_BACKOFF_FIRST: Duration = Duration::from_millis(100);
+/// The longest wait before a restart.
+pub const RESTART_BACKOFF_MAX: Duration = Duration::from_secs(2);
+/// `--max-restarts` at most: each controller start writes a keyed board of its own, and the
+/// plant opens them all at start-up.
+pub const MAX_CONTROLLER_RESTARTS: u32 = torqueloop_plant::trust::MAX_BOARDS_PER_SOURCE - 1;
+
+/// The wait before restart number `n` (1 for the first) of one process.
+pub fn restart_backoff(n: u32) -> Duration {
+    let doublings = n.saturating_sub(1).min(16);
+    (RESTART_BACKOFF_FIRST * (1u32 << doublings)).min(RESTART_BACKOFF_MAX)
+}
 
 /// When the launcher brings a dead controller back.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -88,8 +102,9 @@ pub struct RunArgs {
     /// Bring a dead controller back (`on-failure`) or leave the plant on safe torque (`never`).
     #[arg(long, value_enum, default_value_t = RestartPolicy::OnFailure)]
     pub restart: RestartPolicy,
-    /// Restarts of the controller allowed in one run (with `--restart on-failure`).
-    #[arg(long, value_name = "N", default_value_t = 3)]
+    /// Restarts of the controller allowed in one run (with `--restart on-failure`; at most 63).
+    #[arg(long, value_name = "N", default_value_t = 3,
+          value_parser = clap::value_parser!(u32).range(0..=i64::from(MAX_CONTROLLER_RESTARTS)))]
     pub max_restarts: u32,
     /// Record the run to FILE (MCAP) instead of run.mcap in the run directory.
     #[arg(long, value_name = "FILE")]
@@ -115,6 +130,12 @@ struct RestartRecord {
     status: String,
     /// Whether a new one was started.
     restarted: bool,
+    /// Why not, when it was not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    not_restarted_because: Option<String>,
+    /// Seconds waited before the new one was started (the restart backoff).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    backoff_s: Option<f64>,
 }
 
 /// The supervisor's stdin: the launcher's stdin is forwarded to whichever supervisor runs, so
@@ -131,6 +152,9 @@ struct Proc {
     /// It stopped and the run goes on without it.
     done: bool,
     restarts: u32,
+    /// It stopped and will be started again at this instant (the restart backoff); the index
+    /// of the report's restart record to complete then.
+    pending: Option<(Instant, usize)>,
 }
 
 impl Proc {
@@ -210,6 +234,7 @@ fn spawn(
         log,
         done: false,
         restarts: 0,
+        pending: None,
     })
 }
 
@@ -287,17 +312,22 @@ enum Ending {
     Interrupted,
     /// The plant died or failed: the message says how.
     PlantFailed(String),
+    /// The launched controller could not be started before the loop began: the plant was
+    /// stopped before its first cycle.
+    NoController(String),
     /// A second signal: every child was killed.
     Killed,
 }
 
 /// Watches the children until the run ends, restarting the supervisor and (by policy) the
 /// controller; `restarts` collects every restart made or declined.
+#[allow(clippy::too_many_arguments)]
 fn watch(
     procs: &mut [Proc],
     args: &RunArgs,
     instance: &str,
     dir: &Path,
+    key_file: &Path,
     shutdown: &Shutdown,
     feed: &Feed,
     restarts: &mut Vec<RestartRecord>,
@@ -345,6 +375,39 @@ fn watch(
             .iter_mut()
             .filter(|p| !p.done && p.name != nodes::PLANT)
         {
+            if let Some((at, record)) = p.pending {
+                if stopping.is_some() {
+                    p.done = true;
+                    p.pending = None;
+                    continue;
+                }
+                if Instant::now() < at {
+                    continue;
+                }
+                p.pending = None;
+                let a = next_args(p, key_file);
+                let limit = restart_limit(p.name, args);
+                match start(p.name, &a, dir, p.terminal, true, feed) {
+                    Ok((child, _)) => {
+                        p.child = child;
+                        p.args = a;
+                        p.restarts += 1;
+                        restarts[record].restarted = true;
+                        eprintln!(
+                            "torqueloop: restarted {} ({} of {limit}) after {:.2} s",
+                            p.name,
+                            p.restarts,
+                            restarts[record].backoff_s.unwrap_or(0.0)
+                        );
+                    }
+                    Err(e) => {
+                        eprintln!("torqueloop: {} could not be restarted: {e:#}", p.name);
+                        restarts[record].not_restarted_because = Some(format!("{e:#}"));
+                        p.done = true;
+                    }
+                }
+                continue;
+            }
             let Some(status) = p.child.try_wait()? else {
                 continue;
             };
@@ -363,24 +426,24 @@ fn watch(
                 continue;
             }
             let at_s = started.elapsed().as_secs_f64();
-            let (allowed, limit, why_not) = if p.name == nodes::SUPERVISOR {
-                (true, SUPERVISOR_MAX_RESTARTS, "")
+            let allowed = p.name == nodes::SUPERVISOR || args.restart == RestartPolicy::OnFailure;
+            let limit = restart_limit(p.name, args);
+            let why_not = if p.name == nodes::SUPERVISOR {
+                ""
             } else {
-                (
-                    args.restart == RestartPolicy::OnFailure,
-                    args.max_restarts,
-                    "; the plant holds, then applies safe torque",
-                )
+                "; the plant holds, then applies safe torque"
             };
             let mut record = RestartRecord {
                 process: p.name,
                 at_s,
                 status: describe(status),
                 restarted: false,
+                not_restarted_because: None,
+                backoff_s: None,
             };
             if !allowed || p.restarts >= limit {
                 let reason = if allowed {
-                    format!("it was restarted {limit} times already")
+                    format!("it was restarted {limit} times already (--max-restarts)")
                 } else {
                     "--restart never".to_string()
                 };
@@ -390,36 +453,114 @@ fn watch(
                     record.status,
                     p.tail()
                 );
+                record.not_restarted_because = Some(reason);
                 p.done = true;
                 restarts.push(record);
                 continue;
             }
-            let mut a = p.args.clone();
-            if p.name == nodes::SUPERVISOR && !a.iter().any(|x| x == "--resume") {
-                a.push("--resume".into());
-            }
-            match start(p.name, &a, dir, p.terminal, true, feed) {
-                Ok((child, _)) => {
-                    p.child = child;
-                    p.args = a;
-                    p.restarts += 1;
-                    record.restarted = true;
-                    eprintln!(
-                        "torqueloop: {} stopped at {at_s:.2} s ({}); restarted it ({} of {limit})",
-                        p.name, record.status, p.restarts
-                    );
-                }
-                Err(e) => {
-                    eprintln!(
-                        "torqueloop: {} stopped at {at_s:.2} s ({}) and could not be restarted: {e:#}",
-                        p.name, record.status
-                    );
-                    p.done = true;
-                }
-            }
+            // Back off, so that a process that cannot start does not spin through its budget.
+            let backoff = restart_backoff(p.restarts + 1);
+            record.backoff_s = Some(backoff.as_secs_f64());
+            eprintln!(
+                "torqueloop: {} stopped at {at_s:.2} s ({}); restarting it in {:.2} s{why_not} meanwhile",
+                p.name,
+                record.status,
+                backoff.as_secs_f64()
+            );
             restarts.push(record);
+            p.pending = Some((Instant::now() + backoff, restarts.len() - 1));
+        }
+        // The launched controller is gone for good before the loop began: nothing would drive
+        // the arm, so the loop never starts.
+        if let Some(c) = procs
+            .iter()
+            .find(|p| p.name == nodes::CONTROLLER && p.done && p.pending.is_none())
+        {
+            if stopping.is_none() && !dir.join(PLANT_JSON).exists() {
+                let why = format!(
+                    "torqueloop-controller could not start, so the loop was not started (the drives stay at zero torque):\n{}",
+                    c.tail()
+                );
+                let _ = signal_process(procs[plant].child.id(), true);
+                return Ok(Ending::NoController(why));
+            }
         }
         std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// Restarts allowed for `name` in one run.
+fn restart_limit(name: &str, args: &RunArgs) -> u32 {
+    if name == nodes::SUPERVISOR {
+        SUPERVISOR_MAX_RESTARTS
+    } else {
+        args.max_restarts
+    }
+}
+
+/// The arguments of `p`'s next start: a supervisor resumes its files; a controller writes the
+/// next keyed board (each start has its own, so a restart can neither be raced nor run out of
+/// writer generations).
+fn next_args(p: &Proc, key_file: &Path) -> Vec<String> {
+    let mut a = p.args.clone();
+    if p.name == nodes::SUPERVISOR && !a.iter().any(|x| x == "--resume") {
+        a.push("--resume".into());
+    }
+    if p.name == nodes::CONTROLLER {
+        a = controller_args(&strip_board(a), key_file, p.restarts + 1);
+    }
+    a
+}
+
+/// `args` without `--key-file F --board N`.
+fn strip_board(args: Vec<String>) -> Vec<String> {
+    let mut out = Vec::with_capacity(args.len());
+    let mut it = args.into_iter();
+    while let Some(a) = it.next() {
+        if a == "--key-file" || a == "--board" {
+            it.next();
+        } else {
+            out.push(a);
+        }
+    }
+    out
+}
+
+/// The controller's arguments for its start number `board` (0 first) of this run.
+fn controller_args(base: &[String], key_file: &Path, board: u32) -> Vec<String> {
+    let mut a = base.to_vec();
+    a.extend([
+        "--key-file".to_string(),
+        key_file.display().to_string(),
+        "--board".to_string(),
+        board.to_string(),
+    ]);
+    a
+}
+
+/// The run key of one launch: an owner-only file beside the instance lock, removed when the
+/// run ends (a key left by a launcher that was killed is replaced: the lock is ours).
+struct KeyFile {
+    path: PathBuf,
+}
+
+impl KeyFile {
+    fn create(instance: &str) -> anyhow::Result<(Self, torqueloop_proto::bind::RunKey)> {
+        let path = InstanceLock::key_path(instance);
+        let key = torqueloop_proto::bind::RunKey::generate().context("cannot make a run key")?;
+        match fs::remove_file(&path) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => return Err(e).with_context(|| format!("cannot remove {}", path.display())),
+        }
+        key.write_new(&path)?;
+        Ok((Self { path }, key))
+    }
+}
+
+impl Drop for KeyFile {
+    fn drop(&mut self) {
+        let _ = fs::remove_file(&self.path);
     }
 }
 
@@ -446,6 +587,15 @@ fn merged_report(dir: &Path, supervised: bool, plant_required: bool) -> anyhow::
         report.insert("overruns".into(), json!(p.overruns));
         report.insert("publish_failures".into(), json!(p.publish_failures));
         report.insert("sample_resends".into(), json!(p.sample_resends));
+        report.insert("bound".into(), json!(p.bound));
+        report.insert("unbound_commands".into(), json!(p.unbound_commands));
+        report.insert("foreign_writers".into(), json!(p.foreign_writers));
+        report.insert("uncontrolled".into(), json!(p.uncontrolled));
+        report.insert(
+            "uncontrolled_not_listed".into(),
+            json!(p.uncontrolled_not_listed),
+        );
+        report.insert("ended_in_control".into(), json!(p.ended_in_control));
     }
     let supervisor: Option<SupervisorFile> = if supervised {
         read_json_if_present(&dir.join(SUPERVISOR_JSON))
@@ -508,6 +658,9 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     }
     .load()?;
     cfg.check_conditions()?;
+    if cfg.ipc.transport != torqueloop_config::TransportKind::Blackboard {
+        bail!("torqueloop run binds the plant to the controller it starts, which needs ipc.transport = \"blackboard\" (the default); the publish-subscribe transport is for processes started by hand (docs/running.md)");
+    }
     let instance = cfg.ipc.instance.clone();
     // Before anything is written or started: a second run must not touch the first one.
     let _lock = claim_instance(&instance)?;
@@ -516,6 +669,10 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
         None => std::env::temp_dir().join(format!("torqueloop-run-{}", std::process::id())),
     };
     fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    // Every sample, command and the configuration are in there: the owner's only.
+    torqueloop_rt::process::owner_only_dir(&dir)
+        .with_context(|| format!("cannot make {} owner-only", dir.display()))?;
+    let (key_file, _key) = KeyFile::create(&instance)?;
     let config_path = dir.join("config.toml");
     fs::write(&config_path, cfg.to_toml()?)?;
     let mut base = vec!["--config".to_string(), config_path.display().to_string()];
@@ -544,11 +701,27 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
                 forward_stdin(Arc::clone(&feed));
             }
         }
-        procs.push(spawn(nodes::CONTROLLER, base.clone(), &dir, false, &feed)?);
+        procs.push(spawn(
+            nodes::CONTROLLER,
+            controller_args(&base, &key_file.path, 0),
+            &dir,
+            false,
+            &feed,
+        )?);
         let mut a = base.clone();
         if supervised {
             a.push("--wait-supervisor".into());
         }
+        // The plant applies only the keyed boards written by this launcher's children: one
+        // board per controller start the run allows.
+        a.extend([
+            "--key-file".to_string(),
+            key_file.path.display().to_string(),
+            "--boards-per-source".to_string(),
+            (args.max_restarts + 1).to_string(),
+            "--controllers-of".to_string(),
+            std::process::id().to_string(),
+        ]);
         if let Some(file) = &args.record {
             let file = std::path::absolute(file).unwrap_or_else(|_| file.clone());
             a.extend(["--record".to_string(), file.display().to_string()]);
@@ -559,6 +732,7 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
             args,
             &instance,
             &dir,
+            &key_file.path,
             &shutdown,
             &feed,
             &mut restarts,
@@ -580,7 +754,7 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     let interrupted = matches!(ending, Ending::Interrupted);
     let failure = match ending {
         Ending::Finished | Ending::Interrupted => None,
-        Ending::PlantFailed(why) => Some(why),
+        Ending::PlantFailed(why) | Ending::NoController(why) => Some(why),
         Ending::Killed => {
             return Ok(Outcome {
                 report: None,
@@ -606,6 +780,11 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
             None => return Err(e),
         },
     };
+    let budget_spent = restarts
+        .as_array()
+        .into_iter()
+        .flatten()
+        .any(|r| r["process"] == nodes::CONTROLLER && r["restarted"] == json!(false));
     report["restarts"] = restarts;
     if interrupted {
         report["interrupted"] = json!(true);
@@ -613,6 +792,26 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     if let Some(why) = &failure {
         report["plant_failure"] = json!(why);
     }
+    // A run that lost control never exits 0: it ended without a valid command applied, or its
+    // controller died and was not brought back.
+    let ended_uncontrolled = report["ended_in_control"] == json!(false);
+    let mut lost = Vec::new();
+    if ended_uncontrolled {
+        lost.push("it ended at safe torque, after 0.1 s or more without a valid command");
+    }
+    if budget_spent {
+        lost.push("the controller died and was not restarted");
+    }
+    let control_lost = (!lost.is_empty()).then(|| {
+        format!(
+            "the run lost control of the arm: {}; see `uncontrolled` and `restarts` in the report",
+            lost.join(", and ")
+        )
+    });
+    if let Some(why) = &control_lost {
+        report["control_lost"] = json!(why);
+    }
+    let failure = failure.or(control_lost);
     if args.out.is_some() && failure.is_none() {
         crate::plot_cmd::draw(&dir, &torqueloop_report::Stage::ALL)?;
     }
@@ -726,6 +925,39 @@ pub fn print_report(report: &Value) -> anyhow::Result<()> {
                 "not restarted"
             }
         );
+    }
+    for w in report["foreign_writers"].as_array().into_iter().flatten() {
+        println!(
+            "not applied:    {} written by {} (pid {}), not a controller this run started",
+            w["board"].as_str().unwrap_or("?"),
+            w["name"].as_str().unwrap_or("?"),
+            w["pid"]
+        );
+    }
+    let spans = report["uncontrolled"]
+        .as_array()
+        .map_or(&[][..], Vec::as_slice);
+    for u in spans.iter().take(8) {
+        println!(
+            "no control:     seqs {}..={} ({} held, {} at safe torque{}): {}",
+            u["from_seq"],
+            u["to_seq"],
+            u["held_cycles"],
+            u["safe_torque_cycles"],
+            if u["open"] == json!(true) {
+                ", to the end"
+            } else {
+                ""
+            },
+            u["cause"].as_str().unwrap_or("?")
+        );
+    }
+    let more = spans.len().saturating_sub(8) as u64 + num("uncontrolled_not_listed");
+    if more > 0 {
+        println!("no control:     {more} more periods (report.json lists them)");
+    }
+    if let Some(why) = report["control_lost"].as_str() {
+        println!("CONTROL LOST:   {why}");
     }
     if let Some(dir) = report["out_dir"].as_str() {
         println!("files:          {dir}");

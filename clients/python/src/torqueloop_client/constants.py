@@ -117,6 +117,8 @@ class RejectReason(IntFlag):
     VERSION = 1 << 4
     #: Its source id is bound to another publisher (or its publisher to another id).
     IMPOSTOR = 1 << 5
+    #: Its board's writer is not a process the plant is bound to (run key, expected pid).
+    UNBOUND = 1 << 6
 
 
 class NoticeKind(IntEnum):

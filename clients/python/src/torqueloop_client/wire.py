@@ -207,7 +207,12 @@ class SwitchResponse(WireStruct):
 
 
 class HandoverRequest(WireStruct):
-    """A request to hand the loop to another controller process (24 bytes)."""
+    """A request to hand the loop to another controller process (40 bytes).
+
+    A plant bound to a run key (``torqueloop run``) needs ``standby_pid`` (the process to hand
+    over to) and ``owner_token`` (the first 16 bytes of SHA-256 of
+    ``"torqueloop-owner:" + key_hex``, see docs/protocol.md).
+    """
 
     _type_name_ = "torqueloop::HandoverRequest"
     _fields_ = [
@@ -215,7 +220,8 @@ class HandoverRequest(WireStruct):
         ("to_source", u32),
         ("at_seq", u64),
         ("window_cycles", u32),
-        ("reserved", u32),
+        ("standby_pid", u32),
+        ("owner_token", ctypes.c_uint8 * 16),
     ]
 
     def __init__(self, **fields):

@@ -1,0 +1,512 @@
+//! Whose board the plant applies when it is bound: the plant checks the process behind the
+//! writer of every command board it watches against what it was told at start (the run key's
+//! keyed boards, the expected controllers' pids, the children of the launcher) and what an
+//! authorised handover admitted since.
+//!
+//! The hard thread reads one atomic per board ([`TrustTable::trusted`]); a helper thread
+//! ([`spawn_watch`]) lists the boards' writers every [`WATCH_PERIOD`], finds the process
+//! behind each (iceoryx2 node id → node → pid, and the pid's parent from `/proc`), and moves
+//! each board through [`BoardState`]. A board's commands are applied only while it is
+//! [`BoardState::Trusted`]; a writer that is not allowed is named once on stderr and in
+//! plant.json (`foreign_writers`).
+//!
+//! A keyed board (`torqueloop_proto::bind`) has one writer entry, taken for good by the first
+//! writer: once a bound controller took it nobody else can write it, and when that controller
+//! is gone the board is retired (its successor writes the next board). A plain board (a plant
+//! given only `--expect-controller`) keeps its eight writer generations, so between a bound
+//! controller's death and the next listing (≤ [`WATCH_PERIOD`]) a process that takes its writer
+//! could be applied: the run key closes that window.
+
+use crate::startup;
+use iceoryx2::prelude::{CallbackProgression, PortFactory as _};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use torqueloop_proto::bind::{keyed_command_board_name, RunKey};
+use torqueloop_report::artifacts::{ForeignWriter, PlantFile};
+use torqueloop_transport::{blackboard, PortId};
+
+/// How often the helper lists the boards' writers (a restarted controller is applied within
+/// about this long after it took its board).
+pub const WATCH_PERIOD: Duration = Duration::from_millis(10);
+/// How often a bound plant looks for writers on the plain boards of its sources (which it
+/// never reads), to name them.
+pub const PLAIN_BOARD_PERIOD: Duration = Duration::from_millis(500);
+/// Boards a source may have at most (controller starts of one run: `--max-restarts` + 1).
+pub const MAX_BOARDS_PER_SOURCE: u32 = 64;
+
+/// What the plant was told about who may drive the arm.
+#[derive(Debug, Clone, Default)]
+pub struct Binding {
+    /// The run key: read the keyed boards (`torqueloop_proto::bind`) instead of the plain ones.
+    pub key: Option<RunKey>,
+    /// Keyed boards per source (controller starts the run allows).
+    pub boards_per_source: u32,
+    /// Processes allowed to write any watched board (`--expect-controller`).
+    pub expected_pids: Vec<u32>,
+    /// Children of this process are allowed (`--controllers-of`: the launcher's pid).
+    pub children_of: Option<u32>,
+}
+
+impl Binding {
+    /// Whether the plant is bound at all (otherwise any writer of a watched board is applied,
+    /// as the unbound protocol says).
+    pub fn enabled(&self) -> bool {
+        self.key.is_some() || !self.expected_pids.is_empty() || self.children_of.is_some()
+    }
+
+    /// Whether a pid rule applies (otherwise the key alone binds: any writer of a keyed board).
+    fn has_pid_rule(&self) -> bool {
+        !self.expected_pids.is_empty() || self.children_of.is_some()
+    }
+
+    /// The boards to watch for `source` on `instance`: its keyed boards, or its plain one.
+    pub fn boards(&self, instance: &str, source: u32) -> Vec<String> {
+        match &self.key {
+            Some(key) => (0..self.boards_per_source.max(1))
+                .map(|i| keyed_command_board_name(instance, source, &key.board_tag(source, i)))
+                .collect(),
+            None => vec![blackboard::command_board_name(instance, source)],
+        }
+    }
+}
+
+/// Where a watched board stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum BoardState {
+    /// No writer verified yet: not applied.
+    Unknown = 0,
+    /// Its writer is a process the plant is bound to: applied.
+    Trusted = 1,
+    /// Its writer is not allowed: not applied, named.
+    Foreign = 2,
+    /// A keyed board whose bound writer has gone: never applied again.
+    Retired = 3,
+}
+
+impl BoardState {
+    fn from_u8(v: u8) -> Self {
+        match v {
+            1 => Self::Trusted,
+            2 => Self::Foreign,
+            3 => Self::Retired,
+            _ => Self::Unknown,
+        }
+    }
+}
+
+/// One watched board, as the helper and the hard thread share it.
+#[derive(Debug)]
+pub struct BoardTrust {
+    /// Its port id ([`PortId::board_at`]).
+    pub port: PortId,
+    /// Its source.
+    pub source: u32,
+    /// Its service name.
+    pub name: String,
+    /// Whether it is keyed (one writer entry, retired after its writer).
+    pub keyed: bool,
+    state: AtomicU8,
+}
+
+impl BoardTrust {
+    /// Where it stands now.
+    pub fn state(&self) -> BoardState {
+        BoardState::from_u8(self.state.load(Ordering::Acquire))
+    }
+    fn set(&self, s: BoardState) {
+        self.state.store(s as u8, Ordering::Release);
+    }
+
+    /// Sets the state by hand (tests of the loop's side).
+    #[doc(hidden)]
+    pub fn set_for_test(&self, s: BoardState) {
+        self.set(s);
+    }
+}
+
+/// The watched boards and where each stands. Fixed at start-up.
+#[derive(Debug)]
+pub struct TrustTable {
+    boards: Vec<BoardTrust>,
+}
+
+impl TrustTable {
+    /// The boards of `sources` that `binding` watches on `instance`, none trusted yet.
+    pub fn new(binding: &Binding, instance: &str, sources: &[u32]) -> Self {
+        let boards = sources
+            .iter()
+            .flat_map(|&source| {
+                binding
+                    .boards(instance, source)
+                    .into_iter()
+                    .enumerate()
+                    .map(move |(i, name)| BoardTrust {
+                        port: PortId::board_at(source, i as u32),
+                        source,
+                        name,
+                        keyed: binding.key.is_some(),
+                        state: AtomicU8::new(BoardState::Unknown as u8),
+                    })
+            })
+            .collect();
+        Self { boards }
+    }
+
+    /// Whether commands from `port` may be applied. Cost: a scan of the watched boards (a few
+    /// dozen at most) and one atomic load; no allocation, no lock.
+    #[inline]
+    pub fn trusted(&self, port: PortId) -> bool {
+        self.state(port) == BoardState::Trusted
+    }
+
+    /// Where the board of `port` stands ([`BoardState::Foreign`] for a port not watched).
+    /// Same cost as [`TrustTable::trusted`].
+    #[inline]
+    pub fn state(&self, port: PortId) -> BoardState {
+        self.boards
+            .iter()
+            .find(|b| b.port == port)
+            .map_or(BoardState::Foreign, BoardTrust::state)
+    }
+
+    /// Boards of `source` that are trusted now (the startup check counts them as its
+    /// controllers).
+    pub fn trusted_of(&self, source: u32) -> usize {
+        self.boards
+            .iter()
+            .filter(|b| b.source == source && b.state() == BoardState::Trusted)
+            .count()
+    }
+
+    /// The watched boards.
+    pub fn boards(&self) -> &[BoardTrust] {
+        &self.boards
+    }
+}
+
+/// Standbys an authorised handover request admitted: (source, pid). Written by the handover
+/// worker, read by the helper; never touched by the hard thread.
+pub type Admissions = Arc<Mutex<Vec<(u32, u32)>>>;
+
+/// The foreign writers seen so far, for plant.json (bounded).
+#[derive(Debug, Default)]
+pub struct ForeignLog {
+    /// The first [`PlantFile::MAX_LISTED`].
+    pub listed: Vec<ForeignWriter>,
+}
+
+impl ForeignLog {
+    fn note(&mut self, w: ForeignWriter) {
+        if self.listed.len() < PlantFile::MAX_LISTED
+            && !self
+                .listed
+                .iter()
+                .any(|o| o.board == w.board && o.pid == w.pid)
+        {
+            eprintln!(
+                "plant: {} is written by {} (pid {}), which is not a controller this plant is bound to: its commands are never applied",
+                w.board, w.name, w.pid
+            );
+            self.listed.push(w);
+        }
+    }
+}
+
+/// A writer's process, as the helper found it.
+#[derive(Debug, Clone)]
+struct Writer {
+    name: String,
+    pid: u32,
+    /// Allowed by the start-up rules (expected pid, child of the launcher, or the key alone).
+    by_rule: bool,
+}
+
+/// The parent of `pid`, from `/proc/<pid>/stat` (`None` if it is gone).
+pub fn parent_of(pid: u32) -> Option<u32> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // "pid (comm) state ppid …": comm may hold spaces and parentheses; the last ')' ends it.
+    let rest = &stat[stat.rfind(')')? + 1..];
+    rest.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// The helper: what it keeps between listings.
+struct Watch {
+    instance: String,
+    binding: Binding,
+    table: Arc<TrustTable>,
+    admitted: Admissions,
+    foreign: Arc<Mutex<ForeignLog>>,
+    started: Instant,
+    /// The boards, opened on the helper's own node (in table order).
+    boards: Vec<Option<blackboard::Board>>,
+    /// The writer node each trusted board was bound to.
+    bound_node: Vec<Option<u128>>,
+    /// Processes behind node ids seen.
+    writers: HashMap<u128, Writer>,
+    node: iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    last_plain: Instant,
+}
+
+fn open_existing(
+    node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
+    name: &str,
+) -> Option<blackboard::Board> {
+    let service_name: iceoryx2::service::service_name::ServiceName = name.try_into().ok()?;
+    node.service_builder(&service_name)
+        .blackboard_opener::<u64>()
+        .max_readers(blackboard::COMMAND_MAX_READERS)
+        .max_nodes(blackboard::MAX_NODES)
+        .open()
+        .ok()
+}
+
+fn writer_ids(board: &blackboard::Board) -> Vec<u128> {
+    let mut ids = Vec::new();
+    board.dynamic_config().list_writers(|w| {
+        ids.push(w.node_id.value());
+        CallbackProgression::Continue
+    });
+    ids
+}
+
+impl Watch {
+    fn writer(&mut self, id: u128) -> Option<Writer> {
+        if let Some(w) = self.writers.get(&id) {
+            return Some(w.clone());
+        }
+        let node = torqueloop_proto::ipc::live_nodes(&self.instance, |_| true)
+            .into_iter()
+            .find(|n| n.id == id)?;
+        let by_rule = !self.binding.has_pid_rule()
+            || self.binding.expected_pids.contains(&node.pid)
+            || self
+                .binding
+                .children_of
+                .is_some_and(|p| parent_of(node.pid) == Some(p));
+        let w = Writer {
+            name: node.name,
+            pid: node.pid,
+            by_rule,
+        };
+        self.writers.insert(id, w.clone());
+        Some(w)
+    }
+
+    fn admitted(&self, source: u32, pid: u32) -> bool {
+        self.admitted
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .contains(&(source, pid))
+    }
+
+    fn name_foreign(&self, board: &str, source: u32, w: &Writer) {
+        self.foreign
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .note(ForeignWriter {
+                board: board.to_owned(),
+                source,
+                name: w.name.clone(),
+                pid: w.pid,
+                first_seen_s: self.started.elapsed().as_secs_f64(),
+            });
+    }
+
+    fn poll(&mut self) {
+        let table = self.table.clone();
+        for (i, b) in table.boards.iter().enumerate() {
+            let (source, keyed, name) = (b.source, b.keyed, b.name.clone());
+            if self.boards[i].is_none() {
+                self.boards[i] = open_existing(&self.node, &name);
+            }
+            let Some(board) = &self.boards[i] else {
+                continue;
+            };
+            let ids = writer_ids(board);
+            let state = b.state();
+            let Some(&id) = ids.first() else {
+                if state == BoardState::Trusted {
+                    // Its controller left: a keyed board is never written again; a plain board
+                    // waits for a writer to verify.
+                    b.set(if keyed {
+                        BoardState::Retired
+                    } else {
+                        BoardState::Unknown
+                    });
+                    self.bound_node[i] = None;
+                } else if state == BoardState::Foreign {
+                    b.set(BoardState::Unknown);
+                }
+                continue;
+            };
+            let Some(w) = self.writer(id) else {
+                // Its node is not alive (being cleaned up): nothing new can come from it.
+                continue;
+            };
+            let allowed = w.by_rule || self.admitted(source, w.pid);
+            match state {
+                BoardState::Retired => {
+                    if self.bound_node[i] != Some(id) {
+                        self.name_foreign(&name, source, &w);
+                    }
+                }
+                BoardState::Trusted if self.bound_node[i] == Some(id) => {
+                    if !allowed {
+                        b.set(BoardState::Foreign);
+                        self.bound_node[i] = None;
+                    }
+                }
+                BoardState::Trusted => {
+                    // Another writer replaced the bound one between two listings.
+                    b.set(if keyed {
+                        BoardState::Retired
+                    } else {
+                        BoardState::Unknown
+                    });
+                    self.bound_node[i] = None;
+                    if !allowed {
+                        self.name_foreign(&name, source, &w);
+                    }
+                }
+                BoardState::Unknown | BoardState::Foreign => {
+                    if allowed {
+                        self.bound_node[i] = Some(id);
+                        b.set(BoardState::Trusted);
+                    } else {
+                        b.set(BoardState::Foreign);
+                        self.name_foreign(&name, source, &w);
+                    }
+                }
+            }
+        }
+        if self.binding.key.is_some() && self.last_plain.elapsed() >= PLAIN_BOARD_PERIOD {
+            self.last_plain = Instant::now();
+            self.name_plain_writers();
+        }
+    }
+
+    /// A bound plant never reads its sources' plain boards; whoever writes one is named.
+    fn name_plain_writers(&mut self) {
+        let mut sources: Vec<u32> = self.table.boards.iter().map(|b| b.source).collect();
+        sources.dedup();
+        for source in sources {
+            let name = blackboard::command_board_name(&self.instance, source);
+            let Some(board) = open_existing(&self.node, &name) else {
+                continue;
+            };
+            for id in writer_ids(&board) {
+                if let Some(w) = self.writer(id) {
+                    self.name_foreign(&name, source, &w);
+                }
+            }
+        }
+    }
+}
+
+/// Starts the helper for `table`; returns its stop flag and handle. It keeps off `loop_cores`.
+pub fn spawn_watch(
+    instance: &str,
+    binding: Binding,
+    table: Arc<TrustTable>,
+    admitted: Admissions,
+    foreign: Arc<Mutex<ForeignLog>>,
+    loop_cores: Vec<i64>,
+) -> std::io::Result<(Arc<AtomicBool>, std::thread::JoinHandle<()>)> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let instance = instance.to_owned();
+    let thread = std::thread::Builder::new().name("trust".into()).spawn({
+        let stop = stop.clone();
+        move || {
+            if torqueloop_rt::host::keep_off(&loop_cores).is_err() {
+                eprintln!("plant: no core off the loop's for the trust thread");
+            }
+            let node = match torqueloop_proto::ipc::node(&instance, "torqueloop-plant-trust") {
+                Ok(n) => n,
+                Err(e) => {
+                    // Nothing is ever trusted: the plant applies no command (fail closed).
+                    eprintln!("plant: {e}; no controller can be verified, so none is applied");
+                    return;
+                }
+            };
+            let n = table.boards.len();
+            let mut w = Watch {
+                instance,
+                binding,
+                table,
+                admitted,
+                foreign,
+                started: Instant::now(),
+                boards: (0..n).map(|_| None).collect(),
+                bound_node: vec![None; n],
+                writers: HashMap::new(),
+                node,
+                last_plain: Instant::now() - PLAIN_BOARD_PERIOD,
+            };
+            while !stop.load(Ordering::Relaxed) {
+                w.poll();
+                std::thread::sleep(WATCH_PERIOD);
+            }
+        }
+    })?;
+    Ok((stop, thread))
+}
+
+/// Peers for the start-up check of a bound plant: its controllers are the trusted boards of
+/// the active source.
+pub fn peers(table: &TrustTable, active: u32, base: startup::Peers) -> startup::Peers {
+    startup::Peers {
+        controllers: table.trusted_of(active),
+        ..base
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_parent_of_this_process_is_read_from_proc() {
+        // SAFETY: getppid has no preconditions and cannot fail.
+        let ppid = unsafe { libc::getppid() } as u32;
+        assert_eq!(parent_of(std::process::id()), Some(ppid));
+        assert_eq!(parent_of(u32::MAX - 1), None);
+    }
+
+    #[test]
+    fn a_bound_plant_watches_one_keyed_board_per_controller_start_and_trusts_none_at_first() {
+        let key = RunKey::from_hex("000102030405060708090a0b0c0d0e0f").unwrap();
+        let binding = Binding {
+            key: Some(key.clone()),
+            boards_per_source: 3,
+            children_of: Some(1),
+            ..Default::default()
+        };
+        assert!(binding.enabled());
+        let table = TrustTable::new(&binding, "lab", &[1, 2]);
+        assert_eq!(table.boards().len(), 6);
+        let b = &table.boards()[4];
+        assert_eq!(b.source, 2);
+        assert_eq!(
+            b.name,
+            format!("torqueloop/lab/command/2/{}", key.board_tag(2, 1))
+        );
+        assert_eq!(b.port, PortId::board_at(2, 1));
+        assert!(table.boards().iter().all(|b| !table.trusted(b.port)));
+        b.set(BoardState::Trusted);
+        assert!(table.trusted(PortId::board_at(2, 1)));
+        assert!(!table.trusted(PortId::board_at(2, 0)));
+        assert_eq!(table.trusted_of(2), 1);
+        assert!(!Binding::default().enabled());
+        assert_eq!(
+            Binding {
+                expected_pids: vec![7],
+                ..Default::default()
+            }
+            .boards("lab", 1),
+            vec!["torqueloop/lab/command/1".to_string()]
+        );
+    }
+}

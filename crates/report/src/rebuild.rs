@@ -218,6 +218,16 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
     if let Some(p) = &plant {
         report.insert("impostor_commands".into(), json!(p.impostor_commands));
         report.insert("records_dropped".into(), json!(p.records_dropped));
+        // Who drove the arm, and every period without control.
+        report.insert("bound".into(), json!(p.bound));
+        report.insert("unbound_commands".into(), json!(p.unbound_commands));
+        report.insert("foreign_writers".into(), json!(p.foreign_writers));
+        report.insert("uncontrolled".into(), json!(p.uncontrolled));
+        report.insert(
+            "uncontrolled_not_listed".into(),
+            json!(p.uncontrolled_not_listed),
+        );
+        report.insert("ended_in_control".into(), json!(p.ended_in_control));
     }
     let cut_short = match &plant {
         None => Some("the run left no plant.json: the plant was killed before its first second"),

@@ -55,8 +55,10 @@ pub struct LadderArgs {
     #[arg(long, default_value_t = 10.0)]
     pub seconds: f64,
     /// Loop transports, each run as `--set ipc.transport=<t>`. When the build has no
-    /// `ipc.transport` key the loop runs once per rate with its only transport.
-    #[arg(long, value_delimiter = ',', default_value = "blackboard,pubsub")]
+    /// `ipc.transport` key the loop runs once per rate with its only transport. (`torqueloop
+    /// run` binds its plant to the controller it starts, which only the blackboard can do:
+    /// `pubsub` is refused there; its floor is still measured.)
+    #[arg(long, value_delimiter = ',', default_value = "blackboard")]
     pub transports: Vec<String>,
     /// Rates stepped through for the highest rate whose loop deadline-miss rate stays within the
     /// OS baseline's (Hz), comma-separated; `none` skips the search.

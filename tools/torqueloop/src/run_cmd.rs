@@ -587,15 +587,6 @@ fn merged_report(dir: &Path, supervised: bool, plant_required: bool) -> anyhow::
         report.insert("overruns".into(), json!(p.overruns));
         report.insert("publish_failures".into(), json!(p.publish_failures));
         report.insert("sample_resends".into(), json!(p.sample_resends));
-        report.insert("bound".into(), json!(p.bound));
-        report.insert("unbound_commands".into(), json!(p.unbound_commands));
-        report.insert("foreign_writers".into(), json!(p.foreign_writers));
-        report.insert("uncontrolled".into(), json!(p.uncontrolled));
-        report.insert(
-            "uncontrolled_not_listed".into(),
-            json!(p.uncontrolled_not_listed),
-        );
-        report.insert("ended_in_control".into(), json!(p.ended_in_control));
     }
     let supervisor: Option<SupervisorFile> = if supervised {
         read_json_if_present(&dir.join(SUPERVISOR_JSON))

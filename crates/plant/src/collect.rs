@@ -293,7 +293,7 @@ mod tests {
             Verdict::Unverified,
             "not verified yet: neither applied nor refused"
         );
-        table.boards()[0].set_for_test(BoardState::Foreign);
+        table.set_for_test(0, BoardState::Foreign);
         let v = port_verdict(&cmd(3, 1), board, &mut bindings, &Nobody, Some(&table), 0);
         assert_eq!(v, Verdict::Unbound, "its writer is not bound");
         let mut s = sources();

@@ -402,7 +402,12 @@ pub fn run(
         }
         let mut collected = Collection::new(seq, sources.wanted(seq));
         loop {
-            command_rx.drain(|cmd, port| {
+            let boards = |source| {
+                trust_table
+                    .as_ref()
+                    .map_or(u64::MAX, |t| t.readable(source))
+            };
+            command_rx.drain_where(boards, |cmd, port| {
                 let verdict = collect::port_verdict(
                     cmd,
                     port,

@@ -109,6 +109,8 @@ pub struct BoardTrust {
     /// Whether it is keyed (one writer entry, retired after its writer).
     pub keyed: bool,
     state: AtomicU8,
+    /// Whether the helper has seen a writer on it (before that the loop does not read it).
+    written: AtomicBool,
 }
 
 impl BoardTrust {
@@ -118,24 +120,28 @@ impl BoardTrust {
     }
     fn set(&self, s: BoardState) {
         self.state.store(s as u8, Ordering::Release);
-    }
-
-    /// Sets the state by hand (tests of the loop's side).
-    #[doc(hidden)]
-    pub fn set_for_test(&self, s: BoardState) {
-        self.set(s);
+        if s == BoardState::Trusted {
+            self.written.store(true, Ordering::Release);
+        }
     }
 }
 
 /// The watched boards and where each stands. Fixed at start-up.
 #[derive(Debug)]
 pub struct TrustTable {
+    /// Source by source, board by board: board i of `sources[j]` is `boards[j * per + i]`.
     boards: Vec<BoardTrust>,
+    sources: Vec<u32>,
+    per: usize,
+    /// Per source (in `sources` order), the boards the loop reads: bit i set once board i had a
+    /// writer, cleared when it is retired.
+    readable: Vec<std::sync::atomic::AtomicU64>,
 }
 
 impl TrustTable {
     /// The boards of `sources` that `binding` watches on `instance`, none trusted yet.
     pub fn new(binding: &Binding, instance: &str, sources: &[u32]) -> Self {
+        let per = binding.boards(instance, 0).len();
         let boards = sources
             .iter()
             .flat_map(|&source| {
@@ -149,14 +155,64 @@ impl TrustTable {
                         name,
                         keyed: binding.key.is_some(),
                         state: AtomicU8::new(BoardState::Unknown as u8),
+                        written: AtomicBool::new(false),
                     })
             })
             .collect();
-        Self { boards }
+        Self {
+            boards,
+            sources: sources.to_vec(),
+            per,
+            readable: sources
+                .iter()
+                .map(|_| std::sync::atomic::AtomicU64::new(0))
+                .collect(),
+        }
     }
 
-    /// Whether commands from `port` may be applied. Cost: a scan of the watched boards (a few
-    /// dozen at most) and one atomic load; no allocation, no lock.
+    /// The boards of `source` the loop reads, as a bit mask for `CommandRx::drain_where`: those
+    /// that had a writer and are not retired (a keyed board of a later controller start, or of
+    /// a controller gone, is skipped, so the loop's poll costs the same however many restarts
+    /// the run allows). Cost: a compare per watched source and one atomic load.
+    #[inline]
+    pub fn readable(&self, source: u32) -> u64 {
+        self.sources
+            .iter()
+            .position(|&s| s == source)
+            .map_or(0, |j| self.readable[j].load(Ordering::Acquire))
+    }
+
+    /// Sets board `i`'s state by hand (tests and benchmarks of the loop's side).
+    #[doc(hidden)]
+    pub fn set_for_test(&self, i: usize, s: BoardState) {
+        self.boards[i].set(s);
+        self.refresh_readable(i);
+    }
+
+    /// Updates board `i`'s bit of the loop's read mask from its state.
+    fn refresh_readable(&self, i: usize) {
+        let (j, bit) = (i / self.per, 1u64 << (i % self.per));
+        let b = &self.boards[i];
+        if b.written.load(Ordering::Acquire) && b.state() != BoardState::Retired {
+            self.readable[j].fetch_or(bit, Ordering::AcqRel);
+        } else {
+            self.readable[j].fetch_and(!bit, Ordering::AcqRel);
+        }
+    }
+
+    /// The board of `port`, found by arithmetic (its source's position, its index).
+    #[inline]
+    fn board(&self, port: PortId) -> Option<&BoardTrust> {
+        let source = port.board_source()?;
+        let index = port.board_index()? as usize;
+        let j = self.sources.iter().position(|&s| s == source)?;
+        (index < self.per)
+            .then(|| self.boards.get(j * self.per + index))
+            .flatten()
+    }
+
+    /// Whether commands from `port` may be applied. Cost: a few compares and one atomic load;
+    /// no allocation, no lock.
     #[inline]
     pub fn trusted(&self, port: PortId) -> bool {
         self.state(port) == BoardState::Trusted
@@ -166,9 +222,7 @@ impl TrustTable {
     /// Same cost as [`TrustTable::trusted`].
     #[inline]
     pub fn state(&self, port: PortId) -> BoardState {
-        self.boards
-            .iter()
-            .find(|b| b.port == port)
+        self.board(port)
             .map_or(BoardState::Foreign, BoardTrust::state)
     }
 
@@ -342,6 +396,7 @@ impl Watch {
                 }
                 continue;
             };
+            b.written.store(true, Ordering::Release);
             let Some(w) = self.writer(id) else {
                 // Its node is not alive (being cleaned up): nothing new can come from it.
                 continue;
@@ -381,6 +436,9 @@ impl Watch {
                     }
                 }
             }
+        }
+        for i in 0..table.boards.len() {
+            table.refresh_readable(i);
         }
         if self.binding.key.is_some() && self.last_plain.elapsed() >= PLAIN_BOARD_PERIOD {
             self.last_plain = Instant::now();
@@ -495,10 +553,21 @@ mod tests {
         );
         assert_eq!(b.port, PortId::board_at(2, 1));
         assert!(table.boards().iter().all(|b| !table.trusted(b.port)));
+        assert_eq!(table.readable(2), 0, "nobody wrote one yet");
+        b.set(BoardState::Trusted);
+        table.refresh_readable(4);
+        assert_eq!(table.readable(2), 0b10, "board 1 of source 2");
+        assert_eq!(table.readable(1), 0);
+        b.set(BoardState::Retired);
+        table.refresh_readable(4);
+        assert_eq!(table.readable(2), 0, "a retired board is not read");
+        assert!(!table.trusted(PortId::board_at(2, 1)));
         b.set(BoardState::Trusted);
         assert!(table.trusted(PortId::board_at(2, 1)));
         assert!(!table.trusted(PortId::board_at(2, 0)));
         assert_eq!(table.trusted_of(2), 1);
+        assert!(!table.trusted(PortId::board_at(2, 3)), "no such board");
+        assert!(!table.trusted(PortId::board_at(9, 0)), "no such source");
         assert!(!Binding::default().enabled());
         assert_eq!(
             Binding {

@@ -584,18 +584,29 @@ impl CommandRx {
 
 impl crate::CommandRx for CommandRx {
     #[inline]
-    fn drain(&mut self, mut f: impl FnMut(&TorqueCommand, PortId)) -> usize {
+    fn drain(&mut self, f: impl FnMut(&TorqueCommand, PortId)) -> usize {
+        self.drain_where(|_| u64::MAX, f)
+    }
+    #[inline]
+    fn drain_where(
+        &mut self,
+        boards: impl Fn(u32) -> u64,
+        mut f: impl FnMut(&TorqueCommand, PortId),
+    ) -> usize {
         let mut n = 0;
-        for b in self
-            .slots
-            .iter_mut()
-            .flatten()
-            .flat_map(|w| w.boards.iter_mut())
-        {
-            for (follower, entry) in b.followers.iter_mut().zip(&b.entries) {
-                if let Some(cmd) = follower.poll(entry, |c| (c.seq, c.send_ns)) {
-                    f(&cmd, b.port);
-                    n += 1;
+        for w in self.slots.iter_mut().flatten() {
+            let mut mask = boards(w.source);
+            while mask != 0 {
+                let i = mask.trailing_zeros() as usize;
+                mask &= mask - 1;
+                let Some(b) = w.boards.get_mut(i) else {
+                    break;
+                };
+                for (follower, entry) in b.followers.iter_mut().zip(&b.entries) {
+                    if let Some(cmd) = follower.poll(entry, |c| (c.seq, c.send_ns)) {
+                        f(&cmd, b.port);
+                        n += 1;
+                    }
                 }
             }
         }

@@ -223,6 +223,18 @@ pub trait CommandRx {
     /// through, and returns how many. Never blocks. Cost: blackboard: one atomic load per
     /// watched source, plus a 112-byte copy per new command; pub/sub: drains the queue.
     fn drain(&mut self, f: impl FnMut(&TorqueCommand, PortId)) -> usize;
+    /// [`CommandRx::drain`], reading of each watched source only the boards whose bit is set in
+    /// `boards(source)` (bit i: board i, [`PortId::board_at`]; a bound plant skips boards nobody
+    /// may write yet, and retired ones). Pub/sub has no boards: all of it. Cost: blackboard: one
+    /// call of `boards` per source and one atomic load per board read.
+    fn drain_where(
+        &mut self,
+        boards: impl Fn(u32) -> u64,
+        f: impl FnMut(&TorqueCommand, PortId),
+    ) -> usize {
+        let _ = boards;
+        self.drain(f)
+    }
     /// Controllers able to send now: blackboard: watched boards with a writer; pub/sub:
     /// publishers on the command service. A few atomic loads per source.
     fn writers(&self) -> usize;
@@ -451,6 +463,14 @@ impl CommandRx for CommandReader {
     #[inline]
     fn drain(&mut self, f: impl FnMut(&TorqueCommand, PortId)) -> usize {
         dispatch!(self, p => p.drain(f))
+    }
+    #[inline]
+    fn drain_where(
+        &mut self,
+        boards: impl Fn(u32) -> u64,
+        f: impl FnMut(&TorqueCommand, PortId),
+    ) -> usize {
+        dispatch!(self, p => p.drain_where(boards, f))
     }
     fn writers(&self) -> usize {
         dispatch!(self, p => p.writers())

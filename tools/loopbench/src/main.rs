@@ -9,6 +9,8 @@
 //! * `loopbench ladder` — the floor ladder at the loop's cadence (raw shm, bare iceoryx2 pub/sub
 //!   and blackboard ping-pongs, then the loop per transport) and the highest rate within the OS
 //!   baseline's deadline-miss rate (see `ladder.rs`);
+//! * `loopbench bind` — what binding the plant to its controllers (`torqueloop run`'s keyed
+//!   boards and trust lookup) costs its command poll, beside an unbound plant's (see `bind.rs`);
 //! * `loopbench recording` — the MCAP recording's cost on the hard threads (realtime and
 //!   lockstep, recording off / on), its bytes per cycle, and replay speed (see `recording.rs`).
 //!
@@ -23,6 +25,7 @@ use std::process::Command;
 use std::sync::atomic::{AtomicU64, Ordering};
 use torqueloop_rt::monotonic_ns;
 
+mod bind;
 mod ladder;
 mod recording;
 
@@ -35,6 +38,16 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Cmd {
+    /// The plant's command poll bound (keyed boards, trust lookup) vs unbound (plain boards),
+    /// alternating in one process.
+    Bind {
+        /// Commands per layout.
+        #[arg(long, default_value_t = 200_000)]
+        commands: u64,
+        /// Keyed boards per source (`--max-restarts` + 1; 4 by default).
+        #[arg(long, default_value_t = 4)]
+        boards_per_source: u32,
+    },
     /// Lockstep cycles per second for spin, hybrid and event waits.
     Lockstep {
         /// Simulated seconds per run (400 cycles each).
@@ -999,6 +1012,10 @@ fn main() -> anyhow::Result<()> {
             roundtrip("hybrid", 5.0, 200_000)
         }
         Cmd::Pong { path } => pong(&path),
+        Cmd::Bind {
+            commands,
+            boards_per_source,
+        } => bind::bind(commands, boards_per_source),
         Cmd::Ladder(args) => ladder::ladder(&args),
         Cmd::Recording(args) => recording::recording(&args),
         Cmd::LadderPong(args) => ladder::pong_main(&args),

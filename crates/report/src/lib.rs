@@ -139,9 +139,18 @@ impl fmt::Display for Stage {
     }
 }
 
-/// A histogram for loop latencies: 1 ns to 60 s at 3 significant digits.
+/// A histogram for loop latencies: 1 ns to 60 s at 3 significant digits (27,648 counts,
+/// 216 KiB), resident from the start.
+///
+/// Its counts are allocated zeroed, which the kernel maps as untouched zero pages: without the
+/// clear below, each page became resident only when a rare value first landed in one of its
+/// buckets, so a long run's RSS crept up for hours (about 0.6 kB/s in the plant) with its heap
+/// flat. Writing every count once makes the pages resident now; the optimiser cannot drop the
+/// writes (`black_box`: it cannot know the memory is zero).
 pub fn histogram() -> Histogram<u64> {
-    Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds")
+    let mut h = Histogram::new_with_bounds(1, 60_000_000_000, 3).expect("valid bounds");
+    std::hint::black_box(&mut h).clear();
+    h
 }
 
 /// Records `v` (ns) clamped into the histogram's range (0 is recorded as 1 ns).

@@ -551,3 +551,39 @@ fn every_file_of_a_run_is_the_owners_only_whatever_the_umask() {
     }
     cleanup(&inst, &dir);
 }
+
+#[test]
+fn the_supervisors_live_line_names_a_process_it_does_not_apply() {
+    let inst = instance("live");
+    let dir = temp_dir("ca-live");
+    let rogue = Rogue::start("squat", &inst, 1);
+    // Realtime with the live line on (no --quiet): one line a second on stdout.
+    let out = run(binary("torqueloop")
+        .args(["run", "--mode", "realtime", "--duration", "2.5"])
+        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+        .arg(&dir));
+    let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let pid = rogue.pid();
+    drop(rogue);
+    let named =
+        format!("NOT APPLIED (not bound): torqueloop/{inst}/command/1 by rogue (pid {pid})");
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.starts_with("T+") && l.contains(&named)),
+        "the live line names it:\n{stdout}"
+    );
+    // And so does the text report.
+    assert!(
+        stdout.contains(&format!(
+            "not applied:    torqueloop/{inst}/command/1 written by rogue (pid {pid})"
+        )),
+        "{stdout}"
+    );
+    cleanup(&inst, &dir);
+}

@@ -71,7 +71,9 @@ impl Drop for Rogue {
 }
 
 /// `torqueloop run --json --quiet --set ipc.instance=<inst> --out <dir> <extra>`, in its own
-/// process group.
+/// process group. `run` captures its output; a spawned one ([`spawn_launcher`]) has its stdout
+/// discarded (the report is in report.json: a piped stdout nobody reads would block the
+/// launcher on a large report) and stderr piped.
 fn launcher(inst: &str, dir: &Path, extra: &[&str]) -> Command {
     let mut cmd = binary("torqueloop");
     cmd.args([
@@ -84,10 +86,17 @@ fn launcher(inst: &str, dir: &Path, extra: &[&str]) -> Command {
     .arg("--out")
     .arg(dir)
     .args(extra)
-    .stdout(Stdio::piped())
-    .stderr(Stdio::piped())
     .process_group(0);
     cmd
+}
+
+/// [`launcher`], started.
+fn spawn_launcher(inst: &str, dir: &Path, extra: &[&str]) -> Child {
+    launcher(inst, dir, extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
 }
 
 /// No applied command of the run was the rogue's: its u never appears in the trajectory.
@@ -161,9 +170,7 @@ fn a_process_holding_command_1_before_the_run_never_drives_the_arm_and_is_named(
 fn a_process_that_takes_the_next_controllers_boards_cannot_drive_and_the_run_fails_saying_so() {
     let inst = instance("race");
     let dir = temp_dir("ca-race");
-    let mut launch = launcher(&inst, &dir, &["--mode", "realtime", "--duration", "5"])
-        .spawn()
-        .unwrap();
+    let mut launch = spawn_launcher(&inst, &dir, &["--mode", "realtime", "--duration", "5"]);
     let ctl = wait_for_child(launch.id(), CONTROLLER, Duration::from_secs(20));
     let _guard = KillOnDrop(vec![launch.id(), ctl]);
     std::thread::sleep(Duration::from_millis(1500));
@@ -216,27 +223,58 @@ fn a_process_that_takes_the_next_controllers_boards_cannot_drive_and_the_run_fai
     cleanup(&inst, &dir);
 }
 
+/// Waits until 10 samples in a row say their previous period applied a command (neither held
+/// nor at safe torque): a controller drives the arm.
+fn wait_until_controlled(
+    samples: &std::cell::RefCell<torqueloop_transport::blackboard::SensorRx>,
+    after_kill: u32,
+) {
+    use torqueloop_transport::SensorRx as _;
+    const NOT_APPLIED: u32 =
+        torqueloop_proto::sensor_status::HELD | torqueloop_proto::sensor_status::SAFE_TORQUE;
+    let until = Instant::now() + Duration::from_secs(15);
+    let mut in_a_row = 0;
+    while in_a_row < 10 {
+        assert!(
+            Instant::now() < until,
+            "no controller drove the arm after kill {after_kill}"
+        );
+        match samples.borrow_mut().receive() {
+            Some(s) if s.status & NOT_APPLIED == 0 => in_a_row += 1,
+            Some(_) => in_a_row = 0,
+            None => std::thread::sleep(Duration::from_micros(200)),
+        }
+    }
+}
+
 #[test]
 fn nine_controller_crashes_are_each_restarted_on_a_board_of_their_own() {
     let inst = instance("nine");
     let dir = temp_dir("ca-nine");
-    let mut launch = launcher(
+    let mut launch = spawn_launcher(
         &inst,
         &dir,
         &[
             "--mode",
             "realtime",
             "--duration",
-            "20",
+            "25",
             "--max-restarts",
             "9",
         ],
-    )
-    .spawn()
-    .unwrap();
+    );
     let mut guard = KillOnDrop(vec![launch.id()]);
     let mut ctl = wait_for_child(launch.id(), CONTROLLER, Duration::from_secs(20));
-    std::thread::sleep(Duration::from_millis(1000));
+    let node = torqueloop_proto::ipc::node(&inst, "watcher").unwrap();
+    let samples = std::cell::RefCell::new(
+        torqueloop_transport::blackboard::SensorRx::open(
+            &node,
+            &inst,
+            torqueloop_transport::SensorOptions { event: false },
+        )
+        .unwrap(),
+    );
+    wait_until_controlled(&samples, 0);
     for kill in 1..=9 {
         guard.0.push(ctl);
         Command::new("kill")
@@ -256,8 +294,8 @@ fn nine_controller_crashes_are_each_restarted_on_a_board_of_their_own() {
             assert!(Instant::now() < until, "no controller after kill {kill}");
             std::thread::sleep(Duration::from_millis(10));
         }
-        // Let it take its board and close the loop.
-        std::thread::sleep(Duration::from_millis(200));
+        // Until it drives the arm: 10 samples in a row say the period before was applied.
+        wait_until_controlled(&samples, kill);
     }
     let status = wait_with_timeout(&mut launch, Duration::from_secs(40));
     let mut err = String::new();
@@ -271,10 +309,17 @@ fn nine_controller_crashes_are_each_restarted_on_a_board_of_their_own() {
         "{restarts:?}"
     );
     assert_eq!(report["ended_in_control"], true, "{report}");
-    // Each crash is a period without control, and the loop closed again after each.
+    // Each crash is a period without control of at least its back-off (0.1 s: 40 cycles), and
+    // the loop closed again after each (a late command here and there is a period too).
     let spans = report["uncontrolled"].as_array().unwrap();
-    assert!(spans.len() >= 9, "{spans:?}");
-    assert!(spans.iter().all(|s| s["open"] == false), "{spans:?}");
+    let outages: Vec<_> = spans
+        .iter()
+        .filter(|s| s["to_seq"].as_u64().unwrap() - s["from_seq"].as_u64().unwrap() >= 39)
+        .collect();
+    assert!(outages.len() >= 9, "{spans:?}");
+    drop(samples);
+    drop(node);
+    assert!(outages.iter().all(|s| s["open"] == false), "{spans:?}");
     let flags: Vec<u32> = {
         let csv = Csv::read(&dir.join("cycles.csv"));
         (0..csv.rows.len()).map(|i| csv.get(i, "flags")).collect()
@@ -291,9 +336,7 @@ fn nine_controller_crashes_are_each_restarted_on_a_board_of_their_own() {
 fn a_handover_needs_the_owner_and_a_named_process_and_a_copier_never_drives() {
     let inst = instance("copy");
     let dir = temp_dir("ca-copy");
-    let mut launch = launcher(&inst, &dir, &["--mode", "realtime", "--duration", "8"])
-        .spawn()
-        .unwrap();
+    let mut launch = spawn_launcher(&inst, &dir, &["--mode", "realtime", "--duration", "8"]);
     let ctl = wait_for_child(launch.id(), CONTROLLER, Duration::from_secs(20));
     let mut guard = KillOnDrop(vec![launch.id(), ctl]);
     std::thread::sleep(Duration::from_millis(1000));

@@ -219,8 +219,10 @@ pub fn channel_recording(
         unbound_commands: 0,
         foreign_writers: Vec::new(),
         bound: false,
-        uncontrolled: Vec::new(),
+        uncontrolled: Vec::with_capacity(PlantFile::MAX_UNCONTROLLED),
         uncontrolled_not_listed: 0,
+        uncontrolled_periods: 0,
+        uncontrolled_cycles: 0,
         ended_in_control: false,
     };
     Ok((
@@ -452,19 +454,30 @@ impl Recorder {
                 self.in_span = true;
                 self.span_start = r.seq;
                 self.span_rejected = 0;
-                if s.uncontrolled.len() < PlantFile::MAX_LISTED {
-                    s.uncontrolled.push(UncontrolledSpan {
-                        from_seq: r.seq,
-                        to_seq: r.seq,
-                        held_cycles: 0,
-                        safe_torque_cycles: 0,
-                        cause: uncontrolled_cause(0),
-                        open: true,
-                    });
-                } else {
+                // A bounded list that keeps what matters on a long run: when it is full the
+                // shortest period listed gives way (counted), so the longest outages and the
+                // latest period stay listed, in seq order.
+                if s.uncontrolled.len() >= PlantFile::MAX_UNCONTROLLED {
+                    let shortest = (0..s.uncontrolled.len())
+                        .min_by_key(|&i| {
+                            let u = &s.uncontrolled[i];
+                            u.to_seq - u.from_seq
+                        })
+                        .unwrap_or(0);
+                    s.uncontrolled.remove(shortest);
                     s.uncontrolled_not_listed += 1;
                 }
+                s.uncontrolled.push(UncontrolledSpan {
+                    from_seq: r.seq,
+                    to_seq: r.seq,
+                    held_cycles: 0,
+                    safe_torque_cycles: 0,
+                    cause: uncontrolled_cause(0),
+                    open: true,
+                });
+                s.uncontrolled_periods += 1;
             }
+            s.uncontrolled_cycles += 1;
             if let Some(u) = s.uncontrolled.last_mut().filter(|u| u.open) {
                 u.to_seq = r.seq;
                 u.held_cycles += u64::from(r.flags & cycle_flags::HELD != 0);
@@ -674,6 +687,49 @@ mod tests {
             !s.ended_in_control,
             "the run ended inside a period without control"
         );
+    }
+
+    #[test]
+    fn a_long_run_lists_its_longest_periods_without_control_and_counts_them_all() {
+        let (mut tx, rx) = channel(&cfg(), None, true).unwrap();
+        let recorder = std::thread::spawn(move || rx.run());
+        let held = cycle_flags::HELD | cycle_flags::DEADLINE_MISSED;
+        // 300 one-cycle misses, one 10-cycle outage among them, then more misses.
+        let mut k = 0;
+        for i in 0..300u64 {
+            let len = if i == 100 { 10 } else { 1 };
+            for _ in 0..len {
+                tx.send(row(k, held));
+                k += 1;
+            }
+            tx.send(row(k, cycle_flags::APPLIED));
+            k += 1;
+        }
+        drop(tx);
+        let s = recorder
+            .join()
+            .unwrap()
+            .unwrap()
+            .finish([0.0; 2], Allocations::default())
+            .unwrap();
+        assert_eq!(s.uncontrolled.len(), PlantFile::MAX_UNCONTROLLED);
+        assert_eq!(s.uncontrolled_periods, 300);
+        assert_eq!(s.uncontrolled_cycles, 309);
+        assert_eq!(
+            s.uncontrolled_not_listed,
+            300 - PlantFile::MAX_UNCONTROLLED as u64
+        );
+        assert!(
+            s.uncontrolled.iter().any(|u| u.to_seq - u.from_seq == 9),
+            "the long outage stays listed"
+        );
+        assert!(
+            s.uncontrolled
+                .windows(2)
+                .all(|w| w[0].from_seq < w[1].from_seq),
+            "in seq order"
+        );
+        assert!(s.ended_in_control);
     }
 
     #[test]

@@ -33,6 +33,8 @@ pub const WATCH_PERIOD: Duration = Duration::from_millis(10);
 /// How often a bound plant looks for writers on the plain boards of its sources (which it
 /// never reads), to name them.
 pub const PLAIN_BOARD_PERIOD: Duration = Duration::from_millis(500);
+/// Writers' processes the helper remembers (forgotten all at once past this).
+const WRITERS_REMEMBERED: usize = 256;
 /// Boards a source may have at most (controller starts of one run: `--max-restarts` + 1).
 pub const MAX_BOARDS_PER_SOURCE: u32 = 64;
 
@@ -345,6 +347,11 @@ impl Watch {
             pid: node.pid,
             by_rule,
         };
+        // Bounded, whatever a process that keeps making writers does: the bound writers are
+        // kept in `bound_node` and looked up again when needed.
+        if self.writers.len() >= WRITERS_REMEMBERED {
+            self.writers.clear();
+        }
         self.writers.insert(id, w.clone());
         Some(w)
     }

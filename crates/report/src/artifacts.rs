@@ -304,12 +304,20 @@ pub struct PlantFile {
     /// controllers' commands are applied.
     #[serde(default)]
     pub bound: bool,
-    /// Every period without control, in order (the first [`PlantFile::MAX_LISTED`]).
+    /// The periods without control, in seq order: all of them up to
+    /// [`PlantFile::MAX_UNCONTROLLED`]; past that the shortest give way, so the longest and the
+    /// latest stay listed.
     #[serde(default)]
     pub uncontrolled: Vec<UncontrolledSpan>,
-    /// Periods without control after the first [`PlantFile::MAX_LISTED`] (counted only).
+    /// Periods without control that gave way in `uncontrolled` (counted only).
     #[serde(default)]
     pub uncontrolled_not_listed: u64,
+    /// Periods without control in the run, listed or not.
+    #[serde(default)]
+    pub uncontrolled_periods: u64,
+    /// Cycles without a valid command in the run (held or at safe torque).
+    #[serde(default)]
+    pub uncontrolled_cycles: u64,
     /// `false` when the run ended without control: at safe torque, at the end of at least
     /// 0.1 s without a valid command. A few late commands at the end (held over, or a cycle or
     /// two at safe torque on a loaded host) do not count.
@@ -366,8 +374,10 @@ pub struct PlantFile {
 impl PlantFile {
     /// Handovers and fallbacks listed one by one; more are counted.
     pub const MAX_HANDOVERS: usize = 1024;
-    /// Periods without control and foreign writers listed one by one; more are counted.
+    /// Foreign writers listed one by one.
     pub const MAX_LISTED: usize = 1024;
+    /// Periods without control listed one by one (the report stays small on a noisy host).
+    pub const MAX_UNCONTROLLED: usize = 64;
 }
 
 /// supervisor.json: the supervisor's view, rewritten every second while it runs.

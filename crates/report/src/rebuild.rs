@@ -227,6 +227,8 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
             "uncontrolled_not_listed".into(),
             json!(p.uncontrolled_not_listed),
         );
+        report.insert("uncontrolled_periods".into(), json!(p.uncontrolled_periods));
+        report.insert("uncontrolled_cycles".into(), json!(p.uncontrolled_cycles));
         report.insert("ended_in_control".into(), json!(p.ended_in_control));
     }
     let cut_short = match &plant {

@@ -377,6 +377,8 @@ fn watch(
         {
             if let Some((at, record)) = p.pending {
                 if stopping.is_some() {
+                    restarts[record].not_restarted_because =
+                        Some("the run was stopped during the restart back-off".into());
                     p.done = true;
                     p.pending = None;
                     continue;
@@ -945,7 +947,11 @@ pub fn print_report(report: &Value) -> anyhow::Result<()> {
     }
     let more = spans.len().saturating_sub(8) as u64 + num("uncontrolled_not_listed");
     if more > 0 {
-        println!("no control:     {more} more periods (report.json lists them)");
+        println!(
+            "no control:     {} periods, {} cycles in all ({more} more than shown; report.json lists the longest)",
+            num("uncontrolled_periods"),
+            num("uncontrolled_cycles")
+        );
     }
     if let Some(why) = report["control_lost"].as_str() {
         println!("CONTROL LOST:   {why}");

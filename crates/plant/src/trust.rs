@@ -18,7 +18,6 @@
 //! could be applied: the run key closes that window.
 
 use crate::startup;
-use iceoryx2::prelude::{CallbackProgression, PortFactory as _};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, AtomicU8, Ordering};
 use std::sync::{Arc, Mutex};
@@ -306,28 +305,6 @@ struct Watch {
     last_plain: Instant,
 }
 
-fn open_existing(
-    node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
-    name: &str,
-) -> Option<blackboard::Board> {
-    let service_name: iceoryx2::service::service_name::ServiceName = name.try_into().ok()?;
-    node.service_builder(&service_name)
-        .blackboard_opener::<u64>()
-        .max_readers(blackboard::COMMAND_MAX_READERS)
-        .max_nodes(blackboard::MAX_NODES)
-        .open()
-        .ok()
-}
-
-fn writer_ids(board: &blackboard::Board) -> Vec<u128> {
-    let mut ids = Vec::new();
-    board.dynamic_config().list_writers(|w| {
-        ids.push(w.node_id.value());
-        CallbackProgression::Continue
-    });
-    ids
-}
-
 impl Watch {
     fn writer(&mut self, id: u128) -> Option<Writer> {
         if let Some(w) = self.writers.get(&id) {
@@ -381,12 +358,12 @@ impl Watch {
         for (i, b) in table.boards.iter().enumerate() {
             let (source, keyed, name) = (b.source, b.keyed, b.name.clone());
             if self.boards[i].is_none() {
-                self.boards[i] = open_existing(&self.node, &name);
+                self.boards[i] = blackboard::open_existing_command_board(&self.node, &name);
             }
             let Some(board) = &self.boards[i] else {
                 continue;
             };
-            let ids = writer_ids(board);
+            let ids = blackboard::writer_node_ids(board);
             let state = b.state();
             let Some(&id) = ids.first() else {
                 if state == BoardState::Trusted {
@@ -459,10 +436,10 @@ impl Watch {
         sources.dedup();
         for source in sources {
             let name = blackboard::command_board_name(&self.instance, source);
-            let Some(board) = open_existing(&self.node, &name) else {
+            let Some(board) = blackboard::open_existing_command_board(&self.node, &name) else {
                 continue;
             };
-            for id in writer_ids(&board) {
+            for id in blackboard::writer_node_ids(&board) {
                 if let Some(w) = self.writer(id) {
                     self.name_foreign(&name, source, &w);
                 }

@@ -165,6 +165,29 @@ pub fn open_or_create_keys<T: ZeroCopySend + Copy + Default + 'static>(
     )))
 }
 
+/// The iceoryx2 node ids (`UniqueNodeId::value`) of `board`'s writers (at most one).
+/// Allocates: for helper threads and start-up.
+pub fn writer_node_ids(board: &Board) -> Vec<u128> {
+    let mut ids = Vec::new();
+    board.dynamic_config().list_writers(|w| {
+        ids.push(w.node_id.value());
+        iceoryx2::prelude::CallbackProgression::Continue
+    });
+    ids
+}
+
+/// Opens command board `name` if it exists (never creates it), with the command boards'
+/// limits; `None` if it does not exist or cannot be opened.
+pub fn open_existing_command_board(node: &Node<Service>, name: &str) -> Option<Board> {
+    let service_name: ServiceName = name.try_into().ok()?;
+    node.service_builder(&service_name)
+        .blackboard_opener::<u64>()
+        .max_readers(COMMAND_MAX_READERS)
+        .max_nodes(MAX_NODES)
+        .open()
+        .ok()
+}
+
 /// The writer of `board` and the entries of the first free generation (`per` entries per
 /// generation, keys `g·per … g·per + per − 1`), or [`TransportError::WriterTaken`] naming the
 /// holder. A holder that died is cleaned up (iceoryx2's dead-node detection) and the creation
@@ -195,14 +218,9 @@ fn writer<T: ZeroCopySend + Copy + 'static>(
     let writer = match created {
         Ok(w) => w,
         Err(WriterCreateError::ExceedsMaxSupportedWriters) => {
-            let mut ids = Vec::new();
-            board.dynamic_config().list_writers(|w| {
-                ids.push(w.node_id.value());
-                iceoryx2::prelude::CallbackProgression::Continue
-            });
             return Err(TransportError::WriterTaken {
                 service: name.to_owned(),
-                holders: crate::holders(instance, &ids),
+                holders: crate::holders(instance, &writer_node_ids(board)),
             });
         }
         Err(e) => return Err(port_error(format!("{e:?}"))),

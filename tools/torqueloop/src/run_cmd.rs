@@ -930,7 +930,13 @@ pub fn print_report(report: &Value) -> anyhow::Result<()> {
     let spans = report["uncontrolled"]
         .as_array()
         .map_or(&[][..], Vec::as_slice);
-    for u in spans.iter().take(8) {
+    // The eight longest, in seq order.
+    let len = |u: &Value| u["to_seq"].as_u64().unwrap_or(0) - u["from_seq"].as_u64().unwrap_or(0);
+    let mut shown: Vec<&Value> = spans.iter().collect();
+    shown.sort_by_key(|u| std::cmp::Reverse(len(u)));
+    shown.truncate(8);
+    shown.sort_by_key(|u| u["from_seq"].as_u64().unwrap_or(0));
+    for u in shown {
         println!(
             "no control:     seqs {}..={} ({} held, {} at safe torque{}): {}",
             u["from_seq"],

@@ -631,6 +631,22 @@ mod tests {
         torqueloop_config::Config::load_or_builtin(None, &[]).unwrap()
     }
 
+    /// The complete summary a lockstep recorder makes of `rows`.
+    fn summary_of(rows: Vec<Recorded>) -> PlantFile {
+        let (mut tx, rx) = channel(&cfg(), None, true).unwrap();
+        let recorder = std::thread::spawn(move || rx.run());
+        for r in rows {
+            tx.send(r);
+        }
+        drop(tx);
+        recorder
+            .join()
+            .unwrap()
+            .unwrap()
+            .finish([0.0; 2], Allocations::default())
+            .unwrap()
+    }
+
     #[test]
     fn a_stopped_recorder_never_blocks_even_a_lockstep_loop() {
         let (mut tx, rx) = channel(&cfg(), None, true).unwrap();
@@ -646,10 +662,9 @@ mod tests {
 
     #[test]
     fn every_period_without_control_is_listed_with_its_seqs_and_cause_and_an_open_one_at_the_end() {
-        let (mut tx, rx) = channel(&cfg(), None, true).unwrap();
-        let recorder = std::thread::spawn(move || rx.run());
         let held = cycle_flags::HELD | cycle_flags::DEADLINE_MISSED;
         let safe = cycle_flags::SAFE_TORQUE | cycle_flags::DEADLINE_MISSED;
+        let mut rows = Vec::new();
         // The last period lasts 0.1 s (40 cycles at 2.5 ms): the run ended without control.
         for k in 0..60u64 {
             let mut r = match k {
@@ -664,15 +679,9 @@ mod tests {
             } else {
                 0
             };
-            tx.send(r);
+            rows.push(r);
         }
-        drop(tx);
-        let s = recorder
-            .join()
-            .unwrap()
-            .unwrap()
-            .finish([0.0; 2], Allocations::default())
-            .unwrap();
+        let s = summary_of(rows);
         assert_eq!(s.uncontrolled.len(), 2, "{:?}", s.uncontrolled);
         let first = &s.uncontrolled[0];
         assert_eq!((first.from_seq, first.to_seq), (3, 7));
@@ -691,27 +700,17 @@ mod tests {
 
     #[test]
     fn a_long_run_lists_its_longest_periods_without_control_and_counts_them_all() {
-        let (mut tx, rx) = channel(&cfg(), None, true).unwrap();
-        let recorder = std::thread::spawn(move || rx.run());
         let held = cycle_flags::HELD | cycle_flags::DEADLINE_MISSED;
         // 300 one-cycle misses, one 10-cycle outage among them, then more misses.
-        let mut k = 0;
+        let mut rows = Vec::new();
         for i in 0..300u64 {
             let len = if i == 100 { 10 } else { 1 };
             for _ in 0..len {
-                tx.send(row(k, held));
-                k += 1;
+                rows.push(row(rows.len() as u64, held));
             }
-            tx.send(row(k, cycle_flags::APPLIED));
-            k += 1;
+            rows.push(row(rows.len() as u64, cycle_flags::APPLIED));
         }
-        drop(tx);
-        let s = recorder
-            .join()
-            .unwrap()
-            .unwrap()
-            .finish([0.0; 2], Allocations::default())
-            .unwrap();
+        let s = summary_of(rows);
         assert_eq!(s.uncontrolled.len(), PlantFile::MAX_UNCONTROLLED);
         assert_eq!(s.uncontrolled_periods, 300);
         assert_eq!(s.uncontrolled_cycles, 309);

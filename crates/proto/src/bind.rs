@@ -195,13 +195,14 @@ mod tests {
     #[test]
     fn tags_and_tokens_are_the_documented_sha256_derivations() {
         let key = RunKey::from_hex("000102030405060708090a0b0c0d0e0f").unwrap();
-        // SHA-256("torqueloop-board:000102030405060708090a0b0c0d0e0f:1:0"), as Python's
-        // hashlib computes it (docs/protocol.md).
-        let d = sha256(&[b"torqueloop-board:000102030405060708090a0b0c0d0e0f:1:0"]);
-        assert_eq!(key.board_tag(1, 0), hex(&d[..8]));
+        // Computed by another implementation (Python's hashlib), as docs/protocol.md tells a
+        // client to:
+        //   sha256(b"torqueloop-board:000102030405060708090a0b0c0d0e0f:1:0").hexdigest()[:16]
+        //   sha256(b"torqueloop-owner:000102030405060708090a0b0c0d0e0f").hexdigest()[:32]
+        assert_eq!(key.board_tag(1, 0), "e76fffa6820f944d");
         assert_ne!(key.board_tag(1, 0), key.board_tag(2, 0));
-        let t = sha256(&[b"torqueloop-owner:000102030405060708090a0b0c0d0e0f"]);
-        assert_eq!(&key.owner_token()[..], &t[..16]);
+        assert_ne!(key.board_tag(1, 0), key.board_tag(1, 1));
+        assert_eq!(hex(&key.owner_token()), "72d4e855749b9d601d8a631a0eed6047");
         assert!(
             !format!("{key:?}").contains("0001"),
             "the secret is never printed"

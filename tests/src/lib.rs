@@ -16,7 +16,7 @@ pub fn bin_dir() -> PathBuf {
 }
 
 /// Builds the workspace's binaries once per test process, in the profile and target directory
-/// the tests were built with.
+/// the tests were built with — unless nextest's setup script did before the tests started.
 ///
 /// `cargo test` and `cargo nextest run` build a package's binaries only for that package's own
 /// integration tests, so the binaries of the other packages these tests start may be missing or
@@ -25,6 +25,10 @@ pub fn bin_dir() -> PathBuf {
 fn ensure_built() {
     static BUILT: std::sync::OnceLock<()> = std::sync::OnceLock::new();
     BUILT.get_or_init(|| {
+        // `cargo nextest run`'s setup script (tests/build-bins.sh) built them before any test.
+        if std::env::var_os("TORQUELOOP_BINS_BUILT").is_some() {
+            return;
+        }
         let dir = bin_dir();
         let profile = dir.file_name().and_then(|n| n.to_str()).unwrap_or("debug");
         let target_dir = dir.parent().expect("target directory");
@@ -322,26 +326,63 @@ pub fn lockstep_report(preset: &str, inst: &str, extra: &[&str]) -> serde_json::
     json(&out)
 }
 
-/// Runs the Python program `script` with `args` (python3, the packages CI installs) and
-/// returns its stdout as JSON; panics with its stderr — and how to install what is missing —
-/// unless it succeeds. An interop test fails, never skips, without its independent reader.
+/// The interpreter of the tests' Python environment: a virtual environment under the target
+/// directory with the pinned independent readers of `tests/requirements.txt`, made by
+/// `tests/python-env.sh`. Under `cargo nextest run` its setup script made it before any test
+/// started and passed it as `TORQUELOOP_PYTHON`; under plain `cargo test` the first test to ask
+/// makes it (the script locks, so parallel tests wait for one maker). Never the system Python's
+/// packages.
+pub fn python_interpreter() -> PathBuf {
+    static PYTHON: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    PYTHON
+        .get_or_init(|| {
+            if let Some(p) = std::env::var_os("TORQUELOOP_PYTHON").filter(|p| !p.is_empty()) {
+                return PathBuf::from(p);
+            }
+            let script = workspace_root().join("tests/python-env.sh");
+            let out = Command::new(&script)
+                .env(
+                    "CARGO_TARGET_DIR",
+                    bin_dir().parent().expect("target directory"),
+                )
+                .stdin(Stdio::null())
+                .output()
+                .unwrap_or_else(|e| panic!("{} cannot be started: {e}", script.display()));
+            assert!(
+                out.status.success(),
+                "making the tests' Python environment failed ({}):\n{}",
+                script.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let path = String::from_utf8_lossy(&out.stdout);
+            PathBuf::from(
+                path.lines()
+                    .last()
+                    .expect("python-env.sh prints the interpreter"),
+            )
+        })
+        .clone()
+}
+
+/// A command for the tests' Python (see [`python_interpreter`]).
+pub fn python() -> Command {
+    let mut c = Command::new(python_interpreter());
+    c.env("PYTHONDONTWRITEBYTECODE", "1");
+    c
+}
+
+/// Runs the Python program `script` with `args` in the tests' Python environment and returns
+/// its stdout as JSON; panics with its stderr unless it succeeds. An interop test fails, never
+/// skips, without its independent reader.
 pub fn python_json(script: &str, args: &[&str]) -> serde_json::Value {
-    let out = Command::new("python3")
+    let out = python()
         .arg("-c")
         .arg(script)
         .args(args)
         .output()
-        .expect("python3 starts (install Python 3)");
+        .expect("the tests' Python starts");
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success(),
-        "python3 failed{}:\n{stderr}",
-        if stderr.contains("ModuleNotFoundError") {
-            " (install the independent readers: pip install -r tests/requirements.txt)"
-        } else {
-            ""
-        }
-    );
+    assert!(out.status.success(), "python failed:\n{stderr}");
     json(&out)
 }
 

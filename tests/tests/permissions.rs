@@ -192,32 +192,55 @@ fn no_iceoryx2_file_of_a_running_instance_is_writable_by_others() {
         }
     }
     assert!(wait_with_timeout(&mut run, Duration::from_secs(20)).success());
-    let left = mgmt_file(&inst).expect("the management file outlives the run");
-    assert_eq!(mode(&left), 0o600, "{}", left.display());
-    let _ = std::fs::remove_file(left);
+    // The launcher removes what iceoryx2 0.10 keeps after the last node (the management file).
+    assert_eq!(
+        instance_paths(&inst),
+        Vec::<PathBuf>::new(),
+        "files of the instance outlived a clean stop"
+    );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The management file of `inst` as iceoryx2 made it while a run of the instance ran (path and
+/// content); the run has ended and the launcher has removed it since.
+fn management_file_of_a_run(inst: &str) -> (PathBuf, Vec<u8>) {
+    let dir = temp_dir(&format!("perm-mgmt-{inst}"));
+    let mut run = realtime(inst, "1", &dir);
+    let _guard = KillOnDrop(vec![run.id()]);
+    wait_for_loop(inst);
+    let path = mgmt_file(inst).expect("a running instance has a management file");
+    let content = std::fs::read(&path).unwrap();
+    assert!(wait_with_timeout(&mut run, Duration::from_secs(20)).success());
+    assert!(!path.exists(), "a clean stop removes {}", path.display());
+    let _ = std::fs::remove_dir_all(&dir);
+    (path, content)
 }
 
 #[test]
 fn a_planted_management_file_is_refused_naming_it_and_the_instance_works_once_it_is_removed() {
     let inst = instance("plant");
-    let out = lockstep(&inst);
-    assert!(out.status.success(), "{}", stderr(&out));
-    let mgmt = mgmt_file(&inst).expect("the first run leaves the management file");
-    assert_eq!(mode(&mgmt), 0o600);
+    let (mgmt, content) = management_file_of_a_run(&inst);
 
-    // Ours but world-writable (as iceoryx2 0.10 leaves it): made owner-only, the run works.
+    // Ours but world-writable (as iceoryx2 0.10 leaves it after a crash): made owner-only, the
+    // run works.
+    std::fs::write(&mgmt, &content).unwrap();
     std::fs::set_permissions(&mgmt, std::fs::Permissions::from_mode(0o666)).unwrap();
-    let out = lockstep(&inst);
-    assert!(out.status.success(), "{}", stderr(&out));
+    // Tightened by the first node, then removed at the clean stop; checked while it runs.
+    let dir = temp_dir("perm-tighten");
+    let mut run = realtime(&inst, "1", &dir);
+    let _guard = KillOnDrop(vec![run.id()]);
+    wait_for_loop(&inst);
     assert_eq!(mode(&mgmt), 0o600, "our own file is tightened");
+    assert!(wait_with_timeout(&mut run, Duration::from_secs(20)).success());
+    let _ = std::fs::remove_dir_all(&dir);
 
     if !root_or_skip("a management file of another user") {
         let _ = std::fs::remove_file(&mgmt);
         return;
     }
-    // Planted by another user: world-writable, theirs, content theirs.
-    std::fs::remove_file(&mgmt).unwrap();
+    // Planted by another user: world-writable, theirs, content theirs (ours went with the
+    // clean stop above).
+    let _ = std::fs::remove_file(&mgmt);
     std::fs::write(&mgmt, [0u8; 16]).unwrap();
     std::fs::set_permissions(&mgmt, std::fs::Permissions::from_mode(0o666)).unwrap();
     std::os::unix::fs::chown(&mgmt, Some(OTHER), Some(OTHER)).unwrap();

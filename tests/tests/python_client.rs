@@ -2,8 +2,8 @@
 //! against the layouts the compiler reports, and its example external controller driving the
 //! real plant.
 //!
-//! These tests need python3 with the iceoryx2 bindings (`pip install iceoryx2==0.10.0`, what CI
-//! installs); without them they fail saying so, they never skip.
+//! They run in the tests' Python environment (`tests/python-env.sh`: a virtual environment under
+//! target/ with the pinned iceoryx2 bindings); without it they fail saying so, they never skip.
 
 use std::path::Path;
 use std::process::{Child, Command, Output, Stdio};
@@ -15,13 +15,11 @@ use torqueloop_system_tests::{
     Csv, KillOnDrop,
 };
 
-const INSTALL: &str = "pip install iceoryx2==0.10.0";
-
 fn instance(tag: &str) -> String {
     format!("t{}{tag}", std::process::id())
 }
 
-/// `python3` with the client's sources first on its path, run from the workspace root.
+/// The tests' Python with the client's sources first on its path, run from the workspace root.
 fn python() -> Command {
     let src = workspace_root().join("clients/python/src");
     let path = match std::env::var_os("PYTHONPATH") {
@@ -33,22 +31,20 @@ fn python() -> Command {
         }
         _ => src.into_os_string(),
     };
-    let mut c = Command::new("python3");
-    c.env("PYTHONPATH", path)
-        .env("PYTHONDONTWRITEBYTECODE", "1")
-        .current_dir(workspace_root());
+    let mut c = torqueloop_system_tests::python();
+    c.env("PYTHONPATH", path).current_dir(workspace_root());
     c
 }
 
-/// Fails the test (never skips it) unless python3 can import `modules`.
+/// Fails the test (never skips it) unless the tests' Python can import `modules`.
 fn require_python(modules: &str) {
     let out = python().args(["-c", &format!("import {modules}")]).output();
     match out {
         Err(e) => panic!(
-            "python3 cannot be started ({e}): the Python client's tests need python3 and the iceoryx2 bindings: {INSTALL} (CI installs it)"
+            "the tests' Python cannot be started ({e}): tests/python-env.sh makes it"
         ),
         Ok(o) if !o.status.success() => panic!(
-            "python3 cannot import {modules}: {}\nthe Python client's tests need the iceoryx2 bindings: {INSTALL} (CI installs it)",
+            "the tests' Python cannot import {modules}: {}\n(tests/python-env.sh installs tests/requirements.txt, the iceoryx2 bindings among them)",
             String::from_utf8_lossy(&o.stderr).trim()
         ),
         Ok(_) => {}
@@ -80,7 +76,7 @@ fn layout_check(dir: &Path, layouts: &serde_json::Value) -> Output {
         .args(["-m", "torqueloop_client.layout_check"])
         .arg(&file)
         .output()
-        .expect("python3 starts")
+        .expect("the tests' Python starts")
 }
 
 fn text(out: &Output) -> String {
@@ -167,7 +163,7 @@ fn the_python_clients_unit_tests_pass() {
     let out = python()
         .args(["-m", "unittest", "discover", "-s", "clients/python/tests"])
         .output()
-        .expect("python3 starts");
+        .expect("the tests' Python starts");
     assert!(out.status.success(), "{}", text(&out));
 }
 
@@ -196,7 +192,7 @@ fn spawn_pd_controller(inst: &str, extra: &[&str]) -> Guard {
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
-            .expect("python3 starts"),
+            .expect("the tests' Python starts"),
     ))
 }
 

@@ -281,6 +281,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
 
     let outcome = torqueloop_rt::apply(&rt_request(cfg, core_id));
     eprintln!("controller: {outcome}");
+    torqueloop_report::artifacts::write_rt_grants(role.out.as_deref(), "controller", &outcome);
     // The default 50 µs timer slack would be added to every sleep of the loop.
     if let Err(e) = torqueloop_rt::set_timer_slack_ns(1) {
         eprintln!("controller: timer slack 1 ns: refused: {e}");

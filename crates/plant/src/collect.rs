@@ -66,7 +66,17 @@ pub struct Collection {
     pub impostors: u32,
     /// Of the refused, commands from boards whose writer the plant is not bound to.
     pub unbound: u32,
+    /// The refused commands by the source id they claimed: `(source, count)`, the first
+    /// [`REFUSED_SLOTS`] − 1 sources of the cycle one by one, any further ones together under
+    /// [`OTHER_SOURCES`].
+    pub refused_by: [(u32, u32); REFUSED_SLOTS],
 }
+
+/// Sources whose refusals one cycle counts apart ([`Collection::refused_by`]).
+pub const REFUSED_SLOTS: usize = 4;
+/// The key of [`Collection::refused_by`] that gathers the sources beyond the slots, and of an
+/// unused slot's count of 0.
+pub const OTHER_SOURCES: u32 = u32::MAX;
 
 impl Collection {
     /// Nothing collected yet for `seq`, wanting what [`Sources::wanted`] named.
@@ -81,7 +91,25 @@ impl Collection {
             standby: 0,
             impostors: 0,
             unbound: 0,
+            refused_by: [(OTHER_SOURCES, 0); REFUSED_SLOTS],
         }
+    }
+
+    /// Counts one refused command claiming `source`.
+    fn refuse(&mut self, why: u32, source: u32) {
+        self.rejected |= why;
+        self.rejected_count += 1;
+        let slot = self
+            .refused_by
+            .iter()
+            .position(|&(s, n)| s == source || n == 0)
+            .filter(|&i| i < REFUSED_SLOTS - 1)
+            .unwrap_or(REFUSED_SLOTS - 1);
+        let entry = &mut self.refused_by[slot];
+        if slot < REFUSED_SLOTS - 1 {
+            entry.0 = source;
+        }
+        entry.1 += 1;
     }
 
     /// Takes one command that arrived at `now_ns`, with its port's `verdict`; tells `sources`
@@ -98,8 +126,7 @@ impl Collection {
             // An id bound to another port (or a port bound to another id) is refused whatever
             // it holds, and tells the sources nothing.
             Verdict::Impostor => {
-                self.rejected |= reject_reason::IMPOSTOR;
-                self.rejected_count += 1;
+                self.refuse(reject_reason::IMPOSTOR, cmd.source_id);
                 self.impostors += 1;
                 return;
             }
@@ -121,8 +148,7 @@ impl Collection {
                 {
                     self.standby += 1;
                 } else {
-                    self.rejected |= reject_reason::UNBOUND;
-                    self.rejected_count += 1;
+                    self.refuse(reject_reason::UNBOUND, cmd.source_id);
                     self.unbound += 1;
                 }
                 return;
@@ -151,10 +177,7 @@ impl Collection {
                 }
             }
             _ if sources.is_standby(cmd) => self.standby += 1,
-            _ => {
-                self.rejected |= why;
-                self.rejected_count += 1;
-            }
+            _ => self.refuse(why, cmd.source_id),
         }
     }
 
@@ -238,6 +261,23 @@ mod tests {
             reject_reason::LATE | reject_reason::AHEAD | reject_reason::FOREIGN
         );
         assert_eq!(c.arrival_ns(c.primary.map(|p| p.0).as_ref()), 13);
+    }
+
+    #[test]
+    fn refusals_are_counted_per_claimed_source_and_the_sources_past_the_slots_together() {
+        let mut s = sources();
+        let mut c = Collection::new(7, s.wanted(7));
+        c.take(&cmd(6, 1), Verdict::Admit, &mut s, 10);
+        c.take(&cmd(5, 1), Verdict::Admit, &mut s, 10);
+        for source in [9, 10, 11, 12, 13] {
+            c.take(&cmd(7, source), Verdict::Unbound, &mut s, 11);
+        }
+        assert_eq!(c.rejected_count, 7);
+        assert_eq!(
+            c.refused_by,
+            [(1, 2), (9, 1), (10, 1), (OTHER_SOURCES, 3)],
+            "three sources one by one, then the rest together"
+        );
     }
 
     #[test]

@@ -272,6 +272,7 @@ pub fn run(
     })?;
     let outcome = torqueloop_rt::apply(&rt_request(cfg));
     eprintln!("plant: {outcome}");
+    torqueloop_report::artifacts::write_rt_grants(out, "plant", &outcome);
     // The default 50 µs timer slack would be added to every sleep of the loop.
     if let Err(e) = torqueloop_rt::set_timer_slack_ns(1) {
         eprintln!("plant: timer slack 1 ns: refused: {e}");
@@ -462,6 +463,7 @@ pub fn run(
             standby,
             impostors,
             unbound,
+            refused_by,
             ..
         } = collected;
         let mut source_change = 0;
@@ -513,6 +515,7 @@ pub fn run(
             applied_source,
             impostor_count: impostors,
             unbound_count: unbound,
+            refused_by,
             event,
             refused_plan,
         });

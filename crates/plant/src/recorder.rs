@@ -61,6 +61,8 @@ pub struct Recorded {
     pub impostor_count: u32,
     /// Of those, commands from boards whose writer the plant is not bound to.
     pub unbound_count: u32,
+    /// The refused commands by the source they claimed ([`crate::collect::Collection::refused_by`]).
+    pub refused_by: [(u32, u32); crate::collect::REFUSED_SLOTS],
     /// A handover or fallback decided this cycle.
     pub event: Option<HandoverEvent>,
     /// A handover request refused as it reached the loop this cycle.
@@ -152,6 +154,8 @@ pub struct Recorder {
     span_rejected: u32,
     /// Whether the last cycle taken had no valid command (a period without control is open).
     in_span: bool,
+    /// The source and law (wire id) of the last applied command.
+    last_applied: Option<(u32, u32)>,
     /// The first seq of the open period without control.
     span_start: u64,
 }
@@ -224,6 +228,10 @@ pub fn channel_recording(
         uncontrolled_periods: 0,
         uncontrolled_cycles: 0,
         ended_in_control: false,
+        sources: Vec::with_capacity(PlantFile::MAX_SOURCES + 1),
+        final_variant: None,
+        law_changes: Vec::new(),
+        law_changes_not_listed: 0,
     };
     Ok((
         RecordSender {
@@ -246,6 +254,7 @@ pub fn channel_recording(
             foreign: None,
             span_rejected: 0,
             in_span: false,
+            last_applied: None,
             span_start: 0,
         },
     ))
@@ -442,6 +451,21 @@ impl Recorder {
         s.impostor_commands += u64::from(row.impostor_count);
         s.unbound_commands += u64::from(row.unbound_count);
         s.standby_commands += u64::from(r.standby_commands);
+        // Who drove the arm with which law, and whose commands were refused.
+        if let Some(source) = row.applied_source {
+            s.tally(Some(source)).applied += 1;
+            if self.last_applied != Some((source, r.variant)) {
+                self.last_applied = Some((source, r.variant));
+                let law = torqueloop_control::Variant::wire_name(r.variant).unwrap_or("?");
+                s.law_change(r.seq, source, law);
+            }
+        }
+        for &(source, n) in &row.refused_by {
+            if n > 0 {
+                let key = (source != crate::collect::OTHER_SOURCES).then_some(source);
+                s.tally(key).refused += u64::from(n);
+            }
+        }
         // Periods without control, one entry each, the open one updated in place.
         let applied = r.flags & cycle_flags::APPLIED != 0;
         if applied {
@@ -622,6 +646,7 @@ mod tests {
             applied_source: None,
             impostor_count: 0,
             unbound_count: 0,
+            refused_by: [(crate::collect::OTHER_SOURCES, 0); crate::collect::REFUSED_SLOTS],
             event: None,
             refused_plan: None,
         }

@@ -21,6 +21,7 @@
 
 pub mod access;
 pub mod bind;
+pub mod clean;
 pub mod error;
 pub mod flags;
 pub mod ipc;

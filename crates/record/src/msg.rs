@@ -462,6 +462,9 @@ impl From<&ControllerStatus> for StatusMsg {
 pub struct StatusStep {
     /// k.
     pub seq: u64,
+    /// The law (wire id; `Variant::EXTERNAL_WIRE_ID` for a law outside torqueloop).
+    #[serde(default)]
+    pub variant: u32,
     /// The controller's source id.
     pub source_id: u32,
     /// u (N·m).
@@ -482,7 +485,7 @@ impl StatusStep {
             p.lit(b"{\"seq\":")?;
             let seq = p.u64()?;
             p.lit(b",\"variant\":")?;
-            p.digits()?;
+            let variant = p.u32()?;
             p.lit(b",\"variant_name\":\"")?;
             p.past(b'"')?;
             p.lit(b",\"source_id\":")?;
@@ -501,6 +504,7 @@ impl StatusStep {
             p.end()?;
             Some(StatusStep {
                 seq,
+                variant,
                 source_id,
                 u,
                 gap,
@@ -512,6 +516,7 @@ impl StatusStep {
         fast_or_serde(payload, |p| {
             let mut m = StatusStep {
                 seq: 0,
+                variant: 0,
                 source_id: 0,
                 u: [0.0; JOINTS],
                 gap: 0,
@@ -523,6 +528,7 @@ impl StatusStep {
                     b"source_id" => (seen.mark(1)?, m.source_id = p.u32()?),
                     b"u" => (seen.mark(2)?, m.u = p.f64s()?),
                     b"gap" => (seen.mark(3)?, m.gap = p.u32()?),
+                    b"variant" => ((), m.variant = p.u32()?),
                     _ => ((), p.skip()?),
                 };
                 Some(())
@@ -536,6 +542,7 @@ impl From<&StatusMsg> for StatusStep {
     fn from(s: &StatusMsg) -> Self {
         Self {
             seq: s.seq,
+            variant: s.variant,
             source_id: s.source_id,
             u: s.u,
             gap: s.gap,

@@ -3,10 +3,10 @@
 mod common;
 
 use std::collections::BTreeMap;
-use std::process::Command;
 
 use common::*;
 use torqueloop_record::*;
+use torqueloop_system_tests::python;
 
 /// Counts messages per topic with `mcap.reader.make_reader` (summary and chunk indexes: the
 /// seeking path) and again with the stream reader (the linear path), decodes each payload with
@@ -45,19 +45,15 @@ print(json.dumps({"counts": counts, "streamed": streamed, "q0_bits": q0,
 
 #[test]
 fn python_mcap_reads_the_recording() {
-    let probe = Command::new("python3")
+    let probe = python()
         .args(["-c", "import mcap, zstandard, lz4"])
-        .output();
-    match probe {
-        Ok(o) if o.status.success() => {}
-        Ok(o) => panic!(
-            "python3 cannot import mcap/zstandard/lz4 ({}): run `pip install mcap zstandard lz4`",
-            String::from_utf8_lossy(&o.stderr).trim()
-        ),
-        Err(e) => {
-            panic!("python3 not found ({e}): install it, then `pip install mcap zstandard lz4`")
-        }
-    }
+        .output()
+        .expect("the tests' Python starts");
+    assert!(
+        probe.status.success(),
+        "the tests' Python cannot import mcap/zstandard/lz4 ({}): tests/python-env.sh installs tests/requirements.txt",
+        String::from_utf8_lossy(&probe.stderr).trim()
+    );
     for compression in [Compression::Lz4, Compression::Zstd, Compression::None] {
         python_reads(compression);
     }
@@ -99,11 +95,7 @@ fn python_reads(compression: Compression) {
         .unwrap();
     w.finish().unwrap();
 
-    let out = Command::new("python3")
-        .args(["-c", SCRIPT])
-        .arg(&path)
-        .output()
-        .unwrap();
+    let out = python().args(["-c", SCRIPT]).arg(&path).output().unwrap();
     assert!(
         out.status.success(),
         "python failed on {compression:?} chunks: {}",

@@ -65,6 +65,14 @@ pub enum ReplayError {
     /// Its configuration, or the options, are refused.
     #[error("{0}")]
     Config(String),
+    /// The source's commands came from a law outside torqueloop: there is no recorded law.
+    #[error("source {source_id} was driven by an external controller (from seq {seq}): there is no recorded law to replay; `--variant V` shows what a torqueloop law would have commanded on the same samples")]
+    ExternalLaw {
+        /// The source.
+        source_id: u32,
+        /// The first seq it commanded as external.
+        seq: u64,
+    },
     /// A message does not decode.
     #[error("{path}: a {topic} message does not decode: {message}")]
     Malformed {
@@ -340,6 +348,14 @@ impl Replayer {
     pub fn status_step(&mut self, s: StatusStep) -> Result<(), ReplayError> {
         if s.source_id != self.source {
             return Ok(());
+        }
+        if self.report.mode == "same-law"
+            && s.variant == u32::from(torqueloop_control::Variant::EXTERNAL_WIRE_ID)
+        {
+            return Err(ReplayError::ExternalLaw {
+                source_id: self.source,
+                seq: s.seq,
+            });
         }
         if self.plant.is_some() {
             self.closed_loop_to(s.seq);

@@ -32,6 +32,23 @@ pub const SUPERVISOR_JSON: &str = "supervisor.json";
 /// The (launched) controller's summary.
 pub const CONTROLLER_JSON: &str = "controller.json";
 
+/// `rt-<process>.json`: what the OS granted and refused of a process's real-time settings
+/// (`torqueloop_rt::RtOutcome`), written once when its loop thread set itself up.
+pub fn rt_json(process: &str) -> String {
+    format!("rt-{process}.json")
+}
+
+/// Writes `outcome` as `rt-<process>.json` in `dir` (when the process has one); a failure is
+/// reported to stderr and costs nothing else (the run goes on).
+pub fn write_rt_grants(dir: Option<&Path>, process: &str, outcome: &impl Serialize) {
+    if let Some(dir) = dir {
+        let path = dir.join(rt_json(process));
+        if let Err(e) = write_json_atomic(&path, outcome) {
+            eprintln!("{process}: cannot write {}: {e}", path.display());
+        }
+    }
+}
+
 /// One row of trajectory.csv: one control instant as the plant recorded it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[allow(missing_docs)] // The columns are CycleSample's fields, flattened per joint/parameter.
@@ -251,6 +268,32 @@ pub struct UncontrolledSpan {
     pub open: bool,
 }
 
+/// What the plant did with one source's commands.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SourceTally {
+    /// The source id (`None`: the sources past [`PlantFile::MAX_SOURCES`], together).
+    pub source: Option<u32>,
+    /// Cycles that applied its command.
+    pub applied: u64,
+    /// Its commands refused (by the source id they claimed).
+    pub refused: u64,
+    /// The law of its last applied command (`external` for a law outside torqueloop).
+    pub law: Option<String>,
+}
+
+/// The plant began applying another law or source at `seq`.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LawChange {
+    /// The first cycle applied under the new law or source.
+    pub seq: u64,
+    /// The source applied from then on.
+    pub source: u32,
+    /// The law before (`None` for the run's first applied command).
+    pub from: Option<String>,
+    /// The law from then on.
+    pub to: String,
+}
+
 /// A handover (carried out or refused) or a fallback, as plant.json lists it.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct HandoverRow {
@@ -325,6 +368,20 @@ pub struct PlantFile {
     pub ended_in_control: bool,
     /// Commands from standby or backup sources (not applied, not refused).
     pub standby_commands: u64,
+    /// Applied and refused commands per source (the first [`PlantFile::MAX_SOURCES`] sources
+    /// one by one, in the order seen; any others together, `source: null`).
+    #[serde(default)]
+    pub sources: Vec<SourceTally>,
+    /// The law of the last applied command (`spd`, …, or `external`); `None` if none was.
+    #[serde(default)]
+    pub final_variant: Option<String>,
+    /// Every change of the applied law or source, as the plant saw it (the first
+    /// [`PlantFile::MAX_HANDOVERS`]): the first applied command, swaps, handovers, restarts.
+    #[serde(default)]
+    pub law_changes: Vec<LawChange>,
+    /// Changes after the first [`PlantFile::MAX_HANDOVERS`] (counted only).
+    #[serde(default)]
+    pub law_changes_not_listed: u64,
     /// Handovers (carried out or refused) and fallbacks, in order (the first
     /// [`PlantFile::MAX_HANDOVERS`]).
     pub handovers: Vec<HandoverRow>,
@@ -372,6 +429,52 @@ pub struct PlantFile {
 }
 
 impl PlantFile {
+    /// Sources counted one by one in [`PlantFile::sources`].
+    pub const MAX_SOURCES: usize = 16;
+
+    /// The tally of `source` (`None`: the sources past [`PlantFile::MAX_SOURCES`]), added if new.
+    pub fn tally(&mut self, source: Option<u32>) -> &mut SourceTally {
+        let key = match source {
+            Some(s)
+                if self.sources.iter().filter(|t| t.source.is_some()).count()
+                    < Self::MAX_SOURCES
+                    || self.sources.iter().any(|t| t.source == Some(s)) =>
+            {
+                Some(s)
+            }
+            _ => None,
+        };
+        let i = match self.sources.iter().position(|t| t.source == key) {
+            Some(i) => i,
+            None => {
+                self.sources.push(SourceTally {
+                    source: key,
+                    applied: 0,
+                    refused: 0,
+                    law: None,
+                });
+                self.sources.len() - 1
+            }
+        };
+        &mut self.sources[i]
+    }
+
+    /// Notes that from `seq` on the plant applied `law` from `source`.
+    pub fn law_change(&mut self, seq: u64, source: u32, law: &str) {
+        if self.law_changes.len() < Self::MAX_HANDOVERS {
+            self.law_changes.push(LawChange {
+                seq,
+                source,
+                from: self.final_variant.clone(),
+                to: law.to_owned(),
+            });
+        } else {
+            self.law_changes_not_listed += 1;
+        }
+        self.final_variant = Some(law.to_owned());
+        self.tally(Some(source)).law = Some(law.to_owned());
+    }
+
     /// Handovers and fallbacks listed one by one; more are counted.
     pub const MAX_HANDOVERS: usize = 1024;
     /// Foreign writers listed one by one.

@@ -230,6 +230,29 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         report.insert("uncontrolled_periods".into(), json!(p.uncontrolled_periods));
         report.insert("uncontrolled_cycles".into(), json!(p.uncontrolled_cycles));
         report.insert("ended_in_control".into(), json!(p.ended_in_control));
+        // The law that ended the run, as applied (a swap, a handover or an external
+        // controller changes it); the configured one stays as `configured_variant`.
+        report.insert(
+            "configured_variant".into(),
+            json!(cfg.controller.variant.id()),
+        );
+        if let Some(law) = &p.final_variant {
+            report.insert("variant".into(), json!(law));
+        }
+        report.insert("final_source".into(), json!(p.final_source));
+        report.insert("sources".into(), json!(p.sources));
+        report.insert("law_changes".into(), json!(p.law_changes));
+        report.insert(
+            "law_changes_not_listed".into(),
+            json!(p.law_changes_not_listed),
+        );
+        let external: Vec<u32> = p
+            .sources
+            .iter()
+            .filter(|t| t.law.as_deref() == Some(torqueloop_control::Variant::EXTERNAL_NAME))
+            .filter_map(|t| t.source)
+            .collect();
+        report.insert("external_sources".into(), json!(external));
     }
     let cut_short = match &plant {
         None => Some("the run left no plant.json: the plant was killed before its first second"),
@@ -243,6 +266,15 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         report.insert("cut_short_reason".into(), json!(why));
     }
     report.insert("torn_rows".into(), json!(torn_rows));
+    // What the OS granted each process of its real-time settings.
+    let mut rt = Map::new();
+    for process in ["plant", "controller", "supervisor"] {
+        let path = dir.join(crate::artifacts::rt_json(process));
+        if let Ok(Some(v)) = read_json_if_present::<Value>(&path) {
+            rt.insert(process.into(), v);
+        }
+    }
+    report.insert("rt".into(), Value::Object(rt));
     let swaps = swaps(controller.as_ref(), plant.as_ref(), &handover_variants);
     report.insert("swap_stats".into(), crate::swap_stats(&swaps));
     report.insert("swaps".into(), Value::Array(swaps));

@@ -179,3 +179,120 @@ mod tests {
         }
     }
 }
+
+fn cpu_list(path: &str) -> Option<Vec<usize>> {
+    std::fs::read_to_string(path)
+        .ok()
+        .and_then(|s| parse_cpu_list(&s))
+}
+
+/// The host's online cores (`/sys/devices/system/cpu/online`; where that cannot be read,
+/// `0..available_parallelism`).
+pub fn online_cores() -> Vec<usize> {
+    cpu_list("/sys/devices/system/cpu/online").unwrap_or_else(|| {
+        (0..std::thread::available_parallelism().map_or(1, usize::from)).collect()
+    })
+}
+
+/// The cores the kernel keeps the scheduler's general load off (`isolcpus=`); empty if none.
+pub fn isolated_cores() -> Vec<usize> {
+    cpu_list("/sys/devices/system/cpu/isolated").unwrap_or_default()
+}
+
+/// The kernel's limit on real-time tasks, `(sched_rt_runtime_us, sched_rt_period_us)`, when
+/// there is one (`None` when `sched_rt_runtime_us` is −1): a SCHED_FIFO thread that spins for
+/// longer than the runtime in a period is stopped for the rest of it, unless its core is
+/// isolated from everything else that could run there.
+pub fn rt_throttle() -> Option<(i64, i64)> {
+    let read = |p: &str| -> Option<i64> { std::fs::read_to_string(p).ok()?.trim().parse().ok() };
+    let runtime = read("/proc/sys/kernel/sched_rt_runtime_us")?;
+    let period = read("/proc/sys/kernel/sched_rt_period_us").unwrap_or(1_000_000);
+    (runtime >= 0).then_some((runtime, period))
+}
+
+/// Cores for the loop picked from the host ([`pick_loop_cores`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LoopCores {
+    /// The plant's loop core.
+    pub plant: usize,
+    /// The controller's loop core.
+    pub controller: usize,
+    /// A housekeeping core for the supervisor, when the host has one besides the loop's.
+    pub supervisor: Option<usize>,
+    /// Whether both loop cores are isolated.
+    pub isolated: bool,
+}
+
+/// The loop's cores on a host with `online` and `isolated` cores: the last two isolated ones
+/// when two are isolated, else the last two online ones; the supervisor on the first online
+/// core besides them. `None` on a one-core host.
+pub fn pick_loop_cores(online: &[usize], isolated: &[usize]) -> Option<LoopCores> {
+    let iso: Vec<usize> = isolated
+        .iter()
+        .copied()
+        .filter(|c| online.contains(c))
+        .collect();
+    let (from, isolated) = if iso.len() >= 2 {
+        (iso, true)
+    } else {
+        (online.to_vec(), false)
+    };
+    let [.., plant, controller] = from[..] else {
+        return None;
+    };
+    let supervisor = online
+        .iter()
+        .copied()
+        .find(|c| *c != plant && *c != controller && !isolated_core(*c, isolated, &from));
+    Some(LoopCores {
+        plant,
+        controller,
+        supervisor,
+        isolated,
+    })
+}
+
+/// Whether `c` is an isolated core, with isolated cores in `from` when `isolated` (the
+/// supervisor stays off them: they are kept for loops).
+fn isolated_core(c: usize, isolated: bool, from: &[usize]) -> bool {
+    isolated && from.contains(&c)
+}
+
+/// Checks that every configured core (`(setting, core)`, negative = not pinned) exists on this
+/// host; the error names the setting, the core and the online cores.
+pub fn check_cores(cores: &[(&str, i64)]) -> Result<(), String> {
+    let online = online_cores();
+    let missing: Vec<String> = cores
+        .iter()
+        .filter(|(_, c)| *c >= 0 && !online.contains(&(*c as usize)))
+        .map(|(name, c)| format!("{name} = {c}"))
+        .collect();
+    if missing.is_empty() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{} does not exist on this host (online cores: {}): pick cores from that list, or pass --rt to pick them from the host",
+            missing.join(" and "),
+            format_cpu_list(&online)
+        ))
+    }
+}
+
+/// A core list the way the kernel writes one (`0-3,6`).
+pub fn format_cpu_list(cores: &[usize]) -> String {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < cores.len() {
+        let mut j = i;
+        while j + 1 < cores.len() && cores[j + 1] == cores[j] + 1 {
+            j += 1;
+        }
+        out.push(if i == j {
+            cores[i].to_string()
+        } else {
+            format!("{}-{}", cores[i], cores[j])
+        });
+        i = j + 1;
+    }
+    out.join(",")
+}

@@ -161,28 +161,37 @@ impl InstanceLock {
             )));
         }
         let path = dir.join(format!("{instance}.lock"));
-        let mut file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .mode(0o600)
-            .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
-            .open(&path)
-            .map_err(io_err(&path))?;
-        // SAFETY: flock(2) on a descriptor we own, with plain integer flags.
-        if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-            let e = io::Error::last_os_error();
-            if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
-                let mut text = String::new();
-                let _ = file.read_to_string(&mut text);
-                return Err(LockError::Held {
-                    path,
-                    pid: text.trim().parse().ok(),
-                });
+        // The holder unlinks the file as it lets go (nothing stays behind): a lock taken on a
+        // file that was unlinked meanwhile is no lock, so it is taken again on the new file.
+        let mut file = loop {
+            let mut file = OpenOptions::new()
+                .read(true)
+                .write(true)
+                .create(true)
+                .truncate(false)
+                .mode(0o600)
+                .custom_flags(libc::O_NOFOLLOW | libc::O_CLOEXEC)
+                .open(&path)
+                .map_err(io_err(&path))?;
+            // SAFETY: flock(2) on a descriptor we own, with plain integer flags.
+            if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+                let e = io::Error::last_os_error();
+                if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
+                    let mut text = String::new();
+                    let _ = file.read_to_string(&mut text);
+                    return Err(LockError::Held {
+                        path,
+                        pid: text.trim().parse().ok(),
+                    });
+                }
+                return Err(LockError::Io { path, source: e });
             }
-            return Err(LockError::Io { path, source: e });
-        }
+            let held = file.metadata().map_err(io_err(&path))?;
+            match std::fs::symlink_metadata(&path) {
+                Ok(now) if now.dev() == held.dev() && now.ino() == held.ino() => break file,
+                _ => continue,
+            }
+        };
         let write_pid = |file: &mut File| -> io::Result<()> {
             file.set_len(0)?;
             file.seek(SeekFrom::Start(0))?;
@@ -195,5 +204,24 @@ impl InstanceLock {
     /// The lock file.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+}
+
+impl Drop for InstanceLock {
+    /// Unlinks the lock file while still holding it (a launcher that opened it meanwhile sees
+    /// the unlink and takes the lock on a new file), then lets go.
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+/// Restores the default action of SIGPIPE (Rust ignores it, so a `println!` into a closed pipe
+/// panics): a command whose reader went away (`torqueloop run --json | head -c 200`) then ends
+/// quietly with status 141, as a Unix filter does. For the command-line tools only: a process
+/// of the loop keeps its writes' errors.
+pub fn quiet_on_closed_pipe() {
+    // SAFETY: signal(2) with SIG_DFL installs no handler of ours; it only resets the action.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }

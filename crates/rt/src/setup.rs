@@ -18,7 +18,7 @@ pub struct RtRequest {
 }
 
 /// The result of one requested item.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct RtItem {
     /// Stable key: `"pin"`, `"sched_fifo"`, `"mlockall"` or `"prefault_stack"`.
     pub what: &'static str,
@@ -61,7 +61,7 @@ impl fmt::Display for RtItem {
 }
 
 /// What [`apply`] got, one [`RtItem`] per requested item, in the order tried.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
 pub struct RtOutcome {
     /// The requested items (items not asked for are absent).
     pub items: Vec<RtItem>,

@@ -259,3 +259,44 @@ fn a_child_that_dies_with_its_parent_gets_sigterm_when_the_spawning_thread_ends(
     };
     assert_eq!(status.signal(), Some(libc::SIGTERM));
 }
+
+#[test]
+fn the_rt_preset_takes_the_last_two_cores_or_the_isolated_ones() {
+    use crate::host::{pick_loop_cores, LoopCores};
+    // A 2-core host: both cores loop, the supervisor floats.
+    assert_eq!(
+        pick_loop_cores(&[0, 1], &[]),
+        Some(LoopCores {
+            plant: 0,
+            controller: 1,
+            supervisor: None,
+            isolated: false
+        })
+    );
+    // Four cores, none isolated: the last two; housekeeping on core 0.
+    assert_eq!(
+        pick_loop_cores(&[0, 1, 2, 3], &[]),
+        Some(LoopCores {
+            plant: 2,
+            controller: 3,
+            supervisor: Some(0),
+            isolated: false
+        })
+    );
+    // Isolated 1 and 2 of 0..=3: the loop there, the supervisor on a core that is not isolated.
+    assert_eq!(
+        pick_loop_cores(&[0, 1, 2, 3], &[1, 2]),
+        Some(LoopCores {
+            plant: 1,
+            controller: 2,
+            supervisor: Some(0),
+            isolated: true
+        })
+    );
+    // One isolated core is not enough for two loops: the last two online ones.
+    assert_eq!(
+        pick_loop_cores(&[0, 1, 2], &[2]).map(|c| (c.plant, c.controller)),
+        Some((1, 2))
+    );
+    assert_eq!(pick_loop_cores(&[0], &[]), None);
+}

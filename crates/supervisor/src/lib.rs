@@ -88,30 +88,51 @@ pub fn notice_line(n: &SwapNotice, period_s: f64) -> String {
 
 /// Pins the supervisor to `rt.supervisor_core`, or, unpinned, to every core the loop does not
 /// use, so its histograms, files and printing never run on a loop core.
-fn keep_off_the_loop_cores(cfg: &Config) {
+fn keep_off_the_loop_cores(cfg: &Config) -> serde_json::Value {
     let rt = &cfg.rt;
     let loop_cores: Vec<usize> = [rt.plant_core, rt.controller_core]
         .into_iter()
         .filter_map(|c| usize::try_from(c).ok())
         .collect();
+    let item = |label: String, result: Result<(), String>| {
+        let granted = result.is_ok();
+        serde_json::json!({"items": [{
+            "what": "pin",
+            "label": label,
+            "granted": granted,
+            "detail": result.err().unwrap_or_default(),
+        }]})
+    };
     if let Ok(core) = usize::try_from(rt.supervisor_core) {
         let outcome = torqueloop_rt::apply(&torqueloop_rt::RtRequest {
             core: Some(core),
             ..Default::default()
         });
         eprintln!("supervisor: {outcome}");
-        return;
+        return serde_json::to_value(&outcome).unwrap_or_default();
     }
     if loop_cores.is_empty() {
-        return;
+        return serde_json::json!({"items": []});
     }
-    let cores = std::thread::available_parallelism().map_or(1, usize::from);
-    let free: Vec<usize> = (0..cores).filter(|c| !loop_cores.contains(c)).collect();
+    let cores = torqueloop_rt::host::online_cores();
+    let free: Vec<usize> = cores
+        .into_iter()
+        .filter(|c| !loop_cores.contains(c))
+        .collect();
+    let label = format!(
+        "on cores {}, off the loop's",
+        torqueloop_rt::host::format_cpu_list(&free)
+    );
     match torqueloop_rt::host::set_affinity(&free) {
-        Ok(()) => eprintln!("supervisor: running on cores {free:?}, off the loop's {loop_cores:?}"),
-        Err(e) => eprintln!(
-            "supervisor: cannot keep off the loop's cores {loop_cores:?} ({e}); set rt.supervisor_core to a housekeeping core"
-        ),
+        Ok(()) => {
+            eprintln!("supervisor: running on cores {free:?}, off the loop's {loop_cores:?}");
+            item(label, Ok(()))
+        }
+        Err(e) => {
+            let why = format!("{e}; set rt.supervisor_core to a housekeeping core");
+            eprintln!("supervisor: cannot keep off the loop's cores {loop_cores:?} ({why})");
+            item(label, Err(why))
+        }
     }
 }
 
@@ -318,7 +339,8 @@ pub fn run(
     // Swap notices come from the controllers' and the plant's helper threads, never from a
     // hard thread, so this subscriber may appear at any time.
     let notice_sub = ipc::subscriber(&ipc::swap_events(&node, instance)?)?;
-    keep_off_the_loop_cores(cfg);
+    let rt_grants = keep_off_the_loop_cores(cfg);
+    torqueloop_report::artifacts::write_rt_grants(out, "supervisor", &rt_grants);
     let mut swap_notices = Vec::new();
     let mut dead_peers = Vec::new();
     let mut not_listed = 0u64;

@@ -99,33 +99,41 @@ pub fn checks(cfg: &Config) -> Vec<Line> {
     let nohz = read("/sys/devices/system/cpu/nohz_full")
         .and_then(|s| host::parse_cpu_list(&s))
         .unwrap_or_default();
+    let mut missing_core = false;
     for (who, core) in [
         ("plant", rt.plant_core),
         ("controller", rt.controller_core),
         ("supervisor", rt.supervisor_core),
     ] {
         if core >= 0 && !online.contains(&(core as usize)) {
+            missing_core = true;
             out.push(line(
                 Verdict::Fail,
                 "cores",
-                format!("rt.{who}_core = {core} does not exist; online cores: {online:?}"),
+                format!("rt.{who}_core = {core} does not exist; online cores: {online:?} (or `torqueloop run --rt` picks them)"),
             ));
         }
     }
-    if loop_cores.is_empty() {
-        out.push(line(
-            Verdict::Warn,
-            "cores",
-            "the loop processes are not pinned: set rt.plant_core and rt.controller_core",
-        ));
-    } else {
-        out.push(line(
-            Verdict::Ok,
-            "cores",
-            format!("online {online:?}, loop on {loop_cores:?}"),
-        ));
+    // One verdict per setting: a core that does not exist is not also OK.
+    if !missing_core {
+        if loop_cores.is_empty() {
+            out.push(line(
+                Verdict::Warn,
+                "cores",
+                "the loop processes are not pinned: set rt.plant_core and rt.controller_core",
+            ));
+        } else {
+            out.push(line(
+                Verdict::Ok,
+                "cores",
+                format!("online {online:?}, loop on {loop_cores:?}"),
+            ));
+        }
     }
-    for (who, core) in &loop_cores {
+    for (who, core) in loop_cores
+        .iter()
+        .filter(|(_, c)| online.contains(&(*c as usize)))
+    {
         let c = *core as usize;
         out.push(if isolated.contains(&c) {
             line(Verdict::Ok, "isolated cores", format!("{who} core {c} is isolated"))

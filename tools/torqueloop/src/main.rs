@@ -5,6 +5,7 @@
 #![deny(missing_docs)]
 
 mod check_rt;
+mod clean_cmd;
 mod client;
 mod docs_cmd;
 mod handover_cmd;
@@ -13,6 +14,7 @@ mod plot_cmd;
 mod remote;
 mod replay_cmd;
 mod report_cmd;
+mod rt_preset;
 mod run_cmd;
 mod sim_cmd;
 mod switch_cmd;
@@ -47,6 +49,9 @@ enum Command {
     /// Feed a recording's samples to a law offline: reproduce its commands bit for bit, or
     /// show what another law would have commanded.
     Replay(replay_cmd::ReplayArgs),
+    /// Remove what an instance left in /dev/shm and iceoryx2's directories after a crash (a
+    /// clean stop leaves nothing); refuses while a process of it runs.
+    Clean(clean_cmd::CleanArgs),
     /// Print the shell completion script of this or a process binary.
     Completions(docs_cmd::CompletionsArgs),
     /// Print the man page, or write every binary's and subcommand's pages into a directory.
@@ -61,6 +66,8 @@ enum Command {
 fn main() -> ExitCode {
     // A run's files (and a replay's, a plot's) are the owner's only, whatever the umask.
     torqueloop_rt::process::owner_only_files();
+    // `torqueloop … | head` ends quietly when head has read enough.
+    torqueloop_rt::process::quiet_on_closed_pipe();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Sim(args) => sim_cmd::run(&args),
@@ -71,6 +78,7 @@ fn main() -> ExitCode {
         Command::Switch(args) => switch_cmd::run(&args),
         Command::Handover(args) => handover_cmd::run(&args),
         Command::Replay(args) => replay_cmd::run(&args),
+        Command::Clean(args) => clean_cmd::run(&args),
         Command::Completions(args) => docs_cmd::completions(&args, Cli::command()),
         Command::Man(args) => docs_cmd::man(&args, Cli::command()),
         Command::Fleet(args) => args.run("fleet"),

@@ -113,6 +113,28 @@ pub struct RunArgs {
     /// (loopback unless live.allow_remote = true); the supervisor serves it.
     #[arg(long, value_name = "ADDR", value_parser = parse_live)]
     pub live: Option<std::net::SocketAddr>,
+    /// Real-time settings picked from this host: the loop on the last two cores (or the two
+    /// isolated ones), SCHED_FIFO 80 (plant) and 70 (controller), memory locked. `--set rt.…`
+    /// after it still wins.
+    #[arg(long)]
+    pub rt: bool,
+    /// Which controller drives the plant: the built-in hard-loop controller, or an external
+    /// one the run waits for (docs/running.md, "An external controller").
+    #[arg(long, value_enum, default_value_t = ControllerChoice::Builtin)]
+    pub controller: ControllerChoice,
+    /// Keep the scratch directory of a run without --out (it is removed at the end otherwise).
+    #[arg(long)]
+    pub keep: bool,
+}
+
+/// `torqueloop run --controller`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ControllerChoice {
+    /// `torqueloop-controller`, started, bound and restarted by the launcher.
+    Builtin,
+    /// None is started: the plant (unbound, reading the plain command boards) waits for an
+    /// external controller of `ipc.active_source`, such as clients/python's example.
+    External,
 }
 
 fn parse_live(text: &str) -> Result<std::net::SocketAddr, String> {
@@ -338,7 +360,19 @@ fn watch(
         .position(|p| p.name == nodes::PLANT)
         .context("no plant was started")?;
     let mut stopping: Option<Instant> = None;
+    let mut rt_announced: Vec<&str> = Vec::new();
     loop {
+        // What each process was granted of its real-time settings, once, as it sets up.
+        for process in ["plant", "controller", "supervisor"] {
+            if args.quiet || args.json || rt_announced.contains(&process) {
+                continue;
+            }
+            let path = dir.join(torqueloop_report::artifacts::rt_json(process));
+            if let Ok(Some(grants)) = read_json_if_present::<Value>(&path) {
+                eprintln!("torqueloop: rt {process}: {}", grants_line(&grants));
+                rt_announced.push(process);
+            }
+        }
         if shutdown.take() {
             if stopping.is_some() {
                 eprintln!("torqueloop: second interrupt: killing every process of the run now");
@@ -560,6 +594,20 @@ impl KeyFile {
     }
 }
 
+/// The scratch directory of a run without `--out` (and without `--keep`): removed when the run
+/// ends, however it ends.
+struct Scratch {
+    dir: Option<PathBuf>,
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if let Some(dir) = &self.dir {
+            let _ = fs::remove_dir_all(dir);
+        }
+    }
+}
+
 impl Drop for KeyFile {
     fn drop(&mut self) {
         let _ = fs::remove_file(&self.path);
@@ -639,6 +687,14 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     if args.baseline {
         set.push("plant.baseline=true".into());
     }
+    if args.rt {
+        let (preset, line) = crate::rt_preset::overrides()?;
+        // The preset first: a --set of the same key comes later and wins.
+        set.splice(0..0, preset);
+        if !args.quiet && !args.json {
+            eprintln!("torqueloop: {line}");
+        }
+    }
     if args.out.is_none() && args.record.is_none() {
         // The files of a run without --out go to a scratch directory: no recording there,
         // which would grow by ~0.35 KB a cycle for nobody (unless --set record.mcap=true,
@@ -651,8 +707,13 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     }
     .load()?;
     cfg.check_conditions()?;
-    if cfg.ipc.transport != torqueloop_config::TransportKind::Blackboard {
-        bail!("torqueloop run binds the plant to the controller it starts, which needs ipc.transport = \"blackboard\" (the default); the publish-subscribe transport is for processes started by hand (docs/running.md)");
+    crate::rt_preset::check_cores(&cfg)?;
+    for w in crate::rt_preset::warnings(&cfg) {
+        eprintln!("torqueloop: warning: {w}");
+    }
+    let external = args.controller == ControllerChoice::External;
+    if !external && cfg.ipc.transport != torqueloop_config::TransportKind::Blackboard {
+        bail!("torqueloop run binds the plant to the controller it starts, which needs ipc.transport = \"blackboard\" (the default); the publish-subscribe transport is for processes started by hand, or for an external controller (--controller external; docs/running.md)");
     }
     let instance = cfg.ipc.instance.clone();
     // Before anything is written or started: a second run must not touch the first one.
@@ -665,6 +726,13 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     // Every sample, command and the configuration are in there: the owner's only.
     torqueloop_rt::process::owner_only_dir(&dir)
         .with_context(|| format!("cannot make {} owner-only", dir.display()))?;
+    // A reused --out must not show an earlier run's grants.
+    for process in ["plant", "controller", "supervisor"] {
+        let _ = fs::remove_file(dir.join(torqueloop_report::artifacts::rt_json(process)));
+    }
+    let mut scratch = Scratch {
+        dir: (args.out.is_none() && !args.keep).then(|| dir.clone()),
+    };
     let (key_file, _key) = KeyFile::create(&instance)?;
     let config_path = dir.join("config.toml");
     fs::write(&config_path, cfg.to_toml()?)?;
@@ -694,27 +762,43 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
                 forward_stdin(Arc::clone(&feed));
             }
         }
-        procs.push(spawn(
-            nodes::CONTROLLER,
-            controller_args(&base, &key_file.path, 0),
-            &dir,
-            false,
-            &feed,
-        )?);
+        if !external {
+            procs.push(spawn(
+                nodes::CONTROLLER,
+                controller_args(&base, &key_file.path, 0),
+                &dir,
+                false,
+                &feed,
+            )?);
+        }
         let mut a = base.clone();
         if supervised {
             a.push("--wait-supervisor".into());
         }
-        // The plant applies only the keyed boards written by this launcher's children: one
-        // board per controller start the run allows.
-        a.extend([
-            "--key-file".to_string(),
-            key_file.path.display().to_string(),
-            "--boards-per-source".to_string(),
-            (args.max_restarts + 1).to_string(),
-            "--controllers-of".to_string(),
-            std::process::id().to_string(),
-        ]);
+        if external {
+            // No key: the plant reads the plain boards, and applies whoever writes the active
+            // source's (docs/running.md says what that trusts).
+            eprintln!(
+                "torqueloop: waiting up to {:.0} s for an external controller of source {} on instance `{instance}` ({} transport; ipc.startup_timeout_s)",
+                cfg.ipc.startup_timeout_s,
+                cfg.ipc.active_source,
+                match cfg.ipc.transport {
+                    torqueloop_config::TransportKind::Blackboard => "blackboard",
+                    torqueloop_config::TransportKind::Pubsub => "publish-subscribe",
+                }
+            );
+        } else {
+            // The plant applies only the keyed boards written by this launcher's children: one
+            // board per controller start the run allows.
+            a.extend([
+                "--key-file".to_string(),
+                key_file.path.display().to_string(),
+                "--boards-per-source".to_string(),
+                (args.max_restarts + 1).to_string(),
+                "--controllers-of".to_string(),
+                std::process::id().to_string(),
+            ]);
+        }
         if let Some(file) = &args.record {
             let file = std::path::absolute(file).unwrap_or_else(|_| file.clone());
             a.extend(["--record".to_string(), file.display().to_string()]);
@@ -742,6 +826,27 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
             stop(p, interrupt, grace);
         }
     }
+    // Every process of the run has stopped: iceoryx2 0.10 keeps the instance's management file
+    // (and a killed node's files) in /dev/shm; nothing of the instance stays. Skipped while any
+    // other process of the instance (a hand-started standby) still runs.
+    // An external controller leaves when it sees the plant gone: it gets a moment.
+    let clean_until = Instant::now() + Duration::from_secs(2);
+    loop {
+        match torqueloop_proto::clean::clean_instance(&instance) {
+            Err(torqueloop_proto::clean::CleanError::InUse { .. })
+                if Instant::now() < clean_until =>
+            {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            Err(e) => {
+                if !args.quiet && !args.json {
+                    eprintln!("torqueloop: left the instance's iceoryx2 files: {e}");
+                }
+                break;
+            }
+            Ok(_) => break,
+        }
+    }
     let ending = ending?;
     let restarts = serde_json::to_value(&restarts)?;
     let interrupted = matches!(ending, Ending::Interrupted);
@@ -749,13 +854,15 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
         Ending::Finished | Ending::Interrupted => None,
         Ending::PlantFailed(why) | Ending::NoController(why) => Some(why),
         Ending::Killed => {
+            // Stopped at once: the files stay, for `report` to rebuild.
+            scratch.dir = None;
             return Ok(Outcome {
                 report: None,
                 failure: Some(format!(
                     "stopped at once by a second interrupt; `torqueloop report {}` rebuilds what reached the files",
                     dir.display()
                 )),
-            })
+            });
         }
     };
     let mut report = match merged_report(&dir, supervised, failure.is_none()) {
@@ -812,6 +919,11 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
         dir.join("report.json"),
         serde_json::to_string_pretty(&report)? + "\n",
     )?;
+    if scratch.dir.is_some() {
+        report["out_dir"] = Value::Null;
+        report["scratch_removed"] = json!(dir.display().to_string());
+    }
+    drop(scratch);
     Ok(Outcome {
         report: Some(report),
         failure,
@@ -831,6 +943,26 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
         None => Ok(ExitCode::SUCCESS),
         Some(why) => bail!("{why}"),
     }
+}
+
+/// One line of what the OS granted and refused of one process's `rt-<process>.json`.
+pub fn grants_line(grants: &Value) -> String {
+    let items = grants["items"].as_array().map_or(&[][..], Vec::as_slice);
+    if items.is_empty() {
+        return "nothing asked (unpinned, SCHED_OTHER)".into();
+    }
+    items
+        .iter()
+        .map(|i| {
+            let label = i["label"].as_str().unwrap_or("?");
+            if i["granted"] == json!(true) {
+                format!("{label}: granted")
+            } else {
+                format!("{label}: REFUSED ({})", i["detail"].as_str().unwrap_or(""))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join("; ")
 }
 
 /// The text form of a run's JSON report (`torqueloop run` and `torqueloop report`).
@@ -906,6 +1038,74 @@ pub fn print_report(report: &Value) -> anyhow::Result<()> {
                 .unwrap_or("rebuilt from the files of a run that did not end cleanly")
         );
     }
+    if let Some(configured) = report["configured_variant"].as_str() {
+        if report["variant"].as_str() != Some(configured) {
+            println!("configured law: {configured} (the law above is the one that ended the run)");
+        }
+    }
+    let changes = report["law_changes"]
+        .as_array()
+        .map_or(&[][..], Vec::as_slice);
+    for c in changes.iter().skip(1) {
+        println!(
+            "law change:     seq {}: {} → {} (source {})",
+            c["seq"],
+            c["from"].as_str().unwrap_or("none"),
+            c["to"].as_str().unwrap_or("?"),
+            c["source"]
+        );
+    }
+    if num("law_changes_not_listed") > 0 {
+        println!(
+            "law change:     {} more (report.json lists the first {})",
+            num("law_changes_not_listed"),
+            changes.len()
+        );
+    }
+    // Swaps carried out are the law changes above; the refused ones, handovers and fallbacks
+    // are told here.
+    for w in report["swaps"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|w| w["kind"] != "swap" || !w["refused"].is_null())
+    {
+        let seq = w["effective_seq"]
+            .as_u64()
+            .or_else(|| w["requested_seq"].as_u64())
+            .map_or("?".to_string(), |s| s.to_string());
+        let what = w["kind"].as_str().unwrap_or("swap");
+        let law = w["variant"]
+            .as_str()
+            .map(str::to_owned)
+            .or_else(|| w["variant"].as_u64().map(|v| v.to_string()))
+            .unwrap_or_else(|| "?".into());
+        match w["refused"].as_str() {
+            Some(why) => println!("{what:<15} seq {seq}: {law} refused: {why}"),
+            None => println!("{what:<15} seq {seq}: {law}"),
+        }
+    }
+    for t in report["sources"].as_array().into_iter().flatten() {
+        let source = t["source"]
+            .as_u64()
+            .map_or("others".to_string(), |s| s.to_string());
+        let law = t["law"].as_str().unwrap_or("-");
+        println!(
+            "source {source:<8} applied {}, refused {}{}",
+            t["applied"],
+            t["refused"],
+            if law == torqueloop_control::Variant::EXTERNAL_NAME {
+                " — external: a law outside torqueloop (no θ̂ of ours)".to_string()
+            } else {
+                format!(" ({law})")
+            }
+        );
+    }
+    if let Some(rt) = report["rt"].as_object() {
+        for (process, grants) in rt {
+            println!("rt {process:<11} {}", grants_line(grants));
+        }
+    }
     for r in report["restarts"].as_array().into_iter().flatten() {
         println!(
             "restart:        {} stopped at {:.2} s ({}), {}",
@@ -964,6 +1164,8 @@ pub fn print_report(report: &Value) -> anyhow::Result<()> {
     }
     if let Some(dir) = report["out_dir"].as_str() {
         println!("files:          {dir}");
+    } else if report["scratch_removed"].is_string() {
+        println!("files:          removed at the end (a run without --out keeps none: --out DIR or --keep keeps them)");
     }
     Ok(())
 }

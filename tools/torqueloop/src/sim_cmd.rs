@@ -101,6 +101,10 @@ pub fn text_report(m: &Metrics) -> String {
         m.max_abs_tau[0], m.max_abs_tau[1]
     );
     s += &format!("saturated:      {} cycles\n", m.saturated_cycles);
-    s += &format!("θ̂ final:        {:.4?}\n", m.theta_hat_final);
+    if m.variant == Variant::EXTERNAL_NAME {
+        s += "θ̂ final:        none (an external law: torqueloop saw no estimate)\n";
+    } else {
+        s += &format!("θ̂ final:        {:.4?}\n", m.theta_hat_final);
+    }
     s
 }

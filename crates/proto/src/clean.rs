@@ -1,0 +1,132 @@
+//! Removing what an instance left in `/dev/shm` and in iceoryx2's directories once none of its
+//! processes is alive: the management file iceoryx2 0.10 keeps after the last node leaves, and
+//! the files of nodes that were killed.
+
+use std::os::unix::fs::MetadataExt;
+use std::path::{Path, PathBuf};
+
+use crate::access::{is_instance_shm_file, SHM_DIR};
+use crate::ipc;
+
+/// Why an instance was not cleaned.
+#[derive(Debug, thiserror::Error)]
+pub enum CleanError {
+    /// A process of the instance still runs.
+    #[error("instance `{instance}` is in use by {who}: stop it first (nothing was removed)")]
+    InUse {
+        /// The instance.
+        instance: String,
+        /// Its live nodes, as `name (pid N)`.
+        who: String,
+    },
+    /// A file could not be removed.
+    #[error("cannot remove {path}: {source}")]
+    Remove {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+/// Every file of `instance` in `/dev/shm` and in iceoryx2's root, node and service directories.
+pub fn instance_files(instance: &str) -> Vec<PathBuf> {
+    let cfg = ipc::config(instance);
+    let prefix = cfg.global.prefix.to_string();
+    let dir = |p: String| PathBuf::from(p.trim_end_matches('/'));
+    let mut dirs = vec![PathBuf::from(SHM_DIR)];
+    dirs.extend([
+        dir(cfg.global.root_path().to_string()),
+        dir(cfg.global.node_dir().to_string()),
+        dir(cfg.global.service_dir().to_string()),
+    ]);
+    let mut files = Vec::new();
+    for d in dirs {
+        files.extend(files_of(&d, &prefix));
+    }
+    files.sort();
+    files.dedup();
+    files
+}
+
+/// The entries of `dir` (files, or a dead node's directory) named for `prefix`.
+fn files_of(dir: &Path, prefix: &str) -> Vec<PathBuf> {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    entries
+        .filter_map(Result::ok)
+        .filter(|e| is_instance_shm_file(&e.file_name().to_string_lossy(), prefix))
+        .map(|e| e.path())
+        .collect()
+}
+
+/// Removes every file of `instance` once none of its processes is alive (dead nodes are
+/// removed through iceoryx2 first, the rest by name). Returns the paths removed; refuses,
+/// removing nothing, while a node of the instance lives. A process that is starting on the
+/// instance at that moment (its node not yet listed) loses its files: clean after a crash, not
+/// during a start.
+pub fn clean_instance(instance: &str) -> Result<Vec<PathBuf>, CleanError> {
+    let live = ipc::live_nodes(instance, |_| true);
+    if !live.is_empty() {
+        let who: Vec<String> = live
+            .iter()
+            .map(|n| format!("{} (pid {})", n.name, n.pid))
+            .collect();
+        return Err(CleanError::InUse {
+            instance: instance.into(),
+            who: who.join(", "),
+        });
+    }
+    // What is there before iceoryx2 removes the dead nodes' resources: all of it goes.
+    let before = instance_files(instance);
+    ipc::remove_dead_nodes(instance);
+    let mut removed: Vec<PathBuf> = before
+        .into_iter()
+        .filter(|p| std::fs::symlink_metadata(p).is_err())
+        .collect();
+    for path in instance_files(instance) {
+        // Another user's file (planted, see crate::access) is theirs to remove: left as it is.
+        match std::fs::symlink_metadata(&path) {
+            Ok(m) if m.uid() == crate::access::euid() => {}
+            _ => continue,
+        }
+        let result = if path.is_dir() {
+            std::fs::remove_dir_all(&path)
+        } else {
+            std::fs::remove_file(&path)
+        };
+        match result {
+            Ok(()) => removed.push(path),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(source) => return Err(CleanError::Remove { path, source }),
+        }
+    }
+    Ok(removed)
+}
+
+/// The instances that have files in `/dev/shm` (named `tl_<instance>_<hash>_…`); an instance
+/// whose name holds `_` is found under each reading of its name that matches a file.
+pub fn instances_with_files() -> Vec<String> {
+    let Ok(entries) = std::fs::read_dir(SHM_DIR) else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for e in entries.filter_map(Result::ok) {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix("tl_") else {
+            continue;
+        };
+        for (i, _) in rest.match_indices('_') {
+            let instance = &rest[..i];
+            if !instance.is_empty()
+                && is_instance_shm_file(&name, &crate::services::prefix(instance))
+                && !out.iter().any(|o| o == instance)
+            {
+                out.push(instance.to_owned());
+            }
+        }
+    }
+    out.sort();
+    out
+}

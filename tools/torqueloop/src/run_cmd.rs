@@ -364,7 +364,9 @@ fn watch(
     loop {
         // What each process was granted of its real-time settings, once, as it sets up.
         for process in ["plant", "controller", "supervisor"] {
-            if args.quiet || args.json || rt_announced.contains(&process) {
+            // Only the processes this launcher started write one.
+            let started = procs.iter().any(|p| p.name.ends_with(process));
+            if args.quiet || args.json || !started || rt_announced.contains(&process) {
                 continue;
             }
             let path = dir.join(torqueloop_report::artifacts::rt_json(process));

@@ -546,14 +546,20 @@ fn a_child_that_dies_stops_the_run_and_is_named() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
-    let config = dir.join("config.toml").display().to_string();
-    let killed = Command::new("pkill")
-        .args([
-            "-9",
-            "-f",
-            &format!("torqueloop-controller --config {config}"),
-        ])
+    // Killed once the loop runs — the plant's first plant.json, a second into the loop — not
+    // after a fixed sleep (which raced a slow start on a loaded machine).
+    let controller = torqueloop_system_tests::wait_for_child(
+        launcher.id(),
+        "torqueloop-controller",
+        Duration::from_secs(20),
+    );
+    let until = std::time::Instant::now() + Duration::from_secs(30);
+    while !dir.join("plant.json").exists() {
+        assert!(std::time::Instant::now() < until, "the loop never started");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let killed = Command::new("kill")
+        .args(["-9", &controller.to_string()])
         .status()
         .unwrap();
     assert!(killed.success(), "the controller was running");

@@ -76,6 +76,14 @@ pub struct RecordSection {
     /// recorder thread and twice as fast to decompress, for ~60 % more bytes) or `none`. Every
     /// MCAP reader decodes all three (PyPI `mcap` needs `zstandard` or `lz4`).
     pub compression: RecordCompression,
+    /// Keep at most this many MiB of the run's growing files (the recording's parts,
+    /// trajectory.csv, cycles.csv, the latency logs), deleting the oldest part first (0: keep
+    /// everything). Every file then rotates at `keep_mib / 32` at the latest, and the run takes
+    /// between half and all of it once it has written that much.
+    pub keep_mib: u64,
+    /// Delete a part of a growing file once it was last written this many hours ago (wall
+    /// clock; 0: never). The newest part of each file is always kept.
+    pub keep_hours: f64,
 }
 
 /// `record.compression`: how the recording's chunks are compressed.
@@ -101,6 +109,8 @@ impl Default for RecordSection {
             rotate_s: 0,
             chunk_kib: 256,
             compression: RecordCompression::Zstd,
+            keep_mib: 0,
+            keep_hours: 0.0,
         }
     }
 }

@@ -380,6 +380,24 @@ pub(crate) fn validate(
             ),
         ));
     }
+    if r.keep_mib > 0 && (r.keep_mib > MAX_ROTATE_MIB || r.keep_mib * 1024 < 32 * r.chunk_kib) {
+        return Err(c.fail(
+            "record.keep_mib",
+            r.keep_mib,
+            &format!(
+                "must be 0 (keep everything) or from {} (32 chunks of record.chunk_kib = {}; each growing file rotates at keep_mib / 32) to {MAX_ROTATE_MIB}",
+                (32 * r.chunk_kib).div_ceil(1024),
+                r.chunk_kib
+            ),
+        ));
+    }
+    if !(r.keep_hours.is_finite() && (0.0..=MAX_DURATION_S / 3600.0).contains(&r.keep_hours)) {
+        return Err(c.fail(
+            "record.keep_hours",
+            r.keep_hours,
+            "must be 0 (keep every part however old) or a number of hours up to a year",
+        ));
+    }
     let live = &cfg.live;
     if !(live.rate_hz.is_finite() && live.rate_hz > 0.0 && live.rate_hz <= MAX_LIVE_RATE_HZ) {
         return Err(c.fail(

@@ -107,7 +107,7 @@ impl Journal {
             Err(e) => {
                 // Said once per failure streak: the loop goes on without its journal.
                 if self.written.is_some() || self.dirty {
-                    eprintln!("controller: {e}; controller.json is not kept current");
+                    torqueloop_rt::say!("controller: {e}; controller.json is not kept current");
                 }
                 self.written = Some(Instant::now());
                 self.dirty = false;

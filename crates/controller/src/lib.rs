@@ -95,7 +95,7 @@ fn join_within<T>(thread: std::thread::JoinHandle<T>, limit: Duration) -> Option
     let until = std::time::Instant::now() + limit;
     while !thread.is_finished() {
         if std::time::Instant::now() >= until {
-            eprintln!(
+            torqueloop_rt::say!(
                 "controller: the swap-request thread did not stop within {limit:?}; leaving it"
             );
             return None;
@@ -118,7 +118,7 @@ fn publish_statuses(
     ready: std::sync::mpsc::SyncSender<Result<(), String>>,
 ) {
     if torqueloop_rt::host::keep_off(loop_cores).is_err() {
-        eprintln!("controller: no core off the loop's for the status thread");
+        torqueloop_rt::say!("controller: no core off the loop's for the status thread");
     }
     let ports = ipc::node(instance, "torqueloop-controller-status").and_then(|node| {
         let publisher = ipc::publisher(&ipc::status(&node, instance)?)?;
@@ -171,7 +171,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     }
     let mut cycle = ControllerCycle::new(cfg, source_id, role.standby)?;
     for w in cycle.core().conditions().warnings() {
-        eprintln!("controller: warning: {w}");
+        torqueloop_rt::say!("controller: warning: {w}");
     }
     // The worker thread is spawned before this thread takes its core and SCHED_FIFO, so it
     // inherits neither.
@@ -268,7 +268,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     let mut status_board = match StatusTx::open(&node, instance, source_id) {
         Ok(b) => Some(b),
         Err(e @ torqueloop_transport::TransportError::Port { .. }) => {
-            eprintln!("controller: {e}; going on without a status board (no standby can follow this controller's estimate)");
+            torqueloop_rt::say!("controller: {e}; going on without a status board (no standby can follow this controller's estimate)");
             None
         }
         Err(e) => return Err(e.into()),
@@ -280,13 +280,13 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     sensor_rx.connect();
 
     let outcome = torqueloop_rt::apply(&rt_request(cfg, core_id));
-    eprintln!("controller: {outcome}");
+    torqueloop_rt::say!("controller: {outcome}");
     torqueloop_report::artifacts::write_rt_grants(role.out.as_deref(), "controller", &outcome);
     // The default 50 µs timer slack would be added to every sleep of the loop.
     if let Err(e) = torqueloop_rt::set_timer_slack_ns(1) {
-        eprintln!("controller: timer slack 1 ns: refused: {e}");
+        torqueloop_rt::say!("controller: timer slack 1 ns: refused: {e}");
     }
-    eprintln!(
+    torqueloop_rt::say!(
         "controller: {} as {}source {source_id} on instance `{instance}`, waiting for samples ({:?})",
         cycle.core().law().variant().title(),
         if role.standby { "standby " } else { "" },
@@ -338,7 +338,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             let now = monotonic_ns();
             if plant_present && now.saturating_sub(last_sample_ns) > PLANT_SILENCE_NS {
                 plant_present = false;
-                eprintln!("controller: the plant went away (no sample for 0.5 s); waiting for it to come back");
+                torqueloop_rt::say!("controller: the plant went away (no sample for 0.5 s); waiting for it to come back");
             }
             if !plant_present {
                 // Nobody to serve: sleep instead of spinning.
@@ -352,7 +352,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         if !plant_present {
             plant_present = true;
             if cycles > 0 {
-                eprintln!("controller: a plant is back (seq {}); resuming", sample.seq);
+                torqueloop_rt::say!("controller: a plant is back (seq {}); resuming", sample.seq);
             }
         }
         last_sample_ns = sample.publish_ns.min(receive_ns);
@@ -393,7 +393,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
                 cycle.adopt_estimate(&theta_hat);
             }
             if followed.gave_up {
-                eprintln!("controller: no status of the active source to follow; going on with this law's own estimate");
+                torqueloop_rt::say!("controller: no status of the active source to follow; going on with this law's own estimate");
             }
             if !followed.answer {
                 continue;
@@ -443,7 +443,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             requests: allocations_at_last_command.requests - m.requests,
             system: allocations_at_last_command.system - m.system,
         });
-    eprintln!(
+    torqueloop_rt::say!(
         "controller: stopped after {cycles} cycles ({} allocation requests in the loop, {} reaching malloc)",
         loop_allocations.requests, loop_allocations.system
     );

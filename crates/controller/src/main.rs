@@ -11,7 +11,7 @@ fn main() -> ExitCode {
     match run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("torqueloop-controller: error: {e:#}");
+            torqueloop_rt::say!("torqueloop-controller: error: {e:#}");
             ExitCode::from(2)
         }
     }

@@ -162,7 +162,7 @@ impl Worker {
         let (_node, server, notices) = match ports {
             Ok(p) => p,
             Err(e) => {
-                eprintln!("controller: {e}; swap requests will not be served");
+                torqueloop_rt::say!("controller: {e}; swap requests will not be served");
                 return refused;
             }
         };
@@ -191,7 +191,7 @@ impl Worker {
         // Parsing, building and checking run beside the loop, never on its cores.
         let rt = &self.cfg.rt;
         if torqueloop_rt::host::keep_off(&[rt.plant_core, rt.controller_core]).is_err() {
-            eprintln!("controller: no core off the loop's for the swap-request thread");
+            torqueloop_rt::say!("controller: no core off the loop's for the swap-request thread");
         }
         let mut next_id = REQUEST_ID;
         let mut told_standby = false;
@@ -209,7 +209,7 @@ impl Worker {
                 };
                 if !serves {
                     if !told_standby {
-                        eprintln!(
+                        torqueloop_rt::say!(
                             "controller: source {} is not the active one: swap requests are left to it",
                             self.source_id
                         );

@@ -72,10 +72,10 @@ pub(crate) fn serve(stream: TcpStream, peer: SocketAddr, shared: &Shared) {
     let complaints = connection.complaints;
     shared.remove(&client);
     if complaints > LOG_LIMIT {
-        eprintln!("live: {peer}: {complaints} complaints in all");
+        torqueloop_rt::say!("live: {peer}: {complaints} complaints in all");
     }
     if let Err(End::Failed(reason)) = end {
-        eprintln!("live: {peer}: {reason}");
+        torqueloop_rt::say!("live: {peer}: {reason}");
     }
 }
 
@@ -91,7 +91,7 @@ fn handshake(stream: TcpStream, peer: SocketAddr, shared: &Shared) -> Option<Web
         s.set_nodelay(true)
     };
     if let Err(e) = setup(&stream) {
-        eprintln!("live: {peer}: cannot set up the socket: {e}");
+        torqueloop_rt::say!("live: {peer}: cannot set up the socket: {e}");
         return None;
     }
     let config = WebSocketConfig::default()
@@ -108,17 +108,17 @@ fn handshake(stream: TcpStream, peer: SocketAddr, shared: &Shared) -> Option<Web
                     return None;
                 }
                 if Instant::now() >= deadline {
-                    eprintln!("live: {peer}: no WebSocket handshake within {HANDSHAKE_TIMEOUT:?}; dropped");
+                    torqueloop_rt::say!("live: {peer}: no WebSocket handshake within {HANDSHAKE_TIMEOUT:?}; dropped");
                     return None;
                 }
                 attempt = mid.handshake();
             }
             Err(HandshakeError::Failure(Error::Http(response))) => {
-                eprintln!("live: {peer}: handshake refused ({})", response.status());
+                torqueloop_rt::say!("live: {peer}: handshake refused ({})", response.status());
                 return None;
             }
             Err(HandshakeError::Failure(e)) => {
-                eprintln!("live: {peer}: handshake failed: {e}");
+                torqueloop_rt::say!("live: {peer}: handshake failed: {e}");
                 return None;
             }
         }
@@ -129,7 +129,7 @@ fn handshake(stream: TcpStream, peer: SocketAddr, shared: &Shared) -> Option<Web
         s.set_nonblocking(true)
     };
     if let Err(e) = loop_mode(ws.get_ref()) {
-        eprintln!("live: {peer}: cannot set up the socket: {e}");
+        torqueloop_rt::say!("live: {peer}: cannot set up the socket: {e}");
         return None;
     }
     Some(ws)
@@ -342,10 +342,10 @@ impl Connection<'_> {
     fn complain(&mut self, level: u8, message: &str) -> Result<(), End> {
         self.complaints += 1;
         if self.complaints <= LOG_LIMIT {
-            eprintln!("live: {}: {message}", self.peer);
+            torqueloop_rt::say!("live: {}: {message}", self.peer);
         }
         if self.complaints == LOG_LIMIT {
-            eprintln!("live: {}: further complaints are not logged", self.peer);
+            torqueloop_rt::say!("live: {}: further complaints are not logged", self.peer);
         }
         if self.blocked_since.is_some() {
             return Ok(());

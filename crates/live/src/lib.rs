@@ -404,7 +404,7 @@ fn accept_loop(listener: &TcpListener, shared: &Arc<Shared>) {
             Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
             Err(e) => {
                 // E.g. out of file descriptors: wait rather than spin, and go on.
-                eprintln!("live: accept failed: {e}");
+                torqueloop_rt::say!("live: accept failed: {e}");
                 thread::sleep(ACCEPT_POLL * 10);
             }
         }
@@ -421,7 +421,7 @@ fn start_client(
     threads: &mut Vec<JoinHandle<()>>,
 ) {
     if shared.connections.load(Ordering::Acquire) >= MAX_CONNECTIONS {
-        eprintln!("live: {peer}: refused, already {MAX_CONNECTIONS} connections");
+        torqueloop_rt::say!("live: {peer}: refused, already {MAX_CONNECTIONS} connections");
         return;
     }
     shared.connections.fetch_add(1, Ordering::AcqRel);
@@ -436,7 +436,7 @@ fn start_client(
         Ok(t) => threads.push(t),
         Err(e) => {
             shared.connections.fetch_sub(1, Ordering::AcqRel);
-            eprintln!("live: {peer}: refused, cannot start its thread: {e}");
+            torqueloop_rt::say!("live: {peer}: refused, cannot start its thread: {e}");
         }
     }
 }

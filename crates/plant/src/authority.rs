@@ -227,7 +227,7 @@ impl PortLiveness for LivePorts {
 /// controller's publisher leaves the service), from a thread of its own, off `loop_cores`.
 pub fn watch(instance: &str, live: &LivePorts, stop: &AtomicBool, loop_cores: &[i64]) {
     if torqueloop_rt::host::keep_off(loop_cores).is_err() {
-        eprintln!("plant: no core off the loop's for the port watcher");
+        torqueloop_rt::say!("plant: no core off the loop's for the port watcher");
     }
     let ports = torqueloop_proto::ipc::node(instance, "torqueloop-plant-ports").and_then(|node| {
         let command = torqueloop_proto::ipc::command(&node, instance)?;
@@ -236,7 +236,9 @@ pub fn watch(instance: &str, live: &LivePorts, stop: &AtomicBool, loop_cores: &[
     let (node, command) = match ports {
         Ok(p) => p,
         Err(e) => {
-            eprintln!("plant: {e}; a source bound to a controller that went away stays bound");
+            torqueloop_rt::say!(
+                "plant: {e}; a source bound to a controller that went away stays bound"
+            );
             return;
         }
     };

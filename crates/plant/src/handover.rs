@@ -125,7 +125,7 @@ impl Worker {
     /// Serves requests until `stop`.
     pub fn run(self) {
         if torqueloop_rt::host::keep_off(&self.loop_cores).is_err() {
-            eprintln!("plant: no core off the loop's for the handover thread");
+            torqueloop_rt::say!("plant: no core off the loop's for the handover thread");
         }
         let ports = ipc::node(&self.instance, "torqueloop-plant-handover").and_then(|node| {
             let server = ipc::server(&ipc::handover(&node, &self.instance)?)?;
@@ -135,7 +135,7 @@ impl Worker {
         let (_node, server, notices) = match ports {
             Ok(p) => p,
             Err(e) => {
-                eprintln!("plant: {e}; handover requests will not be served");
+                torqueloop_rt::say!("plant: {e}; handover requests will not be served");
                 return;
             }
         };

@@ -114,7 +114,7 @@ fn run_baseline(cfg: &Config, shutdown: &Shutdown, out: Option<&Path>) -> anyhow
     let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
     let ticks = (cfg.plant.baseline_s / cfg.r#loop.period_s).round() as usize;
     let mut recorded: Vec<(u64, u64)> = Vec::with_capacity(ticks);
-    eprintln!(
+    torqueloop_rt::say!(
         "plant: OS baseline: {ticks} empty wake-ups at {} µs period before the loop",
         period_ns / 1000
     );
@@ -260,7 +260,7 @@ pub fn run(
         let loop_cores = vec![cfg.rt.plant_core, cfg.rt.controller_core];
         move || {
             if torqueloop_rt::host::keep_off(&loop_cores).is_err() {
-                eprintln!("plant: no core off the loop's for the recorder thread");
+                torqueloop_rt::say!("plant: no core off the loop's for the recorder thread");
             }
             let mut recorder = recorder;
             if recorder_go.recv() != Ok(true) {
@@ -271,11 +271,11 @@ pub fn run(
         }
     })?;
     let outcome = torqueloop_rt::apply(&rt_request(cfg));
-    eprintln!("plant: {outcome}");
+    torqueloop_rt::say!("plant: {outcome}");
     torqueloop_report::artifacts::write_rt_grants(out, "plant", &outcome);
     // The default 50 µs timer slack would be added to every sleep of the loop.
     if let Err(e) = torqueloop_rt::set_timer_slack_ns(1) {
-        eprintln!("plant: timer slack 1 ns: refused: {e}");
+        torqueloop_rt::say!("plant: timer slack 1 ns: refused: {e}");
     }
 
     if cfg.plant.baseline && !lockstep_mode(cfg) {
@@ -544,7 +544,7 @@ pub fn run(
             system: loop_allocations.system,
         },
     )?;
-    eprintln!(
+    torqueloop_rt::say!(
         "plant: stopped after {} cycles ({} deadline misses, {} rejected commands); drives at zero torque",
         summary.metrics.cycles, summary.deadline_misses, summary.rejected_commands
     );

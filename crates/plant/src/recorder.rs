@@ -26,6 +26,7 @@ use torqueloop_report::artifacts::{
     write_json_atomic, Allocations, CsvAppender, HandoverRow, PlantFile, TrajectoryRow,
     UncontrolledSpan, PLANT_JSON, TRAJECTORY_CSV,
 };
+use torqueloop_report::parts::{Deleted, PartPolicy, Retention, WriteLoss};
 use torqueloop_report::ReportError;
 
 /// The recording's subscriptions: controller statuses and swap notices.
@@ -158,6 +159,20 @@ pub struct Recorder {
     last_applied: Option<(u32, u32)>,
     /// The first seq of the open period without control.
     span_start: u64,
+    /// plant.json rewrites the disk refused, and whether the last one was.
+    summary_loss: WriteLoss,
+    summary_refused: bool,
+}
+
+/// Puts `loss` of `file` in `lost` if anything was lost.
+fn note_loss(
+    lost: &mut std::collections::BTreeMap<String, WriteLoss>,
+    file: &str,
+    loss: &WriteLoss,
+) {
+    if !loss.is_empty() {
+        lost.insert(file.to_owned(), loss.clone());
+    }
 }
 
 /// A run that ends at safe torque after at least this long without a valid command ended
@@ -183,7 +198,13 @@ pub fn channel_recording(
     let (producer, consumer) = rtrb::RingBuffer::new(RING_ROWS);
     let counters = Arc::new(HardCounters::default());
     let trajectory = out
-        .map(|dir| CsvAppender::create(&dir.join(TRAJECTORY_CSV)))
+        .map(|dir| {
+            CsvAppender::growing(
+                &dir.join(TRAJECTORY_CSV),
+                PartPolicy::of(&cfg.record),
+                Retention::of(&cfg.record, torqueloop_report::parts::run_families(dir)),
+            )
+        })
         .transpose()?;
     let recording = record
         .map(|path| {
@@ -232,6 +253,8 @@ pub fn channel_recording(
         final_variant: None,
         law_changes: Vec::new(),
         law_changes_not_listed: 0,
+        lost_writes: Default::default(),
+        retention_deleted: Default::default(),
     };
     Ok((
         RecordSender {
@@ -256,6 +279,8 @@ pub fn channel_recording(
             in_span: false,
             last_applied: None,
             span_start: 0,
+            summary_loss: WriteLoss::default(),
+            summary_refused: false,
         },
     ))
 }
@@ -337,7 +362,9 @@ impl Recorder {
         }
         self.stream(publisher.as_ref(), feeds.as_ref())
             .inspect_err(|e| {
-                eprintln!("plant: the recorder stopped: {e}; the loop goes on without its files");
+                torqueloop_rt::say!(
+                    "plant: the recorder stopped: {e}; the loop goes on without its files"
+                );
             })
     }
 
@@ -350,7 +377,9 @@ impl Recorder {
             });
         opened
             .inspect_err(|e| {
-                eprintln!("plant: the recording gets no controller status or notices: {e}")
+                torqueloop_rt::say!(
+                    "plant: the recording gets no controller status or notices: {e}"
+                )
             })
             .ok()
     }
@@ -424,7 +453,9 @@ impl Recorder {
     ) {
         if let Some(r) = &mut self.recording {
             if let Err(e) = write(r) {
-                eprintln!("plant: the recording stopped: {e}; the run goes on without it");
+                torqueloop_rt::say!(
+                    "plant: the recording stopped: {e}; the run goes on without it"
+                );
                 self.summary.recording_bytes = r.bytes_written();
                 self.summary.recording_error = Some(e.to_string());
                 self.recording = None;
@@ -531,7 +562,7 @@ impl Recorder {
             }
         }
         if let Some(w) = &mut self.trajectory {
-            w.write(&TrajectoryRow::from(&row.sample))?;
+            w.write(&TrajectoryRow::from(&row.sample), row.sample.t)?;
         }
         Ok(())
     }
@@ -558,9 +589,20 @@ impl Recorder {
         s.sample_resends = c.sample_resends.load(Ordering::Relaxed);
         s.interrupted = c.interrupted.load(Ordering::Relaxed);
         s.heap_live_bytes = torqueloop_rt::live_heap_bytes();
+        let mut deleted = Deleted::default();
+        if let Some(w) = &self.trajectory {
+            note_loss(&mut s.lost_writes, TRAJECTORY_CSV, w.loss());
+            deleted.parts += w.deleted().parts;
+            deleted.bytes += w.deleted().bytes;
+        }
         if let Some(r) = &self.recording {
             s.recording_bytes = r.bytes_written();
+            note_loss(&mut s.lost_writes, crate::recording::RUN_MCAP, r.loss());
+            deleted.parts += r.deleted().parts;
+            deleted.bytes += r.deleted().bytes;
         }
+        note_loss(&mut s.lost_writes, PLANT_JSON, &self.summary_loss);
+        s.retention_deleted = deleted;
         let wall_s = self.started.elapsed().as_secs_f64();
         s.cycles_per_s = if wall_s > 0.0 {
             s.metrics.cycles as f64 / wall_s
@@ -569,15 +611,27 @@ impl Recorder {
         };
     }
 
-    /// Flushes the rows and rewrites plant.json (`complete: false`).
+    /// Flushes the rows and rewrites plant.json (`complete: false`). A rewrite the disk
+    /// refuses is counted (`lost_writes["plant.json"]`) and tried again a second later.
     fn checkpoint(&mut self) -> Result<(), ReportError> {
         self.recorded(Recording::flush);
-        self.refresh();
         if let Some(w) = &mut self.trajectory {
-            w.flush()?;
+            w.flush();
         }
+        self.refresh();
         if let Some(dir) = &self.out {
-            write_json_atomic(&dir.join(PLANT_JSON), &self.summary)?;
+            if let Err(e) = write_json_atomic(&dir.join(PLANT_JSON), &self.summary) {
+                let t = self.summary.metrics.cycles as f64 * self.period_s;
+                let loss = &mut self.summary_loss;
+                if !self.summary_refused {
+                    loss.episodes += 1;
+                }
+                loss.add(1, 0, t, t);
+                loss.last_error = Some(e.to_string());
+                self.summary_refused = true;
+            } else {
+                self.summary_refused = false;
+            }
         }
         Ok(())
     }
@@ -605,8 +659,9 @@ impl Recorder {
         self.summary.loop_allocations = loop_allocations;
         self.summary.complete = true;
         if let Some(w) = &mut self.trajectory {
-            w.flush()?;
+            w.flush();
         }
+        self.refresh();
         if let Some(dir) = &self.out {
             write_json_atomic(&dir.join(PLANT_JSON), &self.summary)?;
         }

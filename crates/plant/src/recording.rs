@@ -16,7 +16,7 @@ use torqueloop_record::{
     RecordError, RecordOptions, SensorMsg, StatusMsg, BUILD_METADATA, CONFIG_METADATA,
     CONFIG_TOML_KEY,
 };
-use torqueloop_report::{histogram, record, Stage};
+use torqueloop_report::{histogram, parts, record, Stage};
 
 /// The file name of the recording in a run directory.
 pub const RUN_MCAP: &str = "run.mcap";
@@ -30,11 +30,18 @@ pub fn path_of(cfg: &Config, out: Option<&Path>, record: Option<&Path>) -> Optio
 }
 
 /// The writer's options from `[record]`.
-pub fn options(cfg: &Config) -> RecordOptions {
+///
+/// Retention (`record.keep_mib`, `keep_hours`) covers the growing files of the directory the
+/// recording is in (the run directory), the recording in the place of `run.mcap`.
+pub fn options(cfg: &Config, path: &Path) -> RecordOptions {
     let r = &cfg.record;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut families = parts::run_families(dir);
+    families[0] = path.to_path_buf();
     RecordOptions {
         chunk_size: r.chunk_kib * 1024,
-        rotate_bytes: (r.rotate_mib > 0).then(|| r.rotate_mib * 1024 * 1024),
+        rotate_bytes: parts::PartPolicy::of(r).rotate_bytes,
+        retention: parts::Retention::of(r, families),
         rotate_secs: (r.rotate_s > 0).then_some(r.rotate_s),
         compression: match r.compression {
             RecordCompression::Lz4 => Compression::Lz4,
@@ -61,7 +68,7 @@ pub struct Recording {
 impl Recording {
     /// Creates the recording at `path` for a run of `cfg`, its metadata written at once.
     pub fn create(path: &Path, cfg: &Config, lockstep: bool) -> Result<Self, RecordError> {
-        let mut writer = McapWriter::create(path, options(cfg))?;
+        let mut writer = McapWriter::create(path, options(cfg, path))?;
         let toml = cfg
             .to_toml()
             .unwrap_or_else(|e| format!("# not serialisable: {e}"));
@@ -167,5 +174,15 @@ impl Recording {
     /// Bytes on disk so far (all parts).
     pub fn bytes_written(&self) -> u64 {
         self.writer.bytes_written()
+    }
+
+    /// The messages the disk refused so far.
+    pub fn loss(&self) -> &parts::WriteLoss {
+        self.writer.loss()
+    }
+
+    /// What retention deleted at the recording's rotations.
+    pub fn deleted(&self) -> parts::Deleted {
+        self.writer.deleted()
     }
 }

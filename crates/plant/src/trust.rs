@@ -261,7 +261,7 @@ impl ForeignLog {
                 .iter()
                 .any(|o| o.board == w.board && o.pid == w.pid)
         {
-            eprintln!(
+            torqueloop_rt::say!(
                 "plant: {} is written by {} (pid {}), which is not a controller this plant is bound to: its commands are never applied",
                 w.board, w.name, w.pid
             );
@@ -463,13 +463,15 @@ pub fn spawn_watch(
         let stop = stop.clone();
         move || {
             if torqueloop_rt::host::keep_off(&loop_cores).is_err() {
-                eprintln!("plant: no core off the loop's for the trust thread");
+                torqueloop_rt::say!("plant: no core off the loop's for the trust thread");
             }
             let node = match torqueloop_proto::ipc::node(&instance, "torqueloop-plant-trust") {
                 Ok(n) => n,
                 Err(e) => {
                     // Nothing is ever trusted: the plant applies no command (fail closed).
-                    eprintln!("plant: {e}; no controller can be verified, so none is applied");
+                    torqueloop_rt::say!(
+                        "plant: {e}; no controller can be verified, so none is applied"
+                    );
                     return;
                 }
             };

@@ -15,39 +15,14 @@ use crate::RecordError;
 /// The path of part `index` of the recording whose first file is `first` (index 0: `first`
 /// itself; `run.mcap` → `run-0001.mcap`, `run-0002.mcap`, …).
 pub fn part_path(first: &Path, index: u32) -> PathBuf {
-    if index == 0 {
-        return first.to_path_buf();
-    }
-    let stem = first
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let name = match first.extension() {
-        Some(ext) => format!("{stem}-{index:04}.{}", ext.to_string_lossy()),
-        None => format!("{stem}-{index:04}"),
-    };
-    first.with_file_name(name)
-}
-
-/// The rotated parts of a recording at `first` that exist, `<stem>-0001.<ext>` on up to the
-/// first missing one, whether or not `first` exists: what a new recording at `first` removes.
-pub(crate) fn rotated_siblings(first: &Path) -> Vec<PathBuf> {
-    (1..)
-        .map(|i| part_path(first, i))
-        .take_while(|p| p.exists())
-        .collect()
+    torqueloop_report::parts::part_path(first, index)
 }
 
 /// The files of the recording whose first file is `first`, in order: `first` (if it exists)
-/// and its rotated siblings `<stem>-0001.<ext>`, … up to the first one missing.
+/// and its rotated siblings `<stem>-0001.<ext>`, … up to the first one missing. When
+/// retention deleted the oldest parts, the kept ones from the oldest on.
 pub fn parts(first: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    if !first.exists() {
-        return out;
-    }
-    out.push(first.to_path_buf());
-    out.extend(rotated_siblings(first));
-    out
+    torqueloop_report::parts::readable_parts(first)
 }
 
 /// Decodes a message payload (JSON) into `T`.
@@ -117,7 +92,20 @@ impl RecordingReader {
     pub fn open(first: impl AsRef<Path>) -> Result<Self, RecordError> {
         let first = first.as_ref();
         // Fail now, with the reason, if the first file is not there.
-        File::open(first).map_err(|e| RecordError::io(first, e))?;
+        if let Err(e) = File::open(first) {
+            if let Some(kept) = parts(first).first() {
+                return Err(RecordError::io(
+                    first,
+                    std::io::Error::other(format!(
+                        "{e}: the recording's oldest parts were deleted by retention \
+                         (record.keep_mib / record.keep_hours); the oldest part kept is {}, \
+                         which any MCAP reader opens, but a replay needs the recording from its start",
+                        kept.display()
+                    )),
+                ));
+            }
+            return Err(RecordError::io(first, e));
+        }
         Ok(Self {
             parts: parts(first),
             next_part: 0,

@@ -8,8 +8,10 @@ use std::path::{Path, PathBuf};
 use crate::codec::{Compression, Compressor};
 use crate::format::{op, Enc, MAGIC, RECORD_PREFIX};
 use crate::msg::{Recordable, Route, EVENTS_TOPIC, SENSOR_TOPIC};
-use crate::reader::{part_path, rotated_siblings};
+use crate::reader::part_path;
 use crate::RecordError;
+use std::time::Instant;
+use torqueloop_report::parts::{all_parts, Deleted, Retention, WriteLoss, RETRY_EVERY};
 
 /// How a recording is chunked, compressed and split.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -34,6 +36,8 @@ pub struct RecordOptions {
     /// that runs for days at a fixed memory. Default 16384 (over an hour at 400 Hz with one
     /// flush a second).
     pub max_chunks_per_part: u64,
+    /// `record.keep_mib` / `keep_hours`, enforced each time a new part begins.
+    pub retention: Option<Retention>,
 }
 
 impl Default for RecordOptions {
@@ -45,6 +49,7 @@ impl Default for RecordOptions {
             rotate_bytes: None,
             rotate_secs: None,
             max_chunks_per_part: 16384,
+            retention: None,
         }
     }
 }
@@ -190,6 +195,10 @@ struct Part {
     chunks_written: u64,
     scratch: Vec<u8>,
     compressed: Vec<u8>,
+    /// Bytes of the file known to be whole on disk (as of the last successful flush), and the
+    /// messages they hold: what a refused write cuts the part back to.
+    durable: u64,
+    messages_durable: u64,
 }
 
 /// The schema encoding of every channel.
@@ -227,6 +236,8 @@ impl Part {
             chunks_written: 0,
             scratch: Vec::with_capacity(4096),
             compressed: Vec::new(),
+            durable: 0,
+            messages_durable: 0,
         };
         let r = part.put_magic_and_header();
         part.io(r)?;
@@ -288,7 +299,20 @@ impl Part {
 
     fn flush_file(&mut self) -> Result<(), RecordError> {
         let r = self.sink.out.flush();
-        self.io(r)
+        self.io(r)?;
+        self.durable = self.sink.pos;
+        self.messages_durable = self.messages;
+        Ok(())
+    }
+
+    /// Cuts the file back to what was whole on disk at the last flush (a write was refused),
+    /// dropping whatever is buffered: returns the messages lost and the bytes kept.
+    fn cut_back(self) -> (u64, u64) {
+        let lost = self.messages - self.messages_durable;
+        let (file, _unwritten) = self.sink.out.into_parts();
+        // The cut also frees what the refused write left of a torn record.
+        let _ = file.set_len(self.durable);
+        (lost, self.durable)
     }
 
     /// Writes chunk `g` (if it holds anything) and its message indexes.
@@ -585,6 +609,17 @@ pub struct McapWriter {
     /// Bytes of the parts already finished.
     bytes_done: u64,
     messages: u64,
+    /// Set by [`McapWriter::finish`]: nothing more is written.
+    finished: bool,
+    /// What the disk refused (the writer drops and counts while it does).
+    loss: WriteLoss,
+    /// While the disk refuses: when to try a new part.
+    retry_at: Option<Instant>,
+    /// The first log time written, and the last one flushed whole (the loss's loop times are
+    /// counted from the first).
+    origin_ns: Option<u64>,
+    flushed_ns: u64,
+    deleted: Deleted,
 }
 
 impl McapWriter {
@@ -593,8 +628,10 @@ impl McapWriter {
     /// [`parts`](crate::parts) never mixes two runs.
     pub fn create(path: impl AsRef<Path>, options: RecordOptions) -> Result<Self, RecordError> {
         let first = path.as_ref().to_path_buf();
-        for stale in rotated_siblings(&first) {
-            std::fs::remove_file(&stale).map_err(|e| RecordError::io(&stale, e))?;
+        for (i, stale) in all_parts(&first) {
+            if i > 0 {
+                std::fs::remove_file(&stale).map_err(|e| RecordError::io(&stale, e))?;
+            }
         }
         let part = Part::open(first.clone(), &[])?;
         Ok(Self {
@@ -606,7 +643,97 @@ impl McapWriter {
             metadata: Vec::new(),
             bytes_done: 0,
             messages: 0,
+            finished: false,
+            loss: WriteLoss::default(),
+            retry_at: None,
+            origin_ns: None,
+            flushed_ns: 0,
+            deleted: Deleted::default(),
         })
+    }
+
+    /// Loop time (s since the first message) of log time `ns`.
+    fn loop_s(&self, ns: u64) -> f64 {
+        ns.saturating_sub(self.origin_ns.unwrap_or(ns)) as f64 * 1e-9
+    }
+
+    /// A write of the current part (or the opening of the next) failed with `e` at log time
+    /// `at_ns`: cut the part back to its last flush, count what is lost, try a new part in a
+    /// second. Errors other than I/O are returned as they are.
+    fn refused(&mut self, e: RecordError, at_ns: u64, counting: u64) -> Result<(), RecordError> {
+        if !matches!(e, RecordError::Io { .. } | RecordError::Mcap { .. }) {
+            return Err(e);
+        }
+        let mut lost = counting;
+        if let Some(part) = self.part.take() {
+            let (in_part, kept) = part.cut_back();
+            lost += in_part;
+            self.messages -= in_part;
+            self.bytes_done += kept;
+        }
+        if self.retry_at.is_none() {
+            self.loss.episodes += 1;
+        }
+        let (from, to) = (
+            self.loop_s(self.flushed_ns.max(self.origin_ns.unwrap_or(0))),
+            self.loop_s(at_ns),
+        );
+        self.loss.add(lost, 0, from.min(to), to);
+        self.loss.last_error = Some(e.to_string());
+        self.retry_at = Some(Instant::now() + RETRY_EVERY);
+        Ok(())
+    }
+
+    /// Whether a part is open to write to: after a refusal, a new part is tried once a second.
+    fn writable(&mut self) -> Result<bool, RecordError> {
+        if self.part.is_some() {
+            return Ok(true);
+        }
+        if self.finished {
+            return Err(RecordError::Closed);
+        }
+        if self.retry_at.is_some_and(|t| Instant::now() < t) {
+            return Ok(false);
+        }
+        Ok(self.open_next_part())
+    }
+
+    /// Opens part `part_index + 1`; on failure removes what was made of it and tries again in
+    /// a second.
+    fn open_next_part(&mut self) -> bool {
+        let path = part_path(&self.first, self.part_index + 1);
+        match Part::open(path.clone(), &self.metadata) {
+            Ok(part) => {
+                self.part = Some(part);
+                self.part_index += 1;
+                self.retry_at = None;
+                if let Some(r) = &self.options.retention {
+                    let d = r.enforce();
+                    self.deleted.parts += d.parts;
+                    self.deleted.bytes += d.bytes;
+                }
+                true
+            }
+            Err(e) => {
+                let _ = std::fs::remove_file(&path);
+                if self.retry_at.is_none() {
+                    self.loss.episodes += 1;
+                }
+                self.loss.last_error = Some(e.to_string());
+                self.retry_at = Some(Instant::now() + RETRY_EVERY);
+                false
+            }
+        }
+    }
+
+    /// What the disk refused so far (messages dropped, their loop times, the last error).
+    pub fn loss(&self) -> &WriteLoss {
+        &self.loss
+    }
+
+    /// What retention deleted so far, at this writer's rotations.
+    pub fn deleted(&self) -> Deleted {
+        self.deleted
     }
 
     /// Adds a metadata record `name` (replacing an earlier one of that name for the parts to
@@ -616,13 +743,21 @@ impl McapWriter {
         name: &str,
         map: BTreeMap<String, String>,
     ) -> Result<(), RecordError> {
-        let part = self.part.as_mut().ok_or(RecordError::Closed)?;
-        part.write_metadata(name, &map)?;
+        if self.finished {
+            return Err(RecordError::Closed);
+        }
+        let written = match self.part.as_mut() {
+            Some(part) => part.write_metadata(name, &map),
+            None => Ok(()), // it goes into the next part, at its start
+        };
         match self.metadata.iter_mut().find(|(n, _)| n == name) {
             Some(slot) => slot.1 = map,
             None => self.metadata.push((name.to_owned(), map)),
         }
-        Ok(())
+        match written {
+            Err(e) => self.refused(e, self.flushed_ns, 0),
+            ok => ok,
+        }
     }
 
     /// Writes `msg` on its own channel ([`Recordable::route`]: `/sensor`,
@@ -650,13 +785,36 @@ impl McapWriter {
         log_time_ns: u64,
         msg: &T,
     ) -> Result<(), RecordError> {
+        self.origin_ns.get_or_insert(log_time_ns);
+        if !self.writable()? {
+            let t = self.loop_s(log_time_ns);
+            self.loss.add(1, 0, t, t);
+            return Ok(());
+        }
+        match self.write_to_part(key, sequence, log_time_ns, msg) {
+            Err(e) => self.refused(e, log_time_ns, 1),
+            ok => ok,
+        }
+    }
+
+    fn write_to_part<T: Recordable>(
+        &mut self,
+        key: Key<'_>,
+        sequence: Option<u64>,
+        log_time_ns: u64,
+        msg: &T,
+    ) -> Result<(), RecordError> {
         let group = match &key {
             Key::Route(r) => group_of_route(*r),
             Key::Topic(t) => group_of_topic(t),
         };
         self.rotate_if_due(log_time_ns, group)?;
         let chunk_size = self.options.chunk_size;
-        let part = self.part.as_mut().ok_or(RecordError::Closed)?;
+        let Some(part) = self.part.as_mut() else {
+            let t = self.loop_s(log_time_ns);
+            self.loss.add(1, 0, t, t);
+            return Ok(());
+        };
 
         let known = match &key {
             Key::Route(r) => part.routes.contains_key(r),
@@ -746,18 +904,19 @@ impl McapWriter {
         let by_chunks = opens_chunk && chunks >= o.max_chunks_per_part.max(1);
         if started && (by_bytes || by_time || by_chunks) {
             self.finish_part()?;
-            self.part_index += 1;
-            let path = part_path(&self.first, self.part_index);
-            self.part = Some(Part::open(path, &self.metadata)?);
+            // Refused: no part is open, the message is counted lost, a new one tried later.
+            self.open_next_part();
         }
         Ok(())
     }
 
+    /// Finishes the open part; on a refused write the part stays, for [`Self::refused`] to
+    /// cut back.
     fn finish_part(&mut self) -> Result<(), RecordError> {
-        if let Some(mut part) = self.part.take() {
-            let result = part.finish(&mut self.compressor);
+        if let Some(part) = self.part.as_mut() {
+            part.finish(&mut self.compressor)?;
             self.bytes_done += part.bytes();
-            result?;
+            self.part = None;
         }
         Ok(())
     }
@@ -765,15 +924,44 @@ impl McapWriter {
     /// Ends the open chunks and hands every byte written so far to the kernel (no fsync):
     /// after it, a `kill -9` of the process loses nothing written before. Call it once a second;
     /// each call ends the chunks, so calling it far more often costs compression and index memory.
+    ///
+    /// A flush the disk refuses cuts the part back to the last one that succeeded and counts
+    /// the messages since as lost ([`Self::loss`]); the recording goes on in a new part once
+    /// the disk takes writes again.
     pub fn flush(&mut self) -> Result<(), RecordError> {
-        let part = self.part.as_mut().ok_or(RecordError::Closed)?;
-        part.flush(&mut self.compressor)
+        if self.finished {
+            return Err(RecordError::Closed);
+        }
+        let Some(part) = self.part.as_mut() else {
+            return Ok(()); // refused a moment ago: the next message tries a new part
+        };
+        let at = part.log_time_bounds.map_or(self.flushed_ns, |(_, b)| b);
+        match part.flush(&mut self.compressor) {
+            Ok(()) => {
+                self.flushed_ns = at;
+                Ok(())
+            }
+            Err(e) => self.refused(e, at, 0),
+        }
     }
 
     /// Finishes the current file (summary section and footer). Later writes return
-    /// [`RecordError::Closed`]; a second call does nothing.
+    /// [`RecordError::Closed`]; a second call does nothing. A finish the disk refuses leaves
+    /// the part cut back to its last flush (read as a killed run's) and counts the loss.
     pub fn finish(&mut self) -> Result<(), RecordError> {
-        self.finish_part()
+        if self.finished {
+            return Ok(());
+        }
+        self.finished = true;
+        let at = self
+            .part
+            .as_ref()
+            .and_then(|p| p.log_time_bounds)
+            .map_or(self.flushed_ns, |(_, b)| b);
+        match self.finish_part() {
+            Err(e) => self.refused(e, at, 0),
+            ok => ok,
+        }
     }
 
     /// Bytes written to the recording's files so far (including what sits in the write buffer,
@@ -803,7 +991,7 @@ impl McapWriter {
 
 impl Drop for McapWriter {
     fn drop(&mut self) {
-        let _ = self.finish_part();
+        let _ = self.finish();
     }
 }
 

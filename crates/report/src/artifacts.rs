@@ -8,11 +8,12 @@
 //! with SIGKILL leaves everything but its last second on disk, and the reader skips a row the
 //! kill cut in half.
 
+use crate::parts::{Deleted, GrowingFile, PartPolicy, Retention, WriteLoss};
 use crate::{LoopCounts, Percentiles, ReportError};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::fs::{File, OpenOptions};
+use std::fs::File;
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
@@ -426,6 +427,14 @@ pub struct PlantFile {
     /// Why the recording stopped before the run did (the run went on without it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recording_error: Option<String>,
+    /// What the disk refused (full, quota, I/O error) per file — `trajectory.csv`, `run.mcap`,
+    /// `plant.json` — dropped and counted while the run went on.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub lost_writes: BTreeMap<String, WriteLoss>,
+    /// What retention (`record.keep_mib`, `record.keep_hours`) deleted of the files this
+    /// process writes.
+    #[serde(default)]
+    pub retention_deleted: Deleted,
 }
 
 impl PlantFile {
@@ -520,6 +529,13 @@ pub struct SupervisorFile {
     /// over a long run means no leak (RSS also counts the allocator's fragmentation).
     #[serde(default)]
     pub heap_live_bytes: u64,
+    /// What the disk refused per file (`cycles.csv`, `latency/<stage>.hlog`,
+    /// `supervisor.json`), dropped and counted while the supervisor went on.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub lost_writes: BTreeMap<String, WriteLoss>,
+    /// What retention deleted of the files the supervisor writes.
+    #[serde(default)]
+    pub retention_deleted: Deleted,
 }
 
 impl SupervisorFile {
@@ -649,65 +665,128 @@ pub fn read_json_if_present<T: DeserializeOwned>(path: &Path) -> Result<Option<T
     }
 }
 
-/// A CSV file of rows `R` written as the run goes: one row per call, flushed to the kernel by
-/// [`CsvAppender::flush`] (call it at least once a second), so a crash of the writer loses at
-/// most the rows since.
+/// A CSV file of rows `R` written as the run goes, as a [`GrowingFile`]: rotated into parts
+/// (each with the header), old parts deleted by retention, rows the disk refuses dropped and
+/// counted ([`CsvAppender::loss`]) while the run goes on. One row per call, handed to the
+/// kernel by [`CsvAppender::flush`] (call it at least once a second), so a crash of the writer
+/// loses at most the rows since.
 pub struct CsvAppender<R> {
-    writer: csv::Writer<File>,
+    file: GrowingFile,
+    rows: csv::Writer<LineBuffer>,
+    line: LineBuffer,
     path: PathBuf,
     _row: PhantomData<R>,
 }
 
 impl<R: Serialize> CsvAppender<R> {
-    /// Creates (or truncates) `path`; the header goes out with the first row.
+    /// Creates (or truncates) `path`, one part, no retention; the header goes out with the
+    /// first row.
     pub fn create(path: &Path) -> Result<Self, ReportError> {
-        let file = File::create(path).map_err(io_error(path))?;
-        Ok(Self::over(file, path, true))
+        Self::growing(path, PartPolicy::default(), None)
     }
 
-    /// Opens `path` to append to the rows an earlier writer left (a restarted process); a row
-    /// cut in half by that writer's crash is cut off first. Creates the file if missing.
+    /// Creates `path` (removing the parts an earlier run left) as a growing file under
+    /// `policy` and `retention`.
+    pub fn growing(
+        path: &Path,
+        policy: PartPolicy,
+        retention: Option<Retention>,
+    ) -> Result<Self, ReportError> {
+        let file = GrowingFile::create(path, None, policy, retention).map_err(io_error(path))?;
+        Ok(Self::over(file, path))
+    }
+
+    /// Opens `path` to append to the rows an earlier writer left (a restarted process), in its
+    /// newest part; a row cut in half by that writer's crash is cut off first. Creates the
+    /// file if missing.
     pub fn append(path: &Path) -> Result<Self, ReportError> {
-        let mut file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(path)
-            .map_err(io_error(path))?;
-        let whole = complete_length(&mut file).map_err(io_error(path))?;
-        file.set_len(whole).map_err(io_error(path))?;
-        file.seek(SeekFrom::End(0)).map_err(io_error(path))?;
-        Ok(Self::over(file, path, whole == 0))
+        Self::append_growing(path, PartPolicy::default(), None)
     }
 
-    fn over(file: File, path: &Path, header: bool) -> Self {
-        let writer = csv::WriterBuilder::new()
-            .has_headers(header)
-            .buffer_capacity(64 * 1024)
-            .from_writer(file);
+    /// [`CsvAppender::append`] as a growing file under `policy` and `retention`.
+    pub fn append_growing(
+        path: &Path,
+        policy: PartPolicy,
+        retention: Option<Retention>,
+    ) -> Result<Self, ReportError> {
+        let file = GrowingFile::append(path, None, policy, retention, complete_length)
+            .map_err(io_error(path))?;
+        Ok(Self::over(file, path))
+    }
+
+    fn over(file: GrowingFile, path: &Path) -> Self {
+        let line = LineBuffer::default();
+        let rows = csv::WriterBuilder::new()
+            .has_headers(false)
+            .from_writer(line.clone());
         Self {
-            writer,
+            file,
+            rows,
+            line,
             path: path.to_path_buf(),
             _row: PhantomData,
         }
     }
 
-    /// Appends one row (buffered).
-    pub fn write(&mut self, row: &R) -> Result<(), ReportError> {
-        self.writer
+    /// Appends one row (buffered) of loop time `at_s` (s since the loop began), which rotation
+    /// by time and the loss counts go by.
+    pub fn write(&mut self, row: &R, at_s: f64) -> Result<(), ReportError> {
+        if !self.file.has_header() {
+            // The header is the field names: the first line a header-writing writer emits.
+            let mut w = csv::Writer::from_writer(Vec::new());
+            w.serialize(row).map_err(|e| csv_error(&self.path, e))?;
+            let bytes = w
+                .into_inner()
+                .map_err(|e| io_error(&self.path)(e.into_error()))?;
+            let end = bytes.iter().position(|&b| b == b'\n').map_or(0, |i| i + 1);
+            self.file.set_header(bytes[..end].to_vec());
+        }
+        self.rows
             .serialize(row)
-            .map_err(|e| csv_error(&self.path, e))
+            .and_then(|()| self.rows.flush().map_err(csv::Error::from))
+            .map_err(|e| csv_error(&self.path, e))?;
+        let mut line = self.line.0.lock().unwrap_or_else(|e| e.into_inner());
+        self.file.push(&line, at_s);
+        line.clear();
+        Ok(())
     }
 
-    /// Hands the buffered rows to the kernel: they survive a crash of this process.
-    pub fn flush(&mut self) -> Result<(), ReportError> {
-        self.writer.flush().map_err(io_error(&self.path))
+    /// Hands the buffered rows to the kernel: they survive a crash of this process. Rows the
+    /// disk refuses are dropped and counted, never an error.
+    pub fn flush(&mut self) {
+        self.file.flush();
+    }
+
+    /// The rows the disk refused so far.
+    pub fn loss(&self) -> &WriteLoss {
+        self.file.loss()
+    }
+
+    /// What retention deleted of this file so far.
+    pub fn deleted(&self) -> Deleted {
+        self.file.deleted()
+    }
+}
+
+/// Where the CSV writer serializes one row, for the appender to take it (the writer owns its
+/// sink; this is the appender's handle on it). Locked only by the writer's thread.
+#[derive(Clone, Default)]
+struct LineBuffer(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+impl Write for LineBuffer {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let mut line = self.0.lock().unwrap_or_else(|e| e.into_inner());
+        line.extend_from_slice(buf);
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
     }
 }
 
 /// The length of `file` up to and including its last newline: what a killed writer left whole.
-fn complete_length(file: &mut File) -> std::io::Result<u64> {
+pub(crate) fn complete_length(file: &mut File) -> std::io::Result<u64> {
     let len = file.metadata()?.len();
     let mut end = len;
     let mut buf = [0u8; 4096];
@@ -724,19 +803,47 @@ fn complete_length(file: &mut File) -> std::io::Result<u64> {
     Ok(0)
 }
 
-/// The rows of a CSV file of `R`, read one at a time (O(1) memory in the file's length). A
-/// last row without its newline — cut in half by a killed writer — is skipped and counted in
-/// [`CsvRows::torn_rows`].
+/// The rows of a CSV file of `R` and its rotated parts, read one at a time (O(1) memory in
+/// the file's length), from the oldest part retention kept. A last row without its newline —
+/// cut in half by a killed writer — is skipped and counted in [`CsvRows::torn_rows`].
 pub struct CsvRows<R> {
-    rows: csv::DeserializeRecordsIntoIter<std::io::Take<File>, R>,
+    parts: std::collections::VecDeque<PathBuf>,
+    rows: Option<csv::DeserializeRecordsIntoIter<std::io::Take<File>, R>>,
     path: PathBuf,
     torn: u64,
+    first_index: u32,
 }
 
 impl<R> CsvRows<R> {
-    /// 1 if the file ended in a half-written row (skipped), else 0.
+    /// Rows skipped because a killed writer cut them in half.
     pub fn torn_rows(&self) -> u64 {
         self.torn
+    }
+
+    /// The index of the oldest part read: more than 0 when retention deleted older ones.
+    pub fn first_part_index(&self) -> u32 {
+        self.first_index
+    }
+}
+
+impl<R: DeserializeOwned> CsvRows<R> {
+    fn open_next(&mut self) -> Result<bool, ReportError> {
+        let Some(path) = self.parts.pop_front() else {
+            return Ok(false);
+        };
+        let mut file = File::open(&path).map_err(io_error(&path))?;
+        let len = file.metadata().map_err(io_error(&path))?.len();
+        let whole = complete_length(&mut file).map_err(io_error(&path))?;
+        file.seek(SeekFrom::Start(0)).map_err(io_error(&path))?;
+        self.torn += u64::from(whole < len);
+        self.rows = Some(
+            csv::ReaderBuilder::new()
+                .has_headers(true)
+                .from_reader(file.take(whole))
+                .into_deserialize(),
+        );
+        self.path = path;
+        Ok(true)
     }
 }
 
@@ -744,27 +851,43 @@ impl<R: DeserializeOwned> Iterator for CsvRows<R> {
     type Item = Result<R, ReportError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        self.rows
-            .next()
-            .map(|r| r.map_err(|e| csv_error(&self.path, e)))
+        loop {
+            if let Some(rows) = &mut self.rows {
+                if let Some(r) = rows.next() {
+                    return Some(r.map_err(|e| csv_error(&self.path, e)));
+                }
+            }
+            match self.open_next() {
+                Ok(true) => {}
+                Ok(false) => return None,
+                Err(e) => return Some(Err(e)),
+            }
+        }
     }
 }
 
-/// Opens `path` for reading rows of `R`; the header must name `R`'s fields.
+/// Opens `path` (and the parts rotated after it) for reading rows of `R`; each part's header
+/// must name `R`'s fields. When retention deleted `path`, the reading starts at the oldest
+/// part kept.
 pub fn read_csv<R: DeserializeOwned>(path: &Path) -> Result<CsvRows<R>, ReportError> {
-    let mut file = File::open(path).map_err(io_error(path))?;
-    let len = file.metadata().map_err(io_error(path))?.len();
-    let whole = complete_length(&mut file).map_err(io_error(path))?;
-    file.seek(SeekFrom::Start(0)).map_err(io_error(path))?;
-    let rows = csv::ReaderBuilder::new()
-        .has_headers(true)
-        .from_reader(file.take(whole))
-        .into_deserialize();
-    Ok(CsvRows {
-        rows,
+    let parts = crate::parts::readable_parts(path);
+    let first_index = crate::parts::first_kept_index(path).unwrap_or(0);
+    if parts.is_empty() {
+        // Not there at all: say so, with the path asked for.
+        File::open(path).map_err(io_error(path))?;
+    }
+    let mut rows = CsvRows {
+        parts: parts.into(),
+        rows: None,
         path: path.to_path_buf(),
-        torn: u64::from(whole < len),
-    })
+        torn: 0,
+        first_index,
+    };
+    if !rows.open_next()? {
+        // Opened above but gone since: read as empty.
+        rows.parts.clear();
+    }
+    Ok(rows)
 }
 
 /// Reads every row of `path` into memory (for files that stay small, and for tests).
@@ -777,11 +900,8 @@ pub fn write_all<'a, R: Serialize + 'a>(
     path: &Path,
     rows: impl IntoIterator<Item = &'a R>,
 ) -> Result<(), ReportError> {
-    let mut w = CsvAppender::create(path)?;
-    for r in rows {
-        w.write(r)?;
-    }
-    w.flush()
+    let file = File::create(path).map_err(io_error(path))?;
+    write_rows(std::io::BufWriter::new(file), rows).map_err(io_error(path))
 }
 
 /// Writes `rows` as CSV with a header to any writer (e.g. `torqueloop sim --out`).
@@ -822,12 +942,15 @@ mod tests {
         let path = d.join("b.csv");
         let mut w = CsvAppender::create(&path).unwrap();
         for k in 0..3 {
-            w.write(&row(k)).unwrap();
+            w.write(&row(k), k as f64).unwrap();
         }
-        w.flush().unwrap();
+        w.flush();
         drop(w);
         // A writer killed mid-row.
-        let mut f = OpenOptions::new().append(true).open(&path).unwrap();
+        let mut f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .unwrap();
         f.write_all(b"3,30").unwrap();
         drop(f);
         let mut rows = read_csv::<BaselineRow>(&path).unwrap();
@@ -837,8 +960,8 @@ mod tests {
 
         // A restarted writer appends after the last whole row, without a second header.
         let mut w = CsvAppender::append(&path).unwrap();
-        w.write(&row(3)).unwrap();
-        w.flush().unwrap();
+        w.write(&row(3), 3.0).unwrap();
+        w.flush();
         let mut rows = read_csv::<BaselineRow>(&path).unwrap();
         let got: Vec<_> = rows.by_ref().map(Result::unwrap).collect();
         assert_eq!(got, (0..4).map(row).collect::<Vec<_>>());

@@ -1,7 +1,8 @@
 //! The files a run leaves: cycles.csv and baseline.csv (over [`crate::artifacts`]), HdrHistogram
 //! interval logs and percentile distributions.
 
-use crate::artifacts::{read_csv, write_rows, BaselineRow, CycleRow};
+use crate::artifacts::{complete_length, read_csv, write_rows, BaselineRow, CycleRow};
+use crate::parts::{Deleted, GrowingFile, PartPolicy, Retention, WriteLoss};
 use crate::ReportError;
 use hdrhistogram::serialization::interval_log::{
     IntervalLogIterator, IntervalLogWriterBuilder, LogEntry, Tag,
@@ -73,71 +74,103 @@ fn write_log_header(w: &mut impl Write, tag: &str, start_time: SystemTime) -> io
     )
 }
 
-/// An HdrHistogram interval log written as the run goes: the header once, then one interval
-/// line per [`IntervalLogAppender::write`], each flushed to the kernel at once (a crash loses
-/// nothing already closed). Memory stays fixed however many intervals are written.
+/// An HdrHistogram interval log written as the run goes, as a [`GrowingFile`]: the log header
+/// at the start of every part, then one interval line per [`IntervalLogAppender::write`], each
+/// handed to the kernel at once (a crash loses nothing already closed); lines the disk refuses
+/// are dropped and counted. Memory stays fixed however many intervals are written.
 pub struct IntervalLogAppender {
-    file: io::BufWriter<std::fs::File>,
+    file: GrowingFile,
     tag: String,
     serializer: V2DeflateSerializer,
     start_time: SystemTime,
+    line: Vec<u8>,
+}
+
+fn log_header(tag: &str, start_time: SystemTime) -> Vec<u8> {
+    let mut header = Vec::new();
+    write_log_header(&mut header, tag, start_time).expect("writing to memory");
+    header
 }
 
 impl IntervalLogAppender {
-    /// Creates (or truncates) `path`, tagged `tag`, its intervals counted from `start_time`.
+    /// Creates (or truncates) `path`, tagged `tag`, its intervals counted from `start_time`:
+    /// one part, no retention.
     pub fn create(path: &Path, tag: &str, start_time: SystemTime) -> Result<Self, ReportError> {
-        let file = std::fs::File::create(path).map_err(|source| ReportError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        let mut log = Self {
-            file: io::BufWriter::new(file),
-            tag: tag.to_owned(),
-            serializer: V2DeflateSerializer::new(),
-            start_time,
-        };
+        Self::growing(path, tag, start_time, PartPolicy::default(), None)
+    }
+
+    /// Creates `path` (removing the parts an earlier run left) as a growing file under
+    /// `policy` and `retention`.
+    pub fn growing(
+        path: &Path,
+        tag: &str,
+        start_time: SystemTime,
+        policy: PartPolicy,
+        retention: Option<Retention>,
+    ) -> Result<Self, ReportError> {
         let io = |source| ReportError::Io {
             path: path.display().to_string(),
             source,
         };
-        write_log_header(&mut log.file, tag, start_time).map_err(io)?;
-        log.file.flush().map_err(io)?;
-        Ok(log)
+        let mut file =
+            GrowingFile::create(path, Some(log_header(tag, start_time)), policy, retention)
+                .map_err(io)?;
+        // The header reaches the disk at once: a log with no interval yet is still a log.
+        file.flush();
+        Ok(Self {
+            file,
+            tag: tag.to_owned(),
+            serializer: V2DeflateSerializer::new(),
+            start_time,
+            line: Vec::new(),
+        })
     }
 
     /// Appends to the log an earlier writer left at `path` (a restarted supervisor), keeping
     /// its start time; creates it with `start_time` if there is none.
     pub fn append(path: &Path, tag: &str, start_time: SystemTime) -> Result<Self, ReportError> {
-        let existing = std::fs::read_to_string(path).unwrap_or_default();
+        Self::append_growing(path, tag, start_time, PartPolicy::default(), None)
+    }
+
+    /// [`IntervalLogAppender::append`] as a growing file under `policy` and `retention`.
+    pub fn append_growing(
+        path: &Path,
+        tag: &str,
+        start_time: SystemTime,
+        policy: PartPolicy,
+        retention: Option<Retention>,
+    ) -> Result<Self, ReportError> {
+        let newest = crate::parts::all_parts(path)
+            .pop()
+            .map_or_else(|| path.to_path_buf(), |(_, p)| p);
+        let existing = std::fs::read_to_string(&newest).unwrap_or_default();
         let recorded = existing.lines().find_map(|l| {
             l.strip_prefix("#[StartTime: ")
                 .and_then(|rest| rest.split_whitespace().next())
                 .and_then(|secs| secs.parse::<f64>().ok())
         });
         let Some(secs) = recorded else {
-            return Self::create(path, tag, start_time);
+            return Self::growing(path, tag, start_time, policy, retention);
         };
-        let file = std::fs::OpenOptions::new()
-            .append(true)
-            .open(path)
-            .map_err(|source| ReportError::Io {
+        // A start time no clock could have written (NaN, huge) is replaced by ours.
+        let start_time = Duration::try_from_secs_f64(secs)
+            .ok()
+            .and_then(|d| SystemTime::UNIX_EPOCH.checked_add(d))
+            .unwrap_or(start_time);
+        let header = Some(log_header(tag, start_time));
+        // The killed writer's last line, if it was cut, is cut off.
+        let file = GrowingFile::append(path, header, policy, retention, complete_length).map_err(
+            |source| ReportError::Io {
                 path: path.display().to_string(),
                 source,
-            })?;
-        let mut file = io::BufWriter::new(file);
-        if !existing.is_empty() && !existing.ends_with('\n') {
-            // The killed writer's last line is cut: end it, so it reads as one bad line.
-            let _ = file.write_all(b"\n");
-        }
+            },
+        )?;
         Ok(Self {
             file,
             tag: tag.to_owned(),
             serializer: V2DeflateSerializer::new(),
-            // A start time no clock could have written (NaN, huge) is replaced by ours.
-            start_time: Duration::try_from_secs_f64(secs)
-                .ok()
-                .and_then(|d| SystemTime::UNIX_EPOCH.checked_add(d))
-                .unwrap_or(start_time),
+            start_time,
+            line: Vec::new(),
         })
     }
 
@@ -146,26 +179,53 @@ impl IntervalLogAppender {
         self.start_time
     }
 
-    /// Appends one interval (`start` after the log's start time, `length` long) and flushes it.
+    /// Appends one interval (`start` after the log's start time, `length` long) and hands it
+    /// to the kernel; an interval the disk refuses is dropped and counted ([`Self::loss`]).
     pub fn write(
         &mut self,
         start: Duration,
         length: Duration,
         h: &Histogram<u64>,
     ) -> io::Result<()> {
+        self.line.clear();
         // A builder without comments or times writes no header: just the interval line.
         let mut log =
-            IntervalLogWriterBuilder::new().begin_log_with(&mut self.file, &mut self.serializer)?;
+            IntervalLogWriterBuilder::new().begin_log_with(&mut self.line, &mut self.serializer)?;
         log.write_histogram(h, start, length, Tag::new(&self.tag))
             .map_err(|e| {
                 io::Error::other(format!("cannot write interval of {}: {e:?}", self.tag))
             })?;
-        self.file.flush()
+        self.file.push(&self.line, start.as_secs_f64());
+        self.file.flush();
+        Ok(())
+    }
+
+    /// The intervals the disk refused so far.
+    pub fn loss(&self) -> &WriteLoss {
+        self.file.loss()
+    }
+
+    /// What retention deleted of this log so far.
+    pub fn deleted(&self) -> Deleted {
+        self.file.deleted()
     }
 }
 
-/// Reads an interval log back: the histograms of its intervals, in order.
+/// Reads an interval log back (its rotated parts after it): the histograms of its intervals,
+/// in order.
 pub fn read_interval_log(path: &Path) -> Result<Vec<Histogram<u64>>, ReportError> {
+    let parts = crate::parts::readable_parts(path);
+    if parts.is_empty() {
+        return read_interval_log_part(path);
+    }
+    let mut out = Vec::new();
+    for part in parts {
+        out.extend(read_interval_log_part(&part)?);
+    }
+    Ok(out)
+}
+
+fn read_interval_log_part(path: &Path) -> Result<Vec<Histogram<u64>>, ReportError> {
     let bytes = std::fs::read(path).map_err(|source| ReportError::Io {
         path: path.display().to_string(),
         source,

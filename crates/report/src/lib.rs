@@ -6,12 +6,14 @@
 //!   distribution in HdrHistogram's text format ([`write_percentile_distribution`]);
 //! * [`artifacts`]: every file of a run directory typed (serde rows and summaries), written as
 //!   the run goes and read back one row at a time;
+//! * [`parts`]: files that grow with the run — rotated parts, retention, a full disk;
 //! * [`rebuild`]: the report of a run directory, from its files, without rerunning anything.
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
 pub mod artifacts;
 mod files;
+pub mod parts;
 mod rebuild;
 
 pub use files::{

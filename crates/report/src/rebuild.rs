@@ -2,7 +2,8 @@
 
 use crate::artifacts::{
     read_csv, read_json_if_present, BaselineRow, ControllerFile, CycleRow, PlantFile,
-    TrajectoryRow, BASELINE_CSV, CONTROLLER_JSON, CYCLES_CSV, PLANT_JSON, TRAJECTORY_CSV,
+    SupervisorFile, TrajectoryRow, BASELINE_CSV, CONTROLLER_JSON, CYCLES_CSV, PLANT_JSON,
+    SUPERVISOR_JSON, TRAJECTORY_CSV,
 };
 use crate::{
     latency_report, Overhead, Percentiles, ReportError, StageHistograms, WakeTiming,
@@ -77,7 +78,8 @@ impl LoopCounts {
 
 fn require(dir: &Path, name: &'static str) -> Result<PathBuf, ReportError> {
     let path = dir.join(name);
-    if path.is_file() {
+    // A growing file whose first part retention deleted is still there, from a later part.
+    if path.is_file() || !crate::parts::readable_parts(&path).is_empty() {
         Ok(path)
     } else {
         Err(ReportError::NoRun {
@@ -117,17 +119,26 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         metrics.push(&CycleSample::from(row?));
     }
     let mut torn_rows = samples.torn_rows();
+    let trajectory_first_part = samples.first_part_index();
     let metrics = metrics.metrics(cfg.controller.variant.id(), cfg.r#loop.period_s);
-    let mut report: Map<String, Value> = match serde_json::to_value(&metrics) {
-        Ok(Value::Object(m)) => m,
-        _ => Map::new(),
-    };
+    let plant: Option<PlantFile> = read_json_if_present(&dir.join(PLANT_JSON))?;
+    // Retention deleted the oldest rows: the plant's own figures (kept as the run went)
+    // cover the whole run, the rows only what is left.
+    let whole_run_metrics = plant
+        .as_ref()
+        .filter(|p| trajectory_first_part > 0 || p.lost_writes.contains_key(TRAJECTORY_CSV))
+        .map(|p| &p.metrics);
+    let mut report: Map<String, Value> =
+        match serde_json::to_value(whole_run_metrics.unwrap_or(&metrics)) {
+            Ok(Value::Object(m)) => m,
+            _ => Map::new(),
+        };
     let mode = match cfg.plant.mode {
         torqueloop_config::RunMode::Realtime => "realtime",
         torqueloop_config::RunMode::Lockstep => "lockstep",
     };
     report.insert("mode".into(), json!(mode));
-    let plant: Option<PlantFile> = read_json_if_present(&dir.join(PLANT_JSON))?;
+    let supervisor: Option<SupervisorFile> = read_json_if_present(&dir.join(SUPERVISOR_JSON))?;
     let controller: Option<ControllerFile> = read_json_if_present(&dir.join(CONTROLLER_JSON))?;
     // Handovers name the law applied on their effective cycle, read off cycles.csv below.
     let mut handover_variants: BTreeMap<u64, Option<u32>> = plant
@@ -144,6 +155,7 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         let mut timing = WakeTimingBuilder::new(period_ns);
         let mut previous = None;
         let mut rows = read_csv::<CycleRow>(&cycles_path)?;
+        let cycles_first_part = rows.first_part_index();
         for row in rows.by_ref() {
             let r = CycleRecord::from(row?);
             counts.push(&r, previous);
@@ -155,6 +167,16 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
             previous = Some(r.seq);
         }
         torn_rows += rows.torn_rows();
+        let mut latency = latency_report(&stages.into_map());
+        let rows_missing = |sup: &SupervisorFile| {
+            cycles_first_part > 0 || sup.lost_writes.contains_key(CYCLES_CSV)
+        };
+        if let Some(sup) = supervisor.as_ref().filter(|s| rows_missing(s)) {
+            // Retention deleted the oldest rows, or the disk refused some: the supervisor's
+            // own counts and percentiles (kept as it went) cover the whole run.
+            counts = sup.counts;
+            latency = sup.latency_ns.clone();
+        }
         report.insert("deadline_misses".into(), json!(counts.deadline_misses));
         report.insert("rejected_commands".into(), json!(counts.rejected_commands));
         report.insert(
@@ -165,10 +187,7 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         report.insert("records_lost".into(), json!(counts.records_lost));
         report.insert("impostor_cycles".into(), json!(counts.impostor_cycles));
         report.insert("unbound_cycles".into(), json!(counts.unbound_cycles));
-        report.insert(
-            "latency_ns".into(),
-            json!(latency_report(&stages.into_map())),
-        );
+        report.insert("latency_ns".into(), json!(latency));
         let baseline_path = dir.join(BASELINE_CSV);
         if baseline_path.is_file() {
             let deadline_ns = (cfg.r#loop.period_s * cfg.plant.deadline_fraction * 1e9) as u64;
@@ -266,6 +285,39 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         report.insert("cut_short_reason".into(), json!(why));
     }
     report.insert("torn_rows".into(), json!(torn_rows));
+    // What the disk refused and what retention deleted, per file.
+    let mut lost = BTreeMap::new();
+    let mut deleted = crate::parts::Deleted::default();
+    if let Some(p) = &plant {
+        lost.extend(p.lost_writes.clone());
+        deleted.parts += p.retention_deleted.parts;
+        deleted.bytes += p.retention_deleted.bytes;
+    }
+    if let Some(s) = &supervisor {
+        lost.extend(s.lost_writes.clone());
+        deleted.parts += s.retention_deleted.parts;
+        deleted.bytes += s.retention_deleted.bytes;
+    }
+    report.insert("lost_writes".into(), json!(lost));
+    let first_kept: BTreeMap<String, u32> = crate::parts::run_families(dir)
+        .iter()
+        .filter_map(|f| {
+            let i = crate::parts::first_kept_index(f).filter(|&i| i > 0)?;
+            let name = f.strip_prefix(dir).unwrap_or(f).display().to_string();
+            Some((name, i))
+        })
+        .collect();
+    report.insert(
+        "retention".into(),
+        json!({
+            "keep_mib": cfg.record.keep_mib,
+            "keep_hours": cfg.record.keep_hours,
+            "deleted_parts": deleted.parts,
+            "deleted_bytes": deleted.bytes,
+            "first_kept_part": first_kept,
+            "figures_from": if whole_run_metrics.is_some() { PLANT_JSON } else { TRAJECTORY_CSV },
+        }),
+    );
     // What the OS granted each process of its real-time settings.
     let mut rt = Map::new();
     for process in ["plant", "controller", "supervisor"] {

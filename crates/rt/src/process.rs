@@ -225,3 +225,23 @@ pub fn quiet_on_closed_pipe() {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
 }
+
+/// `eprintln!` that never panics: a line the OS refuses — stderr redirected to a log on a full
+/// disk, a closed pipe — is dropped, and the process goes on (`eprintln!` would panic, and a
+/// supervisor or plant would die of its log).
+#[macro_export]
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use ::std::io::Write as _;
+        let _ = ::std::writeln!(::std::io::stderr(), $($arg)*);
+    }};
+}
+
+/// `println!` that never panics (see [`say!`]).
+#[macro_export]
+macro_rules! say_out {
+    ($($arg:tt)*) => {{
+        use ::std::io::Write as _;
+        let _ = ::std::writeln!(::std::io::stdout(), $($arg)*);
+    }};
+}

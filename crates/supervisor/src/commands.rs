@@ -89,21 +89,22 @@ pub fn serve_stdin(instance: String, loop_cores: [i64; 2]) {
             Ok(Some(r)) => r,
             Ok(None) => continue,
             Err(e) => {
-                println!("supervisor: {e}");
+                torqueloop_rt::say_out!("supervisor: {e}");
                 continue;
             }
         };
         let until = Instant::now() + Duration::from_secs(15);
         match ipc::request_switch(&instance, "torqueloop-supervisor-switch", request, until) {
-            Ok(r) if r.accepted == 1 => println!(
+            Ok(r) if r.accepted == 1 => torqueloop_rt::say_out!(
                 "supervisor: switch carried out at seq {} (requested at seq {})",
-                r.effective_seq, r.requested_seq
+                r.effective_seq,
+                r.requested_seq
             ),
-            Ok(r) => println!(
+            Ok(r) => torqueloop_rt::say_out!(
                 "supervisor: switch refused: {}",
                 get_text(&r.message, r.message_len)
             ),
-            Err(e) => println!("supervisor: switch not sent: {e}"),
+            Err(e) => torqueloop_rt::say_out!("supervisor: switch not sent: {e}"),
         }
     }
 }

@@ -25,6 +25,7 @@ use torqueloop_report::artifacts::{
     read_json_if_present, write_json_atomic, Allocations, CsvAppender, CycleRow, CYCLES_CSV,
     SUPERVISOR_JSON,
 };
+use torqueloop_report::parts::{PartPolicy, Retention, WriteLoss};
 use torqueloop_report::{histogram, record, IntervalLogAppender, LoopCounts, Percentiles, Stage};
 use torqueloop_rt::Shutdown;
 
@@ -108,7 +109,7 @@ fn keep_off_the_loop_cores(cfg: &Config) -> serde_json::Value {
             core: Some(core),
             ..Default::default()
         });
-        eprintln!("supervisor: {outcome}");
+        torqueloop_rt::say!("supervisor: {outcome}");
         return serde_json::to_value(&outcome).unwrap_or_default();
     }
     if loop_cores.is_empty() {
@@ -125,12 +126,16 @@ fn keep_off_the_loop_cores(cfg: &Config) -> serde_json::Value {
     );
     match torqueloop_rt::host::set_affinity(&free) {
         Ok(()) => {
-            eprintln!("supervisor: running on cores {free:?}, off the loop's {loop_cores:?}");
+            torqueloop_rt::say!(
+                "supervisor: running on cores {free:?}, off the loop's {loop_cores:?}"
+            );
             item(label, Ok(()))
         }
         Err(e) => {
             let why = format!("{e}; set rt.supervisor_core to a housekeeping core");
-            eprintln!("supervisor: cannot keep off the loop's cores {loop_cores:?} ({why})");
+            torqueloop_rt::say!(
+                "supervisor: cannot keep off the loop's cores {loop_cores:?} ({why})"
+            );
             item(label, Err(why))
         }
     }
@@ -237,11 +242,22 @@ struct Files {
     dir: PathBuf,
     cycles: CsvAppender<CycleRow>,
     resumed: u32,
+    /// Checkpoints (supervisor.json, *.hgrm) the disk refused, and whether the last one was.
+    summary_loss: WriteLoss,
+    summary_refused: bool,
+    period_s: f64,
 }
 
 impl Files {
     /// Creates the files, or with `resume` appends to those an earlier supervisor left.
-    fn open(dir: &Path, resume: bool) -> anyhow::Result<(Self, Vec<Option<IntervalLogAppender>>)> {
+    fn open(
+        dir: &Path,
+        resume: bool,
+        record: &torqueloop_config::RecordSection,
+        period_s: f64,
+    ) -> anyhow::Result<(Self, Vec<Option<IntervalLogAppender>>)> {
+        let policy = PartPolicy::of(record);
+        let retention = || Retention::of(record, torqueloop_report::parts::run_families(dir));
         let hist_dir = dir.join("latency");
         std::fs::create_dir_all(&hist_dir)
             .with_context(|| format!("cannot create {}", hist_dir.display()))?;
@@ -250,16 +266,16 @@ impl Files {
         for stage in Stage::ALL {
             let path = hist_dir.join(format!("{}.hlog", stage.name()));
             logs.push(Some(if resume {
-                IntervalLogAppender::append(&path, stage.name(), now)?
+                IntervalLogAppender::append_growing(&path, stage.name(), now, policy, retention())?
             } else {
-                IntervalLogAppender::create(&path, stage.name(), now)?
+                IntervalLogAppender::growing(&path, stage.name(), now, policy, retention())?
             }));
         }
         let cycles_path = dir.join(CYCLES_CSV);
         let cycles = if resume {
-            CsvAppender::append(&cycles_path)?
+            CsvAppender::append_growing(&cycles_path, policy, retention())?
         } else {
-            CsvAppender::create(&cycles_path)?
+            CsvAppender::growing(&cycles_path, policy, retention())?
         };
         let resumed = if resume {
             read_json_if_present::<SupervisorReport>(&dir.join(SUPERVISOR_JSON))
@@ -274,18 +290,69 @@ impl Files {
                 dir: dir.to_path_buf(),
                 cycles,
                 resumed,
+                summary_loss: WriteLoss::default(),
+                summary_refused: false,
+                period_s,
             },
             logs,
         ))
     }
 
-    /// Flushes the rows, rewrites the percentile distributions and supervisor.json.
+    /// Puts what the disk refused and what retention deleted into `report`.
+    fn annotate(&self, report: &mut SupervisorReport, stages: &[StageRecorder]) {
+        let mut note = |file: String, loss: &WriteLoss| {
+            if !loss.is_empty() {
+                report.lost_writes.insert(file, loss.clone());
+            }
+        };
+        note(CYCLES_CSV.to_owned(), self.cycles.loss());
+        note(SUPERVISOR_JSON.to_owned(), &self.summary_loss);
+        let mut deleted = self.cycles.deleted();
+        for s in stages {
+            if let Some(log) = &s.log {
+                note(format!("latency/{}.hlog", s.stage.name()), log.loss());
+                deleted.parts += log.deleted().parts;
+                deleted.bytes += log.deleted().bytes;
+            }
+        }
+        report.retention_deleted = deleted;
+    }
+
+    /// Flushes the rows, rewrites the percentile distributions and supervisor.json. A
+    /// rewrite the disk refuses is counted (`lost_writes["supervisor.json"]`) and tried again
+    /// at the next checkpoint; only the last one (`last`) is an error then.
     fn checkpoint(
         &mut self,
         stages: &[StageRecorder],
+        report: &mut SupervisorReport,
+        last: bool,
+    ) -> anyhow::Result<()> {
+        self.cycles.flush();
+        self.annotate(report, stages);
+        match self.write_summaries(stages, report) {
+            Ok(()) => {
+                self.summary_refused = false;
+                Ok(())
+            }
+            Err(e) if !last => {
+                let t = report.counts.cycles as f64 * self.period_s;
+                if !self.summary_refused {
+                    self.summary_loss.episodes += 1;
+                }
+                self.summary_loss.add(1, 0, t, t);
+                self.summary_loss.last_error = Some(format!("{e:#}"));
+                self.summary_refused = true;
+                Ok(())
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    fn write_summaries(
+        &self,
+        stages: &[StageRecorder],
         report: &SupervisorReport,
     ) -> anyhow::Result<()> {
-        self.cycles.flush()?;
         for s in stages {
             let path = self
                 .dir
@@ -323,7 +390,7 @@ pub fn run(
         .map(|addr| live::LiveView::bind(addr, cfg))
         .transpose()?;
     if let Some(l) = &live {
-        eprintln!(
+        torqueloop_rt::say!(
             "supervisor: live view (Foxglove WebSocket) on ws://{}",
             l.local_addr()
         );
@@ -347,7 +414,7 @@ pub fn run(
 
     let (mut files, logs) = match out {
         Some(dir) => {
-            let (f, logs) = Files::open(dir, resume)?;
+            let (f, logs) = Files::open(dir, resume, &cfg.record, cfg.r#loop.period_s)?;
             (Some(f), logs)
         }
         None => (None, Stage::ALL.iter().map(|_| None).collect()),
@@ -405,6 +472,8 @@ pub fn run(
             wall_s,
             cpu_share: cpu_s / wall_s.max(1e-9),
             heap_live_bytes: torqueloop_rt::live_heap_bytes(),
+            lost_writes: Default::default(),
+            retention_deleted: Default::default(),
         }
     };
     loop {
@@ -435,7 +504,8 @@ pub fn run(
             if let Some(f) = &mut files {
                 // The row goes to the file's buffer (the disk path, counted apart).
                 let mark = torqueloop_rt::AllocationCounts::now();
-                f.cycles.write(&CycleRow::from(&r))?;
+                f.cycles
+                    .write(&CycleRow::from(&r), r.seq as f64 * cfg.r#loop.period_s)?;
                 let spent = mark.elapsed();
                 disk_path.requests += spent.requests;
                 disk_path.system += spent.system;
@@ -462,7 +532,7 @@ pub fn run(
             }
             let line = notice_line(&n, cfg.r#loop.period_s);
             if !quiet {
-                println!("{line}");
+                torqueloop_rt::say_out!("{line}");
             }
             if swap_notices.len() < SupervisorReport::MAX_LISTED {
                 swap_notices.push(line);
@@ -480,7 +550,7 @@ pub fn run(
                 s.close_interval(started_wall + at, Duration::from_secs(1))?;
             }
             if !quiet {
-                println!(
+                torqueloop_rt::say_out!(
                     "{}{}",
                     live_line(
                         at + Duration::from_secs(1),
@@ -501,7 +571,9 @@ pub fn run(
                     peers_seen[i] = true;
                 } else if peers_seen[i] {
                     peers_seen[i] = false;
-                    eprintln!("supervisor: {name} is gone (its node is dead or was removed)");
+                    torqueloop_rt::say!(
+                        "supervisor: {name} is gone (its node is dead or was removed)"
+                    );
                     if dead_peers.len() < SupervisorReport::MAX_LISTED {
                         dead_peers.push(name.to_string());
                     } else {
@@ -510,7 +582,7 @@ pub fn run(
                 }
             }
             if let Some(f) = &mut files {
-                let report = report_now(
+                let mut report = report_now(
                     &counts,
                     &stages,
                     &swap_notices,
@@ -522,7 +594,7 @@ pub fn run(
                     f.resumed,
                     false,
                 );
-                f.checkpoint(&stages, &report)?;
+                f.checkpoint(&stages, &mut report, false)?;
             }
         }
         if shutdown.requested() {
@@ -542,7 +614,7 @@ pub fn run(
             s.close_interval(started_wall + at, partial)?;
         }
     }
-    let report = report_now(
+    let mut report = report_now(
         &counts,
         &stages,
         &swap_notices,
@@ -554,7 +626,7 @@ pub fn run(
         true,
     );
     if let Some(f) = &mut files {
-        f.checkpoint(&stages, &report)?;
+        f.checkpoint(&stages, &mut report, true)?;
     }
     Ok(report)
 }

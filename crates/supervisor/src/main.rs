@@ -11,7 +11,7 @@ fn main() -> ExitCode {
     match run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("torqueloop-supervisor: error: {e:#}");
+            torqueloop_rt::say!("torqueloop-supervisor: error: {e:#}");
             ExitCode::from(2)
         }
     }

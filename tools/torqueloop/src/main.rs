@@ -18,6 +18,7 @@ mod rt_preset;
 mod run_cmd;
 mod sim_cmd;
 mod switch_cmd;
+mod systemd;
 
 use clap::{CommandFactory, Parser, Subcommand};
 use std::process::ExitCode;

@@ -39,6 +39,19 @@ pub struct ReplayArgs {
 fn recording_of(path: &Path) -> anyhow::Result<PathBuf> {
     if path.is_dir() {
         let file = path.join("run.mcap");
+        if let (false, Some(kept)) = (
+            file.is_file(),
+            torqueloop_report::parts::readable_parts(&file).first(),
+        ) {
+            anyhow::bail!(
+                "{}: the recording's oldest parts were deleted by retention (record.keep_mib / \
+                 record.keep_hours): the oldest part kept is {}, which any MCAP reader opens, but a \
+                 replay needs the recording from its start (keep more, or record with \
+                 record.keep_mib = 0)",
+                file.display(),
+                kept.display()
+            );
+        }
         anyhow::ensure!(
             file.is_file(),
             "{} has no run.mcap (was it recorded with record.mcap = false?)",

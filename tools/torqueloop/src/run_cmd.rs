@@ -353,6 +353,7 @@ fn watch(
     shutdown: &Shutdown,
     feed: &Feed,
     restarts: &mut Vec<RestartRecord>,
+    notifier: &mut Option<crate::systemd::Notifier>,
 ) -> anyhow::Result<Ending> {
     let started = Instant::now();
     let plant = procs
@@ -362,6 +363,9 @@ fn watch(
     let mut stopping: Option<Instant> = None;
     let mut rt_announced: Vec<&str> = Vec::new();
     loop {
+        if let Some(n) = notifier {
+            n.poll();
+        }
         // What each process was granted of its real-time settings, once, as it sets up.
         for process in ["plant", "controller", "supervisor"] {
             // Only the processes this launcher started write one.
@@ -806,7 +810,8 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
             a.extend(["--record".to_string(), file.display().to_string()]);
         }
         procs.push(spawn(nodes::PLANT, a, &dir, false, &feed)?);
-        watch(
+        let mut notifier = crate::systemd::Notifier::from_env(&instance);
+        let ending = watch(
             &mut procs,
             args,
             &instance,
@@ -815,7 +820,12 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
             &shutdown,
             &feed,
             &mut restarts,
-        )
+            &mut notifier,
+        );
+        if let Some(n) = notifier {
+            n.stopping();
+        }
+        ending
     })();
     // Stop in order: the plant has ended (or failed); then the controller, then the supervisor,
     // which drains the last records and writes its files.
@@ -915,12 +925,25 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     }
     let failure = failure.or(control_lost);
     if args.out.is_some() && failure.is_none() {
-        crate::plot_cmd::draw(&dir, &torqueloop_report::Stage::ALL)?;
+        // Plots are a view of the files: one that cannot be drawn (a full disk) is said, and
+        // the report still comes.
+        if let Err(e) = crate::plot_cmd::draw(&dir, &torqueloop_report::Stage::ALL) {
+            eprintln!("torqueloop: plots not drawn: {e:#}");
+        }
     }
-    fs::write(
+    // A report.json the disk refuses: the report is still printed, and the run fails.
+    let failure = match fs::write(
         dir.join("report.json"),
         serde_json::to_string_pretty(&report)? + "\n",
-    )?;
+    ) {
+        Ok(()) => failure,
+        Err(e) => failure.or_else(|| {
+            Some(format!(
+                "{}: {e}; the report above is complete, only its file is missing",
+                dir.join("report.json").display()
+            ))
+        }),
+    };
     if scratch.dir.is_some() {
         report["out_dir"] = Value::Null;
         report["scratch_removed"] = json!(dir.display().to_string());
@@ -1038,6 +1061,36 @@ pub fn print_report(report: &Value) -> anyhow::Result<()> {
             report["cut_short_reason"]
                 .as_str()
                 .unwrap_or("rebuilt from the files of a run that did not end cleanly")
+        );
+    }
+    if let Some(lost) = report["lost_writes"].as_object() {
+        for (file, loss) in lost {
+            if let Ok(loss) =
+                serde_json::from_value::<torqueloop_report::parts::WriteLoss>(loss.clone())
+            {
+                let what = if file.ends_with(".mcap") {
+                    "messages"
+                } else if file.ends_with(".json") {
+                    "rewrites"
+                } else {
+                    "records"
+                };
+                println!(
+                    "LOST WRITES:    {file}: {} (the disk refused them; the loop went on)",
+                    loss.describe(what)
+                );
+            }
+        }
+    }
+    let retention = &report["retention"];
+    if retention["deleted_parts"].as_u64().unwrap_or(0) > 0 {
+        println!(
+            "retention:      deleted {} old parts ({:.1} MiB) to keep within record.keep_mib = {}, keep_hours = {}; figures from {}",
+            retention["deleted_parts"],
+            retention["deleted_bytes"].as_u64().unwrap_or(0) as f64 / (1024.0 * 1024.0),
+            retention["keep_mib"],
+            retention["keep_hours"],
+            retention["figures_from"].as_str().unwrap_or("?")
         );
     }
     if let Some(configured) = report["configured_variant"].as_str() {

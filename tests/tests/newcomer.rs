@@ -446,6 +446,80 @@ fn a_core_that_does_not_exist_is_an_error_and_rt_shows_what_was_granted() {
 }
 
 #[test]
+fn the_top_level_help_lists_every_command_and_claims_no_partial_list() {
+    let out = run(binary("torqueloop").arg("--help"));
+    assert!(out.status.success());
+    let help = String::from_utf8_lossy(&out.stdout).into_owned();
+    let listed: Vec<&str> = help
+        .lines()
+        .skip_while(|l| !l.starts_with("Commands:"))
+        .skip(1)
+        .take_while(|l| l.starts_with("  "))
+        .filter_map(|l| l.split_whitespace().next())
+        .collect();
+    for command in [
+        "sim",
+        "run",
+        "report",
+        "plot",
+        "check-rt",
+        "switch",
+        "handover",
+        "replay",
+        "clean",
+        "completions",
+        "man",
+        "fleet",
+        "watch",
+    ] {
+        assert!(
+            listed.contains(&command),
+            "{command} missing from --help: {help}"
+        );
+        // Each one answers its own --help.
+        let sub = run(binary("torqueloop").args([command, "--help"]));
+        assert!(sub.status.success(), "{command} --help: {}", text(&sub));
+    }
+    let about = help.lines().next().unwrap();
+    assert!(
+        !about.contains("sim, run, report, plot, check-rt"),
+        "{about}"
+    );
+}
+
+#[test]
+fn replay_write_without_a_file_name_writes_beside_the_recording() {
+    // As docs/recordings.md writes it: `--write` last, no FILE.
+    let dir = temp_dir("replay-write").join("run");
+    let inst = instance("rw");
+    let made = run(binary("torqueloop")
+        .args([
+            "run",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.5",
+            "--quiet",
+            "--config",
+        ])
+        .arg(config("paper-spd.toml"))
+        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+        .arg(&dir));
+    assert!(made.status.success(), "{}", text(&made));
+    let out = run(binary("torqueloop").arg("replay").arg(&dir).args([
+        "--variant",
+        "spsd",
+        "--set",
+        "controller.kd=[30.0,1.5]",
+        "--write",
+    ]));
+    assert!(out.status.success(), "{}", text(&out));
+    let written = dir.join("run.replay.mcap");
+    assert!(written.is_file(), "{}", text(&out));
+    assert!(text(&out).contains(&format!("written to {}", written.display())));
+}
+
+#[test]
 fn a_reader_that_goes_away_ends_the_command_quietly_not_with_a_panic() {
     use std::os::unix::process::ExitStatusExt;
     let mut child = binary("torqueloop")

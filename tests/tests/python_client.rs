@@ -332,6 +332,56 @@ fn the_python_pd_controller_drives_the_lockstep_plant_as_an_external_law() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A status is optional for an external law (docs/protocol.md): a controller that publishes
+/// none drives the plant all the same, started before the plant (the services it needs do
+/// not exist yet: it creates them), and the plant's stop does not wait on a status that never
+/// comes for longer than its tail wait.
+#[test]
+fn an_external_law_that_publishes_no_status_drives_the_plant_all_the_same() {
+    require_python("iceoryx2, torqueloop_client");
+    let inst = instance("nostatus");
+    let dir = temp_dir("nostatus");
+    let controller = spawn_pd_controller(&inst, &["--no-status"]);
+    std::thread::sleep(Duration::from_millis(300));
+    let mut plant_args = lockstep_pubsub(&inst);
+    plant_args.extend(["--out".into(), dir.join("plant").display().to_string()]);
+    let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("plant.log"));
+    let _kill_plant = KillOnDrop(vec![plant.id()]);
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(60));
+    assert!(
+        status.success(),
+        "plant: {}",
+        std::fs::read_to_string(dir.join("plant.log")).unwrap()
+    );
+    let summary = pd_controller_summary(controller);
+    assert_eq!(summary["answered"], 4000, "{summary}");
+    let p = read_json_file(&dir.join("plant/plant.json"));
+    assert_eq!(p["cycles"], 4000, "{p}");
+    assert_eq!(p["rejected_commands"], 0, "{p}");
+    assert_eq!(p["safe_torque_cycles"], 0, "{p}");
+    assert_eq!(p["sources"][0]["applied"], 4000, "{p}");
+    let (rms, tail) = tracking(&dir.join("plant"));
+    assert!(
+        rms < RMS_LIMIT && tail < TAIL_LIMIT,
+        "rms {rms}, tail {tail}"
+    );
+    // The recording has the commands and no status channel: nothing claims a status.
+    let topics = python()
+        .args([
+            "-c",
+            "import sys; from mcap.reader import make_reader\n\
+             r = make_reader(open(sys.argv[1], 'rb'))\n\
+             print(' '.join(sorted(c.topic for c in r.get_summary().channels.values())))",
+        ])
+        .arg(dir.join("plant/run.mcap"))
+        .output()
+        .unwrap();
+    let topics = String::from_utf8_lossy(&topics.stdout).into_owned();
+    assert!(topics.contains("/source/1/command"), "{topics}");
+    assert!(!topics.contains("status"), "{topics}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// The tracking bounds above tell a working controller from a broken one: the same law on
 /// another time base (t = seq · 2Ts instead of seq · Ts) is applied cycle after cycle, yet
 /// fails them.

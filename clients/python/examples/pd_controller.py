@@ -81,10 +81,20 @@ def main(argv=None):
         "--startup-timeout-s", type=float, default=10.0, help="wait this long for a plant"
     )
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument(
+        "--no-status",
+        action="store_true",
+        help="publish no ControllerStatus (optional for an external law: docs/protocol.md)",
+    )
     args = p.parse_args(argv)
 
     law = pd_law(args.kp, args.kd, args.bound)
-    controller = tl.Controller(args.instance, source_id=args.source_id, period_s=args.period_s)
+    controller = tl.Controller(
+        args.instance,
+        source_id=args.source_id,
+        period_s=args.period_s,
+        publish_status=not args.no_status,
+    )
     try:
         with controller:
             stats = controller.run(

@@ -172,3 +172,20 @@ class Wire(unittest.TestCase):
 
 if __name__ == "__main__":
     unittest.main()
+
+
+class FlagNames(unittest.TestCase):
+    """A record's flags print as names, as the Rust side's text does."""
+
+    def test_flags_print_their_names_and_stay_numbers(self):
+        self.assertEqual(str(tl.CycleFlags(8)), "APPLIED")
+        self.assertEqual(str(tl.CycleFlags(9)), "DEADLINE_MISSED|APPLIED")
+        self.assertEqual(f"{tl.CycleFlags(1 << 3 | 1 << 4)}", "APPLIED|LOCKSTEP")
+        self.assertEqual(str(tl.CycleFlags(0)), "0")
+        self.assertEqual(str(tl.CycleFlags(1 << 3 | 1 << 12)), "APPLIED|0x1000")
+        self.assertEqual(str(tl.RejectReason(1 << 3 | 1 << 5)), "LATE|IMPOSTOR")
+        self.assertEqual(str(tl.CommandFlags.STANDBY), "STANDBY")
+        self.assertEqual(int(tl.CycleFlags(9)), 9)
+        self.assertEqual(f"{tl.CycleFlags(9):d}", "9")
+        self.assertEqual(f"{tl.CycleFlags(9):04x}", "0009")
+        self.assertTrue(tl.CycleFlags(9) & tl.CycleFlags.APPLIED)

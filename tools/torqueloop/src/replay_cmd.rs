@@ -28,8 +28,8 @@ pub struct ReplayArgs {
     pub source: Option<u32>,
     /// Write the replay as MCAP (/replay/command: u beside the recorded u) to FILE, or beside
     /// the recording as NAME.replay.mcap.
-    #[arg(long, value_name = "FILE", num_args = 0..=1, default_missing_value = "")]
-    pub write: Option<PathBuf>,
+    #[arg(long, value_name = "FILE", num_args = 0..=1)]
+    pub write: Option<Option<PathBuf>>,
     /// Print one JSON object instead of the text.
     #[arg(long)]
     pub json: bool,
@@ -117,12 +117,9 @@ fn text(r: &ReplayReport) -> String {
 pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     let recording = recording_of(&args.recording)?;
     let variant = args.variant;
-    let write = args.write.as_ref().map(|w| {
-        if w.as_os_str().is_empty() {
-            recording.with_extension("replay.mcap")
-        } else {
-            w.clone()
-        }
+    let write = args.write.as_ref().map(|w| match w {
+        None => recording.with_extension("replay.mcap"),
+        Some(w) => w.clone(),
     });
     let options = ReplayOptions {
         source: args.source,

@@ -83,14 +83,34 @@ class SensorStatus(IntFlag):
     HELD = 1 << 2
 
 
-class CommandFlags(IntFlag):
+class _Flags(IntFlag):
+    """An IntFlag that prints its names: ``str(CycleFlags(9))`` is ``DEADLINE_MISSED|APPLIED``
+    (Python 3.11's IntFlag prints ``9``); bits no name covers print as hex, none as ``0``. It
+    is still the number everywhere else (``int()``, ``==``, ``&``, ``f"{x:d}"``)."""
+
+    def __str__(self):
+        value = int(self)
+        names = [m.name for m in type(self) if m.value and value & m.value == m.value]
+        known = 0
+        for m in type(self):
+            known |= m.value
+        rest = value & ~known
+        if rest:
+            names.append(hex(rest))
+        return "|".join(names) if names else "0"
+
+    def __format__(self, spec):
+        return format(str(self), spec) if spec == "" or spec[-1:] in "<>^s" else format(int(self), spec)
+
+
+class CommandFlags(_Flags):
     """Bits of ``TorqueCommand.flags``."""
 
     #: Sent by a standby: while its source is not active the plant counts, never applies it.
     STANDBY = 1 << 0
 
 
-class CycleFlags(IntFlag):
+class CycleFlags(_Flags):
     """Bits of ``CycleRecord.flags``."""
 
     DEADLINE_MISSED = 1 << 0
@@ -102,7 +122,7 @@ class CycleFlags(IntFlag):
     FALLBACK = 1 << 6
 
 
-class RejectReason(IntFlag):
+class RejectReason(_Flags):
     """Bits of ``CycleRecord.rejected``: why the commands seen in a cycle were refused."""
 
     #: Answered a newer seq than the plant's cycle.

@@ -66,6 +66,7 @@ pub fn workspace_root() -> PathBuf {
 /// A command for the workspace binary `name`, built first if it is missing or stale.
 pub fn binary(name: &str) -> Command {
     ensure_built();
+    clean_up_at_exit();
     let path = bin_dir().join(name);
     assert!(
         path.exists(),
@@ -98,8 +99,76 @@ pub fn json(out: &Output) -> serde_json::Value {
     })
 }
 
-/// A fresh, empty temporary directory unique to this test.
+/// Set to keep what the tests made (their temporary directories, their instances' iceoryx2
+/// files), to look at after a failure.
+pub const KEEP_TEST_FILES: &str = "TORQUELOOP_KEEP_TEST_FILES";
+
+/// Makes this test process remove, when it exits, what it made: its temporary directories
+/// ([`temp_dir`]: `torqueloop-test-<tag>-<pid>`) and the /dev/shm and iceoryx2 files of its
+/// instances (`t<pid><tag>` or `t<tag><pid>` by the tests' convention), as `torqueloop clean` does — what the
+/// processes it started by hand and killed left. Unless [`KEEP_TEST_FILES`] is set.
+pub fn clean_up_at_exit() {
+    static REGISTERED: std::sync::Once = std::sync::Once::new();
+    REGISTERED.call_once(|| {
+        // SAFETY: `atexit` takes a plain `extern "C" fn()` that lives as long as the program;
+        // ours touches only the file system and never unwinds (it catches every panic).
+        unsafe {
+            libc::atexit(remove_what_this_test_made);
+        }
+    });
+}
+
+extern "C" fn remove_what_this_test_made() {
+    let _ = std::panic::catch_unwind(remove_files_of_process);
+}
+
+/// Removes the temporary directories and instance files of this process (see
+/// [`clean_up_at_exit`]); returns what it removed.
+pub fn remove_files_of_process() -> Vec<PathBuf> {
+    if std::env::var_os(KEEP_TEST_FILES).is_some() {
+        return Vec::new();
+    }
+    let pid = std::process::id();
+    let mut removed = Vec::new();
+    let suffix = format!("-{pid}");
+    for e in std::fs::read_dir(std::env::temp_dir())
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with("torqueloop-test-")
+            && name.ends_with(&suffix)
+            && std::fs::remove_dir_all(e.path()).is_ok()
+        {
+            removed.push(e.path());
+        }
+    }
+    let pid_text = pid.to_string();
+    let prefix = format!("t{pid}");
+    for instance in torqueloop_proto::clean::instances_with_files() {
+        // `t<pid><tag>` (the system tests) or `t<tag><pid>` (the crates' tests); a pid next
+        // to another digit is another process's (a longer pid).
+        let ours = instance
+            .strip_prefix(&prefix)
+            .is_some_and(|rest| !rest.starts_with(|c: char| c.is_ascii_digit()))
+            || instance.starts_with('t')
+                && instance
+                    .strip_suffix(&pid_text)
+                    .is_some_and(|rest| !rest.ends_with(|c: char| c.is_ascii_digit()));
+        if ours {
+            if let Ok(files) = torqueloop_proto::clean::clean_instance(&instance) {
+                removed.extend(files);
+            }
+        }
+    }
+    removed
+}
+
+/// A fresh, empty temporary directory unique to this test, removed when the test process
+/// exits ([`clean_up_at_exit`]).
 pub fn temp_dir(tag: &str) -> PathBuf {
+    clean_up_at_exit();
     let dir = std::env::temp_dir().join(format!("torqueloop-test-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).expect("temp dir");

@@ -445,6 +445,106 @@ fn a_core_that_does_not_exist_is_an_error_and_rt_shows_what_was_granted() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A fixture for the test below (run only by it): a plant started by hand and killed with
+/// SIGKILL, leaving its instance's /dev/shm files and its temporary directory behind.
+#[test]
+#[ignore = "a fixture: run by the_test_processes_remove_what_they_made_even_what_a_killed_process_left"]
+fn fixture_a_plant_killed_by_hand() {
+    let inst = instance("fixture");
+    let dir = temp_dir("fixture");
+    let mut args = process_args("paper-spd.toml", &inst, &["plant.mode=lockstep"]);
+    args.extend(["--out".into(), dir.display().to_string()]);
+    let mut plant = spawn_quiet("torqueloop-plant", &args, &dir.join("plant.log"));
+    // The plant makes its services, then waits for a controller: kill it there.
+    let until = std::time::Instant::now() + Duration::from_secs(20);
+    while shm_files(&inst).len() < 3 {
+        assert!(
+            std::time::Instant::now() < until,
+            "the plant made no services"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    plant.kill().unwrap();
+    plant.wait().unwrap();
+    assert!(!shm_files(&inst).is_empty());
+}
+
+/// What a test process of the suite left: its /dev/shm files, its files in iceoryx2's
+/// directories, and its temporary directories.
+fn left_by(pid: u32) -> Vec<PathBuf> {
+    let inst_prefix = format!("tl_t{pid}");
+    let dir_suffix = format!("-{pid}");
+    let ours = |p: &PathBuf| {
+        p.file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .and_then(|n| n.strip_prefix(&inst_prefix).map(str::to_owned))
+            .is_some_and(|rest| !rest.starts_with(|c: char| c.is_ascii_digit()))
+    };
+    let mut iceoryx2 = walk(Path::new("/tmp/iceoryx2"));
+    iceoryx2.retain(|p| ours(p));
+    let shm = std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| ours(&e.path()));
+    let tmp = std::fs::read_dir(std::env::temp_dir())
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.starts_with("torqueloop-test-") && name.ends_with(&dir_suffix)
+        });
+    shm.chain(tmp).map(|e| e.path()).chain(iceoryx2).collect()
+}
+
+#[test]
+fn the_test_processes_remove_what_they_made_even_what_a_killed_process_left() {
+    let run_fixture = |keep: bool| {
+        let mut cmd = Command::new(std::env::current_exe().unwrap());
+        cmd.args(["--ignored", "--exact", "fixture_a_plant_killed_by_hand"])
+            .env_remove(torqueloop_system_tests::KEEP_TEST_FILES)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        if keep {
+            cmd.env(torqueloop_system_tests::KEEP_TEST_FILES, "1");
+        }
+        let child = cmd.spawn().unwrap();
+        let pid = child.id();
+        let out = child.wait_with_output().unwrap();
+        assert!(out.status.success(), "the fixture failed: {}", text(&out));
+        assert!(
+            String::from_utf8_lossy(&out.stdout).contains("1 passed"),
+            "the fixture did not run: {}",
+            text(&out)
+        );
+        pid
+    };
+    // Kept: the fixture does leave files (so the check below can fail) ...
+    let pid = run_fixture(true);
+    let left = left_by(pid);
+    assert!(
+        left.iter().any(|p| p.starts_with("/dev/shm"))
+            && left.iter().any(|p| p.starts_with("/tmp/iceoryx2"))
+            && left.iter().any(|p| p.is_dir()),
+        "the fixture left nothing to remove: {left:?}"
+    );
+    let inst = format!("t{pid}fixture");
+    let cleaned = run(binary("torqueloop").args(["clean", &inst]));
+    assert!(cleaned.status.success(), "{}", text(&cleaned));
+    for p in left.iter().filter(|p| p.is_dir()) {
+        std::fs::remove_dir_all(p).unwrap();
+    }
+    assert_eq!(left_by(pid), Vec::<PathBuf>::new());
+    // ... and by default the test process removes them as it exits.
+    let pid = run_fixture(false);
+    assert_eq!(
+        left_by(pid),
+        Vec::<PathBuf>::new(),
+        "the test process left these"
+    );
+}
+
 #[test]
 fn the_top_level_help_lists_every_command_and_claims_no_partial_list() {
     let out = run(binary("torqueloop").arg("--help"));

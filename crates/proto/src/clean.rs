@@ -34,19 +34,62 @@ pub fn instance_files(instance: &str) -> Vec<PathBuf> {
     let cfg = ipc::config(instance);
     let prefix = cfg.global.prefix.to_string();
     let dir = |p: String| PathBuf::from(p.trim_end_matches('/'));
-    let mut dirs = vec![PathBuf::from(SHM_DIR)];
-    dirs.extend([
+    let mut files = files_of(Path::new(SHM_DIR), &prefix);
+    let node_dir = dir(cfg.global.node_dir().to_string());
+    for d in [
         dir(cfg.global.root_path().to_string()),
-        dir(cfg.global.node_dir().to_string()),
+        node_dir.clone(),
         dir(cfg.global.service_dir().to_string()),
-    ]);
-    let mut files = Vec::new();
-    for d in dirs {
+    ] {
         files.extend(files_of(&d, &prefix));
+        files.extend(iceoryx2_files_of(&d, &prefix));
+    }
+    // A dead node's directory (named by its node id) holding only the instance's tags.
+    for e in std::fs::read_dir(&node_dir).into_iter().flatten().flatten() {
+        let path = e.path();
+        if !path.is_dir() {
+            continue;
+        }
+        let entries: Vec<String> = std::fs::read_dir(&path)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .map(|f| f.file_name().to_string_lossy().into_owned())
+            .collect();
+        if !entries.is_empty() && entries.iter().all(|n| is_iceoryx2_file(n, &prefix)) {
+            files.push(path);
+        }
     }
     files.sort();
     files.dedup();
     files
+}
+
+/// Whether `name`, in one of iceoryx2's directories, is a file of the instance whose file
+/// prefix is `prefix`: the prefix, a service hash (40 hex digits) or node id (decimal), then
+/// `.` and the kind (`.service`, `.node_monitor`, `.service_tag`, `.port_tag`, …); or the
+/// prefix and `node.details` (in a node's directory).
+fn is_iceoryx2_file(name: &str, prefix: &str) -> bool {
+    let Some(rest) = name.strip_prefix(prefix) else {
+        return false;
+    };
+    // A node's own directory holds `<prefix>node.details`.
+    if rest.starts_with("node.") {
+        return true;
+    }
+    let id = rest.bytes().take_while(u8::is_ascii_hexdigit).count();
+    id >= 16 && rest.as_bytes().get(id) == Some(&b'.')
+}
+
+/// The files of iceoryx2's directory `dir` that [`is_iceoryx2_file`] names for `prefix`.
+fn iceoryx2_files_of(dir: &Path, prefix: &str) -> Vec<PathBuf> {
+    std::fs::read_dir(dir)
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter(|e| is_iceoryx2_file(&e.file_name().to_string_lossy(), prefix))
+        .map(|e| e.path())
+        .collect()
 }
 
 /// The entries of `dir` (files, or a dead node's directory) named for `prefix`.
@@ -67,6 +110,9 @@ fn files_of(dir: &Path, prefix: &str) -> Vec<PathBuf> {
 /// instance at that moment (its node not yet listed) loses its files: clean after a crash, not
 /// during a start.
 pub fn clean_instance(instance: &str) -> Result<Vec<PathBuf>, CleanError> {
+    // What is there before anything looks: listing the nodes already lets iceoryx2 remove some
+    // of a dead node's files, and all of them count as removed.
+    let before = instance_files(instance);
     let live = ipc::live_nodes(instance, |_| true);
     if !live.is_empty() {
         let who: Vec<String> = live
@@ -78,8 +124,6 @@ pub fn clean_instance(instance: &str) -> Result<Vec<PathBuf>, CleanError> {
             who: who.join(", "),
         });
     }
-    // What is there before iceoryx2 removes the dead nodes' resources: all of it goes.
-    let before = instance_files(instance);
     ipc::remove_dead_nodes(instance);
     let mut removed: Vec<PathBuf> = before
         .into_iter()
@@ -105,8 +149,9 @@ pub fn clean_instance(instance: &str) -> Result<Vec<PathBuf>, CleanError> {
     Ok(removed)
 }
 
-/// The instances that have files in `/dev/shm` (named `tl_<instance>_<hash>_…`); an instance
-/// whose name holds `_` is found under each reading of its name that matches a file.
+/// The instances that have files in `/dev/shm` (named `tl_<instance>_<hash>_…`) or in
+/// iceoryx2's node and service directories; an instance whose name holds `_` is found under
+/// each reading of its name that matches a file.
 pub fn instances_with_files() -> Vec<String> {
     let Ok(entries) = std::fs::read_dir(SHM_DIR) else {
         return Vec::new();
@@ -124,6 +169,30 @@ pub fn instances_with_files() -> Vec<String> {
                 && !out.iter().any(|o| o == instance)
             {
                 out.push(instance.to_owned());
+            }
+        }
+    }
+    // An instance whose /dev/shm files are gone may still have files in iceoryx2's
+    // directories (a killed node's monitor and tags, a service's static config).
+    let cfg = ipc::config("x");
+    let dir = |p: String| PathBuf::from(p.trim_end_matches('/'));
+    for d in [
+        dir(cfg.global.node_dir().to_string()),
+        dir(cfg.global.service_dir().to_string()),
+    ] {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let Some(rest) = name.strip_prefix("tl_") else {
+                continue;
+            };
+            for (i, _) in rest.match_indices('_') {
+                let instance = &rest[..i];
+                if !instance.is_empty()
+                    && is_iceoryx2_file(&name, &crate::services::prefix(instance))
+                    && !out.iter().any(|o| o == instance)
+                {
+                    out.push(instance.to_owned());
+                }
             }
         }
     }

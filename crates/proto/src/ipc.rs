@@ -269,6 +269,9 @@ pub fn sample_event(
 /// Removes the resources of every dead node of `instance` (what a node start does anyway;
 /// for tools and tests that kill processes and start none after). Returns how many.
 pub fn remove_dead_nodes(instance: &str) -> usize {
+    // Removing a dead node's resources logs iceoryx2's own warnings (a default config loaded):
+    // the caller says what was removed.
+    set_log_level(LogLevel::Error);
     let mut removed = 0;
     let _ = Node::<Service>::list(&config(instance), |state| {
         if let NodeState::Dead(view) = state {

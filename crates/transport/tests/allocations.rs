@@ -19,8 +19,10 @@ const COUNTED: u64 = 1000;
 
 /// Requests per call of (sensor publish, sensor receive, command publish, command drain).
 fn per_call(t: Transport, prepare: bool, event: bool) -> [f64; 4] {
+    torqueloop_system_tests::clean_up_at_exit();
+    // The pid last, after a letter: the clean-up at exit finds the instance by it.
     let inst = format!(
-        "ta{}{}{}{}",
+        "ta{}p{}e{}x{}",
         t.as_str(),
         prepare as u8,
         event as u8,
@@ -131,6 +133,7 @@ fn pubsub_allocates_per_loan_only() {
 /// the blackboard's `update_with_copy` and `get` do not; nor does a notify.
 #[test]
 fn raw_iceoryx2_calls() {
+    torqueloop_system_tests::clean_up_at_exit();
     let inst = format!("taraw{}", std::process::id());
     let n = ipc::node(&inst, "raw").unwrap();
     let cmd = ipc::command(&n, &inst).unwrap();

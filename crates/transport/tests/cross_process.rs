@@ -48,6 +48,7 @@ fn blackboard_round_trip_between_processes() {
         child(&instance);
         return;
     }
+    torqueloop_system_tests::clean_up_at_exit();
     let instance = format!("ttxp{}", std::process::id());
     let n = ipc::node(&instance, "plant").unwrap();
     let t = Transport::Blackboard;

@@ -12,6 +12,7 @@ use torqueloop_transport::{
 const BOTH: [Transport; 2] = [Transport::Blackboard, Transport::PubSub];
 
 fn instance(test: &str, t: Transport) -> String {
+    torqueloop_system_tests::clean_up_at_exit();
     format!("tt{}{}{}", test, t.as_str(), std::process::id())
 }
 

@@ -578,6 +578,41 @@ pub fn run_floor(
     tag: &str,
     start: impl FnOnce(&str) -> anyhow::Result<Responder>,
 ) -> anyhow::Result<Histogram<u64>> {
+    let result = run_floor_once(floor, cadence, pings, tag, start);
+    remove_floor_files(tag);
+    result
+}
+
+/// Removes what a floor's private iceoryx2 instance left once both ends are gone (iceoryx2 0.10
+/// keeps its management file, and a dead responder's node): nothing of a benchmark stays.
+fn remove_floor_files(tag: &str) {
+    let prefix = format!("tlb_{tag}_");
+    let root = Path::new("/tmp/iceoryx2");
+    for dir in [
+        Path::new("/dev/shm"),
+        &root.join("nodes"),
+        &root.join("services"),
+    ] {
+        for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                let path = e.path();
+                let _ = if path.is_dir() {
+                    std::fs::remove_dir_all(&path)
+                } else {
+                    std::fs::remove_file(&path)
+                };
+            }
+        }
+    }
+}
+
+fn run_floor_once(
+    floor: Floor,
+    cadence: &Cadence,
+    pings: u64,
+    tag: &str,
+    start: impl FnOnce(&str) -> anyhow::Result<Responder>,
+) -> anyhow::Result<Histogram<u64>> {
     match floor {
         Floor::Shm => {
             let path = std::env::temp_dir().join(format!("loopbench-ladder-{tag}"));

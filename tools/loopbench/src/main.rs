@@ -26,6 +26,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use torqueloop_rt::monotonic_ns;
 
 mod bind;
+mod files;
 mod ladder;
 mod recording;
 
@@ -112,6 +113,9 @@ enum Cmd {
     /// The MCAP recording: its cost on the hard threads (realtime off/on pairs, lockstep
     /// throughput), bytes per cycle per channel, and replay speed (end to end and per part).
     Recording(recording::RecordingArgs),
+    /// What rotation and retention cost the writer threads: CSV rows to a file that never
+    /// rotates and to one that rotates and deletes its oldest parts, alternating in one process.
+    Files(files::FilesArgs),
     /// All of them.
     All,
     /// (internal) the pong side of the ping-pong.
@@ -1018,6 +1022,13 @@ fn main() -> anyhow::Result<()> {
         } => bind::bind(commands, boards_per_source),
         Cmd::Ladder(args) => ladder::ladder(&args),
         Cmd::Recording(args) => recording::recording(&args),
+        Cmd::Files(args) => {
+            let scratch =
+                std::env::temp_dir().join(format!("loopbench-files-{}", std::process::id()));
+            let result = files::run(&args, &scratch);
+            let _ = std::fs::remove_dir_all(&scratch);
+            result
+        }
         Cmd::LadderPong(args) => ladder::pong_main(&args),
     }
 }

@@ -920,12 +920,8 @@ pub fn write_rows<'a, R: Serialize + 'a>(
 mod tests {
     use super::*;
 
-    fn dir(tag: &str) -> PathBuf {
-        let d =
-            std::env::temp_dir().join(format!("torqueloop-artifacts-{tag}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
+    fn dir(tag: &str) -> crate::Scratch {
+        crate::Scratch::new(&format!("artifacts-{tag}"))
     }
 
     fn row(seq: u64) -> BaselineRow {

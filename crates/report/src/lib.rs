@@ -16,6 +16,42 @@ mod files;
 pub mod parts;
 mod rebuild;
 
+/// A fresh directory for one test, removed when dropped (the suite leaves nothing behind).
+#[cfg(test)]
+pub(crate) struct Scratch(std::path::PathBuf);
+
+#[cfg(test)]
+impl Scratch {
+    pub(crate) fn new(tag: &str) -> Self {
+        let d = std::env::temp_dir().join(format!("tl-report-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        Self(d)
+    }
+}
+
+#[cfg(test)]
+impl std::ops::Deref for Scratch {
+    type Target = std::path::Path;
+    fn deref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+#[cfg(test)]
+impl AsRef<std::path::Path> for Scratch {
+    fn as_ref(&self) -> &std::path::Path {
+        &self.0
+    }
+}
+
+#[cfg(test)]
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 pub use files::{
     read_baseline_csv, read_cycles_csv, read_interval_log, write_baseline_csv, write_cycles_csv,
     write_interval_log, write_percentile_distribution, IntervalLogAppender,
@@ -541,8 +577,7 @@ mod file_tests {
             &[(std::time::Duration::ZERO, one, a), (one, one, b)],
         )
         .unwrap();
-        let dir = std::env::temp_dir().join(format!("tl-report-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = crate::Scratch::new("hlog");
         let path = dir.join("x.hlog");
         std::fs::write(&path, &log).unwrap();
         let back = read_interval_log(&path).unwrap();

@@ -601,11 +601,8 @@ impl Drop for GrowingFile {
 mod tests {
     use super::*;
 
-    fn scratch(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("tl-parts-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&d);
-        std::fs::create_dir_all(&d).unwrap();
-        d
+    fn scratch(name: &str) -> crate::Scratch {
+        crate::Scratch::new(&format!("parts-{name}"))
     }
 
     #[test]

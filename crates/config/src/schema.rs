@@ -78,8 +78,8 @@ pub struct RecordSection {
     pub compression: RecordCompression,
     /// Keep at most this many MiB of the run's growing files (the recording's parts,
     /// trajectory.csv, cycles.csv, the latency logs), deleting the oldest part first (0: keep
-    /// everything). Every file then rotates at `keep_mib / 32` at the latest, and the run takes
-    /// between half and all of it once it has written that much.
+    /// everything). Every file then rotates at `keep_mib / 32` at the latest, and once the run
+    /// has written that much it keeps about half of it (room for the open parts stays free).
     pub keep_mib: u64,
     /// Delete a part of a growing file once it was last written this many hours ago (wall
     /// clock; 0: never). The newest part of each file is always kept.

@@ -71,8 +71,9 @@ fn seven_simulated_days_stay_within_keep_mib_and_keep_the_newest_parts() {
         checks > 100,
         "only {checks} rotations: the test proves nothing"
     );
+    // The open parts' room is kept free: what is kept is half the budget, less a part at most.
     assert!(
-        retention.bytes_on_disk() >= keep / 2,
+        retention.bytes_on_disk() >= keep / 2 - keep / parts::PARTS_PER_BUDGET,
         "retention kept {} bytes of a {keep}-byte budget",
         retention.bytes_on_disk()
     );

@@ -140,15 +140,18 @@ impl IntervalLogAppender {
         policy: PartPolicy,
         retention: Option<Retention>,
     ) -> Result<Self, ReportError> {
-        let newest = crate::parts::all_parts(path)
-            .pop()
-            .map_or_else(|| path.to_path_buf(), |(_, p)| p);
-        let existing = std::fs::read_to_string(&newest).unwrap_or_default();
-        let recorded = existing.lines().find_map(|l| {
-            l.strip_prefix("#[StartTime: ")
-                .and_then(|rest| rest.split_whitespace().next())
-                .and_then(|secs| secs.parse::<f64>().ok())
-        });
+        // The start time from the newest part that has its header (each part has the same).
+        let recorded = crate::parts::all_parts(path)
+            .iter()
+            .rev()
+            .find_map(|(_, part)| {
+                let existing = std::fs::read_to_string(part).unwrap_or_default();
+                existing.lines().find_map(|l| {
+                    l.strip_prefix("#[StartTime: ")
+                        .and_then(|rest| rest.split_whitespace().next())
+                        .and_then(|secs| secs.parse::<f64>().ok())
+                })
+            });
         let Some(secs) = recorded else {
             return Self::growing(path, tag, start_time, policy, retention);
         };

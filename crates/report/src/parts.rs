@@ -182,7 +182,8 @@ pub struct Deleted {
 /// take more than `keep_bytes` less room for the open ones to grow to their full size (two
 /// parts a family: an MCAP part ends at the first chunk past its limit), or a part was last
 /// written longer ago than `keep_age`. So the families never take more than `keep_bytes`
-/// between two rotations, and at least half of it once the run has written that much. Two
+/// between two rotations, and once the run has written that much they keep at least half of
+/// it less one part (the open parts' room, two parts a family, stays free). Two
 /// writers enforcing at once may delete one part more than needed, never one too few.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Retention {
@@ -380,7 +381,24 @@ impl GrowingFile {
             }
         }
         let file = File::create(first)?;
-        Ok(Self::over(first, file, 0, 0, header, policy, retention))
+        let mut this = Self::over(first, file, 0, 0, header, policy, retention);
+        this.write_header();
+        Ok(this)
+    }
+
+    /// Writes the header into the new, empty part now (a part is never left without one while
+    /// it is known); a write the disk refuses is retried with the next records.
+    fn write_header(&mut self) {
+        if let (Some(h), Some(file), true) = (&self.header, self.file.as_mut(), self.needs_header) {
+            if file.write_all(h).is_ok() {
+                self.part_bytes = h.len() as u64;
+                self.needs_header = false;
+            } else {
+                let _ = file.set_len(0);
+                use std::io::Seek;
+                let _ = file.seek(std::io::SeekFrom::Start(0));
+            }
+        }
     }
 
     /// Continues the family at `first` that an earlier writer (a restarted process) left: in
@@ -441,6 +459,7 @@ impl GrowingFile {
     /// record); the open part gets it if it has nothing yet.
     pub fn set_header(&mut self, header: Vec<u8>) {
         self.header = Some(header);
+        self.write_header();
     }
 
     /// Whether a header is set.
@@ -563,6 +582,7 @@ impl GrowingFile {
         self.needs_header = true;
         // Opened now if the disk lets us, else at the next flush that is allowed to try.
         self.file = File::create(part_path(&self.first, self.index)).ok();
+        self.write_header();
         if let Some(r) = &self.retention {
             let d = r.enforce();
             self.deleted.parts += d.parts;
@@ -700,7 +720,7 @@ mod tests {
         }
         assert!(most <= keep, "{most} bytes on disk, budget {keep}");
         assert!(
-            retention.bytes_on_disk() >= keep / 2 - 2 * 20,
+            retention.bytes_on_disk() >= keep / 2 - keep / PARTS_PER_BUDGET,
             "kept too little"
         );
         assert!(wa.deleted().parts + wb.deleted().parts > 50);

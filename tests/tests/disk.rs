@@ -203,9 +203,14 @@ const WEEK_S: u64 = 7 * 86_400;
 fn seven_simulated_days_in_lockstep_stay_within_keep_mib_and_the_report_covers_the_whole_week() {
     let dir = temp_dir("retention").join("run");
     let inst = instance("keep");
-    // A 1 s period (the longest the config allows) makes a week 604,800 cycles: under a
-    // minute in lockstep. The loop is not the paper's at that rate; the files are the point.
-    let mut child = binary("torqueloop")
+    // A 1 s period (the longest the config allows) makes a week 604,800 cycles: about a
+    // minute in lockstep, both cores busy. The loop is not the paper's at that rate; the files
+    // are the point. At nice 19 (the processes inherit it) it takes what the other tests of
+    // the suite leave, instead of starving their timeouts.
+    let torqueloop = binary("torqueloop").get_program().to_owned();
+    let mut child = Command::new("nice")
+        .args(["-n", "19"])
+        .arg(torqueloop)
         .args([
             "run",
             "--mode",

@@ -181,4 +181,23 @@ fn the_shipped_unit_is_a_notify_service_with_a_watchdog_and_its_command_line_run
     let said = socket.until("STOPPING=1", Duration::from_secs(5));
     assert!(said.iter().any(|m| has(m, "READY=1")), "{said:?}");
     assert!(out.join("report.json").is_file());
+
+    // Its ExecStartPre keeps the run a restart replaces as run.previous, dropping the older.
+    let pre = value("ExecStartPre");
+    let state = out.parent().unwrap();
+    let script = pre
+        .strip_prefix("/bin/sh -c '")
+        .and_then(|s| s.strip_suffix('\''))
+        .expect("ExecStartPre=/bin/sh -c '…'")
+        .replace("/var/lib/torqueloop", &state.display().to_string());
+    std::fs::create_dir_all(state.join("run.previous")).unwrap();
+    std::fs::write(state.join("run.previous/old"), "older run").unwrap();
+    let ran = Command::new("/bin/sh")
+        .args(["-c", &script])
+        .status()
+        .unwrap();
+    assert!(ran.success(), "{script}");
+    assert!(!out.exists(), "the run was not moved aside");
+    assert!(state.join("run.previous/report.json").is_file());
+    assert!(!state.join("run.previous/old").exists());
 }

@@ -288,3 +288,181 @@ fn bad_numbers_on_the_command_line_are_refused_with_the_limit_not_a_panic() {
         &["run until stopped", "torqueloop run"],
     );
 }
+
+/// `replay --write` never destroys the recording it reads: the input itself, a symlink to it,
+/// a `..` path to it, a name among its rotated parts, or a family the input would belong to are
+/// refused, naming the collision, and the recording stays byte for byte; an accepted output is
+/// written beside its name and renamed into place (no partial file left).
+#[test]
+fn replay_write_never_destroys_the_recording_it_reads() {
+    let dir = temp_dir("replay-guard").join("run");
+    let inst = instance("guard");
+    let made = run(binary("torqueloop")
+        .args([
+            "run",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.5",
+            "--quiet",
+            "--config",
+        ])
+        .arg(torqueloop_system_tests::config("paper-spd.toml"))
+        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+        .arg(&dir));
+    assert!(made.status.success());
+    let recording = dir.join("run.mcap");
+    let original = std::fs::read(&recording).unwrap();
+    std::os::unix::fs::symlink(&recording, dir.join("link.mcap")).unwrap();
+    let dotdot = dir.join("../run/run.mcap");
+    let cases: [(std::path::PathBuf, &str); 5] = [
+        (recording.clone(), "it is (a part of) the recording"),
+        (dir.join("link.mcap"), "it is (a part of) the recording"),
+        (dotdot, "it is (a part of) the recording"),
+        (
+            dir.join("run-0001.mcap"),
+            "it would be a part of the recording",
+        ),
+        (
+            dir.join("run-0042.mcap"),
+            "it would be a part of the recording",
+        ),
+    ];
+    for (out, why) in &cases {
+        let refused = run(binary("torqueloop")
+            .arg("replay")
+            .arg(&dir)
+            .arg("--write")
+            .arg(out));
+        let text = String::from_utf8_lossy(&refused.stderr).into_owned();
+        assert_eq!(refused.status.code(), Some(2), "{out:?}: {text}");
+        assert!(
+            text.contains(why) && text.contains("refusing to write"),
+            "{out:?}: {text}"
+        );
+        assert_eq!(
+            std::fs::read(&recording).unwrap(),
+            original,
+            "{out:?} changed the recording"
+        );
+        assert!(!dir.join("run-0001.mcap").exists() && !dir.join("run-0042.mcap").exists());
+    }
+    // Replaying a later part under the first part's name would rotate over it.
+    std::fs::copy(&recording, dir.join("x-0001.mcap")).unwrap();
+    let refused = run(binary("torqueloop")
+        .arg("replay")
+        .arg(dir.join("x-0001.mcap"))
+        .arg("--write")
+        .arg(dir.join("x.mcap")));
+    assert_eq!(refused.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("would rotate over"));
+    // Beside it: written, and nothing half-written left.
+    let ok = run(binary("torqueloop")
+        .arg("replay")
+        .arg(&dir)
+        .arg("--write")
+        .arg(dir.join("beside.mcap")));
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert!(dir.join("beside.mcap").is_file());
+    let partial: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".partial"))
+        .collect();
+    assert!(partial.is_empty(), "{partial:?}");
+    assert_eq!(std::fs::read(&recording).unwrap(), original);
+}
+
+/// Plots and reports take any numbers a damaged or absurd run left — 1e308, −1.7e307, ∞ in
+/// trajectory.csv — drawing what is drawable and saying what was skipped or clamped, never
+/// hanging; a config that is not one (`/dev/zero`) is refused at a size bound, and an initial
+/// state no arm has (q0 = 1e308) at validation, before any loop.
+#[test]
+fn plots_reports_and_configs_take_any_numbers_and_never_hang() {
+    let dir = temp_dir("plot-numbers").join("run");
+    let inst = instance("pn");
+    let made = run(binary("torqueloop")
+        .args([
+            "run",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "0.5",
+            "--quiet",
+            "--config",
+        ])
+        .arg(torqueloop_system_tests::config("paper-spd.toml"))
+        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
+        .arg(&dir));
+    assert!(made.status.success());
+    let path = dir.join("trajectory.csv");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
+    let header: Vec<String> = lines[0].split(',').map(str::to_owned).collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    for (name, value, row) in [
+        ("e1", "1e308", 10),
+        ("u1", "inf", 20),
+        ("e2", "-1.7e307", 30),
+    ] {
+        let mut cells: Vec<String> = lines[row].split(',').map(str::to_owned).collect();
+        cells[col(name)] = value.to_owned();
+        lines[row] = cells.join(",");
+    }
+    std::fs::write(&path, lines.join("\n") + "\n").unwrap();
+    for png in ["position_errors.png", "control_signals.png"] {
+        let _ = std::fs::remove_file(dir.join(png));
+    }
+    let spawn = |args: &[&str]| {
+        binary("torqueloop")
+            .args(args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap()
+    };
+    let d = dir.display().to_string();
+    let plotted = finish(spawn(&["plot", &d]), Duration::from_secs(30), "plot");
+    let said = String::from_utf8_lossy(&plotted.stderr).into_owned();
+    assert!(plotted.status.success(), "{said}");
+    assert!(dir.join("position_errors.png").is_file() && dir.join("control_signals.png").is_file());
+    assert!(
+        said.contains("position_errors.png joint 1: 0 points skipped (not finite), 1 clamped")
+            && said.contains("control_signals.png joint 1: 1 points skipped (not finite)"),
+        "{said}"
+    );
+    let report = finish(
+        spawn(&["report", &d, "--json"]),
+        Duration::from_secs(30),
+        "report",
+    );
+    assert!(
+        report.status.success(),
+        "{}",
+        String::from_utf8_lossy(&report.stderr)
+    );
+
+    let zero = finish(
+        spawn(&["sim", "--config", "/dev/zero"]),
+        Duration::from_secs(10),
+        "sim --config /dev/zero",
+    );
+    let said = String::from_utf8_lossy(&zero.stderr).into_owned();
+    assert_eq!(zero.status.code(), Some(2), "{said}");
+    assert!(said.contains("/dev/zero: larger than 1024 KiB"), "{said}");
+    let absurd = finish(
+        spawn(&["run", "--duration", "1", "--set", "arm.q0=[1e308, 0.0]"]),
+        Duration::from_secs(10),
+        "run with q0 = 1e308",
+    );
+    let said = String::from_utf8_lossy(&absurd.stderr).into_owned();
+    assert_eq!(absurd.status.code(), Some(2), "{said}");
+    assert!(
+        said.contains("`arm.q0`") && said.contains("within ±1000 rad"),
+        "{said}"
+    );
+}

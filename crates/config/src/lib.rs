@@ -39,12 +39,13 @@ use torqueloop_model::{Arm, CoulombFriction, ModelBounds, TwoLinkArm, Vector};
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("cannot read config file {path}: {source}")]
+    // `why`, not `source`: the message holds it already, and a source would print it twice.
+    #[error("cannot read config file {path}: {why}")]
     Read {
         /// The file.
         path: String,
         /// Why.
-        source: std::io::Error,
+        why: std::io::Error,
     },
     /// Malformed TOML, an unknown key or a value of the wrong type.
     #[error("{origin}: {message}")]
@@ -76,13 +77,35 @@ pub enum ConfigError {
     },
 }
 
+/// The largest configuration file read (1 MiB).
+pub const MAX_CONFIG_BYTES: u64 = 1024 * 1024;
+
+/// The largest |q(0)| (rad) and |q̇(0)| (rad/s) a run starts from: far past any arm, short of
+/// the magnitudes that make plots and reports meaningless.
+pub const MAX_INITIAL_STATE: f64 = 1000.0;
+
 impl Config {
     /// Reads `path`, applies `overrides` (`section.key=value`, in order) and validates.
     pub fn load(path: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
-        let src = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        let read = |why| ConfigError::Read {
             path: path.display().to_string(),
-            source,
-        })?;
+            why,
+        };
+        // Read with a bound: `--config /dev/zero` (or a FIFO, or a huge file) is refused, not
+        // read for ever.
+        use std::io::Read as _;
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|f| f.take(MAX_CONFIG_BYTES + 1).read_to_end(&mut bytes))
+            .map_err(read)?;
+        if bytes.len() as u64 > MAX_CONFIG_BYTES {
+            return Err(read(std::io::Error::other(format!(
+                "larger than {} KiB: not a torqueloop configuration (configs/*.toml are a few KiB)",
+                MAX_CONFIG_BYTES / 1024
+            ))));
+        }
+        let src = String::from_utf8(bytes)
+            .map_err(|e| read(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))?;
         Self::from_toml_str(&src, &path.display().to_string(), overrides)
     }
 

@@ -180,6 +180,15 @@ pub(crate) fn validate(
     }
     c.finite("arm.q0", &a.q0)?;
     c.finite("arm.dq0", &a.dq0)?;
+    for (key, v, unit) in [("arm.q0", a.q0, "rad"), ("arm.dq0", a.dq0, "rad/s")] {
+        if v.iter().any(|x| x.abs() > crate::MAX_INITIAL_STATE) {
+            return Err(c.fail(
+                key,
+                format!("{v:?}"),
+                &format!("each must be within ±{} {unit}", crate::MAX_INITIAL_STATE),
+            ));
+        }
+    }
     c.non_negative("arm.coulomb", &a.coulomb)?;
     c.positive("arm.coulomb_velocity_scale", &[a.coulomb_velocity_scale])?;
     if !(1..=1000).contains(&a.substeps) {

@@ -61,12 +61,69 @@ impl Recordable for ReplayMsg {
     }
 }
 
+/// Refuses an output path that is, or would rotate over, a file of the recording at `input`:
+/// the same file (by device and inode, so a symlink or `..` path is caught too), a part of the
+/// input's family (`run-0003.mcap` for `run.mcap`), or a family of which the input is a part
+/// (writing `run.mcap` would remove `run-0001.mcap`, … first).
+pub fn check_output(output: &Path, input: &Path) -> Result<(), ReplayError> {
+    use std::os::unix::fs::MetadataExt;
+    let refuse = |why| ReplayError::OutputIsInput {
+        output: output.display().to_string(),
+        input: input.display().to_string(),
+        why,
+    };
+    let id = |p: &Path| std::fs::metadata(p).ok().map(|m| (m.dev(), m.ino()));
+    let input_parts = torqueloop_record::parts(input);
+    let input_ids: Vec<_> = input_parts.iter().filter_map(|p| id(p)).collect();
+    if id(output).is_some_and(|o| input_ids.contains(&o)) {
+        return Err(refuse("is (a part of)"));
+    }
+    // Compare families by their real directory and name.
+    let real = |p: &Path| -> Option<std::path::PathBuf> {
+        let dir = p
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        Some(std::fs::canonicalize(dir).ok()?.join(p.file_name()?))
+    };
+    let (Some(out), Some(inp)) = (real(output), real(input)) else {
+        return Ok(());
+    };
+    let in_family =
+        |member: &Path, first: &Path| torqueloop_report::parts::part_index(first, member).is_some();
+    if in_family(&out, &inp) {
+        return Err(refuse("would be a part of"));
+    }
+    let out_family: Vec<_> = torqueloop_report::parts::all_parts(&out)
+        .into_iter()
+        .filter_map(|(_, p)| id(&p))
+        .collect();
+    if input_ids.iter().any(|i| out_family.contains(i)) || in_family(&inp, &out) {
+        return Err(refuse("would rotate over"));
+    }
+    Ok(())
+}
+
 /// Writes a replay's commands, streamed as they are computed, with the same time base as the
-/// recording (log time = the run's start + k · Ts), so both open side by side.
+/// recording (log time = the run's start + k · Ts), so both open side by side. The file is
+/// written beside its name (`.<name>.partial`) and renamed into place when finished: a replay
+/// that fails leaves no half file, and an earlier file of that name stays until then.
 pub struct ReplayWriter {
     writer: McapWriter,
     period_s: f64,
     base_ns: u64,
+    partial: std::path::PathBuf,
+    path: std::path::PathBuf,
+    done: bool,
+}
+
+impl Drop for ReplayWriter {
+    fn drop(&mut self) {
+        if !self.done {
+            let _ = self.writer.finish();
+            let _ = std::fs::remove_file(&self.partial);
+        }
+    }
 }
 
 impl ReplayWriter {
@@ -78,13 +135,21 @@ impl ReplayWriter {
         base_ns: u64,
         about: std::collections::BTreeMap<String, String>,
     ) -> Result<Self, ReplayError> {
-        let mut writer = McapWriter::create(path, RecordOptions::default())?;
+        let name = path
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| "replay.mcap".into());
+        let partial = path.with_file_name(format!(".{name}.partial"));
+        let mut writer = McapWriter::create(&partial, RecordOptions::default())?;
         writer.metadata(BUILD_METADATA, build_identity())?;
         writer.metadata("replay", about)?;
         Ok(Self {
             writer,
             period_s,
             base_ns,
+            partial,
+            path: path.to_path_buf(),
+            done: false,
         })
     }
 
@@ -107,9 +172,28 @@ impl ReplayWriter {
         Ok(())
     }
 
-    /// Writes the summary and footer.
+    /// Writes the summary and footer, and renames the file into place.
     pub fn finish(&mut self) -> Result<(), ReplayError> {
         self.writer.finish()?;
+        if !self.writer.loss().is_empty() {
+            // The disk refused part of it: not a replay to keep under its name.
+            let _ = std::fs::remove_file(&self.partial);
+            self.done = true;
+            return Err(ReplayError::Record(torqueloop_record::RecordError::Io {
+                path: self.path.display().to_string(),
+                source: std::io::Error::other(format!(
+                    "the disk refused {}",
+                    self.writer.loss().describe("messages")
+                )),
+            }));
+        }
+        std::fs::rename(&self.partial, &self.path).map_err(|source| {
+            ReplayError::Record(torqueloop_record::RecordError::Io {
+                path: self.path.display().to_string(),
+                source,
+            })
+        })?;
+        self.done = true;
         Ok(())
     }
 }
@@ -154,6 +238,7 @@ pub fn replay_file(path: &Path, options: &ReplayOptions) -> Result<ReplayReport,
     let mut replayer = Replayer::new(cfg, &events, options)?;
     let period_s = replayer.config().r#loop.period_s;
     if let Some(out) = &options.write {
+        check_output(out, path)?;
         // The recording's time base: its first message's log time.
         let mut base_ns = None;
         RecordingReader::open(path)?

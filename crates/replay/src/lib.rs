@@ -65,6 +65,16 @@ pub enum ReplayError {
     /// Its configuration, or the options, are refused.
     #[error("{0}")]
     Config(String),
+    /// The output would overwrite (or rotate over) the recording being read.
+    #[error("refusing to write {output}: it {why} the recording being replayed ({input}); write the replay beside it under another name (the default, `--write` alone, is <name>.replay.mcap)")]
+    OutputIsInput {
+        /// The output asked for.
+        output: String,
+        /// The recording read.
+        input: String,
+        /// How they collide.
+        why: &'static str,
+    },
     /// The source's commands came from a law outside torqueloop: there is no recorded law.
     #[error("source {source_id} was driven by an external controller (from seq {seq}): there is no recorded law to replay; `--variant V` shows what a torqueloop law would have commanded on the same samples")]
     ExternalLaw {

@@ -72,6 +72,15 @@ fn part_index_of(first: &Path, name: &str) -> Option<u32> {
     digits.parse().ok().filter(|&i| i > 0)
 }
 
+/// The index of `path` in the family whose first part is `first` (same directory), if it is
+/// one of its parts' names.
+pub fn part_index(first: &Path, path: &Path) -> Option<u32> {
+    if first.parent() != path.parent() {
+        return None;
+    }
+    part_index_of(first, &path.file_name()?.to_string_lossy())
+}
+
 /// Every part of the family of `first` that exists, as (index, path), in index order.
 pub fn all_parts(first: &Path) -> Vec<(u32, PathBuf)> {
     let dir = match first.parent() {

@@ -35,6 +35,38 @@ fn ensure_font() -> anyhow::Result<()> {
     .map_err(|e| anyhow!(e))
 }
 
+/// The largest magnitude drawn: values past it are clamped to it (plotters' axis code loops
+/// for ever on ranges near f64::MAX).
+const PLOT_LIMIT: f64 = 1e12;
+
+/// `data` made drawable: points with a non-finite coordinate skipped, magnitudes past
+/// [`PLOT_LIMIT`] clamped; says on stderr what it did to the figure `what`.
+fn drawable(what: &str, data: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    let (mut skipped, mut clamped) = (0usize, 0usize);
+    let out: Vec<(f64, f64)> = data
+        .iter()
+        .filter(|(x, y)| {
+            let ok = x.is_finite() && y.is_finite();
+            skipped += usize::from(!ok);
+            ok
+        })
+        .map(|&(x, y)| {
+            let c = (
+                x.clamp(-PLOT_LIMIT, PLOT_LIMIT),
+                y.clamp(-PLOT_LIMIT, PLOT_LIMIT),
+            );
+            clamped += usize::from(c != (x, y));
+            c
+        })
+        .collect();
+    if skipped + clamped > 0 {
+        eprintln!(
+            "torqueloop: {what}: {skipped} points skipped (not finite), {clamped} clamped to ±{PLOT_LIMIT:e}"
+        );
+    }
+    out
+}
+
 /// One figure of two stacked panels (joint 1 over joint 2), one series per panel.
 fn two_panel(
     path: &Path,
@@ -48,11 +80,15 @@ fn two_panel(
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 24))?;
     let panels = root.split_evenly((2, 1));
+    let name = path
+        .file_name()
+        .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
     for (i, (area, data)) in panels.iter().zip(series.iter()).enumerate() {
-        let t_max = data.last().map_or(1.0, |p| p.0).max(1e-9);
+        let data = drawable(&format!("{name} joint {}", i + 1), data);
+        let t_max = data.iter().fold(1e-9_f64, |m, p| m.max(p.0));
         let mut y_max = data.iter().fold(0.0_f64, |m, p| m.max(p.1.abs()));
-        if let Some(b) = bounds {
-            y_max = y_max.max(b[i]);
+        if let Some(b) = bounds.filter(|b| b[i].is_finite()) {
+            y_max = y_max.max(b[i].min(PLOT_LIMIT));
         }
         let y_max = if y_max > 0.0 { y_max * 1.1 } else { 1.0 };
         let mut chart = ChartBuilder::on(area)
@@ -212,8 +248,8 @@ pub fn latency_over_time(
         ("sans-serif", 22),
     )?;
     let panels = root.split_evenly((2, 1));
-    let t = |r: &torqueloop_proto::CycleRecord| r.seq as f64 * period_s;
-    let t_max = records.last().map_or(1.0, t).max(period_s);
+    let t = |r: &torqueloop_proto::CycleRecord| (r.seq as f64 * period_s).min(PLOT_LIMIT);
+    let t_max = records.iter().map(t).fold(period_s, f64::max);
     for (area, stage) in panels.iter().zip([Stage::TickLateness, Stage::RoundTrip]) {
         let mut previous = None;
         let mut points = Vec::new();

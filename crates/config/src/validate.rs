@@ -14,7 +14,8 @@ use toml::de::{DeTable, DeValue};
 /// The largest recording file before rotation (MiB).
 const MAX_ROTATE_MIB: u64 = 1 << 20;
 /// The largest compressed chunk of a recording (KiB).
-const MAX_CHUNK_KIB: u64 = 64 * 1024;
+/// A chunk is held in memory until written, and a reader refuses chunks over twice this.
+const MAX_CHUNK_KIB: u64 = 16 * 1024;
 /// The most cycle records a second the live view may send.
 const MAX_LIVE_RATE_HZ: f64 = 1000.0;
 

@@ -191,9 +191,12 @@ impl Iterator for RecordingReader {
                 self.next_part += 1;
                 match File::open(&path) {
                     Ok(f) => {
+                        // Every record (and chunk) is bounded before it is read: a length
+                        // near 2^64 would overflow the reader's arithmetic otherwise.
                         let options = LinearReaderOptions::default()
                             .with_prevalidate_chunk_crcs(true)
-                            .with_validate_summary_section_crc(true);
+                            .with_validate_summary_section_crc(true)
+                            .with_record_length_limit(crate::scan::MAX_CHUNK as usize + (1 << 20));
                         let reader = mcap::io::MessageReader::new_with_options(
                             BufReader::with_capacity(64 * 1024, f),
                             options,

@@ -22,8 +22,10 @@ fn is_ours(library: &str) -> bool {
     library.starts_with(name) && library.ends_with(mark) && !mark.is_empty()
 }
 
-/// The largest chunk decompressed (a corrupt header must not ask for all the memory).
-const MAX_CHUNK: u64 = 1 << 30;
+/// The largest chunk read or decompressed: twice the largest `record.chunk_kib` a writer may
+/// use (a chunk ends at the first message past it). A header asking for more is damage, so a
+/// corrupt or hostile file (a zstd bomb) costs at most a few chunks of memory.
+pub const MAX_CHUNK: u64 = 32 << 20;
 
 /// A message lent to a visitor ([`RecordingReader::visit`](crate::RecordingReader::visit)):
 /// its payload points into the decompressed chunk.
@@ -271,11 +273,12 @@ fn chunk(
             complete = true;
             break;
         }
-        let rec_end = next + RECORD_PREFIX as u64 + n;
-        if rec_end > pf.len || n < 2 {
+        // Checked: a length near 2^64 must not wrap to a small end (and loop for ever).
+        let rec_end = (next + RECORD_PREFIX as u64).checked_add(n);
+        let Some(rec_end) = rec_end.filter(|&e| e <= pf.len && n >= 2) else {
             // Torn: the caller finds it when it reads on from `next`.
             break;
-        }
+        };
         let id = pf.at(next + RECORD_PREFIX as u64, 2)?;
         indexed.push(u16::from_le_bytes([id[0], id[1]]));
         next = rec_end;
@@ -299,7 +302,12 @@ fn chunk(
     let size = usize::try_from(uncompressed_size)
         .ok()
         .filter(|_| uncompressed_size <= MAX_CHUNK && compressed_size <= MAX_CHUNK)
-        .ok_or_else(|| damage::<E>("a chunk larger than 1 GiB"))?;
+        .ok_or_else(|| {
+            damage::<E>(format!(
+                "a chunk of {uncompressed_size} bytes ({compressed_size} compressed): more than the {} MiB a chunk may hold",
+                MAX_CHUNK >> 20
+            ))
+        })?;
     pf.read_into(data, compressed_size as usize, &mut bufs.compressed)?;
     let mut records = std::mem::take(&mut bufs.records);
     if name.is_empty() {
@@ -482,12 +490,14 @@ fn summary_channel_records(pf: &mut PartFile) -> Option<Vec<Vec<u8>>> {
     let mut i = 0;
     while i < buf.len() {
         let opcode = *buf.get(i)?;
-        let n = u64::from_le_bytes(buf.get(i + 1..i + 9)?.try_into().ok()?) as usize;
-        let b = buf.get(i + RECORD_PREFIX..i + RECORD_PREFIX + n)?;
+        let n =
+            usize::try_from(u64::from_le_bytes(buf.get(i + 1..i + 9)?.try_into().ok()?)).ok()?;
+        let end = i.checked_add(RECORD_PREFIX)?.checked_add(n)?;
+        let b = buf.get(i + RECORD_PREFIX..end)?;
         if opcode == op::CHANNEL {
             found.push(b.to_vec());
         }
-        i += RECORD_PREFIX + n;
+        i = end;
     }
     Some(found)
 }
@@ -504,9 +514,10 @@ fn summary_and_footer(pf: &mut PartFile, from: u64, check_crc: bool) -> Result<(
             .get(i..i + RECORD_PREFIX)
             .ok_or_else(|| damage::<E>("unexpected end of file (in the summary)"))?;
         let opcode = head[0];
-        let n = u64::from_le_bytes(head[1..9].try_into().expect("8 bytes")) as usize;
-        let stop = i
-            .checked_add(RECORD_PREFIX + n)
+        let n = usize::try_from(u64::from_le_bytes(head[1..9].try_into().expect("8 bytes")))
+            .unwrap_or(usize::MAX);
+        let stop = (i + RECORD_PREFIX)
+            .checked_add(n)
             .filter(|&e| e <= rest.len())
             .ok_or_else(|| damage::<E>("unexpected end of file (in the summary)"))?;
         if opcode == op::FOOTER {

@@ -50,6 +50,10 @@ pub struct ReplayOptions {
     pub write: Option<PathBuf>,
 }
 
+/// How far (seqs) a status may be ahead of the newest sample read: the plant's recorder ring
+/// (a status is written as it arrives, its cycle's row when the ring gives it up).
+pub const STATUS_AHEAD: u64 = 8192;
+
 /// Why a replay could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum ReplayError {
@@ -65,6 +69,16 @@ pub enum ReplayError {
     /// Its configuration, or the options, are refused.
     #[error("{0}")]
     Config(String),
+    /// A status claims a seq far past every sample recorded so far (a damaged record).
+    #[error("a status of source {source_id} claims seq {seq}, but the recording's samples reach only seq {last_sample}: the recording is damaged there (a replay never runs past what was recorded)")]
+    SeqOutOfRange {
+        /// The source.
+        source_id: u32,
+        /// The seq claimed.
+        seq: u64,
+        /// The newest sample's seq.
+        last_sample: u64,
+    },
     /// The output would overwrite (or rotate over) the recording being read.
     #[error("refusing to write {output}: it {why} the recording being replayed ({input}); write the replay beside it under another name (the default, `--write` alone, is <name>.replay.mcap)")]
     OutputIsInput {
@@ -359,6 +373,16 @@ impl Replayer {
         if s.source_id != self.source {
             return Ok(());
         }
+        // A status leads its own sample in the file by at most the recorder's ring; past that
+        // it is damage, and following it would re-simulate (or queue) without bound.
+        let last_sample = self.last_sample.unwrap_or(0);
+        if s.seq > last_sample.saturating_add(STATUS_AHEAD) {
+            return Err(ReplayError::SeqOutOfRange {
+                source_id: self.source,
+                seq: s.seq,
+                last_sample,
+            });
+        }
         if self.report.mode == "same-law"
             && s.variant == u32::from(torqueloop_control::Variant::EXTERNAL_WIRE_ID)
         {
@@ -521,4 +545,58 @@ pub fn recorded_config(path: &Path, toml: Option<&str>) -> Result<Config, Replay
     })?;
     Config::from_toml_str(text, &format!("{} (recorded config)", path.display()), &[])
         .map_err(|e| ReplayError::Config(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use torqueloop_proto::SensorSample;
+    use torqueloop_record::StatusStep;
+
+    fn sample(seq: u64) -> SensorSample {
+        SensorSample {
+            seq,
+            ..SensorSample::default()
+        }
+    }
+
+    fn status(seq: u64) -> StatusStep {
+        StatusStep {
+            seq,
+            variant: 2,
+            source_id: 1,
+            u: [0.0; 2],
+            gap: 1,
+        }
+    }
+
+    /// A status claiming a seq far past the samples (one damaged record) ends the replay at
+    /// once with the damage named, closed loop or not: it never re-simulates or queues without
+    /// bound.
+    #[test]
+    fn a_status_far_past_the_samples_is_refused_not_followed() {
+        for closed_loop in [false, true] {
+            let cfg = Config::builtin(&[]).unwrap();
+            let options = ReplayOptions {
+                closed_loop,
+                ..ReplayOptions::default()
+            };
+            let mut r = Replayer::new(cfg, &[], &options).unwrap();
+            for k in 0..10 {
+                r.take_sample(sample(k)).unwrap();
+            }
+            // Within the recorder's lead: taken.
+            r.status_step(status(9 + STATUS_AHEAD)).unwrap();
+            let started = std::time::Instant::now();
+            for seq in [10 + STATUS_AHEAD, 100_000_000, u64::MAX] {
+                let err = r.status_step(status(seq)).unwrap_err().to_string();
+                assert!(
+                    err.contains(&format!("claims seq {seq}"))
+                        && err.contains("samples reach only seq 9"),
+                    "{err}"
+                );
+            }
+            assert!(started.elapsed() < std::time::Duration::from_secs(5));
+        }
+    }
 }

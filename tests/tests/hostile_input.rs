@@ -466,3 +466,75 @@ fn plots_reports_and_configs_take_any_numbers_and_never_hang() {
         "{said}"
     );
 }
+
+/// A recording cut short by a kill replays up to the cut and succeeds; one flipped bit in the
+/// middle is damage: the replay says DAMAGED, where, and exits 2, since what came after it was
+/// not replayed (it once said "bit for bit … a killed run" and exited 0).
+#[test]
+fn a_damaged_recording_is_told_from_a_killed_run_and_fails_the_replay() {
+    let dir = temp_dir("replay-damage").join("run");
+    let inst = instance("dmg");
+    let made = run(binary("torqueloop")
+        .args([
+            "run",
+            "--mode",
+            "lockstep",
+            "--duration",
+            "3",
+            "--quiet",
+            "--config",
+        ])
+        .arg(torqueloop_system_tests::config("paper-spd.toml"))
+        .args([
+            "--set",
+            &format!("ipc.instance={inst}"),
+            "--set",
+            "record.chunk_kib=16",
+        ])
+        .arg("--out")
+        .arg(&dir));
+    assert!(made.status.success());
+    let recording = dir.join("run.mcap");
+    let bytes = std::fs::read(&recording).unwrap();
+    let replay = || run(binary("torqueloop").arg("replay").arg(&recording));
+    let whole = replay();
+    assert!(
+        whole.status.success(),
+        "{}",
+        String::from_utf8_lossy(&whole.stderr)
+    );
+
+    std::fs::write(&recording, &bytes[..bytes.len() * 7 / 10]).unwrap();
+    let cut = replay();
+    let said = String::from_utf8_lossy(&cut.stdout).into_owned();
+    assert!(cut.status.success(), "{said}");
+    assert!(
+        said.contains("a killed run") && !said.contains("DAMAGED"),
+        "{said}"
+    );
+
+    // One bit in each chunk's data past the first few (a replay passes over the chunks of
+    // topics it does not read, unchecked: flipping one in each reaches those it reads).
+    let mut flipped = bytes.clone();
+    let mut i = 8;
+    let mut chunk = 0;
+    while i + 9 <= bytes.len() - 8 {
+        let n = u64::from_le_bytes(bytes[i + 1..i + 9].try_into().unwrap()) as usize;
+        if bytes[i] == 0x06 {
+            chunk += 1;
+            if chunk > 4 && n > 120 {
+                flipped[i + 100] ^= 0x04;
+            }
+        }
+        i += 9 + n;
+    }
+    std::fs::write(&recording, &flipped).unwrap();
+    let damaged = replay();
+    let said = String::from_utf8_lossy(&damaged.stdout).into_owned();
+    assert_eq!(damaged.status.code(), Some(2), "{said}");
+    assert!(
+        said.contains("the recording is DAMAGED") && said.contains("the record at byte"),
+        "{said}"
+    );
+    std::fs::write(&recording, &bytes).unwrap();
+}

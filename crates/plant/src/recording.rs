@@ -76,6 +76,16 @@ impl Recording {
             (CONFIG_TOML_KEY.to_owned(), toml),
             ("instance".to_owned(), cfg.ipc.instance.clone()),
             (
+                torqueloop_record::RUN_KEY.to_owned(),
+                format!(
+                    "{}-{}",
+                    std::process::id(),
+                    std::time::SystemTime::now()
+                        .duration_since(std::time::UNIX_EPOCH)
+                        .map_or(0, |d| d.as_nanos())
+                ),
+            ),
+            (
                 "mode".to_owned(),
                 if lockstep { "lockstep" } else { "realtime" }.to_owned(),
             ),

@@ -77,6 +77,9 @@ pub use writer::{McapWriter, RecordOptions};
 pub const CONFIG_METADATA: &str = "config";
 /// The key of the TOML text in the [`CONFIG_METADATA`] record.
 pub const CONFIG_TOML_KEY: &str = "toml";
+/// The key, in the [`CONFIG_METADATA`] record, of the run's identity (the writer's pid and its
+/// start time): every part of one recording has the same, so a part of another run is told.
+pub const RUN_KEY: &str = "run";
 /// The metadata name for [`build_identity`].
 pub const BUILD_METADATA: &str = "build";
 

@@ -64,8 +64,13 @@ impl Recorded {
 pub struct Damage {
     /// The part.
     pub path: PathBuf,
-    /// What the MCAP reader (or the file system) said.
+    /// What the MCAP reader (or the file system) said, with the byte offset where it could.
     pub reason: String,
+    /// Whether it is what a killed run leaves — the last part just ends, in a record or chunk
+    /// cut short — rather than damage (a CRC or structure error, a part that ends short with
+    /// parts after it, a gap in the parts, a part of another run): then nothing was lost
+    /// that the run had written whole.
+    pub torn: bool,
 }
 
 type PartReader = mcap::io::MessageReader<BufReader<File>>;
@@ -85,6 +90,55 @@ pub struct RecordingReader {
     next_part: usize,
     current: Option<(PathBuf, PartReader)>,
     damage: Option<Damage>,
+    /// What is wrong past the parts read (a gap, a part of another run), said once they are.
+    after: Option<Damage>,
+}
+
+/// The parts of the recording at `first` that belong together — contiguous, and of the same run
+/// as the first (its `config` metadata's `run`, where the writer recorded one) — and what is
+/// wrong with the ones after them, if anything.
+fn checked_parts(first: &Path) -> (Vec<PathBuf>, Option<Damage>) {
+    let mut kept = parts(first);
+    let all = torqueloop_report::parts::all_parts(first);
+    let mut after = None;
+    if let Some((_, past)) = all.get(kept.len()) {
+        // A part past a missing one: not read (a replay needs every cycle in order).
+        let missing = kept
+            .last()
+            .map_or_else(|| first.to_path_buf(), |p| p.clone());
+        after = Some(Damage {
+            path: past.clone(),
+            reason: format!(
+                "a gap in the parts: {} follows {} with a part missing between them; it and the {} part(s) after it were not read",
+                past.display(),
+                missing.display(),
+                all.len() - kept.len() - 1
+            ),
+            torn: false,
+        });
+    }
+    let run_of = |p: &Path| {
+        metadata(p)
+            .ok()
+            .and_then(|m| m.get(crate::CONFIG_METADATA)?.get(crate::RUN_KEY).cloned())
+    };
+    if kept.len() > 1 {
+        if let Some(run) = run_of(&kept[0]) {
+            if let Some(i) = (1..kept.len()).find(|&i| run_of(&kept[i]).as_ref() != Some(&run)) {
+                after = Some(Damage {
+                    path: kept[i].clone(),
+                    reason: format!(
+                        "{} is not a part of the same run as {} (its `run` metadata differs): it and the parts after it were not read",
+                        kept[i].display(),
+                        kept[0].display()
+                    ),
+                    torn: false,
+                });
+                kept.truncate(i);
+            }
+        }
+    }
+    (kept, after)
 }
 
 impl RecordingReader {
@@ -106,11 +160,13 @@ impl RecordingReader {
             }
             return Err(RecordError::io(first, e));
         }
+        let (parts, after) = checked_parts(first);
         Ok(Self {
-            parts: parts(first),
+            parts,
             next_part: 0,
             current: None,
             damage: None,
+            after,
         })
     }
 
@@ -167,14 +223,36 @@ impl RecordingReader {
             self.stop(path, reason);
         } else {
             self.next_part = self.parts.len();
+            self.end_of_parts();
         }
         Ok(())
     }
 
     fn stop(&mut self, path: PathBuf, reason: String) {
-        self.damage = Some(Damage { path, reason });
+        let last = self.parts.last() == Some(&path) && self.after.is_none();
+        let lower = reason.to_lowercase();
+        // The scanner's words, and the mcap crate's, for a file that just ends.
+        let torn = last
+            && (lower.contains("unexpected end of file")
+                || lower.contains("unexpected eof")
+                || lower.contains("ended in the middle of a record"));
+        let reason = if !torn && self.parts.last() != Some(&path) {
+            let later =
+                self.parts.len() - 1 - self.parts.iter().position(|p| *p == path).unwrap_or(0);
+            format!("{reason}; the {later} part(s) after it were not read")
+        } else {
+            reason
+        };
+        self.damage = Some(Damage { path, reason, torn });
         self.current = None;
         self.next_part = self.parts.len();
+    }
+
+    /// Every part read: what was found wrong with the parts after them, if anything.
+    fn end_of_parts(&mut self) {
+        if let (None, Some(d)) = (&self.damage, self.after.take()) {
+            self.damage = Some(d);
+        }
     }
 }
 
@@ -187,7 +265,10 @@ impl Iterator for RecordingReader {
                 return None;
             }
             if self.current.is_none() {
-                let path = self.parts.get(self.next_part)?.clone();
+                let Some(path) = self.parts.get(self.next_part).cloned() else {
+                    self.end_of_parts();
+                    return None;
+                };
                 self.next_part += 1;
                 match File::open(&path) {
                     Ok(f) => {

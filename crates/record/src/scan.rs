@@ -181,49 +181,60 @@ pub(crate) fn scan_part(
         skippable = summary_channels(&mut pf, &mut channels, wants, out)?;
     }
 
-    loop {
-        let (opcode, n) = pf.record(pos)?;
-        let body = pos + RECORD_PREFIX as u64;
-        let end = body
-            .checked_add(n)
-            .filter(|&e| e <= len)
-            .ok_or_else(|| damage::<E>("unexpected end of file (a torn record)"))?;
-        match opcode {
-            op::CHANNEL => {
-                let b = pf.at(body, n as usize)?;
-                add_channel(&mut channels, b, wants)
-                    .ok_or_else(|| damage::<E>("a malformed channel record"))?;
-                if chunks {
-                    out.channel(b)?;
+    // Where the record being read starts: a damage names it.
+    let mut at = pos;
+    let result = (|| -> Result<(), Stop<()>> {
+        loop {
+            let (opcode, n) = {
+                at = pos;
+                pf.record(pos)?
+            };
+            let body = pos + RECORD_PREFIX as u64;
+            let end = body
+                .checked_add(n)
+                .filter(|&e| e <= len)
+                .ok_or_else(|| damage::<E>("unexpected end of file (a torn record)"))?;
+            match opcode {
+                op::CHANNEL => {
+                    let b = pf.at(body, n as usize)?;
+                    add_channel(&mut channels, b, wants)
+                        .ok_or_else(|| damage::<E>("a malformed channel record"))?;
+                    if chunks {
+                        out.channel(b)?;
+                    }
                 }
+                op::METADATA => {
+                    let b = pf.at(body, n as usize)?;
+                    let (name, map) = parse_metadata(b)
+                        .ok_or_else(|| damage::<E>("a malformed metadata record"))?;
+                    out.metadata(&name, map);
+                }
+                op::MESSAGE if chunks => {
+                    let b = pf.at(body, n as usize)?;
+                    out.message(b)?;
+                }
+                op::CHUNK => {
+                    pos = chunk(&mut pf, body, end, &channels, chunks, out, bufs, skippable)?;
+                    continue;
+                }
+                op::DATA_END | op::FOOTER => {
+                    // The summary and footer: checked as the streaming reader checks them.
+                    let (from, check_crc) = if opcode == op::DATA_END {
+                        (end, true)
+                    } else {
+                        (pos, false)
+                    };
+                    return summary_and_footer(&mut pf, from, check_crc);
+                }
+                _ => {}
             }
-            op::METADATA => {
-                let b = pf.at(body, n as usize)?;
-                let (name, map) =
-                    parse_metadata(b).ok_or_else(|| damage::<E>("a malformed metadata record"))?;
-                out.metadata(&name, map);
-            }
-            op::MESSAGE if chunks => {
-                let b = pf.at(body, n as usize)?;
-                out.message(b)?;
-            }
-            op::CHUNK => {
-                pos = chunk(&mut pf, body, end, &channels, chunks, out, bufs, skippable)?;
-                continue;
-            }
-            op::DATA_END | op::FOOTER => {
-                // The summary and footer: checked as the streaming reader checks them.
-                let (from, check_crc) = if opcode == op::DATA_END {
-                    (end, true)
-                } else {
-                    (pos, false)
-                };
-                return summary_and_footer(&mut pf, from, check_crc);
-            }
-            _ => {}
+            pos = end;
         }
-        pos = end;
-    }
+    })();
+    result.map_err(|e| match e {
+        Stop::Damage(why) => Stop::Damage(format!("{why} (the record at byte {at})")),
+        other => other,
+    })
 }
 
 /// A chunk at `body..end`: decompressed, checked and handed on if it may hold a wanted channel.

@@ -124,3 +124,107 @@ fn a_chunk_claiming_a_huge_decompressed_size_is_refused_as_damage() {
         "{said}"
     );
 }
+
+/// A rotating recording of `run` (its `config` metadata's run identity), `parts` parts or more.
+fn rotating(dir: &TempDir, name: &str, run: &str) -> std::path::PathBuf {
+    let path = dir.join(name);
+    let mut w = McapWriter::create(
+        &path,
+        RecordOptions {
+            chunk_size: 2048,
+            rotate_bytes: Some(8 * 1024),
+            ..RecordOptions::default()
+        },
+    )
+    .unwrap();
+    w.metadata(
+        CONFIG_METADATA,
+        [(RUN_KEY.to_owned(), run.to_owned())].into_iter().collect(),
+    )
+    .unwrap();
+    for k in 0..1500 {
+        w.record(k * PERIOD_NS, &SensorMsg::new(&sample(k), PERIOD_S))
+            .unwrap();
+    }
+    w.finish().unwrap();
+    assert!(w.part_count() >= 4, "{} parts", w.part_count());
+    path
+}
+
+fn read(path: &Path) -> (usize, Option<Damage>) {
+    let mut r = RecordingReader::open(path).unwrap();
+    let n = r.by_ref().count();
+    let mut v = RecordingReader::open(path).unwrap();
+    v.visit(|_| true, |_| Ok::<(), ()>(())).unwrap();
+    assert_eq!(
+        r.damage().map(|d| d.torn),
+        v.damage().map(|d| d.torn),
+        "the iterator and the visitor disagree: {:?} / {:?}",
+        r.damage(),
+        v.damage()
+    );
+    (n, v.damage().cloned())
+}
+
+#[test]
+fn a_killed_run_is_told_apart_from_damage_and_damage_names_its_offset() {
+    let dir = TempDir::new("hostile-torn");
+    let good = recording(&dir);
+    let bytes = std::fs::read(&good).unwrap();
+    // Cut short, as a kill leaves it: torn, not damaged.
+    let cut = dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 7 / 10]).unwrap();
+    let (n, d) = read(&cut);
+    let d = d.expect("a cut file is not whole");
+    assert!(d.torn && n > 0, "{d:?}");
+    // One bit flipped inside a chunk: damage, with the byte where it is.
+    let chunk = records(&bytes)
+        .iter()
+        .filter(|r| r.1 == op::CHUNK)
+        .nth(2)
+        .unwrap()
+        .0;
+    let mut flipped = bytes.clone();
+    flipped[chunk + 80] ^= 0x10;
+    let bad = dir.join("flipped.mcap");
+    std::fs::write(&bad, &flipped).unwrap();
+    let (_, d) = read(&bad);
+    let d = d.expect("a flipped bit is found");
+    assert!(!d.torn, "{d:?}");
+    let v = RecordingReader::open(&bad).unwrap();
+    let mut v = v;
+    v.visit(|_| true, |_| Ok::<(), ()>(())).unwrap();
+    let reason = &v.damage().unwrap().reason;
+    assert!(
+        reason.contains(&format!("the record at byte {chunk}")),
+        "{reason}"
+    );
+}
+
+#[test]
+fn rotated_parts_must_be_contiguous_and_of_one_run() {
+    let dir = TempDir::new("hostile-parts");
+    let first = rotating(&dir, "run.mcap", "run-a");
+    let whole = read(&first);
+    assert!(whole.1.is_none(), "{:?}", whole.1);
+    // A gap: the parts after it are not read, and it is damage, not a kill.
+    let third = part_path(&first, 2);
+    let saved = std::fs::read(&third).unwrap();
+    std::fs::remove_file(&third).unwrap();
+    let (n, d) = read(&first);
+    let d = d.expect("a gap is found");
+    assert!(!d.torn && d.reason.contains("a gap in the parts"), "{d:?}");
+    assert!(n < whole.0);
+    // A part of another run in its place.
+    let other = rotating(&dir, "other.mcap", "run-b");
+    std::fs::copy(part_path(&other, 2), &third).unwrap();
+    let (n, d) = read(&first);
+    let d = d.expect("a foreign part is found");
+    assert!(
+        !d.torn && d.reason.contains("not a part of the same run"),
+        "{d:?}"
+    );
+    assert!(n < whole.0);
+    std::fs::write(&third, saved).unwrap();
+    assert_eq!(read(&first), whole);
+}

@@ -282,8 +282,13 @@ pub fn replay_file(path: &Path, options: &ReplayOptions) -> Result<ReplayReport,
         },
     )?;
     let truncated = reader.truncated();
+    let damaged = reader
+        .damage()
+        .filter(|d| !d.torn)
+        .map(|d| format!("{}: {}", d.path.display(), d.reason));
     let files = reader.parts().len();
     let mut report = replayer.finish(truncated)?;
+    report.damaged = damaged;
     report.recording = path.display().to_string();
     report.files = files;
     let wall_s = started.elapsed().as_secs_f64();

@@ -192,6 +192,10 @@ pub struct ReplayReport {
     pub bit_for_bit: bool,
     /// The recording ended in a torn chunk (a killed process): what was complete was replayed.
     pub truncated: bool,
+    /// The recording is damaged (not merely cut by a kill): where and how, and that what came
+    /// after it was not replayed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub damaged: Option<String>,
     /// Law steps per second of replay (reading and decoding included).
     pub steps_per_s: f64,
 }

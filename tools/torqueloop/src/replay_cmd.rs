@@ -106,14 +106,21 @@ fn text(r: &ReplayReport) -> String {
         "  samples {}, skipped (never stepped on) {}, unverified (status lost) {}, missing samples {}, restarts {}, swaps carried out again {}\n",
         r.samples, r.skipped, r.unverified, r.missing_samples, r.restarts, r.swaps
     );
-    if r.truncated {
-        out += "  the recording ends in a torn chunk (a killed run): replayed up to there\n";
+    match (&r.damaged, r.truncated) {
+        (Some(why), _) => {
+            out += &format!("  the recording is DAMAGED, replayed up to the damage only: {why}\n")
+        }
+        (None, true) => {
+            out += "  the recording ends in a torn chunk (a killed run): replayed up to there\n"
+        }
+        _ => {}
     }
     out += &format!("  {:.0} steps/s", r.steps_per_s);
     out
 }
 
-/// Runs `torqueloop replay`. Exit 0; with the recorded law, 1 when a command differs.
+/// Runs `torqueloop replay`. Exit 0; with the recorded law, 1 when a command differs; 2 when
+/// the recording is damaged (what came after the damage was not replayed).
 pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
     let recording = recording_of(&args.recording)?;
     let variant = args.variant;
@@ -143,7 +150,10 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
         }
     }
     let diverged = report.mode == "same-law" && !report.bit_for_bit;
-    Ok(if diverged {
+    Ok(if report.damaged.is_some() {
+        // What came after the damage was not replayed: not a success, whatever matched.
+        ExitCode::from(2)
+    } else if diverged {
         ExitCode::from(1)
     } else {
         ExitCode::SUCCESS

@@ -125,9 +125,12 @@ pub fn open_or_create_keys<T: ZeroCopySend + Copy + Default + 'static>(
         {
             Ok(board) => return Ok(board),
             Err(BlackboardOpenError::DoesNotExist) => {}
+            // Transient while another process creates or removes it: a static config read
+            // while its creator is still writing it does not deserialize ("corrupted").
             Err(
                 e @ (BlackboardOpenError::IsMarkedForDestruction
                 | BlackboardOpenError::HangsInCreation
+                | BlackboardOpenError::ServiceInCorruptedState
                 | BlackboardOpenError::InternalFailure),
             ) => {
                 last = format!("{e:?}");

@@ -4,6 +4,7 @@
 use std::collections::VecDeque;
 use std::io;
 use std::net::{SocketAddr, TcpStream};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::{Duration, Instant};
@@ -48,10 +49,26 @@ const WARNING: u8 = 1;
 const ERROR: u8 = 2;
 
 /// Serves one accepted connection until it closes or the server stops.
-pub(crate) fn serve(stream: TcpStream, peer: SocketAddr, shared: &Shared) {
-    let Some(ws) = handshake(stream, peer, shared) else {
+pub(crate) fn serve(
+    stream: TcpStream,
+    peer: SocketAddr,
+    shared: &Shared,
+    id: u64,
+    give_up: &AtomicBool,
+) {
+    let ws = handshake(stream, peer, shared, give_up);
+    shared.handshake_done(id);
+    let Some(ws) = ws else {
         return;
     };
+    // Counted until this function returns, whichever way.
+    struct Connected<'a>(&'a Shared);
+    impl Drop for Connected<'_> {
+        fn drop(&mut self) {
+            self.0.connected.fetch_sub(1, Ordering::AcqRel);
+        }
+    }
+    let _connected = Connected(shared);
     let client = Arc::new(Client {
         state: Mutex::new(ClientState {
             by_channel: vec![None; shared.channels.len()],
@@ -67,6 +84,7 @@ pub(crate) fn serve(stream: TcpStream, peer: SocketAddr, shared: &Shared) {
         client: &client,
         complaints: 0,
         blocked_since: None,
+        last_request: Instant::now(),
     };
     let end = connection.run();
     let complaints = connection.complaints;
@@ -81,7 +99,12 @@ pub(crate) fn serve(stream: TcpStream, peer: SocketAddr, shared: &Shared) {
 
 /// Accepts the WebSocket handshake within [`HANDSHAKE_TIMEOUT`], then makes the socket
 /// non-blocking for the loop.
-fn handshake(stream: TcpStream, peer: SocketAddr, shared: &Shared) -> Option<WebSocket<TcpStream>> {
+fn handshake(
+    stream: TcpStream,
+    peer: SocketAddr,
+    shared: &Shared,
+    give_up: &AtomicBool,
+) -> Option<WebSocket<TcpStream>> {
     let setup = |s: &TcpStream| -> io::Result<()> {
         // An accepted socket may inherit the listener's non-blocking mode on some systems.
         s.set_nonblocking(false)?;
@@ -99,12 +122,59 @@ fn handshake(stream: TcpStream, peer: SocketAddr, shared: &Shared) -> Option<Web
         .max_message_size(Some(MAX_CLIENT_MESSAGE))
         .max_frame_size(Some(MAX_CLIENT_MESSAGE));
     let deadline = Instant::now() + HANDSHAKE_TIMEOUT;
-    let mut attempt = tungstenite::accept_hdr_with_config(stream, negotiate, Some(config));
+    // A place among the connected clients is taken as the handshake is answered: past
+    // MAX_CLIENTS the answer is 503 with the reason.
+    let admit = |request: &Request, response: Response| -> Result<Response, ErrorResponse> {
+        let response = negotiate(request, response)?;
+        let taken = shared
+            .connected
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < crate::MAX_CLIENTS).then_some(n + 1)
+            });
+        if taken.is_err() {
+            let mut full = ErrorResponse::new(Some(format!(
+                "server full: {} clients are connected to this live view; try again later",
+                crate::MAX_CLIENTS
+            )));
+            *full.status_mut() = tungstenite::http::StatusCode::SERVICE_UNAVAILABLE;
+            return Err(full);
+        }
+        Ok(response)
+    };
+    // The place taken is given back unless the handshake completes (then `serve` holds it).
+    struct Place<'a> {
+        shared: &'a Shared,
+        taken: std::cell::Cell<bool>,
+    }
+    impl Drop for Place<'_> {
+        fn drop(&mut self) {
+            if self.taken.get() {
+                self.shared.connected.fetch_sub(1, Ordering::AcqRel);
+            }
+        }
+    }
+    let place = Place {
+        shared,
+        taken: std::cell::Cell::new(false),
+    };
+    let mut attempt = tungstenite::accept_hdr_with_config(
+        stream,
+        |req: &Request, res: Response| {
+            let r = admit(req, res);
+            place.taken.set(r.is_ok());
+            r
+        },
+        Some(config),
+    );
     let ws = loop {
         match attempt {
             Ok(ws) => break ws,
             Err(HandshakeError::Interrupted(mid)) => {
                 if shared.stop.load(std::sync::atomic::Ordering::Acquire) {
+                    return None;
+                }
+                if give_up.load(Ordering::Acquire) {
+                    // Newer connections wait: this one has had its chance.
                     return None;
                 }
                 if Instant::now() >= deadline {
@@ -132,6 +202,8 @@ fn handshake(stream: TcpStream, peer: SocketAddr, shared: &Shared) -> Option<Web
         torqueloop_rt::say!("live: {peer}: cannot set up the socket: {e}");
         return None;
     }
+    // Handed over: `serve` gives the place back when the client goes.
+    place.taken.set(false);
     Some(ws)
 }
 
@@ -224,6 +296,8 @@ struct Connection<'a> {
     /// more is taken from the queue, so a slow client's backlog stays bounded and its queue
     /// drops.
     blocked_since: Option<Instant>,
+    /// When the client last sent anything.
+    last_request: Instant,
 }
 
 impl Connection<'_> {
@@ -237,6 +311,22 @@ impl Connection<'_> {
                 return Ok(());
             }
             let read = self.read_requests()?;
+            if read {
+                self.last_request = Instant::now();
+            } else if self.last_request.elapsed() > self.shared.idle_timeout && !self.subscribed() {
+                let frame = CloseFrame {
+                    code: CloseCode::Policy,
+                    reason: format!(
+                        "idle: no subscription and no request for {:?}",
+                        self.shared.idle_timeout
+                    )
+                    .into(),
+                };
+                if self.ws.close(Some(frame)).is_ok() {
+                    let _ = self.ws.flush();
+                }
+                return Ok(());
+            }
             if self.blocked_since.is_some() {
                 self.flush()?;
             }
@@ -430,6 +520,14 @@ impl Connection<'_> {
     }
 
     /// Tells the client the server is going away, best effort: the socket is not waited for.
+    /// Whether the client is subscribed to any channel.
+    fn subscribed(&self) -> bool {
+        lock(&self.client.state)
+            .by_channel
+            .iter()
+            .any(Option::is_some)
+    }
+
     fn close_going_away(&mut self) {
         let frame = CloseFrame {
             code: CloseCode::Away,

@@ -8,7 +8,10 @@
 //! that cannot keep up loses messages (counted by [`LiveServer::dropped`]).
 //!
 //! Threads: one acceptor (`live-accept`) and one per connection (`live-client`). Dropping the
-//! server stops and joins all of them.
+//! server stops and joins all of them. Connections that do not watch cannot crowd out those
+//! that do: at most [`MAX_CLIENTS`] connected (the next refused with 503 and the reason), at
+//! most [`MAX_HANDSHAKING`] handshaking (a new one closes the oldest), idle clients closed
+//! after [`LiveOptions::idle_timeout`].
 
 #![deny(missing_docs)]
 
@@ -25,9 +28,13 @@ use std::time::{Duration, SystemTime, UNIX_EPOCH};
 /// The WebSocket subprotocol this server speaks.
 pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
 
-/// Connections (handshaking or connected) beyond this are closed at once, so a flood of
-/// connections cannot spawn unbounded threads.
-pub const MAX_CONNECTIONS: usize = 32;
+/// Connected clients beyond this are refused with HTTP 503 and a reason ("server full"), so a
+/// flood of clients cannot spawn unbounded threads.
+pub const MAX_CLIENTS: usize = 64;
+
+/// Connections still handshaking at once: a new one past this closes the oldest of them (a
+/// half-open or slowloris connection holds nothing a client that handshakes at once needs).
+pub const MAX_HANDSHAKING: usize = 16;
 
 /// How long the acceptor sleeps when no connection is pending; also bounds how long drop waits
 /// for it.
@@ -55,15 +62,19 @@ pub struct LiveOptions {
     pub allow_remote: bool,
     /// Messages buffered per client before new ones are dropped (at least 1 is used).
     pub client_queue: usize,
+    /// A connected client that subscribes to nothing and sends nothing this long is closed
+    /// (its place is for a client that watches).
+    pub idle_timeout: Duration,
 }
 
 impl Default for LiveOptions {
-    /// `torqueloop`, loopback only, 1024 messages per client.
+    /// `torqueloop`, loopback only, 1024 messages per client, idle clients closed after 60 s.
     fn default() -> Self {
         Self {
             server_name: "torqueloop".to_owned(),
             allow_remote: false,
             client_queue: 1024,
+            idle_timeout: Duration::from_secs(60),
         }
     }
 }
@@ -187,10 +198,14 @@ struct Shared {
     stop: AtomicBool,
     channels: Vec<Channel>,
     clients: Mutex<Vec<Arc<Client>>>,
-    /// Threads serving a connection (handshaking or connected).
-    connections: AtomicUsize,
+    /// Connected clients (past the handshake).
+    connected: AtomicUsize,
+    /// The connections still handshaking, oldest first: (id, told to give up).
+    handshaking: Mutex<VecDeque<(u64, Arc<AtomicBool>)>>,
+    next_id: AtomicU64,
     dropped: AtomicU64,
     queue_limit: usize,
+    idle_timeout: Duration,
     server_info: String,
     advertise: String,
 }
@@ -204,6 +219,11 @@ fn lock<T>(mutex: &Mutex<T>) -> MutexGuard<'_, T> {
 }
 
 impl Shared {
+    /// Connection `id` has finished its handshake (either way).
+    fn handshake_done(&self, id: u64) {
+        lock(&self.handshaking).retain(|(i, _)| *i != id);
+    }
+
     /// The index of the channel with wire id `id`.
     fn channel_index(&self, id: u32) -> Option<usize> {
         let index = usize::try_from(id.checked_sub(1)?).ok()?;
@@ -290,9 +310,12 @@ impl LiveServer {
                 })
                 .collect(),
             clients: Mutex::new(Vec::new()),
-            connections: AtomicUsize::new(0),
+            connected: AtomicUsize::new(0),
+            handshaking: Mutex::new(VecDeque::new()),
+            next_id: AtomicU64::new(0),
             dropped: AtomicU64::new(0),
             queue_limit: options.client_queue.max(1),
+            idle_timeout: options.idle_timeout,
         });
         let acceptor = {
             let shared = Arc::clone(&shared);
@@ -420,22 +443,26 @@ fn start_client(
     shared: &Arc<Shared>,
     threads: &mut Vec<JoinHandle<()>>,
 ) {
-    if shared.connections.load(Ordering::Acquire) >= MAX_CONNECTIONS {
-        torqueloop_rt::say!("live: {peer}: refused, already {MAX_CONNECTIONS} connections");
-        return;
+    // Too many still handshaking: the oldest gives up its place to this one.
+    let give_up = Arc::new(AtomicBool::new(false));
+    let id = shared.next_id.fetch_add(1, Ordering::Relaxed);
+    {
+        let mut handshaking = lock(&shared.handshaking);
+        while handshaking.len() >= MAX_HANDSHAKING {
+            if let Some((_, oldest)) = handshaking.pop_front() {
+                oldest.store(true, Ordering::Release);
+            }
+        }
+        handshaking.push_back((id, Arc::clone(&give_up)));
     }
-    shared.connections.fetch_add(1, Ordering::AcqRel);
     let thread_shared = Arc::clone(shared);
     let spawned = thread::Builder::new()
         .name("live-client".to_owned())
-        .spawn(move || {
-            client::serve(stream, peer, &thread_shared);
-            thread_shared.connections.fetch_sub(1, Ordering::AcqRel);
-        });
+        .spawn(move || client::serve(stream, peer, &thread_shared, id, &give_up));
     match spawned {
         Ok(t) => threads.push(t),
         Err(e) => {
-            shared.connections.fetch_sub(1, Ordering::AcqRel);
+            shared.handshake_done(id);
             torqueloop_rt::say!("live: {peer}: refused, cannot start its thread: {e}");
         }
     }

@@ -433,3 +433,154 @@ fn parse_listen_forms() {
         assert!(message.contains("expected IP:PORT"), "{text:?}: {message}");
     }
 }
+
+/// Messages the probe publishes per scenario (2 s at 400 Hz; the probe's queue holds them all).
+const PROBE_MESSAGES: u64 = 800;
+
+/// Connects a well-behaved client to /cycle, publishes [`PROBE_MESSAGES`] at 400 Hz, and
+/// returns how many of them the client got.
+fn probe(server: &Arc<LiveServer>) -> u64 {
+    let cycle = server.channel("/cycle").unwrap();
+    let (mut ws, info, _) = connect_hello(server);
+    assert_eq!(info["op"], "serverInfo");
+    subscribe(&mut ws, 1, cycle);
+    sync(&mut ws);
+    let publisher = {
+        let server = Arc::clone(server);
+        thread::spawn(move || {
+            for seq in 0..PROBE_MESSAGES {
+                server.publish(cycle, seq, format!("{{\"seq\":{seq}}}").as_bytes());
+                thread::sleep(Duration::from_micros(2500));
+            }
+        })
+    };
+    let mut got = 0;
+    let deadline = Instant::now() + DEADLINE;
+    while Instant::now() < deadline {
+        let (_, time, _) = next_data(&mut ws);
+        got += 1;
+        if time == PROBE_MESSAGES - 1 {
+            break;
+        }
+    }
+    publisher.join().unwrap();
+    got
+}
+
+/// Clients that behave (subscribed, reading) until `stop`.
+fn readers(server: &LiveServer, n: usize, stop: &Arc<AtomicBool>) -> Vec<thread::JoinHandle<()>> {
+    let cycle = server.channel("/cycle").unwrap();
+    (0..n)
+        .map(|_| {
+            let (mut ws, _, _) = connect_hello(server);
+            subscribe(&mut ws, 1, cycle);
+            ws.get_ref()
+                .set_read_timeout(Some(Duration::from_millis(50)))
+                .unwrap();
+            let stop = Arc::clone(stop);
+            thread::spawn(move || {
+                while !stop.load(Ordering::Relaxed) {
+                    let _ = ws.read();
+                }
+            })
+        })
+        .collect()
+}
+
+/// A client that watches gets its stream whatever the other connections do: 50 other clients
+/// streaming, 40 half-open connections (TCP only, no handshake: the slowloris case) held, 32
+/// clients idle after their handshake — each time at least 95 % of what it gets alone.
+#[test]
+fn a_watching_client_gets_its_stream_beside_50_clients_40_half_open_and_32_idle() {
+    let server = Arc::new(server());
+    let alone = probe(&server);
+    assert!(alone >= PROBE_MESSAGES * 95 / 100, "alone it got {alone}");
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let others = readers(&server, 50, &stop);
+    let beside_50 = probe(&server);
+    stop.store(true, Ordering::Relaxed);
+    for t in others {
+        t.join().unwrap();
+    }
+    eventually("the 50 others gone", || server.clients() == 0);
+
+    // Half-open: these never handshake; the oldest give their place to newer connections.
+    let half_open: Vec<TcpStream> = (0..40).map(|_| tcp(&server)).collect();
+    let beside_half_open = probe(&server);
+    drop(half_open);
+
+    let idle: Vec<Ws> = (0..32).map(|_| connect_hello(&server).0).collect();
+    let beside_idle = probe(&server);
+    drop(idle);
+
+    for (what, got) in [
+        ("50 clients", beside_50),
+        ("40 half-open", beside_half_open),
+        ("32 idle", beside_idle),
+    ] {
+        assert!(
+            got * 100 >= alone * 95,
+            "beside {what} it got {got} of {PROBE_MESSAGES} (alone {alone})"
+        );
+    }
+}
+
+/// Past [`MAX_CLIENTS`] a new client is refused at its handshake with 503 and the reason; once
+/// one leaves, the next is taken.
+#[test]
+fn past_the_client_limit_a_client_is_refused_with_the_reason() {
+    let server = server();
+    let held: Vec<Ws> = (0..MAX_CLIENTS).map(|_| connect(&server)).collect();
+    let mut request = format!("ws://{}/", server.local_addr())
+        .into_client_request()
+        .unwrap();
+    request
+        .headers_mut()
+        .insert("Sec-WebSocket-Protocol", SUBPROTOCOL.parse().unwrap());
+    match tungstenite::client(request, tcp(&server)) {
+        Err(tungstenite::HandshakeError::Failure(tungstenite::Error::Http(response))) => {
+            assert_eq!(response.status(), 503);
+            let body = String::from_utf8_lossy(response.body().as_deref().unwrap_or_default())
+                .into_owned();
+            assert!(
+                body.contains("server full") && body.contains("64 clients"),
+                "{body}"
+            );
+        }
+        other => panic!("client {} was not refused: {other:?}", MAX_CLIENTS + 1),
+    }
+    drop(held);
+    eventually("a place free again", || server.clients() == 0);
+    let (_ws, info, _) = connect_hello(&server);
+    assert_eq!(info["op"], "serverInfo");
+}
+
+/// A client that subscribes to nothing and sends nothing is closed after the idle timeout,
+/// with the reason; one that watches is not.
+#[test]
+fn an_idle_client_is_closed_with_the_reason_and_a_watching_one_is_not() {
+    let options = LiveOptions {
+        idle_timeout: Duration::from_millis(300),
+        ..LiveOptions::default()
+    };
+    let server = LiveServer::bind("127.0.0.1:0".parse().unwrap(), channels(), options).unwrap();
+    let cycle = server.channel("/cycle").unwrap();
+    let (mut watching, _, _) = connect_hello(&server);
+    subscribe(&mut watching, 1, cycle);
+    sync(&mut watching);
+    let (mut idle, _, _) = connect_hello(&server);
+    let closed = loop {
+        match idle.read() {
+            Ok(Message::Close(frame)) => break frame,
+            Ok(_) => {}
+            Err(e) => panic!("no close frame: {e}"),
+        }
+    };
+    let frame = closed.expect("a close frame with a reason");
+    assert_eq!(frame.code, CloseCode::Policy);
+    assert!(frame.reason.contains("idle"), "{}", frame.reason);
+    server.publish(cycle, 7, b"{}");
+    let (_, time, _) = next_data(&mut watching);
+    assert_eq!(time, 7);
+}

@@ -175,6 +175,39 @@ pub fn temp_dir(tag: &str) -> PathBuf {
     dir
 }
 
+/// This test process's instance for `tag`: `t<pid><tag>`, which the clean-up at exit finds.
+pub fn instance(tag: &str) -> String {
+    format!("t{}{tag}", std::process::id())
+}
+
+/// stdout and stderr of `out` together, for a failure's message.
+pub fn output_text(out: &Output) -> String {
+    format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+/// A finished `torqueloop run --mode lockstep` of the paper's SPD+ preset for `duration_s`
+/// seconds of loop time, with `--set` overrides `sets`, on its own instance: its `--out`
+/// directory (fresh, removed at exit).
+pub fn lockstep_run(tag: &str, duration_s: f64, sets: &[&str]) -> PathBuf {
+    let dir = temp_dir(tag).join("run");
+    let mut cmd = binary("torqueloop");
+    cmd.args(["run", "--mode", "lockstep", "--quiet", "--duration"])
+        .arg(duration_s.to_string())
+        .arg("--config")
+        .arg(config("paper-spd.toml"))
+        .args(["--set", &format!("ipc.instance={}", instance(tag))]);
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    let out = run(cmd.arg("--out").arg(&dir));
+    assert!(out.status.success(), "{}", output_text(&out));
+    dir
+}
+
 /// Runs `cmd`, requires success (else panics with its stderr) and parses its stdout as JSON.
 pub fn run_json(cmd: &mut Command) -> serde_json::Value {
     let out = run(cmd);

@@ -8,19 +8,9 @@ use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use torqueloop_system_tests::{binary, config, json, python, read_json_file, run, temp_dir};
-
-fn instance(tag: &str) -> String {
-    format!("t{}{tag}", std::process::id())
-}
-
-fn text(out: &std::process::Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    )
-}
+use torqueloop_system_tests::{
+    binary, config, instance, json, output_text as text, python, read_json_file, run, temp_dir,
+};
 
 /// A tmpfs of `size_mib` mounted for the test, unmounted when dropped.
 struct Tmpfs(PathBuf);
@@ -293,6 +283,43 @@ fn seven_simulated_days_in_lockstep_stay_within_keep_mib_and_the_report_covers_t
     let rebuilt = json(&rebuilt);
     assert_eq!(rebuilt["rms_error"], report["rms_error"]);
     assert_eq!(rebuilt["cycles"], WEEK_S);
+    // Readers we did not write take the kept parts as they are: Python's csv module each
+    // trajectory part (its own header, the seqs running on from part to part to the week's
+    // last), and PyPI hdrhistogram each latency log part.
+    let parts = torqueloop_system_tests::python_json(
+        r#"
+import csv, glob, json, os, sys
+from hdrh.histogram import HdrHistogram
+from hdrh.log import HistogramLogReader
+d = sys.argv[1]
+def index(p):
+    stem = os.path.basename(p).rsplit(".", 1)[0]
+    return int(stem.rsplit("-", 1)[1]) if "-" in stem else 0
+seqs = []
+parts = sorted(glob.glob(os.path.join(d, "trajectory*.csv")), key=index)
+for p in parts:
+    with open(p, newline="") as f:
+        seqs += [int(r["seq"]) for r in csv.DictReader(f)]
+logs = {}
+for p in glob.glob(os.path.join(d, "latency", "*.hlog")):
+    r = HistogramLogReader(p, HdrHistogram(1, 3600 * 10**9, 3))
+    n = 0
+    while r.get_next_interval_histogram() is not None:
+        n += 1
+    logs[os.path.basename(p)] = n
+gaps = sum(1 for a, b in zip(seqs, seqs[1:]) if b != a + 1)
+print(json.dumps({"parts": len(parts), "rows": len(seqs), "last": seqs[-1], "gaps": gaps, "logs": logs}))
+"#,
+        &[dir.to_str().unwrap()],
+    );
+    assert!(parts["parts"].as_u64().unwrap() >= 2, "{parts}");
+    assert_eq!(parts["last"], WEEK_S - 1, "{parts}");
+    assert_eq!(parts["gaps"], 0, "{parts}");
+    let logs = parts["logs"].as_object().unwrap();
+    assert!(
+        logs.len() >= 5 && logs.values().all(|n| n.as_u64().unwrap() > 0),
+        "{parts}"
+    );
     // A replay needs the recording from its start, and says the start was deleted.
     let replay = run(binary("torqueloop").arg("replay").arg(&dir));
     assert!(!replay.status.success());

@@ -9,35 +9,11 @@
 use std::path::{Path, PathBuf};
 use std::sync::mpsc;
 use std::time::Duration;
-use torqueloop_system_tests::{binary, config, run, temp_dir};
-
-fn instance(tag: &str) -> String {
-    format!("t{}{tag}", std::process::id())
-}
+use torqueloop_system_tests::binary;
 
 /// A real run's directory (lockstep, a recording in small chunks so it has many).
 fn a_run(tag: &str) -> PathBuf {
-    let dir = temp_dir(tag).join("run");
-    let made = run(binary("torqueloop")
-        .args([
-            "run",
-            "--mode",
-            "lockstep",
-            "--duration",
-            "1",
-            "--quiet",
-            "--config",
-        ])
-        .arg(config("paper-spd.toml"))
-        .args(["--set", &format!("ipc.instance={}", instance(tag))])
-        .args(["--set", "record.chunk_kib=4", "--out"])
-        .arg(&dir));
-    assert!(
-        made.status.success(),
-        "{}",
-        String::from_utf8_lossy(&made.stderr)
-    );
-    dir
+    torqueloop_system_tests::lockstep_run(tag, 1.0, &["record.chunk_kib=4"])
 }
 
 fn cases(default: usize) -> usize {

@@ -295,22 +295,7 @@ fn bad_numbers_on_the_command_line_are_refused_with_the_limit_not_a_panic() {
 /// written beside its name and renamed into place (no partial file left).
 #[test]
 fn replay_write_never_destroys_the_recording_it_reads() {
-    let dir = temp_dir("replay-guard").join("run");
-    let inst = instance("guard");
-    let made = run(binary("torqueloop")
-        .args([
-            "run",
-            "--mode",
-            "lockstep",
-            "--duration",
-            "0.5",
-            "--quiet",
-            "--config",
-        ])
-        .arg(torqueloop_system_tests::config("paper-spd.toml"))
-        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
-        .arg(&dir));
-    assert!(made.status.success());
+    let dir = torqueloop_system_tests::lockstep_run("replay-guard", 0.5, &[]);
     let recording = dir.join("run.mcap");
     let original = std::fs::read(&recording).unwrap();
     std::os::unix::fs::symlink(&recording, dir.join("link.mcap")).unwrap();
@@ -383,22 +368,7 @@ fn replay_write_never_destroys_the_recording_it_reads() {
 /// state no arm has (q0 = 1e308) at validation, before any loop.
 #[test]
 fn plots_reports_and_configs_take_any_numbers_and_never_hang() {
-    let dir = temp_dir("plot-numbers").join("run");
-    let inst = instance("pn");
-    let made = run(binary("torqueloop")
-        .args([
-            "run",
-            "--mode",
-            "lockstep",
-            "--duration",
-            "0.5",
-            "--quiet",
-            "--config",
-        ])
-        .arg(torqueloop_system_tests::config("paper-spd.toml"))
-        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
-        .arg(&dir));
-    assert!(made.status.success());
+    let dir = torqueloop_system_tests::lockstep_run("plot-numbers", 0.5, &[]);
     let path = dir.join("trajectory.csv");
     let text = std::fs::read_to_string(&path).unwrap();
     let mut lines: Vec<String> = text.lines().map(str::to_owned).collect();
@@ -472,28 +442,7 @@ fn plots_reports_and_configs_take_any_numbers_and_never_hang() {
 /// not replayed (it once said "bit for bit … a killed run" and exited 0).
 #[test]
 fn a_damaged_recording_is_told_from_a_killed_run_and_fails_the_replay() {
-    let dir = temp_dir("replay-damage").join("run");
-    let inst = instance("dmg");
-    let made = run(binary("torqueloop")
-        .args([
-            "run",
-            "--mode",
-            "lockstep",
-            "--duration",
-            "3",
-            "--quiet",
-            "--config",
-        ])
-        .arg(torqueloop_system_tests::config("paper-spd.toml"))
-        .args([
-            "--set",
-            &format!("ipc.instance={inst}"),
-            "--set",
-            "record.chunk_kib=16",
-        ])
-        .arg("--out")
-        .arg(&dir));
-    assert!(made.status.success());
+    let dir = torqueloop_system_tests::lockstep_run("replay-damage", 3.0, &["record.chunk_kib=16"]);
     let recording = dir.join("run.mcap");
     let bytes = std::fs::read(&recording).unwrap();
     let replay = || run(binary("torqueloop").arg("replay").arg(&recording));

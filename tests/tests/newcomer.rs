@@ -6,21 +6,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 use torqueloop_system_tests::{
-    binary, config, json, process_args, python, read_json_file, run, spawn_quiet, temp_dir,
-    wait_with_timeout, workspace_root,
+    binary, config, instance, json, output_text as text, process_args, python, read_json_file, run,
+    spawn_quiet, temp_dir, wait_with_timeout, workspace_root,
 };
-
-fn instance(tag: &str) -> String {
-    format!("t{}{tag}", std::process::id())
-}
-
-fn text(out: &std::process::Output) -> String {
-    format!(
-        "{}{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    )
-}
 
 /// The instance's files in /dev/shm (iceoryx2 names them `tl_<instance>_<hash>_…`).
 fn shm_files(inst: &str) -> Vec<PathBuf> {
@@ -590,22 +578,7 @@ fn the_top_level_help_lists_every_command_and_claims_no_partial_list() {
 #[test]
 fn replay_write_without_a_file_name_writes_beside_the_recording() {
     // As docs/recordings.md writes it: `--write` last, no FILE.
-    let dir = temp_dir("replay-write").join("run");
-    let inst = instance("rw");
-    let made = run(binary("torqueloop")
-        .args([
-            "run",
-            "--mode",
-            "lockstep",
-            "--duration",
-            "0.5",
-            "--quiet",
-            "--config",
-        ])
-        .arg(config("paper-spd.toml"))
-        .args(["--set", &format!("ipc.instance={inst}"), "--out"])
-        .arg(&dir));
-    assert!(made.status.success(), "{}", text(&made));
+    let dir = torqueloop_system_tests::lockstep_run("replay-write", 0.5, &[]);
     let out = run(binary("torqueloop").arg("replay").arg(&dir).args([
         "--variant",
         "spsd",

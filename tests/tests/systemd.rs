@@ -7,11 +7,7 @@ use std::path::PathBuf;
 use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
-use torqueloop_system_tests::{binary, config, temp_dir, wait_for_child, workspace_root};
-
-fn instance(tag: &str) -> String {
-    format!("t{}{tag}", std::process::id())
-}
+use torqueloop_system_tests::{binary, config, instance, temp_dir, wait_for_child, workspace_root};
 
 /// A notify socket like systemd's: every datagram received, with when it came.
 struct NotifySocket {

@@ -153,11 +153,23 @@ pub fn clean_instance(instance: &str) -> Result<Vec<PathBuf>, CleanError> {
 /// iceoryx2's node and service directories; an instance whose name holds `_` is found under
 /// each reading of its name that matches a file.
 pub fn instances_with_files() -> Vec<String> {
-    let Ok(entries) = std::fs::read_dir(SHM_DIR) else {
-        return Vec::new();
-    };
     let mut out = Vec::new();
-    for e in entries.filter_map(Result::ok) {
+    instances_named_in(Path::new(SHM_DIR), is_instance_shm_file, &mut out);
+    // An instance whose /dev/shm files are gone may still have files in iceoryx2's
+    // directories (a killed node's monitor and tags, a service's static config).
+    let cfg = ipc::config("x");
+    let dir = |p: String| PathBuf::from(p.trim_end_matches('/'));
+    for d in [cfg.global.node_dir(), cfg.global.service_dir()] {
+        instances_named_in(&dir(d.to_string()), is_iceoryx2_file, &mut out);
+    }
+    out.sort();
+    out
+}
+
+/// Adds to `out` each instance that names a file of `dir` (`tl_<instance>_…`, as `is_file_of`
+/// reads a name for an instance's file prefix), once.
+fn instances_named_in(dir: &Path, is_file_of: fn(&str, &str) -> bool, out: &mut Vec<String>) {
+    for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
         let Some(rest) = name.strip_prefix("tl_") else {
             continue;
@@ -165,37 +177,11 @@ pub fn instances_with_files() -> Vec<String> {
         for (i, _) in rest.match_indices('_') {
             let instance = &rest[..i];
             if !instance.is_empty()
-                && is_instance_shm_file(&name, &crate::services::prefix(instance))
+                && is_file_of(&name, &crate::services::prefix(instance))
                 && !out.iter().any(|o| o == instance)
             {
                 out.push(instance.to_owned());
             }
         }
     }
-    // An instance whose /dev/shm files are gone may still have files in iceoryx2's
-    // directories (a killed node's monitor and tags, a service's static config).
-    let cfg = ipc::config("x");
-    let dir = |p: String| PathBuf::from(p.trim_end_matches('/'));
-    for d in [
-        dir(cfg.global.node_dir().to_string()),
-        dir(cfg.global.service_dir().to_string()),
-    ] {
-        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
-            let name = e.file_name().to_string_lossy().into_owned();
-            let Some(rest) = name.strip_prefix("tl_") else {
-                continue;
-            };
-            for (i, _) in rest.match_indices('_') {
-                let instance = &rest[..i];
-                if !instance.is_empty()
-                    && is_iceoryx2_file(&name, &crate::services::prefix(instance))
-                    && !out.iter().any(|o| o == instance)
-                {
-                    out.push(instance.to_owned());
-                }
-            }
-        }
-    }
-    out.sort();
-    out
 }

@@ -94,6 +94,26 @@ pub struct RecordingReader {
     after: Option<Damage>,
 }
 
+/// Fails, with the reason, if the recording's first file cannot be opened: saying so when
+/// retention deleted it and later parts are kept.
+fn open_first(first: &Path) -> Result<File, RecordError> {
+    File::open(first).map_err(|e| {
+        let Some(kept) = parts(first).first().cloned() else {
+            return RecordError::io(first, e);
+        };
+        RecordError::io(
+            first,
+            std::io::Error::other(format!(
+                "{e}: the recording's oldest parts were deleted by retention \
+                 (record.keep_mib / record.keep_hours); the oldest part kept is {}, which any \
+                 MCAP reader opens, but a replay needs the recording from its start (keep more, \
+                 or record with record.keep_mib = 0)",
+                kept.display()
+            )),
+        )
+    })
+}
+
 /// The parts of the recording at `first` that belong together — contiguous, and of the same run
 /// as the first (its `config` metadata's `run`, where the writer recorded one) — and what is
 /// wrong with the ones after them, if anything.
@@ -145,21 +165,7 @@ impl RecordingReader {
     /// A reader over the recording whose first file is `first` (and its rotated parts).
     pub fn open(first: impl AsRef<Path>) -> Result<Self, RecordError> {
         let first = first.as_ref();
-        // Fail now, with the reason, if the first file is not there.
-        if let Err(e) = File::open(first) {
-            if let Some(kept) = parts(first).first() {
-                return Err(RecordError::io(
-                    first,
-                    std::io::Error::other(format!(
-                        "{e}: the recording's oldest parts were deleted by retention \
-                         (record.keep_mib / record.keep_hours); the oldest part kept is {}, \
-                         which any MCAP reader opens, but a replay needs the recording from its start",
-                        kept.display()
-                    )),
-                ));
-            }
-            return Err(RecordError::io(first, e));
-        }
+        open_first(first)?;
         let (parts, after) = checked_parts(first);
         Ok(Self {
             parts,
@@ -220,7 +226,8 @@ impl RecordingReader {
         }
         if let Some((i, reason)) = visited.damage {
             let path = self.parts[first + i].clone();
-            self.stop(path, reason);
+            let cut_short = reason.starts_with(crate::scan::CUT_SHORT);
+            self.stop(path, reason, cut_short);
         } else {
             self.next_part = self.parts.len();
             self.end_of_parts();
@@ -228,14 +235,11 @@ impl RecordingReader {
         Ok(())
     }
 
-    fn stop(&mut self, path: PathBuf, reason: String) {
+    /// Stops at damage `reason` in `path`; `cut_short`: the file just ends there (a kill
+    /// leaves that, but only in the last part, with nothing missing after it).
+    fn stop(&mut self, path: PathBuf, reason: String, cut_short: bool) {
         let last = self.parts.last() == Some(&path) && self.after.is_none();
-        let lower = reason.to_lowercase();
-        // The scanner's words, and the mcap crate's, for a file that just ends.
-        let torn = last
-            && (lower.contains("unexpected end of file")
-                || lower.contains("unexpected eof")
-                || lower.contains("ended in the middle of a record"));
+        let torn = last && cut_short;
         let reason = if !torn && self.parts.last() != Some(&path) {
             let later =
                 self.parts.len() - 1 - self.parts.iter().position(|p| *p == path).unwrap_or(0);
@@ -285,7 +289,7 @@ impl Iterator for RecordingReader {
                         self.current = Some((path, reader));
                     }
                     Err(e) => {
-                        self.stop(path, e.to_string());
+                        self.stop(path, e.to_string(), false);
                         return None;
                     }
                 }
@@ -302,7 +306,12 @@ impl Iterator for RecordingReader {
                 }
                 Some(Err(e)) => {
                     let path = path.clone();
-                    self.stop(path, e.to_string());
+                    // The mcap crate's word for a file that just ends.
+                    let cut_short = matches!(
+                        e,
+                        mcap::McapError::UnexpectedEof | mcap::McapError::UnexpectedEoc
+                    );
+                    self.stop(path, e.to_string(), cut_short);
                     return None;
                 }
                 None => self.current = None,
@@ -318,7 +327,7 @@ pub fn metadata(
     path: impl AsRef<Path>,
 ) -> Result<BTreeMap<String, BTreeMap<String, String>>, RecordError> {
     let path = path.as_ref();
-    File::open(path).map_err(|e| RecordError::io(path, e))?;
+    open_first(path)?;
     struct Collect(BTreeMap<String, BTreeMap<String, String>>);
     impl Out for Collect {
         fn channel(&mut self, _: &[u8]) -> Result<(), Stop<()>> {

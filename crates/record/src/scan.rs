@@ -54,12 +54,16 @@ pub(crate) enum Stop<E> {
 impl<E> From<io::Error> for Stop<E> {
     fn from(e: io::Error) -> Self {
         if e.kind() == io::ErrorKind::UnexpectedEof {
-            Stop::Damage("unexpected end of file".to_owned())
+            Stop::Damage(CUT_SHORT.to_owned())
         } else {
             Stop::Damage(e.to_string())
         }
     }
 }
+
+/// How every reason the file just ends with begins (what a killed writer leaves): the
+/// reader tells a kill from damage by it.
+pub(crate) const CUT_SHORT: &str = "unexpected end of file";
 
 fn damage<E>(what: impl Into<String>) -> Stop<E> {
     Stop::Damage(what.into())
@@ -193,7 +197,7 @@ pub(crate) fn scan_part(
             let end = body
                 .checked_add(n)
                 .filter(|&e| e <= len)
-                .ok_or_else(|| damage::<E>("unexpected end of file (a torn record)"))?;
+                .ok_or_else(|| damage::<E>(format!("{CUT_SHORT} (a torn record)")))?;
             match opcode {
                 op::CHANNEL => {
                     let b = pf.at(body, n as usize)?;
@@ -523,14 +527,14 @@ fn summary_and_footer(pf: &mut PartFile, from: u64, check_crc: bool) -> Result<(
     loop {
         let head = rest
             .get(i..i + RECORD_PREFIX)
-            .ok_or_else(|| damage::<E>("unexpected end of file (in the summary)"))?;
+            .ok_or_else(|| damage::<E>(format!("{CUT_SHORT} (in the summary)")))?;
         let opcode = head[0];
         let n = usize::try_from(u64::from_le_bytes(head[1..9].try_into().expect("8 bytes")))
             .unwrap_or(usize::MAX);
         let stop = (i + RECORD_PREFIX)
             .checked_add(n)
             .filter(|&e| e <= rest.len())
-            .ok_or_else(|| damage::<E>("unexpected end of file (in the summary)"))?;
+            .ok_or_else(|| damage::<E>(format!("{CUT_SHORT} (in the summary)")))?;
         if opcode == op::FOOTER {
             if n < FOOTER_BODY {
                 return Err(damage("a footer too short"));
@@ -549,7 +553,7 @@ fn summary_and_footer(pf: &mut PartFile, from: u64, check_crc: bool) -> Result<(
             return match rest.get(stop..stop + MAGIC.len()) {
                 Some(m) if m == MAGIC => Ok(()),
                 Some(_) => Err(damage("bad magic at the end")),
-                None => Err(damage("unexpected end of file (before the closing magic)")),
+                None => Err(damage(format!("{CUT_SHORT} (before the closing magic)"))),
             };
         }
         i = stop;

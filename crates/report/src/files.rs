@@ -117,13 +117,17 @@ impl IntervalLogAppender {
                 .map_err(io)?;
         // The header reaches the disk at once: a log with no interval yet is still a log.
         file.flush();
-        Ok(Self {
+        Ok(Self::over(file, tag, start_time))
+    }
+
+    fn over(file: GrowingFile, tag: &str, start_time: SystemTime) -> Self {
+        Self {
             file,
             tag: tag.to_owned(),
             serializer: V2DeflateSerializer::new(),
             start_time,
             line: Vec::new(),
-        })
+        }
     }
 
     /// Appends to the log an earlier writer left at `path` (a restarted supervisor), keeping
@@ -168,13 +172,7 @@ impl IntervalLogAppender {
                 source,
             },
         )?;
-        Ok(Self {
-            file,
-            tag: tag.to_owned(),
-            serializer: V2DeflateSerializer::new(),
-            start_time,
-            line: Vec::new(),
-        })
+        Ok(Self::over(file, tag, start_time))
     }
 
     /// The time the intervals' start offsets count from.

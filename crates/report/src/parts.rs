@@ -613,11 +613,6 @@ impl GrowingFile {
     pub fn current_path(&self) -> PathBuf {
         part_path(&self.first, self.index)
     }
-
-    /// The family's first part.
-    pub fn first_path(&self) -> &Path {
-        &self.first
-    }
 }
 
 impl Drop for GrowingFile {

@@ -39,18 +39,9 @@ pub struct ReplayArgs {
 fn recording_of(path: &Path) -> anyhow::Result<PathBuf> {
     if path.is_dir() {
         let file = path.join("run.mcap");
-        if let (false, Some(kept)) = (
-            file.is_file(),
-            torqueloop_report::parts::readable_parts(&file).first(),
-        ) {
-            anyhow::bail!(
-                "{}: the recording's oldest parts were deleted by retention (record.keep_mib / \
-                 record.keep_hours): the oldest part kept is {}, which any MCAP reader opens, but a \
-                 replay needs the recording from its start (keep more, or record with \
-                 record.keep_mib = 0)",
-                file.display(),
-                kept.display()
-            );
+        if !file.is_file() && !torqueloop_report::parts::readable_parts(&file).is_empty() {
+            // Retention deleted the start: the reader says so, naming the part kept.
+            return Ok(file);
         }
         anyhow::ensure!(
             file.is_file(),

@@ -558,7 +558,11 @@ fn a_plant_killed_mid_recording_leaves_a_file_that_replays_up_to_the_kill() {
     assert_eq!(code, Some(0), "{r}");
     assert_eq!(r["truncated"], true, "no footer after a kill: {r}");
     assert_eq!(r["bit_for_bit"], true, "{r}");
-    assert!(r["differences"]["compared"].as_u64().unwrap() > 1000, "{r}");
+    // Three seconds of chunks were read: their samples. Statuses are best-effort (the hard
+    // thread hands them to the status thread through a ring it never waits on, and a fast
+    // lockstep run on a loaded machine fills it): fewer are compared under load, never none.
+    assert!(r["samples"].as_u64().unwrap() > 1000, "{r}");
+    assert!(r["differences"]["compared"].as_u64().unwrap() > 100, "{r}");
     // Its plant gone, the controller is stopped too.
     let _ = controller.kill();
     let _ = controller.wait();

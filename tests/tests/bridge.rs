@@ -62,6 +62,14 @@ impl Bridge {
     }
 }
 
+impl Drop for Bridge {
+    /// A bridge lives as long as its test needs it.
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
 /// `torqueloop <args>` (through the CLI, which runs the bridge binary for the remote commands).
 fn torqueloop(args: &[&str]) -> Output {
     binary("torqueloop")
@@ -83,6 +91,18 @@ fn fleet(endpoint: &str, login: &[&str]) -> Vec<Value> {
         .as_array()
         .cloned()
         .unwrap_or_default()
+}
+
+/// `torqueloop watch --connect endpoint <args> --json` (which must succeed): its live lines.
+fn watch_live(endpoint: &str, args: &[&str]) -> Vec<Value> {
+    let out = torqueloop(&[&["watch", "--connect", endpoint][..], args, &["--json"]].concat());
+    let (stdout, stderr) = text(&out);
+    assert!(out.status.success(), "{stderr}");
+    stdout
+        .lines()
+        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+        .filter(|v| v.get("event").is_none())
+        .collect()
 }
 
 /// Polls `fleet` until `ready` holds of the instances it lists; panics with `context()` after
@@ -211,7 +231,7 @@ fn text(out: &Output) -> (String, String) {
 fn fleet_over_zenoh_lists_two_instances_with_live_figures_and_forgets_one_that_stops() {
     let dir = temp_dir("bridge-fleet");
     let (a, b) = (instance("fleeta"), instance("fleetb"));
-    let mut bridge = Bridge::start(&dir, "fleet", &instance("fleet*"), "rig-a", &[]);
+    let bridge = Bridge::start(&dir, "fleet", &instance("fleet*"), "rig-a", &[]);
     let run_a = launch(&a, &["--duration", "0", "--no-supervisor"]);
     let run_b = launch(&b, &["--duration", "0", "--no-supervisor"]);
     let _reaper = KillOnDrop(vec![bridge.child.id(), run_a.id(), run_b.id()]);
@@ -246,27 +266,11 @@ fn fleet_over_zenoh_lists_two_instances_with_live_figures_and_forgets_one_that_s
     assert!(out.status.success(), "{stderr}");
     assert!(stdout.contains(&a) && stdout.contains(&b), "{stdout}");
     // `watch` follows one: a live line per second, here two, then it stops.
-    let out = torqueloop(&[
-        "watch",
-        "--connect",
-        &bridge.endpoint,
-        "--instance",
-        &a,
-        "--count",
-        "2",
-        "--json",
-    ]);
-    let (stdout, stderr) = text(&out);
-    assert!(out.status.success(), "{stderr}");
-    let watched: Vec<Value> = stdout
-        .lines()
-        .filter_map(|l| serde_json::from_str::<Value>(l).ok())
-        .filter(|v| v.get("event").is_none())
-        .collect();
-    assert_eq!(watched.len(), 2, "{stdout}");
+    let watched = watch_live(&bridge.endpoint, &["--instance", &a, "--count", "2"]);
+    assert_eq!(watched.len(), 2, "{watched:?}");
     assert!(
         watched.iter().all(|v| v["instance"] == a.as_str()),
-        "{stdout}"
+        "{watched:?}"
     );
 
     // An instance that stops disappears from the fleet; the other goes on.
@@ -280,8 +284,7 @@ fn fleet_over_zenoh_lists_two_instances_with_live_figures_and_forgets_one_that_s
         || bridge.log(),
     );
     stop(run_b);
-    let _ = bridge.child.kill();
-    let _ = bridge.child.wait();
+    drop(bridge);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -292,7 +295,7 @@ fn a_remote_switch_answers_as_the_local_one_and_an_unauthenticated_or_disallowed
     let auth = dir.join("users");
     std::fs::write(&auth, "op:secret\nviewer:look\n").unwrap();
     let auth_arg = auth.display().to_string();
-    let mut bridge = Bridge::start(
+    let bridge = Bridge::start(
         &dir,
         "switch",
         &inst,
@@ -408,8 +411,7 @@ fn a_remote_switch_answers_as_the_local_one_and_an_unauthenticated_or_disallowed
         refused, 4,
         "two blends past the limit, local and remote, text and JSON: {swaps:?}"
     );
-    let _ = bridge.child.kill();
-    let _ = bridge.child.wait();
+    drop(bridge);
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -493,5 +495,462 @@ fn a_bridge_killed_and_restarted_mid_run_leaves_the_lockstep_loop_exact() {
     assert_eq!(cfg.cycles(), cycles);
     let sim = serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap();
     assert_eq!(closed_loop_figures(&report), closed_loop_figures(&sim));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A rogue Zenoh peer in PyPI `eclipse-zenoh` (tests/requirements.txt), nobody's code but
+/// Zenoh's: one session (`rogue`: a client, or a router with a listener) that declares
+/// queryables answering with what the plan says and puts what it says every 100 ms, and
+/// optionally a second session (`observer`) that records every sample it receives. Prints
+/// `ready <zid>` once its sessions are open and, after `seconds`, one JSON line:
+/// `{"zid", "seen": [{"key", "payload"}], "refused": [why a put was refused]}`.
+const ROGUE_PY: &str = r#"
+import json, os, sys, threading, time
+import zenoh
+
+def session(spec):
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(spec.get("mode", "client")))
+    for k in ("connect", "listen"):
+        if spec.get(k):
+            c.insert_json5(k + "/endpoints", json.dumps([spec[k]]))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/enabled", "false")
+    if spec.get("user"):
+        c.insert_json5("transport/auth/usrpwd/user", json.dumps(spec["user"]))
+        c.insert_json5("transport/auth/usrpwd/password", json.dumps(spec["password"]))
+    if spec.get("dictionary"):
+        c.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(spec["dictionary"]))
+    if spec.get("acl"):
+        c.insert_json5("access_control", json.dumps(spec["acl"]))
+    return zenoh.open(c)
+
+plan = json.loads(sys.argv[1])
+rogue = session(plan["rogue"])
+keep = []
+for a in plan.get("answer", []):
+    def handler(q, a=a):
+        try:
+            q.reply(a["reply_key"], json.dumps(a["payload"]))
+        except Exception:
+            pass
+    keep.append(rogue.declare_queryable(a["key"], handler))
+seen, refused = [], []
+lock = threading.Lock()
+if plan.get("observer"):
+    observer = session(plan["observer"])
+    for k in plan.get("observe", []):
+        def record(s):
+            with lock:
+                seen.append({"key": str(s.key_expr), "payload": s.payload.to_string()})
+        keep.append(observer.declare_subscriber(k, record))
+print("ready", str(rogue.info.zid()), flush=True)
+end = time.time() + plan.get("seconds", 5)
+while time.time() < end:
+    for p in plan.get("put", []):
+        try:
+            rogue.put(p["key"], json.dumps(p["payload"]))
+        except Exception as e:
+            refused.append(p["key"] + ": " + str(e))
+    time.sleep(0.1)
+with lock:
+    print(json.dumps({"zid": str(rogue.info.zid()), "seen": seen, "refused": refused[:4]}), flush=True)
+os._exit(0)
+"#;
+
+/// A running rogue (see [`ROGUE_PY`]).
+struct Rogue {
+    child: Child,
+    lines: std::sync::mpsc::Receiver<String>,
+    zid: String,
+}
+
+impl Rogue {
+    /// Starts the rogue with `plan` and waits for its sessions to be open.
+    fn start(plan: &Value) -> Self {
+        let mut child = torqueloop_system_tests::python()
+            .arg("-c")
+            .arg(ROGUE_PY)
+            .arg(plan.to_string())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("the tests' Python starts");
+        let stdout = child.stdout.take().unwrap();
+        let (tx, lines) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            use std::io::BufRead as _;
+            for line in std::io::BufReader::new(stdout)
+                .lines()
+                .map_while(Result::ok)
+            {
+                let _ = tx.send(line);
+            }
+        });
+        let ready = lines
+            .recv_timeout(Duration::from_secs(30))
+            .expect("the rogue opens its Zenoh sessions within 30 s");
+        let zid = ready
+            .strip_prefix("ready ")
+            .unwrap_or_else(|| panic!("the rogue said {ready:?}"))
+            .to_owned();
+        Self { child, lines, zid }
+    }
+
+    /// Stops a rogue that serves as long as the test needs it (a router).
+    fn stop(mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// Waits for the rogue's end and returns what it reports.
+    fn finish(mut self) -> Value {
+        let line = self
+            .lines
+            .recv_timeout(Duration::from_secs(60))
+            .expect("the rogue reports");
+        let _ = self.child.wait();
+        serde_json::from_str(&line).expect("the rogue's report is JSON")
+    }
+}
+
+/// A live line as a rogue would forge it for `host`/`inst`: variant `ROGUE`.
+fn forged_line(host: &str, inst: &str) -> Value {
+    serde_json::json!({
+        "host": host, "instance": inst, "up": true, "mode": "realtime", "variant": "ROGUE",
+        "seq": 1, "cycles_last_s": 400, "misses_last_s": 0, "misses": 0,
+        "round_trip_p99_us": 1.0, "tracking_error_rad": 0.0,
+    })
+}
+
+/// A switch answer as a rogue would forge it: carried out.
+fn forged_answer() -> Value {
+    serde_json::json!({
+        "accepted": 1, "requested_seq": 10, "effective_seq": 11, "latency_ns": 1000,
+        "bump": [0.0, 0.0], "message": "", "from_source": 0, "to_source": 0,
+    })
+}
+
+/// Waits for the rogue's end and checks what its observer heard: none of the rogue's
+/// samples, and at least `at_least` of the bridge's.
+fn heard_only_the_bridge(rogue: Rogue, at_least: usize) {
+    let report = rogue.finish();
+    let seen = report["seen"].as_array().cloned().unwrap_or_default();
+    let forged = seen
+        .iter()
+        .filter(|s| s["payload"].as_str().is_some_and(|p| p.contains("ROGUE")))
+        .count();
+    assert_eq!(forged, 0, "the rogue's puts reached a client: {report}");
+    assert!(
+        seen.len() >= at_least,
+        "the bridge's own samples reach the client: {report}"
+    );
+}
+
+/// What every rogue here serves for `host`/`inst`: a switch that says "carried out" and a
+/// ghost instance's live line; with the keys of both.
+fn rogue_servers(host: &str, inst: &str) -> (String, String, Vec<Value>) {
+    let switch_key = format!("torqueloop/{host}/{inst}/switch");
+    let ghost_key = format!("torqueloop/{host}/ghost/live");
+    let answers = vec![
+        serde_json::json!({"key": switch_key, "reply_key": switch_key, "payload": forged_answer()}),
+        serde_json::json!({"key": ghost_key, "reply_key": ghost_key, "payload": forged_line(host, "ghost")}),
+    ];
+    (switch_key, ghost_key, answers)
+}
+
+/// Starts a run of `inst` and waits until `fleet` through `endpoint` (logged in with `login`)
+/// shows its figures.
+fn launch_served(bridge: &Bridge, endpoint: &str, login: &[&str], inst: &str) -> Child {
+    let run = launch(inst, &["--duration", "0", "--no-supervisor"]);
+    wait_for_fleet(
+        endpoint,
+        login,
+        Duration::from_secs(60),
+        |l| has_figures(l, inst),
+        || bridge.log(),
+    );
+    run
+}
+
+#[test]
+fn a_peer_on_the_bridge_cannot_answer_announce_or_publish_for_its_host() {
+    let dir = temp_dir("bridge-rogue");
+    let inst = instance("rg");
+    let host = "rig-r";
+    let bridge = Bridge::start(&dir, "rogue", &inst, host, &[]);
+    let run = launch_served(&bridge, &bridge.endpoint, &[], &inst);
+    let _reaper = KillOnDrop(vec![bridge.child.id(), run.id()]);
+    let (switch_key, _, mut answers) = rogue_servers(host, &inst);
+    answers.push(serde_json::json!({"key": "torqueloop/**", "reply_key": switch_key, "payload": forged_answer()}));
+    // The rogue connects to the bridge as any client may, and speaks for the bridge's host:
+    // a switch server (on the key, and on `torqueloop/**`), a ghost instance, forged live
+    // lines and events on the concrete keys and on a wildcard. Its observer is a second
+    // client of the bridge, subscribed to the instance's keys.
+    let rogue = Rogue::start(&serde_json::json!({
+        "rogue": {"connect": bridge.endpoint},
+        "observer": {"connect": bridge.endpoint},
+        "observe": [format!("torqueloop/{host}/{inst}/**")],
+        "answer": answers,
+        "put": [
+            {"key": format!("torqueloop/{host}/{inst}/live"), "payload": forged_line(host, &inst)},
+            {"key": format!("torqueloop/*/{inst}/live"), "payload": forged_line(host, &inst)},
+            {"key": format!("torqueloop/{host}/{inst}/events"), "payload": {"kind": "swap", "accepted": true, "variant": "ROGUE"}},
+        ],
+        "seconds": 14,
+    }));
+
+    // The read-only bridge serves no switch, and nobody else may: refused, exit 2.
+    let out = torqueloop(&[
+        "switch",
+        "--connect",
+        &bridge.endpoint,
+        "--instance",
+        &inst,
+        "--variant",
+        "spdhc",
+    ]);
+    let (stdout, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{stdout}\n{stderr}");
+    assert!(stderr.contains("is read-only"), "{stderr}");
+    // The bridge's access control kept the rogue's answers from reaching the client at all.
+    assert!(!stderr.contains("ignored"), "{stderr}");
+    assert!(!stdout.contains("accepted"), "{stdout}");
+    // Fleet: the real instance, believed; no ghost, no forged line among them.
+    let out = torqueloop(&["fleet", "--connect", &bridge.endpoint, "--json"]);
+    let fleet = json(&out);
+    let names: Vec<&str> = fleet["instances"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|l| l["instance"].as_str())
+        .collect();
+    assert_eq!(names, [inst.as_str()], "{fleet}");
+    assert_ne!(fleet["instances"][0]["variant"], "ROGUE", "{fleet}");
+    assert_eq!(fleet["bridges"][0]["doubt"], Value::Null, "{fleet}");
+    assert_eq!(fleet["bridges"][0]["own_keys_guarded"], true, "{fleet}");
+    // Watch: real live lines only.
+    let watched = watch_live(
+        &bridge.endpoint,
+        &["--host", host, "--instance", &inst, "--count", "3"],
+    );
+    assert_eq!(watched.len(), 3, "{watched:?}");
+    assert!(
+        watched.iter().all(|v| v["variant"] != "ROGUE"),
+        "{watched:?}"
+    );
+    // The other client of the bridge heard the bridge, never the rogue.
+    heard_only_the_bridge(rogue, 10);
+    stop(run);
+    drop(bridge);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn through_a_router_only_the_bridge_that_owns_an_instance_is_believed() {
+    let dir = temp_dir("bridge-router");
+    let inst = instance("rt");
+    let host = "rig-t";
+    let router_ep = format!("tcp/127.0.0.1:{}", free_port());
+    let (_, ghost_key, answers) = rogue_servers(host, &inst);
+    // A stock Zenoh router, no access control, whose own session is the rogue: it answers the
+    // instance's switch, announces a ghost instance and forges the live line.
+    let rogue = Rogue::start(&serde_json::json!({
+        "rogue": {"mode": "router", "listen": router_ep},
+        "answer": answers,
+        "seconds": 120,
+    }));
+    let connect = ["--connect", router_ep.as_str()];
+    let bridge = Bridge::start(&dir, "router", &inst, host, &connect);
+    let run = launch_served(&bridge, &router_ep, &[], &inst);
+    let _reaper = KillOnDrop(vec![bridge.child.id(), run.id(), rogue.child.id()]);
+    let lines = fleet(&router_ep, &[]);
+    assert_eq!(lines.len(), 1, "only the bridge's instance: {lines:?}");
+    // The ghost is set apart, naming who sent it.
+    let out = torqueloop(&["fleet", "--connect", &router_ep, "--json"]);
+    let fleet = json(&out);
+    let ghost = fleet["unverified"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|u| u["key"] == ghost_key.as_str())
+        .unwrap_or_else(|| panic!("the ghost is set apart: {fleet}"));
+    assert_eq!(ghost["from"], rogue.zid.as_str(), "{fleet}");
+    assert!(
+        ghost["why"]
+            .as_str()
+            .unwrap()
+            .contains("not by the bridge of host"),
+        "{fleet}"
+    );
+    let out = torqueloop(&["fleet", "--connect", &router_ep]);
+    let (stdout, stderr) = text(&out);
+    assert!(
+        stdout.contains(&format!(
+            "NOT VERIFIED {ghost_key} from zenoh session {}",
+            rogue.zid
+        )),
+        "{stdout}"
+    );
+    assert!(stderr.contains("set apart"), "{stderr}");
+    // The rogue's "carried out" is ignored: the read-only bridge served nothing; exit 2.
+    let out = torqueloop(&[
+        "switch",
+        "--connect",
+        &router_ep,
+        "--instance",
+        &inst,
+        "--variant",
+        "spdhc",
+        "--json",
+    ]);
+    let (stdout, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{stdout}\n{stderr}");
+    assert!(stdout.is_empty(), "{stdout}");
+    assert!(stderr.contains("is read-only"), "{stderr}");
+    assert!(
+        stderr.contains(&format!(
+            "1 answer(s) from other Zenoh sessions ({}) were ignored",
+            rogue.zid
+        )),
+        "{stderr}"
+    );
+
+    // A second rogue claims to be the bridge of the host, in the bridge's own name: the client
+    // can no longer tell, so it believes neither and sends nothing.
+    let real = fleet["bridges"][0].clone();
+    let mut forged = real.clone();
+    forged["instances"] = serde_json::json!([inst, "ghost"]);
+    let impostor = Rogue::start(&serde_json::json!({
+        "rogue": {"connect": router_ep},
+        "answer": [{"key": format!("torqueloop/{host}/bridge"), "reply_key": format!("torqueloop/{host}/bridge"), "payload": forged}],
+        "seconds": 15,
+    }));
+    let out = torqueloop(&[
+        "switch",
+        "--connect",
+        &router_ep,
+        "--instance",
+        &inst,
+        "--host",
+        host,
+        "--variant",
+        "spdhc",
+    ]);
+    let (stdout, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{stdout}\n{stderr}");
+    assert!(
+        stderr.contains("2 Zenoh sessions answer as the bridge of host"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("nothing was sent"), "{stderr}");
+    let fleet = json(&torqueloop(&["fleet", "--connect", &router_ep, "--json"]));
+    assert_eq!(fleet["instances"], serde_json::json!([]), "{fleet}");
+    let doubts: Vec<&Value> = fleet["bridges"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| &b["doubt"])
+        .collect();
+    assert_eq!(doubts.len(), 2, "{fleet}");
+    assert!(doubts.iter().all(|d| d.is_string()), "{fleet}");
+    let _ = impostor.finish();
+    stop(run);
+    drop(bridge);
+    rogue.stop();
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn behind_a_router_with_the_router_acl_only_the_bridges_user_speaks_for_its_host() {
+    let dir = temp_dir("bridge-acl");
+    let inst = instance("ac");
+    let host = "rig-c";
+    let router_ep = format!("tcp/127.0.0.1:{}", free_port());
+    let users = dir.join("users");
+    std::fs::write(
+        &users,
+        "rig1:pw-bridge\nop:pw-op\nviewer:pw-viewer\nmallory:pw-mallory\n",
+    )
+    .unwrap();
+    let out = binary("torqueloop-bridge")
+        .args([
+            "router-acl",
+            "--bridge-user",
+            &format!("{host}=rig1"),
+            "--control-user",
+            "op",
+        ])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{:?}", text(&out));
+    let acl = json(&out);
+    // The router: stock Zenoh, every session logs in, the access control printed above.
+    let router = Rogue::start(&serde_json::json!({
+        "rogue": {"mode": "router", "listen": router_ep, "dictionary": users, "acl": acl},
+        "seconds": 120,
+    }));
+    let login = dir.join("bridge.json5");
+    std::fs::write(
+        &login,
+        r#"{ transport: { auth: { usrpwd: { user: "rig1", password: "pw-bridge" } } } }"#,
+    )
+    .unwrap();
+    let login_arg = login.display().to_string();
+    let bridge = Bridge::start(
+        &dir,
+        "acl",
+        &inst,
+        host,
+        &["--connect", &router_ep, "--zenoh-config", &login_arg],
+    );
+    let viewer = ["--user", "viewer", "--password", "pw-viewer"];
+    let run = launch_served(&bridge, &router_ep, &viewer, &inst);
+    let _reaper = KillOnDrop(vec![bridge.child.id(), run.id(), router.child.id()]);
+    // Mallory logs in and tries everything a rogue on a router can; the viewer listens.
+    let (_, _, answers) = rogue_servers(host, &inst);
+    let rogue = Rogue::start(&serde_json::json!({
+        "rogue": {"connect": router_ep, "user": "mallory", "password": "pw-mallory"},
+        "observer": {"connect": router_ep, "user": "viewer", "password": "pw-viewer"},
+        "observe": [format!("torqueloop/{host}/{inst}/**")],
+        "answer": answers,
+        "put": [{"key": format!("torqueloop/{host}/{inst}/live"), "payload": forged_line(host, &inst)}],
+        "seconds": 8,
+    }));
+    let out = torqueloop(&[&["fleet", "--connect", &router_ep, "--json"][..], &viewer].concat());
+    let fleet = json(&out);
+    assert_eq!(
+        fleet["unverified"],
+        serde_json::json!([]),
+        "mallory's ghost never answers: {fleet}"
+    );
+    assert_eq!(fleet["instances"].as_array().unwrap().len(), 1, "{fleet}");
+    assert_eq!(fleet["bridges"][0]["login"], "rig1", "{fleet}");
+    assert_eq!(fleet["bridges"][0]["doubt"], Value::Null, "{fleet}");
+    let out = torqueloop(
+        &[
+            &[
+                "switch",
+                "--connect",
+                &router_ep,
+                "--instance",
+                &inst,
+                "--variant",
+                "spdhc",
+            ][..],
+            &["--user", "op", "--password", "pw-op"],
+        ]
+        .concat(),
+    );
+    let (stdout, stderr) = text(&out);
+    assert_eq!(out.status.code(), Some(2), "{stdout}\n{stderr}");
+    assert!(
+        stderr.contains("is read-only") && !stderr.contains("ignored"),
+        "{stderr}"
+    );
+    heard_only_the_bridge(rogue, 5);
+    stop(run);
+    drop(bridge);
+    router.stop();
     let _ = std::fs::remove_dir_all(&dir);
 }

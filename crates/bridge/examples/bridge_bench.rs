@@ -114,11 +114,11 @@ fn client(endpoint: &str, user: Option<(&str, &str)>) -> zenoh::Session {
 }
 
 fn bridge_stats(session: &zenoh::Session) -> Value {
-    torqueloop_bridge::client::bridges(session, Duration::from_secs(2))
+    torqueloop_bridge::client::bridges(session, Duration::from_secs(2), false)
         .unwrap()
         .into_iter()
-        .find(|b| b["host"] == "bench")
-        .map_or(Value::Null, |b| b["stats"].clone())
+        .find(|b| b.host == "bench")
+        .map_or(Value::Null, |b| b.info["stats"].clone())
 }
 
 fn run_loop(instance: &str, args: &[&str]) -> Child {
@@ -398,10 +398,10 @@ fn instances_per_bridge(tag: &str, ks: &[usize], seconds: u64) {
         let session = client(&bridge.endpoint, None);
         // Until it serves all K.
         let until = Instant::now() + Duration::from_secs(30);
-        while torqueloop_bridge::client::bridges(&session, Duration::from_secs(1))
+        while torqueloop_bridge::client::bridges(&session, Duration::from_secs(1), false)
             .unwrap()
             .first()
-            .and_then(|b| b["instances"].as_array().map(Vec::len))
+            .and_then(|b| b.info["instances"].as_array().map(Vec::len))
             .unwrap_or(0)
             < k
         {

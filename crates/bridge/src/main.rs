@@ -8,7 +8,7 @@ use std::time::Duration;
 use torqueloop_bridge::client::{self, Connection};
 use torqueloop_bridge::control::{HandoverQuery, SwitchQuery};
 use torqueloop_bridge::discover::Filter;
-use torqueloop_bridge::security::SessionOptions;
+use torqueloop_bridge::security::{self, BridgeUser, SessionOptions};
 use torqueloop_bridge::serve::{self, BridgeOptions};
 use torqueloop_config::cli::ConfigArgs;
 use torqueloop_config::{limits, Config, VariantId};
@@ -63,6 +63,10 @@ struct ServeArgs {
     /// A user of --auth-file who may switch and hand over (repeatable; default: all of them).
     #[arg(long = "control-user", value_name = "NAME")]
     control_users: Vec<String>,
+    /// Another bridge that connects through this one, logged in as USER of --auth-file: it may
+    /// publish and answer under torqueloop/HOST/** only (repeatable).
+    #[arg(long = "bridge-user", value_name = "HOST=USER")]
+    bridge_users: Vec<BridgeUser>,
     /// A Zenoh configuration (JSON5) the options above are applied on: TLS, routers, ….
     #[arg(long, value_name = "FILE")]
     zenoh_config: Option<PathBuf>,
@@ -81,6 +85,19 @@ enum Command {
     Switch(SwitchArgs),
     /// `torqueloop handover --connect`: ask a remote plant to apply another source.
     Handover(HandoverArgs),
+    /// Print the access control (JSON) for a Zenoh router between bridges and clients: each
+    /// bridge's user speaks for its host only, the control users may switch and hand over.
+    RouterAcl(RouterAclArgs),
+}
+
+#[derive(Debug, Args)]
+struct RouterAclArgs {
+    /// A bridge's --host and the user it logs in to the router as (repeatable).
+    #[arg(long = "bridge-user", value_name = "HOST=USER", required = true)]
+    bridge_users: Vec<BridgeUser>,
+    /// A user who may query switch and handover (repeatable).
+    #[arg(long = "control-user", value_name = "NAME", required = true)]
+    control_users: Vec<String>,
 }
 
 #[derive(Debug, Args)]
@@ -258,6 +275,7 @@ fn serve(a: &ServeArgs) -> anyhow::Result<ExitCode> {
             control_users: a.control_users.clone(),
             allow_remote_control: a.allow_remote_control,
             zenoh_config: a.zenoh_config.clone(),
+            bridge_users: a.bridge_users.clone(),
         },
         rate_hz: a.rate,
         instances: Filter::new(a.instances.clone()),
@@ -273,6 +291,11 @@ fn serve(a: &ServeArgs) -> anyhow::Result<ExitCode> {
 
 fn command(c: &Command) -> anyhow::Result<ExitCode> {
     match c {
+        Command::RouterAcl(a) => {
+            let acl = security::router_acl(&a.control_users, &a.bridge_users)?;
+            println!("{}", serde_json::to_string_pretty(&acl)?);
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Fleet(a) => client::fleet(
             &a.conn.connection(),
             a.json,
@@ -323,6 +346,7 @@ fn command(c: &Command) -> anyhow::Result<ExitCode> {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let (result, prefix) = match &cli.command {
+        Some(c @ Command::RouterAcl(_)) => (command(c), "torqueloop-bridge"),
         // The commands answer as `torqueloop …`, which runs them.
         Some(c) => (command(c), "torqueloop"),
         None => (serve(&cli.serve), "torqueloop-bridge"),

@@ -15,6 +15,11 @@
 //! * **Remote control needs authentication**: `--allow-remote-control` without `--auth-file`
 //!   is refused at start, unless a `--zenoh-config` brings its own access control (e.g. for
 //!   mutual TLS, keyed on certificate common names) with `default_permission: deny`.
+//! * **Nobody speaks through the bridge**, in every mode: no session that connects may put,
+//!   delete, reply or declare a queryable (the bridge's own session is local, so its messages
+//!   are not checked), so nobody can forge its host's data or answers to its clients. With
+//!   `--auth-file`, another bridge may do so under its own host's keys only (`--bridge-user
+//!   HOST=USER`), and [`router_acl`] gives a Zenoh router the same rules for a fleet.
 
 use anyhow::{bail, Context};
 use serde_json::{json, Value};
@@ -37,6 +42,40 @@ pub struct SessionOptions {
     pub allow_remote_control: bool,
     /// A Zenoh configuration file the options above are applied on.
     pub zenoh_config: Option<PathBuf>,
+    /// Other bridges that connect through this one, logged in as users of the auth file: each
+    /// may publish and answer under its own host's keys only.
+    pub bridge_users: Vec<BridgeUser>,
+}
+
+/// A bridge's host and the user it logs in as: only that user may publish, answer or serve
+/// queries under `torqueloop/<host>/**`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct BridgeUser {
+    /// The bridge's `--host`.
+    pub host: String,
+    /// The user its session logs in with.
+    pub user: String,
+}
+
+impl std::str::FromStr for BridgeUser {
+    type Err = String;
+
+    /// `HOST=USER`.
+    fn from_str(text: &str) -> Result<Self, String> {
+        let Some((host, user)) = text.split_once('=') else {
+            return Err(format!(
+                "`{text}` is not HOST=USER (the bridge's --host, the user it logs in as)"
+            ));
+        };
+        crate::keys::check_chunk("host", host)?;
+        if user.is_empty() {
+            return Err(format!("`{text}`: the user is empty"));
+        }
+        Ok(Self {
+            host: host.to_owned(),
+            user: user.to_owned(),
+        })
+    }
 }
 
 /// The default listen endpoint: loopback only.
@@ -68,58 +107,144 @@ pub fn auth_users(path: &Path) -> anyhow::Result<Vec<String>> {
     Ok(users)
 }
 
-/// Zenoh's access-control configuration: `default_permission: deny`; every authenticated
-/// session may read, the `controllers` may also query switch and handover.
-pub fn acl(controllers: &[String]) -> Value {
-    let read_keys = ["torqueloop/**"];
-    let query_keys = [
-        "torqueloop/*/*/live",
-        "torqueloop/*/*/latency",
-        "torqueloop/*/bridge",
+/// The keys every authenticated session may read.
+const READ_KEYS: [&str; 1] = ["torqueloop/**"];
+/// The read-only queries.
+const QUERY_KEYS: [&str; 3] = [
+    "torqueloop/*/*/live",
+    "torqueloop/*/*/latency",
+    "torqueloop/*/bridge",
+];
+/// The queries that change a loop.
+const CONTROL_KEYS: [&str; 2] = ["torqueloop/*/*/switch", "torqueloop/*/*/handover"];
+/// What speaking for a host means: publishing on its keys, answering for them, serving them.
+const SPEAK: [&str; 4] = ["put", "delete", "reply", "declare_queryable"];
+
+/// `torqueloop/<host>/**`: every key of a host.
+fn host_keys(host: &str) -> String {
+    format!("{}/{host}/**", crate::keys::ROOT)
+}
+
+/// Zenoh's access-control configuration with `default_permission: deny`: every authenticated
+/// session may read, the `controllers` may also query switch and handover, and each bridge of
+/// `bridges` may speak (put, delete, reply, declare a queryable) under its own host's keys
+/// only; nobody else may speak under `torqueloop/**`. `router`: for a router that forwards
+/// queries to the bridges (egress queries allowed), not for a bridge, which answers them
+/// itself.
+pub fn acl(controllers: &[String], bridges: &[BridgeUser], router: bool) -> Value {
+    let mut egress = vec![
+        "put",
+        "delete",
+        "reply",
+        "declare_subscriber",
+        "declare_queryable",
     ];
-    let control_keys = ["torqueloop/*/*/switch", "torqueloop/*/*/handover"];
+    if router {
+        egress.push("query");
+    }
+    let mut rules = vec![
+        json!({
+            "id": "subscribe",
+            "messages": ["declare_subscriber"],
+            "flows": ["ingress"],
+            "permission": "allow",
+            "key_exprs": READ_KEYS,
+        }),
+        json!({
+            "id": "query-figures",
+            "messages": ["query"],
+            "flows": ["ingress"],
+            "permission": "allow",
+            "key_exprs": QUERY_KEYS,
+        }),
+        json!({
+            "id": "receive",
+            "messages": egress,
+            "flows": ["egress"],
+            "permission": "allow",
+            "key_exprs": READ_KEYS,
+        }),
+        json!({
+            "id": "control",
+            "messages": ["query"],
+            "flows": ["ingress"],
+            "permission": "allow",
+            "key_exprs": CONTROL_KEYS,
+        }),
+    ];
+    let mut subjects = vec![
+        json!({"id": "authenticated"}),
+        json!({"id": "controllers", "usernames": controllers}),
+    ];
+    let mut policies = vec![
+        json!({"id": "readers", "rules": ["subscribe", "query-figures", "receive"], "subjects": ["authenticated"]}),
+        json!({"id": "operators", "rules": ["control"], "subjects": ["controllers"]}),
+    ];
+    for (i, b) in bridges.iter().enumerate() {
+        let (rule, subject) = (format!("speak-{i}"), format!("bridge-{i}"));
+        rules.push(json!({
+            "id": rule,
+            "messages": SPEAK,
+            "flows": ["ingress"],
+            "permission": "allow",
+            "key_exprs": [host_keys(&b.host)],
+        }));
+        subjects.push(json!({"id": subject, "usernames": [b.user]}));
+        policies.push(
+            json!({"id": format!("bridge-of-{}", b.host), "rules": [rule], "subjects": [subject]}),
+        );
+    }
     json!({
         "enabled": true,
         "default_permission": "deny",
-        "rules": [
-            {
-                "id": "subscribe",
-                "messages": ["declare_subscriber"],
-                "flows": ["ingress"],
-                "permission": "allow",
-                "key_exprs": read_keys,
-            },
-            {
-                "id": "query-figures",
-                "messages": ["query"],
-                "flows": ["ingress"],
-                "permission": "allow",
-                "key_exprs": query_keys,
-            },
-            {
-                "id": "receive",
-                "messages": ["put", "delete", "reply", "declare_subscriber", "declare_queryable"],
-                "flows": ["egress"],
-                "permission": "allow",
-                "key_exprs": read_keys,
-            },
-            {
-                "id": "control",
-                "messages": ["query"],
-                "flows": ["ingress"],
-                "permission": "allow",
-                "key_exprs": control_keys,
-            },
-        ],
-        "subjects": [
-            {"id": "authenticated"},
-            {"id": "controllers", "usernames": controllers},
-        ],
-        "policies": [
-            {"id": "readers", "rules": ["subscribe", "query-figures", "receive"], "subjects": ["authenticated"]},
-            {"id": "operators", "rules": ["control"], "subjects": ["controllers"]},
-        ],
+        "rules": rules,
+        "subjects": subjects,
+        "policies": policies,
     })
+}
+
+/// The access control of a bridge without authentication: everything is allowed except
+/// speaking through it — no session that connects may put, delete, reply or declare a
+/// queryable on any key (wildcards included: a put on `torqueloop/*/x/live` lands on every
+/// host's `x`), so clients connected to the bridge hear about its host from the bridge alone.
+/// They may subscribe and query, which is all `fleet`, `watch` and `switch` do; an
+/// unauthenticated bridge therefore relays no other bridge (a fleet uses a router, or
+/// `--auth-file` with `--bridge-user`).
+pub fn open_acl() -> Value {
+    json!({
+        "enabled": true,
+        "default_permission": "allow",
+        "rules": [{
+            "id": "only-the-bridge-speaks",
+            "messages": SPEAK,
+            "flows": ["ingress"],
+            "permission": "deny",
+            "key_exprs": ["**"],
+        }],
+        "subjects": [{"id": "anyone"}],
+        "policies": [{"rules": ["only-the-bridge-speaks"], "subjects": ["anyone"]}],
+    })
+}
+
+/// The access control for a Zenoh router (`zenohd`) between bridges and clients, all logged
+/// in (usrpwd): `torqueloop-bridge router-acl`.
+pub fn router_acl(controllers: &[String], bridges: &[BridgeUser]) -> anyhow::Result<Value> {
+    if bridges.is_empty() {
+        bail!("name each bridge with --bridge-user HOST=USER: only that user may publish and answer under torqueloop/HOST/**");
+    }
+    if controllers.is_empty() {
+        bail!("name the users who may switch and hand over with --control-user NAME");
+    }
+    let mut hosts = std::collections::BTreeSet::new();
+    for b in bridges {
+        if !hosts.insert(&b.host) {
+            bail!(
+                "host `{}` is named twice: one user speaks for one host",
+                b.host
+            );
+        }
+    }
+    Ok(acl(controllers, bridges, true))
 }
 
 fn set(cfg: &mut zenoh::Config, key: &str, value: &Value) -> anyhow::Result<()> {
@@ -134,10 +259,16 @@ pub struct Enforced {
     pub authentication: bool,
     /// Who may query switch/handover (`None`: the --zenoh-config's own ACL decides).
     pub control_users: Option<Vec<String>>,
+    /// Whether connecting sessions are kept from speaking for the bridge's host (false only
+    /// when a --zenoh-config brings access control of its own).
+    pub own_keys_guarded: bool,
+    /// The user the bridge logs in as where it connects (its --zenoh-config's
+    /// `transport/auth/usrpwd/user`).
+    pub login: Option<String>,
 }
 
-/// The bridge's Zenoh configuration, and what it enforces.
-pub fn bridge_config(o: &SessionOptions) -> anyhow::Result<(zenoh::Config, Enforced)> {
+/// The bridge's Zenoh configuration, and what it enforces, for the bridge of `host`.
+pub fn bridge_config(o: &SessionOptions, host: &str) -> anyhow::Result<(zenoh::Config, Enforced)> {
     let mut cfg = match &o.zenoh_config {
         Some(path) => zenoh::Config::from_file(path).map_err(|e| {
             anyhow::anyhow!(
@@ -163,9 +294,16 @@ pub fn bridge_config(o: &SessionOptions) -> anyhow::Result<(zenoh::Config, Enfor
         set(&mut cfg, "scouting/multicast/enabled", &json!(o.scouting))?;
         set(&mut cfg, "scouting/gossip/enabled", &json!(o.scouting))?;
     }
+    let brought_acl = cfg.get_json("access_control/enabled").ok().as_deref() == Some("true");
+    let login = cfg
+        .get_json("transport/auth/usrpwd/user")
+        .ok()
+        .and_then(|u| serde_json::from_str::<Option<String>>(&u).ok().flatten());
     let mut enforced = Enforced {
         authentication: false,
         control_users: None,
+        own_keys_guarded: !brought_acl,
+        login,
     };
     if let Some(path) = &o.auth_file {
         let users = auth_users(path)?;
@@ -190,18 +328,39 @@ pub fn bridge_config(o: &SessionOptions) -> anyhow::Result<(zenoh::Config, Enfor
             "transport/auth/usrpwd/dictionary_file",
             &json!(absolute.display().to_string()),
         )?;
-        set(&mut cfg, "access_control", &acl(&controllers))?;
-        enforced = Enforced {
-            authentication: true,
-            control_users: Some(controllers),
-        };
+        for b in &o.bridge_users {
+            if !users.contains(&b.user) {
+                bail!(
+                    "--bridge-user {}={}: no such user in the auth file {} (its users: {})",
+                    b.host,
+                    b.user,
+                    path.display(),
+                    users.join(", ")
+                );
+            }
+            if b.host == host {
+                bail!("--bridge-user {}={}: `{host}` is this bridge's own host; only this bridge speaks for it", b.host, b.user);
+            }
+        }
+        set(
+            &mut cfg,
+            "access_control",
+            &acl(&controllers, &o.bridge_users, false),
+        )?;
+        enforced.authentication = true;
+        enforced.control_users = Some(controllers);
+        enforced.own_keys_guarded = true;
     } else if !o.control_users.is_empty() {
         bail!("--control-user names users of --auth-file; pass --auth-file FILE too");
+    } else if !o.bridge_users.is_empty() {
+        bail!("--bridge-user names users of --auth-file; pass --auth-file FILE too");
+    } else if !brought_acl {
+        set(&mut cfg, "access_control", &open_acl())?;
     }
     if o.allow_remote_control && !enforced.authentication {
         // Without our auth file, only a configuration that brings its own deny-by-default
         // access control (mutual TLS with cert_common_names, say) may carry remote control.
-        let acl_on = cfg.get_json("access_control/enabled").ok().as_deref() == Some("true");
+        let acl_on = brought_acl;
         let deny = cfg
             .get_json("access_control/default_permission")
             .ok()
@@ -278,22 +437,37 @@ mod tests {
 
     #[test]
     fn the_configuration_is_read_only_loopback_and_without_scouting_by_default() {
-        let (cfg, enforced) = bridge_config(&SessionOptions::default()).unwrap();
+        let (cfg, enforced) = bridge_config(&SessionOptions::default(), "rig").unwrap();
         assert_eq!(
             cfg.get_json("listen/endpoints").unwrap(),
             r#"["tcp/127.0.0.1:7447"]"#
         );
         assert_eq!(cfg.get_json("scouting/multicast/enabled").unwrap(), "false");
-        assert_eq!(cfg.get_json("access_control/enabled").unwrap(), "false");
+        // Open, except that nobody who connects may speak through the bridge.
+        assert_eq!(cfg.get_json("access_control/enabled").unwrap(), "true");
+        assert!(cfg
+            .get_json("access_control/default_permission")
+            .unwrap()
+            .contains("allow"));
+        let rules = cfg.get_json("access_control/rules").unwrap();
+        assert!(rules.contains(r#""**""#), "{rules}");
+        assert!(
+            rules.contains(r#""declare_queryable""#) && rules.contains(r#""put""#),
+            "{rules}"
+        );
         assert!(!enforced.authentication);
+        assert!(enforced.own_keys_guarded);
     }
 
     #[test]
     fn remote_control_without_authentication_is_refused() {
-        let e = bridge_config(&SessionOptions {
-            allow_remote_control: true,
-            ..Default::default()
-        })
+        let e = bridge_config(
+            &SessionOptions {
+                allow_remote_control: true,
+                ..Default::default()
+            },
+            "rig",
+        )
         .unwrap_err()
         .to_string();
         assert!(
@@ -305,12 +479,15 @@ mod tests {
     #[test]
     fn with_an_auth_file_only_control_users_may_query_switch() {
         let file = temp_file("acl", "op:secret\nviewer:look\n");
-        let (cfg, enforced) = bridge_config(&SessionOptions {
-            auth_file: Some(file.clone()),
-            control_users: vec!["op".into()],
-            allow_remote_control: true,
-            ..Default::default()
-        })
+        let (cfg, enforced) = bridge_config(
+            &SessionOptions {
+                auth_file: Some(file.clone()),
+                control_users: vec!["op".into()],
+                allow_remote_control: true,
+                ..Default::default()
+            },
+            "rig",
+        )
         .unwrap();
         assert_eq!(enforced.control_users, Some(vec!["op".to_string()]));
         assert_eq!(cfg.get_json("access_control/enabled").unwrap(), "true");
@@ -318,14 +495,88 @@ mod tests {
             .get_json("access_control/default_permission")
             .unwrap()
             .contains("deny"));
-        let e = bridge_config(&SessionOptions {
-            auth_file: Some(file.clone()),
-            control_users: vec!["mallory".into()],
-            ..Default::default()
-        })
+        let e = bridge_config(
+            &SessionOptions {
+                auth_file: Some(file.clone()),
+                control_users: vec!["mallory".into()],
+                ..Default::default()
+            },
+            "rig",
+        )
         .unwrap_err()
         .to_string();
         assert!(e.contains("no such user"), "{e}");
         let _ = std::fs::remove_file(file);
+    }
+
+    #[test]
+    fn another_bridge_speaks_only_for_its_own_host_and_never_for_ours() {
+        let file = temp_file("peers", "op:secret\nrig2:pw\n");
+        let rig2: BridgeUser = "rig2=rig2".parse().unwrap();
+        let (cfg, _) = bridge_config(
+            &SessionOptions {
+                auth_file: Some(file.clone()),
+                bridge_users: vec![rig2.clone()],
+                ..Default::default()
+            },
+            "rig1",
+        )
+        .unwrap();
+        let rules = cfg.get_json("access_control/rules").unwrap();
+        assert!(rules.contains(r#""torqueloop/rig2/**""#), "{rules}");
+        assert!(
+            !rules.contains("rig1"),
+            "nobody is let speak for rig1: {rules}"
+        );
+        let e = bridge_config(
+            &SessionOptions {
+                auth_file: Some(file.clone()),
+                bridge_users: vec!["rig1=rig2".parse().unwrap()],
+                ..Default::default()
+            },
+            "rig1",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("this bridge's own host"), "{e}");
+        let e = bridge_config(
+            &SessionOptions {
+                bridge_users: vec![rig2],
+                ..Default::default()
+            },
+            "rig1",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("pass --auth-file"), "{e}");
+        assert!("rig2"
+            .parse::<BridgeUser>()
+            .unwrap_err()
+            .contains("HOST=USER"));
+        assert!("a/b=u".parse::<BridgeUser>().unwrap_err().contains("'/'"));
+        let _ = std::fs::remove_file(file);
+    }
+
+    #[test]
+    fn a_router_acl_names_each_bridge_once_and_forwards_queries() {
+        let rig1: BridgeUser = "rig1=b1".parse().unwrap();
+        let v = router_acl(&["op".into()], std::slice::from_ref(&rig1)).unwrap();
+        assert_eq!(v["default_permission"], "deny");
+        let receive = v["rules"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|r| r["id"] == "receive")
+            .unwrap();
+        assert!(receive["messages"]
+            .as_array()
+            .unwrap()
+            .contains(&json!("query")));
+        let e = router_acl(&["op".into()], &[rig1.clone(), "rig1=b2".parse().unwrap()])
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("named twice"), "{e}");
+        assert!(router_acl(&[], &[rig1]).is_err());
+        assert!(router_acl(&["op".into()], &[]).is_err());
     }
 }

@@ -196,10 +196,20 @@ macro_rules! note {
     };
 }
 
-/// The bridge's description (`torqueloop/<host>/bridge`).
-pub fn describe(host: &str, remote_control: bool, enforced: &Enforced, shared: &Shared) -> Value {
+/// The bridge's description (`torqueloop/<host>/bridge`). `zid`: its Zenoh session's id,
+/// which every answer it sends carries, so that a client can tell its answers from a peer's.
+pub fn describe(
+    host: &str,
+    zid: &str,
+    remote_control: bool,
+    enforced: &Enforced,
+    shared: &Shared,
+) -> Value {
     json!({
         "host": host,
+        "zid": zid,
+        "login": enforced.login,
+        "own_keys_guarded": enforced.own_keys_guarded,
         "version": env!("CARGO_PKG_VERSION"),
         "remote_control": remote_control,
         "authentication": enforced.authentication,
@@ -222,7 +232,7 @@ pub fn run(o: &BridgeOptions, shutdown: &torqueloop_rt::Shutdown) -> anyhow::Res
             o.loop_cores
         ),
     }
-    let (cfg, enforced) = security::bridge_config(&o.session)?;
+    let (cfg, enforced) = security::bridge_config(&o.session, &o.host)?;
     let session = zenoh::open(cfg).wait().map_err(|e| {
         anyhow::anyhow!(
             "cannot open the Zenoh session: {} (is another process listening on {:?}?)",
@@ -278,12 +288,13 @@ pub fn run(o: &BridgeOptions, shutdown: &torqueloop_rt::Shutdown) -> anyhow::Res
         let host2 = host.clone();
         let enforced2 = enforced.clone();
         let remote = o.session.allow_remote_control;
+        let zid = session.zid().to_string();
         let q = session
             .declare_queryable(keys::bridge(&host))
             .callback(move |query| {
                 let text = {
                     let s = shared.lock().unwrap_or_else(|p| p.into_inner());
-                    describe(&host2, remote, &enforced2, &s).to_string()
+                    describe(&host2, &zid, remote, &enforced2, &s).to_string()
                 };
                 let _ = query
                     .reply(keys::bridge(&host2), text)

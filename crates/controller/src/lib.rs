@@ -16,6 +16,7 @@ use torqueloop_control::ControlLaw;
 use torqueloop_cycle::swap::SwapEvent;
 use torqueloop_cycle::{Admission, ControllerCycle};
 use torqueloop_proto::{ipc, nodes, ControllerStatus};
+use torqueloop_rt::helpers::{Helpers, Started, StopFlag};
 use torqueloop_rt::{monotonic_ns, RtRequest, Shutdown};
 use torqueloop_transport::blackboard::{StatusRx, StatusTx};
 use torqueloop_transport::{
@@ -85,26 +86,6 @@ pub struct ControllerSummary {
     pub loop_allocations: torqueloop_rt::AllocationCounts,
 }
 
-/// How long the controller waits for its request thread to stop (it looks at its stop flag at
-/// least every [`switch::STOP_POLL`]); past this the thread is left to the process's exit.
-const WORKER_STOP: Duration = Duration::from_secs(1);
-
-/// Joins `thread` if it ends within `limit`; `None` (and the thread left running) if it does not
-/// or if it panicked, so a stop never waits on a helper thread for longer than `limit`.
-fn join_within<T>(thread: std::thread::JoinHandle<T>, limit: Duration) -> Option<T> {
-    let until = std::time::Instant::now() + limit;
-    while !thread.is_finished() {
-        if std::time::Instant::now() >= until {
-            torqueloop_rt::say!(
-                "controller: the swap-request thread did not stop within {limit:?}; leaving it"
-            );
-            return None;
-        }
-        std::thread::sleep(Duration::from_millis(5));
-    }
-    thread.join().ok()
-}
-
 /// Statuses the hard thread may hand the status thread ahead of it (2.5 s at 400 Hz).
 const STATUS_RING: usize = 1024;
 
@@ -113,29 +94,25 @@ const STATUS_RING: usize = 1024;
 fn publish_statuses(
     instance: &str,
     mut ring: rtrb::Consumer<ControllerStatus>,
-    stop: &std::sync::atomic::AtomicBool,
-    loop_cores: &[i64],
-    ready: std::sync::mpsc::SyncSender<Result<(), String>>,
+    stop: &StopFlag,
+    started: Started,
 ) {
-    if torqueloop_rt::host::keep_off(loop_cores).is_err() {
-        torqueloop_rt::say!("controller: no core off the loop's for the status thread");
-    }
     let ports = ipc::node(instance, "torqueloop-controller-status").and_then(|node| {
         let publisher = ipc::publisher(&ipc::status(&node, instance)?)?;
         Ok((node, publisher))
     });
     let (_node, publisher) = match ports {
         Ok(p) => {
-            let _ = ready.send(Ok(()));
+            started.ok();
             p
         }
         Err(e) => {
-            let _ = ready.send(Err(format!("cannot publish status: {e}")));
+            started.failed(format!("cannot publish status: {e}"));
             return;
         }
     };
     loop {
-        let stopping = stop.load(std::sync::atomic::Ordering::Relaxed);
+        let stopping = stop.requested();
         while let Ok(st) = ring.pop() {
             let _ = ipc::publish(&publisher, st);
         }
@@ -173,54 +150,42 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     for w in cycle.core().conditions().warnings() {
         torqueloop_rt::say!("controller: warning: {w}");
     }
-    // The worker thread is spawned before this thread takes its core and SCHED_FIFO, so it
-    // inherits neither.
-    // Swap requests are parsed, built and checked on a worker thread; ready laws reach the
-    // loop through a one-slot channel, and the loop sends back what each swap did.
+    // The helpers (docs/architecture.md, "Helpers"), spawned before this thread takes its core
+    // and SCHED_FIFO, off the loop's cores, stopped and joined on every way out of this
+    // function. Swap requests are parsed, built and checked on the swap-requests thread;
+    // ready laws reach the loop through a one-slot channel, and the loop sends back what each
+    // swap did. The status thread publishes the statuses the hard thread hands it, so a
+    // monitor joining or leaving the status service costs the hard thread nothing.
+    let mut helpers = Helpers::new("controller", &[cfg.rt.plant_core, cfg.rt.controller_core]);
     let (to_loop, swap_requests) =
         std::sync::mpsc::sync_channel::<torqueloop_cycle::swap::PendingSwap>(1);
     let (swap_done, from_loop) = std::sync::mpsc::sync_channel::<SwapEvent>(16);
     let current_seq = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let cycles_sent = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let stop_worker = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let active_source =
         std::sync::Arc::new(std::sync::atomic::AtomicU32::new(switch::ACTIVE_UNKNOWN));
-    let worker = std::thread::Builder::new()
-        .name("swap-requests".into())
-        .spawn({
-            let w = switch::Worker {
-                cfg: cfg.clone(),
-                to_loop,
-                from_loop,
-                seq: current_seq.clone(),
-                stop: stop_worker.clone(),
-                source_id,
-                active: active_source.clone(),
-                standby: role.standby,
-                journal: role.out.as_deref().map(|dir| {
-                    journal::Journal::new(dir, source_id, cfg.controller.variant.id(), role.standby)
-                }),
-                cycles: cycles_sent.clone(),
-            };
-            move || w.run()
-        })?;
-    // The status thread, spawned (like the worker) before this thread takes its core and
-    // SCHED_FIFO: it publishes the statuses the hard thread hands it, so a monitor joining or
-    // leaving the status service costs the hard thread nothing.
-    let (mut status_ring, status_out) = rtrb::RingBuffer::<ControllerStatus>::new(STATUS_RING);
-    let stop_status = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let (status_ready, status_started) = std::sync::mpsc::sync_channel(1);
-    let status_thread = std::thread::Builder::new().name("status".into()).spawn({
-        let instance = instance.to_owned();
-        let stop = stop_status.clone();
-        let loop_cores = [cfg.rt.plant_core, cfg.rt.controller_core];
-        move || publish_statuses(&instance, status_out, &stop, &loop_cores, status_ready)
+    let worker = helpers.spawn("swap-requests", {
+        let w = switch::Worker {
+            cfg: cfg.clone(),
+            to_loop,
+            from_loop,
+            seq: current_seq.clone(),
+            stop: helpers.stop_flag().shared(),
+            source_id,
+            active: active_source.clone(),
+            standby: role.standby,
+            journal: role.out.as_deref().map(|dir| {
+                journal::Journal::new(dir, source_id, cfg.controller.variant.id(), role.standby)
+            }),
+            cycles: cycles_sent.clone(),
+        };
+        move |_| w.run()
     })?;
-    match status_started.recv() {
-        Ok(Ok(())) => {}
-        Ok(Err(e)) => anyhow::bail!(e),
-        Err(_) => anyhow::bail!("the status thread stopped before it could publish"),
-    }
+    let (mut status_ring, status_out) = rtrb::RingBuffer::<ControllerStatus>::new(STATUS_RING);
+    helpers.spawn_started("status", {
+        let instance = instance.to_owned();
+        move |stop, started| publish_statuses(&instance, status_out, &stop, started)
+    })?;
     let node = ipc::node(instance, &node_name).map_err(anyhow::Error::msg)?;
     // Started at the same moment as another with this id: both see each other and both stop.
     let own = node.id().value();
@@ -447,10 +412,8 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         "controller: stopped after {cycles} cycles ({} allocation requests in the loop, {} reaching malloc)",
         loop_allocations.requests, loop_allocations.system
     );
-    stop_worker.store(true, std::sync::atomic::Ordering::Relaxed);
-    let refused_swaps = join_within(worker, WORKER_STOP).unwrap_or_default();
-    stop_status.store(true, std::sync::atomic::Ordering::Relaxed);
-    let _ = join_within(status_thread, WORKER_STOP);
+    helpers.stop_all();
+    let refused_swaps = worker.wait(Duration::ZERO).unwrap_or_default();
     Ok(ControllerSummary {
         refused_swaps,
         source_id,

@@ -188,11 +188,6 @@ impl Worker {
                 j.swap(e);
             }
         };
-        // Parsing, building and checking run beside the loop, never on its cores.
-        let rt = &self.cfg.rt;
-        if torqueloop_rt::host::keep_off(&[rt.plant_core, rt.controller_core]).is_err() {
-            torqueloop_rt::say!("controller: no core off the loop's for the swap-request thread");
-        }
         let mut next_id = REQUEST_ID;
         let mut told_standby = false;
         while !self.stop.load(Ordering::Relaxed) {

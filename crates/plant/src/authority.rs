@@ -11,9 +11,10 @@
 //! [`Bindings`] is pure state: a fixed array, no allocation, no lock, no I/O.
 
 use iceoryx2::prelude::PortFactory as _;
-use std::sync::atomic::{fence, AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{fence, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
+use torqueloop_rt::helpers::{HelperError, Helpers, StopFlag};
 
 /// Bindings kept (the command service allows 4 publishers; dead bindings are reused).
 pub const BINDING_SLOTS: usize = 8;
@@ -224,11 +225,8 @@ impl PortLiveness for LivePorts {
 
 /// Lists the command service's publishers into `live` every [`WATCH_PERIOD`] until `stop`,
 /// first removing the resources of dead nodes (iceoryx2's dead-node detection: a killed
-/// controller's publisher leaves the service), from a thread of its own, off `loop_cores`.
-pub fn watch(instance: &str, live: &LivePorts, stop: &AtomicBool, loop_cores: &[i64]) {
-    if torqueloop_rt::host::keep_off(loop_cores).is_err() {
-        torqueloop_rt::say!("plant: no core off the loop's for the port watcher");
-    }
+/// controller's publisher leaves the service), from a helper thread of its own.
+pub fn watch(instance: &str, live: &LivePorts, stop: &StopFlag) {
     let ports = torqueloop_proto::ipc::node(instance, "torqueloop-plant-ports").and_then(|node| {
         let command = torqueloop_proto::ipc::command(&node, instance)?;
         Ok((node, command))
@@ -243,7 +241,7 @@ pub fn watch(instance: &str, live: &LivePorts, stop: &AtomicBool, loop_cores: &[
         }
     };
     let mut listed = [0u128; LIVE_SLOTS + 1];
-    while !stop.load(Ordering::Relaxed) {
+    while !stop.requested() {
         let _ = node.try_cleanup_dead_nodes();
         let taken_ns = torqueloop_rt::monotonic_ns();
         let mut n = 0;
@@ -264,23 +262,20 @@ pub fn watch(instance: &str, live: &LivePorts, stop: &AtomicBool, loop_cores: &[
     }
 }
 
-/// Starts [`watch`] on a thread named `ports`; the returned flag stops it.
-pub fn spawn_watch(
-    instance: &str,
-    loop_cores: Vec<i64>,
-) -> std::io::Result<(Arc<LivePorts>, Arc<AtomicBool>, std::thread::JoinHandle<()>)> {
+/// Starts the `ports` helper among the plant's `helpers`; returns what it keeps up to date.
+pub fn spawn_watch(helpers: &mut Helpers, instance: &str) -> Result<Arc<LivePorts>, HelperError> {
     let live = Arc::new(LivePorts::new());
-    let stop = Arc::new(AtomicBool::new(false));
-    let thread = std::thread::Builder::new().name("ports".into()).spawn({
-        let (live, stop, instance) = (live.clone(), stop.clone(), instance.to_owned());
-        move || watch(&instance, &live, &stop, &loop_cores)
+    helpers.spawn("ports", {
+        let (live, instance) = (live.clone(), instance.to_owned());
+        move |stop| watch(&instance, &live, &stop)
     })?;
-    Ok((live, stop, thread))
+    Ok(live)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::sync::atomic::AtomicBool;
     use Verdict::{Admit, Impostor, Unverified};
 
     const P1: u128 = 0x1111_0000_0000_0000_0000_0000_0000_0001;

@@ -62,8 +62,6 @@ pub struct Worker {
     pub seq: Arc<AtomicU64>,
     /// Set when the plant stops.
     pub stop: Arc<AtomicBool>,
-    /// The loop's cores, to keep off.
-    pub loop_cores: Vec<i64>,
     /// A bound plant's rules for handovers (`None`: unbound, any request of the protocol).
     pub authority: Option<Authority>,
 }
@@ -124,9 +122,6 @@ fn notice(e: &HandoverEvent, latency_ns: u64) -> SwapNotice {
 impl Worker {
     /// Serves requests until `stop`.
     pub fn run(self) {
-        if torqueloop_rt::host::keep_off(&self.loop_cores).is_err() {
-            torqueloop_rt::say!("plant: no core off the loop's for the handover thread");
-        }
         let ports = ipc::node(&self.instance, "torqueloop-plant-handover").and_then(|node| {
             let server = ipc::server(&ipc::handover(&node, &self.instance)?)?;
             let notices = ipc::publisher(&ipc::swap_events(&node, &self.instance)?)?;

@@ -30,6 +30,7 @@ use std::path::Path;
 use torqueloop_config::{Config, RunMode, WaitStrategy};
 use torqueloop_cycle::{PlantCycle, PlantStep, Stamps, Verdict};
 use torqueloop_proto::{cycle_flags, ipc, nodes};
+use torqueloop_rt::helpers::Helpers;
 use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
 use torqueloop_transport::{
     CommandReader, CommandRx as _, SensorOptions, SensorTx as _, SensorWriter, Transport,
@@ -45,20 +46,6 @@ pub type PlantSummary = torqueloop_report::artifacts::PlantFile;
 pub use torqueloop_cycle::{judge, Decision, TorqueHold};
 
 /// Stops and joins the handover worker however `run` returns.
-struct StopOnDrop {
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl Drop for StopOnDrop {
-    fn drop(&mut self) {
-        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
 /// Why the plant could not take the sensor's one writer slot, naming who holds it.
 fn sensor_slot_taken(
     node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
@@ -178,62 +165,45 @@ pub fn run(
     let trust_table = binding
         .enabled()
         .then(|| std::sync::Arc::new(trust::TrustTable::new(binding, instance, &cfg.ipc.sources)));
-    let _trust_watch = match &trust_table {
-        Some(table) => {
-            let (stop, thread) = trust::spawn_watch(
-                instance,
-                binding.clone(),
-                table.clone(),
-                admitted.clone(),
-                foreign.clone(),
-                vec![cfg.rt.plant_core, cfg.rt.controller_core],
-            )?;
-            Some(StopOnDrop {
-                stop,
-                thread: Some(thread),
-            })
-        }
-        None => None,
-    };
+    // The helpers (docs/architecture.md, "Helpers"): spawned before this thread takes its core
+    // and SCHED_FIFO, off the loop's cores, stopped and joined on every way out of this
+    // function — the trust watch, the handover worker, the port watch and the recorder.
+    let mut helpers = Helpers::new("plant", &[cfg.rt.plant_core, cfg.rt.controller_core]);
+    if let Some(table) = &trust_table {
+        trust::spawn_watch(
+            &mut helpers,
+            instance,
+            binding.clone(),
+            table.clone(),
+            admitted.clone(),
+            foreign.clone(),
+        )?;
+    }
     // The cycle records go out from the recorder thread (its own node and publisher); the
     // hard thread only looks at who subscribes, before the loop.
     let cycle = ipc::cycle(&node, instance)?;
-    // The handover worker is spawned before this thread takes its core and SCHED_FIFO, so it
-    // inherits neither.
     let (plans_to_loop, plans) = std::sync::mpsc::sync_channel(1);
     let (events_to_worker, events) = std::sync::mpsc::sync_channel::<HandoverEvent>(16);
     let current_seq = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    let stop_worker = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let worker = std::thread::Builder::new().name("handover".into()).spawn({
+    helpers.spawn("handover", {
         let w = handover::Worker {
             instance: instance.to_owned(),
             period_s: cfg.r#loop.period_s,
             to_loop: plans_to_loop,
             from_loop: events,
             seq: current_seq.clone(),
-            stop: stop_worker.clone(),
-            loop_cores: vec![cfg.rt.plant_core, cfg.rt.controller_core],
+            stop: helpers.stop_flag().shared(),
             authority: binding.enabled().then(|| handover::Authority {
                 owner_token: binding.key.as_ref().map(|k| k.owner_token()),
                 admitted: admitted.clone(),
             }),
         };
-        move || w.run()
+        move |_| w.run()
     })?;
-    let _worker = StopOnDrop {
-        stop: stop_worker,
-        thread: Some(worker),
-    };
     // Which port may speak for which source; a helper thread tells the loop which ports left.
-    let (live_ports, stop_watch, watch) =
-        authority::spawn_watch(instance, vec![cfg.rt.plant_core, cfg.rt.controller_core])?;
-    let _watch = StopOnDrop {
-        stop: stop_watch,
-        thread: Some(watch),
-    };
+    let live_ports = authority::spawn_watch(&mut helpers, instance)?;
     let mut bindings = authority::Bindings::new();
-    // The recorder streams rows to disk from its own thread, spawned (like the worker) before
-    // this thread takes its core and SCHED_FIFO.
+    // The recorder streams rows to disk from its own helper thread.
     let lockstep = lockstep_mode(cfg);
     if let Some(dir) = out {
         std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
@@ -255,13 +225,9 @@ pub fn run(
     // start; `false`, or a dropped sender, means it never will.
     let (start_recorder, recorder_go) = std::sync::mpsc::sync_channel::<bool>(1);
     let (fan_out_ready, fan_out) = std::sync::mpsc::sync_channel(1);
-    let recorder_thread = std::thread::Builder::new().name("recorder".into()).spawn({
+    let recorder_thread = helpers.spawn("recorder", {
         let instance = instance.to_owned();
-        let loop_cores = vec![cfg.rt.plant_core, cfg.rt.controller_core];
-        move || {
-            if torqueloop_rt::host::keep_off(&loop_cores).is_err() {
-                torqueloop_rt::say!("plant: no core off the loop's for the recorder thread");
-            }
+        move |_| {
             let mut recorder = recorder;
             if recorder_go.recv() != Ok(true) {
                 return Ok(recorder);
@@ -529,9 +495,11 @@ pub fn run(
         .interrupted
         .store(interrupted, std::sync::atomic::Ordering::Relaxed);
     drop(recorded);
+    // The recorder ends once it has written what the loop handed it (its channel closed).
     let recorder = recorder_thread
         .join()
-        .map_err(|_| anyhow::anyhow!("the recorder thread panicked"))??;
+        .ok_or_else(|| anyhow::anyhow!("the recorder thread panicked"))??;
+    helpers.stop_all();
     if let Some(e) = failure {
         // Rows and plant.json (`complete: false`) are on disk; the report says it was cut short.
         recorder.abandon()?;

@@ -24,6 +24,7 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use torqueloop_proto::bind::{keyed_command_board_name, RunKey};
 use torqueloop_report::artifacts::{ForeignWriter, PlantFile};
+use torqueloop_rt::helpers::{HelperError, Helpers};
 use torqueloop_transport::{blackboard, PortId};
 
 /// How often the helper lists the boards' writers (a restarted controller is applied within
@@ -448,23 +449,18 @@ impl Watch {
     }
 }
 
-/// Starts the helper for `table`; returns its stop flag and handle. It keeps off `loop_cores`.
+/// Starts the `trust` helper for `table` among the plant's `helpers`.
 pub fn spawn_watch(
+    helpers: &mut Helpers,
     instance: &str,
     binding: Binding,
     table: Arc<TrustTable>,
     admitted: Admissions,
     foreign: Arc<Mutex<ForeignLog>>,
-    loop_cores: Vec<i64>,
-) -> std::io::Result<(Arc<AtomicBool>, std::thread::JoinHandle<()>)> {
-    let stop = Arc::new(AtomicBool::new(false));
+) -> Result<(), HelperError> {
     let instance = instance.to_owned();
-    let thread = std::thread::Builder::new().name("trust".into()).spawn({
-        let stop = stop.clone();
-        move || {
-            if torqueloop_rt::host::keep_off(&loop_cores).is_err() {
-                torqueloop_rt::say!("plant: no core off the loop's for the trust thread");
-            }
+    helpers.spawn("trust", {
+        move |stop| {
             let node = match torqueloop_proto::ipc::node(&instance, "torqueloop-plant-trust") {
                 Ok(n) => n,
                 Err(e) => {
@@ -489,13 +485,13 @@ pub fn spawn_watch(
                 node,
                 last_plain: Instant::now() - PLAIN_BOARD_PERIOD,
             };
-            while !stop.load(Ordering::Relaxed) {
+            while !stop.requested() {
                 w.poll();
                 std::thread::sleep(WATCH_PERIOD);
             }
         }
     })?;
-    Ok((stop, thread))
+    Ok(())
 }
 
 /// Peers for the start-up check of a bound plant: its controllers are the trusted boards of

@@ -139,6 +139,47 @@ pub fn keep_off(loop_cores: &[i64]) -> io::Result<bool> {
     set_affinity(&free).map(|()| true)
 }
 
+/// Reads what standard input holds within `timeout` into `buf`, unbuffered: `Ok(None)` when
+/// nothing came in time (so a helper can look at its stop flag between reads), `Ok(Some(0))`
+/// at its end.
+pub fn read_stdin_within(
+    buf: &mut [u8],
+    timeout: std::time::Duration,
+) -> io::Result<Option<usize>> {
+    let mut fd = libc::pollfd {
+        fd: libc::STDIN_FILENO,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ms = libc::c_int::try_from(timeout.as_millis()).unwrap_or(libc::c_int::MAX);
+    // SAFETY: `fd` is one valid, exclusively borrowed pollfd.
+    match unsafe { libc::poll(&mut fd, 1, ms) } {
+        0 => return Ok(None),
+        n if n < 0 => {
+            let e = io::Error::last_os_error();
+            return if e.kind() == io::ErrorKind::Interrupted {
+                Ok(None)
+            } else {
+                Err(e)
+            };
+        }
+        _ => {}
+    }
+    // SAFETY: `buf` is valid for writes of `buf.len()` bytes.
+    let n = unsafe { libc::read(libc::STDIN_FILENO, buf.as_mut_ptr().cast(), buf.len()) };
+    match usize::try_from(n) {
+        Ok(n) => Ok(Some(n)),
+        Err(_) => {
+            let e = io::Error::last_os_error();
+            if e.kind() == io::ErrorKind::Interrupted {
+                Ok(None)
+            } else {
+                Err(e)
+            }
+        }
+    }
+}
+
 /// CPU time this process has used so far (user + system, s).
 pub fn process_cpu_s() -> f64 {
     // SAFETY: an all-zero rusage is valid; getrusage fills it for RUSAGE_SELF.

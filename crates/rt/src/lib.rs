@@ -18,6 +18,9 @@
 //! [`process`] holds the launcher's child plumbing: children that die with it
 //! ([`process::die_with_parent`]) and the per-instance run lock ([`process::InstanceLock`]).
 //!
+//! [`helpers::Helpers`] owns a process's helper threads: spawned by name off the loop's cores,
+//! stopped and joined within a bound on every exit path.
+//!
 //! [`CountingAllocator`] lets each binary count the allocations its loop makes (none).
 //!
 //! Linux only.
@@ -25,6 +28,7 @@
 
 mod alloc;
 mod clock;
+pub mod helpers;
 pub mod host;
 pub mod process;
 mod setup;

@@ -5,12 +5,11 @@
 //! ```
 //!
 //! A line becomes the same request `torqueloop switch` sends; the answer is printed. This runs
-//! on its own thread with its own iceoryx2 node, never near the loop. The thread is never
-//! joined (a thread blocked reading stdin cannot be): the supervisor's exit ends it, so a stop
-//! never waits on it. The controller checks every request's bounds; a line is refused here
-//! already for what needs no period to know (`at=2^64 − 1`, a blend past the limit).
+//! on the supervisor's `commands` helper thread with its own iceoryx2 node, never near the
+//! loop; it reads stdin a tenth of a second at a time, so it stops when told (a request in
+//! flight finishes first). The controller checks every request's bounds; a line is refused
+//! here already for what needs no period to know (`at=2^64 − 1`, a blend past the limit).
 
-use std::io::BufRead;
 use std::time::{Duration, Instant};
 use torqueloop_config::limits;
 use torqueloop_control::Variant;
@@ -79,33 +78,61 @@ pub fn parse(line: &str) -> Result<Option<SwitchRequest>, String> {
     Ok(Some(request))
 }
 
-/// Reads requests from stdin until it closes, sends each and prints the answer; runs off the
-/// loop's cores (`loop_cores`, the configured `rt.*_core`).
-pub fn serve_stdin(instance: String, loop_cores: [i64; 2]) {
-    let _ = torqueloop_rt::host::keep_off(&loop_cores);
-    for line in std::io::stdin().lock().lines() {
-        let Ok(line) = line else { break };
-        let request = match parse(&line) {
-            Ok(Some(r)) => r,
+/// The longest line taken; a longer one is dropped, saying so.
+pub const MAX_LINE: usize = 64 * 1024;
+
+/// Reads requests from stdin until it closes or `stop`, sends each and prints the answer.
+pub fn serve_stdin(instance: &str, stop: &torqueloop_rt::helpers::StopFlag) {
+    let mut pending: Vec<u8> = Vec::new();
+    let mut buf = [0u8; 4096];
+    while !stop.requested() {
+        let read = torqueloop_rt::host::read_stdin_within(&mut buf, Duration::from_millis(100));
+        let ended = match read {
             Ok(None) => continue,
-            Err(e) => {
-                torqueloop_rt::say_out!("supervisor: {e}");
-                continue;
+            Ok(Some(0)) | Err(_) => true,
+            Ok(Some(n)) => {
+                pending.extend_from_slice(&buf[..n]);
+                false
             }
         };
-        let until = Instant::now() + Duration::from_secs(15);
-        match ipc::request_switch(&instance, "torqueloop-supervisor-switch", request, until) {
-            Ok(r) if r.accepted == 1 => torqueloop_rt::say_out!(
-                "supervisor: switch carried out at seq {} (requested at seq {})",
-                r.effective_seq,
-                r.requested_seq
-            ),
-            Ok(r) => torqueloop_rt::say_out!(
-                "supervisor: switch refused: {}",
-                get_text(&r.message, r.message_len)
-            ),
-            Err(e) => torqueloop_rt::say_out!("supervisor: switch not sent: {e}"),
+        while let Some(end) = pending.iter().position(|&b| b == b'\n') {
+            let line: Vec<u8> = pending.drain(..=end).collect();
+            serve_line(instance, String::from_utf8_lossy(&line).trim_end());
         }
+        if ended {
+            // The last line may end without a newline.
+            serve_line(instance, String::from_utf8_lossy(&pending).trim_end());
+            return;
+        }
+        if pending.len() > MAX_LINE {
+            torqueloop_rt::say_out!("supervisor: a line of over {MAX_LINE} bytes was dropped");
+            pending.clear();
+        }
+    }
+}
+
+/// Parses one line, sends its request and prints the answer.
+fn serve_line(instance: &str, line: &str) {
+    let request = match parse(line) {
+        Ok(Some(r)) => r,
+        Ok(None) => return,
+        Err(e) => {
+            torqueloop_rt::say_out!("supervisor: {e}");
+            return;
+        }
+    };
+    let until = Instant::now() + Duration::from_secs(15);
+    match ipc::request_switch(instance, "torqueloop-supervisor-switch", request, until) {
+        Ok(r) if r.accepted == 1 => torqueloop_rt::say_out!(
+            "supervisor: switch carried out at seq {} (requested at seq {})",
+            r.effective_seq,
+            r.requested_seq
+        ),
+        Ok(r) => torqueloop_rt::say_out!(
+            "supervisor: switch refused: {}",
+            get_text(&r.message, r.message_len)
+        ),
+        Err(e) => torqueloop_rt::say_out!("supervisor: switch not sent: {e}"),
     }
 }
 

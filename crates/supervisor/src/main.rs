@@ -23,12 +23,16 @@ fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let cfg = args.config.load()?;
     let shutdown = torqueloop_rt::Shutdown::install()?;
-    // Swap requests typed on stdin (`switch spdhc at=4000`); a closed stdin ends the thread.
+    // The helpers (docs/architecture.md, "Helpers"): swap requests typed on stdin (`switch
+    // spdhc at=4000`); a closed stdin ends the thread, and so does the end of the supervisor.
+    let mut helpers = torqueloop_rt::helpers::Helpers::new(
+        "supervisor",
+        &[cfg.rt.plant_core, cfg.rt.controller_core],
+    );
     let instance = cfg.ipc.instance.clone();
-    let loop_cores = [cfg.rt.plant_core, cfg.rt.controller_core];
-    std::thread::Builder::new()
-        .name("commands".into())
-        .spawn(move || torqueloop_supervisor::commands::serve_stdin(instance, loop_cores))?;
+    helpers.spawn("commands", move |stop| {
+        torqueloop_supervisor::commands::serve_stdin(&instance, &stop)
+    })?;
     torqueloop_supervisor::run(
         &cfg,
         &shutdown,

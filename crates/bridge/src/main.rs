@@ -279,7 +279,7 @@ fn serve(a: &ServeArgs) -> anyhow::Result<ExitCode> {
         },
         rate_hz: a.rate,
         instances: Filter::new(a.instances.clone()),
-        loop_cores: vec![cfg.rt.plant_core, cfg.rt.controller_core],
+        loop_cores: cfg.loop_cores().to_vec(),
         default_period_s: cfg.r#loop.period_s,
         scan_every: Duration::from_secs(1),
         quiet: a.quiet,

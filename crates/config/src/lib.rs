@@ -84,6 +84,24 @@ pub const MAX_CONFIG_BYTES: u64 = 1024 * 1024;
 /// the magnitudes that make plots and reports meaningless.
 pub const MAX_INITIAL_STATE: f64 = 1000.0;
 
+/// The loop's times, resolved once from the configuration, in ns: the hard paths, the
+/// offline simulation, replay and the report all read these, never the f64 seconds, so every
+/// one of them rounds alike.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Timing {
+    /// The sample period: `loop.period_s`, rounded to the ns.
+    pub period_ns: u64,
+    /// A cycle whose command comes later than this after its tick misses its deadline:
+    /// `loop.period_s × plant.deadline_fraction`.
+    pub deadline_ns: u64,
+    /// How long a lockstep plant waits for a command: `ipc.lockstep_timeout_s`.
+    pub lockstep_timeout_ns: u64,
+    /// How long the plant waits for its peers before the loop: `ipc.startup_timeout_s`.
+    pub startup_timeout_ns: u64,
+    /// How long before the next sample a hybrid wait stops sleeping: `ipc.hybrid_margin_us`.
+    pub hybrid_margin_ns: u64,
+}
+
 impl Config {
     /// Reads `path`, applies `overrides` (`section.key=value`, in order) and validates.
     pub fn load(path: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
@@ -165,6 +183,23 @@ impl Config {
     /// launcher hands its children).
     pub fn to_toml(&self) -> Result<String, toml::ser::Error> {
         toml::to_string(self)
+    }
+
+    /// The loop's times in ns, resolved once (see [`Timing`]).
+    pub fn timing(&self) -> Timing {
+        Timing {
+            period_ns: (self.r#loop.period_s * 1e9).round() as u64,
+            deadline_ns: (self.r#loop.period_s * self.plant.deadline_fraction * 1e9) as u64,
+            lockstep_timeout_ns: (self.ipc.lockstep_timeout_s * 1e9) as u64,
+            startup_timeout_ns: (self.ipc.startup_timeout_s * 1e9) as u64,
+            hybrid_margin_ns: self.ipc.hybrid_margin_us.saturating_mul(1000),
+        }
+    }
+
+    /// The cores the loop's two hard threads are pinned to (`rt.plant_core`,
+    /// `rt.controller_core`; negative: not pinned), which every helper keeps off.
+    pub fn loop_cores(&self) -> [i64; 2] {
+        [self.rt.plant_core, self.rt.controller_core]
     }
 
     /// Control instants in one run: round(duration / period); `u64::MAX` for
@@ -337,5 +372,36 @@ impl ControllerSection {
                 theta_hat0: arr(&spec.theta_hat0),
             },
         }
+    }
+}
+
+#[cfg(test)]
+mod timing_tests {
+    use super::*;
+
+    #[test]
+    fn the_loop_times_are_the_configured_seconds_in_ns_rounded_once() {
+        let cfg = Config::default();
+        assert_eq!(
+            cfg.timing(),
+            Timing {
+                period_ns: 2_500_000,
+                deadline_ns: 1_250_000,
+                lockstep_timeout_ns: 5_000_000_000,
+                startup_timeout_ns: 10_000_000_000,
+                hybrid_margin_ns: 200_000,
+            }
+        );
+        assert_eq!(
+            cfg.loop_cores(),
+            [cfg.rt.plant_core, cfg.rt.controller_core]
+        );
+        // A period that is not a whole number of ns rounds to the nearest, as the recorder's
+        // log times and the report's expected ticks always did.
+        let mut odd = Config::default();
+        odd.r#loop.period_s = 1.0 / 3000.0;
+        assert_eq!(odd.timing().period_ns, 333_333);
+        odd.r#loop.period_s = 2.0 / 3000.0;
+        assert_eq!(odd.timing().period_ns, 666_667);
     }
 }

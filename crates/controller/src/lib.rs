@@ -156,7 +156,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     // ready laws reach the loop through a one-slot channel, and the loop sends back what each
     // swap did. The status thread publishes the statuses the hard thread hands it, so a
     // monitor joining or leaving the status service costs the hard thread nothing.
-    let mut helpers = Helpers::new("controller", &[cfg.rt.plant_core, cfg.rt.controller_core]);
+    let mut helpers = Helpers::new("controller", &cfg.loop_cores());
     let (to_loop, swap_requests) =
         std::sync::mpsc::sync_channel::<torqueloop_cycle::swap::PendingSwap>(1);
     let (swap_done, from_loop) = std::sync::mpsc::sync_channel::<SwapEvent>(16);
@@ -260,8 +260,8 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     // A standby steps its law only once its estimate is the incumbent's (follow.rs).
     let mut follow = follow::Follow::new(role.standby);
 
-    let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
-    let margin_ns = cfg.ipc.hybrid_margin_us * 1000;
+    let timing = cfg.timing();
+    let (period_ns, margin_ns) = (timing.period_ns, timing.hybrid_margin_ns);
     let mut swaps: Vec<SwapEvent> = Vec::with_capacity(cycle.schedule_len() + 1024);
     let mut last_sample_ns = 0u64;
     let mut lockstep = false;

@@ -275,7 +275,7 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
     let mut plant = PlantCycle::new(cfg);
     let mut controller = ControllerCycle::new(cfg, active, false)?;
     let cycles = cfg.cycles();
-    let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
+    let period_ns = cfg.timing().period_ns;
     // `cycles` is u64::MAX for a run until stopped: never a size to allocate by.
     let mut samples = Vec::with_capacity(cycles.min(1 << 20) as usize);
     let mut swaps = Vec::new();

@@ -17,7 +17,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use torqueloop_config::limits;
 use torqueloop_proto::{
-    ipc, notice_kind, put_text, HandoverRequest, HandoverResponse, SwapNotice, LAYOUT_VERSION,
+    ipc, put_text, HandoverRequest, HandoverResponse, SwapNotice, LAYOUT_VERSION,
 };
 use torqueloop_rt::monotonic_ns;
 
@@ -98,11 +98,7 @@ pub fn unauthorised(req: &HandoverRequest, authority: &Authority) -> Option<Stri
 /// The notice of `e` (`latency_ns` from the request, 0 for a fallback).
 fn notice(e: &HandoverEvent, latency_ns: u64) -> SwapNotice {
     let mut n = SwapNotice {
-        kind: if e.kind == "fallback" {
-            notice_kind::FALLBACK
-        } else {
-            notice_kind::HANDOVER
-        },
+        kind: e.kind.to_wire(),
         requested_seq: e.requested_seq,
         effective_seq: e.effective_seq.unwrap_or(u64::MAX),
         latency_ns,

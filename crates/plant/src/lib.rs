@@ -29,7 +29,7 @@ use sources::{HandoverEvent, Sources};
 use std::path::Path;
 use torqueloop_config::{Config, RunMode, WaitStrategy};
 use torqueloop_cycle::{PlantCycle, PlantStep, Stamps, Verdict};
-use torqueloop_proto::{cycle_flags, ipc, nodes};
+use torqueloop_proto::{cycle_flags, ipc, nodes, NoticeKind};
 use torqueloop_rt::helpers::Helpers;
 use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
 use torqueloop_transport::{
@@ -98,7 +98,7 @@ fn lockstep_mode(cfg: &Config) -> bool {
 /// policy and priority, already applied to this thread) doing nothing else, for
 /// `plant.baseline_s`. The ticks go to `baseline.csv`; the report compares them with the loop's.
 fn run_baseline(cfg: &Config, shutdown: &Shutdown, out: Option<&Path>) -> anyhow::Result<()> {
-    let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
+    let period_ns = cfg.timing().period_ns;
     let ticks = (cfg.plant.baseline_s / cfg.r#loop.period_s).round() as usize;
     let mut recorded: Vec<(u64, u64)> = Vec::with_capacity(ticks);
     torqueloop_rt::say!(
@@ -168,7 +168,7 @@ pub fn run(
     // The helpers (docs/architecture.md, "Helpers"): spawned before this thread takes its core
     // and SCHED_FIFO, off the loop's cores, stopped and joined on every way out of this
     // function — the trust watch, the handover worker, the port watch and the recorder.
-    let mut helpers = Helpers::new("plant", &[cfg.rt.plant_core, cfg.rt.controller_core]);
+    let mut helpers = Helpers::new("plant", &cfg.loop_cores());
     if let Some(table) = &trust_table {
         trust::spawn_watch(
             &mut helpers,
@@ -250,7 +250,7 @@ pub fn run(
 
     // Wait for a controller (and the supervisor, when the launcher asks), so that no cycle is
     // published into the void.
-    let startup_deadline = monotonic_ns() + (cfg.ipc.startup_timeout_s * 1e9) as u64;
+    let startup_deadline = monotonic_ns() + cfg.timing().startup_timeout_ns;
     loop {
         let mut peers = startup::Peers {
             controllers: command_rx.writers(),
@@ -297,9 +297,9 @@ pub fn run(
         Err(_) => bail!("the recorder thread stopped before it could publish cycle records"),
     }
 
-    let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
-    let deadline_ns = (cfg.r#loop.period_s * cfg.plant.deadline_fraction * 1e9) as u64;
-    let lockstep_timeout_ns = (cfg.ipc.lockstep_timeout_s * 1e9) as u64;
+    let timing = cfg.timing();
+    let (period_ns, deadline_ns) = (timing.period_ns, timing.deadline_ns);
+    let lockstep_timeout_ns = timing.lockstep_timeout_ns;
     let cycles = cfg.cycles();
     let mut sources = Sources::new(cfg.ipc.active_source, sources::HandoverRules::of(cfg));
 
@@ -354,7 +354,7 @@ pub fn run(
             if let Err(why) = sources.offer(plan) {
                 let refusal = HandoverEvent {
                     id: plan.id,
-                    kind: "handover",
+                    kind: NoticeKind::Handover,
                     from_source: sources.active(),
                     to_source: plan.to_source,
                     requested_seq: plan.requested_seq,
@@ -435,7 +435,7 @@ pub fn run(
         let mut source_change = 0;
         if let Some(e) = event {
             if e.refused.is_none() {
-                source_change = if e.kind == "fallback" {
+                source_change = if e.kind == NoticeKind::Fallback {
                     cycle_flags::FALLBACK
                 } else {
                     cycle_flags::HANDOVER

@@ -301,7 +301,7 @@ fn uncontrolled_cause(rejected: u32) -> String {
 pub fn handover_row(e: &HandoverEvent) -> HandoverRow {
     HandoverRow {
         id: e.id,
-        kind: e.kind.to_owned(),
+        kind: e.kind.name().to_owned(),
         from_source: e.from_source,
         to_source: e.to_source,
         requested_seq: e.requested_seq,

@@ -102,7 +102,7 @@ impl Recording {
             writer,
             stages: CycleStages::new(period_s),
             period_s,
-            period_ns: (period_s * 1e9).round() as u64,
+            period_ns: cfg.timing().period_ns,
             base_ns,
             interval_cycles: ((1.0 / period_s).round() as u64).max(1),
             interval_seq: 0,

@@ -13,7 +13,7 @@
 //! gathers their commands until the deadline, and lets [`Sources::decide`] pick. Nothing here
 //! allocates.
 
-use torqueloop_proto::{command_flags, TorqueCommand};
+use torqueloop_proto::{command_flags, NoticeKind, TorqueCommand};
 
 /// What a new source must have shown before a handover makes it active.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -132,13 +132,19 @@ pub struct HandoverPlan {
     pub requested_seq: u64,
 }
 
+/// A notice kind as its name (`handover`, `fallback`).
+fn kind_name<S: serde::Serializer>(kind: &NoticeKind, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(kind.name())
+}
+
 /// What happened to a handover, or a fallback.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct HandoverEvent {
     /// The plan's id (0 for a fallback).
     pub id: u64,
-    /// `handover` or `fallback`.
-    pub kind: &'static str,
+    /// A handover or a fallback (serialised by its name).
+    #[serde(serialize_with = "kind_name")]
+    pub kind: NoticeKind,
     /// The source that was active.
     pub from_source: u32,
     /// The source asked for (handover) or fallen back to (fallback).
@@ -351,7 +357,7 @@ impl Sources {
                 let proven = run >= u64::from(self.rules.min_valid);
                 let refusal = |why: Refusal, bump: Option<[f64; 2]>, active: u32| HandoverEvent {
                     id: p.id,
-                    kind: "handover",
+                    kind: NoticeKind::Handover,
                     from_source: active,
                     to_source: p.to_source,
                     requested_seq: p.requested_seq,
@@ -374,7 +380,7 @@ impl Sources {
                 if let (Some(new), Some(_), true) = (primary, secondary, proven) {
                     let event = HandoverEvent {
                         id: p.id,
-                        kind: "handover",
+                        kind: NoticeKind::Handover,
                         from_source: self.active,
                         to_source: p.to_source,
                         requested_seq: p.requested_seq,
@@ -413,7 +419,7 @@ impl Sources {
                 (None, Some(backup_cmd), Some(backup)) => {
                     let event = HandoverEvent {
                         id: 0,
-                        kind: "fallback",
+                        kind: NoticeKind::Fallback,
                         from_source: self.active,
                         to_source: backup,
                         requested_seq: seq,
@@ -523,7 +529,10 @@ mod tests {
         let (applied, event) = s.decide(11, None, Some(cmd(1, 11, 3.0)));
         assert_eq!(applied.unwrap().source_id, 1);
         let e = event.unwrap();
-        assert_eq!((e.kind, e.from_source, e.to_source), ("fallback", 2, 1));
+        assert_eq!(
+            (e.kind, e.from_source, e.to_source),
+            (NoticeKind::Fallback, 2, 1)
+        );
         assert_eq!((s.active(), s.backup()), (1, Some(2)));
         // Neither answering: nothing to apply (the board holds, then goes to zero torque).
         assert_eq!(s.decide(12, None, None), (None, None));

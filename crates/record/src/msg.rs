@@ -718,12 +718,7 @@ pub struct EventMsg {
 
 impl From<&SwapNotice> for EventMsg {
     fn from(n: &SwapNotice) -> Self {
-        let kind = match NoticeKind::from_wire(n.kind) {
-            Some(NoticeKind::Swap) => "swap",
-            Some(NoticeKind::Handover) => "handover",
-            Some(NoticeKind::Fallback) => "fallback",
-            None => "—",
-        };
+        let kind = NoticeKind::from_wire(n.kind).map_or("—", NoticeKind::name);
         let accepted = n.accepted != 0;
         Self {
             kind: Cow::Borrowed(kind),

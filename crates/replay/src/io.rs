@@ -5,6 +5,7 @@ use serde::Serialize;
 use std::path::Path;
 use std::sync::OnceLock;
 use std::time::Instant;
+use torqueloop_config::Timing;
 use torqueloop_record::{
     build_identity, decode, metadata, status_topic, EventMsg, McapWriter, RecordError,
     RecordOptions, Recordable, RecordingReader, Route, SensorMsg, StatusStep, BUILD_METADATA,
@@ -110,6 +111,7 @@ pub fn check_output(output: &Path, input: &Path) -> Result<(), ReplayError> {
 /// that fails leaves no half file, and an earlier file of that name stays until then.
 pub struct ReplayWriter {
     writer: McapWriter,
+    timing: Timing,
     period_s: f64,
     base_ns: u64,
     partial: std::path::PathBuf,
@@ -127,10 +129,11 @@ impl Drop for ReplayWriter {
 }
 
 impl ReplayWriter {
-    /// Creates `path` for a replay of a run with period `period_s` whose recording's first log
-    /// time was `base_ns`; `about` goes into its metadata.
+    /// Creates `path` for a replay of a run with the loop times `timing` and period `period_s`
+    /// whose recording's first log time was `base_ns`; `about` goes into its metadata.
     pub fn create(
         path: &Path,
+        timing: Timing,
         period_s: f64,
         base_ns: u64,
         about: std::collections::BTreeMap<String, String>,
@@ -145,6 +148,7 @@ impl ReplayWriter {
         writer.metadata("replay", about)?;
         Ok(Self {
             writer,
+            timing,
             period_s,
             base_ns,
             partial,
@@ -167,7 +171,10 @@ impl ReplayWriter {
             recorded_u: recorded,
             du: recorded.map(|r| [u[0] - r[0], u[1] - r[1]]),
         };
-        let log_time = self.base_ns + (seq as f64 * self.period_s * 1e9).round() as u64;
+        // The recorder's own log time for this seq (crates/plant/src/recording.rs).
+        let log_time = self
+            .base_ns
+            .saturating_add(seq.saturating_mul(self.timing.period_ns));
         self.writer.record(log_time, &msg)?;
         Ok(())
     }
@@ -260,6 +267,7 @@ pub fn replay_file(path: &Path, options: &ReplayOptions) -> Result<ReplayReport,
         .collect();
         replayer.write_to(ReplayWriter::create(
             out,
+            replayer.config().timing(),
             period_s,
             base_ns.unwrap_or(0),
             about,

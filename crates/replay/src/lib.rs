@@ -507,7 +507,7 @@ impl Replayer {
             return;
         };
         let active = self.source;
-        let period_ns = (self.cfg.r#loop.period_s * 1e9).round() as u64;
+        let period_ns = self.cfg.timing().period_ns;
         while self.next_sim_seq <= seq {
             let k = self.next_sim_seq;
             let sample = plant.measure(k, k * period_ns, active);

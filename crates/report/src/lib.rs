@@ -689,8 +689,9 @@ mod wake_tests {
 /// cycles, and the bump per joint in µN·m (HdrHistograms hold integers), from the `swaps` list
 /// of a report. Fallbacks are counted apart: nobody asked for them.
 pub fn swap_stats(swaps: &[serde_json::Value]) -> serde_json::Value {
-    let (fallbacks, swaps): (Vec<&serde_json::Value>, Vec<&serde_json::Value>) =
-        swaps.iter().partition(|s| s["kind"] == "fallback");
+    let (fallbacks, swaps): (Vec<&serde_json::Value>, Vec<&serde_json::Value>) = swaps
+        .iter()
+        .partition(|s| s["kind"] == torqueloop_proto::NoticeKind::Fallback.name());
     let mut latency = histogram();
     let mut bump = [histogram(), histogram()];
     let mut carried = 0u64;

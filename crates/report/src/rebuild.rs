@@ -149,7 +149,7 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         .collect();
     let cycles_path = dir.join(CYCLES_CSV);
     if cycles_path.is_file() {
-        let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
+        let period_ns = cfg.timing().period_ns;
         let mut counts = LoopCounts::default();
         let mut stages = StageHistograms::new();
         let mut timing = WakeTimingBuilder::new(period_ns);
@@ -190,7 +190,7 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         report.insert("latency_ns".into(), json!(latency));
         let baseline_path = dir.join(BASELINE_CSV);
         if baseline_path.is_file() {
-            let deadline_ns = (cfg.r#loop.period_s * cfg.plant.deadline_fraction * 1e9) as u64;
+            let deadline_ns = cfg.timing().deadline_ns;
             let mut base = WakeTimingBuilder::new(period_ns);
             for row in read_csv::<BaselineRow>(&baseline_path)? {
                 let row = row?;

@@ -25,10 +25,7 @@ fn run() -> anyhow::Result<()> {
     let shutdown = torqueloop_rt::Shutdown::install()?;
     // The helpers (docs/architecture.md, "Helpers"): swap requests typed on stdin (`switch
     // spdhc at=4000`); a closed stdin ends the thread, and so does the end of the supervisor.
-    let mut helpers = torqueloop_rt::helpers::Helpers::new(
-        "supervisor",
-        &[cfg.rt.plant_core, cfg.rt.controller_core],
-    );
+    let mut helpers = torqueloop_rt::helpers::Helpers::new("supervisor", &cfg.loop_cores());
     let instance = cfg.ipc.instance.clone();
     helpers.spawn("commands", move |stop| {
         torqueloop_supervisor::commands::serve_stdin(&instance, &stop)

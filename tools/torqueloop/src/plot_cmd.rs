@@ -44,11 +44,11 @@ pub fn draw(dir: &Path, stages: &[Stage]) -> anyhow::Result<Vec<PathBuf>> {
     let cycles = dir.join("cycles.csv");
     if cycles.is_file() {
         let records = torqueloop_report::read_cycles_csv(&cycles)?;
-        let period_ns = (cfg.r#loop.period_s * 1e9).round() as u64;
+        let period_ns = cfg.timing().period_ns;
         let hist = torqueloop_report::stage_histograms(&records);
         let baseline = dir.join("baseline.csv");
         let base = if baseline.is_file() {
-            let deadline = (cfg.r#loop.period_s * cfg.plant.deadline_fraction * 1e9) as u64;
+            let deadline = cfg.timing().deadline_ns;
             Some(WakeTiming::of_ticks(
                 &torqueloop_report::read_baseline_csv(&baseline)?,
                 period_ns,

@@ -1,7 +1,7 @@
 """The numbers of torqueloop's wire protocol (docs/protocol.md), as the Rust side defines them.
 
-Everything here mirrors ``crates/proto`` (``wire.rs``, ``flags.rs``, ``services.rs``) and
-``crates/control/src/law.rs``; ``python3 -m torqueloop_client.layout_check FILE`` compares it
+Everything here mirrors ``crates/core/wire`` (``wire.rs``, ``flags.rs``), ``crates/io/proto`` (``services.rs``) and
+``crates/core/control/src/law.rs``; ``python3 -m torqueloop_client.layout_check FILE`` compares it
 with what the Rust code exports (``tests/tests/python_client.rs`` runs it), so it cannot drift
 silently.
 """
@@ -48,7 +48,7 @@ EXTERNAL_VARIANT_NAME = "external"
 #: torqueloop's own laws by wire id (``Variant::ALL``; the index is the wire id).
 VARIANTS = ("spsd", "spd", "spdhc", "spsd-exact", "spd-exact", "spdhc-exact", "de99")
 
-#: Defaults a client needs (``crates/config``): this controller's source id and the source
+#: Defaults a client needs (``crates/core/config``): this controller's source id and the source
 #: the plant applies at start (``ipc.source_id``, ``ipc.active_source``), the period
 #: (``loop.period_s``), the instance (``ipc.instance``).
 DEFAULT_SOURCE_ID = 1

@@ -1,4 +1,4 @@
-"""iceoryx2 set-up as the Rust processes do it (``crates/proto/src/ipc.rs``): the instance's
+"""iceoryx2 set-up as the Rust processes do it (``crates/io/proto/src/ipc.rs``): the instance's
 configuration (file prefix ``tl_<instance>_``), nodes, and publish-subscribe services opened
 or created with exactly the Rust side's limits."""
 

@@ -1,4 +1,4 @@
-"""The wire types of ``crates/proto/src/wire.rs`` as ctypes structures.
+"""The wire types of ``crates/core/wire/src/wire.rs`` as ctypes structures.
 
 Each is ``#[repr(C)]`` little-endian on the Rust side, 8-byte aligned and without padding;
 iceoryx2 matches a service's payload by ``type_name()``, size and alignment, so these

@@ -23,6 +23,7 @@ use serde_json::Value;
 use std::path::PathBuf;
 use std::process::Command;
 use std::sync::atomic::{AtomicU64, Ordering};
+use torqueloop_proto::NoticeKind;
 use torqueloop_rt::monotonic_ns;
 
 mod bind;
@@ -645,7 +646,7 @@ fn handover_run(
         .as_array()
         .into_iter()
         .flatten()
-        .filter(|e| e["kind"] == "handover")
+        .filter(|e| e["kind"] == NoticeKind::Handover.name())
         .filter_map(|e| e["effective_seq"].as_u64().or(e["requested_seq"].as_u64()))
         .collect();
     let misses_near_requests = records
@@ -692,7 +693,11 @@ fn handovers(count: u32) -> anyhow::Result<()> {
             run.misses_near_requests,
             j["handovers"]
                 .as_array()
-                .map_or(0, |h| h.iter().filter(|e| e["kind"] == "fallback").count()),
+                .map_or(0, |h| {
+                    h.iter()
+                        .filter(|e| e["kind"] == NoticeKind::Fallback.name())
+                        .count()
+                }),
             j["rejected_commands"],
         );
     }

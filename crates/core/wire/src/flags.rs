@@ -282,6 +282,13 @@ impl NoticeKind {
         }
     }
 
+    /// The kind named `name` ([`NoticeKind::name`]); `None` for any other text.
+    pub fn from_name(name: &str) -> Option<Self> {
+        [Self::Swap, Self::Handover, Self::Fallback]
+            .into_iter()
+            .find(|k| k.name() == name)
+    }
+
     /// Its name: `swap`, `handover` or `fallback`.
     pub const fn name(self) -> &'static str {
         match self {
@@ -417,5 +424,9 @@ mod tests {
             ..Default::default()
         };
         assert_eq!(notice.kind().map(NoticeKind::name), Some("fallback"));
+        for kind in [NoticeKind::Swap, NoticeKind::Handover, NoticeKind::Fallback] {
+            assert_eq!(NoticeKind::from_name(kind.name()), Some(kind));
+        }
+        assert_eq!(NoticeKind::from_name("swaps"), None);
     }
 }

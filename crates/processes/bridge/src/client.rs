@@ -17,6 +17,7 @@ use serde_json::Value;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 use torqueloop_proto::request::{handover_answer, switch_answer};
+use torqueloop_proto::NoticeKind;
 use zenoh::query::{ConsolidationMode, QueryTarget};
 use zenoh::Wait;
 
@@ -430,34 +431,36 @@ pub fn fleet(conn: &Connection, json: bool, timeout: Duration) -> anyhow::Result
 
 /// One event as text.
 pub fn event_text(host: &str, instance: &str, e: &Value) -> String {
-    let what = match (e["kind"].as_str(), e["accepted"].as_bool()) {
-        (Some("swap"), Some(true)) => format!(
+    let kind = e["kind"].as_str().and_then(NoticeKind::from_name);
+    let what = match (kind, e["accepted"].as_bool()) {
+        (Some(NoticeKind::Swap), Some(true)) => format!(
             "swap of source {} to {}, effective at seq {} (requested at {})",
             e["to_source"],
             e["variant"].as_str().unwrap_or("?"),
             e["effective_seq"],
             e["requested_seq"]
         ),
-        (Some("swap"), _) => format!(
+        (Some(NoticeKind::Swap), _) => format!(
             "swap of source {} to {} refused: {}",
             e["to_source"],
             e["variant"].as_str().unwrap_or("?"),
             e["message"].as_str().unwrap_or("")
         ),
-        (Some("handover"), Some(true)) => format!(
+        (Some(NoticeKind::Handover), Some(true)) => format!(
             "handover {} → {}, effective at seq {}",
             e["from_source"], e["to_source"], e["effective_seq"]
         ),
-        (Some("handover"), _) => format!(
+        (Some(NoticeKind::Handover), _) => format!(
             "handover {} → {} refused: {}",
             e["from_source"],
             e["to_source"],
             e["message"].as_str().unwrap_or("")
         ),
-        _ => format!(
+        (Some(NoticeKind::Fallback), _) => format!(
             "fallback: source {} missed its deadline, source {} is active",
             e["from_source"], e["to_source"]
         ),
+        (None, _) => format!("an event of kind {} (unknown to this build)", e["kind"]),
     };
     let past = if e["past"].as_bool() == Some(true) {
         " (before the bridge started)"

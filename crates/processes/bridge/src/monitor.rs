@@ -11,7 +11,7 @@ use hdrhistogram::Histogram;
 use serde_json::{json, Value};
 use torqueloop_control::Variant;
 use torqueloop_proto::{
-    cycle_flags, get_text, notice_kind, ControllerStatus, CycleRecord, SwapNotice,
+    cycle_flags, get_text, ControllerStatus, CycleRecord, NoticeKind, SwapNotice,
 };
 use torqueloop_report::{histogram, record, LoopCounts, Percentiles, Stage};
 
@@ -81,11 +81,8 @@ pub fn status_json(s: &ControllerStatus) -> Value {
 /// One swap, handover or fallback notice. `past`: it was in the publisher's history when the
 /// bridge subscribed (it happened before, not now).
 pub fn notice_json(n: &SwapNotice, past: bool) -> Value {
-    let kind = match n.kind {
-        notice_kind::SWAP => "swap",
-        notice_kind::HANDOVER => "handover",
-        _ => "fallback",
-    };
+    // A kind this build does not know is said as such, never taken for another.
+    let kind = n.kind().map_or("unknown", NoticeKind::name);
     let accepted = n.accepted == 1;
     json!({
         "kind": kind,
@@ -241,6 +238,7 @@ pub fn gone_json(host: &str, instance: &str, unix_ms: u64) -> Value {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use torqueloop_proto::notice_kind;
 
     fn rec(seq: u64) -> CycleRecord {
         let ideal = seq * 2_500_000;
@@ -312,5 +310,14 @@ mod tests {
         assert_eq!(j["past"], true);
         assert_eq!(variant_name(u32::MAX), "none");
         assert_eq!(variant_name(99), "—");
+        // A kind this build does not know is not taken for a fallback.
+        let n = SwapNotice {
+            kind: 7,
+            ..Default::default()
+        };
+        let j = notice_json(&n, false);
+        assert_eq!(j["kind"], "unknown");
+        let text = crate::client::event_text("h", "i", &j);
+        assert!(text.contains("unknown to this build"), "{text}");
     }
 }

@@ -78,35 +78,69 @@ pub fn parse(line: &str) -> Result<Option<SwitchRequest>, String> {
     Ok(Some(request))
 }
 
-/// The longest line taken; a longer one is dropped, saying so.
+/// The longest line taken; a longer one is dropped whole, saying so.
 pub const MAX_LINE: usize = 64 * 1024;
+
+/// Splits the bytes read into lines of at most [`MAX_LINE`] bytes; a longer line is dropped
+/// whole (up to its newline) and counted.
+#[derive(Debug, Default)]
+pub struct Lines {
+    pending: Vec<u8>,
+    skipping: bool,
+    /// Lines dropped for their length.
+    pub dropped: u64,
+}
+
+impl Lines {
+    /// Takes `bytes`; calls `each` with every line they complete (without its line end).
+    pub fn push(&mut self, bytes: &[u8], mut each: impl FnMut(&str)) {
+        for &b in bytes {
+            if b == b'\n' {
+                if !self.skipping {
+                    each(String::from_utf8_lossy(&self.pending).trim_end());
+                }
+                self.pending.clear();
+                self.skipping = false;
+            } else if self.skipping {
+            } else if self.pending.len() == MAX_LINE {
+                self.pending.clear();
+                self.skipping = true;
+                self.dropped += 1;
+            } else {
+                self.pending.push(b);
+            }
+        }
+    }
+
+    /// The input ended: calls `each` with its last line if that had no newline.
+    pub fn finish(&mut self, mut each: impl FnMut(&str)) {
+        if !self.skipping && !self.pending.is_empty() {
+            each(String::from_utf8_lossy(&self.pending).trim_end());
+        }
+        self.pending.clear();
+    }
+}
 
 /// Reads requests from stdin until it closes or `stop`, sends each and prints the answer.
 pub fn serve_stdin(instance: &str, stop: &torqueloop_rt::helpers::StopFlag) {
-    let mut pending: Vec<u8> = Vec::new();
+    let mut lines = Lines::default();
     let mut buf = [0u8; 4096];
     while !stop.requested() {
-        let read = torqueloop_rt::host::read_stdin_within(&mut buf, Duration::from_millis(100));
-        let ended = match read {
-            Ok(None) => continue,
-            Ok(Some(0)) | Err(_) => true,
-            Ok(Some(n)) => {
-                pending.extend_from_slice(&buf[..n]);
-                false
+        match torqueloop_rt::host::read_stdin_within(&mut buf, Duration::from_millis(100)) {
+            Ok(None) => {}
+            Ok(Some(0)) | Err(_) => {
+                lines.finish(|line| serve_line(instance, line));
+                return;
             }
-        };
-        while let Some(end) = pending.iter().position(|&b| b == b'\n') {
-            let line: Vec<u8> = pending.drain(..=end).collect();
-            serve_line(instance, String::from_utf8_lossy(&line).trim_end());
-        }
-        if ended {
-            // The last line may end without a newline.
-            serve_line(instance, String::from_utf8_lossy(&pending).trim_end());
-            return;
-        }
-        if pending.len() > MAX_LINE {
-            torqueloop_rt::say_out!("supervisor: a line of over {MAX_LINE} bytes was dropped");
-            pending.clear();
+            Ok(Some(n)) => {
+                let dropped = lines.dropped;
+                lines.push(&buf[..n], |line| serve_line(instance, line));
+                if lines.dropped > dropped {
+                    torqueloop_rt::say_out!(
+                        "supervisor: a line of over {MAX_LINE} bytes was dropped"
+                    );
+                }
+            }
         }
     }
 }
@@ -154,6 +188,25 @@ mod tests {
         let next = parse("  switch de99 ").unwrap().unwrap();
         assert_eq!(next.at_seq, u64::MAX, "the next cycle");
         assert!(parse("   ").unwrap().is_none());
+    }
+
+    #[test]
+    fn input_is_split_into_lines_and_an_overlong_one_is_dropped_whole() {
+        let mut lines = Lines::default();
+        let mut got = Vec::new();
+        lines.push(b"switch spd\r\nswi", |l| got.push(l.to_owned()));
+        lines.push(b"tch spdhc\n", |l| got.push(l.to_owned()));
+        assert_eq!(got, ["switch spd", "switch spdhc"]);
+        got.clear();
+        let long = vec![b'x'; MAX_LINE + 10];
+        lines.push(&long, |l| got.push(l.to_owned()));
+        lines.push(b"still the long one\nswitch spsd\nlast", |l| {
+            got.push(l.to_owned())
+        });
+        assert_eq!(got, ["switch spsd"]);
+        assert_eq!(lines.dropped, 1);
+        lines.finish(|l| got.push(l.to_owned()));
+        assert_eq!(got, ["switch spsd", "last"]);
     }
 
     #[test]

@@ -25,8 +25,7 @@
 use crate::sim_cmd::ConfigArgs;
 use anyhow::{bail, Context};
 use clap::{Args, ValueEnum};
-use serde::Serialize;
-use serde_json::{json, Map, Value};
+use serde_json::{json, Value};
 use std::fs;
 use std::io::{BufRead, Write};
 use std::os::unix::process::CommandExt;
@@ -38,6 +37,9 @@ use torqueloop_proto::nodes;
 use torqueloop_report::artifacts::{
     read_json_if_present, ControllerFile, PlantFile, SupervisorFile, CONTROLLER_JSON, PLANT_JSON,
     SUPERVISOR_JSON,
+};
+use torqueloop_report::run_report::{
+    Launched, LoopAllocations, PlantEnd, Restart as RestartRecord, RunReport,
 };
 use torqueloop_rt::process::{die_with_parent, InstanceLock, LockError};
 use torqueloop_rt::{signal_process, Shutdown};
@@ -139,25 +141,6 @@ pub enum ControllerChoice {
 
 fn parse_live(text: &str) -> Result<std::net::SocketAddr, String> {
     torqueloop_live::parse_listen(text).map_err(|e| e.to_string())
-}
-
-/// One restart the launcher made (or declined), as the report lists it.
-#[derive(Debug, Clone, Serialize)]
-struct RestartRecord {
-    /// The process that stopped.
-    process: &'static str,
-    /// Seconds since the launcher started the children.
-    at_s: f64,
-    /// How it stopped (`killed by signal 9`, `exit status 2`).
-    status: String,
-    /// Whether a new one was started.
-    restarted: bool,
-    /// Why not, when it was not.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    not_restarted_because: Option<String>,
-    /// Seconds waited before the new one was started (the restart backoff).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    backoff_s: Option<f64>,
 }
 
 /// The supervisor's stdin: the launcher's stdin is forwarded to whichever supervisor runs, so
@@ -622,11 +605,13 @@ impl Drop for KeyFile {
 
 /// The run's report: the figures from the recorded cycles (trajectory.csv, cycles.csv), exactly
 /// as `torqueloop report DIR` rebuilds them, plus what only the processes know.
-fn merged_report(dir: &Path, supervised: bool, plant_required: bool) -> anyhow::Result<Value> {
-    let mut report: Map<String, Value> = match torqueloop_report::rebuild(dir)? {
-        Value::Object(m) => m,
-        _ => bail!("the rebuilt report is not an object"),
-    };
+fn merged_report(
+    dir: &Path,
+    supervised: bool,
+    plant_required: bool,
+    restarts: Vec<RestartRecord>,
+) -> anyhow::Result<RunReport> {
+    let mut report = torqueloop_report::rebuild_report(dir)?;
     let plant: Option<PlantFile> = match read_json_if_present(&dir.join(PLANT_JSON)) {
         Ok(None) if plant_required => bail!(
             "{} holds no plant.json: the plant wrote nothing",
@@ -636,14 +621,6 @@ fn merged_report(dir: &Path, supervised: bool, plant_required: bool) -> anyhow::
         Err(e) if plant_required => return Err(e.into()),
         Err(_) => None,
     };
-    if let Some(p) = &plant {
-        report.insert("final_tau".into(), json!(p.final_tau));
-        report.insert("cycles_per_s".into(), json!(p.cycles_per_s));
-        report.insert("interrupted".into(), json!(p.interrupted));
-        report.insert("overruns".into(), json!(p.overruns));
-        report.insert("publish_failures".into(), json!(p.publish_failures));
-        report.insert("sample_resends".into(), json!(p.sample_resends));
-    }
     let supervisor: Option<SupervisorFile> = if supervised {
         read_json_if_present(&dir.join(SUPERVISOR_JSON))
             .ok()
@@ -654,23 +631,32 @@ fn merged_report(dir: &Path, supervised: bool, plant_required: bool) -> anyhow::
     let controller: Option<ControllerFile> = read_json_if_present(&dir.join(CONTROLLER_JSON))
         .ok()
         .flatten();
-    if let Some(s) = &supervisor {
-        report.insert("supervisor_cpu_share".into(), json!(s.cpu_share));
-    }
     // latency_ns stays the rebuilt one: cycles.csv holds every supervisor's records (a restarted
     // one appends), supervisor.json only the last one's.
-    // Each process counts the heap allocations its loop made after the first cycle.
-    report.insert(
-        "loop_allocations".into(),
-        json!({
-            "plant": plant.as_ref().map(|p| p.loop_allocations),
-            "controller": controller.as_ref().map(|c| c.loop_allocations),
-            "supervisor": supervisor.as_ref().map(|s| s.loop_allocations),
-            "supervisor_record_path": supervisor.as_ref().map(|s| s.record_path_allocations),
+    report.launched = Some(Launched {
+        plant: plant.as_ref().map(|p| PlantEnd {
+            final_tau: p.final_tau,
+            cycles_per_s: p.cycles_per_s,
+            overruns: p.overruns,
+            publish_failures: p.publish_failures,
+            sample_resends: p.sample_resends,
         }),
-    );
-    report.insert("out_dir".into(), json!(dir.display().to_string()));
-    Ok(Value::Object(report))
+        interrupted: plant.as_ref().map(|p| p.interrupted),
+        supervisor_cpu_share: supervisor.as_ref().map(|s| s.cpu_share),
+        // Each process counts the heap allocations its loop made after the first cycle.
+        loop_allocations: LoopAllocations {
+            plant: plant.as_ref().map(|p| p.loop_allocations),
+            controller: controller.as_ref().map(|c| c.loop_allocations),
+            supervisor: supervisor.as_ref().map(|s| s.loop_allocations),
+            supervisor_record_path: supervisor.as_ref().map(|s| s.record_path_allocations),
+        },
+        restarts,
+        plant_failure: None,
+        control_lost: None,
+        out_dir: Some(dir.display().to_string()),
+        scratch_removed: None,
+    });
+    Ok(report)
 }
 
 /// A run's result: the report (when one could be built) and, when the run failed, why.
@@ -860,7 +846,6 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
         }
     }
     let ending = ending?;
-    let restarts = serde_json::to_value(&restarts)?;
     let interrupted = matches!(ending, Ending::Interrupted);
     let failure = match ending {
         Ending::Finished | Ending::Interrupted => None,
@@ -877,7 +862,10 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
             });
         }
     };
-    let mut report = match merged_report(&dir, supervised, failure.is_none()) {
+    let budget_spent = restarts
+        .iter()
+        .any(|r| r.process == nodes::CONTROLLER && !r.restarted);
+    let mut report = match merged_report(&dir, supervised, failure.is_none(), restarts) {
         Ok(r) => r,
         Err(e) => match failure {
             Some(why) => {
@@ -892,21 +880,17 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
             None => return Err(e),
         },
     };
-    let budget_spent = restarts
-        .as_array()
-        .into_iter()
-        .flatten()
-        .any(|r| r["process"] == nodes::CONTROLLER && r["restarted"] == json!(false));
-    report["restarts"] = restarts;
+    let launched = report
+        .launched
+        .as_mut()
+        .expect("merged_report fills what the launcher knows");
     if interrupted {
-        report["interrupted"] = json!(true);
+        launched.interrupted = Some(true);
     }
-    if let Some(why) = &failure {
-        report["plant_failure"] = json!(why);
-    }
+    launched.plant_failure.clone_from(&failure);
     // A run that lost control never exits 0: it ended without a valid command applied, or its
     // controller died and was not brought back.
-    let ended_uncontrolled = report["ended_in_control"] == json!(false);
+    let ended_uncontrolled = report.control.as_ref().is_some_and(|c| !c.ended_in_control);
     let mut lost = Vec::new();
     if ended_uncontrolled {
         lost.push("it ended at safe torque, after 0.1 s or more without a valid command");
@@ -920,8 +904,8 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
             lost.join(", and ")
         )
     });
-    if let Some(why) = &control_lost {
-        report["control_lost"] = json!(why);
+    if let Some(launched) = report.launched.as_mut() {
+        launched.control_lost.clone_from(&control_lost);
     }
     let failure = failure.or(control_lost);
     if args.out.is_some() && failure.is_none() {
@@ -934,7 +918,7 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     // A report.json the disk refuses: the report is still printed, and the run fails.
     let failure = match fs::write(
         dir.join("report.json"),
-        serde_json::to_string_pretty(&report)? + "\n",
+        serde_json::to_string_pretty(&report.to_json())? + "\n",
     ) {
         Ok(()) => failure,
         Err(e) => failure.or_else(|| {
@@ -944,13 +928,13 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
             ))
         }),
     };
-    if scratch.dir.is_some() {
-        report["out_dir"] = Value::Null;
-        report["scratch_removed"] = json!(dir.display().to_string());
+    if let (Some(_), Some(launched)) = (&scratch.dir, report.launched.as_mut()) {
+        launched.out_dir = None;
+        launched.scratch_removed = Some(dir.display().to_string());
     }
     drop(scratch);
     Ok(Outcome {
-        report: Some(report),
+        report: Some(report.to_json()),
         failure,
     })
 }

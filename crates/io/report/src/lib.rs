@@ -15,6 +15,7 @@ pub mod artifacts;
 mod files;
 pub mod parts;
 mod rebuild;
+pub mod run_report;
 
 /// A fresh directory for one test, removed when dropped (the suite leaves nothing behind).
 #[cfg(test)]
@@ -56,7 +57,8 @@ pub use files::{
     read_baseline_csv, read_cycles_csv, read_interval_log, write_baseline_csv, write_cycles_csv,
     write_interval_log, write_percentile_distribution, IntervalLogAppender,
 };
-pub use rebuild::{read_trajectory_csv, rebuild, LoopCounts};
+pub use rebuild::{read_trajectory_csv, rebuild, rebuild_report, LoopCounts};
+pub use run_report::RunReport;
 
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};

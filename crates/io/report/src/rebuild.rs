@@ -5,6 +5,9 @@ use crate::artifacts::{
     SupervisorFile, TrajectoryRow, BASELINE_CSV, CONTROLLER_JSON, CYCLES_CSV, PLANT_JSON,
     SUPERVISOR_JSON, TRAJECTORY_CSV,
 };
+use crate::run_report::{
+    Control, Counts, OverheadNs, Retention, RunReport, TimingComparison, WakeSide,
+};
 use crate::{
     latency_report, Overhead, Percentiles, ReportError, StageHistograms, WakeTiming,
     WakeTimingBuilder,
@@ -96,7 +99,7 @@ pub fn read_trajectory_csv(path: &Path) -> Result<Vec<CycleSample>, ReportError>
         .collect()
 }
 
-/// Rebuilds the JSON report of the run in `dir` from its files, streaming them (fixed memory
+/// Rebuilds the report of the run in `dir` from its files, streaming them (fixed memory
 /// however long the run): the closed-loop figures from trajectory.csv, the counts and latency
 /// percentiles from cycles.csv (when the run had a supervisor; else the counts the plant
 /// recorded in plant.json), under the run's config.toml.
@@ -104,7 +107,7 @@ pub fn read_trajectory_csv(path: &Path) -> Result<Vec<CycleSample>, ReportError>
 /// A run cut short — its plant killed, or the machine gone — has a plant.json that is not
 /// `complete` (or none): the report says so (`cut_short: true`, `cut_short_reason`) and is
 /// built from whatever rows reached the disk.
-pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
+pub fn rebuild_report(dir: &Path) -> Result<RunReport, ReportError> {
     let config_path = require(dir, "config.toml")?;
     let cfg = Config::load(&config_path, &[]).map_err(|e| ReportError::Malformed {
         path: config_path.display().to_string(),
@@ -128,16 +131,11 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         .as_ref()
         .filter(|p| trajectory_first_part > 0 || p.lost_writes.contains_key(TRAJECTORY_CSV))
         .map(|p| &p.metrics);
-    let mut report: Map<String, Value> =
-        match serde_json::to_value(whole_run_metrics.unwrap_or(&metrics)) {
-            Ok(Value::Object(m)) => m,
-            _ => Map::new(),
-        };
+    let mut metrics = whole_run_metrics.unwrap_or(&metrics).clone();
     let mode = match cfg.plant.mode {
         torqueloop_config::RunMode::Realtime => "realtime",
         torqueloop_config::RunMode::Lockstep => "lockstep",
     };
-    report.insert("mode".into(), json!(mode));
     let supervisor: Option<SupervisorFile> = read_json_if_present(&dir.join(SUPERVISOR_JSON))?;
     let controller: Option<ControllerFile> = read_json_if_present(&dir.join(CONTROLLER_JSON))?;
     // Handovers name the law applied on their effective cycle, read off cycles.csv below.
@@ -148,11 +146,11 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         .map(|seq| (seq, None))
         .collect();
     let cycles_path = dir.join(CYCLES_CSV);
-    if cycles_path.is_file() {
+    let (counts, timing) = if cycles_path.is_file() {
         let period_ns = cfg.timing().period_ns;
         let mut counts = LoopCounts::default();
         let mut stages = StageHistograms::new();
-        let mut timing = WakeTimingBuilder::new(period_ns);
+        let mut wake = WakeTimingBuilder::new(period_ns);
         let mut previous = None;
         let mut rows = read_csv::<CycleRow>(&cycles_path)?;
         let cycles_first_part = rows.first_part_index();
@@ -160,7 +158,7 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
             let r = CycleRecord::from(row?);
             counts.push(&r, previous);
             stages.push(&r);
-            timing.record(&r);
+            wake.record(&r);
             if let Some(v) = handover_variants.get_mut(&r.seq) {
                 *v = Some(r.variant);
             }
@@ -177,19 +175,8 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
             counts = sup.counts;
             latency = sup.latency_ns.clone();
         }
-        report.insert("deadline_misses".into(), json!(counts.deadline_misses));
-        report.insert("rejected_commands".into(), json!(counts.rejected_commands));
-        report.insert(
-            "safe_torque_cycles".into(),
-            json!(counts.safe_torque_cycles),
-        );
-        report.insert("held_cycles".into(), json!(counts.held_cycles));
-        report.insert("records_lost".into(), json!(counts.records_lost));
-        report.insert("impostor_cycles".into(), json!(counts.impostor_cycles));
-        report.insert("unbound_cycles".into(), json!(counts.unbound_cycles));
-        report.insert("latency_ns".into(), json!(latency));
         let baseline_path = dir.join(BASELINE_CSV);
-        if baseline_path.is_file() {
+        let timing = if baseline_path.is_file() {
             let deadline_ns = cfg.timing().deadline_ns;
             let mut base = WakeTimingBuilder::new(period_ns);
             for row in read_csv::<BaselineRow>(&baseline_path)? {
@@ -197,82 +184,92 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
                 let late = row.actual_tick_ns.saturating_sub(row.ideal_tick_ns);
                 base.tick(row.ideal_tick_ns, row.actual_tick_ns, late > deadline_ns);
             }
-            let (base, run) = (base.finish(), timing.finish());
-            let side = |t: &WakeTiming| {
-                json!({
-                    "tick_lateness": Percentiles::of(&t.tick_lateness),
-                    "period_jitter": Percentiles::of(&t.period_jitter),
-                    "ticks": t.ticks,
-                    "deadline_misses": t.misses,
-                    "deadline_miss_rate": t.miss_rate(),
-                })
+            let (base, run) = (base.finish(), wake.finish());
+            let side = |t: &WakeTiming| WakeSide {
+                tick_lateness: Percentiles::of(&t.tick_lateness),
+                period_jitter: Percentiles::of(&t.period_jitter),
+                ticks: t.ticks,
+                deadline_misses: t.misses,
+                deadline_miss_rate: t.miss_rate(),
             };
-            report.insert("baseline".into(), side(&base));
-            report.insert("loop_timing".into(), side(&run));
-            report.insert(
-                "overhead_ns".into(),
-                json!({
-                    "tick_lateness": Overhead::between(
-                        &Percentiles::of(&run.tick_lateness),
-                        &Percentiles::of(&base.tick_lateness)
-                    ),
-                    "period_jitter": Overhead::between(
-                        &Percentiles::of(&run.period_jitter),
-                        &Percentiles::of(&base.period_jitter)
-                    ),
-                }),
-            );
-        }
+            let (baseline, loop_timing) = (side(&base), side(&run));
+            let overhead_ns = OverheadNs {
+                tick_lateness: Overhead::between(
+                    &loop_timing.tick_lateness,
+                    &baseline.tick_lateness,
+                ),
+                period_jitter: Overhead::between(
+                    &loop_timing.period_jitter,
+                    &baseline.period_jitter,
+                ),
+            };
+            Some(TimingComparison {
+                baseline,
+                loop_timing,
+                overhead_ns,
+            })
+        } else {
+            None
+        };
+        let counts = Counts {
+            deadline_misses: counts.deadline_misses,
+            rejected_commands: counts.rejected_commands,
+            safe_torque_cycles: counts.safe_torque_cycles,
+            held_cycles: counts.held_cycles,
+            records_lost: Some(counts.records_lost),
+            impostor_cycles: Some(counts.impostor_cycles),
+            unbound_cycles: Some(counts.unbound_cycles),
+            latency_ns: latency,
+        };
+        (counts, timing)
     } else {
         let plant = plant.as_ref().ok_or_else(|| ReportError::NoRun {
             dir: dir.display().to_string(),
             missing: PLANT_JSON,
         })?;
-        report.insert("deadline_misses".into(), json!(plant.deadline_misses));
-        report.insert("rejected_commands".into(), json!(plant.rejected_commands));
-        report.insert("safe_torque_cycles".into(), json!(plant.safe_torque_cycles));
-        report.insert("held_cycles".into(), json!(plant.held_cycles));
-        report.insert("latency_ns".into(), json!({}));
-    }
-    if let Some(p) = &plant {
-        report.insert("impostor_commands".into(), json!(p.impostor_commands));
-        report.insert("records_dropped".into(), json!(p.records_dropped));
-        // Who drove the arm, and every period without control.
-        report.insert("bound".into(), json!(p.bound));
-        report.insert("unbound_commands".into(), json!(p.unbound_commands));
-        report.insert("foreign_writers".into(), json!(p.foreign_writers));
-        report.insert("uncontrolled".into(), json!(p.uncontrolled));
-        report.insert(
-            "uncontrolled_not_listed".into(),
-            json!(p.uncontrolled_not_listed),
-        );
-        report.insert("uncontrolled_periods".into(), json!(p.uncontrolled_periods));
-        report.insert("uncontrolled_cycles".into(), json!(p.uncontrolled_cycles));
-        report.insert("ended_in_control".into(), json!(p.ended_in_control));
-        // The law that ended the run, as applied (a swap, a handover or an external
-        // controller changes it); the configured one stays as `configured_variant`.
-        report.insert(
-            "configured_variant".into(),
-            json!(cfg.controller.variant.id()),
-        );
+        let counts = Counts {
+            deadline_misses: plant.deadline_misses,
+            rejected_commands: plant.rejected_commands,
+            safe_torque_cycles: plant.safe_torque_cycles,
+            held_cycles: plant.held_cycles,
+            records_lost: None,
+            impostor_cycles: None,
+            unbound_cycles: None,
+            latency_ns: BTreeMap::new(),
+        };
+        (counts, None)
+    };
+    // Who drove the arm, and every period without control. The law that ended the run, as
+    // applied (a swap, a handover or an external controller changes it), is the report's
+    // `variant`; the configured one stays as `configured_variant`.
+    let control = plant.as_ref().map(|p| {
         if let Some(law) = &p.final_variant {
-            report.insert("variant".into(), json!(law));
+            metrics.variant.clone_from(law);
         }
-        report.insert("final_source".into(), json!(p.final_source));
-        report.insert("sources".into(), json!(p.sources));
-        report.insert("law_changes".into(), json!(p.law_changes));
-        report.insert(
-            "law_changes_not_listed".into(),
-            json!(p.law_changes_not_listed),
-        );
-        let external: Vec<u32> = p
-            .sources
-            .iter()
-            .filter(|t| t.law.as_deref() == Some(torqueloop_control::Variant::EXTERNAL_NAME))
-            .filter_map(|t| t.source)
-            .collect();
-        report.insert("external_sources".into(), json!(external));
-    }
+        Control {
+            impostor_commands: p.impostor_commands,
+            records_dropped: p.records_dropped,
+            bound: p.bound,
+            unbound_commands: p.unbound_commands,
+            foreign_writers: p.foreign_writers.clone(),
+            uncontrolled: p.uncontrolled.clone(),
+            uncontrolled_not_listed: p.uncontrolled_not_listed,
+            uncontrolled_periods: p.uncontrolled_periods,
+            uncontrolled_cycles: p.uncontrolled_cycles,
+            ended_in_control: p.ended_in_control,
+            configured_variant: cfg.controller.variant.id().to_owned(),
+            final_source: p.final_source,
+            sources: p.sources.clone(),
+            law_changes: p.law_changes.clone(),
+            law_changes_not_listed: p.law_changes_not_listed,
+            external_sources: p
+                .sources
+                .iter()
+                .filter(|t| t.law.as_deref() == Some(torqueloop_control::Variant::EXTERNAL_NAME))
+                .filter_map(|t| t.source)
+                .collect(),
+        }
+    });
     let cut_short = match &plant {
         None => Some("the run left no plant.json: the plant was killed before its first second"),
         Some(p) if !p.complete => Some(
@@ -280,11 +277,6 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         ),
         Some(_) => None,
     };
-    report.insert("cut_short".into(), json!(cut_short.is_some()));
-    if let Some(why) = cut_short {
-        report.insert("cut_short_reason".into(), json!(why));
-    }
-    report.insert("torn_rows".into(), json!(torn_rows));
     // What the disk refused and what retention deleted, per file.
     let mut lost = BTreeMap::new();
     let mut deleted = crate::parts::Deleted::default();
@@ -298,8 +290,7 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
         deleted.parts += s.retention_deleted.parts;
         deleted.bytes += s.retention_deleted.bytes;
     }
-    report.insert("lost_writes".into(), json!(lost));
-    let first_kept: BTreeMap<String, u32> = crate::parts::run_families(dir)
+    let first_kept_part: BTreeMap<String, u32> = crate::parts::run_families(dir)
         .iter()
         .filter_map(|f| {
             let i = crate::parts::first_kept_index(f).filter(|&i| i > 0)?;
@@ -307,17 +298,19 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
             Some((name, i))
         })
         .collect();
-    report.insert(
-        "retention".into(),
-        json!({
-            "keep_mib": cfg.record.keep_mib,
-            "keep_hours": cfg.record.keep_hours,
-            "deleted_parts": deleted.parts,
-            "deleted_bytes": deleted.bytes,
-            "first_kept_part": first_kept,
-            "figures_from": if whole_run_metrics.is_some() { PLANT_JSON } else { TRAJECTORY_CSV },
-        }),
-    );
+    let retention = Retention {
+        keep_mib: cfg.record.keep_mib,
+        keep_hours: cfg.record.keep_hours,
+        deleted_parts: deleted.parts,
+        deleted_bytes: deleted.bytes,
+        first_kept_part,
+        figures_from: if whole_run_metrics.is_some() {
+            PLANT_JSON
+        } else {
+            TRAJECTORY_CSV
+        }
+        .to_owned(),
+    };
     // What the OS granted each process of its real-time settings.
     let mut rt = Map::new();
     for process in ["plant", "controller", "supervisor"] {
@@ -326,11 +319,28 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
             rt.insert(process.into(), v);
         }
     }
-    report.insert("rt".into(), Value::Object(rt));
     let swaps = swaps(controller.as_ref(), plant.as_ref(), &handover_variants);
-    report.insert("swap_stats".into(), crate::swap_stats(&swaps));
-    report.insert("swaps".into(), Value::Array(swaps));
-    Ok(Value::Object(report))
+    Ok(RunReport {
+        metrics,
+        mode: mode.to_owned(),
+        counts,
+        timing,
+        control,
+        cut_short: cut_short.is_some(),
+        cut_short_reason: cut_short.map(str::to_owned),
+        torn_rows,
+        lost_writes: lost,
+        retention,
+        rt,
+        swap_stats: crate::swap_stats(&swaps),
+        swaps,
+        launched: None,
+    })
+}
+
+/// [`rebuild_report`] as JSON.
+pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
+    rebuild_report(dir).map(|r| r.to_json())
 }
 
 /// Every swap (controller.json: carried out and refused), handover and fallback (plant.json)

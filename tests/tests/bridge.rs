@@ -523,6 +523,8 @@ def session(spec):
         c.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(spec["dictionary"]))
     if spec.get("acl"):
         c.insert_json5("access_control", json.dumps(spec["acl"]))
+    if spec.get("id"):
+        c.insert_json5("id", json.dumps(spec["id"]))
     return zenoh.open(c)
 
 plan = json.loads(sys.argv[1])
@@ -855,6 +857,29 @@ fn through_a_router_only_the_bridge_that_owns_an_instance_is_believed() {
     assert_eq!(doubts.len(), 2, "{fleet}");
     assert!(doubts.iter().all(|d| d.is_string()), "{fleet}");
     let _ = impostor.finish();
+    // Taking the bridge's own Zenoh id while the bridge is connected: Zenoh refuses the session.
+    let zid = real["zid"]
+        .as_str()
+        .expect("the bridge says its zid")
+        .to_owned();
+    let out = torqueloop_system_tests::python()
+        .arg("-c")
+        .arg(ROGUE_PY)
+        .arg(
+            serde_json::json!({"rogue": {"connect": router_ep, "id": zid}, "seconds": 1})
+                .to_string(),
+        )
+        .output()
+        .unwrap();
+    assert!(
+        !out.status.success(),
+        "a second session with the bridge's id opened"
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("Unable to connect"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     stop(run);
     drop(bridge);
     rogue.stop();

@@ -979,3 +979,66 @@ fn behind_a_router_with_the_router_acl_only_the_bridges_user_speaks_for_its_host
     router.stop();
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn an_authenticated_bridge_relays_the_bridge_it_names_and_only_for_that_bridges_host() {
+    let dir = temp_dir("bridge-relay");
+    let inst = instance("rl");
+    let users = dir.join("users");
+    std::fs::write(&users, "op:pw-op\nviewer:pw-viewer\nrig2:pw-rig2\n").unwrap();
+    let users_arg = users.display().to_string();
+    // Bridge A (host rig-x) serves no instance of its own and lets user rig2 speak for rig-y.
+    let a = Bridge::start(
+        &dir,
+        "relay-a",
+        &instance("nothing-here"),
+        "rig-x",
+        &["--auth-file", &users_arg, "--bridge-user", "rig-y=rig2"],
+    );
+    // Bridge B (host rig-y) serves the instance and connects to A, logged in as rig2.
+    let login = dir.join("rig2.json5");
+    std::fs::write(
+        &login,
+        r#"{ transport: { auth: { usrpwd: { user: "rig2", password: "pw-rig2" } } } }"#,
+    )
+    .unwrap();
+    let login_arg = login.display().to_string();
+    let b = Bridge::start(
+        &dir,
+        "relay-b",
+        &inst,
+        "rig-y",
+        &["--connect", &a.endpoint, "--zenoh-config", &login_arg],
+    );
+    let viewer = ["--user", "viewer", "--password", "pw-viewer"];
+    let run = launch_served(&b, &a.endpoint, &viewer, &inst);
+    let _reaper = KillOnDrop(vec![a.child.id(), b.child.id(), run.id()]);
+    let fleet = json(&torqueloop(
+        &[&["fleet", "--connect", &a.endpoint, "--json"][..], &viewer].concat(),
+    ));
+    assert_eq!(fleet["unverified"], serde_json::json!([]), "{fleet}");
+    let hosts: Vec<(&str, &Value)> = fleet["bridges"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|b| (b["host"].as_str().unwrap(), &b["doubt"]))
+        .collect();
+    assert_eq!(
+        hosts,
+        [("rig-x", &Value::Null), ("rig-y", &Value::Null)],
+        "{fleet}"
+    );
+    // A viewer may not speak for rig-y through A, though rig2 may.
+    let rogue = Rogue::start(&serde_json::json!({
+        "rogue": {"connect": a.endpoint, "user": "viewer", "password": "pw-viewer"},
+        "observer": {"connect": a.endpoint, "user": "viewer", "password": "pw-viewer"},
+        "observe": [format!("torqueloop/rig-y/{inst}/**")],
+        "put": [{"key": format!("torqueloop/rig-y/{inst}/live"), "payload": forged_line("rig-y", &inst)}],
+        "seconds": 6,
+    }));
+    heard_only_the_bridge(rogue, 5);
+    stop(run);
+    drop(b);
+    drop(a);
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -128,9 +128,9 @@ fn host_keys(host: &str) -> String {
 /// Zenoh's access-control configuration with `default_permission: deny`: every authenticated
 /// session may read, the `controllers` may also query switch and handover, and each bridge of
 /// `bridges` may speak (put, delete, reply, declare a queryable) under its own host's keys
-/// only; nobody else may speak under `torqueloop/**`. `router`: for a router that forwards
-/// queries to the bridges (egress queries allowed), not for a bridge, which answers them
-/// itself.
+/// only; nobody else may speak under `torqueloop/**`. Queries go out (egress) only where
+/// something behind this node answers them: on a `router`, or on a bridge that relays other
+/// bridges; a bridge alone answers them itself.
 pub fn acl(controllers: &[String], bridges: &[BridgeUser], router: bool) -> Value {
     let mut egress = vec![
         "put",
@@ -139,7 +139,7 @@ pub fn acl(controllers: &[String], bridges: &[BridgeUser], router: bool) -> Valu
         "declare_subscriber",
         "declare_queryable",
     ];
-    if router {
+    if router || !bridges.is_empty() {
         egress.push("query");
     }
     let mut rules = vec![

@@ -225,7 +225,30 @@ fn switch_latency(tag: &str, n: usize) {
     let (mut remote, mut local) = (Vec::new(), Vec::new());
     let (mut remote_cycles, mut local_cycles) = (Vec::new(), Vec::new());
     let (mut remote_server, mut local_server) = (Vec::new(), Vec::new());
+    // What `torqueloop switch --connect` asks before each request to know who may answer
+    // (the live lines and the bridges, each reply weighed by its sender: docs/fleet.md).
+    let conn = torqueloop_bridge::client::Connection {
+        endpoint: bridge.endpoint.clone(),
+        user: Some("op".into()),
+        password: Some("secret".into()),
+        zenoh_config: None,
+    };
+    let mut survey = Vec::new();
     for i in 0..n {
+        let t = Instant::now();
+        let (seen, lines) = torqueloop_bridge::client::survey(
+            &session,
+            &conn,
+            "bench",
+            &inst,
+            Duration::from_secs(3),
+        )
+        .unwrap();
+        survey.push(t.elapsed().as_secs_f64() * 1e3);
+        assert!(
+            lines.verified.len() == 1 && seen.iter().all(|b| b.doubt.is_none()),
+            "the survey believes the bench's bridge"
+        );
         let variant = variants[i % 2];
         let q = torqueloop_bridge::control::SwitchQuery {
             variant: variant.into(),
@@ -274,6 +297,13 @@ fn switch_latency(tag: &str, n: usize) {
     let _ = torqueloop_rt::signal_process(run.id(), true);
     let _ = report(run);
     drop(bridge);
+    survey.sort_by(f64::total_cmp);
+    println!(
+        "provenance survey   n={:>3}  p50 {:>6.2} ms  p99 {:>6.2} ms  (the client's checks before each remote request: live lines and bridges, each reply's sender weighed)",
+        survey.len(),
+        percentile(&survey, 0.5),
+        percentile(&survey, 0.99),
+    );
     for (what, v, c, server) in [
         (
             "through the bridge",

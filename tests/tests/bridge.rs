@@ -516,6 +516,8 @@ def session(spec):
             c.insert_json5(k + "/endpoints", json.dumps([spec[k]]))
     c.insert_json5("scouting/multicast/enabled", "false")
     c.insert_json5("scouting/gossip/enabled", "false")
+    # No shared-memory segments: the test leaves nothing in /dev/shm.
+    c.insert_json5("transport/shared_memory/enabled", "false")
     if spec.get("user"):
         c.insert_json5("transport/auth/usrpwd/user", json.dumps(spec["user"]))
         c.insert_json5("transport/auth/usrpwd/password", json.dumps(spec["password"]))

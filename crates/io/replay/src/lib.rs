@@ -50,9 +50,11 @@ pub struct ReplayOptions {
     pub write: Option<PathBuf>,
 }
 
-/// How far (seqs) a status may be ahead of the newest sample read: the plant's recorder ring
-/// (a status is written as it arrives, its cycle's row when the ring gives it up).
-pub const STATUS_AHEAD: u64 = 8192;
+/// How far (seqs) a status may be ahead of the newest sample read. The plant's recorder writes
+/// a status as it arrives and its cycle's row when its ring (8192 rows) gives it up, so a
+/// status leads by up to a full ring and the cycle in flight; it can never lead by more than
+/// the status subscriber's buffer (`services::LOG_BUFFER`), which would have dropped it.
+pub const STATUS_AHEAD: u64 = torqueloop_proto::services::LOG_BUFFER as u64;
 
 /// Why a replay could not run.
 #[derive(Debug, thiserror::Error)]

@@ -38,6 +38,13 @@ type Feeds = (
 /// Rows the ring holds: 20 s at 400 Hz, so a recorder stalled by a slow disk for seconds
 /// loses nothing.
 pub const RING_ROWS: usize = 8192;
+/// Rows the recorder takes from the ring between two drains of its status and notice
+/// subscribers: far below their buffer (`services::LOG_BUFFER`), so a recorder busy with a full
+/// ring still takes every status.
+const FEED_BATCH: usize = 1024;
+// The statuses may run a full ring and a batch ahead of the rows taken: their buffer must hold
+// that many.
+const _: () = assert!(RING_ROWS + FEED_BATCH < torqueloop_proto::services::LOG_BUFFER);
 /// How long a stopping recorder waits for the status of the loop's last cycle.
 const STATUS_TAIL_WAIT: Duration = Duration::from_millis(500);
 /// How often the recorder flushes rows and rewrites plant.json.
@@ -408,9 +415,19 @@ impl Recorder {
         };
         loop {
             let abandoned = self.consumer.is_abandoned();
+            // The statuses wait in a subscriber buffer of `services::LOG_BUFFER` that drops its
+            // oldest when full: drain it between batches of rows, never only once the ring is
+            // empty (a lockstep plant that keeps the ring full would keep it from emptying, and
+            // the recording would lose statuses the replay compares against).
+            let mut batch = 0;
             while let Ok(row) = self.consumer.pop() {
                 last_cycle = Some((row.record.seq, row.record.active_source));
                 self.take(&row, fan_out)?;
+                batch += 1;
+                if batch == FEED_BATCH {
+                    batch = 0;
+                    drain_feeds(&mut self, &mut newest_status);
+                }
             }
             drain_feeds(&mut self, &mut newest_status);
             if abandoned && self.consumer.is_empty() {

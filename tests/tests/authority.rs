@@ -1,6 +1,7 @@
-//! Only the right controller drives the arm: the plant binds each source id to the iceoryx2 port
-//! that claimed it first and refuses it from any other (`IMPOSTOR`), a second controller with a
-//! taken id is refused at start, and a handover goes only to a source that has proven itself.
+//! Only the right controller drives the arm: a command board speaks only for its own source (a
+//! command for another source id is refused as `IMPOSTOR`), a second controller with a taken
+//! id, or a process squatting on a board's one writer slot, is refused at start naming the
+//! holder, and a handover goes only to a source that has proven itself.
 //! (A controller killed with SIGKILL frees its id for a restarted one:
 //! `processes::a_killed_controller_makes_the_plant_hold_then_go_safe_and_a_new_one_is_accepted`.)
 
@@ -12,16 +13,13 @@ use torqueloop_system_tests::{
     binary, closed_loop_figures, json, process_args, read_json_file, run, spawn_quiet, temp_dir,
     wait_with_timeout, KillOnDrop,
 };
+use torqueloop_transport::{
+    CommandTx as _, CommandWriter, SensorOptions, SensorReader, SensorRx as _, SensorWriter,
+};
 
 fn instance(tag: &str) -> String {
     format!("t{}{tag}", std::process::id())
 }
-
-/// The tests that inject pub/sub traffic themselves (the rogue, the squatter) test the pub/sub
-/// authority (port binding, `IMPOSTOR`): their processes run over pub/sub whatever the default
-/// `ipc.transport` is. (Over the blackboard the services they write are not read;
-/// `blackboard.rs` has that transport's authority tests.)
-const PUBSUB: &str = "ipc.transport=pubsub";
 
 /// What `torqueloop sim` gives for paper-spd with `duration_s`.
 fn simulated(duration_s: u32) -> serde_json::Value {
@@ -33,9 +31,9 @@ fn simulated(duration_s: u32) -> serde_json::Value {
     serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap()
 }
 
-/// A process on the command service that, once the plant's seq reaches `from_seq`, answers
-/// every sample as `source` with `u` (flagged `flags`); it also ORs the `rejected` bits of every
-/// cycle record it reads. Returns (commands sent, rejected bits).
+/// A process holding the command board of `board` that, once the plant's seq reaches
+/// `from_seq`, answers every sample on it as `source` with `u` (flagged `flags`); it also ORs
+/// the `rejected` bits of every cycle record it reads. Returns (commands sent, rejected bits).
 struct Rogue {
     stop: Arc<AtomicBool>,
     sent: Arc<AtomicU64>,
@@ -44,7 +42,7 @@ struct Rogue {
 }
 
 impl Rogue {
-    fn start(inst: &str, source: u32, u: [f64; 2], flags: u32, from_seq: u64) -> Self {
+    fn start(inst: &str, board: u32, source: u32, u: [f64; 2], flags: u32, from_seq: u64) -> Self {
         let (stop, sent, rejected) = (
             Arc::new(AtomicBool::new(false)),
             Arc::new(AtomicU64::new(0)),
@@ -55,23 +53,16 @@ impl Rogue {
             let (stop, sent, rejected) = (stop.clone(), sent.clone(), rejected.clone());
             move || {
                 let node = ipc::node(&inst, "rogue").unwrap();
-                let samples = ipc::sensor(&node, &inst)
-                    .unwrap()
-                    .subscriber_builder()
-                    .create()
-                    .unwrap();
+                let mut samples =
+                    SensorReader::open(&node, &inst, SensorOptions::default()).unwrap();
                 let records = ipc::cycle(&node, &inst)
                     .unwrap()
                     .subscriber_builder()
                     .create()
                     .unwrap();
-                let publisher = ipc::command(&node, &inst)
-                    .unwrap()
-                    .publisher_builder()
-                    .create()
-                    .unwrap();
+                let mut publisher = CommandWriter::open(&node, &inst, board).unwrap();
                 while !stop.load(Ordering::Relaxed) {
-                    while let Ok(Some(s)) = samples.receive() {
+                    if let Some(s) = samples.receive() {
                         if s.seq >= from_seq {
                             let cmd = TorqueCommand {
                                 layout_version: LAYOUT_VERSION,
@@ -79,9 +70,10 @@ impl Rogue {
                                 seq: s.seq,
                                 flags,
                                 u,
+                                send_ns: torqueloop_rt::monotonic_ns(),
                                 ..Default::default()
                             };
-                            if publisher.send_copy(cmd).is_ok() {
+                            if publisher.publish(&cmd) {
                                 sent.fetch_add(1, Ordering::Relaxed);
                             }
                         }
@@ -125,14 +117,14 @@ fn wait_for_controller(inst: &str) {
 }
 
 #[test]
-fn a_rogue_publisher_claiming_the_active_source_id_is_never_applied() {
+fn a_rogue_board_claiming_the_active_source_id_is_never_applied() {
     let inst = instance("imp");
     let dir = temp_dir("authority-impostor");
-    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=20", PUBSUB]);
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=20"]);
     let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
     wait_for_controller(&inst);
-    // It speaks as source 1 once the real controller has claimed it (seq 0).
-    let rogue = Rogue::start(&inst, 1, [1.0e6, 1.0e6], 0, 50);
+    // On the board of source 2 (watched by the plant) it speaks as source 1, the active one.
+    let rogue = Rogue::start(&inst, 2, 1, [1.0e6, 1.0e6], 0, 50);
     let mut plant_args = common.clone();
     plant_args.extend(["--mode", "lockstep", "--out"].map(String::from));
     plant_args.push(dir.display().to_string());
@@ -203,11 +195,11 @@ fn a_second_controller_with_a_taken_source_id_is_refused_at_start_and_the_run_go
 fn handovers_to_a_silent_source_or_past_the_bump_limit_are_refused_naming_the_reason() {
     let inst = instance("hauth");
     let dir = temp_dir("authority-handover");
-    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=200", PUBSUB]);
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=200"]);
     let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
     wait_for_controller(&inst);
-    // Source 9: a standby whose every command is far from the incumbent's.
-    let standby = Rogue::start(&inst, 9, [1.0e6, 3.2], command_flags::STANDBY, 0);
+    // Source 2: a standby whose every command is far from the incumbent's.
+    let standby = Rogue::start(&inst, 2, 2, [1.0e6, 3.2], command_flags::STANDBY, 0);
     let mut plant_args = common.clone();
     plant_args.extend(["--mode", "lockstep", "--out"].map(String::from));
     plant_args.push(dir.display().to_string());
@@ -231,11 +223,11 @@ fn handovers_to_a_silent_source_or_past_the_bump_limit_are_refused_naming_the_re
     while standby.sent.load(Ordering::Relaxed) < 400 {
         assert!(
             std::time::Instant::now() < until,
-            "source 9 sent too little"
+            "source 2 sent too little"
         );
         std::thread::sleep(Duration::from_millis(10));
     }
-    let bumpy = handover(&["--to-source", "9"]);
+    let bumpy = handover(&["--to-source", "2"]);
     assert_eq!(
         bumpy.status.code(),
         Some(3),
@@ -263,7 +255,7 @@ fn handovers_to_a_silent_source_or_past_the_bump_limit_are_refused_naming_the_re
         events.iter().all(|e| e["refused"].is_string()),
         "{events:?}"
     );
-    // Source 9 was never applied: the arm tracked throughout.
+    // Source 2 was never applied: the arm tracked throughout.
     assert_eq!(
         p["rejected_commands"], 0,
         "standby commands are not refusals: {p}"
@@ -274,16 +266,15 @@ fn handovers_to_a_silent_source_or_past_the_bump_limit_are_refused_naming_the_re
 }
 
 #[test]
-fn a_squatter_on_the_sensor_slot_or_the_command_slots_is_named_and_nothing_starts() {
+fn a_squatter_on_the_sensor_board_or_a_command_board_is_named_and_nothing_starts() {
     let inst = instance("squat");
     let dir = temp_dir("authority-squat");
     let node = ipc::node(&inst, "squatter").unwrap();
     let me = std::process::id();
 
-    // The only sensor publisher slot, taken by something that is not a plant.
-    let sensor = ipc::sensor(&node, &inst).unwrap();
-    let squatting = sensor.publisher_builder().create().unwrap();
-    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=2", PUBSUB]);
+    // The sensor board's one writer slot, taken by something that is not a plant.
+    let squatting = SensorWriter::open(&node, &inst, SensorOptions::default()).unwrap();
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=2"]);
     let mut plant = spawn_quiet("torqueloop-plant", &common, &dir.join("p.log"));
     let _reaper = KillOnDrop(vec![plant.id()]);
     let status = wait_with_timeout(&mut plant, Duration::from_secs(20));
@@ -297,18 +288,17 @@ fn a_squatter_on_the_sensor_slot_or_the_command_slots_is_named_and_nothing_start
     );
     drop(squatting);
 
-    // Every command publisher slot taken: a controller is refused, naming who holds them.
-    let command = ipc::command(&node, &inst).unwrap();
-    let slots: Vec<_> = (0..torqueloop_proto::services::MAX_COMMAND_PUBLISHERS)
-        .map(|_| command.publisher_builder().create().unwrap())
-        .collect();
+    // Source 1's command board taken: its controller is refused, naming who holds it.
+    let slots = CommandWriter::open(&node, &inst, 1).unwrap();
     let mut controller = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
     let _reaper2 = KillOnDrop(vec![controller.id()]);
     let status = wait_with_timeout(&mut controller, Duration::from_secs(20));
     assert!(!status.success());
     let err = log(&dir, "c.log");
     assert!(
-        err.contains("squatter") && err.contains(&me.to_string()),
+        err.contains(&format!(
+            "the writer slot of torqueloop/{inst}/command/1 is held by squatter (pid {me})"
+        )),
         "the refusal names the holder: {err}"
     );
     drop(slots);

@@ -1,5 +1,5 @@
-//! The hard path over iceoryx2's blackboard pattern (`ipc.transport = "blackboard"`): the same
-//! loop, the same figures, the same handover, a board per command source.
+//! The hard path over iceoryx2's blackboard pattern: the loop's figures, the handover, a board
+//! per command source, its writer generations, and what a rogue on the boards can and cannot do.
 
 use iceoryx2::prelude::PortFactory as _;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -16,13 +16,11 @@ fn instance(tag: &str) -> String {
     format!("t{}{tag}", std::process::id())
 }
 
-const BLACKBOARD: &str = "ipc.transport=blackboard";
-
 #[test]
 fn lockstep_over_the_blackboard_reproduces_the_offline_simulation_bit_for_bit() {
     for preset in ["spd", "spdhc"] {
         let inst = instance(&format!("bb{preset}"));
-        let j = lockstep_report(preset, &inst, &["--set", BLACKBOARD]);
+        let j = lockstep_report(preset, &inst, &[]);
         let cfg = Config::load(&config(&format!("paper-{preset}.toml")), &[]).unwrap();
         let sim = serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap();
         assert_eq!(
@@ -56,12 +54,7 @@ fn realtime_over_the_blackboard_closes_the_loop_at_400_hz() {
             "--out",
         ])
         .arg(&dir)
-        .args([
-            "--set",
-            &format!("ipc.instance={inst}"),
-            "--set",
-            BLACKBOARD,
-        ]));
+        .args(["--set", &format!("ipc.instance={inst}")]));
     assert!(
         out.status.success(),
         "{}",
@@ -78,15 +71,109 @@ fn realtime_over_the_blackboard_closes_the_loop_at_400_hz() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// With the plain system allocator (counted, never recycled), neither hard thread asks for
+/// memory while a supervisor and a monitor join a running realtime loop and leave it again
+/// (the lockstep twin is below).
+#[test]
+fn neither_hard_thread_allocates_while_a_supervisor_and_a_monitor_join_and_leave_a_realtime_run() {
+    use torqueloop_transport::{SensorReader, SensorRx as _};
+    let inst = instance("bbjoin");
+    let dir = temp_dir("blackboard-join");
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=6"]);
+    let with_out = |sub: &str| {
+        let mut a = common.clone();
+        a.extend(["--out".to_string(), dir.join(sub).display().to_string()]);
+        a
+    };
+    let mut controller = spawn_quiet("torqueloop-controller", &with_out("c"), &dir.join("c.log"));
+    let mut plant = spawn_quiet("torqueloop-plant", &with_out("p"), &dir.join("p.log"));
+    let _reaper = KillOnDrop(vec![controller.id(), plant.id()]);
+    // Once the loop runs (the sensor board has a writer and sample seq > 400, 1 s in)…
+    let node = ipc::node(&inst, "join-monitor").unwrap();
+    let mut samples = SensorReader::open(&node, &inst, Default::default()).unwrap();
+    let until = Instant::now() + Duration::from_secs(20);
+    loop {
+        if samples.receive().is_some_and(|s| s.seq > 400) {
+            break;
+        }
+        assert!(
+            Instant::now() < until,
+            "the loop did not start: {}",
+            std::fs::read_to_string(dir.join("p.log")).unwrap_or_default()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // …a supervisor joins,
+    let mut supervisor = spawn_quiet(
+        "torqueloop-supervisor",
+        &[with_out("s"), vec!["--quiet".into()]].concat(),
+        &dir.join("s.log"),
+    );
+    let _reaper2 = KillOnDrop(vec![supervisor.id()]);
+    std::thread::sleep(Duration::from_millis(1000));
+    // …then a monitor subscribes to the cycle records and the statuses beside its sensor reader.
+    let cycles = ipc::cycle(&node, &inst)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let statuses = ipc::status(&node, &inst)
+        .unwrap()
+        .subscriber_builder()
+        .create()
+        .unwrap();
+    let (mut records, mut status_seen, mut sample_seen) = (0u64, 0u64, 0u64);
+    let watch_until = Instant::now() + Duration::from_millis(1500);
+    while Instant::now() < watch_until {
+        while let Ok(Some(_)) = cycles.receive() {
+            records += 1;
+        }
+        while let Ok(Some(_)) = statuses.receive() {
+            status_seen += 1;
+        }
+        sample_seen += u64::from(samples.receive().is_some());
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    // …and leaves again before the end, as the supervisor does when stopped.
+    drop((cycles, statuses, samples));
+    torqueloop_rt::signal_process(supervisor.id(), true).unwrap();
+    let sup = wait_with_timeout(&mut supervisor, Duration::from_secs(15));
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(30));
+    torqueloop_rt::signal_process(controller.id(), false).unwrap();
+    let _ = wait_with_timeout(&mut controller, Duration::from_secs(10));
+    let log = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap_or_default();
+    assert!(status.success(), "plant: {}", log("p.log"));
+    assert!(sup.success(), "supervisor: {}", log("s.log"));
+    assert!(
+        records > 100 && status_seen > 100 && sample_seen > 100,
+        "the monitor watched: {records} records, {status_seen} statuses, {sample_seen} samples"
+    );
+    let s = read_json_file(&dir.join("s/supervisor.json"));
+    assert!(
+        s["cycles_seen"].as_u64().unwrap() > 100,
+        "the supervisor saw the loop: {s}"
+    );
+    let p = read_json_file(&dir.join("p/plant.json"));
+    assert_eq!(p["cycles"], 2400, "{p}");
+    assert_eq!(
+        p["loop_allocations"]["requests"], 0,
+        "plant hard thread: {p}"
+    );
+    let c = read_json_file(&dir.join("c/controller.json"));
+    assert!(c["cycles"].as_u64().unwrap() > 2000, "{c}");
+    assert_eq!(
+        c["loop_allocations"]["requests"], 0,
+        "controller hard thread: {}",
+        c["loop_allocations"]
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_handover_over_the_blackboard_goes_to_the_standbys_board_at_its_seq() {
     let inst = instance("bbho");
     let dir = temp_dir("blackboard-handover");
-    let common = process_args(
-        "paper-spd.toml",
-        &inst,
-        &["loop.duration_s=200", BLACKBOARD],
-    );
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=200"]);
     let mut a = spawn_quiet("torqueloop-controller", &common, &dir.join("a.log"));
     let mut standby_args = common.clone();
     standby_args.extend(["--standby", "--source-id", "2"].map(String::from));
@@ -211,7 +298,7 @@ fn a_second_writer_on_a_controllers_command_board_is_refused_naming_the_holder()
     let common = process_args(
         "paper-spd.toml",
         &inst,
-        &["loop.duration_s=20", "ipc.startup_timeout_s=30", BLACKBOARD],
+        &["loop.duration_s=20", "ipc.startup_timeout_s=30"],
     );
     let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
     let _reaper = KillOnDrop(vec![ctl.id()]);
@@ -329,7 +416,6 @@ fn a_command_claiming_another_source_on_a_watched_board_is_refused_as_impostor()
     // checked here.
     let overrides = [
         format!("ipc.instance={inst}"),
-        BLACKBOARD.to_string(),
         DURATION.to_string(),
         "plant.mode=lockstep".to_string(),
     ];
@@ -405,11 +491,7 @@ fn a_command_claiming_another_source_on_a_watched_board_is_refused_as_impostor()
 fn neither_hard_thread_allocates_while_a_supervisor_and_a_monitor_join_mid_run() {
     let inst = instance("bbjoin");
     let dir = temp_dir("blackboard-join");
-    let common = process_args(
-        "paper-spd.toml",
-        &inst,
-        &["loop.duration_s=150", BLACKBOARD],
-    );
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=150"]);
     let out = ["--out".to_string(), dir.display().to_string()];
     let mut ctl_args = common.clone();
     ctl_args.extend(out.clone());
@@ -476,14 +558,7 @@ fn every_wait_strategy_closes_the_loop_over_the_blackboard() {
         let j = lockstep_report(
             "spd",
             &inst,
-            &[
-                "--set",
-                BLACKBOARD,
-                "--set",
-                &wait_set,
-                "--set",
-                "loop.duration_s=2",
-            ],
+            &["--set", &wait_set, "--set", "loop.duration_s=2"],
         );
         let cfg = Config::load(&config("paper-spd.toml"), &["loop.duration_s=2".into()]).unwrap();
         let sim = serde_json::to_value(torqueloop_cycle::simulate(&cfg).unwrap().metrics).unwrap();
@@ -496,7 +571,7 @@ fn every_wait_strategy_closes_the_loop_over_the_blackboard() {
 fn a_plant_killed_and_started_again_is_served_on_the_boards_next_writer_generation() {
     let inst = instance("bbkp");
     let dir = temp_dir("blackboard-kill-plant");
-    let common = process_args("paper-spd.toml", &inst, &[BLACKBOARD]);
+    let common = process_args("paper-spd.toml", &inst, &[]);
     let mut controller = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
     let mut first_args = common.clone();
     first_args.extend(["--set".into(), "loop.duration_s=60".into()]);

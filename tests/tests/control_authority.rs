@@ -226,7 +226,7 @@ fn a_process_that_takes_the_next_controllers_boards_cannot_drive_and_the_run_fai
 /// Waits until 10 samples in a row say their previous period applied a command (neither held
 /// nor at safe torque): a controller drives the arm.
 fn wait_until_controlled(
-    samples: &std::cell::RefCell<torqueloop_transport::blackboard::SensorRx>,
+    samples: &std::cell::RefCell<torqueloop_transport::SensorReader>,
     after_kill: u32,
 ) {
     use torqueloop_transport::SensorRx as _;
@@ -267,7 +267,7 @@ fn nine_controller_crashes_are_each_restarted_on_a_board_of_their_own() {
     let mut ctl = wait_for_child(launch.id(), CONTROLLER, Duration::from_secs(20));
     let node = torqueloop_proto::ipc::node(&inst, "watcher").unwrap();
     let samples = std::cell::RefCell::new(
-        torqueloop_transport::blackboard::SensorRx::open(
+        torqueloop_transport::SensorReader::open(
             &node,
             &inst,
             torqueloop_transport::SensorOptions { event: false },

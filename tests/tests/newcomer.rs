@@ -300,14 +300,9 @@ fn an_external_controller_drives_a_launched_plant_and_the_report_and_replay_say_
             "--duration",
             "3",
             "--json",
-            "--config",
-        ])
-        .arg(config("paper-spd.toml"))
-        .args([
+            // The built-in default configuration: nothing set but the instance.
             "--set",
             &format!("ipc.instance={inst}"),
-            "--set",
-            "ipc.transport=pubsub",
             "--out",
         ])
         .arg(&out_dir)

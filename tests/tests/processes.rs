@@ -179,30 +179,42 @@ fn a_killed_controller_makes_the_plant_hold_then_go_safe_and_a_new_one_is_accept
 #[test]
 fn foreign_and_non_finite_commands_are_never_applied() {
     use torqueloop_proto::{ipc, TorqueCommand, LAYOUT_VERSION};
+    use torqueloop_transport::{CommandTx as _, CommandWriter, SensorReader, SensorRx as _};
     let inst = instance("frn");
-    // A rogue process on the command service: for every sample it answers with NaN as the
-    // active source, and with a plausible torque as a foreign source.
+    // A rogue process holding the boards of two watched sources: for every sample it answers
+    // on board 2 as the active source 1 with NaN (an impostor), and on board 3 as itself with a
+    // plausible torque (a foreign source).
     let rogue_inst = inst.clone();
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let stop2 = stop.clone();
     let rogue = std::thread::spawn(move || {
         let node = ipc::node(&rogue_inst, "rogue").unwrap();
-        let sensor = ipc::sensor(&node, &rogue_inst).unwrap();
-        let sub = sensor.subscriber_builder().create().unwrap();
-        let command = ipc::command(&node, &rogue_inst).unwrap();
-        let publisher = command.publisher_builder().create().unwrap();
+        let mut samples = SensorReader::open(&node, &rogue_inst, Default::default()).unwrap();
+        let mut boards = [
+            (
+                CommandWriter::open(&node, &rogue_inst, 2).unwrap(),
+                1,
+                [f64::NAN, 0.0],
+            ),
+            (
+                CommandWriter::open(&node, &rogue_inst, 3).unwrap(),
+                3,
+                [100.0, 10.0],
+            ),
+        ];
         let mut sent = 0u64;
         while !stop2.load(std::sync::atomic::Ordering::Relaxed) {
-            while let Ok(Some(s)) = sub.receive() {
-                for (source, u) in [(1, [f64::NAN, 0.0]), (42, [100.0, 10.0])] {
+            if let Some(s) = samples.receive() {
+                for (board, source, u) in &mut boards {
                     let cmd = TorqueCommand {
                         layout_version: LAYOUT_VERSION,
-                        source_id: source,
+                        source_id: *source,
                         seq: s.seq,
-                        u,
+                        u: *u,
+                        send_ns: torqueloop_rt::monotonic_ns(),
                         ..Default::default()
                     };
-                    let _ = publisher.send_copy(cmd);
+                    board.publish(&cmd);
                     sent += 1;
                 }
             }
@@ -211,7 +223,7 @@ fn foreign_and_non_finite_commands_are_never_applied() {
         sent
     });
     std::thread::sleep(Duration::from_millis(200));
-    // The plant starts with only the rogue on the command service (which satisfies its start-up
+    // The plant starts with only the rogue's boards written (which satisfies its start-up
     // check), so sample 0 goes out before the real controller listens: the plant must send it
     // again rather than wait for an answer that cannot come.
     let dir = temp_dir("foreign");
@@ -224,9 +236,6 @@ fn foreign_and_non_finite_commands_are_never_applied() {
         "loop.duration_s=2".into(),
         "--set".into(),
         "plant.mode=lockstep".into(),
-        // The rogue writes the pub/sub command service, which only the pub/sub transport reads.
-        "--set".into(),
-        "ipc.transport=pubsub".into(),
     ];
     let mut plant_args = args.clone();
     plant_args.extend(["--out".into(), dir.display().to_string()]);
@@ -244,8 +253,12 @@ fn foreign_and_non_finite_commands_are_never_applied() {
     let j: serde_json::Value = read_json_file(&dir.join("plant.json"));
     stop.store(true, std::sync::atomic::Ordering::Relaxed);
     let sent = rogue.join().unwrap();
-    assert!(sent > 0, "the rogue publisher saw no samples");
+    assert!(sent > 0, "the rogue saw no samples");
     assert!(j["rejected_commands"].as_u64().unwrap() > 0, "{j}");
+    assert!(
+        j["impostor_commands"].as_u64().unwrap() > 0,
+        "board 2 spoke for source 1: {j}"
+    );
     let cfg =
         torqueloop_config::Config::load(&config("paper-spd.toml"), &["loop.duration_s=2".into()])
             .unwrap();
@@ -898,9 +911,9 @@ fn a_swap_schedule_in_lockstep_is_deterministic_bumpless_and_matches_sim() {
         "lockstep == sim across swaps"
     );
     assert_eq!(a["swaps"], serde_json::to_value(&sim.swaps).unwrap());
-    // Zero mallocs on the controller's hard path across swaps.
+    // No allocation on the controller's hard path across swaps.
     assert_eq!(
-        a["loop_allocations"]["controller"]["system"], 0,
+        a["loop_allocations"]["controller"]["requests"], 0,
         "{}",
         a["loop_allocations"]
     );
@@ -1018,7 +1031,7 @@ fn switch_requests_are_checked_carried_out_at_their_seq_and_reported() {
     assert_eq!(variant_at(69_999), spd);
     assert_eq!(variant_at(70_000), spdhc);
     assert_eq!(
-        j["loop_allocations"]["controller"]["system"], 0,
+        j["loop_allocations"]["controller"]["requests"], 0,
         "{}",
         j["loop_allocations"]
     );

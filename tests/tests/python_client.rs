@@ -135,7 +135,13 @@ fn a_perturbed_rust_layout_fails_the_python_check_naming_each_difference() {
         .find(|f| f["name"] == "gap")
         .unwrap();
     gap["type"] = "i32".into();
-    layouts["constants"]["services.command.max_publishers"] = 5.into();
+    layouts["constants"]["boards.command.max_readers"] = 5.into();
+    // A constant the Rust side no longer has, which the Python side still declares.
+    layouts["constants"]
+        .as_object_mut()
+        .unwrap()
+        .remove("boards.sensor.generations")
+        .expect("the sensor board's generations are a constant");
 
     let out = layout_check(&dir, &layouts);
     let said = text(&out);
@@ -145,13 +151,14 @@ fn a_perturbed_rust_layout_fails_the_python_check_naming_each_difference() {
         "CycleRecord: type_name: Rust 'torqueloop::CycleRecordV2', Python 'torqueloop::CycleRecord'"
             .to_owned(),
         "ControllerStatus.gap: type: Rust 'i32', Python 'u32'".to_owned(),
-        "constant services.command.max_publishers: Rust 5, Python 4".to_owned(),
-        "4 mismatch".to_owned(),
+        "constant boards.command.max_readers: Rust 5, Python 4".to_owned(),
+        "constant boards.sensor.generations: Python 8, Rust has none".to_owned(),
+        "5 mismatch".to_owned(),
     ] {
         assert!(said.contains(&expected), "lacks {expected:?}:\n{said}");
     }
     // Nothing else is reported: the check names what differs, not everything.
-    assert_eq!(said.matches("MISMATCH").count(), 4, "{said}");
+    assert_eq!(said.matches("MISMATCH").count(), 5, "{said}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -229,12 +236,9 @@ fn tracking(plant_dir: &Path) -> (f64, f64) {
 const RMS_LIMIT: f64 = 0.005;
 const TAIL_LIMIT: f64 = 0.01;
 
-fn lockstep_pubsub(inst: &str) -> Vec<String> {
-    process_args(
-        "paper-spd.toml",
-        inst,
-        &["plant.mode=lockstep", "ipc.transport=pubsub"],
-    )
+/// A hand-started plant of the default configuration (the blackboard hard path), in lockstep.
+fn lockstep_plant(inst: &str) -> Vec<String> {
+    process_args("paper-spd.toml", inst, &["plant.mode=lockstep"])
 }
 
 #[test]
@@ -242,7 +246,7 @@ fn the_python_pd_controller_drives_the_lockstep_plant_as_an_external_law() {
     require_python("iceoryx2, torqueloop_client");
     let inst = instance("pyctl");
     let dir = temp_dir("pyctl");
-    let common = lockstep_pubsub(&inst);
+    let common = lockstep_plant(&inst);
     // The supervisor first: the plant waits for it (--wait-supervisor), so it sees every cycle.
     let sup_out = std::fs::File::create(dir.join("supervisor.out")).unwrap();
     let mut sup_args = common.clone();
@@ -343,7 +347,7 @@ fn an_external_law_that_publishes_no_status_drives_the_plant_all_the_same() {
     let dir = temp_dir("nostatus");
     let controller = spawn_pd_controller(&inst, &["--no-status"]);
     std::thread::sleep(Duration::from_millis(300));
-    let mut plant_args = lockstep_pubsub(&inst);
+    let mut plant_args = lockstep_plant(&inst);
     plant_args.extend(["--out".into(), dir.join("plant").display().to_string()]);
     let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("plant.log"));
     let _kill_plant = KillOnDrop(vec![plant.id()]);
@@ -390,7 +394,7 @@ fn a_python_controller_on_the_wrong_time_base_fails_the_tracking_bounds() {
     require_python("iceoryx2, torqueloop_client");
     let inst = instance("pyts");
     let dir = temp_dir("pyts");
-    let mut plant_args = lockstep_pubsub(&inst);
+    let mut plant_args = lockstep_plant(&inst);
     plant_args.extend(["--out".into(), dir.display().to_string()]);
     // The plant first this time: the controller opens the services the plant created.
     let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("plant.log"));
@@ -411,6 +415,75 @@ fn a_python_controller_on_the_wrong_time_base_fails_the_tracking_bounds() {
     assert!(
         rms > RMS_LIMIT && tail > TAIL_LIMIT,
         "a law on the wrong time base passed the bounds: RMS {rms}, max after 2 s {tail}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The Python external controller in real time on the built-in default configuration, as a
+/// user runs it: `torqueloop run --controller external` (plant, supervisor, recording; the
+/// plant waits on the active source's plain board) and the example beside it. Python polls the
+/// board from an unpinned, non-RT process, so a few deadlines may be missed on this host (each
+/// one held); the run must still be applied throughout, track, and end cleanly.
+#[test]
+fn the_python_pd_controller_drives_the_default_plant_in_real_time() {
+    require_python("iceoryx2, torqueloop_client");
+    let inst = instance("pyrt");
+    let dir = temp_dir("pyrt");
+    let out_dir = dir.join("run");
+    let launcher = binary("torqueloop")
+        .args([
+            "run",
+            "--controller",
+            "external",
+            "--mode",
+            "realtime",
+            "--duration",
+            "3",
+            "--json",
+            "--quiet",
+            "--set",
+            &format!("ipc.instance={inst}"),
+            "--out",
+        ])
+        .arg(&out_dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut launcher = Guard(Some(launcher));
+    let controller = spawn_pd_controller(&inst, &[]);
+    let summary = pd_controller_summary(controller);
+    let child = launcher.0.as_mut().unwrap();
+    wait_with_timeout(child, Duration::from_secs(60));
+    let out = launcher.0.take().unwrap().wait_with_output().unwrap();
+    assert!(out.status.success(), "torqueloop run: {}", text(&out));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(report["cycles"], 1200, "{report}");
+    assert_eq!(report["variant"], "external", "{report}");
+    assert_eq!(report["external_sources"], serde_json::json!([1]));
+    // How many deadlines an unpinned Python process on a shared 2-core host meets is the host's
+    // business (alone: ~1 % missed; beside the rest of the suite: up to ~8 %, a few cycles at
+    // safe torque); that its law drives the arm, on the right time base, is ours.
+    let applied = report["sources"][0]["applied"].as_u64().unwrap();
+    assert!(
+        applied >= 600,
+        "the Python law was applied on only {applied} of 1200 cycles: {report}"
+    );
+    assert_eq!(report["ended_in_control"], true, "{report}");
+    assert!(
+        summary["answered"].as_u64().unwrap() >= applied,
+        "{summary}"
+    );
+    let (rms, tail) = tracking(&out_dir);
+    assert!(
+        rms < 2.0 * RMS_LIMIT,
+        "RMS ‖q̄‖ {rms} rad ≥ {}",
+        2.0 * RMS_LIMIT
+    );
+    assert!(
+        tail < 2.0 * TAIL_LIMIT,
+        "max ‖q̄‖ after 2 s {tail} rad ≥ {}",
+        2.0 * TAIL_LIMIT
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -1,8 +1,7 @@
 #!/usr/bin/env python3
 """An external controller in Python: a saturated PD with gravity compensation on the paper's arm.
 
-    torqueloop-plant --config configs/paper-spd.toml --set ipc.transport=pubsub \
-        --set plant.mode=lockstep --out /tmp/run &
+    torqueloop run --controller external --mode lockstep &   # the default configuration
     python3 clients/python/examples/pd_controller.py
 
 It tracks the paper's desired trajectory (eq. 30, the configs' [trajectory]):
@@ -15,8 +14,9 @@ configs' [arm]), M the PD part's bound and T the drives' limits ([board].torque_
 command stays within what the drives can produce. The commands carry the external variant
 number (255), so the supervisor and the report show the law as "external".
 
-The plant must use the pub/sub hard path (ipc.transport = "pubsub"); the controller ends when
-the plant does.
+It speaks the plant's one hard path, the blackboards (its commands on the board of source 1,
+``ipc.active_source``); a plant started by hand (``torqueloop-plant``) serves it as well. The
+controller ends when the plant does.
 """
 
 import argparse

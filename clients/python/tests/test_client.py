@@ -7,35 +7,28 @@ import unittest
 
 import torqueloop_client as tl
 from torqueloop_client import controller as ctl
+from torqueloop_client import ipc
 from torqueloop_client import layout_check
 
 
-class FakeSample:
-    """What a subscriber's receive() returns: a payload address and delete()."""
-
-    def __init__(self, value):
-        self.value = value
-        self.payload_ptr = ctypes.addressof(value)
-        self.deleted = False
-
-    def delete(self):
-        self.deleted = True
-
-
-class FakeSubscriber:
-    """``queue``: what is queued now; ``later``: what comes in after each drain, one list of
-    samples per poll."""
+class FakeSamples:
+    """What ``ipc.BoardFollower`` hands out: ``queue`` holds what each poll returns next."""
 
     def __init__(self):
         self.queue = []
-        self.later = []
 
-    def receive(self):
-        if self.queue:
-            return self.queue.pop(0)
-        if self.later:
-            self.queue = self.later.pop(0)
-        return None
+    def poll(self):
+        return self.queue.pop(0) if self.queue else None
+
+
+class FakeWriter:
+    """A board writer: keeps every value written."""
+
+    def __init__(self):
+        self.sent = []
+
+    def write(self, value):
+        self.sent.append(type(value).copy_from(ctypes.addressof(value)))
 
 
 class FakePublisher:
@@ -46,6 +39,51 @@ class FakePublisher:
         self.sent.append(type(value).copy_from(ctypes.addressof(value)))
 
 
+class FakeValue:
+    """iceoryx2's BlackboardValue: the bytes and the generation they were read at."""
+
+    def __init__(self, value, generation):
+        self.data = bytes(value)
+        self.generation = generation
+
+    def decode_as(self, ct_type):
+        return ct_type.from_buffer_copy(self.data)
+
+
+class FakeEntry:
+    """One board entry: ``write`` moves its generation counter, as iceoryx2's does."""
+
+    def __init__(self, value):
+        self.value = value
+        self.generation = 0
+
+    def write(self, value):
+        self.value = value
+        self.generation += 1
+
+    def get(self):
+        return FakeValue(self.value, self.generation)
+
+    def is_up_to_date(self, v):
+        return v.generation == self.generation
+
+
+class FakeBoard:
+    """A port factory whose reader's entries are ``entries`` (by key)."""
+
+    def __init__(self, entries):
+        self.entries = entries
+
+    def reader_builder(self):
+        return self
+
+    def create(self):
+        return self
+
+    def entry(self, key, _value):
+        return self.entries[key.value]
+
+
 def sample(seq, publish_ns, active_source=1):
     return tl.SensorSample(seq=seq, publish_ns=publish_ns, active_source=active_source)
 
@@ -53,46 +91,64 @@ def sample(seq, publish_ns, active_source=1):
 class ControllerLogic(unittest.TestCase):
     def controller(self, **kw):
         c = tl.Controller("unit", **kw)
-        c._subscriber = FakeSubscriber()
-        c._publisher = FakePublisher()
+        c._samples = FakeSamples()
+        c._command = FakeWriter()
         c._status = FakePublisher()
         return c
 
     def test_each_sample_is_answered_once_and_resends_are_ignored(self):
         c = self.controller()
         stats = ctl.RunStats()
-        s0 = sample(0, 100)
-        c._subscriber.queue = [FakeSample(s0)]
+        c._samples.queue = [sample(0, 100)]
         got = c.poll(stats)
         self.assertEqual((got.seq, got.publish_ns), (0, 100))
-        # The lockstep plant re-sends sample 0 (same seq, same publish_ns): not answered again.
-        c._subscriber.queue = [FakeSample(sample(0, 100)), FakeSample(sample(0, 100))]
+        # The lockstep plant writes sample 0 again (same seq, same publish_ns): not answered.
+        c._samples.queue = [sample(0, 100)]
         self.assertIsNone(c.poll(stats))
         self.assertEqual(stats.resends_ignored, 1)
         # A restarted plant's seq 0 has another publish_ns: a new sample.
-        c._subscriber.queue = [FakeSample(sample(0, 200))]
+        c._samples.queue = [sample(0, 200)]
         self.assertIsNotNone(c.poll(stats))
 
-    def test_the_newest_queued_sample_is_answered_and_every_sample_given_back(self):
-        c = self.controller()
-        queued = [FakeSample(sample(k, 10 + k)) for k in range(3)]
-        c._subscriber.queue = list(queued)
-        self.assertEqual(c.poll().seq, 2)
-        self.assertTrue(all(s.deleted for s in queued))
+    def test_the_board_follower_skips_what_dead_plants_left_and_hands_out_each_write(self):
+        sb = tl.SENSOR_BOARD
+        entries = [FakeEntry(tl.SensorSample()) for _ in range(sb.keys)]
+        # Generation 2: a plant killed long ago; generation 5: the live one, waiting on seq 7.
+        entries[2].write(sample(90, 1_000))
+        entries[5].write(sample(7, 5_000))
+        follow = ipc.BoardFollower(
+            FakeBoard(entries), sb, tl.SensorSample, lambda s: (s.seq, s.publish_ns), True
+        )
+        got = follow.poll()
+        self.assertEqual((got.seq, got.publish_ns), (7, 5_000), "the live plant's sample")
+        self.assertIsNone(follow.poll(), "nothing written since")
+        entries[5].write(sample(7, 5_000))
+        self.assertEqual(follow.poll().seq, 7, "a rewrite is handed out; the caller drops it")
+        entries[5].write(sample(8, 5_002))
+        self.assertEqual(follow.poll().seq, 8)
+        # A new plant takes a free generation; its first sample is new.
+        entries[0].write(sample(0, 9_000))
+        self.assertEqual(follow.poll().publish_ns, 9_000)
+        # With no plant yet the initial values are never handed out.
+        empty = [FakeEntry(tl.SensorSample()) for _ in range(sb.keys)]
+        follow = ipc.BoardFollower(
+            FakeBoard(empty), sb, tl.SensorSample, lambda s: (s.seq, s.publish_ns), True
+        )
+        self.assertIsNone(follow.poll())
 
     def test_samples_of_another_layout_version_are_refused(self):
         c = self.controller()
         stats = ctl.RunStats()
         old = sample(0, 1)
         old.layout_version = tl.LAYOUT_VERSION - 1
-        c._subscriber.queue = [FakeSample(old)]
+        c._samples.queue = [old]
         self.assertIsNone(c.poll(stats))
         self.assertEqual(stats.version_refused, 1)
 
     def test_the_command_answers_the_seq_as_the_external_law_of_its_source(self):
         c = self.controller(source_id=3, standby=True)
         cmd = c.answer(sample(41, 5), [1.5, -0.5], error=[0.1, 0.2], receive_ns=7)
-        sent = c._publisher.sent[0]
+        sent = c._command.sent[0]
         for value in (cmd, sent):
             self.assertEqual(value.seq, 41)
             self.assertEqual(value.source_id, 3)
@@ -112,7 +168,7 @@ class ControllerLogic(unittest.TestCase):
 
     def test_run_uses_t_equal_seq_times_ts_and_stops_after_the_cycles_asked(self):
         c = self.controller(period_s=0.01)
-        c._subscriber.later = [[FakeSample(sample(k, 1 + k))] for k in range(5)]
+        c._samples.queue = [sample(k, 1 + k) for k in range(5)]
         c.open = lambda: c  # the fakes are the ports
         c.plant_present = lambda: True
         times = []
@@ -125,7 +181,7 @@ class ControllerLogic(unittest.TestCase):
         self.assertEqual(stats.answered, 3)
         self.assertEqual(stats.ended, "cycles")
         self.assertEqual(times, [0.0, 0.01, 0.02])
-        self.assertEqual([cmd.seq for cmd in c._publisher.sent], [0, 1, 2])
+        self.assertEqual([cmd.seq for cmd in c._command.sent], [0, 1, 2])
 
 
 class Wire(unittest.TestCase):

@@ -15,33 +15,24 @@
 
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::ipc;
-use torqueloop_plant::authority::{Bindings, PortLiveness, Verdict};
-use torqueloop_plant::collect::port_verdict;
+use torqueloop_plant::collect::{port_verdict, Verdict};
 use torqueloop_plant::trust::{Binding, BoardState, TrustTable};
 use torqueloop_proto::bind::RunKey;
 use torqueloop_proto::{TorqueCommand, LAYOUT_VERSION};
 use torqueloop_rt::monotonic_ns;
-use torqueloop_transport::{blackboard, CommandRx as _, CommandTx as _};
-
-/// No pub/sub ports: nothing is ever gone.
-struct NoPorts;
-impl PortLiveness for NoPorts {
-    fn lookup(&self, _: u128) -> Option<(u64, bool)> {
-        None
-    }
-}
+use torqueloop_transport::{CommandReader, CommandRx as _, CommandTx as _, CommandWriter};
 
 struct Layout {
     name: &'static str,
-    rx: blackboard::CommandRx,
-    tx: blackboard::CommandTx,
+    rx: CommandReader,
+    tx: CommandWriter,
     trust: Option<TrustTable>,
     _node: iceoryx2::node::Node<ipc::Service>,
 }
 
 fn layout(name: &'static str, instance: &str, binding: Option<&Binding>) -> anyhow::Result<Layout> {
     let node = torqueloop_proto::ipc::node(instance, "loopbench-bind-writer")?;
-    let mut rx = blackboard::CommandRx::new(instance)?;
+    let mut rx = CommandReader::new(instance)?;
     let sources = [1, 2, 3, 4];
     let (tx, trust) = match binding {
         Some(b) => {
@@ -50,15 +41,14 @@ fn layout(name: &'static str, instance: &str, binding: Option<&Binding>) -> anyh
             }
             let table = TrustTable::new(b, instance, &sources);
             table.set_for_test(0, BoardState::Trusted);
-            let tx =
-                blackboard::CommandTx::open_keyed(&node, instance, 1, &b.boards(instance, 1)[0])?;
+            let tx = CommandWriter::open_keyed(&node, instance, 1, &b.boards(instance, 1)[0])?;
             (tx, Some(table))
         }
         None => {
             for s in sources {
                 torqueloop_transport::CommandRx::watch(&mut rx, s)?;
             }
-            (blackboard::CommandTx::open(&node, instance, 1)?, None)
+            (CommandWriter::open(&node, instance, 1)?, None)
         }
     };
     Ok(Layout {
@@ -78,7 +68,6 @@ fn round(
     empty: &mut Histogram<u64>,
     found: &mut Histogram<u64>,
 ) {
-    let mut bindings = Bindings::new();
     let trust = l.trust.as_ref();
     // What the plant reads: every board unbound; bound, those that had a writer and are not
     // retired.
@@ -99,7 +88,7 @@ fn round(
         let mut admitted = 0;
         let t0 = monotonic_ns();
         l.rx.drain_where(read, |cmd, port| {
-            if port_verdict(cmd, port, &mut bindings, &NoPorts, trust, 0) == Verdict::Admit {
+            if port_verdict(cmd, port, trust) == Verdict::Admit {
                 admitted += 1;
             }
         });

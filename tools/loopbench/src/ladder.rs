@@ -12,8 +12,8 @@
 //! * **bare blackboard**: an iceoryx2 0.10 blackboard ping-pong of the same payload (writer
 //!   `entry().update_with_copy`, reader `entry().get()` polled for a new seq);
 //!
-//! then the loop itself (`torqueloop run --mode realtime --set ipc.wait=spin`) at that rate, once
-//! per `ipc.transport` when the build has that key. Last, the highest rate at which the loop's
+//! then the loop itself (`torqueloop run --mode realtime --set ipc.wait=spin`, over its one hard
+//! path, the blackboards) at that rate. Last, the highest rate at which the loop's
 //! deadline-miss rate stays within the OS baseline's (`torqueloop run --baseline`, the plant's own
 //! empty wake-ups on the same core, priority and period, then the loop, one run per rate).
 
@@ -54,12 +54,6 @@ pub struct LadderArgs {
     /// Seconds per floor and per loop run at each rate.
     #[arg(long, default_value_t = 10.0)]
     pub seconds: f64,
-    /// Loop transports, each run as `--set ipc.transport=<t>`. When the build has no
-    /// `ipc.transport` key the loop runs once per rate with its only transport. (`torqueloop
-    /// run` binds its plant to the controller it starts, which only the blackboard can do:
-    /// `pubsub` is refused there; its floor is still measured.)
-    #[arg(long, value_delimiter = ',', default_value = "blackboard")]
-    pub transports: Vec<String>,
     /// Rates stepped through for the highest rate whose loop deadline-miss rate stays within the
     /// OS baseline's (Hz), comma-separated; `none` skips the search.
     #[arg(long, value_delimiter = ',', default_value = "400,1000,2000,4000,8000")]
@@ -812,22 +806,8 @@ fn torqueloop() -> anyhow::Result<PathBuf> {
     super::torqueloop()
 }
 
-/// Whether this build's config knows `ipc.transport` (checked with a 10 ms `torqueloop sim`).
-fn has_transport_key(exe: &Path) -> bool {
-    Command::new(exe)
-        .args([
-            "sim",
-            "--set",
-            "ipc.transport=blackboard",
-            "--set",
-            "loop.duration_s=0.01",
-        ])
-        .output()
-        .is_ok_and(|o| o.status.success())
-}
-
 /// The `--set` arguments every loop run of the ladder shares.
-fn loop_sets(args: &LadderArgs, rate_hz: f64, transport: Option<&str>) -> Vec<String> {
+fn loop_sets(args: &LadderArgs, rate_hz: f64) -> Vec<String> {
     let mut sets = vec![
         format!("loop.period_s={}", 1.0 / rate_hz),
         "ipc.wait=spin".into(),
@@ -840,9 +820,6 @@ fn loop_sets(args: &LadderArgs, rate_hz: f64, transport: Option<&str>) -> Vec<St
     let period_us = 1e6 / rate_hz;
     if period_us <= 200.0 {
         sets.push(format!("ipc.hybrid_margin_us={}", (period_us / 2.0) as u64));
-    }
-    if let Some(t) = transport {
-        sets.push(format!("ipc.transport={t}"));
     }
     sets.into_iter()
         .flat_map(|s| ["--set".to_string(), s])
@@ -876,11 +853,6 @@ pub fn ladder(args: &LadderArgs) -> anyhow::Result<()> {
     let exe = torqueloop()?;
     let me = std::env::current_exe()?;
     let pid = std::process::id();
-    let transports: Vec<Option<String>> = if has_transport_key(&exe) {
-        args.transports.iter().cloned().map(Some).collect()
-    } else {
-        vec![None]
-    };
     // The initiator runs on a thread of its own, pinned and SCHED_FIFO; this thread stays as it
     // was, so the `torqueloop run` children inherit neither.
     let mask = current_affinity()?;
@@ -914,16 +886,12 @@ pub fn ladder(args: &LadderArgs) -> anyhow::Result<()> {
         args.responder_core
     );
     let example_rate = args.rates.first().copied().unwrap_or(400.0);
-    let t0 = transports.first().cloned().flatten();
     println!(
         "  loop:    {} run --mode realtime --duration {} --json --quiet {} --set ipc.instance=ladder<pid>…   (here at {example_rate} Hz)",
         exe.display(),
         args.seconds,
-        loop_sets(args, example_rate, t0.as_deref()).join(" ")
+        loop_sets(args, example_rate).join(" ")
     );
-    if transports == [None] {
-        println!("  note: this build has no ipc.transport key; the loop runs once per rate with its only transport (--transports {} is the hook)", args.transports.join(","));
-    }
     println!();
 
     let mut rows: Vec<Row> = Vec::new();
@@ -950,7 +918,7 @@ pub fn ladder(args: &LadderArgs) -> anyhow::Result<()> {
             eprintln!("{}", row.line());
             rows.push(row);
         }
-        for t in &transports {
+        {
             n += 1;
             let mut a: Vec<String> = [
                 "run",
@@ -964,12 +932,9 @@ pub fn ladder(args: &LadderArgs) -> anyhow::Result<()> {
             .iter()
             .map(|s| s.to_string())
             .collect();
-            a.extend(loop_sets(args, rate, t.as_deref()));
+            a.extend(loop_sets(args, rate));
             a.extend(["--set".into(), format!("ipc.instance=ladder{pid}x{n}")]);
-            let label = match t {
-                Some(t) => format!("loop, {t}, spin"),
-                None => "loop, spin".into(),
-            };
+            let label = "loop, spin".to_string();
             let j = run_loop(&a).with_context(|| format!("{label} at {rate} Hz"))?;
             let row = Row::of_loop(rate, label, &j);
             eprintln!("{}", row.line());
@@ -999,8 +964,6 @@ pub fn ladder(args: &LadderArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let secs = args.max_seconds.unwrap_or(args.seconds);
-    // The default transport (the first of --transports when the build has the key).
-    let t = transports.first().cloned().flatten();
     println!();
     println!(
         "highest rate whose loop deadline-miss rate stays within the OS baseline's ({secs} s of baseline, then {secs} s of loop, per rate)"
@@ -1008,7 +971,7 @@ pub fn ladder(args: &LadderArgs) -> anyhow::Result<()> {
     println!(
         "  {} run --baseline --json --quiet --duration {secs} --set plant.baseline_s={secs} {} --set ipc.instance=ladderbl<pid>…",
         exe.display(),
-        loop_sets(args, max_rates[0], t.as_deref()).join(" ")
+        loop_sets(args, max_rates[0]).join(" ")
     );
     println!(
         "  pass: loop misses ≤ b + 3√b + 1, b = the baseline's misses scaled to the loop's ticks"
@@ -1030,7 +993,7 @@ pub fn ladder(args: &LadderArgs) -> anyhow::Result<()> {
         .iter()
         .map(|s| s.to_string())
         .collect();
-        a.extend(loop_sets(args, rate, t.as_deref()));
+        a.extend(loop_sets(args, rate));
         a.extend(["--set".into(), format!("ipc.instance=ladderbl{pid}x{n}")]);
         let j = match run_loop(&a) {
             Ok(j) => j,
@@ -1168,11 +1131,10 @@ mod tests {
     }
 
     #[test]
-    fn loop_sets_name_period_wait_cores_and_transport() {
+    fn loop_sets_name_period_wait_and_cores() {
         let args = LadderArgs {
             rates: vec![400.0],
             seconds: 1.0,
-            transports: vec!["blackboard".into()],
             max_rates: vec!["none".into()],
             max_seconds: None,
             initiator_core: 0,
@@ -1180,13 +1142,10 @@ mod tests {
             priority: 80,
             spin_margin_us: 0,
         };
-        let s = loop_sets(&args, 400.0, Some("pubsub")).join(" ");
+        let s = loop_sets(&args, 400.0).join(" ");
         assert!(s.contains("--set loop.period_s=0.0025"), "{s}");
         assert!(s.contains("--set ipc.wait=spin"));
         assert!(s.contains("--set rt.plant_core=0") && s.contains("--set rt.controller_core=1"));
-        assert!(s.contains("--set ipc.transport=pubsub"));
-        assert!(!loop_sets(&args, 400.0, None)
-            .join(" ")
-            .contains("transport"));
+        assert!(!s.contains("transport"), "{s}");
     }
 }

@@ -704,9 +704,6 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
         eprintln!("torqueloop: warning: {w}");
     }
     let external = args.controller == ControllerChoice::External;
-    if !external && cfg.ipc.transport != torqueloop_config::TransportKind::Blackboard {
-        bail!("torqueloop run binds the plant to the controller it starts, which needs ipc.transport = \"blackboard\" (the default); the publish-subscribe transport is for processes started by hand, or for an external controller (--controller external; docs/running.md)");
-    }
     let instance = cfg.ipc.instance.clone();
     // Before anything is written or started: a second run must not touch the first one.
     let _lock = claim_instance(&instance)?;
@@ -771,13 +768,10 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
             // No key: the plant reads the plain boards, and applies whoever writes the active
             // source's (docs/running.md says what that trusts).
             eprintln!(
-                "torqueloop: waiting up to {:.0} s for an external controller of source {} on instance `{instance}` ({} transport; ipc.startup_timeout_s)",
+                "torqueloop: waiting up to {:.0} s for an external controller of source {} on instance `{instance}` (its command board {}; ipc.startup_timeout_s)",
                 cfg.ipc.startup_timeout_s,
                 cfg.ipc.active_source,
-                match cfg.ipc.transport {
-                    torqueloop_config::TransportKind::Blackboard => "blackboard",
-                    torqueloop_config::TransportKind::Pubsub => "publish-subscribe",
-                }
+                torqueloop_proto::services::command(&instance, cfg.ipc.active_source),
             );
         } else {
             // The plant applies only the keyed boards written by this launcher's children: one

@@ -1,7 +1,7 @@
 """The numbers of torqueloop's wire protocol (docs/protocol.md), as the Rust side defines them.
 
-Everything here mirrors ``crates/core/wire`` (``wire.rs``, ``flags.rs``), ``crates/io/proto`` (``services.rs``) and
-``crates/core/control/src/law.rs``; ``python3 -m torqueloop_client.layout_check FILE`` compares it
+Everything here mirrors ``crates/core/wire`` (``wire.rs``, ``flags.rs``), ``crates/io/proto``
+(``services.rs``) and ``crates/core/control/src/law.rs``; ``python3 -m torqueloop_client.layout_check FILE`` compares it
 with what the Rust code exports (``tests/tests/python_client.rs`` runs it), so it cannot drift
 silently.
 """
@@ -16,8 +16,9 @@ __all__ = [
     "DEFAULT_INSTANCE", "LOCKSTEP_RESEND_S", "DEFAULT_LOCKSTEP_TIMEOUT_S", "variant_name",
     "SensorStatus", "CommandFlags", "CycleFlags", "RejectReason", "NoticeKind",
     "sensor_status", "command_flags", "cycle_flags", "reject_reason", "notice_kind",
-    "PubSubQos", "RequestResponseQos", "SENSOR", "COMMAND", "CYCLE", "STATUS", "SWAP_EVENTS",
-    "PUBSUB", "SWITCH", "HANDOVER", "REQUEST_RESPONSE", "service_name", "prefix",
+    "PubSubQos", "BoardQos", "RequestResponseQos", "CYCLE", "STATUS", "SWAP_EVENTS", "PUBSUB",
+    "SENSOR_BOARD", "COMMAND_BOARD", "STATUS_BOARD", "BOARDS", "SWITCH", "HANDOVER",
+    "REQUEST_RESPONSE", "service_name", "command_board", "status_board", "prefix",
     "named_constants",
 ]
 
@@ -175,6 +176,28 @@ class PubSubQos:
 
 
 @dataclass(frozen=True)
+class BoardQos:
+    """The limits of one blackboard service of the hard path (``services::BoardQos``): u64 keys
+    ``0 … generations · per_generation − 1``, every entry starting as the all-zero value.
+
+    As for publish-subscribe, whoever comes first creates the board and every process must use
+    exactly these limits. A writer killed with SIGKILL keeps its entry (iceoryx2 0.10), so a new
+    writer takes the first free of ``generations`` sets of entries.
+    """
+
+    leaf: str
+    max_readers: int
+    max_nodes: int
+    generations: int
+    per_generation: int
+
+    @property
+    def keys(self):
+        """Keys on the board."""
+        return self.generations * self.per_generation
+
+
+@dataclass(frozen=True)
 class RequestResponseQos:
     """The limits of one request-response service."""
 
@@ -183,9 +206,8 @@ class RequestResponseQos:
     max_clients: int
 
 
-CONTROL_BUFFER = 2
 LOG_BUFFER = 16384
-MAX_COMMAND_PUBLISHERS = 4
+MAX_CONTROLLERS = 4
 MAX_SUBSCRIBERS = 8
 MAX_NODES = 16
 NOTICE_BUFFER = 64
@@ -194,36 +216,35 @@ MAX_CLIENTS = 8
 MAX_SWITCH_SERVERS = 4
 MAX_HANDOVER_SERVERS = 1
 
-#: ``sensor``: the plant publishes (one publisher: a second plant is refused).
-SENSOR = PubSubQos("sensor", 1, MAX_SUBSCRIBERS, MAX_NODES, CONTROL_BUFFER, 0, True)
-#: ``command``: controllers publish, the plant subscribes.
-COMMAND = PubSubQos(
-    "command",
-    MAX_COMMAND_PUBLISHERS,
-    MAX_SUBSCRIBERS,
-    MAX_NODES,
-    CONTROL_BUFFER * MAX_COMMAND_PUBLISHERS,
-    0,
-    True,
-)
 #: ``cycle``: the plant's recorder publishes a CycleRecord per cycle.
 CYCLE = PubSubQos("cycle", 1, MAX_SUBSCRIBERS, MAX_NODES, LOG_BUFFER, 0, True)
 #: ``status``: each controller publishes a ControllerStatus per cycle.
 STATUS = PubSubQos(
-    "status", MAX_COMMAND_PUBLISHERS, MAX_SUBSCRIBERS, MAX_NODES, LOG_BUFFER, 0, True
+    "status", MAX_CONTROLLERS, MAX_SUBSCRIBERS, MAX_NODES, LOG_BUFFER, 0, True
 )
 #: ``swap-events``: controllers and the plant publish SwapNotices (16 kept for late subscribers).
 SWAP_EVENTS = PubSubQos(
     "swap-events",
-    MAX_COMMAND_PUBLISHERS + 1,
+    MAX_CONTROLLERS + 1,
     MAX_SUBSCRIBERS,
     MAX_NODES,
     NOTICE_BUFFER,
     NOTICE_HISTORY,
     True,
 )
-#: Every publish-subscribe service by leaf.
-PUBSUB = {q.leaf: q for q in (SENSOR, COMMAND, CYCLE, STATUS, SWAP_EVENTS)}
+#: Every publish-subscribe service by leaf: the fan-out to monitors.
+PUBSUB = {q.leaf: q for q in (CYCLE, STATUS, SWAP_EVENTS)}
+
+#: Writer generations of every board.
+BOARD_GENERATIONS = 8
+#: ``sensor``: the plant writes (its one writer); controllers and monitors read.
+SENSOR_BOARD = BoardQos("sensor", MAX_SUBSCRIBERS, MAX_NODES, BOARD_GENERATIONS, 1)
+#: ``command/<source>``: that source's controller writes; the plant reads.
+COMMAND_BOARD = BoardQos("command/<source>", 4, MAX_NODES, BOARD_GENERATIONS, 1)
+#: ``status/<source>``: that source's controller writes its status by ``seq % 2``; standbys read.
+STATUS_BOARD = BoardQos("status/<source>", MAX_SUBSCRIBERS, MAX_NODES, BOARD_GENERATIONS, 2)
+#: Every board by the first part of its leaf (``sensor``, ``command``, ``status``).
+BOARDS = {q.leaf.split("/")[0]: q for q in (SENSOR_BOARD, COMMAND_BOARD, STATUS_BOARD)}
 
 #: ``switch``: SwitchRequest → SwitchResponse, served by the controllers.
 SWITCH = RequestResponseQos("switch", MAX_SWITCH_SERVERS, MAX_CLIENTS)
@@ -235,6 +256,16 @@ REQUEST_RESPONSE = {q.leaf: q for q in (SWITCH, HANDOVER)}
 def service_name(instance, leaf):
     """``torqueloop/<instance>/<leaf>``."""
     return f"torqueloop/{instance}/{leaf}"
+
+
+def command_board(source):
+    """The leaf of source ``source``'s command board: ``command/<source>``."""
+    return f"command/{int(source)}"
+
+
+def status_board(source):
+    """The leaf of source ``source``'s status board: ``status/<source>``."""
+    return f"status/{int(source)}"
 
 
 def prefix(instance):
@@ -272,6 +303,9 @@ def named_constants():
             "safe_overflow",
         ):
             c[f"services.{q.leaf}.{limit}"] = int(getattr(q, limit))
+    for name, q in BOARDS.items():
+        for limit in ("max_readers", "max_nodes", "generations", "per_generation"):
+            c[f"boards.{name}.{limit}"] = int(getattr(q, limit))
     for q in REQUEST_RESPONSE.values():
         c[f"services.{q.leaf}.max_servers"] = q.max_servers
         c[f"services.{q.leaf}.max_clients"] = q.max_clients

@@ -8,14 +8,20 @@
     with Controller("lab1") as c:  # instance; source id 1, variant "external"
         c.run(law)                 # until the plant stops
 
-The plant must run with ``ipc.transport = "pubsub"`` (this class speaks the pub/sub hard
-path). :meth:`Controller.open` opens the services as the Rust controller does and in the
-order that matters: the ``status`` publisher, then the ``sensor`` subscriber, then the
-``command`` publisher LAST — a plant starts its loop as soon as ``command`` has a publisher
-and ``sensor`` a subscriber, and a lockstep plant ends the run when sample 0 is not answered
-within ``ipc.lockstep_timeout_s`` (5 s), so nothing slow may come after that publisher.
-:meth:`Controller.run` answers each sample once: a lockstep plant publishes the same sample
-again every 50 ms while it waits, and those repeats (same seq and publish_ns) are ignored.
+It speaks the hard path the Rust controller speaks, the blackboards: it reads the
+``sensor`` board and writes its own ``command/<source>`` board (the plant reads the boards of
+``ipc.sources``, 1…4 by default; iceoryx2 admits one writer per board, so a second controller
+for the same source is refused). :meth:`Controller.open` opens them as the Rust controller
+does and in the order that matters: the ``status`` publisher, then the ``sensor`` reader, then
+the command board's writer LAST — a plant starts its loop as soon as a watched command board
+has a writer and the sensor board a reader, and a lockstep plant ends the run when sample 0 is
+not answered within ``ipc.lockstep_timeout_s`` (5 s), so nothing slow may come after that
+writer. :meth:`Controller.run` answers each sample once: a lockstep plant writes the same
+sample again every 50 ms while it waits, and those repeats (same seq and publish_ns) are
+ignored.
+
+A plant started by ``torqueloop run`` applies only the controllers it started itself;
+``torqueloop run --controller external`` starts one that waits for this one.
 """
 
 import os
@@ -25,7 +31,7 @@ from dataclasses import dataclass
 
 from . import ipc
 from .constants import (
-    COMMAND,
+    COMMAND_BOARD,
     DEFAULT_INSTANCE,
     DEFAULT_PERIOD_S,
     DEFAULT_SOURCE_ID,
@@ -33,9 +39,10 @@ from .constants import (
     JOINTS,
     LAYOUT_VERSION,
     PARAMS,
-    SENSOR,
+    SENSOR_BOARD,
     STATUS,
     CommandFlags,
+    command_board,
     service_name,
 )
 from .wire import ControllerStatus, SensorSample, TorqueCommand
@@ -115,8 +122,8 @@ class Controller:
         self.theta_hat = [0.0] * PARAMS
         self._node = None
         self._sensor = None
-        self._subscriber = None
-        self._publisher = None
+        self._samples = None
+        self._command = None
         self._status = None
         self._last_key = None
         self._last_seq = None
@@ -139,7 +146,7 @@ class Controller:
 
     def open(self):
         """Opens the ports in the start-up order (idempotent); returns self."""
-        if self._publisher is not None:
+        if self._command is not None:
             return self
         self._refuse_a_second_controller()
         self._node = ipc.node(self.instance, self.node_name)
@@ -147,20 +154,31 @@ class Controller:
         if self.publish_status:
             status = ipc.open_pubsub(self._node, self.instance, STATUS, ControllerStatus)
             self._status = status.publisher_builder().create()
-        # The samples: the plant counts this subscriber as a reader.
-        self._sensor = ipc.open_pubsub(self._node, self.instance, SENSOR, SensorSample)
-        self._subscriber = self._sensor.subscriber_builder().create()
-        # LAST: with this publisher the plant may start its loop at once.
-        command = ipc.open_pubsub(self._node, self.instance, COMMAND, TorqueCommand)
-        self._publisher = command.publisher_builder().create()
+        # The samples: the plant counts this reader.
+        self._sensor = ipc.open_board(self._node, self.instance, SENSOR_BOARD, SensorSample)
+        self._samples = ipc.BoardFollower(
+            self._sensor,
+            SENSOR_BOARD,
+            SensorSample,
+            lambda s: (s.seq, s.publish_ns),
+            newest_is_new=True,
+        )
+        # LAST: with this writer the plant may start its loop at once.
+        leaf = command_board(self.source_id)
+        board = ipc.open_board(self._node, self.instance, COMMAND_BOARD, TorqueCommand, leaf)
+        self._command = ipc.BoardWriter(
+            board, COMMAND_BOARD, TorqueCommand, service_name(self.instance, leaf)
+        )
+        self._command_board = board
         return self
 
     def close(self):
         """Gives the ports back (the plant then sees no controller)."""
-        for port in (self._publisher, self._subscriber, self._status):
+        for port in (self._command, self._samples, self._status):
             if port is not None:
                 port.delete()
-        self._publisher = self._subscriber = self._status = self._sensor = None
+        self._command = self._samples = self._status = self._sensor = None
+        self._command_board = None
         self._node = None
 
     def __enter__(self):
@@ -171,8 +189,8 @@ class Controller:
         return False
 
     def plant_present(self):
-        """Whether a plant publishes on the sensor service now."""
-        return self._sensor is not None and self._sensor.dynamic_config.number_of_publishers > 0
+        """Whether a plant writes the sensor board now."""
+        return self._sensor is not None and self._sensor.dynamic_config.number_of_writers > 0
 
     # -- one sample ----------------------------------------------------------------------
 
@@ -180,7 +198,7 @@ class Controller:
         """The newest sample not answered yet, or None. A repeat of the last one (a lockstep
         plant re-sends a sample every 50 ms while it waits) and a sample of another layout
         version return None."""
-        sample = ipc.receive_latest(self._subscriber, SensorSample)
+        sample = self._samples.poll()
         if sample is None:
             return None
         if sample.layout_version != LAYOUT_VERSION:
@@ -217,7 +235,7 @@ class Controller:
             receive_ns=receive_ns,
         )
         cmd.send_ns = ipc.monotonic_ns()
-        ipc.send(self._publisher, cmd)
+        self._command.write(cmd)
         if self._status is not None:
             gap = 0 if self._last_seq is None else max(0, sample.seq - self._last_seq)
             status = ControllerStatus(
@@ -270,9 +288,10 @@ class Controller:
                         break
                     elif now - started > startup_timeout_s:
                         raise TimeoutError(
-                            f"no plant published on {service_name(self.instance, 'sensor')} "
+                            f"no plant wrote {service_name(self.instance, 'sensor')} "
                             f"within {startup_timeout_s} s: start torqueloop-plant with "
-                            f"ipc.instance={self.instance} and ipc.transport=pubsub"
+                            f"ipc.instance={self.instance} (or torqueloop run --controller "
+                            "external)"
                         )
                 # Spin while an answer may be due at once (lockstep), then give the core away.
                 if idle % 64 == 0:

@@ -115,6 +115,10 @@ def compare(rust, types=None, python_constants=None):
             problems.append(f"constant {key}: Rust {value}, Python lacks it")
         elif python_constants[key] != value:
             problems.append(f"constant {key}: Rust {value}, Python {python_constants[key]}")
+    if "constants" in rust:
+        for key, value in python_constants.items():
+            if key not in rust["constants"]:
+                problems.append(f"constant {key}: Python {value}, Rust has none")
     return problems
 
 

@@ -67,6 +67,8 @@ pub(crate) fn apply(
         }
         let leaf = path[path.len() - 1];
         match node.get(leaf) {
+            // A retired key is not in the serialized defaults; validation says why it went.
+            None if RETIRED_KEYS.contains(&key) => {}
             None => {
                 return Err(fail(format!(
                     "unknown key `{key}`; the keys of [{}] are: {}",
@@ -97,6 +99,10 @@ pub(crate) fn apply(
     })?;
     Ok((config, keys))
 }
+
+/// Keys that are still read (old run directories carry them) but only to be refused with a
+/// reason when they ask for what was removed (`validate`).
+const RETIRED_KEYS: &[&str] = &["ipc.transport"];
 
 fn names(t: &Table) -> String {
     t.keys().cloned().collect::<Vec<_>>().join(", ")

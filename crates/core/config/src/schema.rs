@@ -497,18 +497,6 @@ pub enum WaitStrategy {
     Event,
 }
 
-/// Which iceoryx2 messaging pattern carries the hard path (sample plant → controllers,
-/// command controller → plant). The fan-out to monitors is publish-subscribe either way.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
-#[serde(rename_all = "kebab-case")]
-pub enum TransportKind {
-    /// Publish-subscribe (loans, queues; a subscriber per controller).
-    Pubsub,
-    /// Blackboard: one board per hop (a command board per source), polled for a new seq.
-    Blackboard,
-}
-
 /// `[ipc]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -518,9 +506,11 @@ pub struct IpcSection {
     pub instance: String,
     /// `spin`, `hybrid` or `event`.
     pub wait: WaitStrategy,
-    /// `pubsub` or `blackboard`: the hard path's iceoryx2 pattern (every process of an
-    /// instance must use the same).
-    pub transport: TransportKind,
+    /// Retired: the hard path is always the blackboard. Kept so that configurations written
+    /// before (every run directory's config.toml says `transport = "blackboard"`) still load;
+    /// validation refuses any other value, saying why. Never written.
+    #[serde(skip_serializing)]
+    pub transport: Option<String>,
     /// Blackboard: the command sources the plant reads (each has its own board; a handover
     /// can go only to one of these). At most 4.
     pub sources: Vec<u32>,
@@ -546,7 +536,7 @@ impl Default for IpcSection {
         Self {
             instance: "default".into(),
             wait: WaitStrategy::Hybrid,
-            transport: TransportKind::Blackboard,
+            transport: None,
             sources: vec![1, 2, 3, 4],
             hybrid_margin_us: 200,
             source_id: 1,

@@ -286,9 +286,14 @@ pub(crate) fn validate(
             "must list 1 to 4 distinct source ids (the command boards the plant reads)",
         ));
     }
-    if ipc.transport == super::TransportKind::Blackboard
-        && !ipc.sources.contains(&ipc.active_source)
-    {
+    if let Some(transport) = ipc.transport.as_deref().filter(|t| *t != "blackboard") {
+        return Err(c.fail(
+            "ipc.transport",
+            format!("{transport:?}"),
+            "only \"blackboard\" is accepted, the one hard path: publish-subscribe was removed from it (it carries only the fan-out to monitors, and stays a rung of `loopbench ladder`); delete the key",
+        ));
+    }
+    if !ipc.sources.contains(&ipc.active_source) {
         return Err(c.fail(
             "ipc.sources",
             format!("{:?}", ipc.sources),

@@ -176,3 +176,27 @@ fn the_supervisor_never_shares_a_loop_core() {
     let m = err("", &["rt.plant_core=1", "rt.supervisor_core=1"]);
     assert_contains(&m, &["`rt.supervisor_core` = 1", "must not be a loop core"]);
 }
+
+#[test]
+fn a_retired_transport_is_refused_naming_the_one_hard_path() {
+    for m in [
+        err("[ipc]\ntransport = \"pubsub\"\n", &[]),
+        err("", &["ipc.transport=pubsub"]),
+    ] {
+        assert_contains(
+            &m,
+            &[
+                "`ipc.transport` = \"pubsub\"",
+                "only \"blackboard\" is accepted, the one hard path",
+                "delete the key",
+            ],
+        );
+    }
+    assert_contains(&err("", &["ipc.transport=zenoh"]), &["\"zenoh\""]);
+    // What every run directory's config.toml says still loads, and is not written back.
+    let old = Config::from_toml_str("[ipc]\ntransport = \"blackboard\"\n", "old.toml", &[])
+        .expect("an old run directory's config loads");
+    assert!(!old.to_toml().unwrap().contains("transport"));
+    let set = Config::from_toml_str("", "test.toml", &["ipc.transport=blackboard".into()]);
+    assert!(set.is_ok(), "{set:?}");
+}

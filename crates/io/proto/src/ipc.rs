@@ -162,42 +162,14 @@ pub fn port_error(port: &'static str, service: &ServiceName, e: impl core::fmt::
     }
 }
 
-/// Loans a sample, writes `value` in place and sends it: the zero-copy publish of every
-/// hard loop. `false` when the loan or the send failed (the sample is lost, nothing blocks).
+/// Loans a sample, writes `value` in place and sends it: the fan-out's publish, on helper
+/// threads. `false` when the loan or the send failed (the sample is lost, nothing blocks).
 #[inline]
 pub fn publish<T: core::fmt::Debug + ZeroCopySend>(publisher: &Publisher<T>, value: T) -> bool {
     match publisher.loan_uninit() {
         Ok(sample) => sample.write_payload(value).send().is_ok(),
         Err(_) => false,
     }
-}
-
-/// A loaned, not yet written sample of a [`Publisher`].
-pub type Loan<T> =
-    iceoryx2::sample_mut_uninit::SampleMutUninit<Service, core::mem::MaybeUninit<T>, ()>;
-
-/// Writes `value` into a sample loaned earlier and sends it; `false` if the send failed.
-#[inline]
-pub fn send_loaned<T: core::fmt::Debug + ZeroCopySend>(loan: Loan<T>, value: T) -> bool {
-    loan.write_payload(value).send().is_ok()
-}
-
-/// `torqueloop/<instance>/sensor` ([`services::SENSOR`]): one publisher (the plant), shallow
-/// buffer, no history.
-pub fn sensor(
-    node: &Node<Service>,
-    instance: &str,
-) -> Result<PubSub<crate::SensorSample>, IpcError> {
-    open(node, instance, &services::SENSOR)
-}
-
-/// `torqueloop/<instance>/command` ([`services::COMMAND`]): a few publishers (active,
-/// standby, foreign), shallow buffer per publisher, no history.
-pub fn command(
-    node: &Node<Service>,
-    instance: &str,
-) -> Result<PubSub<crate::TorqueCommand>, IpcError> {
-    open(node, instance, &services::COMMAND)
 }
 
 /// `torqueloop/<instance>/cycle` ([`services::CYCLE`]): deep buffer with safe overflow, so a

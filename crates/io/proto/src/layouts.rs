@@ -202,7 +202,8 @@ pub fn describe() -> Vec<TypeLayout> {
 
 /// The numbers a client needs besides the layouts, by name: [`LAYOUT_VERSION`], the array
 /// lengths, every named bit of [`crate::flags`], and the QoS of every service
-/// ([`crate::services`]; `services.<leaf>.<limit>`, `safe_overflow` as 0 or 1).
+/// ([`crate::services`]; `services.<leaf>.<limit>`, `safe_overflow` as 0 or 1; the hard
+/// path's boards as `boards.<sensor|command|status>.<limit>`).
 pub fn constants() -> Vec<(String, u64)> {
     let mut c: Vec<(String, u64)> = vec![
         ("LAYOUT_VERSION".into(), u64::from(LAYOUT_VERSION)),
@@ -247,6 +248,7 @@ pub fn constants() -> Vec<(String, u64)> {
             ("LATE", reject_reason::LATE),
             ("VERSION", reject_reason::VERSION),
             ("IMPOSTOR", reject_reason::IMPOSTOR),
+            ("UNBOUND", reject_reason::UNBOUND),
         ],
     );
     bits(
@@ -276,6 +278,18 @@ pub fn constants() -> Vec<(String, u64)> {
             ("safe_overflow", u64::from(safe_overflow)),
         ] {
             c.push((format!("services.{leaf}.{limit}"), value));
+        }
+    }
+    for board in services::BOARDS {
+        // `command/<source>` → `boards.command.…`.
+        let name = board.leaf.split('/').next().unwrap_or(board.leaf);
+        for (limit, value) in [
+            ("max_readers", board.max_readers as u64),
+            ("max_nodes", board.max_nodes as u64),
+            ("generations", board.generations),
+            ("per_generation", board.per_generation),
+        ] {
+            c.push((format!("boards.{name}.{limit}"), value));
         }
     }
     for (leaf, servers) in [
@@ -412,7 +426,13 @@ mod tests {
         for t in describe() {
             assert!(json.contains(&format!("\"type_name\": \"{}\"", t.type_name)));
         }
-        assert!(json.contains("\"services.command.max_publishers\": 4"));
+        assert!(json.contains("\"services.status.max_publishers\": 4"));
+        assert!(json.contains("\"boards.command.max_readers\": 4"));
+        assert!(json.contains("\"boards.status.per_generation\": 2"));
+        assert!(
+            !json.contains("services.command."),
+            "no command pub/sub service"
+        );
         assert!(json.contains(&format!("\"LAYOUT_VERSION\": {LAYOUT_VERSION}")));
         assert_eq!(json_string("a\"b\\c\n"), "\"a\\\"b\\\\c\\u000a\"");
     }

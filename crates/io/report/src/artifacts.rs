@@ -227,10 +227,9 @@ pub struct BaselineRow {
 /// Heap allocation counts of a loop (the processes' `loop_allocations`).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Allocations {
-    /// Requests, recycled cells included.
+    /// Allocation requests (`torqueloop_rt::AllocationCounts`; files written before the
+    /// allocator was a plain counted `System` also carry `system`, which is ignored).
     pub requests: u64,
-    /// Requests that reached `malloc`.
-    pub system: u64,
 }
 
 /// A process that wrote a command board the plant watches (or, for a plant bound to a run
@@ -996,30 +995,10 @@ mod tests {
     fn json_summaries_are_replaced_whole() {
         let d = dir("json");
         let path = d.join("x.json");
-        write_json_atomic(
-            &path,
-            &Allocations {
-                requests: 1,
-                system: 0,
-            },
-        )
-        .unwrap();
-        write_json_atomic(
-            &path,
-            &Allocations {
-                requests: 2,
-                system: 1,
-            },
-        )
-        .unwrap();
+        write_json_atomic(&path, &Allocations { requests: 1 }).unwrap();
+        write_json_atomic(&path, &Allocations { requests: 2 }).unwrap();
         let back: Allocations = read_json(&path).unwrap();
-        assert_eq!(
-            back,
-            Allocations {
-                requests: 2,
-                system: 1
-            }
-        );
+        assert_eq!(back, Allocations { requests: 2 });
         assert!(!d.join("x.json.tmp").exists());
     }
 }

@@ -34,9 +34,7 @@ pub mod process;
 mod setup;
 mod shutdown;
 
-pub use alloc::{
-    allocations, live_heap_bytes, system_allocations, AllocationCounts, CountingAllocator,
-};
+pub use alloc::{allocations, live_heap_bytes, AllocationCounts, CountingAllocator};
 pub use clock::{monotonic_ns, relax, sleep_until_ns, spin_until_ns, PeriodicClock, Tick};
 pub use setup::{apply, set_timer_slack_ns, RtItem, RtOutcome, RtRequest};
 pub use shutdown::{signal_process, Shutdown};

@@ -1,45 +1,65 @@
-//! The counting allocator: every request is counted, small blocks are recycled per thread, and
-//! memory handed out is usable and distinct.
+//! The counting allocator: every request is counted on its thread and in the process, live
+//! bytes go back to where they were once the blocks are freed, and memory handed out is usable.
 
-use torqueloop_rt::{AllocationCounts, CountingAllocator};
+use torqueloop_rt::{live_heap_bytes, AllocationCounts, CountingAllocator};
 
 #[global_allocator]
 static ALLOCATOR: CountingAllocator = CountingAllocator;
 
 #[test]
-fn small_blocks_are_recycled_without_reaching_the_system() {
-    // Warm the thread's free list.
-    for _ in 0..4 {
-        drop(std::hint::black_box(Box::new([0u64; 4])));
-    }
-    // This thread's counters: the harness runs other tests on other threads meanwhile.
+fn every_request_of_this_thread_is_counted_and_none_of_other_threads() {
+    // This thread's counter: the harness runs other tests on other threads meanwhile.
     let mark = AllocationCounts::now();
     for i in 0..1000u64 {
-        let b = std::hint::black_box(Box::new([i; 6])); // 48 bytes, like iceoryx2's Rc
+        let b = std::hint::black_box(Box::new([i; 6]));
         assert_eq!(b[5], i);
     }
+    let mut v: Vec<u8> = Vec::with_capacity(1);
+    v.extend_from_slice(&[1; 100]); // a realloc is a request too
     let spent = mark.elapsed();
     assert!(
-        spent.requests >= 1000,
-        "every request is counted: {spent:?}"
+        (1002..1010).contains(&spent.requests),
+        "each Box, the Vec and its growth: {spent:?}"
     );
-    assert_eq!(spent.system, 0, "recycled cells never reach malloc");
+    let idle = AllocationCounts::now();
+    let other = std::thread::spawn(|| {
+        let mark = AllocationCounts::now();
+        for i in 0..1000u64 {
+            drop(std::hint::black_box(Box::new(i)));
+        }
+        mark.elapsed().requests
+    });
+    assert!(
+        other.join().unwrap() >= 1000,
+        "the other thread counts its own"
+    );
+    let here = idle.elapsed().requests;
+    assert!(
+        here < 100,
+        "spawning and joining allocates a little here, the other thread's 1000 are not counted: {here}"
+    );
 }
 
 #[test]
-fn live_small_blocks_are_distinct_and_hold_their_data() {
-    let blocks: Vec<Box<[u8; 40]>> = (0..200u8).map(|i| Box::new([i; 40])).collect();
-    for (i, b) in blocks.iter().enumerate() {
-        assert!(b.iter().all(|&x| x == i as u8), "block {i} was overwritten");
-    }
-    let mut addrs: Vec<usize> = blocks.iter().map(|b| b.as_ptr() as usize).collect();
-    addrs.sort_unstable();
-    addrs.dedup();
-    assert_eq!(addrs.len(), 200);
+fn freed_blocks_leave_the_live_byte_count() {
+    let before = live_heap_bytes();
+    let big = std::hint::black_box(vec![7u64; 1 << 20]); // 8 MiB: far above other tests' noise
+    let during = live_heap_bytes();
+    assert!(
+        during >= before + (8 << 20) - (1 << 20),
+        "live bytes grew by the block: {before} → {during}"
+    );
+    assert_eq!(big.iter().sum::<u64>(), 7 << 20);
+    drop(big);
+    let after = live_heap_bytes();
+    assert!(
+        after < during - (7 << 20),
+        "live bytes fell back after the free: {during} → {after}"
+    );
 }
 
 #[test]
-fn realloc_across_the_cell_boundary_keeps_the_bytes() {
+fn memory_handed_out_holds_its_data_across_reallocs() {
     let mut v: Vec<u8> = Vec::with_capacity(8);
     for i in 0..5000u32 {
         v.push((i % 251) as u8);
@@ -48,26 +68,6 @@ fn realloc_across_the_cell_boundary_keeps_the_bytes() {
     v.truncate(10);
     v.shrink_to_fit();
     assert_eq!(v, (0..10u8).collect::<Vec<_>>());
-    let big = vec![7u64; 10_000];
-    assert_eq!(big.iter().sum::<u64>(), 70_000);
-}
-
-#[test]
-fn other_threads_keep_their_own_lists() {
-    let handles: Vec<_> = (0..4u64)
-        .map(|t| {
-            std::thread::spawn(move || {
-                let mut sum = 0u64;
-                for i in 0..10_000u64 {
-                    let b = std::hint::black_box(Box::new([t * i; 3]));
-                    sum = sum.wrapping_add(b[2]);
-                }
-                sum
-            })
-        })
-        .collect();
-    for (t, h) in handles.into_iter().enumerate() {
-        let expect = (0..10_000u64).fold(0u64, |s, i| s.wrapping_add(t as u64 * i));
-        assert_eq!(h.join().unwrap(), expect);
-    }
+    let zeroed = vec![0u64; 10_000];
+    assert!(zeroed.iter().all(|&x| x == 0));
 }

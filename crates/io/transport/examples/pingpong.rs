@@ -1,7 +1,8 @@
-//! Hot and paced ping-pong per transport, in one process, two threads: the "plant" thread
-//! publishes sample k (at an absolute tick when paced) and spins for command k; the
-//! "controller" thread spins for the sample and answers at once. Prints round-trip quantiles
-//! of every transport side by side, in one run.
+//! Hot and paced ping-pong over the hard path's boards, in one process, two threads: the
+//! "plant" thread publishes sample k (at an absolute tick when paced) and spins for command k;
+//! the "controller" thread spins for the sample and answers at once. Prints round-trip
+//! quantiles per rate, in one run (loopbench's ladder puts them beside raw shared memory and
+//! bare iceoryx2 publish-subscribe).
 //!
 //! `cargo run --release -p torqueloop-transport --example pingpong -- [cycles] [rate_hz ...]`
 //! (defaults: 2000 cycles, rates 0 (hot) and 400). Threads are not pinned: on a loaded 2-core
@@ -14,25 +15,22 @@ use torqueloop_proto::{ipc, SensorSample, TorqueCommand, LAYOUT_VERSION};
 use torqueloop_rt::{monotonic_ns, sleep_until_ns};
 use torqueloop_transport::{
     CommandReader, CommandRx, CommandTx, CommandWriter, SensorOptions, SensorReader, SensorRx,
-    SensorTx, SensorWriter, Transport,
+    SensorTx, SensorWriter,
 };
 
-fn run(t: Transport, cycles: u64, rate_hz: u64) -> Vec<u64> {
-    let inst = format!("pp{}{}{}", t.as_str(), rate_hz, std::process::id());
+fn run(cycles: u64, rate_hz: u64) -> Vec<u64> {
+    let inst = format!("pp{}x{}", rate_hz, std::process::id());
     let stop = Arc::new(AtomicBool::new(false));
     let responder = std::thread::spawn({
         let (inst, stop) = (inst.clone(), stop.clone());
         move || {
             let n = ipc::node(&inst, "ctl").unwrap();
-            let mut rx = SensorReader::open(t, &n, &inst, SensorOptions::default()).unwrap();
-            let mut tx = CommandWriter::open(t, &n, &inst, 1).unwrap();
+            let mut rx = SensorReader::open(&n, &inst, SensorOptions::default()).unwrap();
+            let mut tx = CommandWriter::open(&n, &inst, 1).unwrap();
             while !rx.plant_present() {
                 std::thread::sleep(std::time::Duration::from_millis(1));
             }
-            rx.connect();
-            tx.connect();
             while !stop.load(Ordering::Relaxed) {
-                tx.prepare();
                 if let Some(s) = rx.receive() {
                     let c = TorqueCommand {
                         layout_version: LAYOUT_VERSION,
@@ -48,14 +46,12 @@ fn run(t: Transport, cycles: u64, rate_hz: u64) -> Vec<u64> {
         }
     });
     let n = ipc::node(&inst, "plant").unwrap();
-    let mut tx = SensorWriter::open(t, &n, &inst, SensorOptions::default()).unwrap();
-    let mut rx = CommandReader::open(t, &n, &inst).unwrap();
+    let mut tx = SensorWriter::open(&n, &inst, SensorOptions::default()).unwrap();
+    let mut rx = CommandReader::new(&inst).unwrap();
     rx.watch(1).unwrap();
     while rx.writers() < 1 || tx.readers() < 1 {
         std::thread::sleep(std::time::Duration::from_millis(1));
     }
-    tx.connect();
-    rx.connect();
     std::thread::sleep(std::time::Duration::from_millis(20));
     // 0 Hz: hot, no pacing.
     let period = 1_000_000_000u64.checked_div(rate_hz).unwrap_or(0);
@@ -66,7 +62,6 @@ fn run(t: Transport, cycles: u64, rate_hz: u64) -> Vec<u64> {
             sleep_until_ns(tick);
             tick += period;
         }
-        tx.prepare();
         let t0 = monotonic_ns();
         let s = SensorSample {
             layout_version: LAYOUT_VERSION,
@@ -110,27 +105,24 @@ fn main() {
     };
     println!("round trip, µs (in-process, 2 threads, unpinned), {cycles} cycles each");
     println!(
-        "{:<11} {:>7} {:>8} {:>8} {:>8} {:>8} {:>9}",
-        "transport", "rate", "p50", "p90", "p99", "max", "answered"
+        "{:>7} {:>8} {:>8} {:>8} {:>8} {:>9}",
+        "rate", "p50", "p90", "p99", "max", "answered"
     );
     for rate in rates {
-        for t in [Transport::Blackboard, Transport::PubSub] {
-            let v = run(t, cycles, rate);
-            let rate = if rate == 0 {
-                "hot".to_owned()
-            } else {
-                format!("{rate} Hz")
-            };
-            println!(
-                "{:<11} {:>7} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>9}",
-                t.as_str(),
-                rate,
-                q(&v, 0.5),
-                q(&v, 0.9),
-                q(&v, 0.99),
-                q(&v, 1.0),
-                v.len()
-            );
-        }
+        let v = run(cycles, rate);
+        let rate = if rate == 0 {
+            "hot".to_owned()
+        } else {
+            format!("{rate} Hz")
+        };
+        println!(
+            "{:>7} {:>8.2} {:>8.2} {:>8.2} {:>8.2} {:>9}",
+            rate,
+            q(&v, 0.5),
+            q(&v, 0.9),
+            q(&v, 0.99),
+            q(&v, 1.0),
+            v.len()
+        );
     }
 }

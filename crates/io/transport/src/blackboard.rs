@@ -8,9 +8,6 @@
 //! | `torqueloop/<instance>/command/<source>` | 0 → `torqueloop::TorqueCommand` | the controller with `--source-id <source>` | the plant (a monitor): ≤ [`COMMAND_MAX_READERS`] |
 //! | `torqueloop/<instance>/sample-ready` (event) | — | the plant notifies after each sample | controllers with `ipc.wait = "event"` |
 //!
-//! (Blackboard services are told apart from the pub/sub services of the same name by their
-//! messaging pattern, which is part of iceoryx2's service hash.)
-//!
 //! # Who creates what
 //!
 //! Either side opens a board or, if it does not exist yet, creates it, with the same limits
@@ -35,7 +32,7 @@
 //!
 //! iceoryx2 gives a blackboard one writer slot: while a controller of source s lives, creating a
 //! second writer on `…/command/s` fails (`WriterCreateError::ExceedsMaxSupportedWriters`;
-//! [`CommandTx::open`] reports [`TransportError::WriterTaken`] with the holder's name and
+//! [`CommandWriter::open`] reports [`TransportError::WriterTaken`] with the holder's name and
 //! pid), and the same holds for a second plant on the sensor board. So a command read from
 //! board s was written by the process that holds s: its port is [`PortId::board`]`(s)`, and a
 //! `source_id` other than s is an impostor.
@@ -57,18 +54,16 @@ use crate::{PortId, SensorOptions, Service, TransportError, MAX_WATCHED};
 
 /// The board key of the first entry of every board.
 pub const KEY: u64 = 0;
-/// Writer generations of every board: a writer killed with SIGKILL keeps its entry's
-/// producer flag (iceoryx2 0.10 does not release it when it cleans up the dead node), so each
-/// board has this many sets of entries and a new writer takes the first free set. A board
-/// outlives its writers while any reader holds it: after this many killed writers, restart the
-/// readers (the plant for a command board, the controllers for the sensor board).
-pub const GENERATIONS: u64 = 8;
-/// Readers a sensor board admits (controllers, monitors).
-pub const SENSOR_MAX_READERS: usize = 8;
-/// Readers a command board admits (the plant, a monitor, spares).
-pub const COMMAND_MAX_READERS: usize = 4;
+/// Writer generations of every board ([`services::BOARD_GENERATIONS`]). A board outlives its
+/// writers while any reader holds it: after this many killed writers, restart the readers (the
+/// plant for a command board, the controllers for the sensor board).
+pub const GENERATIONS: u64 = services::BOARD_GENERATIONS;
+/// Readers a sensor board admits (controllers, monitors): [`services::SENSOR_BOARD`].
+pub const SENSOR_MAX_READERS: usize = services::SENSOR_BOARD.max_readers;
+/// Readers a command board admits (the plant, a monitor, spares): [`services::COMMAND_BOARD`].
+pub const COMMAND_MAX_READERS: usize = services::COMMAND_BOARD.max_readers;
 /// Nodes that may hold one board.
-pub const MAX_NODES: usize = 16;
+pub const MAX_NODES: usize = services::SENSOR_BOARD.max_nodes;
 /// Tries of open-or-create before giving up (a board being created or torn down by another
 /// process at the same moment).
 const OPEN_TRIES: u32 = 50;
@@ -82,7 +77,7 @@ type ReaderPorts<T> = (Vec<EntryHandle<Service, u64, T>>, Reader<Service, u64>);
 
 /// `torqueloop/<instance>/command/<source>`.
 pub fn command_board_name(instance: &str, source: u32) -> String {
-    services::name(instance, &format!("command/{source}"))
+    services::command(instance, source)
 }
 
 /// `torqueloop/<instance>/sensor`.
@@ -276,7 +271,7 @@ fn reader_all<T: ZeroCopySend + Copy + 'static>(
 }
 
 /// The plant's writer on the sensor board. Fields drop in order: entry, writer, board.
-pub struct SensorTx {
+pub struct SensorWriter {
     entry: EntryHandleMut<Service, u64, SensorSample>,
     _spare: Vec<EntryHandleMut<Service, u64, SensorSample>>,
     notifier: Option<Notifier<Service>>,
@@ -284,7 +279,7 @@ pub struct SensorTx {
     board: Board,
 }
 
-impl SensorTx {
+impl SensorWriter {
     /// Opens (or creates) the sensor board and takes its one writer slot: a second plant on
     /// the instance gets [`TransportError::WriterTaken`].
     pub fn open(
@@ -306,7 +301,7 @@ impl SensorTx {
     }
 }
 
-impl crate::SensorTx for SensorTx {
+impl crate::SensorTx for SensorWriter {
     #[inline]
     fn publish(&mut self, sample: &SensorSample) -> bool {
         self.entry.update_with_copy(*sample);
@@ -351,7 +346,7 @@ impl<T: Copy> Follower<T> {
 }
 
 /// A controller's reader on the sensor board.
-pub struct SensorRx {
+pub struct SensorReader {
     /// One per generation: only the live writer's entry changes.
     followers: Vec<Follower<SensorSample>>,
     entries: Vec<EntryHandle<Service, u64, SensorSample>>,
@@ -360,7 +355,7 @@ pub struct SensorRx {
     board: Board,
 }
 
-impl SensorRx {
+impl SensorReader {
     /// Opens (or creates) the sensor board and a reader.
     pub fn open(
         node: &Node<Service>,
@@ -408,7 +403,7 @@ impl SensorRx {
     }
 }
 
-impl crate::SensorRx for SensorRx {
+impl crate::SensorRx for SensorReader {
     #[inline]
     fn receive(&mut self) -> Option<SensorSample> {
         let mut newest = None;
@@ -428,7 +423,7 @@ impl crate::SensorRx for SensorRx {
 }
 
 /// A controller's writer on its own command board.
-pub struct CommandTx {
+pub struct CommandWriter {
     source: u32,
     entry: EntryHandleMut<Service, u64, TorqueCommand>,
     _spare: Vec<EntryHandleMut<Service, u64, TorqueCommand>>,
@@ -436,7 +431,7 @@ pub struct CommandTx {
     _board: Board,
 }
 
-impl CommandTx {
+impl CommandWriter {
     /// Opens (or creates) `torqueloop/<instance>/command/<source>` and takes its one writer
     /// slot: while another live process holds it, [`TransportError::WriterTaken`].
     pub fn open(node: &Node<Service>, instance: &str, source: u32) -> Result<Self, TransportError> {
@@ -477,7 +472,7 @@ impl CommandTx {
     }
 }
 
-impl crate::CommandTx for CommandTx {
+impl crate::CommandTx for CommandWriter {
     #[inline]
     fn publish(&mut self, command: &TorqueCommand) -> bool {
         self.entry.update_with_copy(*command);
@@ -539,18 +534,18 @@ struct Watched {
 }
 
 /// The plant's readers on the command boards of the sources it watches (≤ [`MAX_WATCHED`]).
-pub struct CommandRx {
+pub struct CommandReader {
     slots: [Option<Watched>; MAX_WATCHED],
     node: Node<Service>,
     instance: String,
 }
 
-impl CommandRx {
+impl CommandReader {
     /// Node name of the plant's command readers (its own node: iceoryx2 nodes are not shared
     /// between owners, and [`crate::CommandRx::watch`] opens boards on it later).
     pub const NODE: &'static str = "torqueloop-plant-commands";
 
-    /// Watching nothing yet, on a node of its own ([`CommandRx::NODE`]) of `instance`.
+    /// Watching nothing yet, on a node of its own ([`CommandReader::NODE`]) of `instance`.
     pub fn new(instance: &str) -> Result<Self, TransportError> {
         let node = torqueloop_proto::ipc::node(instance, Self::NODE).map_err(|e| {
             TransportError::Service {
@@ -603,11 +598,7 @@ impl CommandRx {
     }
 }
 
-impl crate::CommandRx for CommandRx {
-    #[inline]
-    fn drain(&mut self, f: impl FnMut(&TorqueCommand, PortId)) -> usize {
-        self.drain_where(|_| u64::MAX, f)
-    }
+impl crate::CommandRx for CommandReader {
     #[inline]
     fn drain_where(
         &mut self,
@@ -701,11 +692,12 @@ pub fn command_sources(instance: &str) -> Vec<u32> {
 
 /// `torqueloop/<instance>/status/<source>`: the latest [`ControllerStatus`] of one source.
 pub fn status_board_name(instance: &str, source: u32) -> String {
-    services::name(instance, &format!("status/{source}"))
+    services::status_board(instance, source)
 }
 
-/// Readers a status board admits (standbys and backups following the incumbent, monitors).
-pub const STATUS_MAX_READERS: usize = 8;
+/// Readers a status board admits (standbys and backups following the incumbent, monitors):
+/// [`services::STATUS_BOARD`].
+pub const STATUS_MAX_READERS: usize = services::STATUS_BOARD.max_readers;
 
 /// A controller's own status board: written on its hard thread after each command, so a
 /// standby that follows it reads θ̂ at once, with no loan and no queue. Two entries per writer
@@ -722,7 +714,7 @@ fn status_board(
     instance: &str,
     source: u32,
 ) -> Result<Board, TransportError> {
-    let keys: Vec<u64> = (0..2 * GENERATIONS).collect();
+    let keys: Vec<u64> = (0..services::STATUS_BOARD.keys()).collect();
     open_or_create_keys::<ControllerStatus>(
         node,
         &status_board_name(instance, source),
@@ -737,8 +729,14 @@ impl StatusTx {
     pub fn open(node: &Node<Service>, instance: &str, source: u32) -> Result<Self, TransportError> {
         let name = status_board_name(instance, source);
         let board = status_board(node, instance, source)?;
-        let (entries, writer) =
-            writer::<ControllerStatus>(node, instance, &board, &name, 2, GENERATIONS)?;
+        let (entries, writer) = writer::<ControllerStatus>(
+            node,
+            instance,
+            &board,
+            &name,
+            services::STATUS_BOARD.per_generation,
+            GENERATIONS,
+        )?;
         Ok(Self {
             entries,
             _writer: writer,
@@ -779,7 +777,12 @@ impl StatusRx {
         for (slot, &source) in slots.iter_mut().zip(sources) {
             let name = status_board_name(instance, source);
             let board = status_board(node, instance, source)?;
-            let (entries, reader) = reader_all::<ControllerStatus>(&board, &name, 2, GENERATIONS)?;
+            let (entries, reader) = reader_all::<ControllerStatus>(
+                &board,
+                &name,
+                services::STATUS_BOARD.per_generation,
+                GENERATIONS,
+            )?;
             *slot = Some(StatusReader {
                 source,
                 entries,

@@ -1,14 +1,15 @@
-//! Heap requests per hard-path call after warm-up, with the counting allocator (which counts
-//! every request, recycled cells included): blackboard none at all; pub/sub one per loan
-//! (iceoryx2 0.10's `Rc`, upstream issue #101), `send_copy` included, none per receive.
+//! Heap requests per hard-path call after warm-up, with the counting allocator (the system
+//! allocator, every request counted): none at all. Underneath, iceoryx2 0.10's publish-subscribe
+//! allocates per loan (its `Rc`, upstream issue #101), `send_copy` included, which is one
+//! reason it is not a transport of the loop; the fan-out publishes on helper threads.
 //! Run with `--nocapture` to see the table.
 
 use iceoryx2::port::update_connections::UpdateConnections;
-use torqueloop_proto::{ipc, SensorSample, TorqueCommand, LAYOUT_VERSION};
+use torqueloop_proto::{ipc, CycleRecord, SensorSample, TorqueCommand, LAYOUT_VERSION};
 use torqueloop_rt::{AllocationCounts, CountingAllocator};
 use torqueloop_transport::{
     CommandReader, CommandRx, CommandTx, CommandWriter, SensorOptions, SensorReader, SensorRx,
-    SensorTx, SensorWriter, Transport,
+    SensorTx, SensorWriter,
 };
 
 #[global_allocator]
@@ -18,26 +19,17 @@ const WARM: u64 = 200;
 const COUNTED: u64 = 1000;
 
 /// Requests per call of (sensor publish, sensor receive, command publish, command drain).
-fn per_call(t: Transport, prepare: bool, event: bool) -> [f64; 4] {
+fn per_call(event: bool) -> [f64; 4] {
     torqueloop_system_tests::clean_up_at_exit();
     // The pid last, after a letter: the clean-up at exit finds the instance by it.
-    let inst = format!(
-        "ta{}p{}e{}x{}",
-        t.as_str(),
-        prepare as u8,
-        event as u8,
-        std::process::id()
-    );
+    let inst = format!("tae{}x{}", event as u8, std::process::id());
     let n = ipc::node(&inst, "both").unwrap();
     let opts = SensorOptions { event };
-    let mut srx = SensorReader::open(t, &n, &inst, opts).unwrap();
-    let mut stx = SensorWriter::open(t, &n, &inst, opts).unwrap();
-    let mut ctx = CommandWriter::open(t, &n, &inst, 1).unwrap();
-    let mut crx = CommandReader::open(t, &n, &inst).unwrap();
+    let mut srx = SensorReader::open(&n, &inst, opts).unwrap();
+    let mut stx = SensorWriter::open(&n, &inst, opts).unwrap();
+    let mut ctx = CommandWriter::open(&n, &inst, 1).unwrap();
+    let mut crx = CommandReader::new(&inst).unwrap();
     crx.watch(1).unwrap();
-    for p in [&mut srx as &mut dyn Connect, &mut stx, &mut ctx, &mut crx] {
-        p.connect_ports();
-    }
     let mut totals = [0u64; 4];
     for seq in 0..WARM + COUNTED {
         let counted = seq >= WARM;
@@ -48,10 +40,6 @@ fn per_call(t: Transport, prepare: bool, event: bool) -> [f64; 4] {
                 totals[i] += mark.elapsed().requests;
             }
         };
-        if prepare {
-            stx.prepare();
-            ctx.prepare();
-        }
         let s = SensorSample {
             layout_version: LAYOUT_VERSION,
             seq,
@@ -77,55 +65,13 @@ fn per_call(t: Transport, prepare: bool, event: bool) -> [f64; 4] {
     totals.map(|x| x as f64 / COUNTED as f64)
 }
 
-trait Connect {
-    fn connect_ports(&mut self);
-}
-impl Connect for SensorReader {
-    fn connect_ports(&mut self) {
-        self.connect()
-    }
-}
-impl Connect for SensorWriter {
-    fn connect_ports(&mut self) {
-        self.connect()
-    }
-}
-impl Connect for CommandWriter {
-    fn connect_ports(&mut self) {
-        self.connect()
-    }
-}
-impl Connect for CommandReader {
-    fn connect_ports(&mut self) {
-        self.connect()
-    }
-}
-
 #[test]
 fn blackboard_calls_do_not_allocate() {
     for event in [false, true] {
-        let a = per_call(Transport::Blackboard, false, event);
+        let a = per_call(event);
         println!("blackboard event={event}: per call (sensor publish, receive, command publish, drain) = {a:?}");
         // The sample-ready notify does not allocate either.
         assert_eq!(a, [0.0; 4], "event={event}");
-    }
-}
-
-#[test]
-fn pubsub_allocates_per_loan_only() {
-    for prepare in [false, true] {
-        let a = per_call(Transport::PubSub, prepare, false);
-        println!("pubsub prepare={prepare}: per call (sensor publish, receive, command publish, drain) = {a:?}");
-        assert_eq!([a[1], a[3]], [0.0, 0.0], "receives never allocate");
-        if prepare {
-            // The loans were taken (and allocated) in prepare, outside the counted stretch.
-            assert_eq!([a[0], a[2]], [0.0, 0.0]);
-        } else {
-            assert!(
-                a[0] >= 1.0 && a[2] >= 1.0,
-                "iceoryx2 0.10 allocates per loan: {a:?}"
-            );
-        }
     }
 }
 
@@ -136,7 +82,8 @@ fn raw_iceoryx2_calls() {
     torqueloop_system_tests::clean_up_at_exit();
     let inst = format!("taraw{}", std::process::id());
     let n = ipc::node(&inst, "raw").unwrap();
-    let cmd = ipc::command(&n, &inst).unwrap();
+    // A publish-subscribe service as the fan-out's (the cycle records).
+    let cmd = ipc::cycle(&n, &inst).unwrap();
     let publisher = cmd.publisher_builder().create().unwrap();
     let sub = cmd.subscriber_builder().create().unwrap();
     let _ = publisher.update_connections();
@@ -144,12 +91,12 @@ fn raw_iceoryx2_calls() {
     let mut loan = 0;
     for i in 0..WARM + COUNTED {
         let mark = AllocationCounts::now();
-        publisher.send_copy(TorqueCommand::default()).unwrap();
+        publisher.send_copy(CycleRecord::default()).unwrap();
         let d1 = mark.elapsed().requests;
         let mark = AllocationCounts::now();
         let l = publisher.loan_uninit().unwrap();
         let d2 = mark.elapsed().requests;
-        l.write_payload(TorqueCommand::default()).send().unwrap();
+        l.write_payload(CycleRecord::default()).send().unwrap();
         while let Ok(Some(_)) = sub.receive() {}
         if i >= WARM {
             send_copy += d1;

@@ -1,4 +1,4 @@
-//! The blackboard transport between two processes: this test binary re-runs itself as the
+//! The hard path's boards between two processes: this test binary re-runs itself as the
 //! controller (`TL_TRANSPORT_CHILD=<instance>`), the parent is the plant. While the child
 //! lives, the parent cannot take the child's command board (one writer per board).
 
@@ -7,8 +7,8 @@ use std::time::{Duration, Instant};
 
 use torqueloop_proto::{ipc, SensorSample, TorqueCommand, LAYOUT_VERSION};
 use torqueloop_transport::{
-    blackboard, CommandReader, CommandRx, CommandTx, CommandWriter, PortId, SensorOptions,
-    SensorReader, SensorRx, SensorTx, SensorWriter, Transport, TransportError,
+    CommandReader, CommandRx, CommandTx, CommandWriter, PortId, SensorOptions, SensorReader,
+    SensorRx, SensorTx, SensorWriter, TransportError,
 };
 
 const CYCLES: u64 = 100;
@@ -17,10 +17,9 @@ const CHILD: &str = "TL_TRANSPORT_CHILD";
 
 /// The controller: answers CYCLES samples, then exits.
 fn child(instance: &str) {
-    let t = Transport::Blackboard;
     let n = ipc::node(instance, "child-controller").unwrap();
-    let mut rx = SensorReader::open(t, &n, instance, SensorOptions::default()).unwrap();
-    let mut tx = CommandWriter::open(t, &n, instance, SOURCE).unwrap();
+    let mut rx = SensorReader::open(&n, instance, SensorOptions::default()).unwrap();
+    let mut tx = CommandWriter::open(&n, instance, SOURCE).unwrap();
     let until = Instant::now() + Duration::from_secs(10);
     let mut answered = 0;
     while answered < CYCLES {
@@ -51,9 +50,8 @@ fn blackboard_round_trip_between_processes() {
     torqueloop_system_tests::clean_up_at_exit();
     let instance = format!("ttxp{}", std::process::id());
     let n = ipc::node(&instance, "plant").unwrap();
-    let t = Transport::Blackboard;
-    let mut tx = SensorWriter::open(t, &n, &instance, SensorOptions::default()).unwrap();
-    let mut rx = CommandReader::open(t, &n, &instance).unwrap();
+    let mut tx = SensorWriter::open(&n, &instance, SensorOptions::default()).unwrap();
+    let mut rx = CommandReader::new(&instance).unwrap();
     rx.watch(SOURCE).unwrap();
     let mut kid = Command::new(std::env::current_exe().unwrap())
         .args([
@@ -73,7 +71,7 @@ fn blackboard_round_trip_between_processes() {
         );
         std::thread::sleep(Duration::from_millis(2));
     }
-    match blackboard::CommandTx::open(&n, &instance, SOURCE) {
+    match CommandWriter::open(&n, &instance, SOURCE) {
         Err(TransportError::WriterTaken { holders, .. }) => {
             assert!(
                 holders.contains(&format!("child-controller (pid {})", kid.id())),
@@ -105,5 +103,5 @@ fn blackboard_round_trip_between_processes() {
     assert!(kid.wait().unwrap().success(), "the child failed");
     // Its writer is gone: the board may be written by a new controller of that source.
     assert_eq!(rx.writers(), 0);
-    assert!(blackboard::CommandTx::open(&n, &instance, SOURCE).is_ok());
+    assert!(CommandWriter::open(&n, &instance, SOURCE).is_ok());
 }

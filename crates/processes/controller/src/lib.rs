@@ -1,6 +1,6 @@
 //! The hard-loop controller process, a thin shell around [`torqueloop_cycle::ControllerCycle`]:
-//! wait for sample k, compute u with the configured law, write the command for seq k (over the
-//! configured transport, `ipc.transport`), write the status on its status board for standbys
+//! wait for sample k, compute u with the configured law, write the command for seq k on its command
+//! board, write the status on its status board for standbys
 //! and hand it to the status thread, which publishes it for monitors.
 //!
 //! Waiting is a setting (`ipc.wait`): `spin` polls, `hybrid` sleeps until `ipc.hybrid_margin_us`
@@ -20,7 +20,7 @@ use torqueloop_rt::helpers::{Helpers, Started, StopFlag};
 use torqueloop_rt::{monotonic_ns, RtRequest, Shutdown};
 use torqueloop_transport::blackboard::{StatusRx, StatusTx};
 use torqueloop_transport::{
-    CommandTx as _, CommandWriter, SensorOptions, SensorReader, SensorRx as _, Transport,
+    CommandTx as _, CommandWriter, SensorOptions, SensorReader, SensorRx as _,
 };
 
 pub mod cli;
@@ -81,8 +81,8 @@ pub struct ControllerSummary {
     pub refused_swaps: Vec<switch::RefusedSwap>,
     /// Commands or status samples that could not be loaned or sent (lost, never waited for).
     pub publish_failures: u64,
-    /// Allocation requests between the first and the last command: none reach `malloc`; iceoryx2
-    /// asks for one small block per loaned sample, recycled by `CountingAllocator`.
+    /// Allocation requests between the first and the last command: none (the hard path's
+    /// boards copy, they never loan).
     pub loop_allocations: torqueloop_rt::AllocationCounts,
 }
 
@@ -195,12 +195,12 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     {
         anyhow::bail!(id_taken(source_id, instance, other.pid));
     }
-    // The hard path's two hops (ipc.transport): the samples in, this source's commands out.
-    let transport = Transport::from(cfg.ipc.transport);
+    // The hard path's two hops: the samples in from the sensor board, this source's commands
+    // out on its own board.
     let options = SensorOptions {
         event: cfg.ipc.wait == WaitStrategy::Event,
     };
-    let mut sensor_rx = SensorReader::open(transport, &node, instance, options)?;
+    let mut sensor_rx = SensorReader::open(&node, instance, options)?;
     let opened = match &role.key {
         Some((key, board)) => {
             let name = torqueloop_proto::bind::keyed_command_board_name(
@@ -208,21 +208,11 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
                 source_id,
                 &key.board_tag(source_id, *board),
             );
-            CommandWriter::open_keyed(transport, &node, instance, source_id, &name)
+            CommandWriter::open_keyed(&node, instance, source_id, &name)
         }
-        None => CommandWriter::open(transport, &node, instance, source_id),
+        None => CommandWriter::open(&node, instance, source_id),
     };
-    let mut command_tx = opened.map_err(|e| match transport {
-            Transport::PubSub => match ipc::command(&node, instance) {
-                Ok(command) => anyhow::anyhow!(
-                    "cannot publish commands on instance `{instance}` ({e}): its {} command publisher slots are held by {}; stop one of them",
-                    torqueloop_proto::services::MAX_COMMAND_PUBLISHERS,
-                    ipc::publisher_holders(&command, instance).join(", ")
-                ),
-                Err(_) => e.into(),
-            },
-            Transport::Blackboard => e.into(),
-        })?;
+    let mut command_tx = opened?;
     // This controller's status: on its status board for the standbys that follow it (written
     // on this thread, no loan), and through a ring to the status thread, which publishes it on
     // the `status` pub/sub service for the supervisor and monitors.
@@ -241,8 +231,6 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     // A standby starts from the incumbent's θ̂, read from its status board; any controller that
     // is not the active one keeps its estimate the active one's (a backup, after a handover).
     let status_rx = StatusRx::open(&node, instance, &cfg.ipc.sources)?;
-    command_tx.connect();
-    sensor_rx.connect();
 
     let outcome = torqueloop_rt::apply(&rt_request(cfg, core_id));
     torqueloop_rt::say!("controller: {outcome}");
@@ -290,10 +278,6 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             _ => {}
         }
         loop {
-            // While waiting, prepare the answer's port (pub/sub: hold its loan), so the answer
-            // costs no loan after the sample arrives.
-            command_tx.prepare();
-
             if let Some(s) = sensor_rx.receive() {
                 latest = Some(s);
             }
@@ -406,11 +390,10 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     let loop_allocations =
         allocations_mark.map_or_else(Default::default, |m| torqueloop_rt::AllocationCounts {
             requests: allocations_at_last_command.requests - m.requests,
-            system: allocations_at_last_command.system - m.system,
         });
     torqueloop_rt::say!(
-        "controller: stopped after {cycles} cycles ({} allocation requests in the loop, {} reaching malloc)",
-        loop_allocations.requests, loop_allocations.system
+        "controller: stopped after {cycles} cycles ({} allocation requests in the loop)",
+        loop_allocations.requests
     );
     helpers.stop_all();
     let refused_swaps = worker.wait(Duration::ZERO).unwrap_or_default();

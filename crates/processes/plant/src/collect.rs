@@ -3,7 +3,6 @@
 //! plant keeps collecting. The plant's shell feeds it what its command port drains and asks it
 //! when to stop; nothing here allocates or reads a clock (times come in as arguments).
 
-use crate::authority::{Bindings, PortLiveness, Verdict};
 use crate::sources::{Sources, Wanted};
 use crate::trust::{BoardState, TrustTable};
 use torqueloop_cycle::judge;
@@ -14,18 +13,26 @@ use torqueloop_transport::PortId;
 /// is present (a lockstep run has no deadline to fall back at).
 pub const LOCKSTEP_SECOND_SOURCE_NS: u64 = 500_000_000;
 
-/// Whether a command that came through `port` may speak for its `source_id`: on a blackboard
-/// the board is its source's port (one writer per board), so any other id is an impostor, and
-/// a bound plant (`trust`) applies a board only while its writer is a process it is bound to;
-/// a pub/sub publisher is bound to the id it claimed first ([`Bindings`]).
-pub fn port_verdict(
-    cmd: &TorqueCommand,
-    port: PortId,
-    bindings: &mut Bindings,
-    live: &impl PortLiveness,
-    trust: Option<&TrustTable>,
-    now_ns: u64,
-) -> Verdict {
+/// What [`port_verdict`] decided about a command.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Verdict {
+    /// Its board may speak for its source: judge it.
+    Admit,
+    /// It came through another source's board: refused as `IMPOSTOR`.
+    Impostor,
+    /// Its board's writer is not verified yet (a bound plant, before its trust thread saw who
+    /// took the board): not applied, not refused.
+    Unverified,
+    /// It came from a board whose writer is not a process the plant is bound to
+    /// (`crate::trust`): refused as `UNBOUND`, never applied.
+    Unbound,
+}
+
+/// Whether a command that came through board `port` may speak for its `source_id`: the board
+/// is its source's port (iceoryx2 admits one writer per board), so any other id is an
+/// impostor, and a bound plant (`trust`) applies a board only while its writer is a process it
+/// is bound to. Pure: one comparison, and one atomic load when bound.
+pub fn port_verdict(cmd: &TorqueCommand, port: PortId, trust: Option<&TrustTable>) -> Verdict {
     match trust.map(|t| t.state(port)) {
         None | Some(BoardState::Trusted) => {}
         // A controller that just took its board, before the trust thread saw who it is (at
@@ -33,17 +40,11 @@ pub fn port_verdict(
         Some(BoardState::Unknown) => return Verdict::Unverified,
         Some(BoardState::Foreign | BoardState::Retired) => return Verdict::Unbound,
     }
-    if cmd.layout_version != LAYOUT_VERSION {
-        // Judged (and refused) as a wrong layout below; it claims nothing.
-        return Verdict::Admit;
-    }
-    match port.board_source() {
-        Some(board) if board == cmd.source_id => Verdict::Admit,
-        Some(_) => Verdict::Impostor,
-        None => {
-            let claims = cmd.u.iter().all(|x| x.is_finite());
-            bindings.admit(cmd.source_id, port.value(), claims, live, now_ns)
-        }
+    if cmd.layout_version != LAYOUT_VERSION || port.source() == cmd.source_id {
+        // A wrong layout is judged (and refused) as one below; it claims nothing.
+        Verdict::Admit
+    } else {
+        Verdict::Impostor
     }
 }
 
@@ -294,47 +295,34 @@ mod tests {
 
     #[test]
     fn a_board_speaks_only_for_its_own_source() {
-        let mut bindings = Bindings::new();
-        struct Nobody;
-        impl PortLiveness for Nobody {
-            fn lookup(&self, _: u128) -> Option<(u64, bool)> {
-                None
-            }
-        }
         let board = PortId::board(3);
+        assert_eq!(port_verdict(&cmd(0, 3), board, None), Verdict::Admit);
+        assert_eq!(port_verdict(&cmd(0, 1), board, None), Verdict::Impostor);
+        let mut old = cmd(0, 1);
+        old.layout_version = LAYOUT_VERSION - 1;
         assert_eq!(
-            port_verdict(&cmd(0, 3), board, &mut bindings, &Nobody, None, 0),
-            Verdict::Admit
-        );
-        assert_eq!(
-            port_verdict(&cmd(0, 1), board, &mut bindings, &Nobody, None, 0),
-            Verdict::Impostor
+            port_verdict(&old, board, None),
+            Verdict::Admit,
+            "judged, and refused, as a wrong layout"
         );
     }
 
     #[test]
     fn a_bound_plant_refuses_every_command_of_a_board_it_does_not_trust_and_applies_none() {
-        struct Nobody;
-        impl PortLiveness for Nobody {
-            fn lookup(&self, _: u128) -> Option<(u64, bool)> {
-                None
-            }
-        }
         let binding = crate::trust::Binding {
             expected_pids: vec![1],
             ..Default::default()
         };
         let table = TrustTable::new(&binding, "lab", &[1]);
-        let mut bindings = Bindings::new();
         let board = PortId::board(1);
-        let v = port_verdict(&cmd(3, 1), board, &mut bindings, &Nobody, Some(&table), 0);
+        let v = port_verdict(&cmd(3, 1), board, Some(&table));
         assert_eq!(
             v,
             Verdict::Unverified,
             "not verified yet: neither applied nor refused"
         );
         table.set_for_test(0, BoardState::Foreign);
-        let v = port_verdict(&cmd(3, 1), board, &mut bindings, &Nobody, Some(&table), 0);
+        let v = port_verdict(&cmd(3, 1), board, Some(&table));
         assert_eq!(v, Verdict::Unbound, "its writer is not bound");
         let mut s = sources();
         let mut c = Collection::new(3, s.wanted(3));

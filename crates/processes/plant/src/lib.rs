@@ -1,7 +1,7 @@
 //! The plant process: the rig's DSP board and the arm it drives, and the loop's clock master.
 //!
 //! A thin shell around [`torqueloop_cycle::PlantCycle`]: every period it samples the encoders,
-//! publishes `SensorSample{seq: k}` (over the configured transport, `ipc.transport`), collects
+//! publishes `SensorSample{seq: k}` on the sensor board, collects
 //! `TorqueCommand{seq: k}` from the active source until the deadline ([`collect`]), writes the
 //! DAC, integrates the arm over the period, and hands the `CycleRecord` to its recorder thread,
 //! which publishes it and streams the files ([`recorder`]). A command that is late, answers
@@ -12,7 +12,6 @@
 //! time, which makes a run reproduce `torqueloop sim` bit for bit.
 #![deny(missing_docs)]
 
-pub mod authority;
 pub mod cli;
 pub mod collect;
 pub mod handover;
@@ -33,8 +32,7 @@ use torqueloop_proto::{cycle_flags, ipc, nodes, NoticeKind};
 use torqueloop_rt::helpers::Helpers;
 use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
 use torqueloop_transport::{
-    CommandReader, CommandRx as _, SensorOptions, SensorTx as _, SensorWriter, Transport,
-    TransportError,
+    CommandReader, CommandRx as _, SensorOptions, SensorTx as _, SensorWriter, TransportError,
 };
 
 /// Lockstep: how long the plant waits for command k before sending sample k again.
@@ -45,21 +43,12 @@ pub type PlantSummary = torqueloop_report::artifacts::PlantFile;
 
 pub use torqueloop_cycle::{judge, Decision, TorqueHold};
 
-/// Stops and joins the handover worker however `run` returns.
 /// Why the plant could not take the sensor's one writer slot, naming who holds it.
-fn sensor_slot_taken(
-    node: &iceoryx2::node::Node<iceoryx2::prelude::ipc::Service>,
-    instance: &str,
-    transport: Transport,
-    e: TransportError,
-) -> anyhow::Error {
-    let holders = match (&e, transport) {
-        (TransportError::WriterTaken { holders, .. }, _) => {
+fn sensor_slot_taken(instance: &str, e: TransportError) -> anyhow::Error {
+    let holders: Vec<String> = match &e {
+        TransportError::WriterTaken { holders, .. } => {
             holders.split(", ").map(str::to_owned).collect()
         }
-        (_, Transport::PubSub) => ipc::sensor(node, instance)
-            .map(|s| ipc::publisher_holders(&s, instance))
-            .unwrap_or_default(),
         _ => Vec::new(),
     };
     if holders.is_empty() {
@@ -75,7 +64,7 @@ fn sensor_slot_taken(
         )
     } else {
         anyhow::anyhow!(
-            "the sensor publisher slot of instance `{instance}` is held by {}, not a torqueloop-plant ({e}): stop that process, or give this plant another ipc.instance",
+            "the sensor board's writer slot of instance `{instance}` is held by {}, not a torqueloop-plant ({e}): stop that process, or give this plant another ipc.instance",
             holders.join(", ")
         )
     }
@@ -140,17 +129,14 @@ pub fn run(
 ) -> anyhow::Result<PlantSummary> {
     let instance = cfg.ipc.instance.as_str();
     let node = ipc::node(instance, nodes::PLANT).map_err(anyhow::Error::msg)?;
-    // The hard path's two hops (ipc.transport): the sample out, the commands in.
-    let transport = Transport::from(cfg.ipc.transport);
+    // The hard path's two hops: the sample out on the sensor board, the commands in from one
+    // board per source.
     let event = cfg.ipc.wait == WaitStrategy::Event;
-    let mut sensor_tx = SensorWriter::open(transport, &node, instance, SensorOptions { event })
-        .map_err(|e| sensor_slot_taken(&node, instance, transport, e))?;
-    let mut command_rx = CommandReader::open(transport, &node, instance)?;
-    if binding.enabled() && transport != Transport::Blackboard {
-        bail!("a plant bound to its controllers (--key-file, --expect-controller, --controllers-of) needs ipc.transport = \"blackboard\" (the default): a publish-subscribe service cannot tell whose commands it carries");
-    }
-    // A blackboard has one board per source: the plant reads the configured ones (a bound
-    // plant: their keyed boards, one per controller start, all opened now).
+    let mut sensor_tx = SensorWriter::open(&node, instance, SensorOptions { event })
+        .map_err(|e| sensor_slot_taken(instance, e))?;
+    let mut command_rx = CommandReader::new(instance)?;
+    // The plant reads the configured sources' boards (a bound plant: their keyed boards, one
+    // per controller start, all opened now).
     for &source in &cfg.ipc.sources {
         if binding.key.is_some() {
             command_rx.watch_keyed(source, &binding.boards(instance, source))?;
@@ -167,7 +153,7 @@ pub fn run(
         .then(|| std::sync::Arc::new(trust::TrustTable::new(binding, instance, &cfg.ipc.sources)));
     // The helpers (docs/architecture.md, "Helpers"): spawned before this thread takes its core
     // and SCHED_FIFO, off the loop's cores, stopped and joined on every way out of this
-    // function — the trust watch, the handover worker, the port watch and the recorder.
+    // function — the trust watch, the handover worker and the recorder.
     let mut helpers = Helpers::new("plant", &cfg.loop_cores());
     if let Some(table) = &trust_table {
         trust::spawn_watch(
@@ -200,9 +186,6 @@ pub fn run(
         };
         move |_| w.run()
     })?;
-    // Which port may speak for which source; a helper thread tells the loop which ports left.
-    let live_ports = authority::spawn_watch(&mut helpers, instance)?;
-    let mut bindings = authority::Bindings::new();
     // The recorder streams rows to disk from its own helper thread.
     let lockstep = lockstep_mode(cfg);
     if let Some(dir) = out {
@@ -288,8 +271,6 @@ pub fn run(
         }
         std::thread::sleep(std::time::Duration::from_millis(2));
     }
-    sensor_tx.connect();
-    command_rx.connect();
     let _ = start_recorder.send(true);
     match fan_out.recv() {
         Ok(Ok(())) => {}
@@ -326,9 +307,7 @@ pub fn run(
         let (ideal_ns, actual_ns) = if lockstep {
             (seq * period_ns, monotonic_ns())
         } else {
-            // In the spin margin, prepare the sample to come (pub/sub: its loan), so the first
-            // accesses after the tick hit warm caches.
-            let tick = clock.wait_next_with(|| sensor_tx.prepare());
+            let tick = clock.wait_next();
             overruns += tick.overruns;
             counters
                 .overruns
@@ -375,14 +354,7 @@ pub fn run(
                     .map_or(u64::MAX, |t| t.readable(source))
             };
             command_rx.drain_where(boards, |cmd, port| {
-                let verdict = collect::port_verdict(
-                    cmd,
-                    port,
-                    &mut bindings,
-                    &*live_ports,
-                    trust_table.as_deref(),
-                    monotonic_ns(),
-                );
+                let verdict = collect::port_verdict(cmd, port, trust_table.as_deref());
                 collected.take(cmd, verdict, &mut sources, monotonic_ns());
             });
             if collected.complete() {
@@ -509,7 +481,6 @@ pub fn run(
         [final_tau[0], final_tau[1]],
         torqueloop_report::artifacts::Allocations {
             requests: loop_allocations.requests,
-            system: loop_allocations.system,
         },
     )?;
     torqueloop_rt::say!(

@@ -205,8 +205,8 @@ impl TrustTable {
     /// The board of `port`, found by arithmetic (its source's position, its index).
     #[inline]
     fn board(&self, port: PortId) -> Option<&BoardTrust> {
-        let source = port.board_source()?;
-        let index = port.board_index()? as usize;
+        let source = port.source();
+        let index = port.board_index() as usize;
         let j = self.sources.iter().position(|&s| s == source)?;
         (index < self.per)
             .then(|| self.boards.get(j * self.per + index))

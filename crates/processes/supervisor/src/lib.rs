@@ -462,11 +462,9 @@ pub fn run(
             not_listed,
             loop_allocations: Allocations {
                 requests: allocations.requests,
-                system: allocations.system,
             },
             record_path_allocations: Allocations {
                 requests: record_path.requests,
-                system: record_path.system,
             },
             cpu_s,
             wall_s,
@@ -508,14 +506,12 @@ pub fn run(
                     .write(&CycleRow::from(&r), r.seq as f64 * cfg.r#loop.period_s)?;
                 let spent = mark.elapsed();
                 disk_path.requests += spent.requests;
-                disk_path.system += spent.system;
             }
             allocations_mark.get_or_insert_with(torqueloop_rt::AllocationCounts::now);
         }
         if counting {
             let spent = before.elapsed();
             record_path.requests += spent.requests.saturating_sub(disk_path.requests);
-            record_path.system += spent.system.saturating_sub(disk_path.system);
         }
         disk_path = torqueloop_rt::AllocationCounts::default();
         if let (Some(l), Some((r, p))) = (&mut live, &live_cycle) {

@@ -208,6 +208,34 @@ pub fn lockstep_run(tag: &str, duration_s: f64, sets: &[&str]) -> PathBuf {
     dir
 }
 
+/// `torqueloop run --controller external` on the built-in default configuration (nothing set
+/// but the instance), its JSON report on stdout and its files in `out_dir`, spawned: it waits
+/// for an external controller on the active source's board.
+pub fn spawn_external_run(inst: &str, mode: &str, duration_s: u32, out_dir: &Path) -> Child {
+    binary("torqueloop")
+        .args([
+            "run",
+            "--controller",
+            "external",
+            "--mode",
+            mode,
+            "--duration",
+        ])
+        .arg(duration_s.to_string())
+        .args([
+            "--json",
+            "--quiet",
+            "--set",
+            &format!("ipc.instance={inst}"),
+        ])
+        .arg("--out")
+        .arg(out_dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("torqueloop starts")
+}
+
 /// Runs `cmd`, requires success (else panics with its stderr) and parses its stdout as JSON.
 pub fn run_json(cmd: &mut Command) -> serde_json::Value {
     let out = run(cmd);

@@ -7,7 +7,7 @@ use std::process::{Command, Stdio};
 use std::time::Duration;
 use torqueloop_system_tests::{
     binary, config, instance, json, output_text as text, process_args, python, read_json_file, run,
-    spawn_quiet, temp_dir, wait_with_timeout, workspace_root,
+    spawn_external_run, spawn_quiet, temp_dir, wait_with_timeout, workspace_root,
 };
 
 /// The instance's files in /dev/shm (iceoryx2 names them `tl_<instance>_<hash>_…`).
@@ -290,26 +290,7 @@ fn an_external_controller_drives_a_launched_plant_and_the_report_and_replay_say_
     let dir = temp_dir("external");
     let inst = instance("ext");
     let out_dir = dir.join("run");
-    let mut launcher = binary("torqueloop")
-        .args([
-            "run",
-            "--controller",
-            "external",
-            "--mode",
-            "lockstep",
-            "--duration",
-            "3",
-            "--json",
-            // The built-in default configuration: nothing set but the instance.
-            "--set",
-            &format!("ipc.instance={inst}"),
-            "--out",
-        ])
-        .arg(&out_dir)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let mut launcher = spawn_external_run(&inst, "lockstep", 3, &out_dir);
     let example = workspace_root().join("clients/python/examples/pd_controller.py");
     let client = python()
         .env("PYTHONPATH", workspace_root().join("clients/python/src"))

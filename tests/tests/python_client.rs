@@ -11,8 +11,8 @@ use std::time::Duration;
 use torqueloop_control::Variant;
 use torqueloop_proto::cycle_flags;
 use torqueloop_system_tests::{
-    binary, process_args, read_json_file, spawn_quiet, temp_dir, wait_with_timeout, workspace_root,
-    Csv, KillOnDrop,
+    binary, process_args, read_json_file, spawn_external_run, spawn_quiet, temp_dir,
+    wait_with_timeout, workspace_root, Csv, KillOnDrop,
 };
 
 fn instance(tag: &str) -> String {
@@ -430,26 +430,7 @@ fn the_python_pd_controller_drives_the_default_plant_in_real_time() {
     let inst = instance("pyrt");
     let dir = temp_dir("pyrt");
     let out_dir = dir.join("run");
-    let launcher = binary("torqueloop")
-        .args([
-            "run",
-            "--controller",
-            "external",
-            "--mode",
-            "realtime",
-            "--duration",
-            "3",
-            "--json",
-            "--quiet",
-            "--set",
-            &format!("ipc.instance={inst}"),
-            "--out",
-        ])
-        .arg(&out_dir)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
+    let launcher = spawn_external_run(&inst, "realtime", 3, &out_dir);
     let mut launcher = Guard(Some(launcher));
     let controller = spawn_pd_controller(&inst, &[]);
     let summary = pd_controller_summary(controller);

@@ -7,7 +7,7 @@
 //!   a given wait strategy, beside a raw shared-memory spin ping-pong between two processes (the
 //!   floor), as a ratio;
 //! * `loopbench ladder` — the floor ladder at the loop's cadence (raw shm, bare iceoryx2 pub/sub
-//!   and blackboard ping-pongs, then the loop per transport) and the highest rate within the OS
+//!   and blackboard ping-pongs, then the loop) and the highest rate within the OS
 //!   baseline's deadline-miss rate (see `ladder.rs`);
 //! * `loopbench bind` — what binding the plant to its controllers (`torqueloop run`'s keyed
 //!   boards and trust lookup) costs its command poll, beside an unbound plant's (see `bind.rs`);
@@ -108,7 +108,7 @@ enum Cmd {
         baseline_s: f64,
     },
     /// The floor ladder at the loop's cadence: raw shm, bare iceoryx2 pub/sub and blackboard
-    /// ping-pongs, then the loop per transport, per rate; and the highest rate within the OS
+    /// ping-pongs, then the loop, per rate; and the highest rate within the OS
     /// baseline's deadline-miss rate.
     Ladder(ladder::LadderArgs),
     /// The MCAP recording: its cost on the hard threads (realtime off/on pairs, lockstep

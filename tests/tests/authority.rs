@@ -304,3 +304,47 @@ fn a_squatter_on_the_sensor_board_or_a_command_board_is_named_and_nothing_starts
     drop(slots);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A helper that cannot start stops its process before the loop, saying which and why: a
+/// squatter holding the plant's one handover server slot, or all of the controllers' switch
+/// server slots, is not left to make a plant that cannot hand over or a controller nobody can
+/// swap (both used to log a line and run on).
+#[test]
+fn a_request_server_that_cannot_open_stops_its_process_before_the_loop_naming_it() {
+    let inst = instance("hsquat");
+    let dir = temp_dir("authority-server-squat");
+    let node = ipc::node(&inst, "squatter").unwrap();
+    let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=2"]);
+
+    let handover = ipc::handover(&node, &inst).unwrap();
+    let squatting = ipc::server(&handover).unwrap();
+    let mut plant = spawn_quiet("torqueloop-plant", &common, &dir.join("p.log"));
+    let _reaper = KillOnDrop(vec![plant.id()]);
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(20));
+    assert!(!status.success());
+    let err = log(&dir, "p.log");
+    assert!(
+        err.contains("plant: its handover thread could not start: cannot serve handover requests"),
+        "{err}"
+    );
+    assert!(!err.contains("stopped after"), "no loop ran: {err}");
+    drop(squatting);
+
+    let switch = ipc::switch(&node, &inst).unwrap();
+    let squatting: Vec<_> = (0..torqueloop_proto::services::MAX_SWITCH_SERVERS)
+        .map(|_| ipc::server(&switch).unwrap())
+        .collect();
+    let mut controller = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
+    let _reaper2 = KillOnDrop(vec![controller.id()]);
+    let status = wait_with_timeout(&mut controller, Duration::from_secs(20));
+    assert!(!status.success());
+    let err = log(&dir, "c.log");
+    assert!(
+        err.contains(
+            "controller: its swap-requests thread could not start: cannot serve swap requests"
+        ),
+        "{err}"
+    );
+    drop(squatting);
+    let _ = std::fs::remove_dir_all(&dir);
+}

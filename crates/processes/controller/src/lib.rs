@@ -164,7 +164,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     let cycles_sent = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
     let active_source =
         std::sync::Arc::new(std::sync::atomic::AtomicU32::new(switch::ACTIVE_UNKNOWN));
-    let worker = helpers.spawn("swap-requests", {
+    let worker = helpers.spawn_started("swap-requests", {
         let w = switch::Worker {
             cfg: cfg.clone(),
             to_loop,
@@ -179,7 +179,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
             }),
             cycles: cycles_sent.clone(),
         };
-        move |_| w.run()
+        move |_, started| w.run(started)
     })?;
     let (mut status_ring, status_out) = rtrb::RingBuffer::<ControllerStatus>::new(STATUS_RING);
     helpers.spawn_started("status", {

@@ -149,8 +149,10 @@ fn respond(
 
 impl Worker {
     /// Serves requests until `stop`; returns the refused ones (the first
-    /// [`crate::journal::MAX_LISTED`]).
-    pub fn run(mut self) -> Vec<RefusedSwap> {
+    /// [`crate::journal::MAX_LISTED`]). Says `started` once its server and notice publisher
+    /// are open, or why they could not be (the controller then does not start: a controller
+    /// nobody can swap would be a silent half of what was asked for).
+    pub fn run(mut self, started: torqueloop_rt::helpers::Started) -> Vec<RefusedSwap> {
         let journal = std::cell::RefCell::new(self.journal.take());
         let instance = self.cfg.ipc.instance.clone();
         let mut refused = Vec::new();
@@ -162,10 +164,11 @@ impl Worker {
         let (_node, server, notices) = match ports {
             Ok(p) => p,
             Err(e) => {
-                torqueloop_rt::say!("controller: {e}; swap requests will not be served");
+                started.failed(format!("cannot serve swap requests: {e}"));
                 return refused;
             }
         };
+        started.ok();
         // The overrides of the request being served (its id and text), for its notice.
         let serving = std::cell::RefCell::new((u64::MAX, String::new()));
         let publish = |e: &SwapEvent, latency_ns: u64| {

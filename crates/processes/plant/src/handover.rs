@@ -116,8 +116,10 @@ fn notice(e: &HandoverEvent, latency_ns: u64) -> SwapNotice {
 }
 
 impl Worker {
-    /// Serves requests until `stop`.
-    pub fn run(self) {
+    /// Serves requests until `stop`. Says `started` once its server and notice publisher are
+    /// open, or why they could not be (the plant then does not start: a plant that cannot hand
+    /// over, or cannot tell the supervisor of a fallback, would be a silent half of itself).
+    pub fn run(self, started: torqueloop_rt::helpers::Started) {
         let ports = ipc::node(&self.instance, "torqueloop-plant-handover").and_then(|node| {
             let server = ipc::server(&ipc::handover(&node, &self.instance)?)?;
             let notices = ipc::publisher(&ipc::swap_events(&node, &self.instance)?)?;
@@ -126,10 +128,11 @@ impl Worker {
         let (_node, server, notices) = match ports {
             Ok(p) => p,
             Err(e) => {
-                torqueloop_rt::say!("plant: {e}; handover requests will not be served");
+                started.failed(format!("cannot serve handover requests: {e}"));
                 return;
             }
         };
+        started.ok();
         let publish = |e: &HandoverEvent, latency_ns: u64| {
             let _ = ipc::publish(&notices, notice(e, latency_ns));
         };

@@ -171,7 +171,7 @@ pub fn run(
     let (plans_to_loop, plans) = std::sync::mpsc::sync_channel(1);
     let (events_to_worker, events) = std::sync::mpsc::sync_channel::<HandoverEvent>(16);
     let current_seq = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
-    helpers.spawn("handover", {
+    helpers.spawn_started("handover", {
         let w = handover::Worker {
             instance: instance.to_owned(),
             period_s: cfg.r#loop.period_s,
@@ -184,7 +184,7 @@ pub fn run(
                 admitted: admitted.clone(),
             }),
         };
-        move |_| w.run()
+        move |_, started| w.run(started)
     })?;
     // The recorder streams rows to disk from its own helper thread.
     let lockstep = lockstep_mode(cfg);

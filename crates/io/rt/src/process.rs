@@ -245,3 +245,34 @@ macro_rules! say_out {
         let _ = ::std::writeln!(::std::io::stdout(), $($arg)*);
     }};
 }
+
+/// The `main` of a torqueloop process binary, written once: installs [`crate::CountingAllocator`]
+/// as the global allocator (what `loop_allocations` counts), makes the process's files its
+/// owner's only ([`owner_only_files`]) before anything else, runs `$run`
+/// (`fn() -> Result<(), E>`, `E: Display`) and turns an error into one line on stderr,
+/// `<name>: error: <e:#>` (with `anyhow`, the whole chain), and exit status 2.
+///
+/// ```ignore
+/// torqueloop_rt::process_main!("torqueloop-plant", run);
+/// fn run() -> anyhow::Result<()> { Ok(()) }
+/// ```
+#[macro_export]
+macro_rules! process_main {
+    ($name:literal, $run:path) => {
+        #[global_allocator]
+        static ALLOCATOR: $crate::CountingAllocator = $crate::CountingAllocator;
+
+        fn main() -> ::std::process::ExitCode {
+            // Run files (JSON, CSV, logs, histograms, recordings) are the owner's only,
+            // whatever the umask.
+            $crate::process::owner_only_files();
+            match $run() {
+                Ok(()) => ::std::process::ExitCode::SUCCESS,
+                Err(e) => {
+                    $crate::say!("{}: error: {e:#}", $name);
+                    ::std::process::ExitCode::from(2)
+                }
+            }
+        }
+    };
+}

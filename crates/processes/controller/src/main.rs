@@ -1,25 +1,11 @@
 //! `torqueloop-controller`: the hard loop running the configured bounded adaptive law.
 
 use clap::Parser;
-use std::process::ExitCode;
 use torqueloop_controller::cli::ControllerArgs as Args;
 
-#[global_allocator]
-static ALLOCATOR: torqueloop_rt::CountingAllocator = torqueloop_rt::CountingAllocator;
-
-fn main() -> ExitCode {
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            torqueloop_rt::say!("torqueloop-controller: error: {e:#}");
-            ExitCode::from(2)
-        }
-    }
-}
+torqueloop_rt::process_main!("torqueloop-controller", run);
 
 fn run() -> anyhow::Result<()> {
-    // controller.json and the journal are the owner's only, whatever the umask.
-    torqueloop_rt::process::owner_only_files();
     let args = Args::parse();
     let cfg = args.config.load()?;
     let shutdown = torqueloop_rt::Shutdown::install()?;

@@ -1,25 +1,11 @@
 //! `torqueloop-supervisor`: loop jitter and latency histograms, logs, peer health.
 
 use clap::Parser;
-use std::process::ExitCode;
 use torqueloop_supervisor::cli::SupervisorArgs as Args;
 
-#[global_allocator]
-static ALLOCATOR: torqueloop_rt::CountingAllocator = torqueloop_rt::CountingAllocator;
-
-fn main() -> ExitCode {
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            torqueloop_rt::say!("torqueloop-supervisor: error: {e:#}");
-            ExitCode::from(2)
-        }
-    }
-}
+torqueloop_rt::process_main!("torqueloop-supervisor", run);
 
 fn run() -> anyhow::Result<()> {
-    // Histograms, logs and the trajectory are the owner's only, whatever the umask.
-    torqueloop_rt::process::owner_only_files();
     let args = Args::parse();
     let cfg = args.config.load()?;
     let shutdown = torqueloop_rt::Shutdown::install()?;

@@ -115,18 +115,10 @@ impl PeriodicClock {
     /// burst: the clock skips to the first tick after the wake-up and reports how many it
     /// skipped in [`Tick::overruns`]. Does not allocate.
     pub fn wait_next(&mut self) -> Tick {
-        self.wait_next_with(|| {})
-    }
-
-    /// [`PeriodicClock::wait_next`], calling `warm` on every iteration of the spin phase: the
-    /// caller touches what it will use at the tick (ports, buffers), so that its first accesses
-    /// after the sleep do not pay for cold caches. Without a spin margin `warm` is not called.
-    pub fn wait_next_with(&mut self, mut warm: impl FnMut()) -> Tick {
         let ideal_ns = self.next_tick_ns;
         if self.spin_margin_ns > 0 {
             sleep_until_ns(ideal_ns.saturating_sub(self.spin_margin_ns));
             while monotonic_ns() < ideal_ns {
-                warm();
                 std::hint::spin_loop();
             }
         } else {
@@ -143,6 +135,76 @@ impl PeriodicClock {
         self.next_tick_ns = ideal_ns + (overruns + 1) * self.period_ns;
         self.next_index += overruns + 1;
         tick
+    }
+}
+
+/// The plant's clock as a type: when cycle k starts, and until when its command may come.
+#[derive(Debug, Clone)]
+pub enum CycleClock {
+    /// Simulated time (`plant.mode = "lockstep"`): cycle k is at k · period, at once; its
+    /// command may take `timeout_ns` from the sample (`ipc.lockstep_timeout_s`).
+    Lockstep {
+        /// The period, ns.
+        period_ns: u64,
+        /// How long a command may take, ns.
+        timeout_ns: u64,
+    },
+    /// CLOCK_MONOTONIC: cycle k starts at its tick; its command must come by the tick plus
+    /// `deadline_ns` (`plant.deadline_fraction` · period).
+    Realtime {
+        /// The tick source.
+        clock: PeriodicClock,
+        /// How long after the tick a command may come, ns.
+        deadline_ns: u64,
+    },
+}
+
+/// The start of one cycle, as [`CycleClock::start`] gives it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct CycleStart {
+    /// When the cycle was due: k · period (lockstep) or the tick on CLOCK_MONOTONIC.
+    pub ideal_ns: u64,
+    /// When it started, CLOCK_MONOTONIC.
+    pub actual_ns: u64,
+    /// Ticks skipped before it because the wake-up was that late (0 in lockstep).
+    pub overruns: u64,
+}
+
+impl CycleClock {
+    /// Whether time is simulated.
+    pub fn is_lockstep(&self) -> bool {
+        matches!(self, Self::Lockstep { .. })
+    }
+
+    /// Starts cycle `seq`: at once in lockstep, at its tick in realtime (sleeping and spinning
+    /// as the [`PeriodicClock`] does). Allocates nothing.
+    #[inline]
+    pub fn start(&mut self, seq: u64) -> CycleStart {
+        match self {
+            Self::Lockstep { period_ns, .. } => CycleStart {
+                ideal_ns: seq * *period_ns,
+                actual_ns: monotonic_ns(),
+                overruns: 0,
+            },
+            Self::Realtime { clock, .. } => {
+                let tick = clock.wait_next();
+                CycleStart {
+                    ideal_ns: tick.ideal_ns,
+                    actual_ns: tick.actual_ns,
+                    overruns: tick.overruns,
+                }
+            }
+        }
+    }
+
+    /// Until when (CLOCK_MONOTONIC) the plant waits for the command of the cycle that
+    /// `started` and whose sample went out at `publish_ns`.
+    #[inline]
+    pub fn command_deadline(&self, started: &CycleStart, publish_ns: u64) -> u64 {
+        match self {
+            Self::Lockstep { timeout_ns, .. } => publish_ns + timeout_ns,
+            Self::Realtime { deadline_ns, .. } => started.ideal_ns + deadline_ns,
+        }
     }
 }
 

@@ -35,7 +35,9 @@ mod setup;
 mod shutdown;
 
 pub use alloc::{allocations, live_heap_bytes, AllocationCounts, CountingAllocator};
-pub use clock::{monotonic_ns, relax, sleep_until_ns, spin_until_ns, PeriodicClock, Tick};
+pub use clock::{
+    monotonic_ns, relax, sleep_until_ns, spin_until_ns, CycleClock, CycleStart, PeriodicClock, Tick,
+};
 pub use setup::{apply, set_timer_slack_ns, RtItem, RtOutcome, RtRequest};
 pub use shutdown::{signal_process, Shutdown};
 

@@ -1,8 +1,8 @@
 //! Tests through the public API only. No upper latency bounds: CI machines are noisy.
 
 use crate::{
-    apply, monotonic_ns, set_timer_slack_ns, sleep_until_ns, spin_until_ns, PeriodicClock,
-    RtRequest, Shutdown,
+    apply, monotonic_ns, set_timer_slack_ns, sleep_until_ns, spin_until_ns, CycleClock,
+    PeriodicClock, RtRequest, Shutdown,
 };
 
 const MS: u64 = 1_000_000;
@@ -299,4 +299,37 @@ fn the_rt_preset_takes_the_last_two_cores_or_the_isolated_ones() {
         Some((1, 2))
     );
     assert_eq!(pick_loop_cores(&[0], &[]), None);
+}
+
+#[test]
+fn a_lockstep_cycle_starts_at_once_at_k_periods_and_waits_its_timeout_from_the_sample() {
+    let mut clock = CycleClock::Lockstep {
+        period_ns: 2_500_000,
+        timeout_ns: 5_000_000_000,
+    };
+    assert!(clock.is_lockstep());
+    let before = monotonic_ns();
+    let s = clock.start(7);
+    assert_eq!((s.ideal_ns, s.overruns), (7 * 2_500_000, 0));
+    assert!(s.actual_ns >= before, "actual is the wall clock now");
+    assert_eq!(clock.command_deadline(&s, 1_000), 1_000 + 5_000_000_000);
+}
+
+#[test]
+fn a_realtime_cycle_starts_at_its_tick_and_its_deadline_follows_the_tick_not_the_sample() {
+    let start = monotonic_ns() + MS;
+    let mut clock = CycleClock::Realtime {
+        clock: PeriodicClock::new(MS, start, 0),
+        deadline_ns: MS / 2,
+    };
+    assert!(!clock.is_lockstep());
+    let first = clock.start(0);
+    assert_eq!(first.ideal_ns, start);
+    assert!(first.actual_ns >= start);
+    assert_eq!(
+        clock.command_deadline(&first, first.actual_ns + 7),
+        start + MS / 2
+    );
+    let second = clock.start(1);
+    assert_eq!(second.ideal_ns, start + (1 + first.overruns) * MS);
 }

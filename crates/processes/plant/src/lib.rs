@@ -9,7 +9,8 @@
 //! last valid torque for `board.hold_periods`, then applies zero torque and flags it.
 //!
 //! `realtime` paces itself on CLOCK_MONOTONIC; `lockstep` waits for each command and simulates
-//! time, which makes a run reproduce `torqueloop sim` bit for bit.
+//! time, which makes a run reproduce `torqueloop sim` bit for bit. Which of the two is a value,
+//! a [`torqueloop_rt::CycleClock`]: when cycle k starts and until when its command may come.
 #![deny(missing_docs)]
 
 pub mod cli;
@@ -30,7 +31,7 @@ use torqueloop_config::{Config, RunMode, WaitStrategy};
 use torqueloop_cycle::{PlantCycle, PlantStep, Stamps, Verdict};
 use torqueloop_proto::{cycle_flags, ipc, nodes, NoticeKind};
 use torqueloop_rt::helpers::Helpers;
-use torqueloop_rt::{monotonic_ns, PeriodicClock, RtRequest, Shutdown};
+use torqueloop_rt::{monotonic_ns, CycleClock, PeriodicClock, RtRequest, Shutdown};
 use torqueloop_transport::{
     CommandReader, CommandRx as _, SensorOptions, SensorTx as _, SensorWriter, TransportError,
 };
@@ -280,17 +281,25 @@ pub fn run(
 
     let timing = cfg.timing();
     let (period_ns, deadline_ns) = (timing.period_ns, timing.deadline_ns);
-    let lockstep_timeout_ns = timing.lockstep_timeout_ns;
     let cycles = cfg.cycles();
     let mut sources = Sources::new(cfg.ipc.active_source, sources::HandoverRules::of(cfg));
 
     let mut cycle = PlantCycle::new(cfg);
-    let loop_started_ns = monotonic_ns();
-    let mut clock = PeriodicClock::new(
-        period_ns,
-        loop_started_ns + period_ns,
-        cfg.plant.spin_margin_us * 1000,
-    );
+    let mut clock = if lockstep {
+        CycleClock::Lockstep {
+            period_ns,
+            timeout_ns: timing.lockstep_timeout_ns,
+        }
+    } else {
+        CycleClock::Realtime {
+            clock: PeriodicClock::new(
+                period_ns,
+                monotonic_ns() + period_ns,
+                cfg.plant.spin_margin_us * 1000,
+            ),
+            deadline_ns,
+        }
+    };
     let mut interrupted = false;
     let mut spins = 0u32;
     let mut publish_failures = 0u64;
@@ -304,16 +313,14 @@ pub fn run(
             interrupted = true;
             break;
         }
-        let (ideal_ns, actual_ns) = if lockstep {
-            (seq * period_ns, monotonic_ns())
-        } else {
-            let tick = clock.wait_next();
-            overruns += tick.overruns;
+        let started = clock.start(seq);
+        let (ideal_ns, actual_ns) = (started.ideal_ns, started.actual_ns);
+        if started.overruns > 0 {
+            overruns += started.overruns;
             counters
                 .overruns
                 .store(overruns, std::sync::atomic::Ordering::Relaxed);
-            (tick.ideal_ns, tick.actual_ns)
-        };
+        }
         // Cycle step 1: the encoders, the sample.
         let mut sample = cycle.measure(seq, ideal_ns, sources.active());
         let publish_ns = monotonic_ns();
@@ -322,11 +329,7 @@ pub fn run(
         publish_failures += u64::from(!sensor_tx.publish(&sample));
 
         let mut last_sent_ns = publish_ns;
-        let wait_until = if lockstep {
-            publish_ns + lockstep_timeout_ns
-        } else {
-            ideal_ns + deadline_ns
-        };
+        let wait_until = clock.command_deadline(&started, publish_ns);
         current_seq.store(seq, std::sync::atomic::Ordering::Relaxed);
         let mut refused_plan = None;
         if let Ok(plan) = plans.try_recv() {

@@ -219,18 +219,14 @@ fn a_handover_over_the_blackboard_goes_to_the_standbys_board_at_its_seq() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-// The boards as `torqueloop_transport::blackboard` lays them out (this crate talks to them
-// through iceoryx2 directly): u64 keys, one entry 0, these limits.
+// The boards as the protocol defines them (`torqueloop_proto::services`; this crate talks to
+// them through iceoryx2 directly): u64 keys, entry 0 the first writer generation's.
 const KEY: u64 = 0;
-const SENSOR_MAX_READERS: usize = 8;
-const COMMAND_MAX_READERS: usize = 4;
-const MAX_NODES: usize = 16;
+const SENSOR_MAX_READERS: usize = services::SENSOR_BOARD.max_readers;
+const COMMAND_MAX_READERS: usize = services::COMMAND_BOARD.max_readers;
+const MAX_NODES: usize = services::COMMAND_BOARD.max_nodes;
 
 type Board = iceoryx2::service::port_factory::blackboard::PortFactory<ipc::Service, u64>;
-
-fn command_board_name(inst: &str, source: u32) -> String {
-    services::name(inst, &format!("command/{source}"))
-}
 
 /// Opens board `name` if it exists (with the transport's limits).
 fn open_board(
@@ -303,7 +299,7 @@ fn a_second_writer_on_a_controllers_command_board_is_refused_naming_the_holder()
     let mut ctl = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
     let _reaper = KillOnDrop(vec![ctl.id()]);
     let node = ipc::node(&inst, "rogue").unwrap();
-    let name = command_board_name(&inst, 1);
+    let name = services::command(&inst, 1);
     let board = wait_for_writer(&node, &name, COMMAND_MAX_READERS);
     // iceoryx2 admits one writer per board: a second one, from another process, is refused.
     match board.writer_builder().create() {
@@ -337,7 +333,7 @@ fn a_second_writer_on_a_controllers_command_board_is_refused_naming_the_holder()
     // Another source has a board of its own.
     let other = open_or_create_board::<TorqueCommand>(
         &node,
-        &command_board_name(&inst, 7),
+        &services::command(&inst, 7),
         COMMAND_MAX_READERS,
     );
     let writer = other.writer_builder().create().expect("board 7 is free");
@@ -371,8 +367,7 @@ fn a_command_claiming_another_source_on_a_watched_board_is_refused_as_impostor()
             let node = ipc::node(&inst, "rogue").unwrap();
             // Once the real controller holds board 1, so the plant's first sample has a reader
             // that answers it.
-            let _board1 =
-                wait_for_writer(&node, &command_board_name(&inst, 1), COMMAND_MAX_READERS);
+            let _board1 = wait_for_writer(&node, &services::command(&inst, 1), COMMAND_MAX_READERS);
             let sensor = open_or_create_board::<SensorSample>(
                 &node,
                 &services::sensor(&inst),
@@ -382,7 +377,7 @@ fn a_command_claiming_another_source_on_a_watched_board_is_refused_as_impostor()
             let samples = reader.entry::<SensorSample>(&KEY).unwrap();
             let board3 = open_or_create_board::<TorqueCommand>(
                 &node,
-                &command_board_name(&inst, 3),
+                &services::command(&inst, 3),
                 COMMAND_MAX_READERS,
             );
             let writer = board3.writer_builder().create().unwrap();

@@ -185,7 +185,7 @@ impl RunKey {
 
 /// `torqueloop/<instance>/command/<source>/<tag>`: a keyed command board.
 pub fn keyed_command_board_name(instance: &str, source: u32, tag: &str) -> String {
-    crate::services::name(instance, &format!("command/{source}/{tag}"))
+    format!("{}/{tag}", crate::services::command(instance, source))
 }
 
 #[cfg(test)]

@@ -75,16 +75,6 @@ type WriterPorts<T> = (Vec<EntryHandleMut<Service, u64, T>>, Writer<Service, u64
 /// A reader with the entry handles of every generation.
 type ReaderPorts<T> = (Vec<EntryHandle<Service, u64, T>>, Reader<Service, u64>);
 
-/// `torqueloop/<instance>/command/<source>`.
-pub fn command_board_name(instance: &str, source: u32) -> String {
-    services::command(instance, source)
-}
-
-/// `torqueloop/<instance>/sensor`.
-pub fn sensor_board_name(instance: &str) -> String {
-    services::sensor(instance)
-}
-
 /// Opens board `name` or creates it with one entry [`KEY`] → `T::default()`.
 pub fn open_or_create<T: ZeroCopySend + Copy + Default + 'static>(
     node: &Node<Service>,
@@ -287,7 +277,7 @@ impl SensorWriter {
         instance: &str,
         options: SensorOptions,
     ) -> Result<Self, TransportError> {
-        let name = sensor_board_name(instance);
+        let name = services::sensor(instance);
         let board = open_or_create::<SensorSample>(node, &name, SENSOR_MAX_READERS)?;
         let (mut entries, writer) =
             writer::<SensorSample>(node, instance, &board, &name, 1, GENERATIONS)?;
@@ -362,7 +352,7 @@ impl SensorReader {
         instance: &str,
         options: SensorOptions,
     ) -> Result<Self, TransportError> {
-        let name = sensor_board_name(instance);
+        let name = services::sensor(instance);
         let board = open_or_create::<SensorSample>(node, &name, SENSOR_MAX_READERS)?;
         let (entries, reader) = reader_all::<SensorSample>(&board, &name, 1, GENERATIONS)?;
         // The newest sample on the board is the live plant's (a lockstep plant waits for its
@@ -435,7 +425,7 @@ impl CommandWriter {
     /// Opens (or creates) `torqueloop/<instance>/command/<source>` and takes its one writer
     /// slot: while another live process holds it, [`TransportError::WriterTaken`].
     pub fn open(node: &Node<Service>, instance: &str, source: u32) -> Result<Self, TransportError> {
-        let name = command_board_name(instance, source);
+        let name = services::command(instance, source);
         Self::open_named(node, instance, source, &name, GENERATIONS)
     }
 
@@ -642,7 +632,7 @@ impl crate::CommandRx for CommandReader {
                 max: MAX_WATCHED,
             });
         };
-        let name = command_board_name(&self.instance, source);
+        let name = services::command(&self.instance, source);
         let board = BoardRead::open(&self.node, &name, PortId::board(source), GENERATIONS)?;
         self.slots[free] = Some(Watched {
             source,
@@ -668,7 +658,7 @@ impl crate::CommandRx for CommandReader {
 pub fn command_sources(instance: &str) -> Vec<u32> {
     use iceoryx2::service::static_config::messaging_pattern::MessagingPattern;
     use iceoryx2::service::Service as _;
-    let prefix = command_board_name(instance, 0);
+    let prefix = services::command(instance, 0);
     let prefix = &prefix[..prefix.len() - 1];
     let mut found = Vec::new();
     let _ = Service::list(&torqueloop_proto::ipc::config(instance), |s| {
@@ -688,11 +678,6 @@ pub fn command_sources(instance: &str) -> Vec<u32> {
     found.sort_unstable();
     found.dedup();
     found
-}
-
-/// `torqueloop/<instance>/status/<source>`: the latest [`ControllerStatus`] of one source.
-pub fn status_board_name(instance: &str, source: u32) -> String {
-    services::status_board(instance, source)
 }
 
 /// Readers a status board admits (standbys and backups following the incumbent, monitors):
@@ -717,7 +702,7 @@ fn status_board(
     let keys: Vec<u64> = (0..services::STATUS_BOARD.keys()).collect();
     open_or_create_keys::<ControllerStatus>(
         node,
-        &status_board_name(instance, source),
+        &services::status_board(instance, source),
         STATUS_MAX_READERS,
         &keys,
     )
@@ -727,7 +712,7 @@ impl StatusTx {
     /// Takes the writer of `source`'s status board (refused while another live process holds
     /// it: [`TransportError::WriterTaken`]).
     pub fn open(node: &Node<Service>, instance: &str, source: u32) -> Result<Self, TransportError> {
-        let name = status_board_name(instance, source);
+        let name = services::status_board(instance, source);
         let board = status_board(node, instance, source)?;
         let (entries, writer) = writer::<ControllerStatus>(
             node,
@@ -775,7 +760,7 @@ impl StatusRx {
     ) -> Result<Self, TransportError> {
         let mut slots: [Option<StatusReader>; MAX_WATCHED] = Default::default();
         for (slot, &source) in slots.iter_mut().zip(sources) {
-            let name = status_board_name(instance, source);
+            let name = services::status_board(instance, source);
             let board = status_board(node, instance, source)?;
             let (entries, reader) = reader_all::<ControllerStatus>(
                 &board,

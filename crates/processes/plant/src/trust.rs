@@ -69,7 +69,7 @@ impl Binding {
             Some(key) => (0..self.boards_per_source.max(1))
                 .map(|i| keyed_command_board_name(instance, source, &key.board_tag(source, i)))
                 .collect(),
-            None => vec![blackboard::command_board_name(instance, source)],
+            None => vec![torqueloop_proto::services::command(instance, source)],
         }
     }
 }
@@ -436,7 +436,7 @@ impl Watch {
         let mut sources: Vec<u32> = self.table.boards.iter().map(|b| b.source).collect();
         sources.dedup();
         for source in sources {
-            let name = blackboard::command_board_name(&self.instance, source);
+            let name = torqueloop_proto::services::command(&self.instance, source);
             let Some(board) = blackboard::open_existing_command_board(&self.node, &name) else {
                 continue;
             };

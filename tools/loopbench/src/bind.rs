@@ -15,7 +15,7 @@
 
 use hdrhistogram::Histogram;
 use iceoryx2::prelude::ipc;
-use torqueloop_plant::collect::{port_verdict, Verdict};
+use torqueloop_plant::collect::{port_verdict, Verdict, WriterTrust as _};
 use torqueloop_plant::trust::{Binding, BoardState, TrustTable};
 use torqueloop_proto::bind::RunKey;
 use torqueloop_proto::{TorqueCommand, LAYOUT_VERSION};
@@ -71,7 +71,7 @@ fn round(
     let trust = l.trust.as_ref();
     // What the plant reads: every board unbound; bound, those that had a writer and are not
     // retired.
-    let read = |source| trust.map_or(u64::MAX, |t: &TrustTable| t.readable(source));
+    let read = |source| trust.readable(source);
     for k in seq0..seq0 + n {
         let t0 = monotonic_ns();
         let got = l.rx.drain_where(read, |_, _| {});
@@ -88,7 +88,7 @@ fn round(
         let mut admitted = 0;
         let t0 = monotonic_ns();
         l.rx.drain_where(read, |cmd, port| {
-            if port_verdict(cmd, port, trust) == Verdict::Admit {
+            if port_verdict(cmd, port, &trust) == Verdict::Admit {
                 admitted += 1;
             }
         });

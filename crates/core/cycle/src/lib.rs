@@ -1,10 +1,12 @@
 //! The closed loop without processes: the plant side ([`PlantCore`]: board and arm) and the
-//! controller side ([`ControllerCore`]: trajectory and law) as the processes run them, wired
-//! together in one thread by [`simulate`], plus the per-cycle [`CycleSample`]s and the run
-//! [`Metrics`] every report is computed from.
+//! controller side ([`ControllerCore`]: trajectory and law), each side's whole cycle order as a
+//! loop driver ([`driver`]) over port and clock traits, the command collection and source
+//! arbitration ([`collect`], [`sources`]), a follower's rules ([`follow`]), the per-cycle
+//! [`CycleSample`]s and the run [`Metrics`] every report is computed from.
 //!
-//! The plant and controller processes call exactly these cores, in the same order, with the
-//! same floating-point operations, so a lockstep run reproduces `simulate` bit for bit.
+//! The plant and controller processes run these drivers over iceoryx2 ports; [`simulate`]
+//! runs the same drivers over in-memory ports in one thread, so a lockstep run reproduces
+//! `simulate` bit for bit by construction.
 //!
 //! # Example
 //!
@@ -18,9 +20,13 @@
 #![forbid(unsafe_code)]
 #![deny(missing_docs)]
 
+pub mod collect;
 pub mod controller_cycle;
+pub mod driver;
+pub mod follow;
 mod metrics;
 pub mod plant_cycle;
+pub mod sources;
 pub mod swap;
 
 pub use controller_cycle::{Admission, ControllerCycle};
@@ -29,13 +35,22 @@ pub use swap::{recorded_swaps, RecordedSwap};
 
 pub use metrics::{Metrics, MetricsAccumulator, MetricsError};
 
+use collect::AnyWriter;
+use driver::{
+    ControllerDriver, ControllerLinks, ControllerPorts, LoopCounts, PlantDriver, PlantLinks,
+    PlantOutcome,
+};
 use torqueloop_board::{Board, DriveOutput, Measurement};
-use torqueloop_config::Config;
+use torqueloop_config::{Config, RunMode};
 use torqueloop_control::conditions::{ConditionReport, ConditionsRefused};
 use torqueloop_control::{
     BuildError, ControlLaw, Desired, Law, LawInput, SinusoidTrajectory, Variant,
 };
 use torqueloop_model::{Arm, TwoLinkArm, Vector};
+use torqueloop_ports::memory::{
+    Hub, MemoryCommandTx, MemorySensorRx, MemoryStatusRx, MemoryStatusTx, VirtualClock,
+};
+use torqueloop_ports::{CommandRx as _, SensorRx as _};
 
 /// The plant side of the loop: the board in front of the arm.
 #[derive(Debug, Clone)]
@@ -267,41 +282,100 @@ pub fn record(
     }
 }
 
-/// Runs the configured experiment offline: the plant's and the controller's cycles wired
-/// directly, in one thread, no IPC — the same cycle functions, in the same order, as the
-/// processes call, so a lockstep run reproduces this bit for bit.
+/// Runs the configured experiment offline: the plant's and the controller's drivers
+/// ([`driver`]) over in-memory ports, in one thread, on virtual lockstep time — the plant's wait
+/// for a command is the controller's turn. The same code as the processes run, so a lockstep
+/// run reproduces this bit for bit.
 pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
+    let mut cfg = cfg.clone();
+    cfg.plant.mode = RunMode::Lockstep;
     let active = cfg.ipc.active_source;
-    let mut plant = PlantCycle::new(cfg);
-    let mut controller = ControllerCycle::new(cfg, active, false)?;
+    let hub = Hub::new();
+    let (mut sensor, mut commands) = (hub.sensor_tx(), hub.command_rx());
+    let Ok(()) = commands.watch(active);
+    let mut plant = PlantDriver::new(&cfg);
+    let timing = cfg.timing();
+    let mut clock = VirtualClock::new(timing.period_ns, timing.lockstep_timeout_ns);
     let cycles = cfg.cycles();
-    let period_ns = cfg.timing().period_ns;
-    // `cycles` is u64::MAX for a run until stopped: never a size to allocate by.
-    let mut samples = Vec::with_capacity(cycles.min(1 << 20) as usize);
-    let mut swaps = Vec::new();
-    for seq in 0..cycles {
-        let sample = plant.measure(seq, seq * period_ns, active);
-        let (cmd, _status) = controller.step(&sample, 0, || 0);
-        let verdict = Verdict {
-            valid: (judge(&cmd, seq, active) == 0).then_some(cmd),
-            active_source: active,
-            ..Default::default()
-        };
-        samples.push(plant.finish(seq, &verdict, Stamps::default()).sample);
-        swaps.extend(controller.after_send(|| None));
-    }
+    let mut one_thread = OneThread {
+        controller: ControllerDriver::new(&cfg, active, false)?,
+        sensor: hub.sensor_rx(),
+        command: hub.command_tx(active),
+        status: hub.status_tx(active),
+        incumbent: hub.status_rx(),
+        links: SimulatedController::default(),
+        // `cycles` is u64::MAX for a run until stopped: never a size to allocate by.
+        samples: Vec::with_capacity(cycles.min(1 << 20) as usize),
+    };
+    plant.run(
+        &mut sensor,
+        &mut commands,
+        &mut clock,
+        &AnyWriter,
+        &mut one_thread,
+    );
     let variant: Variant = cfg.controller.variant.into();
     let metrics = Metrics::from_samples(
-        &samples,
+        &one_thread.samples,
         variant.id(),
         cfg.r#loop.period_s,
         Vector::<2>::from(cfg.board.torque_limit),
         &cfg.metrics,
     );
     Ok(SimRun {
-        samples,
         metrics,
-        conditions: controller.core().conditions().clone(),
-        swaps,
+        conditions: one_thread.controller.cycle().core().conditions().clone(),
+        samples: one_thread.samples,
+        swaps: one_thread.links.swaps,
     })
+}
+
+/// The controller's side of [`simulate`], run while the plant waits.
+struct OneThread {
+    controller: ControllerDriver,
+    sensor: MemorySensorRx,
+    command: MemoryCommandTx,
+    status: MemoryStatusTx,
+    incumbent: MemoryStatusRx,
+    links: SimulatedController,
+    samples: Vec<CycleSample>,
+}
+
+/// What [`simulate`]'s controller is linked to: a clock that moves on when read, and the
+/// swaps it reports.
+#[derive(Default)]
+struct SimulatedController {
+    now: std::cell::Cell<u64>,
+    swaps: Vec<swap::SwapEvent>,
+}
+
+impl ControllerLinks for SimulatedController {
+    fn now_ns(&self) -> u64 {
+        self.now.set(self.now.get() + 1);
+        self.now.get()
+    }
+    fn swap_done(&mut self, event: swap::SwapEvent) {
+        self.swaps.push(event);
+    }
+}
+
+impl PlantLinks for OneThread {
+    fn stop_requested(&self) -> bool {
+        false
+    }
+    fn waiting(&mut self) {
+        if let Some(sample) = self.sensor.receive() {
+            let receive_ns = self.links.now_ns();
+            let ports = ControllerPorts {
+                command: &mut self.command,
+                status: &mut self.status,
+                incumbent: &self.incumbent,
+            };
+            self.controller
+                .serve(&sample, receive_ns, ports, &mut self.links);
+        }
+    }
+    fn record(&mut self, outcome: &PlantOutcome, _counts: &LoopCounts) {
+        self.samples.push(outcome.sample);
+    }
 }

@@ -159,27 +159,19 @@ pub enum CycleClock {
     },
 }
 
-/// The start of one cycle, as [`CycleClock::start`] gives it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub struct CycleStart {
-    /// When the cycle was due: k · period (lockstep) or the tick on CLOCK_MONOTONIC.
-    pub ideal_ns: u64,
-    /// When it started, CLOCK_MONOTONIC.
-    pub actual_ns: u64,
-    /// Ticks skipped before it because the wake-up was that late (0 in lockstep).
-    pub overruns: u64,
-}
+/// The start of one cycle, as [`CycleClock`]'s `LoopClock::start` gives it (on CLOCK_MONOTONIC).
+pub use torqueloop_ports::CycleStart;
 
-impl CycleClock {
+impl torqueloop_ports::LoopClock for CycleClock {
     /// Whether time is simulated.
-    pub fn is_lockstep(&self) -> bool {
+    fn is_lockstep(&self) -> bool {
         matches!(self, Self::Lockstep { .. })
     }
 
     /// Starts cycle `seq`: at once in lockstep, at its tick in realtime (sleeping and spinning
     /// as the [`PeriodicClock`] does). Allocates nothing.
     #[inline]
-    pub fn start(&mut self, seq: u64) -> CycleStart {
+    fn start(&mut self, seq: u64) -> CycleStart {
         match self {
             Self::Lockstep { period_ns, .. } => CycleStart {
                 ideal_ns: seq * *period_ns,
@@ -200,11 +192,17 @@ impl CycleClock {
     /// Until when (CLOCK_MONOTONIC) the plant waits for the command of the cycle that
     /// `started` and whose sample went out at `publish_ns`.
     #[inline]
-    pub fn command_deadline(&self, started: &CycleStart, publish_ns: u64) -> u64 {
+    fn command_deadline(&self, started: &CycleStart, publish_ns: u64) -> u64 {
         match self {
             Self::Lockstep { timeout_ns, .. } => publish_ns + timeout_ns,
             Self::Realtime { deadline_ns, .. } => started.ideal_ns + deadline_ns,
         }
+    }
+
+    /// CLOCK_MONOTONIC, in either kind (a lockstep run's stamps are real too).
+    #[inline]
+    fn now_ns(&self) -> u64 {
+        monotonic_ns()
     }
 }
 

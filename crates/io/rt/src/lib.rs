@@ -40,6 +40,8 @@ pub use clock::{
 };
 pub use setup::{apply, set_timer_slack_ns, RtItem, RtOutcome, RtRequest};
 pub use shutdown::{signal_process, Shutdown};
+/// The clock's trait, which [`CycleClock`] implements (the loop drivers take it).
+pub use torqueloop_ports::LoopClock;
 
 #[cfg(test)]
 mod tests;

@@ -1,5 +1,6 @@
 //! Tests through the public API only. No upper latency bounds: CI machines are noisy.
 
+use crate::LoopClock as _;
 use crate::{
     apply, monotonic_ns, set_timer_slack_ns, sleep_until_ns, spin_until_ns, CycleClock,
     PeriodicClock, RtRequest, Shutdown,

@@ -589,6 +589,8 @@ impl CommandReader {
 }
 
 impl crate::CommandRx for CommandReader {
+    type Error = TransportError;
+
     #[inline]
     fn drain_where(
         &mut self,
@@ -728,11 +730,13 @@ impl StatusTx {
             _board: board,
         })
     }
+}
 
+impl crate::StatusBoardTx for StatusTx {
     /// Writes `status` (into its generation's entry `status.seq % 2`). Cost: one copy into
     /// shared memory and a generation-counter update; no allocation, no system call.
     #[inline]
-    pub fn publish(&mut self, status: &ControllerStatus) {
+    fn publish(&mut self, status: &ControllerStatus) {
         self.entries[(status.seq % 2) as usize].update_with_copy(*status);
     }
 }
@@ -777,12 +781,14 @@ impl StatusRx {
         }
         Ok(Self { slots })
     }
+}
 
+impl crate::StatusBoardRx for StatusRx {
     /// The status `source` published for `seq`, if it is one of the boards read and an entry
     /// of that parity holds it (a newer seq of the same parity overwrites it). Cost: one copy
     /// out of shared memory per writer generation; no allocation.
     #[inline]
-    pub fn of(&self, source: u32, seq: u64) -> Option<ControllerStatus> {
+    fn of(&self, source: u32, seq: u64) -> Option<ControllerStatus> {
         let r = self.slots.iter().flatten().find(|r| r.source == source)?;
         r.entries
             .iter()

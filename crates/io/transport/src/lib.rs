@@ -19,12 +19,12 @@
 //! After construction no call of a port allocates, locks, prints or makes a system call other
 //! than the event's notify/wait (see each call's cost; `tests/allocations.rs` counts). Ports are
 //! single-threaded (`ipc::Service`): create them on the thread that uses them. The traits are
-//! what a loop needs of its ports, so that the same loop runs over in-memory ports.
+//! `torqueloop_ports`', what a loop driver needs of its ports, so that the same driver runs
+//! over in-memory ports (`torqueloop_ports::memory`). Here `CommandRx::Error` is
+//! [`TransportError`]. Each call's cost is on its implementation in [`blackboard`].
 #![deny(missing_docs)]
 
 use std::time::Duration;
-
-use torqueloop_proto::{SensorSample, TorqueCommand};
 
 pub mod blackboard;
 
@@ -77,99 +77,9 @@ pub enum TransportError {
     },
 }
 
-/// Which board a command came through, for the plant's checks: board `index` of command
-/// source `source` (index 0 is the plain board `command/<source>`, and a bound plant's keyed
-/// board of the first controller start; `torqueloop_proto::bind`). iceoryx2 admits one writer
-/// per board, so the port *is* the source: a command whose `source_id` is not
-/// [`PortId::source`] is an impostor by construction, and no second process can write the
-/// board while its controller lives (its writer creation fails: [`TransportError::WriterTaken`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct PortId {
-    source: u32,
-    index: u32,
-}
-
-impl PortId {
-    /// The (plain) command board of `source`.
-    pub fn board(source: u32) -> Self {
-        Self::board_at(source, 0)
-    }
-    /// Board `index` of `source`: its keyed board of controller start `index`
-    /// (`torqueloop_proto::bind`); index 0 is also the plain board.
-    pub fn board_at(source: u32, index: u32) -> Self {
-        Self { source, index }
-    }
-    /// The board's index among its source's boards ([`PortId::board_at`]).
-    pub fn board_index(self) -> u32 {
-        self.index
-    }
-    /// The source whose board this is.
-    pub fn source(self) -> u32 {
-        self.source
-    }
-}
-
-/// The plant's end of the sensor hop.
-pub trait SensorTx {
-    /// Publishes sample k and, with the event enabled, notifies `sample-ready`. `false` if it
-    /// was lost. Cost: one copy into the board (lock-free, no allocation); event: + one
-    /// `notify` (a datagram per listener, 8–22 µs measured).
-    fn publish(&mut self, sample: &SensorSample) -> bool;
-    /// Controllers (and monitors) reading samples now. A few atomic loads.
-    fn readers(&self) -> usize;
-}
-
-/// A controller's end of the sensor hop.
-pub trait SensorRx {
-    /// The newest sample, if it is not the one handed out last (by `(seq, publish_ns)`); never
-    /// blocks. Cost: one atomic load per writer generation when nothing is new, else a 72-byte
-    /// copy.
-    fn receive(&mut self) -> Option<SensorSample>;
-    /// With the event enabled: blocks until the plant notifies or `timeout` passes (whole
-    /// milliseconds, as iceoryx2 rounds); `true` if notified. Without it: returns `false` at once.
-    fn wait_event(&self, timeout: Duration) -> bool;
-    /// Whether a plant is writing samples (the board has a writer). A few atomic loads.
-    fn plant_present(&self) -> bool;
-}
-
-/// A controller's end of the command hop.
-pub trait CommandTx {
-    /// Publishes the command (its `source_id` should be [`CommandTx::source`]). `false` if lost.
-    /// Cost as [`SensorTx::publish`] without the event.
-    fn publish(&mut self, command: &TorqueCommand) -> bool;
-    /// The source id this port writes for.
-    fn source(&self) -> u32;
-}
-
-/// The plant's end of the command hop.
-pub trait CommandRx {
-    /// Hands every command that arrived since the last call to `f`, with the board it came
-    /// through, and returns how many. Never blocks. Cost: one atomic load per watched board
-    /// and writer generation, plus a 112-byte copy per new command.
-    fn drain(&mut self, f: impl FnMut(&TorqueCommand, PortId)) -> usize {
-        self.drain_where(|_| u64::MAX, f)
-    }
-    /// [`CommandRx::drain`], reading of each watched source only the boards whose bit is set in
-    /// `boards(source)` (bit i: board i, [`PortId::board_at`]; a bound plant skips boards nobody
-    /// may write yet, and retired ones). Cost: one call of `boards` per source and one atomic
-    /// load per board read.
-    fn drain_where(
-        &mut self,
-        boards: impl Fn(u32) -> u64,
-        f: impl FnMut(&TorqueCommand, PortId),
-    ) -> usize;
-    /// Controllers able to send now: watched boards with a writer. A few atomic loads per
-    /// source.
-    fn writers(&self) -> usize;
-    /// Starts watching `source`'s commands (opens, or creates, its board and a reader; the
-    /// value on the board now counts as seen). Allocates and makes system calls: call at
-    /// start-up or off the hard path.
-    fn watch(&mut self, source: u32) -> Result<(), TransportError>;
-    /// Stops watching `source` (drops its reader).
-    fn unwatch(&mut self, source: u32);
-    /// Whether `source` is watched.
-    fn watches(&self, source: u32) -> bool;
-}
+pub use torqueloop_ports::{
+    CommandRx, CommandTx, PortId, SensorRx, SensorTx, StatusBoardRx, StatusBoardTx,
+};
 
 /// Options of the sensor ports.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]

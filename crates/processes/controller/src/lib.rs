@@ -10,29 +10,27 @@
 //! those two transitions.
 #![deny(missing_docs)]
 
+pub use torqueloop_cycle::follow;
+
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering::Relaxed};
+use std::sync::mpsc::{Receiver, SyncSender};
 use std::time::Duration;
 use torqueloop_config::{Config, WaitStrategy};
 use torqueloop_control::ControlLaw;
-use torqueloop_cycle::swap::SwapEvent;
-use torqueloop_cycle::{Admission, ControllerCycle};
+use torqueloop_cycle::driver::{ControllerDriver, ControllerLinks, ControllerPorts};
+use torqueloop_cycle::swap::{PendingSwap, SwapEvent};
 use torqueloop_proto::{ipc, nodes, ControllerStatus};
 use torqueloop_rt::helpers::{Helpers, Started, StopFlag};
 use torqueloop_rt::{monotonic_ns, RtRequest, Shutdown};
 use torqueloop_transport::blackboard::{StatusRx, StatusTx};
-use torqueloop_transport::{
-    CommandTx as _, CommandWriter, SensorOptions, SensorReader, SensorRx as _,
-};
+use torqueloop_transport::{CommandWriter, SensorOptions, SensorReader, SensorRx as _};
 
 pub mod cli;
-pub mod follow;
 pub mod journal;
 pub mod switch;
 
 /// How long without a sample before the plant counts as gone.
 const PLANT_SILENCE_NS: u64 = 500_000_000;
-
-/// How long a standby waits for the incumbent's status of the previous seq (ns).
-const STANDBY_STATUS_WAIT_NS: u64 = 200_000;
 
 /// How a controller process runs.
 #[derive(Debug, Clone, Default)]
@@ -146,8 +144,8 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     if let Some(other) = ipc::live_nodes(instance, |n| n == node_name).first() {
         anyhow::bail!(id_taken(source_id, instance, other.pid));
     }
-    let mut cycle = ControllerCycle::new(cfg, source_id, role.standby)?;
-    for w in cycle.core().conditions().warnings() {
+    let mut driver = ControllerDriver::new(cfg, source_id, role.standby)?;
+    for w in driver.cycle().core().conditions().warnings() {
         torqueloop_rt::say!("controller: warning: {w}");
     }
     // The helpers (docs/architecture.md, "Helpers"), spawned before this thread takes its core
@@ -181,7 +179,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         };
         move |_, started| w.run(started)
     })?;
-    let (mut status_ring, status_out) = rtrb::RingBuffer::<ControllerStatus>::new(STATUS_RING);
+    let (status_ring, status_out) = rtrb::RingBuffer::<ControllerStatus>::new(STATUS_RING);
     helpers.spawn_started("status", {
         let instance = instance.to_owned();
         move |stop, started| publish_statuses(&instance, status_out, &stop, started)
@@ -241,32 +239,33 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     }
     torqueloop_rt::say!(
         "controller: {} as {}source {source_id} on instance `{instance}`, waiting for samples ({:?})",
-        cycle.core().law().variant().title(),
+        driver.cycle().core().law().variant().title(),
         if role.standby { "standby " } else { "" },
         cfg.ipc.wait
     );
-    // A standby steps its law only once its estimate is the incumbent's (follow.rs).
-    let mut follow = follow::Follow::new(role.standby);
-
     let timing = cfg.timing();
     let (period_ns, margin_ns) = (timing.period_ns, timing.hybrid_margin_ns);
-    let mut swaps: Vec<SwapEvent> = Vec::with_capacity(cycle.schedule_len() + 1024);
     let mut last_sample_ns = 0u64;
-    let mut lockstep = false;
     let mut plant_present = false;
-    let mut cycles = 0u64;
-    let mut publish_failures = 0u64;
     let mut spins = 0u32;
-    // Counted between the first and the last command sent: connecting to, and losing, a
-    // plant allocates, serving one does not.
-    let mut allocations_mark = None;
-    let mut allocations_at_last_command = torqueloop_rt::AllocationCounts::default();
+    let mut links = Links {
+        status_ring,
+        swap_requests,
+        swap_done,
+        current_seq: &current_seq,
+        cycles_sent: &cycles_sent,
+        active_source: &active_source,
+        allocations_mark: None,
+        allocations_at_last_command: Default::default(),
+    };
+    // The wait is this shell's; what happens to a sample once it is in is the driver's
+    // (torqueloop_cycle::driver::controller).
     while !shutdown.requested() {
         // Wait for the next sample as configured.
         let mut latest = None;
         match cfg.ipc.wait {
             // In lockstep the next sample follows the command at once: nothing to sleep for.
-            WaitStrategy::Hybrid if plant_present && !lockstep => {
+            WaitStrategy::Hybrid if plant_present && !driver.lockstep() => {
                 let wake = last_sample_ns + period_ns - margin_ns.min(period_ns);
                 if monotonic_ns() < wake {
                     torqueloop_rt::sleep_until_ns(wake);
@@ -300,93 +299,24 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         let receive_ns = monotonic_ns();
         if !plant_present {
             plant_present = true;
-            if cycles > 0 {
+            if driver.cycles() > 0 {
                 torqueloop_rt::say!("controller: a plant is back (seq {}); resuming", sample.seq);
             }
         }
         last_sample_ns = sample.publish_ns.min(receive_ns);
-        lockstep = sample.status & torqueloop_proto::sensor_status::LOCKSTEP != 0;
-        // Cycle step 1: a sample of another layout, or a repeat of the seq just answered (a
-        // lockstep plant resends when its answer is slow), is not answered.
-        let missed_sample = match cycle.admit(&sample) {
-            Admission::Answer { missed } => missed,
-            Admission::WrongLayout | Admission::Repeat => continue,
+        let ports = ControllerPorts {
+            command: &mut command_tx,
+            status: &mut status_board,
+            incumbent: &status_rx,
         };
-        // The plant names its active source in every sample; the request thread reads it too.
-        let active = sample.active_source;
-        active_source.store(active, std::sync::atomic::Ordering::Relaxed);
-        let follower = active != source_id;
-        if follower {
-            // Not applied: keep the estimate the incumbent's (a missed sample would leave
-            // this law one adaptation step behind): its θ̂ before step k is in its status of
-            // k − 1, on its status board (two entries by parity: still there while the
-            // incumbent computes k).
-            let want = sample.seq.wrapping_sub(1);
-            let mut previous = status_rx.of(active, want);
-            if follow.needs_status(missed_sample) {
-                // The incumbent writes its status for k − 1 just after its command, so it may
-                // trail sample k by a few µs: while its k − 2 is there and k − 1 is not, look
-                // again briefly before giving up on this seq (a lockstep plant sends the sample
-                // again later).
-                let look_until = monotonic_ns() + STANDBY_STATUS_WAIT_NS;
-                while previous.is_none()
-                    && status_rx.of(active, want.wrapping_sub(1)).is_some()
-                    && monotonic_ns() < look_until
-                {
-                    std::hint::spin_loop();
-                    previous = status_rx.of(active, want);
-                }
-            }
-            let followed = follow.on_sample(previous.as_ref());
-            if let Some(theta_hat) = followed.adopt {
-                cycle.adopt_estimate(&theta_hat);
-            }
-            if followed.gave_up {
-                torqueloop_rt::say!("controller: no status of the active source to follow; going on with this law's own estimate");
-            }
-            if !followed.answer {
-                continue;
-            }
-        }
-        current_seq.store(sample.seq, std::sync::atomic::Ordering::Relaxed);
-        // Cycle step 2: the law's step, the command and the status.
-        let (cmd, st) = cycle.step(&sample, receive_ns, monotonic_ns);
-        publish_failures += u64::from(!command_tx.publish(&cmd));
-        if let Some(b) = &mut status_board {
-            b.publish(&st);
-        }
-        // A full ring (the status thread stalled) drops the status for the monitors only; in
-        // lockstep, which has no deadline, the loop waits for room instead, so a recording
-        // holds every status (what a replay compares against).
-        let mut pending = st;
-        loop {
-            match status_ring.push(pending) {
-                Ok(()) => break,
-                Err(rtrb::PushError::Full(back)) if lockstep && !status_ring.is_abandoned() => {
-                    pending = back;
-                    std::thread::yield_now();
-                }
-                Err(_) => {
-                    publish_failures += 1;
-                    break;
-                }
-            }
-        }
-        // Swap bookkeeping waits until the command is out: handing the event to the request
-        // thread may wake it (a syscall), and preparing the next swap touches a cold law.
-        // Cycle step 4.
-        if let Some(e) = cycle.after_send(|| swap_requests.try_recv().ok()) {
-            if swaps.len() < swaps.capacity() {
-                swaps.push(e);
-            }
-            // Requests wait for their event; scheduled swaps become notices.
-            let _ = swap_done.try_send(e);
-        }
-        cycles += 1;
-        cycles_sent.store(cycles, std::sync::atomic::Ordering::Relaxed);
-        allocations_at_last_command = torqueloop_rt::AllocationCounts::now();
-        allocations_mark.get_or_insert(allocations_at_last_command);
+        driver.serve(&sample, receive_ns, ports, &mut links);
     }
+    let cycles = driver.cycles();
+    let Links {
+        allocations_mark,
+        allocations_at_last_command,
+        ..
+    } = links;
     let loop_allocations =
         allocations_mark.map_or_else(Default::default, |m| torqueloop_rt::AllocationCounts {
             requests: allocations_at_last_command.requests - m.requests,
@@ -400,12 +330,74 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     Ok(ControllerSummary {
         refused_swaps,
         source_id,
-        variant: cycle.core().law().variant().id(),
+        variant: driver.cycle().core().law().variant().id(),
         cycles,
         standby: role.standby,
-        estimate_syncs: follow.estimate_syncs(),
-        swaps,
-        publish_failures,
+        estimate_syncs: driver.estimate_syncs(),
+        swaps: driver.swaps().to_vec(),
+        publish_failures: driver.publish_failures(),
         loop_allocations,
     })
+}
+
+/// The controller's loop wired to its process: the status thread's ring, the swap-request
+/// worker's channels and the atomics it reads. Every call is an atomic, a ring slot or a
+/// channel's try.
+struct Links<'a> {
+    status_ring: rtrb::Producer<ControllerStatus>,
+    swap_requests: Receiver<PendingSwap>,
+    swap_done: SyncSender<SwapEvent>,
+    current_seq: &'a AtomicU64,
+    cycles_sent: &'a AtomicU64,
+    active_source: &'a AtomicU32,
+    /// Counted between the first and the last command sent: connecting to, and losing, a
+    /// plant allocates, serving one does not.
+    allocations_mark: Option<torqueloop_rt::AllocationCounts>,
+    allocations_at_last_command: torqueloop_rt::AllocationCounts,
+}
+
+impl ControllerLinks for Links<'_> {
+    fn now_ns(&self) -> u64 {
+        monotonic_ns()
+    }
+    fn active_source(&mut self, active: u32) {
+        self.active_source.store(active, Relaxed);
+    }
+    fn serving(&mut self, seq: u64) {
+        self.current_seq.store(seq, Relaxed);
+    }
+    /// A full ring (the status thread stalled) drops the status for the monitors only; in
+    /// lockstep, which has no deadline, the loop waits for room instead, so a recording holds
+    /// every status (what a replay compares against).
+    fn status(&mut self, status: &ControllerStatus, lockstep: bool) -> bool {
+        let mut pending = *status;
+        loop {
+            match self.status_ring.push(pending) {
+                Ok(()) => return true,
+                Err(rtrb::PushError::Full(back))
+                    if lockstep && !self.status_ring.is_abandoned() =>
+                {
+                    pending = back;
+                    std::thread::yield_now();
+                }
+                Err(_) => return false,
+            }
+        }
+    }
+    fn swap_request(&mut self) -> Option<PendingSwap> {
+        self.swap_requests.try_recv().ok()
+    }
+    /// Requests wait for their event; scheduled swaps become notices.
+    fn swap_done(&mut self, event: SwapEvent) {
+        let _ = self.swap_done.try_send(event);
+    }
+    fn gave_up_following(&mut self) {
+        torqueloop_rt::say!("controller: no status of the active source to follow; going on with this law's own estimate");
+    }
+    fn answered(&mut self, cycles: u64) {
+        self.cycles_sent.store(cycles, Relaxed);
+        self.allocations_at_last_command = torqueloop_rt::AllocationCounts::now();
+        self.allocations_mark
+            .get_or_insert(self.allocations_at_last_command);
+    }
 }

@@ -14,30 +14,28 @@
 #![deny(missing_docs)]
 
 pub mod cli;
-pub mod collect;
 pub mod handover;
 pub mod recorder;
 pub mod recording;
-pub mod sources;
 pub mod startup;
 pub mod trust;
 
+pub use torqueloop_cycle::{collect, sources};
+
 use anyhow::{bail, Context};
-use collect::Collection;
 use iceoryx2::prelude::PortFactory as _;
-use sources::{HandoverEvent, Sources};
+use sources::{HandoverEvent, HandoverPlan};
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
+use std::sync::mpsc::{Receiver, SyncSender};
 use torqueloop_config::{Config, RunMode, WaitStrategy};
-use torqueloop_cycle::{PlantCycle, PlantStep, Stamps, Verdict};
-use torqueloop_proto::{cycle_flags, ipc, nodes, NoticeKind};
+use torqueloop_cycle::driver::{LoopCounts, PlantDriver, PlantEnd, PlantLinks, PlantOutcome};
+use torqueloop_proto::{ipc, nodes};
 use torqueloop_rt::helpers::Helpers;
 use torqueloop_rt::{monotonic_ns, CycleClock, PeriodicClock, RtRequest, Shutdown};
 use torqueloop_transport::{
     CommandReader, CommandRx as _, SensorOptions, SensorTx as _, SensorWriter, TransportError,
 };
-
-/// Lockstep: how long the plant waits for command k before sending sample k again.
-const LOCKSTEP_RESEND_NS: u64 = 50_000_000;
 
 /// What the plant reports (`plant.json`, rewritten every second while it runs).
 pub type PlantSummary = torqueloop_report::artifacts::PlantFile;
@@ -199,7 +197,7 @@ pub fn run(
                 .with_context(|| format!("cannot create {}", dir.display()))?;
         }
     }
-    let (mut recorded, mut recorder) =
+    let (recorded, mut recorder) =
         recorder::channel_recording(cfg, out, record.as_deref(), lockstep)?;
     if binding.enabled() {
         recorder.bind(foreign.clone());
@@ -279,206 +277,67 @@ pub fn run(
         Err(_) => bail!("the recorder thread stopped before it could publish cycle records"),
     }
 
+    // The loop itself is the driver's (torqueloop_cycle::driver::plant): this shell hands it
+    // the ports, the clock, whom to trust and its links to the helpers.
     let timing = cfg.timing();
-    let (period_ns, deadline_ns) = (timing.period_ns, timing.deadline_ns);
-    let cycles = cfg.cycles();
-    let mut sources = Sources::new(cfg.ipc.active_source, sources::HandoverRules::of(cfg));
-
-    let mut cycle = PlantCycle::new(cfg);
     let mut clock = if lockstep {
         CycleClock::Lockstep {
-            period_ns,
+            period_ns: timing.period_ns,
             timeout_ns: timing.lockstep_timeout_ns,
         }
     } else {
         CycleClock::Realtime {
             clock: PeriodicClock::new(
-                period_ns,
-                monotonic_ns() + period_ns,
+                timing.period_ns,
+                monotonic_ns() + timing.period_ns,
                 cfg.plant.spin_margin_us * 1000,
             ),
-            deadline_ns,
+            deadline_ns: timing.deadline_ns,
         }
     };
-    let mut interrupted = false;
-    let mut spins = 0u32;
-    let mut publish_failures = 0u64;
-    let mut overruns = 0u64;
-    let mut failure: Option<anyhow::Error> = None;
-    // Counted from the end of cycle 0: the first send may set up connections lazily.
-    let mut allocations_mark = None;
-
-    for seq in 0..cycles {
-        if shutdown.requested() {
-            interrupted = true;
-            break;
-        }
-        let started = clock.start(seq);
-        let (ideal_ns, actual_ns) = (started.ideal_ns, started.actual_ns);
-        if started.overruns > 0 {
-            overruns += started.overruns;
-            counters
-                .overruns
-                .store(overruns, std::sync::atomic::Ordering::Relaxed);
-        }
-        // Cycle step 1: the encoders, the sample.
-        let mut sample = cycle.measure(seq, ideal_ns, sources.active());
-        let publish_ns = monotonic_ns();
-        sample.publish_ns = publish_ns;
-        // Publishes (the loan prepared in the spin margin) and, with `event`, notifies.
-        publish_failures += u64::from(!sensor_tx.publish(&sample));
-
-        let mut last_sent_ns = publish_ns;
-        let wait_until = clock.command_deadline(&started, publish_ns);
-        current_seq.store(seq, std::sync::atomic::Ordering::Relaxed);
-        let mut refused_plan = None;
-        if let Ok(plan) = plans.try_recv() {
-            if let Err(why) = sources.offer(plan) {
-                let refusal = HandoverEvent {
-                    id: plan.id,
-                    kind: NoticeKind::Handover,
-                    from_source: sources.active(),
-                    to_source: plan.to_source,
-                    requested_seq: plan.requested_seq,
-                    effective_seq: None,
-                    latency_cycles: None,
-                    bump: None,
-                    refused: Some(why.into()),
-                };
-                refused_plan = Some(refusal);
-                let _ = events_to_worker.try_send(refusal);
-            }
-        }
-        let mut collected = Collection::new(seq, sources.wanted(seq));
-        loop {
-            let boards = |source| {
-                trust_table
-                    .as_ref()
-                    .map_or(u64::MAX, |t| t.readable(source))
-            };
-            command_rx.drain_where(boards, |cmd, port| {
-                let verdict = collect::port_verdict(cmd, port, trust_table.as_deref());
-                collected.take(cmd, verdict, &mut sources, monotonic_ns());
-            });
-            if collected.complete() {
-                break;
-            }
-            let now = monotonic_ns();
-            let until = collected.until(wait_until, lockstep, &sources);
-            if now > until || shutdown.requested() {
-                break;
-            }
-            // Lockstep has no next tick to bring a new sample: if the active controller was not
-            // yet subscribed when sample k went out (another publisher on the command service
-            // satisfied the start-up check), send sample k again. The controller answers each
-            // seq once.
-            if lockstep && now - last_sent_ns > LOCKSTEP_RESEND_NS {
-                last_sent_ns = now;
-                publish_failures += u64::from(!sensor_tx.publish(&sample));
-                counters
-                    .sample_resends
-                    .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            }
-            torqueloop_rt::relax(&mut spins);
-        }
-        if shutdown.requested() && !collected.complete() {
-            // The stop cut this cycle's wait short: it is not a cycle of the run (nothing was
-            // decided, the drives go to zero torque below).
-            interrupted = true;
-            break;
-        }
-        let (valid, event) = sources.decide(
-            seq,
-            collected.primary.map(|p| p.0),
-            collected.secondary.map(|s| s.0),
-        );
-        let arrival_ns = collected.arrival_ns(valid.as_ref());
-        let commands = [
-            collected.primary.map(|p| p.0),
-            collected.secondary.map(|s| s.0),
-        ];
-        let applied_source = valid.map(|v| v.source_id);
-        let Collection {
-            rejected,
-            rejected_count,
-            standby,
-            impostors,
-            unbound,
-            refused_by,
-            ..
-        } = collected;
-        let mut source_change = 0;
-        if let Some(e) = event {
-            if e.refused.is_none() {
-                source_change = if e.kind == NoticeKind::Fallback {
-                    cycle_flags::FALLBACK
-                } else {
-                    cycle_flags::HANDOVER
-                };
-            }
-            let _ = events_to_worker.try_send(e);
-        }
-        if valid.is_none() && lockstep && !shutdown.requested() {
-            // The files still get every cycle before this one (the run is not complete).
-            failure = Some(anyhow::anyhow!(
-                "lockstep: no valid command for seq {seq} within {} s (ipc.lockstep_timeout_s); is the controller on instance `{instance}` still running?",
-                cfg.ipc.lockstep_timeout_s
-            ));
-            break;
-        }
-        // Cycle step 3: hold or safe torque, the DAC, the arm over the period, the record.
-        let verdict = Verdict {
-            valid,
-            active_source: sources.active(),
-            rejected,
-            rejected_count,
-            standby,
-            source_change,
-        };
-        let stamps = Stamps {
-            ideal_tick_ns: ideal_ns,
-            actual_tick_ns: actual_ns,
-            sample_publish_ns: publish_ns,
-            command_arrival_ns: arrival_ns,
-        };
-        let PlantStep {
-            record,
-            sample: row,
-        } = cycle.finish(seq, &verdict, stamps);
-        counters
-            .publish_failures
-            .store(publish_failures, std::sync::atomic::Ordering::Relaxed);
-        recorded.send(recorder::Recorded {
-            record,
-            sample: row,
-            sensor: sample,
-            commands,
-            applied_source,
-            impostor_count: impostors,
-            unbound_count: unbound,
-            refused_by,
-            event,
-            refused_plan,
-        });
-        allocations_mark.get_or_insert_with(torqueloop_rt::AllocationCounts::now);
-    }
+    let mut driver = PlantDriver::new(cfg);
+    let mut links = Links {
+        shutdown,
+        current_seq: &current_seq,
+        plans,
+        events: events_to_worker,
+        recorded,
+        counters: &counters,
+        spins: 0,
+        allocations_mark: None,
+    };
+    let end = driver.run(
+        &mut sensor_tx,
+        &mut command_rx,
+        &mut clock,
+        &trust_table.as_deref(),
+        &mut links,
+    );
+    let Links {
+        recorded,
+        allocations_mark,
+        ..
+    } = links;
     let loop_allocations =
         allocations_mark.map_or_else(Default::default, torqueloop_rt::AllocationCounts::elapsed);
     // The drives end at zero torque whatever happened.
-    let final_tau = cycle.stop_torque();
+    let final_tau = driver.stop_torque();
     counters
         .interrupted
-        .store(interrupted, std::sync::atomic::Ordering::Relaxed);
+        .store(end == PlantEnd::Interrupted, Relaxed);
     drop(recorded);
     // The recorder ends once it has written what the loop handed it (its channel closed).
     let recorder = recorder_thread
         .join()
         .ok_or_else(|| anyhow::anyhow!("the recorder thread panicked"))??;
     helpers.stop_all();
-    if let Some(e) = failure {
+    if let PlantEnd::NoCommand { seq } = end {
         // Rows and plant.json (`complete: false`) are on disk; the report says it was cut short.
         recorder.abandon()?;
-        return Err(e);
+        bail!(
+            "lockstep: no valid command for seq {seq} within {} s (ipc.lockstep_timeout_s); is the controller on instance `{instance}` still running?",
+            cfg.ipc.lockstep_timeout_s
+        );
     }
     let summary = recorder.finish(
         [final_tau[0], final_tau[1]],
@@ -491,4 +350,49 @@ pub fn run(
         summary.metrics.cycles, summary.deadline_misses, summary.rejected_commands
     );
     Ok(summary)
+}
+
+/// The plant's loop wired to its process: the stop flag, the handover worker, the recorder's
+/// ring and the counters plant.json reads. Every call is a few atomics or a ring slot.
+struct Links<'a> {
+    shutdown: &'a Shutdown,
+    current_seq: &'a AtomicU64,
+    plans: Receiver<HandoverPlan>,
+    events: SyncSender<HandoverEvent>,
+    recorded: recorder::RecordSender,
+    counters: &'a recorder::HardCounters,
+    spins: u32,
+    /// Counted from the end of cycle 0: the first send may set up connections lazily.
+    allocations_mark: Option<torqueloop_rt::AllocationCounts>,
+}
+
+impl PlantLinks for Links<'_> {
+    fn stop_requested(&self) -> bool {
+        self.shutdown.requested()
+    }
+    fn serving(&mut self, seq: u64) {
+        self.current_seq.store(seq, Relaxed);
+    }
+    fn handover_plan(&mut self) -> Option<HandoverPlan> {
+        self.plans.try_recv().ok()
+    }
+    fn handover_event(&mut self, event: HandoverEvent) {
+        // A full queue loses the notice, never the cycle.
+        let _ = self.events.try_send(event);
+    }
+    fn waiting(&mut self) {
+        torqueloop_rt::relax(&mut self.spins);
+    }
+    fn record(&mut self, outcome: &PlantOutcome, counts: &LoopCounts) {
+        self.counters.overruns.store(counts.overruns, Relaxed);
+        self.counters
+            .publish_failures
+            .store(counts.publish_failures, Relaxed);
+        self.counters
+            .sample_resends
+            .store(counts.sample_resends, Relaxed);
+        self.recorded.send(*outcome);
+        self.allocations_mark
+            .get_or_insert_with(torqueloop_rt::AllocationCounts::now);
+    }
 }

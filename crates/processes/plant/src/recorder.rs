@@ -19,9 +19,9 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use torqueloop_cycle::{CycleSample, MetricsAccumulator};
+use torqueloop_cycle::MetricsAccumulator;
 use torqueloop_model::Vector;
-use torqueloop_proto::{cycle_flags, ipc, CycleRecord, SensorSample, TorqueCommand};
+use torqueloop_proto::{cycle_flags, ipc, CycleRecord};
 use torqueloop_report::artifacts::{
     write_json_atomic, Allocations, CsvAppender, HandoverRow, PlantFile, TrajectoryRow,
     UncontrolledSpan, PLANT_JSON, TRAJECTORY_CSV,
@@ -50,32 +50,9 @@ const STATUS_TAIL_WAIT: Duration = Duration::from_millis(500);
 /// How often the recorder flushes rows and rewrites plant.json.
 pub const FLUSH_EVERY: Duration = Duration::from_secs(1);
 
-/// One cycle as the hard thread hands it over (plain data, copied into the ring).
-#[derive(Debug, Clone, Copy)]
-pub struct Recorded {
-    /// The record for the supervisor and monitors (published from the recorder thread).
-    pub record: CycleRecord,
-    /// The closed-loop sample.
-    pub sample: CycleSample,
-    /// The sensor sample as published (what the controllers computed on).
-    pub sensor: SensorSample,
-    /// The commands kept from the wanted sources this cycle (the active one, and a standby or
-    /// a handover's new source), applied or not.
-    pub commands: [Option<TorqueCommand>; 2],
-    /// The source whose command was applied, if one was.
-    pub applied_source: Option<u32>,
-    /// Of the commands refused this cycle (`record.rejected_count`), impostors (a source id
-    /// claimed from another port).
-    pub impostor_count: u32,
-    /// Of those, commands from boards whose writer the plant is not bound to.
-    pub unbound_count: u32,
-    /// The refused commands by the source they claimed ([`crate::collect::Collection::refused_by`]).
-    pub refused_by: [(u32, u32); crate::collect::REFUSED_SLOTS],
-    /// A handover or fallback decided this cycle.
-    pub event: Option<HandoverEvent>,
-    /// A handover request refused as it reached the loop this cycle.
-    pub refused_plan: Option<HandoverEvent>,
-}
+/// One cycle as the hard thread hands it over (plain data, copied into the ring): the plant
+/// driver's outcome of the cycle.
+pub type Recorded = torqueloop_cycle::driver::PlantOutcome;
 
 /// Counters only the hard thread knows, read by the recorder for plant.json.
 #[derive(Debug, Default)]
@@ -689,6 +666,8 @@ impl Recorder {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use torqueloop_cycle::CycleSample;
+    use torqueloop_proto::SensorSample;
 
     fn row(seq: u64, flags: u32) -> Recorded {
         Recorded {

@@ -74,28 +74,14 @@ impl Binding {
     }
 }
 
-/// Where a watched board stands.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u8)]
-pub enum BoardState {
-    /// No writer verified yet: not applied.
-    Unknown = 0,
-    /// Its writer is a process the plant is bound to: applied.
-    Trusted = 1,
-    /// Its writer is not allowed: not applied, named.
-    Foreign = 2,
-    /// A keyed board whose bound writer has gone: never applied again.
-    Retired = 3,
-}
+pub use torqueloop_cycle::collect::BoardState;
 
-impl BoardState {
-    fn from_u8(v: u8) -> Self {
-        match v {
-            1 => Self::Trusted,
-            2 => Self::Foreign,
-            3 => Self::Retired,
-            _ => Self::Unknown,
-        }
+fn state_from_u8(v: u8) -> BoardState {
+    match v {
+        1 => BoardState::Trusted,
+        2 => BoardState::Foreign,
+        3 => BoardState::Retired,
+        _ => BoardState::Unknown,
     }
 }
 
@@ -118,7 +104,7 @@ pub struct BoardTrust {
 impl BoardTrust {
     /// Where it stands now.
     pub fn state(&self) -> BoardState {
-        BoardState::from_u8(self.state.load(Ordering::Acquire))
+        state_from_u8(self.state.load(Ordering::Acquire))
     }
     fn set(&self, s: BoardState) {
         self.state.store(s as u8, Ordering::Release);
@@ -240,6 +226,15 @@ impl TrustTable {
     /// The watched boards.
     pub fn boards(&self) -> &[BoardTrust] {
         &self.boards
+    }
+}
+
+impl torqueloop_cycle::collect::WriterTrust for TrustTable {
+    fn state(&self, port: PortId) -> BoardState {
+        TrustTable::state(self, port)
+    }
+    fn readable(&self, source: u32) -> u64 {
+        TrustTable::readable(self, source)
     }
 }
 
@@ -506,6 +501,37 @@ pub fn peers(table: &TrustTable, active: u32, base: startup::Peers) -> startup::
 #[cfg(test)]
 mod tests {
     use super::*;
+    use torqueloop_cycle::collect::{port_verdict, Verdict, WriterTrust};
+    use torqueloop_proto::{TorqueCommand, LAYOUT_VERSION};
+
+    #[test]
+    fn the_loop_sees_a_board_as_the_trust_table_has_it() {
+        let binding = Binding {
+            expected_pids: vec![1],
+            ..Default::default()
+        };
+        let table = TrustTable::new(&binding, "lab", &[1]);
+        let board = PortId::board(1);
+        let cmd = TorqueCommand {
+            layout_version: LAYOUT_VERSION,
+            source_id: 1,
+            ..Default::default()
+        };
+        let expected = [
+            (BoardState::Unknown, Verdict::Unverified),
+            (BoardState::Foreign, Verdict::Unbound),
+            (BoardState::Trusted, Verdict::Admit),
+            (BoardState::Retired, Verdict::Unbound),
+        ];
+        for (state, verdict) in expected {
+            if state != BoardState::Unknown {
+                table.set_for_test(0, state);
+            }
+            assert_eq!(WriterTrust::state(&table, board), state);
+            assert_eq!(port_verdict(&cmd, board, &table), verdict, "{state:?}");
+        }
+        assert_eq!(WriterTrust::readable(&table, 9), 0, "no such source");
+    }
 
     #[test]
     fn the_parent_of_this_process_is_read_from_proc() {

@@ -6,7 +6,7 @@
 //! again after any sample it missed. No I/O: the shell reads the status board and passes what
 //! it found.
 
-use torqueloop_proto::ControllerStatus;
+use torqueloop_wire::ControllerStatus;
 
 /// What to do with sample k as a follower.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -3,15 +3,62 @@
 //! plant keeps collecting. The plant's shell feeds it what its command port drains and asks it
 //! when to stop; nothing here allocates or reads a clock (times come in as arguments).
 
+use crate::judge;
 use crate::sources::{Sources, Wanted};
-use crate::trust::{BoardState, TrustTable};
-use torqueloop_cycle::judge;
-use torqueloop_proto::{reject_reason, TorqueCommand, LAYOUT_VERSION};
-use torqueloop_transport::PortId;
+use torqueloop_ports::PortId;
+use torqueloop_wire::{reject_reason, TorqueCommand, LAYOUT_VERSION};
 
 /// Lockstep: once one of the two sources collected has answered, how long the other gets if it
 /// is present (a lockstep run has no deadline to fall back at).
 pub const LOCKSTEP_SECOND_SOURCE_NS: u64 = 500_000_000;
+
+/// Where a command board's writer stands with a plant that is bound to its controllers (the
+/// plant's `trust` module decides; the loop only reads it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum BoardState {
+    /// No writer verified yet: not applied.
+    Unknown = 0,
+    /// Its writer is a process the plant is bound to: applied.
+    Trusted = 1,
+    /// Its writer is not allowed: not applied, named.
+    Foreign = 2,
+    /// A keyed board whose bound writer has gone: never applied again.
+    Retired = 3,
+}
+
+/// Whose boards a plant applies: what the loop asks of a bound plant's trust table, once per
+/// command and once per source and poll. Both calls must be lock-free and allocate nothing.
+pub trait WriterTrust {
+    /// Where board `port`'s writer stands now.
+    fn state(&self, port: PortId) -> BoardState;
+    /// The boards of `source` worth reading now, as a bit mask for `CommandRx::drain_where`.
+    fn readable(&self, source: u32) -> u64;
+}
+
+/// A plant that is not bound (no run key, no expected pid): every board's writer may speak for
+/// its source, and every board is read.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct AnyWriter;
+
+impl WriterTrust for AnyWriter {
+    fn state(&self, _port: PortId) -> BoardState {
+        BoardState::Trusted
+    }
+    fn readable(&self, _source: u32) -> u64 {
+        u64::MAX
+    }
+}
+
+/// Bound when there is a table, [`AnyWriter`] when there is none.
+impl<T: WriterTrust> WriterTrust for Option<&T> {
+    fn state(&self, port: PortId) -> BoardState {
+        self.map_or(BoardState::Trusted, |t| t.state(port))
+    }
+    fn readable(&self, source: u32) -> u64 {
+        self.map_or(u64::MAX, |t| t.readable(source))
+    }
+}
 
 /// What [`port_verdict`] decided about a command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -32,13 +79,13 @@ pub enum Verdict {
 /// is its source's port (iceoryx2 admits one writer per board), so any other id is an
 /// impostor, and a bound plant (`trust`) applies a board only while its writer is a process it
 /// is bound to. Pure: one comparison, and one atomic load when bound.
-pub fn port_verdict(cmd: &TorqueCommand, port: PortId, trust: Option<&TrustTable>) -> Verdict {
-    match trust.map(|t| t.state(port)) {
-        None | Some(BoardState::Trusted) => {}
+pub fn port_verdict(cmd: &TorqueCommand, port: PortId, trust: &impl WriterTrust) -> Verdict {
+    match trust.state(port) {
+        BoardState::Trusted => {}
         // A controller that just took its board, before the trust thread saw who it is (at
-        // most `trust::WATCH_PERIOD`): not applied, not refused.
-        Some(BoardState::Unknown) => return Verdict::Unverified,
-        Some(BoardState::Foreign | BoardState::Retired) => return Verdict::Unbound,
+        // most the plant's trust watch period): not applied, not refused.
+        BoardState::Unknown => return Verdict::Unverified,
+        BoardState::Foreign | BoardState::Retired => return Verdict::Unbound,
     }
     if cmd.layout_version != LAYOUT_VERSION || port.source() == cmd.source_id {
         // A wrong layout is judged (and refused) as one below; it claims nothing.
@@ -144,7 +191,7 @@ impl Collection {
                     let own = judge(cmd, self.seq, cmd.source_id) & !reject_reason::LATE;
                     sources.observe(cmd.source_id, cmd.seq, self.seq, own == 0);
                 }
-                if cmd.flags & torqueloop_proto::command_flags::STANDBY != 0
+                if cmd.flags & torqueloop_wire::command_flags::STANDBY != 0
                     && cmd.source_id != sources.active()
                 {
                     self.standby += 1;
@@ -296,43 +343,54 @@ mod tests {
     #[test]
     fn a_board_speaks_only_for_its_own_source() {
         let board = PortId::board(3);
-        assert_eq!(port_verdict(&cmd(0, 3), board, None), Verdict::Admit);
-        assert_eq!(port_verdict(&cmd(0, 1), board, None), Verdict::Impostor);
+        assert_eq!(port_verdict(&cmd(0, 3), board, &AnyWriter), Verdict::Admit);
+        assert_eq!(
+            port_verdict(&cmd(0, 1), board, &AnyWriter),
+            Verdict::Impostor
+        );
         let mut old = cmd(0, 1);
         old.layout_version = LAYOUT_VERSION - 1;
         assert_eq!(
-            port_verdict(&old, board, None),
+            port_verdict(&old, board, &AnyWriter),
             Verdict::Admit,
             "judged, and refused, as a wrong layout"
         );
     }
 
+    /// A bound plant's table that holds every board in one state.
+    struct Every(BoardState);
+
+    impl WriterTrust for Every {
+        fn state(&self, _port: PortId) -> BoardState {
+            self.0
+        }
+        fn readable(&self, _source: u32) -> u64 {
+            1
+        }
+    }
+
     #[test]
     fn a_bound_plant_refuses_every_command_of_a_board_it_does_not_trust_and_applies_none() {
-        let binding = crate::trust::Binding {
-            expected_pids: vec![1],
-            ..Default::default()
-        };
-        let table = TrustTable::new(&binding, "lab", &[1]);
         let board = PortId::board(1);
-        let v = port_verdict(&cmd(3, 1), board, Some(&table));
+        let v = port_verdict(&cmd(3, 1), board, &Every(BoardState::Unknown));
         assert_eq!(
             v,
             Verdict::Unverified,
             "not verified yet: neither applied nor refused"
         );
-        table.set_for_test(0, BoardState::Foreign);
-        let v = port_verdict(&cmd(3, 1), board, Some(&table));
-        assert_eq!(v, Verdict::Unbound, "its writer is not bound");
+        for state in [BoardState::Foreign, BoardState::Retired] {
+            let v = port_verdict(&cmd(3, 1), board, &Every(state));
+            assert_eq!(v, Verdict::Unbound, "its writer is not bound ({state:?})");
+        }
         let mut s = sources();
         let mut c = Collection::new(3, s.wanted(3));
-        c.take(&cmd(3, 1), v, &mut s, 1);
+        c.take(&cmd(3, 1), Verdict::Unbound, &mut s, 1);
         assert!(!c.complete(), "never applied");
         assert_eq!((c.rejected_count, c.unbound), (1, 1));
         assert_eq!(c.rejected, reject_reason::UNBOUND);
         // A standby's unbound commands are counted apart and still prove its valid run.
         let mut standby = cmd(3, 2);
-        standby.flags = torqueloop_proto::command_flags::STANDBY;
+        standby.flags = torqueloop_wire::command_flags::STANDBY;
         c.take(&standby, Verdict::Unbound, &mut s, 2);
         assert_eq!((c.rejected_count, c.standby), (1, 1));
         assert_eq!(s.valid_run(2, 3), 1);

@@ -13,7 +13,7 @@
 //! gathers their commands until the deadline, and lets [`Sources::decide`] pick. Nothing here
 //! allocates.
 
-use torqueloop_proto::{command_flags, NoticeKind, TorqueCommand};
+use torqueloop_wire::{command_flags, NoticeKind, TorqueCommand};
 
 /// What a new source must have shown before a handover makes it active.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -441,7 +441,7 @@ impl Sources {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use torqueloop_proto::LAYOUT_VERSION;
+    use torqueloop_wire::LAYOUT_VERSION;
 
     fn cmd(source: u32, seq: u64, u0: f64) -> TorqueCommand {
         TorqueCommand {

@@ -8,6 +8,9 @@
 //!   periods the plant restarts from a clone made outside the timed section. Target: ≤ 5 µs.
 //! * `experiment_10s`: the whole [`simulate`] of the 4,000-cycle experiment for each preset
 //!   config of `configs/`. Target: ≤ 20 ms.
+//! * `driver_overhead`: what the loop drivers and the in-memory ports cost over the cycle cores
+//!   composed by hand ([`cores_composed_by_hand`], what `simulate` was before the drivers), the
+//!   SPD+ preset's 4,000 cycles, the two measured side by side in this one process.
 //!
 //! `cargo bench -p torqueloop-cycle --bench loop`
 #![allow(missing_docs)] // criterion_group! generates an undocumented pub fn
@@ -17,7 +20,7 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::{Duration, Instant};
 use torqueloop_config::Config;
-use torqueloop_cycle::{simulate, PlantCore};
+use torqueloop_cycle::{cores_composed_by_hand, simulate, PlantCore};
 use torqueloop_model::Vector;
 
 const PRESETS: [&str; 4] = ["paper-spsd", "paper-spd", "paper-spdhc", "paper-de99"];
@@ -74,5 +77,18 @@ fn experiment_10s(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, plant_period, experiment_10s);
+fn driver_overhead(c: &mut Criterion) {
+    let mut group = c.benchmark_group("driver_overhead");
+    group.sample_size(30);
+    let cfg = preset("paper-spd");
+    group.bench_function("cores_by_hand", |b| {
+        b.iter(|| cores_composed_by_hand(black_box(&cfg)).unwrap())
+    });
+    group.bench_function("drivers_over_memory_ports", |b| {
+        b.iter(|| simulate(black_box(&cfg)).unwrap())
+    });
+    group.finish();
+}
+
+criterion_group!(benches, plant_period, experiment_10s, driver_overhead);
 criterion_main!(benches);

@@ -330,6 +330,45 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
     })
 }
 
+/// The cycle cores composed directly, in one thread, with no ports and no driver: sample,
+/// step, judge, finish, swap bookkeeping. The reference the drivers are checked against bit
+/// for bit (`tests/driver.rs`) and measured against (`benches/loop.rs`, `driver_overhead`):
+/// it is what [`simulate`] was before the loop drivers.
+pub fn cores_composed_by_hand(cfg: &Config) -> Result<ComposedRun, SetupError> {
+    let active = cfg.ipc.active_source;
+    let mut plant = PlantCycle::new(cfg);
+    let mut controller = ControllerCycle::new(cfg, active, false)?;
+    let period_ns = cfg.timing().period_ns;
+    let cycles = cfg.cycles();
+    let mut samples = Vec::with_capacity(cycles.min(1 << 20) as usize);
+    let mut swaps = Vec::new();
+    for seq in 0..cycles {
+        let sample = plant.measure(seq, seq * period_ns, active);
+        let (cmd, _) = controller.step(&sample, 0, || 0);
+        let verdict = Verdict {
+            valid: (judge(&cmd, seq, active) == 0).then_some(cmd),
+            active_source: active,
+            ..Default::default()
+        };
+        samples.push(plant.finish(seq, &verdict, Stamps::default()).sample);
+        swaps.extend(
+            controller
+                .after_send(|| None)
+                .map(|e| (e.requested_seq, e.effective_seq)),
+        );
+    }
+    Ok(ComposedRun { samples, swaps })
+}
+
+/// What [`cores_composed_by_hand`] gives.
+#[derive(Debug, Clone)]
+pub struct ComposedRun {
+    /// Every control instant.
+    pub samples: Vec<CycleSample>,
+    /// The swaps carried out, as `(requested_seq, effective_seq)`.
+    pub swaps: Vec<(u64, u64)>,
+}
+
 /// The controller's side of [`simulate`], run while the plant waits.
 struct OneThread {
     controller: ControllerDriver,

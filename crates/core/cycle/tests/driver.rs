@@ -10,9 +10,7 @@ use torqueloop_cycle::driver::{
     PlantLinks, PlantOutcome,
 };
 use torqueloop_cycle::sources::{HandoverEvent, HandoverPlan};
-use torqueloop_cycle::{
-    judge, simulate, ControllerCycle, CycleSample, PlantCycle, Stamps, Verdict,
-};
+use torqueloop_cycle::{cores_composed_by_hand, simulate, CycleSample};
 use torqueloop_ports::memory::{
     Hub, MemoryCommandTx, MemorySensorRx, MemoryStatusRx, MemoryStatusTx, VirtualClock,
 };
@@ -33,32 +31,6 @@ fn with_schedule(seconds: f64) -> Config {
         "{base}\n[[swap]]\nat_s = 1.0\nvariant = \"spsd\"\n[[swap]]\nat_s = 2.0\nvariant = \"de99\"\n"
     );
     Config::from_toml_str(&toml, "test", &[format!("loop.duration_s={seconds}")]).unwrap()
-}
-
-/// The loop as `simulate` composed it before the drivers existed: the two cycle cores called
-/// in order, the command judged directly.
-fn composed_by_hand(cfg: &Config) -> (Vec<CycleSample>, Vec<(u64, u64)>) {
-    let active = cfg.ipc.active_source;
-    let mut plant = PlantCycle::new(cfg);
-    let mut controller = ControllerCycle::new(cfg, active, false).unwrap();
-    let period_ns = cfg.timing().period_ns;
-    let (mut samples, mut swaps) = (Vec::new(), Vec::new());
-    for seq in 0..cfg.cycles() {
-        let sample = plant.measure(seq, seq * period_ns, active);
-        let (cmd, _) = controller.step(&sample, 0, || 0);
-        let verdict = Verdict {
-            valid: (judge(&cmd, seq, active) == 0).then_some(cmd),
-            active_source: active,
-            ..Default::default()
-        };
-        samples.push(plant.finish(seq, &verdict, Stamps::default()).sample);
-        swaps.extend(
-            controller
-                .after_send(|| None)
-                .map(|e| (e.requested_seq, e.effective_seq)),
-        );
-    }
-    (samples, swaps)
 }
 
 fn bits(samples: &[CycleSample]) -> Vec<Vec<u64>> {
@@ -84,16 +56,19 @@ fn bits(samples: &[CycleSample]) -> Vec<Vec<u64>> {
 #[test]
 fn the_drivers_over_memory_ports_equal_the_cycle_cores_composed_by_hand_bit_for_bit() {
     for cfg in [config(&["loop.duration_s=2.0"]), with_schedule(3.0)] {
-        let (by_hand, swaps_by_hand) = composed_by_hand(&cfg);
+        let by_hand = cores_composed_by_hand(&cfg).unwrap();
         let run = simulate(&cfg).unwrap();
         assert_eq!(run.samples.len() as u64, cfg.cycles());
-        assert!(bits(&run.samples) == bits(&by_hand), "a sample differs");
+        assert!(
+            bits(&run.samples) == bits(&by_hand.samples),
+            "a sample differs"
+        );
         let swaps: Vec<(u64, u64)> = run
             .swaps
             .iter()
             .map(|e| (e.requested_seq, e.effective_seq))
             .collect();
-        assert_eq!(swaps, swaps_by_hand);
+        assert_eq!(swaps, by_hand.swaps);
     }
     assert_eq!(simulate(&with_schedule(3.0)).unwrap().swaps.len(), 2);
 }

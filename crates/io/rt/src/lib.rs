@@ -38,7 +38,7 @@ pub use alloc::{allocations, live_heap_bytes, AllocationCounts, CountingAllocato
 pub use clock::{
     monotonic_ns, relax, sleep_until_ns, spin_until_ns, CycleClock, CycleStart, PeriodicClock, Tick,
 };
-pub use setup::{apply, set_timer_slack_ns, RtItem, RtOutcome, RtRequest};
+pub use setup::{apply, enter_loop, set_timer_slack_ns, RtItem, RtOutcome, RtRequest};
 pub use shutdown::{signal_process, Shutdown};
 /// The clock's trait, which [`CycleClock`] implements (the loop drivers take it).
 pub use torqueloop_ports::LoopClock;

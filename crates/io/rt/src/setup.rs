@@ -114,6 +114,18 @@ pub fn apply(req: &RtRequest) -> RtOutcome {
     RtOutcome { items }
 }
 
+/// Makes the calling thread a loop's hard thread: [`apply`]s `req`, sets the minimum timer
+/// slack (the default 50 µs would be added to every sleep of the loop), and says both on
+/// stderr as `<process>: …`. Never fails hard; the outcome says what was granted.
+pub fn enter_loop(process: &str, req: &RtRequest) -> RtOutcome {
+    let outcome = apply(req);
+    crate::say!("{process}: {outcome}");
+    if let Err(e) = set_timer_slack_ns(1) {
+        crate::say!("{process}: timer slack 1 ns: refused: {e}");
+    }
+    outcome
+}
+
 /// Sets the calling thread's timer slack with `prctl(PR_SET_TIMERSLACK)`, so its sleeps wake
 /// closer to the deadline (the default is 50 µs). Note that 0 means "reset to the default";
 /// use 1 for the minimum.

@@ -23,14 +23,12 @@ use torqueloop_proto::{ipc, nodes, ControllerStatus};
 use torqueloop_rt::helpers::{Helpers, Started, StopFlag};
 use torqueloop_rt::{monotonic_ns, RtRequest, Shutdown};
 use torqueloop_transport::blackboard::{StatusRx, StatusTx};
-use torqueloop_transport::{CommandWriter, SensorOptions, SensorReader, SensorRx as _};
+use torqueloop_transport::{CommandWriter, SensorOptions, SensorReader};
 
 pub mod cli;
 pub mod journal;
 pub mod switch;
-
-/// How long without a sample before the plant counts as gone.
-const PLANT_SILENCE_NS: u64 = 500_000_000;
+pub mod wait;
 
 /// How a controller process runs.
 #[derive(Debug, Clone, Default)]
@@ -129,6 +127,75 @@ fn id_taken(source_id: u32, instance: &str, pid: u32) -> String {
     )
 }
 
+/// The hard thread's ports, opened before it takes its core. Fields drop in order: the ports
+/// before their node.
+struct HardPorts {
+    sensor: SensorReader,
+    command: CommandWriter,
+    status: Option<StatusTx>,
+    incumbent: StatusRx,
+    node: iceoryx2::node::Node<torqueloop_transport::Service>,
+}
+
+/// Opens the controller's node and its ports: the sensor board, its command board (the keyed
+/// one of `role.key`), its status board and the sources' status boards.
+fn open_ports(cfg: &Config, source_id: u32, role: &Role) -> anyhow::Result<HardPorts> {
+    let instance = cfg.ipc.instance.as_str();
+    let node_name = nodes::controller(source_id);
+    let node = ipc::node(instance, &node_name).map_err(anyhow::Error::msg)?;
+    // Started at the same moment as another with this id: both see each other and both stop.
+    let own = node.id().value();
+    if let Some(other) = ipc::live_nodes(instance, |n| n == node_name)
+        .iter()
+        .find(|n| n.id != own)
+    {
+        anyhow::bail!(id_taken(source_id, instance, other.pid));
+    }
+    // The hard path's two hops: the samples in from the sensor board, this source's commands
+    // out on its own board.
+    let options = SensorOptions {
+        event: cfg.ipc.wait == WaitStrategy::Event,
+    };
+    let sensor = SensorReader::open(&node, instance, options)?;
+    let opened = match &role.key {
+        Some((key, board)) => {
+            let name = torqueloop_proto::bind::keyed_command_board_name(
+                instance,
+                source_id,
+                &key.board_tag(source_id, *board),
+            );
+            CommandWriter::open_keyed(&node, instance, source_id, &name)
+        }
+        None => CommandWriter::open(&node, instance, source_id),
+    };
+    let command = opened?;
+    // This controller's status: on its status board for the standbys that follow it (written
+    // on this thread, no loan), and through a ring to the status thread, which publishes it on
+    // the `status` pub/sub service for the supervisor and monitors.
+    // After eight controllers of this source were killed its status board has no writer
+    // generation left (iceoryx2 0.10 keeps a killed writer's entries, and the board lives while
+    // a standby reads it): this controller then drives the arm without it, and only a standby
+    // started afterwards (which makes the board anew) could follow its θ̂.
+    let status = match StatusTx::open(&node, instance, source_id) {
+        Ok(b) => Some(b),
+        Err(e @ torqueloop_transport::TransportError::Port { .. }) => {
+            torqueloop_rt::say!("controller: {e}; going on without a status board (no standby can follow this controller's estimate)");
+            None
+        }
+        Err(e) => return Err(e.into()),
+    };
+    // A standby starts from the incumbent's θ̂, read from its status board; any controller that
+    // is not the active one keeps its estimate the active one's (a backup, after a handover).
+    let incumbent = StatusRx::open(&node, instance, &cfg.ipc.sources)?;
+    Ok(HardPorts {
+        sensor,
+        command,
+        status,
+        incumbent,
+        node,
+    })
+}
+
 /// Runs the controller until a shutdown request.
 pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<ControllerSummary> {
     let instance = cfg.ipc.instance.as_str();
@@ -184,70 +251,21 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         let instance = instance.to_owned();
         move |stop, started| publish_statuses(&instance, status_out, &stop, started)
     })?;
-    let node = ipc::node(instance, &node_name).map_err(anyhow::Error::msg)?;
-    // Started at the same moment as another with this id: both see each other and both stop.
-    let own = node.id().value();
-    if let Some(other) = ipc::live_nodes(instance, |n| n == node_name)
-        .iter()
-        .find(|n| n.id != own)
-    {
-        anyhow::bail!(id_taken(source_id, instance, other.pid));
-    }
-    // The hard path's two hops: the samples in from the sensor board, this source's commands
-    // out on its own board.
-    let options = SensorOptions {
-        event: cfg.ipc.wait == WaitStrategy::Event,
-    };
-    let mut sensor_rx = SensorReader::open(&node, instance, options)?;
-    let opened = match &role.key {
-        Some((key, board)) => {
-            let name = torqueloop_proto::bind::keyed_command_board_name(
-                instance,
-                source_id,
-                &key.board_tag(source_id, *board),
-            );
-            CommandWriter::open_keyed(&node, instance, source_id, &name)
-        }
-        None => CommandWriter::open(&node, instance, source_id),
-    };
-    let mut command_tx = opened?;
-    // This controller's status: on its status board for the standbys that follow it (written
-    // on this thread, no loan), and through a ring to the status thread, which publishes it on
-    // the `status` pub/sub service for the supervisor and monitors.
-    // After eight controllers of this source were killed its status board has no writer
-    // generation left (iceoryx2 0.10 keeps a killed writer's entries, and the board lives while
-    // a standby reads it): this controller then drives the arm without it, and only a standby
-    // started afterwards (which makes the board anew) could follow its θ̂.
-    let mut status_board = match StatusTx::open(&node, instance, source_id) {
-        Ok(b) => Some(b),
-        Err(e @ torqueloop_transport::TransportError::Port { .. }) => {
-            torqueloop_rt::say!("controller: {e}; going on without a status board (no standby can follow this controller's estimate)");
-            None
-        }
-        Err(e) => return Err(e.into()),
-    };
-    // A standby starts from the incumbent's θ̂, read from its status board; any controller that
-    // is not the active one keeps its estimate the active one's (a backup, after a handover).
-    let status_rx = StatusRx::open(&node, instance, &cfg.ipc.sources)?;
-
-    let outcome = torqueloop_rt::apply(&rt_request(cfg, core_id));
-    torqueloop_rt::say!("controller: {outcome}");
+    let HardPorts {
+        mut sensor,
+        mut command,
+        mut status,
+        incumbent,
+        node: _node,
+    } = open_ports(cfg, source_id, &role)?;
+    let outcome = torqueloop_rt::enter_loop("controller", &rt_request(cfg, core_id));
     torqueloop_report::artifacts::write_rt_grants(role.out.as_deref(), "controller", &outcome);
-    // The default 50 µs timer slack would be added to every sleep of the loop.
-    if let Err(e) = torqueloop_rt::set_timer_slack_ns(1) {
-        torqueloop_rt::say!("controller: timer slack 1 ns: refused: {e}");
-    }
     torqueloop_rt::say!(
         "controller: {} as {}source {source_id} on instance `{instance}`, waiting for samples ({:?})",
         driver.cycle().core().law().variant().title(),
         if role.standby { "standby " } else { "" },
         cfg.ipc.wait
     );
-    let timing = cfg.timing();
-    let (period_ns, margin_ns) = (timing.period_ns, timing.hybrid_margin_ns);
-    let mut last_sample_ns = 0u64;
-    let mut plant_present = false;
-    let mut spins = 0u32;
     let mut links = Links {
         status_ring,
         swap_requests,
@@ -258,56 +276,19 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         allocations_mark: None,
         allocations_at_last_command: Default::default(),
     };
-    // The wait is this shell's; what happens to a sample once it is in is the driver's
-    // (torqueloop_cycle::driver::controller).
-    while !shutdown.requested() {
-        // Wait for the next sample as configured.
-        let mut latest = None;
-        match cfg.ipc.wait {
-            // In lockstep the next sample follows the command at once: nothing to sleep for.
-            WaitStrategy::Hybrid if plant_present && !driver.lockstep() => {
-                let wake = last_sample_ns + period_ns - margin_ns.min(period_ns);
-                if monotonic_ns() < wake {
-                    torqueloop_rt::sleep_until_ns(wake);
-                }
-            }
-            WaitStrategy::Event => {
-                let _ = sensor_rx.wait_event(Duration::from_millis(50));
-            }
-            _ => {}
-        }
-        loop {
-            if let Some(s) = sensor_rx.receive() {
-                latest = Some(s);
-            }
-            if latest.is_some() || shutdown.requested() {
-                break;
-            }
-            let now = monotonic_ns();
-            if plant_present && now.saturating_sub(last_sample_ns) > PLANT_SILENCE_NS {
-                plant_present = false;
-                torqueloop_rt::say!("controller: the plant went away (no sample for 0.5 s); waiting for it to come back");
-            }
-            if !plant_present {
-                // Nobody to serve: sleep instead of spinning.
-                std::thread::sleep(Duration::from_millis(1));
-            } else {
-                torqueloop_rt::relax(&mut spins);
-            }
-        }
-        let Some(sample) = latest else { break };
-        let receive_ns = monotonic_ns();
-        if !plant_present {
-            plant_present = true;
-            if driver.cycles() > 0 {
-                torqueloop_rt::say!("controller: a plant is back (seq {}); resuming", sample.seq);
-            }
-        }
-        last_sample_ns = sample.publish_ns.min(receive_ns);
+    // The wait is this shell's (wait.rs); what happens to a sample once it is in is the
+    // driver's (torqueloop_cycle::driver::controller).
+    let mut wait = wait::SampleWait::new(cfg);
+    while let Some((sample, receive_ns)) = wait.next(
+        &mut sensor,
+        driver.lockstep(),
+        driver.cycles() > 0,
+        shutdown,
+    ) {
         let ports = ControllerPorts {
-            command: &mut command_tx,
-            status: &mut status_board,
-            incumbent: &status_rx,
+            command: &mut command,
+            status: &mut status,
+            incumbent: &incumbent,
         };
         driver.serve(&sample, receive_ns, ports, &mut links);
     }

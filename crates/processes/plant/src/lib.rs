@@ -127,22 +127,11 @@ pub fn run(
     binding: &trust::Binding,
 ) -> anyhow::Result<PlantSummary> {
     let instance = cfg.ipc.instance.as_str();
-    let node = ipc::node(instance, nodes::PLANT).map_err(anyhow::Error::msg)?;
-    // The hard path's two hops: the sample out on the sensor board, the commands in from one
-    // board per source.
-    let event = cfg.ipc.wait == WaitStrategy::Event;
-    let mut sensor_tx = SensorWriter::open(&node, instance, SensorOptions { event })
-        .map_err(|e| sensor_slot_taken(instance, e))?;
-    let mut command_rx = CommandReader::new(instance)?;
-    // The plant reads the configured sources' boards (a bound plant: their keyed boards, one
-    // per controller start, all opened now).
-    for &source in &cfg.ipc.sources {
-        if binding.key.is_some() {
-            command_rx.watch_keyed(source, &binding.boards(instance, source))?;
-        } else {
-            command_rx.watch(source)?;
-        }
-    }
+    let HardPorts {
+        mut sensor_tx,
+        mut command_rx,
+        node,
+    } = open_ports(cfg, binding)?;
     // Whose boards are applied: a helper verifies each board's writer; the loop reads one
     // atomic per board.
     let admitted: trust::Admissions = Default::default();
@@ -186,45 +175,11 @@ pub fn run(
         move |_, started| w.run(started)
     })?;
     // The recorder streams rows to disk from its own helper thread.
-    let lockstep = lockstep_mode(cfg);
-    if let Some(dir) = out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    }
-    let record = recording::path_of(cfg, out, record);
-    if let Some(dir) = record.as_deref().and_then(Path::parent) {
-        if !dir.as_os_str().is_empty() {
-            std::fs::create_dir_all(dir)
-                .with_context(|| format!("cannot create {}", dir.display()))?;
-        }
-    }
-    let (recorded, mut recorder) =
-        recorder::channel_recording(cfg, out, record.as_deref(), lockstep)?;
-    if binding.enabled() {
-        recorder.bind(foreign.clone());
-    }
-    let counters = std::sync::Arc::clone(recorded.counters_arc());
-    // It starts streaming (and creates its cycle-record publisher) once the loop is about to
-    // start; `false`, or a dropped sender, means it never will.
-    let (start_recorder, recorder_go) = std::sync::mpsc::sync_channel::<bool>(1);
-    let (fan_out_ready, fan_out) = std::sync::mpsc::sync_channel(1);
-    let recorder_thread = helpers.spawn("recorder", {
-        let instance = instance.to_owned();
-        move |_| {
-            let mut recorder = recorder;
-            if recorder_go.recv() != Ok(true) {
-                return Ok(recorder);
-            }
-            recorder.restart_clock();
-            recorder.run_publishing(Some((instance, fan_out_ready)))
-        }
-    })?;
-    let outcome = torqueloop_rt::apply(&rt_request(cfg));
-    torqueloop_rt::say!("plant: {outcome}");
+    let foreign_log = binding.enabled().then(|| foreign.clone());
+    let recorder = spawn_recorder(cfg, out, record, foreign_log, &mut helpers)?;
+    let counters = std::sync::Arc::clone(recorder.rows.counters_arc());
+    let outcome = torqueloop_rt::enter_loop("plant", &rt_request(cfg));
     torqueloop_report::artifacts::write_rt_grants(out, "plant", &outcome);
-    // The default 50 µs timer slack would be added to every sleep of the loop.
-    if let Err(e) = torqueloop_rt::set_timer_slack_ns(1) {
-        torqueloop_rt::say!("plant: timer slack 1 ns: refused: {e}");
-    }
 
     if cfg.plant.baseline && !lockstep_mode(cfg) {
         run_baseline(cfg, shutdown, out)?;
@@ -232,69 +187,37 @@ pub fn run(
 
     // Wait for a controller (and the supervisor, when the launcher asks), so that no cycle is
     // published into the void.
-    let startup_deadline = monotonic_ns() + cfg.timing().startup_timeout_ns;
-    loop {
-        let mut peers = startup::Peers {
+    let peers = |table: Option<&trust::TrustTable>| {
+        let counted = startup::Peers {
             controllers: command_rx.writers(),
             sample_readers: sensor_tx.readers(),
             record_subscribers: cycle.dynamic_config().number_of_subscribers(),
         };
-        if let Some(table) = &trust_table {
-            peers = trust::peers(table, cfg.ipc.active_source, peers);
-        }
-        let Some(missing) = peers.missing(wait_for_supervisor) else {
-            break;
-        };
-        if shutdown.requested() {
-            bail!("stopped before the loop started ({missing})");
-        }
-        if monotonic_ns() > startup_deadline {
-            let foreign = foreign.lock().unwrap_or_else(|e| e.into_inner());
-            let named: Vec<String> = foreign
-                .listed
-                .iter()
-                .map(|w| format!("{} by {} (pid {})", w.board, w.name, w.pid))
-                .collect();
-            if trust_table.is_some() && !named.is_empty() {
-                bail!(
-                    "no controller this plant is bound to connected to instance `{instance}` within {} s (ipc.startup_timeout_s); never applied, written by processes it is not bound to: {}",
-                    cfg.ipc.startup_timeout_s,
-                    named.join("; ")
-                );
-            }
-            bail!(
-                "no controller connected to instance `{instance}` within {} s (ipc.startup_timeout_s; {missing}); start torqueloop-controller with the same config{}",
-                cfg.ipc.startup_timeout_s,
-                if trust_table.is_some() { " and the plant's run key (--key-file) or an expected pid" } else { "" }
-            );
-        }
-        std::thread::sleep(std::time::Duration::from_millis(2));
-    }
-    let _ = start_recorder.send(true);
-    match fan_out.recv() {
+        table.map_or(counted, |t| trust::peers(t, cfg.ipc.active_source, counted))
+    };
+    startup::wait_for_peers(
+        cfg,
+        shutdown,
+        wait_for_supervisor,
+        peers,
+        trust_table.as_deref(),
+        &foreign,
+    )?;
+    let _ = recorder.start.send(true);
+    match recorder.fan_out.recv() {
         Ok(Ok(())) => {}
         Ok(Err(e)) => bail!(e),
         Err(_) => bail!("the recorder thread stopped before it could publish cycle records"),
     }
+    let RecorderThread {
+        rows: recorded,
+        thread: recorder_thread,
+        ..
+    } = recorder;
 
     // The loop itself is the driver's (torqueloop_cycle::driver::plant): this shell hands it
     // the ports, the clock, whom to trust and its links to the helpers.
-    let timing = cfg.timing();
-    let mut clock = if lockstep {
-        CycleClock::Lockstep {
-            period_ns: timing.period_ns,
-            timeout_ns: timing.lockstep_timeout_ns,
-        }
-    } else {
-        CycleClock::Realtime {
-            clock: PeriodicClock::new(
-                timing.period_ns,
-                monotonic_ns() + timing.period_ns,
-                cfg.plant.spin_margin_us * 1000,
-            ),
-            deadline_ns: timing.deadline_ns,
-        }
-    };
+    let mut clock = plant_clock(cfg);
     let mut driver = PlantDriver::new(cfg);
     let mut links = Links {
         shutdown,
@@ -350,6 +273,115 @@ pub fn run(
         summary.metrics.cycles, summary.deadline_misses, summary.rejected_commands
     );
     Ok(summary)
+}
+
+/// The plant's clock for `plant.mode`: lockstep (cycle k at k · Ts, its command may take
+/// `ipc.lockstep_timeout_s`) or realtime from the next period on (its command due by
+/// `plant.deadline_fraction` of it).
+fn plant_clock(cfg: &Config) -> CycleClock {
+    let timing = cfg.timing();
+    if lockstep_mode(cfg) {
+        CycleClock::Lockstep {
+            period_ns: timing.period_ns,
+            timeout_ns: timing.lockstep_timeout_ns,
+        }
+    } else {
+        CycleClock::Realtime {
+            clock: PeriodicClock::new(
+                timing.period_ns,
+                monotonic_ns() + timing.period_ns,
+                cfg.plant.spin_margin_us * 1000,
+            ),
+            deadline_ns: timing.deadline_ns,
+        }
+    }
+}
+
+/// The hard thread's ports, opened before it takes its core. Fields drop in order: the ports
+/// before their node.
+struct HardPorts {
+    sensor_tx: SensorWriter,
+    command_rx: CommandReader,
+    node: iceoryx2::node::Node<torqueloop_transport::Service>,
+}
+
+/// Opens the plant's node and its two hops: the sample out on the sensor board (its one
+/// writer slot), the commands in from the configured sources' boards (a bound plant: their
+/// keyed boards, one per controller start, all opened now).
+fn open_ports(cfg: &Config, binding: &trust::Binding) -> anyhow::Result<HardPorts> {
+    let instance = cfg.ipc.instance.as_str();
+    let node = ipc::node(instance, nodes::PLANT).map_err(anyhow::Error::msg)?;
+    let event = cfg.ipc.wait == WaitStrategy::Event;
+    let sensor_tx = SensorWriter::open(&node, instance, SensorOptions { event })
+        .map_err(|e| sensor_slot_taken(instance, e))?;
+    let mut command_rx = CommandReader::new(instance)?;
+    for &source in &cfg.ipc.sources {
+        if binding.key.is_some() {
+            command_rx.watch_keyed(source, &binding.boards(instance, source))?;
+        } else {
+            command_rx.watch(source)?;
+        }
+    }
+    Ok(HardPorts {
+        sensor_tx,
+        command_rx,
+        node,
+    })
+}
+
+/// The recorder helper, spawned but not yet streaming: the hard thread's end of its ring, the
+/// word that starts it (`false`, or a dropped sender, means it never will), and its answer
+/// once its cycle-record publisher is up.
+struct RecorderThread {
+    rows: recorder::RecordSender,
+    thread:
+        torqueloop_rt::helpers::Outcome<Result<recorder::Recorder, torqueloop_report::ReportError>>,
+    start: SyncSender<bool>,
+    fan_out: Receiver<Result<(), String>>,
+}
+
+/// Creates the run's directories and files and spawns the recorder on `helpers`.
+fn spawn_recorder(
+    cfg: &Config,
+    out: Option<&Path>,
+    record: Option<&Path>,
+    foreign: Option<std::sync::Arc<std::sync::Mutex<trust::ForeignLog>>>,
+    helpers: &mut Helpers,
+) -> anyhow::Result<RecorderThread> {
+    if let Some(dir) = out {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let record = recording::path_of(cfg, out, record);
+    if let Some(dir) = record.as_deref().and_then(Path::parent) {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create {}", dir.display()))?;
+        }
+    }
+    let (rows, mut recorder) =
+        recorder::channel_recording(cfg, out, record.as_deref(), lockstep_mode(cfg))?;
+    if let Some(foreign) = foreign {
+        recorder.bind(foreign);
+    }
+    let (start, go) = std::sync::mpsc::sync_channel::<bool>(1);
+    let (fan_out_ready, fan_out) = std::sync::mpsc::sync_channel(1);
+    let thread = helpers.spawn("recorder", {
+        let instance = cfg.ipc.instance.clone();
+        move |_| {
+            let mut recorder = recorder;
+            if go.recv() != Ok(true) {
+                return Ok(recorder);
+            }
+            recorder.restart_clock();
+            recorder.run_publishing(Some((instance, fan_out_ready)))
+        }
+    })?;
+    Ok(RecorderThread {
+        rows,
+        thread,
+        start,
+        fan_out,
+    })
 }
 
 /// The plant's loop wired to its process: the stop flag, the handover worker, the recorder's

@@ -1,7 +1,13 @@
-//! When the plant may start its loop, pure: a controller writes commands, something reads the
+//! When the plant may start its loop: a controller writes commands, something reads the
 //! samples, and (when the launcher asks, `--wait-supervisor`) a supervisor subscribes to the
-//! cycle records, so that no cycle is published into the void. The shell counts the peers and
-//! asks; the answer names what is still missing, for the time-out's message.
+//! cycle records, so that no cycle is published into the void. [`Peers::missing`] is the pure
+//! rule; [`wait_for_peers`] polls the counts until it holds, a stop, or the start-up timeout,
+//! whose message names what is still missing.
+
+use crate::trust::{ForeignLog, TrustTable};
+use std::sync::Mutex;
+use torqueloop_config::Config;
+use torqueloop_rt::{monotonic_ns, Shutdown};
 
 /// The peers the plant counts while it waits.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -26,6 +32,50 @@ impl Peers {
         } else {
             None
         }
+    }
+}
+
+/// Waits until [`Peers::missing`] is satisfied by `count(trust)`, polling every 2 ms, for at
+/// most `ipc.startup_timeout_s`. A bound plant (`trust`) names in its error the writers it is
+/// not bound to (`foreign`).
+pub fn wait_for_peers(
+    cfg: &Config,
+    shutdown: &Shutdown,
+    wait_for_supervisor: bool,
+    count: impl Fn(Option<&TrustTable>) -> Peers,
+    trust: Option<&TrustTable>,
+    foreign: &Mutex<ForeignLog>,
+) -> anyhow::Result<()> {
+    let instance = cfg.ipc.instance.as_str();
+    let deadline = monotonic_ns() + cfg.timing().startup_timeout_ns;
+    loop {
+        let Some(missing) = count(trust).missing(wait_for_supervisor) else {
+            return Ok(());
+        };
+        if shutdown.requested() {
+            anyhow::bail!("stopped before the loop started ({missing})");
+        }
+        if monotonic_ns() > deadline {
+            let foreign = foreign.lock().unwrap_or_else(|e| e.into_inner());
+            let named: Vec<String> = foreign
+                .listed
+                .iter()
+                .map(|w| format!("{} by {} (pid {})", w.board, w.name, w.pid))
+                .collect();
+            if trust.is_some() && !named.is_empty() {
+                anyhow::bail!(
+                    "no controller this plant is bound to connected to instance `{instance}` within {} s (ipc.startup_timeout_s); never applied, written by processes it is not bound to: {}",
+                    cfg.ipc.startup_timeout_s,
+                    named.join("; ")
+                );
+            }
+            anyhow::bail!(
+                "no controller connected to instance `{instance}` within {} s (ipc.startup_timeout_s; {missing}); start torqueloop-controller with the same config{}",
+                cfg.ipc.startup_timeout_s,
+                if trust.is_some() { " and the plant's run key (--key-file) or an expected pid" } else { "" }
+            );
+        }
+        std::thread::sleep(std::time::Duration::from_millis(2));
     }
 }
 

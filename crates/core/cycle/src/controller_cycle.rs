@@ -166,6 +166,11 @@ impl ControllerCycle {
         event
     }
 
+    /// The command source this cycle answers as.
+    pub fn source_id(&self) -> u32 {
+        self.source_id
+    }
+
     /// The scheduled swaps (checked at start-up).
     pub fn schedule_len(&self) -> usize {
         self.schedule.len()

@@ -37,8 +37,8 @@ pub use metrics::{Metrics, MetricsAccumulator, MetricsError};
 
 use collect::AnyWriter;
 use driver::{
-    ControllerDriver, ControllerLinks, ControllerPorts, LoopCounts, PlantDriver, PlantLinks,
-    PlantOutcome,
+    ControllerDriver, ControllerLinks, ControllerPorts, LoopCounts, PlantDriver, PlantEnd,
+    PlantLinks, PlantOutcome, PlantPorts,
 };
 use torqueloop_board::{Board, DriveOutput, Measurement};
 use torqueloop_config::{Config, RunMode};
@@ -48,7 +48,8 @@ use torqueloop_control::{
 };
 use torqueloop_model::{Arm, TwoLinkArm, Vector};
 use torqueloop_ports::memory::{
-    Hub, MemoryCommandTx, MemorySensorRx, MemoryStatusRx, MemoryStatusTx, VirtualClock,
+    Hub, MemoryCommandRx, MemoryCommandTx, MemorySensorRx, MemorySensorTx, MemoryStatusRx,
+    MemoryStatusTx, VirtualClock,
 };
 use torqueloop_ports::{CommandRx as _, SensorRx as _};
 
@@ -284,39 +285,18 @@ pub fn record(
 
 /// Runs the configured experiment offline: the plant's and the controller's drivers
 /// ([`driver`]) over in-memory ports, in one thread, on virtual lockstep time — the plant's wait
-/// for a command is the controller's turn. The same code as the processes run, so a lockstep
-/// run reproduces this bit for bit.
+/// for a command is the controller's turn ([`Simulation`]). The same code as the processes
+/// run, so a lockstep run reproduces this bit for bit.
 pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
-    let mut cfg = cfg.clone();
-    cfg.plant.mode = RunMode::Lockstep;
-    let active = cfg.ipc.active_source;
-    let hub = Hub::new();
-    let (mut sensor, mut commands) = (hub.sensor_tx(), hub.command_rx());
-    let Ok(()) = commands.watch(active);
-    let mut plant = PlantDriver::new(&cfg);
-    let timing = cfg.timing();
-    let mut clock = VirtualClock::new(timing.period_ns, timing.lockstep_timeout_ns);
+    let controller = ControllerDriver::new(cfg, cfg.ipc.active_source, false)?;
+    let mut sim = Simulation::new(cfg, controller);
     let cycles = cfg.cycles();
-    let mut one_thread = OneThread {
-        controller: ControllerDriver::new(&cfg, active, false)?,
-        sensor: hub.sensor_rx(),
-        command: hub.command_tx(active),
-        status: hub.status_tx(active),
-        incumbent: hub.status_rx(),
-        links: SimulatedController::default(),
-        // `cycles` is u64::MAX for a run until stopped: never a size to allocate by.
-        samples: Vec::with_capacity(cycles.min(1 << 20) as usize),
-    };
-    plant.run(
-        &mut sensor,
-        &mut commands,
-        &mut clock,
-        &AnyWriter,
-        &mut one_thread,
-    );
+    // `cycles` is u64::MAX for a run until stopped: never a size to allocate by.
+    let mut samples = Vec::with_capacity(cycles.min(1 << 20) as usize);
+    sim.run_to(cycles, |outcome| samples.push(outcome.sample));
     let variant: Variant = cfg.controller.variant.into();
     let metrics = Metrics::from_samples(
-        &one_thread.samples,
+        &samples,
         variant.id(),
         cfg.r#loop.period_s,
         Vector::<2>::from(cfg.board.torque_limit),
@@ -324,10 +304,76 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
     );
     Ok(SimRun {
         metrics,
-        conditions: one_thread.controller.cycle().core().conditions().clone(),
-        samples: one_thread.samples,
-        swaps: one_thread.links.swaps,
+        conditions: sim.controller().cycle().core().conditions().clone(),
+        samples,
+        swaps: sim.turn.links.swaps,
     })
+}
+
+/// One plant and one controller in one thread: both drivers over in-memory ports
+/// (`torqueloop_ports::memory`) on virtual lockstep time, the controller's turn being the
+/// plant's wait. [`simulate`] runs it to the end; a closed-loop replay in steps.
+pub struct Simulation {
+    plant: PlantDriver,
+    sensor: MemorySensorTx,
+    commands: MemoryCommandRx,
+    clock: VirtualClock,
+    turn: ControllerTurn,
+}
+
+impl Simulation {
+    /// The board and arm of `plant_cfg` in lockstep, applying the commands of `controller`'s
+    /// source (whatever `ipc.active_source` says).
+    pub fn new(plant_cfg: &Config, controller: ControllerDriver) -> Self {
+        let source = controller.cycle().source_id();
+        let mut cfg = plant_cfg.clone();
+        cfg.plant.mode = RunMode::Lockstep;
+        cfg.ipc.active_source = source;
+        let hub = Hub::new();
+        let mut commands = hub.command_rx();
+        let Ok(()) = commands.watch(source);
+        let timing = cfg.timing();
+        Self {
+            plant: PlantDriver::new(&cfg),
+            sensor: hub.sensor_tx(),
+            commands,
+            clock: VirtualClock::new(timing.period_ns, timing.lockstep_timeout_ns),
+            turn: ControllerTurn {
+                controller,
+                sensor: hub.sensor_rx(),
+                command: hub.command_tx(source),
+                status: hub.status_tx(source),
+                incumbent: hub.status_rx(),
+                links: SimulatedController::default(),
+            },
+        }
+    }
+
+    /// Runs the cycles from the next one up to (not including) `end`, handing each cycle's
+    /// outcome to `record`.
+    pub fn run_to(&mut self, end: u64, record: impl FnMut(&PlantOutcome)) -> PlantEnd {
+        let mut links = Turn {
+            turn: &mut self.turn,
+            record,
+        };
+        let ports = PlantPorts {
+            sensor: &mut self.sensor,
+            commands: &mut self.commands,
+            clock: &mut self.clock,
+            trust: &AnyWriter,
+        };
+        self.plant.run_to(end, ports, &mut links)
+    }
+
+    /// The seq the next cycle will have.
+    pub fn next_seq(&self) -> u64 {
+        self.plant.next_seq()
+    }
+
+    /// The controller's driver (its law, what it counted).
+    pub fn controller(&self) -> &ControllerDriver {
+        &self.turn.controller
+    }
 }
 
 /// The cycle cores composed directly, in one thread, with no ports and no driver: sample,
@@ -369,19 +415,24 @@ pub struct ComposedRun {
     pub swaps: Vec<(u64, u64)>,
 }
 
-/// The controller's side of [`simulate`], run while the plant waits.
-struct OneThread {
+/// The controller's side of a [`Simulation`], run while the plant waits.
+struct ControllerTurn {
     controller: ControllerDriver,
     sensor: MemorySensorRx,
     command: MemoryCommandTx,
     status: MemoryStatusTx,
     incumbent: MemoryStatusRx,
     links: SimulatedController,
-    samples: Vec<CycleSample>,
 }
 
-/// What [`simulate`]'s controller is linked to: a clock that moves on when read, and the
-/// swaps it reports.
+/// The plant's links in a [`Simulation`]: the controller's turn, and where outcomes go.
+struct Turn<'a, F> {
+    turn: &'a mut ControllerTurn,
+    record: F,
+}
+
+/// What a simulated controller is linked to: a clock that moves on when read, and the swaps
+/// it reports.
 #[derive(Default)]
 struct SimulatedController {
     now: std::cell::Cell<u64>,
@@ -398,23 +449,23 @@ impl ControllerLinks for SimulatedController {
     }
 }
 
-impl PlantLinks for OneThread {
+impl<F: FnMut(&PlantOutcome)> PlantLinks for Turn<'_, F> {
     fn stop_requested(&self) -> bool {
         false
     }
     fn waiting(&mut self) {
-        if let Some(sample) = self.sensor.receive() {
-            let receive_ns = self.links.now_ns();
+        let t = &mut *self.turn;
+        if let Some(sample) = t.sensor.receive() {
+            let receive_ns = t.links.now_ns();
             let ports = ControllerPorts {
-                command: &mut self.command,
-                status: &mut self.status,
-                incumbent: &self.incumbent,
+                command: &mut t.command,
+                status: &mut t.status,
+                incumbent: &t.incumbent,
             };
-            self.controller
-                .serve(&sample, receive_ns, ports, &mut self.links);
+            t.controller.serve(&sample, receive_ns, ports, &mut t.links);
         }
     }
     fn record(&mut self, outcome: &PlantOutcome, _counts: &LoopCounts) {
-        self.samples.push(outcome.sample);
+        (self.record)(outcome);
     }
 }

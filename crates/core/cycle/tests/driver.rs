@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use torqueloop_config::Config;
 use torqueloop_cycle::driver::{
     ControllerDriver, ControllerLinks, ControllerPorts, LoopCounts, PlantDriver, PlantEnd,
-    PlantLinks, PlantOutcome,
+    PlantLinks, PlantOutcome, PlantPorts,
 };
 use torqueloop_cycle::sources::{HandoverEvent, HandoverPlan};
 use torqueloop_cycle::{cores_composed_by_hand, simulate, CycleSample};
@@ -169,13 +169,13 @@ fn two_controllers(cfg: &Config, plan: Option<(u64, HandoverPlan)>) -> (PlantEnd
     };
     let timing = cfg.timing();
     let mut clock = VirtualClock::new(timing.period_ns, timing.lockstep_timeout_ns);
-    let end = PlantDriver::new(cfg).run(
-        &mut sensor,
-        &mut commands,
-        &mut clock,
-        &torqueloop_cycle::collect::AnyWriter,
-        &mut links,
-    );
+    let ports = PlantPorts {
+        sensor: &mut sensor,
+        commands: &mut commands,
+        clock: &mut clock,
+        trust: &torqueloop_cycle::collect::AnyWriter,
+    };
+    let end = PlantDriver::new(cfg).run(ports, &mut links);
     (end, links)
 }
 

@@ -24,10 +24,9 @@
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
-use torqueloop_config::{Config, RunMode, VariantId};
-use torqueloop_cycle::{
-    recorded_swaps, ControllerCycle, PlantCycle, RecordedSwap, Stamps, Verdict,
-};
+use torqueloop_config::{Config, VariantId};
+use torqueloop_cycle::driver::ControllerDriver;
+use torqueloop_cycle::{recorded_swaps, ControllerCycle, RecordedSwap, Simulation};
 use torqueloop_proto::{SensorSample, LAYOUT_VERSION};
 use torqueloop_record::{EventMsg, SensorMsg, StatusMsg, StatusStep};
 
@@ -211,9 +210,9 @@ pub struct Replayer {
     source: u32,
     cycle: ControllerCycle,
     started: bool,
-    plant: Option<PlantCycle>,
-    /// Closed loop: the next seq to simulate, and the last command simulated.
-    next_sim_seq: u64,
+    /// Closed loop: the plant and the law re-simulated by the loop drivers in one thread, and
+    /// the last command simulated.
+    plant: Option<Simulation>,
     closed_loop_u: Option<(u64, [f64; 2])>,
     samples: VecDeque<SensorSample>,
     statuses: VecDeque<StatusStep>,
@@ -288,24 +287,28 @@ impl Replayer {
             mode
         };
         let cycle = Self::fresh_cycle(&law_cfg, &schedule, source, 0)?;
+        let plant = match options.closed_loop {
+            true => {
+                let law = Self::fresh_cycle(&law_cfg, &schedule, source, 0)?;
+                Some(Simulation::new(
+                    &cfg,
+                    ControllerDriver::with_cycle(law, false),
+                ))
+            }
+            false => None,
+        };
         let report = ReplayReport {
             mode,
             source,
             variant: law_cfg.controller.variant.id().to_owned(),
             ..Default::default()
         };
-        let plant = options.closed_loop.then(|| {
-            let mut c = cfg.clone();
-            c.plant.mode = RunMode::Lockstep;
-            PlantCycle::new(&c)
-        });
         Ok(Self {
             schedule,
             source,
             cycle,
             started: false,
             plant,
-            next_sim_seq: 0,
             closed_loop_u: None,
             samples: VecDeque::new(),
             statuses: VecDeque::new(),
@@ -505,26 +508,15 @@ impl Replayer {
 
     /// Closed loop: simulates plant and law up to and including `seq`.
     fn closed_loop_to(&mut self, seq: u64) {
-        let Some(plant) = &mut self.plant else {
+        let Some(sim) = &mut self.plant else {
             return;
         };
-        let active = self.source;
-        let period_ns = self.cfg.timing().period_ns;
-        while self.next_sim_seq <= seq {
-            let k = self.next_sim_seq;
-            let sample = plant.measure(k, k * period_ns, active);
-            let (cmd, _) = self.cycle.step(&sample, 0, || 0);
-            let verdict = Verdict {
-                valid: (torqueloop_cycle::judge(&cmd, k, active) == 0).then_some(cmd),
-                active_source: active,
-                ..Default::default()
-            };
-            plant.finish(k, &verdict, Stamps::default());
-            self.cycle.after_send(|| None);
-            self.report.steps += 1;
-            self.closed_loop_u = Some((k, cmd.u));
-            self.next_sim_seq += 1;
-        }
+        let (steps, last_u) = (&mut self.report.steps, &mut self.closed_loop_u);
+        sim.run_to(seq.saturating_add(1), |outcome| {
+            *steps += 1;
+            // The command the law computed (kept whether or not the board applied it).
+            *last_u = outcome.commands[0].map(|c| (outcome.record.seq, c.u));
+        });
     }
 
     /// Ends the replay: the samples left after the last status were never answered.

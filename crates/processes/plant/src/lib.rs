@@ -29,7 +29,9 @@ use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::mpsc::{Receiver, SyncSender};
 use torqueloop_config::{Config, RunMode, WaitStrategy};
-use torqueloop_cycle::driver::{LoopCounts, PlantDriver, PlantEnd, PlantLinks, PlantOutcome};
+use torqueloop_cycle::driver::{
+    LoopCounts, PlantDriver, PlantEnd, PlantLinks, PlantOutcome, PlantPorts,
+};
 use torqueloop_proto::{ipc, nodes};
 use torqueloop_rt::helpers::Helpers;
 use torqueloop_rt::{monotonic_ns, CycleClock, PeriodicClock, RtRequest, Shutdown};
@@ -229,13 +231,13 @@ pub fn run(
         spins: 0,
         allocations_mark: None,
     };
-    let end = driver.run(
-        &mut sensor_tx,
-        &mut command_rx,
-        &mut clock,
-        &trust_table.as_deref(),
-        &mut links,
-    );
+    let ports = PlantPorts {
+        sensor: &mut sensor_tx,
+        commands: &mut command_rx,
+        clock: &mut clock,
+        trust: &trust_table.as_deref(),
+    };
+    let end = driver.run(ports, &mut links);
     let Links {
         recorded,
         allocations_mark,

@@ -79,19 +79,27 @@ impl ControllerDriver {
     /// The law of `cfg` (checked against the paper's conditions) as source `source_id`;
     /// `standby`: flag the commands and follow the incumbent until made active.
     pub fn new(cfg: &Config, source_id: u32, standby: bool) -> Result<Self, SetupError> {
-        let cycle = ControllerCycle::new(cfg, source_id, standby)?;
+        Ok(Self::with_cycle(
+            ControllerCycle::new(cfg, source_id, standby)?,
+            standby,
+        ))
+    }
+
+    /// A driver around a cycle core built elsewhere (a replay's law with the swaps it
+    /// recorded); `standby` as the cycle was built.
+    pub fn with_cycle(cycle: ControllerCycle, standby: bool) -> Self {
         // Room for every swap of the schedule and 1024 more, so that keeping them never
         // allocates on the hard path.
         let swaps = Vec::with_capacity(cycle.schedule_len() + 1024);
-        Ok(Self {
+        Self {
+            source_id: cycle.source_id(),
             cycle,
             follow: Follow::new(standby),
-            source_id,
             cycles: 0,
             publish_failures: 0,
             swaps,
             lockstep: false,
-        })
+        }
     }
 
     /// The cycle core (its law, its conditions).

@@ -8,4 +8,4 @@ pub mod controller;
 pub mod plant;
 
 pub use controller::{ControllerDriver, ControllerLinks, ControllerPorts, Served};
-pub use plant::{LoopCounts, PlantDriver, PlantEnd, PlantLinks, PlantOutcome};
+pub use plant::{LoopCounts, PlantDriver, PlantEnd, PlantLinks, PlantOutcome, PlantPorts};

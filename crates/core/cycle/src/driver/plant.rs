@@ -90,12 +90,26 @@ pub trait PlantLinks {
     fn record(&mut self, outcome: &PlantOutcome, counts: &LoopCounts);
 }
 
+/// What the plant's loop runs over: samples out on `sensor`, commands in from `commands`
+/// (applied only where `trust` admits their board), time from `clock`.
+pub struct PlantPorts<'a, S, C, K, T> {
+    /// The sensor board's writer.
+    pub sensor: &'a mut S,
+    /// The command boards' reader.
+    pub commands: &'a mut C,
+    /// When cycles start and until when their commands may come.
+    pub clock: &'a mut K,
+    /// Whose boards may speak for their source.
+    pub trust: &'a T,
+}
+
 /// The plant's loop: its cycle core and whose commands it applies.
 #[derive(Debug, Clone)]
 pub struct PlantDriver {
     cycle: PlantCycle,
     sources: Sources,
     cycles: u64,
+    next_seq: u64,
     counts: LoopCounts,
 }
 
@@ -106,6 +120,7 @@ impl PlantDriver {
             cycle: PlantCycle::new(cfg),
             sources: Sources::new(cfg.ipc.active_source, HandoverRules::of(cfg)),
             cycles: cfg.cycles(),
+            next_seq: 0,
             counts: LoopCounts::default(),
         }
     }
@@ -120,26 +135,38 @@ impl PlantDriver {
         self.cycle.stop_torque()
     }
 
-    /// Runs the configured cycles: samples out on `sensor`, commands in from `commands`
-    /// (applied only where `trust` admits their board), time from `clock`. Allocates nothing,
-    /// locks nothing, prints nothing.
-    pub fn run<S, C, K, T, L>(
+    /// The seq the next cycle will have.
+    pub fn next_seq(&self) -> u64 {
+        self.next_seq
+    }
+
+    /// Runs the configured cycles over `ports`. Allocates nothing, locks nothing, prints
+    /// nothing.
+    pub fn run(
         &mut self,
-        sensor: &mut S,
-        commands: &mut C,
-        clock: &mut K,
-        trust: &T,
-        links: &mut L,
-    ) -> PlantEnd
-    where
-        S: SensorTx,
-        C: CommandRx,
-        K: LoopClock,
-        T: WriterTrust,
-        L: PlantLinks,
-    {
+        ports: PlantPorts<'_, impl SensorTx, impl CommandRx, impl LoopClock, impl WriterTrust>,
+        links: &mut impl PlantLinks,
+    ) -> PlantEnd {
+        self.run_to(self.cycles, ports, links)
+    }
+
+    /// [`PlantDriver::run`], from the next seq up to (not including) `end`, or the configured
+    /// end if that is sooner; `Completed` once there. A replay re-simulates in steps this way.
+    pub fn run_to(
+        &mut self,
+        end: u64,
+        ports: PlantPorts<'_, impl SensorTx, impl CommandRx, impl LoopClock, impl WriterTrust>,
+        links: &mut impl PlantLinks,
+    ) -> PlantEnd {
+        let PlantPorts {
+            sensor,
+            commands,
+            clock,
+            trust,
+        } = ports;
         let lockstep = clock.is_lockstep();
-        for seq in 0..self.cycles {
+        while self.next_seq < end.min(self.cycles) {
+            let seq = self.next_seq;
             if links.stop_requested() {
                 return PlantEnd::Interrupted;
             }
@@ -246,6 +273,7 @@ impl PlantDriver {
                 refused_plan,
             };
             links.record(&outcome, &self.counts);
+            self.next_seq += 1;
         }
         PlantEnd::Completed
     }

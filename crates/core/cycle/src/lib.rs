@@ -52,6 +52,7 @@ use torqueloop_ports::memory::{
     MemoryStatusTx, VirtualClock,
 };
 use torqueloop_ports::{CommandRx as _, SensorRx as _};
+use torqueloop_wire::{SensorSample, TorqueCommand};
 
 /// The plant side of the loop: the board in front of the arm.
 #[derive(Debug, Clone)]
@@ -413,6 +414,54 @@ pub struct ComposedRun {
     pub samples: Vec<CycleSample>,
     /// The swaps carried out, as `(requested_seq, effective_seq)`.
     pub swaps: Vec<(u64, u64)>,
+}
+
+/// One controller's driver fed samples by hand, no plant: what an open-loop replay steps the
+/// recorded samples through, so that it admits, follows and swaps as the process did.
+pub struct FedController {
+    turn: ControllerTurn,
+    commands: MemoryCommandRx,
+    swaps_seen: usize,
+}
+
+impl FedController {
+    /// `controller`, its command board read back here.
+    pub fn new(controller: ControllerDriver) -> Self {
+        let source = controller.cycle().source_id();
+        let hub = Hub::new();
+        let mut commands = hub.command_rx();
+        let Ok(()) = commands.watch(source);
+        Self {
+            turn: ControllerTurn {
+                controller,
+                sensor: hub.sensor_rx(),
+                command: hub.command_tx(source),
+                status: hub.status_tx(source),
+                incumbent: hub.status_rx(),
+                links: SimulatedController::default(),
+            },
+            commands,
+            swaps_seen: 0,
+        }
+    }
+
+    /// Serves `sample`: the command the law sent for it (`None`: not answered — another
+    /// layout, a repeat), and the swaps that took effect on it.
+    pub fn serve(&mut self, sample: &SensorSample) -> (Option<TorqueCommand>, &[swap::SwapEvent]) {
+        let t = &mut self.turn;
+        let ports = ControllerPorts {
+            command: &mut t.command,
+            status: &mut t.status,
+            incumbent: &t.incumbent,
+        };
+        let receive_ns = t.links.now_ns();
+        t.controller.serve(sample, receive_ns, ports, &mut t.links);
+        let mut sent = None;
+        self.commands.drain(|cmd, _| sent = Some(*cmd));
+        let new = &t.links.swaps[self.swaps_seen..];
+        self.swaps_seen = t.links.swaps.len();
+        (sent, new)
+    }
 }
 
 /// The controller's side of a [`Simulation`], run while the plant waits.

@@ -26,7 +26,7 @@ use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use torqueloop_config::{Config, VariantId};
 use torqueloop_cycle::driver::ControllerDriver;
-use torqueloop_cycle::{recorded_swaps, ControllerCycle, RecordedSwap, Simulation};
+use torqueloop_cycle::{recorded_swaps, ControllerCycle, FedController, RecordedSwap, Simulation};
 use torqueloop_proto::{SensorSample, LAYOUT_VERSION};
 use torqueloop_record::{EventMsg, SensorMsg, StatusMsg, StatusStep};
 
@@ -208,7 +208,7 @@ pub struct Replayer {
     law_cfg: Config,
     schedule: Vec<RecordedSwap>,
     source: u32,
-    cycle: ControllerCycle,
+    law: FedController,
     started: bool,
     /// Closed loop: the plant and the law re-simulated by the loop drivers in one thread, and
     /// the last command simulated.
@@ -286,7 +286,10 @@ impl Replayer {
         } else {
             mode
         };
-        let cycle = Self::fresh_cycle(&law_cfg, &schedule, source, 0)?;
+        let law = FedController::new(ControllerDriver::with_cycle(
+            Self::fresh_cycle(&law_cfg, &schedule, source, 0)?,
+            false,
+        ));
         let plant = match options.closed_loop {
             true => {
                 let law = Self::fresh_cycle(&law_cfg, &schedule, source, 0)?;
@@ -306,7 +309,7 @@ impl Replayer {
         Ok(Self {
             schedule,
             source,
-            cycle,
+            law,
             started: false,
             plant,
             closed_loop_u: None,
@@ -448,7 +451,10 @@ impl Replayer {
         while let Some(s) = self.statuses.pop_front() {
             self.match_status(s)?;
         }
-        self.cycle = Self::fresh_cycle(&self.law_cfg, &self.schedule, self.source, from_seq)?;
+        self.law = FedController::new(ControllerDriver::with_cycle(
+            Self::fresh_cycle(&self.law_cfg, &self.schedule, self.source, from_seq)?,
+            false,
+        ));
         self.report.restarts += 1;
         Ok(())
     }
@@ -495,10 +501,13 @@ impl Replayer {
         recorded: Option<&[f64; 2]>,
     ) -> Result<(), ReplayError> {
         self.started = true;
-        let (cmd, _) = self.cycle.step(sample, 0, || 0);
-        if let Some(event) = self.cycle.after_send(|| None) {
-            self.report.swaps += usize::from(event.refused.is_none());
-        }
+        let (sent, swaps) = self.law.serve(sample);
+        self.report.swaps += swaps.iter().filter(|e| e.refused.is_none()).count();
+        let Some(cmd) = sent else {
+            // Not answered (as the controller did not answer it): nothing to compare.
+            self.report.skipped += 1;
+            return Ok(());
+        };
         self.report.steps += 1;
         if let Some(r) = recorded {
             self.report.differences.add(sample.seq, &cmd.u, r);

@@ -331,22 +331,14 @@ impl Simulation {
         cfg.plant.mode = RunMode::Lockstep;
         cfg.ipc.active_source = source;
         let hub = Hub::new();
-        let mut commands = hub.command_rx();
-        let Ok(()) = commands.watch(source);
+        let (turn, commands) = ControllerTurn::on(&hub, controller);
         let timing = cfg.timing();
         Self {
             plant: PlantDriver::new(&cfg),
             sensor: hub.sensor_tx(),
             commands,
             clock: VirtualClock::new(timing.period_ns, timing.lockstep_timeout_ns),
-            turn: ControllerTurn {
-                controller,
-                sensor: hub.sensor_rx(),
-                command: hub.command_tx(source),
-                status: hub.status_tx(source),
-                incumbent: hub.status_rx(),
-                links: SimulatedController::default(),
-            },
+            turn,
         }
     }
 
@@ -427,19 +419,9 @@ pub struct FedController {
 impl FedController {
     /// `controller`, its command board read back here.
     pub fn new(controller: ControllerDriver) -> Self {
-        let source = controller.cycle().source_id();
-        let hub = Hub::new();
-        let mut commands = hub.command_rx();
-        let Ok(()) = commands.watch(source);
+        let (turn, commands) = ControllerTurn::on(&Hub::new(), controller);
         Self {
-            turn: ControllerTurn {
-                controller,
-                sensor: hub.sensor_rx(),
-                command: hub.command_tx(source),
-                status: hub.status_tx(source),
-                incumbent: hub.status_rx(),
-                links: SimulatedController::default(),
-            },
+            turn,
             commands,
             swaps_seen: 0,
         }
@@ -448,18 +430,12 @@ impl FedController {
     /// Serves `sample`: the command the law sent for it (`None`: not answered — another
     /// layout, a repeat), and the swaps that took effect on it.
     pub fn serve(&mut self, sample: &SensorSample) -> (Option<TorqueCommand>, &[swap::SwapEvent]) {
-        let t = &mut self.turn;
-        let ports = ControllerPorts {
-            command: &mut t.command,
-            status: &mut t.status,
-            incumbent: &t.incumbent,
-        };
-        let receive_ns = t.links.now_ns();
-        t.controller.serve(sample, receive_ns, ports, &mut t.links);
+        self.turn.serve(sample);
         let mut sent = None;
         self.commands.drain(|cmd, _| sent = Some(*cmd));
-        let new = &t.links.swaps[self.swaps_seen..];
-        self.swaps_seen = t.links.swaps.len();
+        let swaps = &self.turn.links.swaps;
+        let new = &swaps[self.swaps_seen..];
+        self.swaps_seen = swaps.len();
         (sent, new)
     }
 }
@@ -472,6 +448,36 @@ struct ControllerTurn {
     status: MemoryStatusTx,
     incumbent: MemoryStatusRx,
     links: SimulatedController,
+}
+
+impl ControllerTurn {
+    /// `controller` on `hub`'s boards, and the plant's reader of its command board.
+    fn on(hub: &Hub, controller: ControllerDriver) -> (Self, MemoryCommandRx) {
+        let source = controller.cycle().source_id();
+        let mut commands = hub.command_rx();
+        let Ok(()) = commands.watch(source);
+        let turn = Self {
+            controller,
+            sensor: hub.sensor_rx(),
+            command: hub.command_tx(source),
+            status: hub.status_tx(source),
+            incumbent: hub.status_rx(),
+            links: SimulatedController::default(),
+        };
+        (turn, commands)
+    }
+
+    /// Serves `sample` now.
+    fn serve(&mut self, sample: &SensorSample) {
+        let ports = ControllerPorts {
+            command: &mut self.command,
+            status: &mut self.status,
+            incumbent: &self.incumbent,
+        };
+        let receive_ns = self.links.now_ns();
+        self.controller
+            .serve(sample, receive_ns, ports, &mut self.links);
+    }
 }
 
 /// The plant's links in a [`Simulation`]: the controller's turn, and where outcomes go.
@@ -503,15 +509,8 @@ impl<F: FnMut(&PlantOutcome)> PlantLinks for Turn<'_, F> {
         false
     }
     fn waiting(&mut self) {
-        let t = &mut *self.turn;
-        if let Some(sample) = t.sensor.receive() {
-            let receive_ns = t.links.now_ns();
-            let ports = ControllerPorts {
-                command: &mut t.command,
-                status: &mut t.status,
-                incumbent: &t.incumbent,
-            };
-            t.controller.serve(&sample, receive_ns, ports, &mut t.links);
+        if let Some(sample) = self.turn.sensor.receive() {
+            self.turn.serve(&sample);
         }
     }
     fn record(&mut self, outcome: &PlantOutcome, _counts: &LoopCounts) {

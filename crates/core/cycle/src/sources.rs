@@ -133,17 +133,29 @@ pub struct HandoverPlan {
 }
 
 /// A notice kind as its name (`handover`, `fallback`).
-fn kind_name<S: serde::Serializer>(kind: &NoticeKind, s: S) -> Result<S::Ok, S::Error> {
-    s.serialize_str(kind.name())
+mod kind_name {
+    use torqueloop_wire::NoticeKind;
+
+    pub fn serialize<S: serde::Serializer>(kind: &NoticeKind, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(kind.name())
+    }
+
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<NoticeKind, D::Error> {
+        let name = <std::borrow::Cow<'de, str> as serde::Deserialize>::deserialize(d)?;
+        NoticeKind::from_name(&name)
+            .ok_or_else(|| serde::de::Error::custom(format!("`{name}` is not a notice kind")))
+    }
 }
 
-/// What happened to a handover, or a fallback.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
-pub struct HandoverEvent {
+/// What happened to a handover, or a fallback: one definition for the loop (`R` =
+/// [`Refusal`], `Copy`, no allocation) and for the files that list it (`R` = `String`,
+/// plant.json's `handovers`, [`HandoverEvent::to_row`]).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct HandoverEvent<R = Refusal> {
     /// The plan's id (0 for a fallback).
     pub id: u64,
     /// A handover or a fallback (serialised by its name).
-    #[serde(serialize_with = "kind_name")]
+    #[serde(with = "kind_name")]
     pub kind: NoticeKind,
     /// The source that was active.
     pub from_source: u32,
@@ -159,7 +171,24 @@ pub struct HandoverEvent {
     /// answered that seq.
     pub bump: Option<[f64; 2]>,
     /// Why it was refused; `None`: carried out.
-    pub refused: Option<Refusal>,
+    pub refused: Option<R>,
+}
+
+impl HandoverEvent {
+    /// The event as a file lists it: the refusal as its text.
+    pub fn to_row(&self) -> HandoverEvent<String> {
+        HandoverEvent {
+            id: self.id,
+            kind: self.kind,
+            from_source: self.from_source,
+            to_source: self.to_source,
+            requested_seq: self.requested_seq,
+            effective_seq: self.effective_seq,
+            latency_cycles: self.latency_cycles,
+            bump: self.bump,
+            refused: self.refused.map(|r| r.to_string()),
+        }
+    }
 }
 
 /// Which commands the loop collects this cycle.

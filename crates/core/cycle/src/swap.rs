@@ -29,16 +29,18 @@ pub struct PendingSwap {
     pub requested_seq: Option<u64>,
 }
 
-/// What one swap did. Serialised with `"kind": "swap"`, beside the plant's handovers.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+/// What one swap did. Serialised with `"kind": "swap"`, beside the plant's handovers. One
+/// definition for the loop (`S` = `&'static str`, `Copy`, no allocation) and for the file
+/// that lists it (`S` = `String`, controller.json's `swaps`, [`SwapEvent::to_row`]).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(tag = "kind", rename = "swap")]
-pub struct SwapEvent {
+pub struct SwapEvent<S = &'static str> {
     /// The requester's id.
     pub id: u64,
     /// The new law.
-    pub variant: &'static str,
+    pub variant: S,
     /// The law it replaced.
-    pub from: &'static str,
+    pub from: S,
     /// The seq the swap was asked for (`at_seq`, or the cycle the request reached the loop).
     pub requested_seq: u64,
     /// The first seq computed by the new law.
@@ -54,7 +56,25 @@ pub struct SwapEvent {
     pub blend_cycles: u32,
     /// Why the swap was refused (`None`: carried out). Scheduled swaps are checked at start-up,
     /// so a refused one never gets here; requests answer with their refusal instead.
-    pub refused: Option<&'static str>,
+    pub refused: Option<S>,
+}
+
+impl SwapEvent {
+    /// The event as a file lists it: its texts owned.
+    pub fn to_row(&self) -> SwapEvent<String> {
+        SwapEvent {
+            id: self.id,
+            variant: self.variant.to_owned(),
+            from: self.from.to_owned(),
+            requested_seq: self.requested_seq,
+            effective_seq: self.effective_seq,
+            latency_cycles: self.latency_cycles,
+            bump: self.bump,
+            estimate_jump: self.estimate_jump,
+            blend_cycles: self.blend_cycles,
+            refused: self.refused.map(str::to_owned),
+        }
+    }
 }
 
 struct Blend {

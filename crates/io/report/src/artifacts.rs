@@ -294,28 +294,9 @@ pub struct LawChange {
     pub to: String,
 }
 
-/// A handover (carried out or refused) or a fallback, as plant.json lists it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct HandoverRow {
-    /// The request's id (0 for a fallback).
-    pub id: u64,
-    /// `handover` or `fallback`.
-    pub kind: String,
-    /// The source that was active.
-    pub from_source: u32,
-    /// The source asked for, or fallen back to.
-    pub to_source: u32,
-    /// The seq it was requested for (a fallback: the seq of the miss).
-    pub requested_seq: u64,
-    /// The first seq applied from `to_source`; `None` if refused.
-    pub effective_seq: Option<u64>,
-    /// effective − requested.
-    pub latency_cycles: Option<u64>,
-    /// |u_new − u_old| per joint on the effective cycle, where both answered.
-    pub bump: Option<[f64; 2]>,
-    /// Why it was refused; `None`: carried out.
-    pub refused: Option<String>,
-}
+/// A handover (carried out or refused) or a fallback, as plant.json lists it: the loop's own
+/// event with its refusal as text.
+pub type HandoverRow = torqueloop_cycle::sources::HandoverEvent<String>;
 
 /// plant.json: what the plant knows of the run, rewritten every second while it runs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -542,32 +523,9 @@ impl SupervisorFile {
     pub const MAX_LISTED: usize = 1024;
 }
 
-/// A swap the controller carried out, as controller.json lists it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct SwapRow {
-    /// `swap`.
-    pub kind: String,
-    /// The requester's id.
-    pub id: u64,
-    /// The new law.
-    pub variant: String,
-    /// The law it replaced.
-    pub from: String,
-    /// The seq the swap was asked for.
-    pub requested_seq: u64,
-    /// The first seq computed by the new law.
-    pub effective_seq: u64,
-    /// effective − requested.
-    pub latency_cycles: u64,
-    /// |u_new − u_old| per joint on the switching cycle.
-    pub bump: [f64; 2],
-    /// max_j |θ̂_new,j − θ̂_old,j| right after the transfer.
-    pub estimate_jump: f64,
-    /// Blend length.
-    pub blend_cycles: u32,
-    /// Always `None` here (refusals are in `refused_swaps`).
-    pub refused: Option<String>,
-}
+/// A swap the controller carried out, as controller.json lists it: the loop's own event with
+/// its texts owned.
+pub type SwapRow = torqueloop_cycle::swap::SwapEvent<String>;
 
 /// A swap request the controller refused.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

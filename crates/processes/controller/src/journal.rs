@@ -9,28 +9,11 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use torqueloop_cycle::swap::SwapEvent;
 use torqueloop_report::artifacts::{
-    write_json_atomic, ControllerFile, RefusedSwapRow, SwapRow, CONTROLLER_JSON,
+    write_json_atomic, ControllerFile, RefusedSwapRow, CONTROLLER_JSON,
 };
 
 /// Swaps and refusals listed one by one; more are carried out (or refused) but not listed.
 pub const MAX_LISTED: usize = 1024;
-
-/// A swap as controller.json lists it.
-pub fn swap_row(e: &SwapEvent) -> SwapRow {
-    SwapRow {
-        kind: "swap".into(),
-        id: e.id,
-        variant: e.variant.into(),
-        from: e.from.into(),
-        requested_seq: e.requested_seq,
-        effective_seq: e.effective_seq,
-        latency_cycles: e.latency_cycles,
-        bump: e.bump,
-        estimate_jump: e.estimate_jump,
-        blend_cycles: e.blend_cycles,
-        refused: e.refused.map(str::to_owned),
-    }
-}
 
 /// A refused request as controller.json lists it.
 pub fn refused_row(r: &RefusedSwap) -> RefusedSwapRow {
@@ -75,7 +58,7 @@ impl Journal {
     /// A swap carried out (scheduled or requested).
     pub fn swap(&mut self, e: &SwapEvent) {
         if self.file.swaps.len() < MAX_LISTED {
-            self.file.swaps.push(swap_row(e));
+            self.file.swaps.push(SwapEvent::to_row(e));
             self.dirty = true;
         }
     }

@@ -14,7 +14,6 @@
 //! plant loses at most the last second.
 
 use crate::recording::Recording;
-use crate::sources::HandoverEvent;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
@@ -23,8 +22,8 @@ use torqueloop_cycle::MetricsAccumulator;
 use torqueloop_model::Vector;
 use torqueloop_proto::{cycle_flags, ipc, CycleRecord};
 use torqueloop_report::artifacts::{
-    write_json_atomic, Allocations, CsvAppender, HandoverRow, PlantFile, TrajectoryRow,
-    UncontrolledSpan, PLANT_JSON, TRAJECTORY_CSV,
+    write_json_atomic, Allocations, CsvAppender, PlantFile, TrajectoryRow, UncontrolledSpan,
+    PLANT_JSON, TRAJECTORY_CSV,
 };
 use torqueloop_report::parts::{Deleted, PartPolicy, Retention, WriteLoss};
 use torqueloop_report::ReportError;
@@ -278,21 +277,6 @@ fn uncontrolled_cause(rejected: u32) -> String {
             "commands refused: {}",
             torqueloop_proto::RejectReasons::from(rejected)
         )
-    }
-}
-
-/// A handover event as plant.json lists it.
-pub fn handover_row(e: &HandoverEvent) -> HandoverRow {
-    HandoverRow {
-        id: e.id,
-        kind: e.kind.name().to_owned(),
-        from_source: e.from_source,
-        to_source: e.to_source,
-        requested_seq: e.requested_seq,
-        effective_seq: e.effective_seq,
-        latency_cycles: e.latency_cycles,
-        bump: e.bump,
-        refused: e.refused.map(|r| r.to_string()),
     }
 }
 
@@ -550,7 +534,7 @@ impl Recorder {
         s.final_source = r.active_source;
         for e in row.refused_plan.iter().chain(&row.event) {
             if s.handovers.len() < PlantFile::MAX_HANDOVERS {
-                s.handovers.push(handover_row(e));
+                s.handovers.push(e.to_row());
             } else {
                 s.handovers_not_listed += 1;
             }

@@ -8,21 +8,10 @@ use crate::switch::RefusedSwap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use torqueloop_cycle::swap::SwapEvent;
-use torqueloop_report::artifacts::{
-    write_json_atomic, ControllerFile, RefusedSwapRow, CONTROLLER_JSON,
-};
+use torqueloop_report::artifacts::{write_json_atomic, ControllerFile, CONTROLLER_JSON};
 
 /// Swaps and refusals listed one by one; more are carried out (or refused) but not listed.
 pub const MAX_LISTED: usize = 1024;
-
-/// A refused request as controller.json lists it.
-pub fn refused_row(r: &RefusedSwap) -> RefusedSwapRow {
-    RefusedSwapRow {
-        variant: r.variant.clone(),
-        requested_seq: r.requested_seq,
-        refused: r.refused.clone(),
-    }
-}
 
 /// The file and what it says so far.
 pub struct Journal {
@@ -66,7 +55,7 @@ impl Journal {
     /// A request refused.
     pub fn refused(&mut self, r: &RefusedSwap) {
         if self.file.refused_swaps.len() < MAX_LISTED {
-            self.file.refused_swaps.push(refused_row(r));
+            self.file.refused_swaps.push(r.clone());
             self.dirty = true;
         }
     }

@@ -55,16 +55,8 @@ pub const REQUEST_ID: u64 = 1 << 32;
 /// [`Worker::active`] before the first cycle record: no plant seen yet.
 pub const ACTIVE_UNKNOWN: u32 = u32::MAX;
 
-/// A request the controller refused.
-#[derive(Debug, Clone, serde::Serialize)]
-pub struct RefusedSwap {
-    /// The variant asked for (id, or the raw wire number if unknown).
-    pub variant: String,
-    /// The cycle the loop was at.
-    pub requested_seq: u64,
-    /// Why.
-    pub refused: String,
-}
+/// A swap request refused (controller.json's `refused_swaps` lists them as they are).
+pub use torqueloop_report::artifacts::RefusedSwapRow as RefusedSwap;
 
 /// The worker's side of the hand-over.
 pub struct Worker {

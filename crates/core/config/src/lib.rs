@@ -102,7 +102,43 @@ pub struct Timing {
     pub hybrid_margin_ns: u64,
 }
 
+/// What one of the loop's hard threads asks of the OS, resolved once from `[rt]`: the core,
+/// `SCHED_FIFO` priority, `mlockall` and stack prefault (`torqueloop_rt::RtRequest` is made
+/// from it).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct HardThread {
+    /// The core to pin to (`None`: a negative `rt.*_core`, not pinned).
+    pub core: Option<usize>,
+    /// The `SCHED_FIFO` priority (`None`: priority 0, `SCHED_OTHER`).
+    pub fifo_priority: Option<i32>,
+    /// `rt.lock_memory`.
+    pub lock_memory: bool,
+    /// `rt.prefault_stack_kib`, in bytes.
+    pub prefault_stack_bytes: usize,
+}
+
 impl Config {
+    /// The plant's hard thread: `rt.plant_core`, `rt.plant_priority`.
+    pub fn plant_thread(&self) -> HardThread {
+        self.hard_thread(self.rt.plant_core, self.rt.plant_priority)
+    }
+
+    /// A controller's hard thread on `core` (its role may move it off `rt.controller_core`),
+    /// at `rt.controller_priority`.
+    pub fn controller_thread(&self, core: i64) -> HardThread {
+        self.hard_thread(core, self.rt.controller_priority)
+    }
+
+    fn hard_thread(&self, core: i64, priority: i32) -> HardThread {
+        HardThread {
+            core: usize::try_from(core).ok(),
+            fifo_priority: (priority > 0).then_some(priority),
+            lock_memory: self.rt.lock_memory,
+            prefault_stack_bytes: usize::try_from(self.rt.prefault_stack_kib.saturating_mul(1024))
+                .unwrap_or(usize::MAX),
+        }
+    }
+
     /// Reads `path`, applies `overrides` (`section.key=value`, in order) and validates.
     pub fn load(path: &Path, overrides: &[String]) -> Result<Self, ConfigError> {
         let read = |why| ConfigError::Read {

@@ -147,3 +147,36 @@ fn prefaulted_stack_is_bounded() {
         65536
     );
 }
+
+#[test]
+fn the_hard_threads_are_resolved_once_from_rt() {
+    let unpinned = ok(&[]);
+    let t = unpinned.plant_thread();
+    assert_eq!(
+        (t.core, t.fifo_priority),
+        (None, None),
+        "-1 and 0: nothing asked"
+    );
+    let cfg = ok(&[
+        "rt.plant_core=0",
+        "rt.controller_core=1",
+        "rt.plant_priority=80",
+        "rt.controller_priority=70",
+        "rt.prefault_stack_kib=256",
+        "rt.lock_memory=true",
+    ]);
+    let plant = cfg.plant_thread();
+    assert_eq!((plant.core, plant.fifo_priority), (Some(0), Some(80)));
+    assert_eq!(plant.prefault_stack_bytes, 256 * 1024);
+    assert!(plant.lock_memory);
+    let controller = cfg.controller_thread(cfg.rt.controller_core);
+    assert_eq!(
+        (controller.core, controller.fifo_priority),
+        (Some(1), Some(70))
+    );
+    assert_eq!(
+        cfg.controller_thread(-1).core,
+        None,
+        "a role may leave it unpinned"
+    );
+}

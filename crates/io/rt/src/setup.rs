@@ -17,6 +17,17 @@ pub struct RtRequest {
     pub prefault_stack_bytes: usize,
 }
 
+impl From<torqueloop_config::HardThread> for RtRequest {
+    fn from(t: torqueloop_config::HardThread) -> Self {
+        Self {
+            core: t.core,
+            fifo_priority: t.fifo_priority,
+            lock_memory: t.lock_memory,
+            prefault_stack_bytes: t.prefault_stack_bytes,
+        }
+    }
+}
+
 /// The result of one requested item.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
 pub struct RtItem {

@@ -21,7 +21,7 @@ use torqueloop_cycle::driver::{ControllerDriver, ControllerLinks, ControllerPort
 use torqueloop_cycle::swap::{PendingSwap, SwapEvent};
 use torqueloop_proto::{ipc, nodes, ControllerStatus};
 use torqueloop_rt::helpers::{Helpers, Started, StopFlag};
-use torqueloop_rt::{monotonic_ns, RtRequest, Shutdown};
+use torqueloop_rt::{monotonic_ns, Shutdown};
 use torqueloop_transport::blackboard::{StatusRx, StatusTx};
 use torqueloop_transport::{CommandWriter, SensorOptions, SensorReader};
 
@@ -46,15 +46,6 @@ pub struct Role {
     /// (`torqueloop_proto::bind`): what a plant bound to the key reads. With the index of this
     /// controller start (0 for the first; the launcher counts its restarts).
     pub key: Option<(torqueloop_proto::bind::RunKey, u32)>,
-}
-
-fn rt_request(cfg: &Config, core: i64) -> RtRequest {
-    RtRequest {
-        core: usize::try_from(core).ok(),
-        fifo_priority: (cfg.rt.controller_priority > 0).then_some(cfg.rt.controller_priority),
-        lock_memory: cfg.rt.lock_memory,
-        prefault_stack_bytes: (cfg.rt.prefault_stack_kib * 1024) as usize,
-    }
 }
 
 /// What the controller reports when it stops (`controller.json`).
@@ -258,7 +249,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
         incumbent,
         node: _node,
     } = open_ports(cfg, source_id, &role)?;
-    let outcome = torqueloop_rt::enter_loop("controller", &rt_request(cfg, core_id));
+    let outcome = torqueloop_rt::enter_loop("controller", &cfg.controller_thread(core_id).into());
     torqueloop_report::artifacts::write_rt_grants(role.out.as_deref(), "controller", &outcome);
     torqueloop_rt::say!(
         "controller: {} as {}source {source_id} on instance `{instance}`, waiting for samples ({:?})",

@@ -34,7 +34,7 @@ use torqueloop_cycle::driver::{
 };
 use torqueloop_proto::{ipc, nodes};
 use torqueloop_rt::helpers::Helpers;
-use torqueloop_rt::{monotonic_ns, CycleClock, PeriodicClock, RtRequest, Shutdown};
+use torqueloop_rt::{monotonic_ns, CycleClock, PeriodicClock, Shutdown};
 use torqueloop_transport::{
     CommandReader, CommandRx as _, SensorOptions, SensorTx as _, SensorWriter, TransportError,
 };
@@ -68,15 +68,6 @@ fn sensor_slot_taken(instance: &str, e: TransportError) -> anyhow::Error {
             "the sensor board's writer slot of instance `{instance}` is held by {}, not a torqueloop-plant ({e}): stop that process, or give this plant another ipc.instance",
             holders.join(", ")
         )
-    }
-}
-
-fn rt_request(cfg: &Config) -> RtRequest {
-    RtRequest {
-        core: usize::try_from(cfg.rt.plant_core).ok(),
-        fifo_priority: (cfg.rt.plant_priority > 0).then_some(cfg.rt.plant_priority),
-        lock_memory: cfg.rt.lock_memory,
-        prefault_stack_bytes: (cfg.rt.prefault_stack_kib * 1024) as usize,
     }
 }
 
@@ -180,7 +171,7 @@ pub fn run(
     let foreign_log = binding.enabled().then(|| foreign.clone());
     let recorder = spawn_recorder(cfg, out, record, foreign_log, &mut helpers)?;
     let counters = std::sync::Arc::clone(recorder.rows.counters_arc());
-    let outcome = torqueloop_rt::enter_loop("plant", &rt_request(cfg));
+    let outcome = torqueloop_rt::enter_loop("plant", &cfg.plant_thread().into());
     torqueloop_report::artifacts::write_rt_grants(out, "plant", &outcome);
 
     if cfg.plant.baseline && !lockstep_mode(cfg) {

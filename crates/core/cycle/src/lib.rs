@@ -49,7 +49,7 @@ use torqueloop_control::{
 use torqueloop_model::{Arm, TwoLinkArm, Vector};
 use torqueloop_ports::memory::{
     Hub, MemoryCommandRx, MemoryCommandTx, MemorySensorRx, MemorySensorTx, MemoryStatusRx,
-    MemoryStatusTx, VirtualClock,
+    MemoryStatusTx, VirtualClock, VirtualTime,
 };
 use torqueloop_ports::{CommandRx as _, SensorRx as _};
 use torqueloop_wire::{SensorSample, TorqueCommand};
@@ -98,7 +98,7 @@ impl PlantCore {
     }
 }
 
-/// Why the controller could not be set up.
+/// Why the controller could not be set up, or an offline run not carried out.
 #[derive(Debug, thiserror::Error)]
 pub enum SetupError {
     /// The paper's conditions refuse the configured law.
@@ -110,6 +110,13 @@ pub enum SetupError {
     /// The law's parameters cannot be built.
     #[error("controller: {0}")]
     Build(#[from] BuildError),
+    /// The offline run stopped: the law sent no valid command for `seq` (a non-finite u, or
+    /// one the plant refused), which a lockstep run would stop at too.
+    #[error("the law sent no valid command for seq {seq} (non-finite or refused): the run stops there, as a lockstep run would; check the law's gains and the initial state")]
+    NoValidCommand {
+        /// The seq left unanswered.
+        seq: u64,
+    },
 }
 
 /// The time of control instant `seq`: `seq · Ts`. The plant and the controller both use this,
@@ -294,7 +301,10 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
     let cycles = cfg.cycles();
     // `cycles` is u64::MAX for a run until stopped: never a size to allocate by.
     let mut samples = Vec::with_capacity(cycles.min(1 << 20) as usize);
-    sim.run_to(cycles, |outcome| samples.push(outcome.sample));
+    if let PlantEnd::NoCommand { seq } = sim.run_to(cycles, |outcome| samples.push(outcome.sample))
+    {
+        return Err(SetupError::NoValidCommand { seq });
+    }
     let variant: Variant = cfg.controller.variant.into();
     let metrics = Metrics::from_samples(
         &samples,
@@ -333,11 +343,14 @@ impl Simulation {
         let hub = Hub::new();
         let (turn, commands) = ControllerTurn::on(&hub, controller);
         let timing = cfg.timing();
+        let clock = VirtualClock::new(timing.period_ns, timing.lockstep_timeout_ns);
+        let mut turn = turn;
+        turn.links.time = clock.time();
         Self {
             plant: PlantDriver::new(&cfg),
             sensor: hub.sensor_tx(),
             commands,
-            clock: VirtualClock::new(timing.period_ns, timing.lockstep_timeout_ns),
+            clock,
             turn,
         }
     }
@@ -409,7 +422,9 @@ pub struct ComposedRun {
 }
 
 /// One controller's driver fed samples by hand, no plant: what an open-loop replay steps the
-/// recorded samples through, so that it admits, follows and swaps as the process did.
+/// recorded samples through, so that it admits, steps and swaps as the process did. Nothing
+/// feeds it the incumbent's statuses: a source that was not the active one never adopts θ̂
+/// here, it steps its own estimate.
 pub struct FedController {
     turn: ControllerTurn,
     commands: MemoryCommandRx,
@@ -486,18 +501,17 @@ struct Turn<'a, F> {
     record: F,
 }
 
-/// What a simulated controller is linked to: a clock that moves on when read, and the swaps
-/// it reports.
+/// What a simulated controller is linked to: the plant's virtual time (in a [`Simulation`];
+/// its own otherwise), and the swaps it reports.
 #[derive(Default)]
 struct SimulatedController {
-    now: std::cell::Cell<u64>,
+    time: VirtualTime,
     swaps: Vec<swap::SwapEvent>,
 }
 
 impl ControllerLinks for SimulatedController {
     fn now_ns(&self) -> u64 {
-        self.now.set(self.now.get() + 1);
-        self.now.get()
+        self.time.now_ns()
     }
     fn swap_done(&mut self, event: swap::SwapEvent) {
         self.swaps.push(event);
@@ -509,11 +523,46 @@ impl<F: FnMut(&PlantOutcome)> PlantLinks for Turn<'_, F> {
         false
     }
     fn waiting(&mut self) {
-        if let Some(sample) = self.turn.sensor.receive() {
-            self.turn.serve(&sample);
+        match self.turn.sensor.receive() {
+            Some(sample) => self.turn.serve(&sample),
+            // Nothing new to answer: nothing will change until the plant resends or gives up,
+            // so time moves on to then (a stalled law ends in lockstep's timeout at once).
+            None => self
+                .turn
+                .links
+                .time
+                .advance(driver::plant::LOCKSTEP_RESEND_NS),
         }
     }
     fn record(&mut self, outcome: &PlantOutcome, _counts: &LoopCounts) {
         (self.record)(outcome);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A law whose commands never reach the plant (here: written to a board nobody reads) ends
+    /// the offline run at lockstep's timeout of virtual time, resending the sample as a process
+    /// would, instead of polling for billions of virtual nanoseconds.
+    #[test]
+    fn a_law_that_never_answers_ends_the_offline_run_at_its_lockstep_timeout() {
+        let cfg = Config::builtin(&[]).unwrap();
+        let controller = ControllerDriver::new(&cfg, cfg.ipc.active_source, false).unwrap();
+        let mut sim = Simulation::new(&cfg, controller);
+        sim.turn.command = Hub::new().command_tx(cfg.ipc.active_source);
+        let mut recorded = 0;
+        let end = sim.run_to(10, |_| recorded += 1);
+        assert_eq!(end, PlantEnd::NoCommand { seq: 0 });
+        assert_eq!(recorded, 0);
+        let timing = cfg.timing();
+        let resends = sim.plant.counts().sample_resends;
+        let expected = timing.lockstep_timeout_ns / driver::plant::LOCKSTEP_RESEND_NS;
+        assert!(
+            resends.abs_diff(expected) <= 1,
+            "{resends} resends, {expected} expected"
+        );
+        assert_eq!(sim.controller().cycles(), 1, "it answered seq 0 once");
     }
 }

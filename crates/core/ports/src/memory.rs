@@ -60,10 +60,16 @@ struct Reader<T: Copy> {
 }
 
 impl<T: Copy> Reader<T> {
-    /// A reader for which the value on the board now counts as seen.
-    fn new(board: Rc<Board<T>>) -> Self {
+    /// A reader for which the value on the board now counts as seen (`newest_is_new`: as new,
+    /// so the first read hands it out).
+    fn new(board: Rc<Board<T>>, newest_is_new: bool) -> Self {
         board.readers.set(board.readers.get() + 1);
-        let seen = board.generation.get();
+        let written = board.generation.get();
+        let seen = if newest_is_new && written > 0 {
+            written - 1
+        } else {
+            written
+        };
         Self { board, seen }
     }
     fn take(&mut self) -> Option<T> {
@@ -118,9 +124,11 @@ impl Hub {
     pub fn sensor_tx(&self) -> MemorySensorTx {
         MemorySensorTx(Writer::new(self.0.sensor.clone()))
     }
-    /// A controller's end of the sensor board (what is on it now counts as seen).
+    /// A controller's end of the sensor board: its first read hands out the sample on the
+    /// board, as a blackboard reader's does (a controller that joins late answers the cycle in
+    /// flight).
     pub fn sensor_rx(&self) -> MemorySensorRx {
-        MemorySensorRx(Reader::new(self.0.sensor.clone()))
+        MemorySensorRx(Reader::new(self.0.sensor.clone(), true))
     }
     /// `source`'s command board, its writing end.
     pub fn command_tx(&self, source: u32) -> MemoryCommandTx {
@@ -230,7 +238,7 @@ impl CommandRx for MemoryCommandRx {
     fn watch(&mut self, source: u32) -> Result<(), Infallible> {
         if !self.watches(source) {
             self.watched
-                .push((source, Reader::new(self.hub.0.command(source))));
+                .push((source, Reader::new(self.hub.0.command(source), false)));
         }
         Ok(())
     }
@@ -268,13 +276,31 @@ impl StatusBoardRx for MemoryStatusRx {
 }
 
 /// Simulated time for a lockstep loop in one thread: cycle k starts at k · period, and every
-/// reading of the clock moves it on by 1 ns, so that waits with a timeout end even when
-/// nothing answers.
+/// reading of the clock moves it on by 1 ns. Whoever shares its [`VirtualTime`] reads the same
+/// time base, and moves it on by whole steps where a wait made no progress, so that a wait
+/// with a timeout ends soon when nothing will ever answer.
 #[derive(Debug)]
 pub struct VirtualClock {
     period_ns: u64,
     timeout_ns: u64,
-    now: Cell<u64>,
+    now: VirtualTime,
+}
+
+/// The time base of a [`VirtualClock`], shared (cloning shares it).
+#[derive(Debug, Clone, Default)]
+pub struct VirtualTime(Rc<Cell<u64>>);
+
+impl VirtualTime {
+    /// Reads the time and moves it on by 1 ns.
+    pub fn now_ns(&self) -> u64 {
+        let now = self.0.get() + 1;
+        self.0.set(now);
+        now
+    }
+    /// Moves the time on by `ns` (a wait that made no progress).
+    pub fn advance(&self, ns: u64) {
+        self.0.set(self.0.get().saturating_add(ns));
+    }
 }
 
 impl VirtualClock {
@@ -283,8 +309,12 @@ impl VirtualClock {
         Self {
             period_ns,
             timeout_ns,
-            now: Cell::new(0),
+            now: VirtualTime::default(),
         }
+    }
+    /// Its time base, for the other side of the loop.
+    pub fn time(&self) -> VirtualTime {
+        self.now.clone()
     }
 }
 
@@ -294,10 +324,11 @@ impl LoopClock for VirtualClock {
     }
     fn start(&mut self, seq: u64) -> CycleStart {
         let ideal_ns = seq * self.period_ns;
-        self.now.set(self.now.get().max(ideal_ns));
+        let cell = &self.now.0;
+        cell.set(cell.get().max(ideal_ns));
         CycleStart {
             ideal_ns,
-            actual_ns: self.now.get(),
+            actual_ns: cell.get(),
             overruns: 0,
         }
     }
@@ -305,9 +336,7 @@ impl LoopClock for VirtualClock {
         publish_ns + self.timeout_ns
     }
     fn now_ns(&self) -> u64 {
-        let now = self.now.get() + 1;
-        self.now.set(now);
-        now
+        self.now.now_ns()
     }
 }
 
@@ -324,7 +353,7 @@ mod tests {
     }
 
     #[test]
-    fn a_reader_hands_out_each_write_once_and_not_what_was_there_before_it() {
+    fn a_sensor_reader_hands_out_each_write_once_starting_with_the_one_in_flight() {
         let hub = Hub::new();
         let mut tx = hub.sensor_tx();
         tx.publish(&SensorSample {
@@ -332,7 +361,12 @@ mod tests {
             ..Default::default()
         });
         let mut rx = hub.sensor_rx();
-        assert_eq!(rx.receive(), None, "written before the reader existed");
+        assert_eq!(
+            rx.receive().map(|s| s.seq),
+            Some(1),
+            "the sample in flight, as a blackboard reader hands it out"
+        );
+        assert_eq!(rx.receive(), None);
         assert!(rx.plant_present());
         assert_eq!(tx.readers(), 1);
         let sample = SensorSample {
@@ -396,5 +430,9 @@ mod tests {
         let now = clock.now_ns();
         assert!(now > 5_000_000 && clock.now_ns() > now);
         assert_eq!(clock.command_deadline(&start, now), now + 1_000);
+        let shared = clock.time();
+        shared.advance(1_000_000);
+        assert!(clock.now_ns() > now + 1_000_000, "one time base");
+        assert_eq!(clock.start(2).actual_ns, clock.now_ns() - 1, "never back");
     }
 }

@@ -25,7 +25,7 @@ use serde::Serialize;
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use torqueloop_config::{Config, VariantId};
-use torqueloop_cycle::driver::ControllerDriver;
+use torqueloop_cycle::driver::{ControllerDriver, PlantEnd};
 use torqueloop_cycle::{recorded_swaps, ControllerCycle, FedController, RecordedSwap, Simulation};
 use torqueloop_proto::{SensorSample, LAYOUT_VERSION};
 use torqueloop_record::{EventMsg, SensorMsg, StatusMsg, StatusStep};
@@ -199,6 +199,10 @@ pub struct ReplayReport {
     pub damaged: Option<String>,
     /// Law steps per second of replay (reading and decoding included).
     pub steps_per_s: f64,
+    /// Closed loop: the seq at which the re-simulated law sent no valid command (non-finite
+    /// or refused), where the re-simulation stopped as a lockstep run would.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub no_valid_command_at: Option<u64>,
 }
 
 /// A replay in progress: feed it the recording's messages in file order
@@ -214,6 +218,8 @@ pub struct Replayer {
     /// the last command simulated.
     plant: Option<Simulation>,
     closed_loop_u: Option<(u64, [f64; 2])>,
+    /// Closed loop: the seq the re-simulated law left without a valid command, if it did.
+    closed_loop_ended: Option<u64>,
     samples: VecDeque<SensorSample>,
     statuses: VecDeque<StatusStep>,
     last_sample: Option<u64>,
@@ -313,6 +319,7 @@ impl Replayer {
             started: false,
             plant,
             closed_loop_u: None,
+            closed_loop_ended: None,
             samples: VecDeque::new(),
             statuses: VecDeque::new(),
             last_sample: None,
@@ -363,7 +370,7 @@ impl Replayer {
             return Ok(());
         }
         self.last_sample = Some(s.seq);
-        if self.plant.is_some() {
+        if self.plant.is_some() || self.closed_loop_ended.is_some() {
             return Ok(());
         }
         self.samples.push_back(SensorSample {
@@ -402,6 +409,10 @@ impl Replayer {
                 source_id: self.source,
                 seq: s.seq,
             });
+        }
+        if self.closed_loop_ended.is_some() {
+            self.report.missing_samples += 1;
+            return Ok(());
         }
         if self.plant.is_some() {
             self.closed_loop_to(s.seq);
@@ -521,11 +532,17 @@ impl Replayer {
             return;
         };
         let (steps, last_u) = (&mut self.report.steps, &mut self.closed_loop_u);
-        sim.run_to(seq.saturating_add(1), |outcome| {
+        let end = sim.run_to(seq.saturating_add(1), |outcome| {
             *steps += 1;
-            // The command the law computed (kept whether or not the board applied it).
+            // The law's valid command of the cycle (the one the plant applied).
             *last_u = outcome.commands[0].map(|c| (outcome.record.seq, c.u));
         });
+        if let PlantEnd::NoCommand { seq } = end {
+            // The re-simulated law sent no valid command: the closed loop ends there, as a
+            // lockstep run would; every later status counts as missing.
+            self.plant = None;
+            self.closed_loop_ended = Some(seq);
+        }
     }
 
     /// Ends the replay: the samples left after the last status were never answered.
@@ -536,6 +553,7 @@ impl Replayer {
         self.report.skipped += self.samples.len() as u64;
         self.report.differences.close();
         self.report.truncated = truncated;
+        self.report.no_valid_command_at = self.closed_loop_ended;
         self.report.bit_for_bit = self.report.differences.compared > 0
             && self.report.differences.identical == self.report.differences.compared;
         if let Some(w) = &mut self.writer {

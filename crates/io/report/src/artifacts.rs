@@ -877,6 +877,30 @@ pub fn write_rows<'a, R: Serialize + 'a>(
 mod tests {
     use super::*;
 
+    /// plant.json's handovers and controller.json's swaps as the files before the loop's own
+    /// events listed them (their own row types): they still load, and write back the same.
+    #[test]
+    fn handover_and_swap_rows_of_earlier_files_load_and_write_back_the_same() {
+        let handover = r#"{"id":7,"kind":"handover","from_source":1,"to_source":2,"requested_seq":390,"effective_seq":400,"latency_cycles":10,"bump":[0.0001,0.00002],"refused":null}"#;
+        let fallback = r#"{"id":0,"kind":"fallback","from_source":2,"to_source":1,"requested_seq":12,"effective_seq":null,"latency_cycles":null,"bump":null,"refused":"the backup had not answered"}"#;
+        for text in [handover, fallback] {
+            let row: HandoverRow = serde_json::from_str(text).unwrap();
+            assert_eq!(serde_json::to_string(&row).unwrap(), text);
+        }
+        let row: HandoverRow = serde_json::from_str(handover).unwrap();
+        assert_eq!(row.kind, torqueloop_proto::NoticeKind::Handover);
+        let bad = handover.replace("\"handover\"", "\"teleport\"");
+        let err = serde_json::from_str::<HandoverRow>(&bad).unwrap_err();
+        assert!(
+            err.to_string().contains("`teleport` is not a notice kind"),
+            "{err}"
+        );
+        let swap = r#"{"kind":"swap","id":3,"variant":"spsd","from":"spd","requested_seq":800,"effective_seq":800,"latency_cycles":0,"bump":[0.5,0.01],"estimate_jump":0.0,"blend_cycles":0,"refused":null}"#;
+        let row: SwapRow = serde_json::from_str(swap).unwrap();
+        assert_eq!(serde_json::to_string(&row).unwrap(), swap);
+        assert_eq!((row.variant.as_str(), row.from.as_str()), ("spsd", "spd"));
+    }
+
     fn dir(tag: &str) -> crate::Scratch {
         crate::Scratch::new(&format!("artifacts-{tag}"))
     }

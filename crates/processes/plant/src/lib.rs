@@ -229,6 +229,8 @@ pub fn run(
         trust: &trust_table.as_deref(),
     };
     let end = driver.run(ports, &mut links);
+    // What the last cycle counted (a cycle cut short by a stop or a stall has no record).
+    counters.store(&driver.counts());
     let Links {
         recorded,
         allocations_mark,
@@ -408,14 +410,11 @@ impl PlantLinks for Links<'_> {
     fn waiting(&mut self) {
         torqueloop_rt::relax(&mut self.spins);
     }
+    fn counted(&mut self, counts: &LoopCounts) {
+        self.counters.store(counts);
+    }
     fn record(&mut self, outcome: &PlantOutcome, counts: &LoopCounts) {
-        self.counters.overruns.store(counts.overruns, Relaxed);
-        self.counters
-            .publish_failures
-            .store(counts.publish_failures, Relaxed);
-        self.counters
-            .sample_resends
-            .store(counts.sample_resends, Relaxed);
+        self.counters.store(counts);
         self.recorded.send(*outcome);
         self.allocations_mark
             .get_or_insert_with(torqueloop_rt::AllocationCounts::now);

@@ -68,6 +68,17 @@ pub struct HardCounters {
     pub sample_resends: AtomicU64,
 }
 
+impl HardCounters {
+    /// Publishes the loop's counters (a few relaxed stores; plant.json reads them).
+    pub fn store(&self, counts: &torqueloop_cycle::driver::LoopCounts) {
+        self.overruns.store(counts.overruns, Ordering::Relaxed);
+        self.publish_failures
+            .store(counts.publish_failures, Ordering::Relaxed);
+        self.sample_resends
+            .store(counts.sample_resends, Ordering::Relaxed);
+    }
+}
+
 /// The hard thread's end of the ring.
 pub struct RecordSender {
     producer: rtrb::Producer<Recorded>,

@@ -7,7 +7,9 @@
 //! plant's wait is the controller's turn ([`crate::simulate`]).
 //!
 //! What the process does around it comes in through [`ControllerLinks`], each call of which
-//! must keep the hard path's rules: no allocation, no lock, no print.
+//! must keep the hard path's rules: no allocation, no lock. The process's links print only the
+//! one line a follower gives up with, yield while a lockstep status ring is full, and may wake
+//! the swap worker: as the loop did before there was a driver.
 
 use crate::follow::Follow;
 use crate::swap::{PendingSwap, SwapEvent};

@@ -6,9 +6,9 @@
 //! and virtual time, with the controller's turn as the plant's wait, so a lockstep run and the
 //! offline simulation are the same code.
 //!
-//! What the process does around the loop (its helpers, who is trusted, what is said) comes in
-//! through [`PlantLinks`], each call of which must keep the hard path's rules: no allocation,
-//! no lock, no print.
+//! What the process does around the loop (its helpers, who is trusted) comes in through
+//! [`PlantLinks`], each call of which must keep the hard path's rules: no allocation, no lock,
+//! no print (the process's recorder ring yields for room in lockstep only).
 
 use crate::collect::{port_verdict, Collection, WriterTrust, REFUSED_SLOTS};
 use crate::sources::{HandoverEvent, HandoverPlan, HandoverRules, Sources};
@@ -86,6 +86,9 @@ pub trait PlantLinks {
     fn handover_event(&mut self, _event: HandoverEvent) {}
     /// Between two polls for commands: spin, yield — or, in one thread, the controller's turn.
     fn waiting(&mut self);
+    /// The loop's counters moved (an overrun, a resend) before the cycle's record: for whoever
+    /// shows them while a cycle lasts long (a lockstep stall resends for seconds).
+    fn counted(&mut self, _counts: &LoopCounts) {}
     /// The cycle is done: file it. `counts` are the loop's counters so far.
     fn record(&mut self, outcome: &PlantOutcome, counts: &LoopCounts);
 }
@@ -171,7 +174,10 @@ impl PlantDriver {
                 return PlantEnd::Interrupted;
             }
             let started = clock.start(seq);
-            self.counts.overruns += started.overruns;
+            if started.overruns > 0 {
+                self.counts.overruns += started.overruns;
+                links.counted(&self.counts);
+            }
             // Step 1: the encoders, the sample.
             let mut sample = self
                 .cycle
@@ -212,6 +218,7 @@ impl PlantDriver {
                     last_sent_ns = now;
                     self.counts.publish_failures += u64::from(!sensor.publish(&sample));
                     self.counts.sample_resends += 1;
+                    links.counted(&self.counts);
                 }
                 links.waiting();
             }

@@ -1,8 +1,9 @@
 //! The ports and the clock in one thread's memory: what `simulate()`, replay and the tests run
 //! the loop drivers over. A [`Hub`] holds one board per hop, as iceoryx2 does — the sensor
 //! board, one command board and one status board per source — and hands out their ends. A
-//! reader hands out a value once per write (a rewrite of the same value counts as new, as a
-//! blackboard's generation counter does; the drivers tell repeats apart by seq).
+//! reader hands out each new value once, new as the blackboard readers of
+//! `torqueloop-transport` judge it: a write whose `(seq, stamp)` differs from the last one
+//! handed out (a sample's `publish_ns`, a command's `send_ns`).
 //!
 //! Not `Send`: every end of one hub lives on the thread that made it.
 
@@ -52,31 +53,46 @@ impl<T: Copy> Drop for Writer<T> {
     }
 }
 
-/// The reading end of a board: what it handed out last.
+/// The reading end of a board: what it handed out last. As on a blackboard, a write is new
+/// when the board's write count moved and the value's identity (`(seq, stamp)`) differs from
+/// the one handed out last: a lockstep resend of the same sample is not handed out again.
 #[derive(Debug)]
 struct Reader<T: Copy> {
     board: Rc<Board<T>>,
     seen: u64,
+    identity: fn(&T) -> (u64, u64),
+    handed: Option<(u64, u64)>,
 }
 
 impl<T: Copy> Reader<T> {
     /// A reader for which the value on the board now counts as seen (`newest_is_new`: as new,
     /// so the first read hands it out).
-    fn new(board: Rc<Board<T>>, newest_is_new: bool) -> Self {
+    fn new(board: Rc<Board<T>>, identity: fn(&T) -> (u64, u64), newest_is_new: bool) -> Self {
         board.readers.set(board.readers.get() + 1);
-        let written = board.generation.get();
-        let seen = if newest_is_new && written > 0 {
-            written - 1
-        } else {
-            written
-        };
-        Self { board, seen }
+        let written = board.generation.get() > 0;
+        let handed = (written && !newest_is_new).then(|| identity(&board.value.get()));
+        Self {
+            seen: if newest_is_new {
+                0
+            } else {
+                board.generation.get()
+            },
+            board,
+            identity,
+            handed,
+        }
     }
     fn take(&mut self) -> Option<T> {
         let generation = self.board.generation.get();
-        (generation != self.seen).then(|| {
-            self.seen = generation;
-            self.board.value.get()
+        if generation == self.seen {
+            return None;
+        }
+        self.seen = generation;
+        let value = self.board.value.get();
+        let id = (self.identity)(&value);
+        (self.handed != Some(id)).then(|| {
+            self.handed = Some(id);
+            value
         })
     }
 }
@@ -128,7 +144,11 @@ impl Hub {
     /// board, as a blackboard reader's does (a controller that joins late answers the cycle in
     /// flight).
     pub fn sensor_rx(&self) -> MemorySensorRx {
-        MemorySensorRx(Reader::new(self.0.sensor.clone(), true))
+        MemorySensorRx(Reader::new(
+            self.0.sensor.clone(),
+            |s| (s.seq, s.publish_ns),
+            true,
+        ))
     }
     /// `source`'s command board, its writing end.
     pub fn command_tx(&self, source: u32) -> MemoryCommandTx {
@@ -237,8 +257,10 @@ impl CommandRx for MemoryCommandRx {
     }
     fn watch(&mut self, source: u32) -> Result<(), Infallible> {
         if !self.watches(source) {
-            self.watched
-                .push((source, Reader::new(self.hub.0.command(source), false)));
+            self.watched.push((
+                source,
+                Reader::new(self.hub.0.command(source), |c| (c.seq, c.send_ns), false),
+            ));
         }
         Ok(())
     }
@@ -377,7 +399,17 @@ mod tests {
         assert_eq!(rx.receive(), Some(sample));
         assert_eq!(rx.receive(), None);
         tx.publish(&sample);
-        assert_eq!(rx.receive(), Some(sample), "a rewrite is a new value");
+        assert_eq!(rx.receive(), None, "a resend of the same sample is not new");
+        let later = SensorSample {
+            publish_ns: 9,
+            ..sample
+        };
+        tx.publish(&later);
+        assert_eq!(
+            rx.receive(),
+            Some(later),
+            "the same seq sent again later is"
+        );
         drop(tx);
         assert!(!rx.plant_present());
     }

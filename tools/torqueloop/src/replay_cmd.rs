@@ -97,6 +97,11 @@ fn text(r: &ReplayReport) -> String {
         "  samples {}, skipped (never stepped on) {}, unverified (status lost) {}, missing samples {}, restarts {}, swaps carried out again {}\n",
         r.samples, r.skipped, r.unverified, r.missing_samples, r.restarts, r.swaps
     );
+    if let Some(seq) = r.no_valid_command_at {
+        out += &format!(
+            "  the re-simulated law sent no valid command for seq {seq} (non-finite or refused): the closed loop stopped there, as a lockstep run would\n"
+        );
+    }
     match (&r.damaged, r.truncated) {
         (Some(why), _) => {
             out += &format!("  the recording is DAMAGED, replayed up to the damage only: {why}\n")
@@ -140,7 +145,9 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
             println!("  written to {}", w.display());
         }
     }
-    let diverged = report.mode == "same-law" && !report.bit_for_bit;
+    // A re-simulated law that could not go on diverged too, whatever the mode.
+    let diverged =
+        (report.mode == "same-law" && !report.bit_for_bit) || report.no_valid_command_at.is_some();
     Ok(if report.damaged.is_some() {
         // What came after the damage was not replayed: not a success, whatever matched.
         ExitCode::from(2)

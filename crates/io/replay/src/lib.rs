@@ -554,7 +554,9 @@ impl Replayer {
         self.report.differences.close();
         self.report.truncated = truncated;
         self.report.no_valid_command_at = self.closed_loop_ended;
-        self.report.bit_for_bit = self.report.differences.compared > 0
+        // A closed loop that stopped early did not reproduce the run, whatever matched before.
+        self.report.bit_for_bit = self.closed_loop_ended.is_none()
+            && self.report.differences.compared > 0
             && self.report.differences.identical == self.report.differences.compared;
         if let Some(w) = &mut self.writer {
             w.finish()?;

@@ -275,11 +275,7 @@ fn a_squatter_on_the_sensor_board_or_a_command_board_is_named_and_nothing_starts
     // The sensor board's one writer slot, taken by something that is not a plant.
     let squatting = SensorWriter::open(&node, &inst, SensorOptions::default()).unwrap();
     let common = process_args("paper-spd.toml", &inst, &["loop.duration_s=2"]);
-    let mut plant = spawn_quiet("torqueloop-plant", &common, &dir.join("p.log"));
-    let _reaper = KillOnDrop(vec![plant.id()]);
-    let status = wait_with_timeout(&mut plant, Duration::from_secs(20));
-    assert!(!status.success());
-    let err = log(&dir, "p.log");
+    let err = refused("torqueloop-plant", &common, &dir, "p.log");
     assert!(
         err.contains(&format!(
             "held by squatter (pid {me}), not a torqueloop-plant"
@@ -290,11 +286,7 @@ fn a_squatter_on_the_sensor_board_or_a_command_board_is_named_and_nothing_starts
 
     // Source 1's command board taken: its controller is refused, naming who holds it.
     let slots = CommandWriter::open(&node, &inst, 1).unwrap();
-    let mut controller = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
-    let _reaper2 = KillOnDrop(vec![controller.id()]);
-    let status = wait_with_timeout(&mut controller, Duration::from_secs(20));
-    assert!(!status.success());
-    let err = log(&dir, "c.log");
+    let err = refused("torqueloop-controller", &common, &dir, "c.log");
     assert!(
         err.contains(&format!(
             "the writer slot of torqueloop/{inst}/command/1 is held by squatter (pid {me})"
@@ -303,6 +295,16 @@ fn a_squatter_on_the_sensor_board_or_a_command_board_is_named_and_nothing_starts
     );
     drop(slots);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Starts `binary` with `args`, which must fail within 20 s; its stderr (logged to `name` in
+/// `dir`).
+fn refused(binary: &str, args: &[String], dir: &std::path::Path, name: &str) -> String {
+    let mut child = spawn_quiet(binary, args, &dir.join(name));
+    let _reaper = KillOnDrop(vec![child.id()]);
+    let status = wait_with_timeout(&mut child, Duration::from_secs(20));
+    assert!(!status.success(), "{binary} started: {}", log(dir, name));
+    log(dir, name)
 }
 
 /// A helper that cannot start stops its process before the loop, saying which and why: a
@@ -318,11 +320,7 @@ fn a_request_server_that_cannot_open_stops_its_process_before_the_loop_naming_it
 
     let handover = ipc::handover(&node, &inst).unwrap();
     let squatting = ipc::server(&handover).unwrap();
-    let mut plant = spawn_quiet("torqueloop-plant", &common, &dir.join("p.log"));
-    let _reaper = KillOnDrop(vec![plant.id()]);
-    let status = wait_with_timeout(&mut plant, Duration::from_secs(20));
-    assert!(!status.success());
-    let err = log(&dir, "p.log");
+    let err = refused("torqueloop-plant", &common, &dir, "p.log");
     assert!(
         err.contains("plant: its handover thread could not start: cannot serve handover requests"),
         "{err}"
@@ -334,11 +332,7 @@ fn a_request_server_that_cannot_open_stops_its_process_before_the_loop_naming_it
     let squatting: Vec<_> = (0..torqueloop_proto::services::MAX_SWITCH_SERVERS)
         .map(|_| ipc::server(&switch).unwrap())
         .collect();
-    let mut controller = spawn_quiet("torqueloop-controller", &common, &dir.join("c.log"));
-    let _reaper2 = KillOnDrop(vec![controller.id()]);
-    let status = wait_with_timeout(&mut controller, Duration::from_secs(20));
-    assert!(!status.success());
-    let err = log(&dir, "c.log");
+    let err = refused("torqueloop-controller", &common, &dir, "c.log");
     assert!(
         err.contains(
             "controller: its swap-requests thread could not start: cannot serve swap requests"

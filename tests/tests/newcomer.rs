@@ -75,7 +75,7 @@ fn the_test_set_up_makes_its_python_environment_from_a_bare_python() {
     let readers = Command::new(&interpreter)
         .args([
             "-c",
-            "import mcap, hdrh, websocket, iceoryx2, zstandard, lz4, zenoh, sys; print(sys.prefix)",
+            "import mcap, mcap_protobuf, google.protobuf, hdrh, websocket, iceoryx2, zstandard, lz4, zenoh, sys; print(sys.prefix)",
         ])
         .output()
         .unwrap();

@@ -14,19 +14,42 @@ fn instance(tag: &str) -> String {
     format!("t{}{tag}", std::process::id())
 }
 
+/// A decoded protobuf message as a dict of every field its descriptor lists (an absent optional
+/// as None, a non-finite double as None so that the JSON printed is JSON): what the tests look
+/// at, and what Foxglove's message paths address.
+const PROTO_TO_DICT: &str = r#"
+import math
+def to_dict(m):
+    out = {}
+    for f in m.DESCRIPTOR.fields:
+        if f.is_repeated:
+            v = [to_dict(x) if f.message_type else x for x in getattr(m, f.name)]
+        elif f.has_presence and not m.HasField(f.name):
+            v = None
+        else:
+            v = getattr(m, f.name)
+            v = to_dict(v) if f.message_type else v
+        out[f.name] = v
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else
+                [None if isinstance(x, float) and not math.isfinite(x) else x for x in v]
+                if isinstance(v, list) else v) for k, v in out.items()}
+"#;
+
 /// Per topic: message count and the first message; the metadata records; and a check that
-/// every channel is JSON with a JSON Schema (what Foxglove shows without a plugin).
+/// every channel is protobuf with its FileDescriptorSet in the file, decoded by PyPI
+/// `mcap-protobuf-support` from the file alone (what Foxglove shows natively).
 const MCAP_SUMMARY: &str = r#"
 import json, sys, collections
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 counts, first, seqs = collections.Counter(), {}, collections.defaultdict(list)
 with open(sys.argv[1], "rb") as f:
-    reader = make_reader(f)
-    for schema, channel, message in reader.iter_messages():
-        assert channel.message_encoding == "json", channel
-        assert schema.encoding == "jsonschema", schema
-        json.loads(schema.data)
-        msg = json.loads(message.data)
+    reader = make_reader(f, decoder_factories=[DecoderFactory()])
+    for schema, channel, message, decoded in reader.iter_decoded_messages():
+        assert channel.message_encoding == "protobuf", channel
+        assert schema.encoding == "protobuf", schema
+        assert decoded.DESCRIPTOR.full_name == schema.name, (schema.name, decoded.DESCRIPTOR.full_name)
+        msg = to_dict(decoded)
         counts[channel.topic] += 1
         first.setdefault(channel.topic, msg)
         if "seq" in msg and channel.topic in ("/sensor", "/cycle"):
@@ -57,7 +80,10 @@ print(json.dumps(out))
 "#;
 
 fn mcap_summary(path: &Path) -> serde_json::Value {
-    python_json(MCAP_SUMMARY, &[path.to_str().unwrap()])
+    python_json(
+        &format!("{PROTO_TO_DICT}{MCAP_SUMMARY}"),
+        &[path.to_str().unwrap()],
+    )
 }
 
 fn replay(args: &[&str]) -> (Option<i32>, serde_json::Value) {
@@ -403,8 +429,19 @@ fn a_realtime_recording_has_every_cycle_its_hlogs_decode_in_pypi_hdrhistogram_an
 /// Subscribes to `/cycle` and `/latency` through the Foxglove WebSocket protocol and reports
 /// what arrived: the server's info, the advertised topics, and the decoded messages.
 const FOXGLOVE_CLIENT: &str = r#"
-import json, struct, sys, time
+import base64, json, struct, sys, time
 import websocket
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+def message_class(channel):
+    # What the Foxglove app does with a protobuf channel: the schema is a base64
+    # FileDescriptorSet, its name the message's full name.
+    assert channel["schemaEncoding"] == "protobuf", channel
+    pool = descriptor_pool.DescriptorPool()
+    for fd in descriptor_pb2.FileDescriptorSet.FromString(base64.b64decode(channel["schema"])).file:
+        pool.Add(fd)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(channel["schemaName"]))
+
 url, want = sys.argv[1], int(sys.argv[2])
 deadline = time.time() + 30
 while True:
@@ -419,6 +456,7 @@ info = json.loads(ws.recv())
 advertise = json.loads(ws.recv())
 channels = {c["topic"]: c for c in advertise["channels"]}
 subs = {1: "/cycle", 2: "/latency"}
+classes = {t: message_class(channels[t]) for t in subs.values()}
 ws.send(json.dumps({"op": "subscribe", "subscriptions": [
     {"id": i, "channelId": channels[t]["id"]} for i, t in subs.items()]}))
 got = {"/cycle": [], "/latency": []}
@@ -428,7 +466,7 @@ while (len(got["/cycle"]) < want or len(got["/latency"]) < 5) and time.time() < 
         continue
     assert data[0] == 1, data[:1]
     sub, stamp = struct.unpack("<IQ", data[1:13])
-    got[subs[sub]].append(json.loads(data[13:]))
+    got[subs[sub]].append(to_dict(classes[subs[sub]].FromString(data[13:])))
 ws.close()
 print(json.dumps({
     "op": info["op"], "name": info["name"], "protocol": ws.subprotocol,
@@ -456,10 +494,13 @@ fn the_live_view_serves_cycle_records_and_latency_to_a_foxglove_websocket_client
         .spawn()
         .unwrap();
     let _guard = KillOnDrop(vec![launcher.id()]);
-    let got = python_json(FOXGLOVE_CLIENT, &[&format!("ws://127.0.0.1:{port}"), "20"]);
+    let got = python_json(
+        &format!("{PROTO_TO_DICT}{FOXGLOVE_CLIENT}"),
+        &[&format!("ws://127.0.0.1:{port}"), "20"],
+    );
     assert_eq!(got["op"], "serverInfo");
     assert!(got["name"].as_str().unwrap().contains(&inst), "{got}");
-    assert_eq!(got["encodings"], serde_json::json!(["json"]));
+    assert_eq!(got["encodings"], serde_json::json!(["protobuf"]));
     for topic in ["/cycle", "/events", "/latency", "/controller/1/status"] {
         assert!(
             got["topics"].as_array().unwrap().iter().any(|t| t == topic),

@@ -11,21 +11,23 @@
 //!    noise floor). Then lockstep pairs (off / on), whose throughput shows the recorder thread's
 //!    cost: lockstep waits for room in the recorder's ring.
 //! 2. **Bytes per cycle.** `run.mcap` size / cycles for a realtime and a lockstep run, and per
-//!    channel: messages, JSON payload bytes (uncompressed) and that channel's payloads
+//!    channel: messages, protobuf payload bytes (uncompressed) and that channel's payloads
 //!    zstd-compressed alone (an estimate: in the file, chunks mix the channels of a group).
 //!    Then the recorder's work offline: the long recording's per-cycle messages encoded alone
-//!    (serde_json and the writer's own JSON path) and written again through `McapWriter` with
-//!    each chunk compression (lz4, zstd at levels -3, 1 and 3, none): µs and bytes per cycle,
-//!    and each rewrite read back (the replay pass, every chunk) and replayed.
+//!    (prost) and written again through `McapWriter` with each chunk compression (lz4, zstd at
+//!    levels -3, 1 and 3, none): µs and bytes per cycle, and each rewrite read back (the replay
+//!    pass, every chunk) and replayed; and, for comparison, the same messages written through
+//!    the `mcap` crate's own `Writer` (zstd, the same chunk size).
 //! 3. **Replay speed.** `torqueloop_replay::replay_file` on the long lockstep recording (same
 //!    law, bit for bit, and open loop), end to end; then each part timed alone: the metadata
 //!    pass, the events pass, the replay pass (the chunks holding samples and statuses read,
-//!    decompressed, CRC-checked and framed, payloads lent), JSON decoding of the `/sensor`
-//!    and status messages (the fast paths, and serde_json as before), feeding the decoded
+//!    decompressed, CRC-checked and framed, payloads lent), protobuf decoding of the `/sensor`
+//!    and status messages (into the loop's types, and whole messages), feeding the decoded
 //!    messages to a `Replayer`, and the law alone (`ControllerCycle::step` on pre-decoded
 //!    samples).
 
 use anyhow::{bail, Context};
+use prost::Message as _;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -36,7 +38,8 @@ use torqueloop_proto::SensorSample;
 use torqueloop_record::{
     decode, status_topic, CommandMsg, Compression, CycleMsg, EventMsg, McapWriter, RecordOptions,
     Recordable, RecordingReader, SensorMsg, StatusMsg, StatusStep, CONFIG_METADATA,
-    CONFIG_TOML_KEY, CYCLE_TOPIC, EVENTS_TOPIC, SENSOR_TOPIC,
+    CONFIG_TOML_KEY, CYCLE_TOPIC, EVENTS_TOPIC, FILE_DESCRIPTOR_SET, MESSAGE_ENCODING,
+    SCHEMA_ENCODING, SENSOR_TOPIC,
 };
 use torqueloop_replay::{replay_file, ReplayOptions, Replayer};
 
@@ -380,7 +383,7 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
         let v: Vec<SensorSample> = payloads
             .iter()
             .filter(|p| p.0)
-            .map(|p| SensorMsg::sample_from_json(&p.1))
+            .map(|p| SensorMsg::decode_sample(&p.1))
             .collect::<Result<_, _>>()?;
         Ok(v)
     })?;
@@ -388,16 +391,16 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
         let v: Vec<StatusStep> = payloads
             .iter()
             .filter(|p| !p.0)
-            .map(|p| StatusStep::from_json(&p.1))
+            .map(|p| StatusStep::decode(&p.1))
             .collect::<Result<_, _>>()?;
         Ok(v)
     })?;
-    // serde_json, as replay decoded them before (whole structs, every field).
+    // Whole messages, every field (what a reader of all of it pays).
     let (sensor_serde_s, _) = timed(n, || {
         let v: Vec<SensorMsg> = payloads
             .iter()
             .filter(|p| p.0)
-            .map(|p| serde_json::from_slice(&p.1))
+            .map(|p| SensorMsg::decode(p.1.as_slice()))
             .collect::<Result<_, _>>()?;
         Ok(v.len())
     })?;
@@ -405,7 +408,7 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
         let v: Vec<StatusMsg> = payloads
             .iter()
             .filter(|p| !p.0)
-            .map(|p| serde_json::from_slice(&p.1))
+            .map(|p| StatusMsg::decode(p.1.as_slice()))
             .collect::<Result<_, _>>()?;
         Ok(v.len())
     })?;
@@ -481,8 +484,8 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
         "all_chunks_pass_s": pass_all_s,
         "decode_sensor_s": sensor_decode_s,
         "decode_status_s": status_decode_s,
-        "serde_decode_sensor_s": sensor_serde_s,
-        "serde_decode_status_s": status_serde_s,
+        "whole_decode_sensor_s": sensor_serde_s,
+        "whole_decode_status_s": status_serde_s,
         "replayer_same_law_s": feed_same_s,
         "replayer_open_loop_s": feed_open_s,
         "law_alone_s": law_s,
@@ -514,13 +517,13 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
             "metadata_pass": per_step_us(meta_s),
             "events_pass": per_step_us(events_s),
             "replay_pass": per_step_us(pass_s),
-            "json_decode": per_step_us(sensor_decode_s + status_decode_s),
+            "decode": per_step_us(sensor_decode_s + status_decode_s),
             "replayer": per_step_us(feed_same_s),
             "law_alone": per_step_us(law_s),
             "end_to_end": per_step_us(e2e_s),
         },
         "throughput_mib_s": {
-            "json_decode_input": mib((sensor_payload_bytes + status_payload_bytes) as f64, sensor_decode_s + status_decode_s),
+            "decode_input": mib((sensor_payload_bytes + status_payload_bytes) as f64, sensor_decode_s + status_decode_s),
         },
     }))
 }
@@ -533,6 +536,27 @@ enum Written {
     Cycle(CycleMsg),
 }
 
+impl Written {
+    fn encode_raw(&self, buf: &mut Vec<u8>) {
+        match self {
+            Written::Sensor(x) => x.encode_raw(buf),
+            Written::Command(x) => x.encode_raw(buf),
+            Written::Status(x) => x.encode_raw(buf),
+            Written::Cycle(x) => x.encode_raw(buf),
+        }
+    }
+
+    /// Its channel, its seq and its schema name.
+    fn channel(&self) -> (torqueloop_record::Route, u64, &'static str) {
+        match self {
+            Written::Sensor(x) => (x.route(), x.seq, SensorMsg::SCHEMA_NAME),
+            Written::Command(x) => (x.route(), x.seq, CommandMsg::SCHEMA_NAME),
+            Written::Status(x) => (x.route(), x.seq, StatusMsg::SCHEMA_NAME),
+            Written::Cycle(x) => (x.route(), x.seq, CycleMsg::SCHEMA_NAME),
+        }
+    }
+}
+
 /// The chunk options compared offline: (label, compression, level).
 const CODECS: [(&str, Compression, Option<i32>); 5] = [
     ("lz4", Compression::Lz4, None),
@@ -543,7 +567,7 @@ const CODECS: [(&str, Compression, Option<i32>); 5] = [
 ];
 
 /// The recorder thread's per-cycle work, offline: the per-cycle messages of `path` (sensor,
-/// commands, statuses, cycle) encoded to JSON alone (serde_json, and the writer's own path),
+/// commands, statuses, cycle) encoded alone (prost),
 /// and written again through a [`McapWriter`] with each chunk compression (the plant's chunk
 /// size, 256 KiB; with the recording's config metadata, so each rewrite replays), into
 /// `scratch`; then each rewrite replayed (same law, open loop) and read (replay pass, every
@@ -569,39 +593,16 @@ fn writer_bench(path: &Path, scratch: &Path, n: usize) -> anyhow::Result<Value> 
         msgs.push((t, w));
     }
     let meta = torqueloop_record::metadata(path)?;
-    let (serde_s, json_bytes) = timed(n, || {
+    let (encode_s, encoded_bytes) = timed(n, || {
         let mut total = 0usize;
         let mut buf = Vec::with_capacity(4096);
         for (_, w) in &msgs {
             buf.clear();
-            match w {
-                Written::Sensor(x) => serde_json::to_writer(&mut buf, x)?,
-                Written::Command(x) => serde_json::to_writer(&mut buf, x)?,
-                Written::Status(x) => serde_json::to_writer(&mut buf, x)?,
-                Written::Cycle(x) => serde_json::to_writer(&mut buf, x)?,
-            };
+            w.encode_raw(&mut buf);
             total += buf.len();
         }
         Ok(total)
     })?;
-    let (fast_s, fast_bytes) = timed(n, || {
-        let mut total = 0usize;
-        let mut buf = Vec::with_capacity(4096);
-        for (_, w) in &msgs {
-            buf.clear();
-            match w {
-                Written::Sensor(x) => x.write_json(&mut buf)?,
-                Written::Command(x) => x.write_json(&mut buf)?,
-                Written::Status(x) => x.write_json(&mut buf)?,
-                Written::Cycle(x) => x.write_json(&mut buf)?,
-            };
-            total += buf.len();
-        }
-        Ok(total)
-    })?;
-    if fast_bytes != json_bytes {
-        bail!("the fast JSON writer wrote {fast_bytes} bytes, serde_json {json_bytes}");
-    }
     let per = |s: f64| s / cycles.max(1) as f64 * 1e6;
     let mut codecs = Vec::new();
     for (label, compression, level) in CODECS {
@@ -663,13 +664,59 @@ fn writer_bench(path: &Path, scratch: &Path, n: usize) -> anyhow::Result<Value> 
             "replay_bit_for_bit": r.bit_for_bit,
         }));
     }
+    // The same messages through the mcap crate's writer (zstd, the same chunk size), for the
+    // comparison in docs/recordings.md: it has one open chunk (no chunk groups), no rotation and
+    // no recovery from a refused write.
+    let out = scratch.join("rewrite-mcap-crate.mcap");
+    let (crate_s, crate_bytes) = timed(n, || {
+        let file = std::io::BufWriter::new(std::fs::File::create(&out)?);
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_level(torqueloop_record::ZSTD_LEVEL as u32)
+            // One thread, as the recorder has.
+            .compression_threads(0)
+            .chunk_size(Some(RecordOptions::default().chunk_size))
+            .create(file)?;
+        let mut ids: std::collections::HashMap<torqueloop_record::Route, u16> = Default::default();
+        let mut buf = Vec::with_capacity(4096);
+        for (t, m) in &msgs {
+            let (route, seq, name) = m.channel();
+            let id = match ids.get(&route) {
+                Some(&id) => id,
+                None => {
+                    let schema = w.add_schema(name, SCHEMA_ENCODING, FILE_DESCRIPTOR_SET)?;
+                    let id =
+                        w.add_channel(schema, &route.topic(), MESSAGE_ENCODING, &BTreeMap::new())?;
+                    ids.insert(route, id);
+                    id
+                }
+            };
+            buf.clear();
+            m.encode_raw(&mut buf);
+            let header = mcap::records::MessageHeader {
+                channel_id: id,
+                sequence: seq as u32,
+                log_time: *t,
+                publish_time: *t,
+            };
+            w.write_to_known_channel(&header, &buf)?;
+        }
+        w.finish()?;
+        drop(w);
+        Ok(std::fs::metadata(&out)?.len())
+    })?;
+    let _ = std::fs::remove_file(&out);
     Ok(json!({
         "cycles": cycles,
         "messages": msgs.len(),
-        "json_encode_serde_us_per_cycle": per(serde_s),
-        "json_encode_us_per_cycle": per(fast_s),
-        "json_bytes_per_cycle": json_bytes as f64 / cycles.max(1) as f64,
+        "encode_us_per_cycle": per(encode_s),
+        "encoded_bytes_per_cycle": encoded_bytes as f64 / cycles.max(1) as f64,
         "codecs": codecs,
+        "mcap_crate_writer": {
+            "codec": "zstd 1",
+            "write_us_per_cycle": per(crate_s),
+            "bytes_per_cycle": crate_bytes as f64 / cycles.max(1) as f64,
+        },
     }))
 }
 
@@ -992,10 +1039,10 @@ fn print_offline(out: &Value) {
 fn print_recorder(w: &Value) {
     let f = |v: &Value| v.as_f64().unwrap_or(f64::NAN);
     println!(
-        "  the recorder's per-cycle work, offline (this recording's {} cycles written again through McapWriter, one thread; JSON encode alone: {:.2} µs, serde_json {:.2} µs):",
+        "  the recorder's per-cycle work, offline (this recording's {} cycles written again through McapWriter, one thread; protobuf encode alone: {:.2} µs, {:.1} bytes a cycle):",
         w["cycles"],
-        f(&w["json_encode_us_per_cycle"]),
-        f(&w["json_encode_serde_us_per_cycle"]),
+        f(&w["encode_us_per_cycle"]),
+        f(&w["encoded_bytes_per_cycle"]),
     );
     println!("    chunks      write µs/cycle   bytes/cycle   replay pass µs/step   all chunks µs/step   replay_file same law steps/s");
     for c in w["codecs"].as_array().into_iter().flatten() {
@@ -1014,6 +1061,13 @@ fn print_recorder(w: &Value) {
             },
         );
     }
+    let m = &w["mcap_crate_writer"];
+    println!(
+        "    the mcap crate's Writer ({}, one thread, same messages): {:.2} µs/cycle, {:.1} bytes/cycle",
+        m["codec"].as_str().unwrap_or(""),
+        f(&m["write_us_per_cycle"]),
+        f(&m["bytes_per_cycle"]),
+    );
 }
 
 fn print_size(out: &Value, mode: &str, z: &Value) {
@@ -1025,7 +1079,7 @@ fn print_size(out: &Value, mode: &str, z: &Value) {
         f(&z["bytes_per_cycle"]),
         out["replay"]["compression"].as_str().unwrap_or("?")
     );
-    println!("  channel                     messages   JSON bytes/msg   JSON bytes/cycle   alone zstd bytes/cycle");
+    println!("  channel                     messages  bytes/msg (raw)  bytes/cycle (raw)   alone zstd bytes/cycle");
     if let Some(ch) = z["channels"].as_object() {
         let mut total = (0.0, 0.0);
         for (t, c) in ch {
@@ -1101,16 +1155,10 @@ fn print_replay(p: &Value) {
             "all_chunks_pass_s",
         ),
         ("  (file read from page cache, whole)", "file_read_s"),
-        (
-            "JSON decode /sensor into the sample (fast path)",
-            "decode_sensor_s",
-        ),
-        ("JSON decode status, u/seq/gap only", "decode_status_s"),
-        ("  (serde_json /sensor, as before)", "serde_decode_sensor_s"),
-        (
-            "  (serde_json whole status, as before)",
-            "serde_decode_status_s",
-        ),
+        ("protobuf decode /sensor into the sample", "decode_sensor_s"),
+        ("protobuf decode status into its step", "decode_status_s"),
+        ("  (whole /sensor messages)", "whole_decode_sensor_s"),
+        ("  (whole status messages)", "whole_decode_status_s"),
         ("Replayer (matching + law + compare)", "replayer_same_law_s"),
         ("  of which the law alone", "law_alone_s"),
         (
@@ -1133,9 +1181,9 @@ fn print_replay(p: &Value) {
     );
     println!("  (the issue's target: ≥ 1,000,000 steps/s for open-loop replay of a law)");
     println!(
-        "  chunks: {} compressed / {} uncompressed bytes; JSON decode input {:.0} MiB/s",
+        "  chunks: {} compressed / {} uncompressed bytes; protobuf decode input {:.0} MiB/s",
         p["compressed_chunk_bytes"],
         p["uncompressed_chunk_bytes"],
-        f(&p["throughput_mib_s"]["json_decode_input"])
+        f(&p["throughput_mib_s"]["decode_input"])
     );
 }

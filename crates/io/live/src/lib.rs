@@ -1,10 +1,10 @@
 //! Serves live data to the Foxglove app over the Foxglove WebSocket protocol
 //! (`foxglove.websocket.v1`), on plain std threads, off the hard threads.
 //!
-//! A [`LiveServer`] advertises a fixed set of JSON channels ([`ChannelSpec`]); the Foxglove
-//! app (for instance its Plot panel) subscribes to some of them and the caller
-//! [`publish`](LiveServer::publish)es JSON messages, which reach every subscribed client as
-//! Message Data frames. Publishing never blocks: each client has a bounded queue and a client
+//! A [`LiveServer`] advertises a fixed set of channels ([`ChannelSpec`]: protobuf messages with
+//! their `FileDescriptorSet`, or JSON with a JSON Schema); the Foxglove app (for instance its
+//! Plot panel) subscribes to some of them and the caller [`publish`](LiveServer::publish)es
+//! encoded messages, which reach every subscribed client as Message Data frames. Publishing never blocks: each client has a bounded queue and a client
 //! that cannot keep up loses messages (counted by [`LiveServer::dropped`]).
 //!
 //! Threads: one acceptor (`live-accept`) and one per connection (`live-client`). Dropping the
@@ -40,16 +40,41 @@ pub const MAX_HANDSHAKING: usize = 16;
 /// for it.
 const ACCEPT_POLL: Duration = Duration::from_millis(20);
 
-/// One channel the server advertises. Messages on it are JSON (`encoding: "json"`) and its
-/// schema is a JSON Schema (`schemaEncoding: "jsonschema"`).
+/// One channel the server advertises: its topic, and the schema and encoding of its messages.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct ChannelSpec {
     /// The topic name shown in the Foxglove app, e.g. `/cycle`. Unique within a server.
     pub topic: String,
-    /// The schema's name, e.g. `torqueloop.Cycle`.
+    /// The schema's name, e.g. `torqueloop.CycleMsg` (for protobuf, the message's full name).
     pub schema_name: String,
-    /// The JSON Schema of the messages, as JSON text (checked to be valid JSON at bind).
-    pub schema: String,
+    /// The messages' schema, which also says how they are encoded.
+    pub schema: Schema,
+}
+
+/// How a channel's messages are encoded, with the schema that describes them.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Schema {
+    /// JSON messages (`encoding: "json"`) described by a JSON Schema, as JSON text (checked to
+    /// be valid JSON at bind; `schemaEncoding: "jsonschema"`).
+    Json(String),
+    /// Protobuf messages (`encoding: "protobuf"`) of the message `schema_name` in this
+    /// serialized `FileDescriptorSet` (sent base64-encoded; `schemaEncoding: "protobuf"`).
+    Protobuf(Vec<u8>),
+}
+
+impl Schema {
+    /// The `encoding`, `schemaEncoding` and `schema` fields of the channel's advertisement.
+    fn advertised(&self) -> (&'static str, &'static str, String) {
+        use base64::Engine as _;
+        match self {
+            Schema::Json(text) => ("json", "jsonschema", text.clone()),
+            Schema::Protobuf(set) => (
+                "protobuf",
+                "protobuf",
+                base64::engine::general_purpose::STANDARD.encode(set),
+            ),
+        }
+    }
 }
 
 /// How a [`LiveServer`] behaves.
@@ -119,6 +144,12 @@ pub enum LiveError {
         /// Where the JSON is wrong.
         #[source]
         source: serde_json::Error,
+    },
+    /// A protobuf channel's `FileDescriptorSet` is empty.
+    #[error("live server: the protobuf schema of {topic:?} is empty (give the serialized FileDescriptorSet that holds its message)")]
+    EmptyDescriptors {
+        /// The channel's topic.
+        topic: String,
     },
     /// A listen address could not be read (see [`parse_listen`]).
     #[error(
@@ -269,7 +300,8 @@ impl std::fmt::Debug for LiveServer {
 impl LiveServer {
     /// Binds `addr` and starts serving `channels` (advertised with ids 1, 2, … in this order).
     /// Refuses a non-loopback address unless `options.allow_remote`, with an error that says
-    /// so and how to allow it; also refuses repeated topics and schemas that are not JSON.
+    /// so and how to allow it; also refuses repeated topics, JSON Schemas that are not JSON and
+    /// empty protobuf schemas.
     pub fn bind(
         addr: SocketAddr,
         channels: Vec<ChannelSpec>,
@@ -284,11 +316,21 @@ impl LiveServer {
                     topic: spec.topic.clone(),
                 });
             }
-            if let Err(source) = serde_json::from_str::<serde_json::Value>(&spec.schema) {
-                return Err(LiveError::Schema {
-                    topic: spec.topic.clone(),
-                    source,
-                });
+            match &spec.schema {
+                Schema::Json(text) => {
+                    if let Err(source) = serde_json::from_str::<serde_json::Value>(text) {
+                        return Err(LiveError::Schema {
+                            topic: spec.topic.clone(),
+                            source,
+                        });
+                    }
+                }
+                Schema::Protobuf(set) if set.is_empty() => {
+                    return Err(LiveError::EmptyDescriptors {
+                        topic: spec.topic.clone(),
+                    })
+                }
+                Schema::Protobuf(_) => {}
             }
         }
         let listener =
@@ -354,7 +396,7 @@ impl LiveServer {
             .is_some_and(|i| self.shared.channels[i].subscribers.load(Ordering::Acquire) > 0)
     }
 
-    /// Queues `payload` (one JSON message) for every client subscribed to `channel`, stamped
+    /// Queues `payload` (one message, in its channel's encoding) for every client subscribed to `channel`, stamped
     /// `log_time_ns`. Never blocks on a socket: a client whose queue is full loses the message
     /// (counted by [`dropped`](Self::dropped)). An unknown channel is ignored.
     pub fn publish(&self, channel: ChannelId, log_time_ns: u64, payload: &[u8]) {
@@ -491,13 +533,14 @@ fn advertise(channels: &[ChannelSpec]) -> String {
         .iter()
         .enumerate()
         .map(|(i, c)| {
+            let (encoding, schema_encoding, schema) = c.schema.advertised();
             serde_json::json!({
                 "id": i + 1,
                 "topic": c.topic,
-                "encoding": "json",
+                "encoding": encoding,
                 "schemaName": c.schema_name,
-                "schema": c.schema,
-                "schemaEncoding": "jsonschema",
+                "schema": schema,
+                "schemaEncoding": schema_encoding,
             })
         })
         .collect();

@@ -24,12 +24,12 @@ fn channels() -> Vec<ChannelSpec> {
         ChannelSpec {
             topic: "/cycle".to_owned(),
             schema_name: "torqueloop.Cycle".to_owned(),
-            schema: CYCLE_SCHEMA.to_owned(),
+            schema: Schema::Json(CYCLE_SCHEMA.to_owned()),
         },
         ChannelSpec {
             topic: "/status".to_owned(),
             schema_name: "torqueloop.Status".to_owned(),
-            schema: STATUS_SCHEMA.to_owned(),
+            schema: Schema::Json(STATUS_SCHEMA.to_owned()),
         },
     ]
 }
@@ -170,7 +170,10 @@ fn greets_with_server_info_then_advertise() {
         assert_eq!(c["schemaEncoding"], "jsonschema");
         // The schema travels as a string holding JSON.
         let schema: Value = serde_json::from_str(c["schema"].as_str().unwrap()).unwrap();
-        assert_eq!(schema, serde_json::from_str::<Value>(&spec.schema).unwrap());
+        let Schema::Json(text) = &spec.schema else {
+            panic!("the test's channels are JSON")
+        };
+        assert_eq!(schema, serde_json::from_str::<Value>(text).unwrap());
     }
     assert_eq!(server.channel("/nope"), None);
     assert_eq!(server.clients(), 1);
@@ -299,7 +302,7 @@ fn bind_refuses_bad_channels_and_busy_ports() {
     assert!(matches!(error, LiveError::DuplicateTopic { ref topic } if topic == "/cycle"));
 
     let mut bad = channels();
-    bad[1].schema = "{not json".to_owned();
+    bad[1].schema = Schema::Json("{not json".to_owned());
     let error = LiveServer::bind(loopback, bad, LiveOptions::default()).unwrap_err();
     assert!(matches!(error, LiveError::Schema { ref topic, .. } if topic == "/status"));
 

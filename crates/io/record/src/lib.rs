@@ -1,7 +1,7 @@
 //! One-file MCAP recordings of a run: what the loop sampled, commanded and decided, in a file
 //! Foxglove opens without a plugin and any MCAP reader decodes.
 //!
-//! This crate's one job is the recording: the message types and their JSON Schemas ([`msg`]),
+//! This crate's one job is the recording: the message types, defined once in a `.proto` ([`msg`]),
 //! a streaming, rotating writer ([`McapWriter`]) and a reader that survives a cut-short file
 //! ([`RecordingReader`]: an iterator over owned messages, and [`RecordingReader::visit`], which
 //! lends the payloads of the topics asked for and decompresses only the chunks holding them).
@@ -17,18 +17,15 @@
 //! | `/events` | [`EventMsg`] | swap, handover or fallback |
 //! | `/latency` | [`LatencyMsg`] | stage and second |
 //!
-//! Every channel has message encoding `json` and schema encoding `jsonschema`. Why JSON:
-//! Foxglove plots the fields of JSON messages natively (no plugin, no generated code); JSON
-//! decodes in any language (Python's `mcap` reader plus `json.loads`); and floats are written in
-//! their shortest round-trip form and parsed back exactly (serde_json's `float_roundtrip`), so
-//! every value reads back bit-exact — which `torqueloop replay` needs to reproduce commands bit
-//! for bit from the recorded samples. JSON has no NaN or ∞: a non-finite float is written as
-//! `null` and reads back as NaN (the swap bump as `None`), so serialization never fails.
-//! The per-cycle messages are written by a direct JSON writer that emits exactly serde_json's
-//! bytes ([`Recordable::write_json`]); the fields a replay reads have fast decoders
-//! ([`SensorMsg::from_json`], [`StatusStep::from_json`]) that fall back to serde_json on
-//! anything unexpected. Compressed chunks ([`Compression`]: zstd by default, lz4 or none) take
-//! back most of what the text costs.
+//! Every message is protobuf, defined once in `proto/torqueloop.proto` ([`msg`]): the Rust types
+//! are generated from it at build time, and its compiled `FileDescriptorSet` is the schema of
+//! every channel (schema and message encoding `protobuf`, MCAP's well-known profile that
+//! Foxglove reads natively and PyPI `mcap-protobuf-support` decodes from the file alone).
+//! Doubles go on the wire as fixed64, so every value reads back bit-exact, NaN included —
+//! which `torqueloop replay` needs to reproduce commands bit for bit from the recorded samples.
+//! Compressed chunks ([`Compression`]: zstd by default, lz4 or none) take back most of what the
+//! doubles' low bits cost. A recording of format 1 (JSON messages, written before) is refused
+//! with [`RecordError::Format`], which names both formats.
 //! Log times are the caller's (CLOCK_MONOTONIC, or k · Ts in lockstep, in ns). Foxglove reads
 //! JSON integers as doubles: ns stamps stay exact there up to 2^53 ns (about 104 days).
 //!
@@ -57,7 +54,6 @@ use std::path::Path;
 
 mod codec;
 mod format;
-mod json;
 pub mod msg;
 mod reader;
 mod scan;
@@ -66,10 +62,13 @@ mod writer;
 pub use codec::{Compression, ZSTD_LEVEL};
 pub use msg::{
     command_topic, status_topic, variant_name, CommandMsg, CycleMsg, CycleStages, EventMsg,
-    LatencyMsg, Recordable, Route, SensorMsg, StageLatencies, StatusMsg, StatusStep, CYCLE_TOPIC,
-    EVENTS_TOPIC, LATENCY_TOPIC, SENSOR_TOPIC,
+    LatencyMsg, Recordable, ReplayMsg, Route, SensorMsg, StageLatencies, StatusMsg, StatusStep,
+    CYCLE_TOPIC, EVENTS_TOPIC, FILE_DESCRIPTOR_SET, FORMAT, LATENCY_TOPIC, MESSAGE_ENCODING,
+    REPLAY_TOPIC, SCHEMA_ENCODING, SENSOR_TOPIC,
 };
-pub use reader::{decode, metadata, part_path, parts, Damage, Recorded, RecordingReader};
+pub use reader::{
+    check_format, decode, metadata, part_path, parts, Damage, Recorded, RecordingReader,
+};
 pub use scan::MessageRef;
 pub use writer::{McapWriter, RecordOptions};
 
@@ -102,9 +101,40 @@ pub enum RecordError {
         /// Why.
         source: mcap::McapError,
     },
-    /// A message did not serialize, or a payload did not decode as the type asked for.
-    #[error("JSON: {0}")]
-    Json(#[from] serde_json::Error),
+    /// A payload did not decode as the message asked for.
+    #[error("protobuf: {0}")]
+    Decode(#[from] prost::DecodeError),
+    /// A message's array does not have the length this build's arm has.
+    #[error(
+        "a {schema}: its {field} has {len} elements, but this build expects {expected}: the recording is of another arm"
+    )]
+    Shape {
+        /// The message's schema name.
+        schema: &'static str,
+        /// The array.
+        field: &'static str,
+        /// Its length in the message.
+        len: usize,
+        /// The length this build expects.
+        expected: usize,
+    },
+    /// The recording is of another format than this build reads ([`msg::FORMAT`]).
+    #[error(
+        "{path}: its channel {topic:?} has {encoding:?} messages: it is a recording of format {found} ({what}), and this build reads format {} (protobuf messages); replay it with the torqueloop that wrote it (its `build` metadata names the version), or record the run again",
+        msg::FORMAT
+    )]
+    Format {
+        /// The file.
+        path: String,
+        /// The first channel that told.
+        topic: String,
+        /// Its message encoding.
+        encoding: String,
+        /// The format it is (1: JSON), or 0 when unknown.
+        found: u32,
+        /// That format in words.
+        what: &'static str,
+    },
     /// The writer was finished (or its next part could not be opened): nothing more is written.
     #[error("the recording is finished (or its next file could not be opened)")]
     Closed,

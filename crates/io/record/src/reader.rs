@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use mcap::sans_io::LinearReaderOptions;
-use serde::de::DeserializeOwned;
+use prost::Message;
 
 use crate::scan::{scan_part, visit_parts, Buffers, MessageRef, Out, Stop};
 use crate::RecordError;
@@ -25,9 +25,9 @@ pub fn parts(first: &Path) -> Vec<PathBuf> {
     torqueloop_report::parts::readable_parts(first)
 }
 
-/// Decodes a message payload (JSON) into `T`.
-pub fn decode<T: DeserializeOwned>(payload: &[u8]) -> Result<T, RecordError> {
-    Ok(serde_json::from_slice(payload)?)
+/// Decodes a message payload (protobuf) into `T`.
+pub fn decode<T: Message + Default>(payload: &[u8]) -> Result<T, RecordError> {
+    Ok(T::decode(payload)?)
 }
 
 /// One message of a recording.
@@ -38,7 +38,7 @@ pub struct Recorded {
     pub sequence: u32,
     /// The log time (ns).
     pub log_time_ns: u64,
-    /// The JSON payload.
+    /// The protobuf payload.
     pub payload: Vec<u8>,
 }
 
@@ -54,7 +54,7 @@ impl Recorded {
     }
 
     /// The payload decoded into `T`.
-    pub fn decode<T: DeserializeOwned>(&self) -> Result<T, RecordError> {
+    pub fn decode<T: Message + Default>(&self) -> Result<T, RecordError> {
         decode(&self.payload)
     }
 }
@@ -161,11 +161,56 @@ fn checked_parts(first: &Path) -> (Vec<PathBuf>, Option<Damage>) {
     (kept, after)
 }
 
+/// Refuses a recording of another format than this build's ([`FORMAT`](crate::FORMAT)),
+/// told by the message encoding of its channels (the records outside the chunks of the first
+/// part, where this crate's writer puts them, and the summary's).
+pub fn check_format(first: &Path) -> Result<(), RecordError> {
+    struct Encodings(Option<(String, String)>);
+    impl Out for Encodings {
+        fn channel(&mut self, body: &[u8]) -> Result<(), Stop<()>> {
+            if self.0.is_none() {
+                if let Some((topic, encoding)) = crate::scan::channel_encoding(body) {
+                    if encoding != crate::MESSAGE_ENCODING {
+                        self.0 = Some((topic.to_owned(), encoding.to_owned()));
+                    }
+                }
+            }
+            Ok(())
+        }
+        fn records(&mut self, _: &mut Vec<u8>) -> Result<(), Stop<()>> {
+            Ok(())
+        }
+        fn message(&mut self, _: &[u8]) -> Result<(), Stop<()>> {
+            Ok(())
+        }
+        fn metadata(&mut self, _: &str, _: BTreeMap<String, String>) {}
+    }
+    let mut out = Encodings(None);
+    let _ = scan_part(first, &|_| false, false, &mut out, &mut Buffers::default());
+    match out.0 {
+        None => Ok(()),
+        Some((topic, encoding)) => {
+            let (found, what) = match encoding.as_str() {
+                "json" => (1, "JSON messages with JSON Schemas"),
+                _ => (0, "not a torqueloop encoding"),
+            };
+            Err(RecordError::Format {
+                path: first.display().to_string(),
+                topic,
+                encoding,
+                found,
+                what,
+            })
+        }
+    }
+}
+
 impl RecordingReader {
     /// A reader over the recording whose first file is `first` (and its rotated parts).
     pub fn open(first: impl AsRef<Path>) -> Result<Self, RecordError> {
         let first = first.as_ref();
         open_first(first)?;
+        check_format(first)?;
         let (parts, after) = checked_parts(first);
         Ok(Self {
             parts,

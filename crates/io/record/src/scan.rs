@@ -203,9 +203,7 @@ pub(crate) fn scan_part(
                     let b = pf.at(body, n as usize)?;
                     add_channel(&mut channels, b, wants)
                         .ok_or_else(|| damage::<E>("a malformed channel record"))?;
-                    if chunks {
-                        out.channel(b)?;
-                    }
+                    out.channel(b)?;
                 }
                 op::METADATA => {
                     let b = pf.at(body, n as usize)?;
@@ -418,6 +416,15 @@ where
         payload: &b[MESSAGE_HEADER..],
     };
     f(&m).map_err(Stop::Visitor)
+}
+
+/// The topic and message encoding of a channel record's body.
+pub(crate) fn channel_encoding(body: &[u8]) -> Option<(&str, &str)> {
+    let mut d = Dec::new(body);
+    d.u16()?;
+    d.u16()?;
+    let topic = d.str()?;
+    Some((topic, d.str()?))
 }
 
 pub(crate) fn add_channel(

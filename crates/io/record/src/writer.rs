@@ -7,7 +7,10 @@ use std::path::{Path, PathBuf};
 
 use crate::codec::{Compression, Compressor};
 use crate::format::{op, Enc, MAGIC, RECORD_PREFIX};
-use crate::msg::{Recordable, Route, EVENTS_TOPIC, SENSOR_TOPIC};
+use crate::msg::{
+    Recordable, Route, EVENTS_TOPIC, FILE_DESCRIPTOR_SET, MESSAGE_ENCODING, SCHEMA_ENCODING,
+    SENSOR_TOPIC,
+};
 use crate::reader::part_path;
 use crate::RecordError;
 use std::time::Instant;
@@ -200,11 +203,6 @@ struct Part {
     durable: u64,
     messages_durable: u64,
 }
-
-/// The schema encoding of every channel.
-const SCHEMA_ENCODING: &str = "jsonschema";
-/// The message encoding of every channel.
-const MESSAGE_ENCODING: &str = "json";
 
 impl Part {
     fn open(
@@ -401,7 +399,7 @@ impl Part {
         &mut self,
         topic: &str,
         schema_name: &'static str,
-        schema: &str,
+        schema: &[u8],
     ) -> Result<u16, RecordError> {
         let schema_id = match self.schemas.iter().find(|(n, _)| *n == schema_name) {
             Some(&(_, id)) => id,
@@ -415,7 +413,7 @@ impl Part {
                     .str(schema_name)
                     .str(SCHEMA_ENCODING)
                     .u32(schema.len() as u32)
-                    .bytes(schema.as_bytes());
+                    .bytes(schema);
                 e.end_record(at);
                 let r = self.sink.put(&self.scratch);
                 self.io(r)?;
@@ -825,7 +823,7 @@ impl McapWriter {
                 Key::Route(r) => r.topic(),
                 Key::Topic(t) => (*t).into(),
             };
-            let id = part.register(&topic, T::SCHEMA_NAME, T::schema())?;
+            let id = part.register(&topic, T::SCHEMA_NAME, FILE_DESCRIPTOR_SET)?;
             let chan = Chan { id, count: 0 };
             match key {
                 Key::Route(r) => part.routes.insert(r, chan),
@@ -851,10 +849,7 @@ impl McapWriter {
             .u32(sequence.unwrap_or(chan.count) as u32)
             .u64(log_time_ns)
             .u64(log_time_ns);
-        if let Err(err) = msg.write_json(&mut chunk.records) {
-            chunk.records.truncate(offset);
-            return Err(err.into());
-        }
+        msg.encode_raw(&mut chunk.records);
         Enc(&mut chunk.records).end_record(at);
         chan.count += 1;
 

@@ -10,48 +10,56 @@ use torqueloop_system_tests::python;
 
 /// Counts messages per topic with `mcap.reader.make_reader` (summary and chunk indexes: the
 /// seeking path) and again with the stream reader (the linear path), decodes each payload with
-/// `json.loads`, and prints the counts and the bits of the first sample's q[0].
+/// PyPI `mcap-protobuf-support` from the schema in the file alone, and prints the counts, the
+/// decoded messages' type names and the bits of the first sample's q[0].
 const SCRIPT: &str = r#"
 import json, struct, sys
 from collections import Counter
 from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
-from mcap.records import Channel, Message
+from mcap.records import Channel, Message, Schema
+from mcap_protobuf.decoder import DecoderFactory
 
 counts = Counter()
 encodings = set()
+types = {}
 q0 = None
 with open(sys.argv[1], "rb") as f:
-    for schema, channel, message in make_reader(f).iter_messages():
+    reader = make_reader(f, decoder_factories=[DecoderFactory()])
+    for schema, channel, message, decoded in reader.iter_decoded_messages():
         encodings.add((schema.encoding, channel.message_encoding))
-        body = json.loads(message.data)
+        types[channel.topic] = decoded.DESCRIPTOR.full_name
         counts[channel.topic] += 1
         if channel.topic == "/sensor" and q0 is None:
-            q0 = struct.unpack("<Q", struct.pack("<d", body["q"][0]))[0]
+            q0 = struct.unpack("<Q", struct.pack("<d", decoded.q[0]))[0]
 
 streamed = Counter()
-topics = {}
+schemas, channels, decoders = {}, {}, {}
+factory = DecoderFactory()
 with open(sys.argv[1], "rb") as f:
     for record in StreamReader(f).records:
-        if isinstance(record, Channel):
-            topics[record.id] = record.topic
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+            decoders[record.id] = factory.decoder_for(record.message_encoding, schemas[record.schema_id])
         elif isinstance(record, Message):
-            json.loads(record.data)
-            streamed[topics[record.channel_id]] += 1
+            decoders[record.channel_id](record.data)
+            streamed[channels[record.channel_id].topic] += 1
 
-print(json.dumps({"counts": counts, "streamed": streamed, "q0_bits": q0,
+print(json.dumps({"counts": counts, "streamed": streamed, "q0_bits": q0, "types": types,
                   "encodings": sorted(map(list, encodings))}))
 "#;
 
 #[test]
 fn python_mcap_reads_the_recording() {
     let probe = python()
-        .args(["-c", "import mcap, zstandard, lz4"])
+        .args(["-c", "import mcap, mcap_protobuf, zstandard, lz4"])
         .output()
         .expect("the tests' Python starts");
     assert!(
         probe.status.success(),
-        "the tests' Python cannot import mcap/zstandard/lz4 ({}): tests/python-env.sh installs tests/requirements.txt",
+        "the tests' Python cannot import mcap/mcap_protobuf/zstandard/lz4 ({}): tests/python-env.sh installs tests/requirements.txt",
         String::from_utf8_lossy(&probe.stderr).trim()
     );
     for compression in [Compression::Lz4, Compression::Zstd, Compression::None] {
@@ -118,5 +126,17 @@ fn python_reads(compression: Compression) {
         assert_eq!(got, expected, "{key}, {compression:?}");
     }
     assert_eq!(v["q0_bits"], (0.1f64 + 0.2).to_bits());
-    assert_eq!(v["encodings"], serde_json::json!([["jsonschema", "json"]]));
+    assert_eq!(
+        v["encodings"],
+        serde_json::json!([["protobuf", "protobuf"]])
+    );
+    for (topic, name) in [
+        ("/sensor", "torqueloop.SensorMsg"),
+        ("/source/1/command", "torqueloop.CommandMsg"),
+        ("/controller/1/status", "torqueloop.StatusMsg"),
+        ("/cycle", "torqueloop.CycleMsg"),
+        ("/events", "torqueloop.EventMsg"),
+    ] {
+        assert_eq!(v["types"][topic], name, "{compression:?}");
+    }
 }

@@ -8,7 +8,7 @@ use common::*;
 use hdrhistogram::Histogram;
 use mcap::records::{op, Record};
 use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
-use serde_json::Value;
+use prost::Message as _;
 use torqueloop_proto::{notice_kind, put_text, SwapNotice, NOTICE_MESSAGE};
 use torqueloop_record::*;
 use torqueloop_report::Stage;
@@ -52,15 +52,15 @@ fn every_message_type_round_trips_bit_exact() {
     w.metadata(CONFIG_METADATA, config_metadata()).unwrap();
 
     let mut s = SensorMsg::new(&sample(7), PERIOD_S);
-    s.q = [0.1 + 0.2, 1e-300];
-    s.dq = [-0.0, f64::MIN_POSITIVE / 4.0]; // a subnormal too
+    s.q = vec![0.1 + 0.2, 1e-300];
+    s.dq = vec![-0.0, f64::MIN_POSITIVE / 4.0]; // a subnormal too
     let mut c = CommandMsg::new(&command(7, 3), true);
-    c.u = [-0.0, 1e300];
+    c.u = vec![-0.0, 1e300];
     let st = StatusMsg::from(&status(7, 3));
     let mut stages = CycleStages::new(PERIOD_S);
     let _ = stages.message(&cycle(6));
     let mut cy = stages.message(&cycle(7));
-    cy.tau = [0.1 + 0.2, -1e-300];
+    cy.tau = vec![0.1 + 0.2, -1e-300];
     let ev = EventMsg::from(&notice(notice_kind::HANDOVER, true));
     let mut h = Histogram::<u64>::new(3).unwrap();
     for v in [1000, 2000, 3000, 50_000] {
@@ -152,10 +152,10 @@ fn every_message_type_round_trips_bit_exact() {
 
     let s2: SensorMsg = all[0].decode().unwrap();
     assert_eq!(s2, s);
-    let fast = SensorMsg::from_json(&all[0].payload).unwrap();
-    assert_eq!(bits(&fast.q), bits(&s.q));
-    assert_eq!(bits(&fast.dq), bits(&s.dq));
-    assert_eq!(fast, s);
+    let sample = SensorMsg::decode_sample(&all[0].payload).unwrap();
+    assert_eq!(bits(&sample.q), bits(&s.q));
+    assert_eq!(bits(&sample.dq), bits(&s.dq));
+    assert_eq!(sample.seq, 7);
     assert_eq!(bits(&s2.q), bits(&s.q));
     assert_eq!(bits(&s2.dq), bits(&s.dq));
     assert_eq!(s2.q[0], 0.30000000000000004);
@@ -170,8 +170,8 @@ fn every_message_type_round_trips_bit_exact() {
     let st2: StatusMsg = all[2].decode().unwrap();
     assert_eq!(st2, st);
     assert_eq!(
-        StatusStep::from_json(&all[2].payload).unwrap(),
-        StatusStep::from(&st)
+        StatusStep::decode(&all[2].payload).unwrap(),
+        StatusStep::of(&st).unwrap()
     );
     assert_eq!(st2.gap, 1);
     assert_eq!(st2.variant_name, "spdhc");
@@ -179,12 +179,23 @@ fn every_message_type_round_trips_bit_exact() {
     assert_eq!(cy2, cy);
     assert_eq!(bits(&cy2.tau), bits(&cy.tau));
     assert_eq!(
-        cy2.latency_ns.get(Stage::Period),
+        cy2.stage(Stage::Period),
         Some(cycle(7).actual_tick_ns - cycle(6).actual_tick_ns)
     );
-    assert_eq!(cy2.latency_ns.get(Stage::RoundTrip), Some(17_000));
+    assert_eq!(cy2.stage(Stage::RoundTrip), Some(17_000));
     let ev2: EventMsg = all[4].decode().unwrap();
-    assert_eq!(ev2, ev);
+    // NaN ≠ NaN: the bump (NaN: the old source had not answered) compares by its bits.
+    assert_eq!(bits(&ev2.bump), bits(&ev.bump));
+    assert_eq!(
+        EventMsg {
+            bump: Vec::new(),
+            ..ev2.clone()
+        },
+        EventMsg {
+            bump: Vec::new(),
+            ..ev.clone()
+        }
+    );
     assert_eq!(ev2.kind, "handover");
     assert_eq!(ev2.effective_seq, Some(401));
     let lat2: LatencyMsg = all[5].decode().unwrap();
@@ -198,22 +209,16 @@ fn every_message_type_round_trips_bit_exact() {
 }
 
 #[test]
-fn non_finite_floats_become_null_and_read_back_as_nan() {
+fn non_finite_floats_read_back_bit_for_bit_and_absent_values_stay_absent() {
     let ev = EventMsg::from(&SwapNotice::default()); // bump NaN: unknown
-    assert_eq!(ev.bump, [None, None]);
+    assert!(ev.bump.iter().all(|b| b.is_nan()), "{:?}", ev.bump);
     assert_eq!(ev.effective_seq, None, "refused: no effective seq");
-    let json: Value = serde_json::to_value(&ev).unwrap();
-    assert_eq!(json["bump"], serde_json::json!([null, null]));
-    assert_eq!(json["effective_seq"], Value::Null);
 
     let mut cy = CycleMsg::new(&cycle(3), None, PERIOD_S);
-    cy.q = [f64::NAN, f64::INFINITY];
+    cy.q = vec![f64::NAN, f64::INFINITY];
     cy.t = f64::NEG_INFINITY;
-    let text = serde_json::to_string(&cy).unwrap();
-    assert!(text.contains("\"q\":[null,null]"), "{text}");
-    assert!(text.contains("\"t\":null"), "{text}");
     // Period needs the previous record: none here.
-    assert!(text.contains("\"period\":null"), "{text}");
+    assert_eq!(cy.stage(Stage::Period), None);
 
     let dir = TempDir::new("nan");
     let path = dir.join("nan.mcap");
@@ -224,71 +229,117 @@ fn non_finite_floats_become_null_and_read_back_as_nan() {
     let (all, truncated) = read_all(&path);
     assert!(!truncated);
     let ev2: EventMsg = all[0].decode().unwrap();
-    assert_eq!(ev2.bump, [None, None]);
+    assert_eq!(bits(&ev2.bump), bits(&ev.bump));
+    assert_eq!(ev2.effective_seq, None);
     let cy2: CycleMsg = all[1].decode().unwrap();
-    assert!(cy2.q.iter().all(|x| x.is_nan()) && cy2.t.is_nan());
-    assert_eq!(cy2.latency_ns.get(Stage::Period), None);
+    assert_eq!(bits(&cy2.q), bits(&cy.q));
+    assert_eq!(cy2.t, f64::NEG_INFINITY);
+    assert_eq!(cy2.stage(Stage::Period), None);
+    assert_eq!(cy2.stage(Stage::RoundTrip), cy.stage(Stage::RoundTrip));
 }
 
-/// The schema of `T` lists exactly the fields `sample` serializes, each with one plain type.
-fn check_schema<T: Recordable>(sample: &T) {
-    let schema: Value = serde_json::from_str(T::schema()).unwrap();
-    assert_eq!(schema["title"], T::SCHEMA_NAME);
-    let props = schema["properties"].as_object().unwrap();
-    let value = serde_json::to_value(sample).unwrap();
-    let fields: BTreeSet<&String> = value.as_object().unwrap().keys().collect();
-    let declared: BTreeSet<&String> = props.keys().collect();
-    assert_eq!(fields, declared, "{}", T::SCHEMA_NAME);
-    let required: BTreeSet<&str> = schema["required"]
-        .as_array()
-        .unwrap()
+/// The descriptor of message `name` in the recording's FileDescriptorSet.
+fn descriptor(name: &str) -> prost_types::DescriptorProto {
+    use prost::Message as _;
+    let set = prost_types::FileDescriptorSet::decode(FILE_DESCRIPTOR_SET).unwrap();
+    let short = name.strip_prefix("torqueloop.").unwrap();
+    set.file[0]
+        .message_type
         .iter()
-        .map(|v| v.as_str().unwrap())
-        .collect();
-    assert_eq!(required.len(), declared.len());
-    for (name, p) in props {
-        // Foxglove's JSON Schema reader wants one type name per field.
-        assert!(p["type"].is_string(), "{} {name}", T::SCHEMA_NAME);
-        if p["type"] == "array" {
-            assert_eq!(
-                value[name.as_str()].as_array().unwrap().len() as u64,
-                p["maxItems"]
-            );
-        }
-    }
+        .find(|m| m.name() == short)
+        .unwrap_or_else(|| panic!("{name} is in the descriptor set"))
+        .clone()
 }
 
 #[test]
-fn schemas_name_the_fields_the_messages_have() {
-    check_schema(&SensorMsg::new(&sample(1), PERIOD_S));
-    check_schema(&CommandMsg::new(&command(1, 1), false));
-    check_schema(&StatusMsg::from(&status(1, 1)));
-    let cy = CycleMsg::new(&cycle(1), None, PERIOD_S);
-    check_schema(&cy);
-    check_schema(&EventMsg::from(&notice(notice_kind::SWAP, true)));
-    check_schema(&LatencyMsg::from_histogram(
-        Stage::Compute,
-        0,
-        &Histogram::new(3).unwrap(),
-    ));
+fn every_channel_carries_the_descriptor_set_and_names_its_message() {
+    let dir = TempDir::new("schemas");
+    let path = dir.join("run.mcap");
+    let mut w = McapWriter::create(&path, RecordOptions::default()).unwrap();
+    w.record(1, &SensorMsg::new(&sample(1), PERIOD_S)).unwrap();
+    w.record(1, &CommandMsg::new(&command(1, 1), false))
+        .unwrap();
+    w.record(1, &StatusMsg::from(&status(1, 1))).unwrap();
+    w.record(1, &CycleMsg::new(&cycle(1), None, PERIOD_S))
+        .unwrap();
+    w.record(1, &EventMsg::from(&notice(notice_kind::SWAP, true)))
+        .unwrap();
+    let empty = Histogram::new(3).unwrap();
+    w.record(1, &LatencyMsg::from_histogram(Stage::Compute, 0, &empty))
+        .unwrap();
+    w.finish().unwrap();
 
-    let schema: Value = serde_json::from_str(CycleMsg::schema()).unwrap();
-    let stages: BTreeSet<&str> = schema["properties"]["latency_ns"]["properties"]
-        .as_object()
-        .unwrap()
-        .keys()
-        .map(String::as_str)
+    let bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+    assert_eq!(summary.channels.len(), 6);
+    for channel in summary.channels.values() {
+        assert_eq!(channel.message_encoding, "protobuf", "{}", channel.topic);
+        let schema = channel.schema.as_ref().expect("a schema");
+        assert_eq!(schema.encoding, "protobuf");
+        assert_eq!(&*schema.data, FILE_DESCRIPTOR_SET, "{}", channel.topic);
+        // The name is the message's full protobuf name, and the set holds it.
+        let _ = descriptor(&schema.name);
+    }
+
+    // The stages of a cycle are the report's stages, by name.
+    let stages: BTreeSet<String> = descriptor("torqueloop.StageLatencies")
+        .field
+        .iter()
+        .map(|f| f.name().to_owned())
         .collect();
-    let names: BTreeSet<&str> = Stage::ALL.iter().map(|s| s.name()).collect();
+    let names: BTreeSet<String> = Stage::ALL.iter().map(|s| s.name().to_owned()).collect();
     assert_eq!(stages, names);
-    let value = serde_json::to_value(&cy).unwrap();
-    let sent: BTreeSet<&str> = value["latency_ns"]
-        .as_object()
-        .unwrap()
-        .keys()
-        .map(String::as_str)
-        .collect();
-    assert_eq!(sent, names);
+    // A recorded array has the arm's length.
+    let m = SensorMsg::new(&sample(1), PERIOD_S);
+    assert_eq!((m.q.len(), m.dq.len()), (2, 2));
+}
+
+#[test]
+fn a_recording_of_the_json_format_is_refused_naming_both_formats() {
+    let dir = TempDir::new("format1");
+    let path = dir.join("old.mcap");
+    // As this crate wrote format 1: its channel records outside the chunks.
+    let mut w = mcap::WriteOptions::new()
+        .library("torqueloop-record/0.1.0 (channels outside chunks)")
+        .use_chunks(false)
+        .create(std::io::BufWriter::new(
+            std::fs::File::create(&path).unwrap(),
+        ))
+        .unwrap();
+    let schema = w
+        .add_schema("torqueloop.SensorMsg", "jsonschema", b"{}")
+        .unwrap();
+    let channel = w
+        .add_channel(schema, SENSOR_TOPIC, "json", &BTreeMap::new())
+        .unwrap();
+    w.write_to_known_channel(
+        &mcap::records::MessageHeader {
+            channel_id: channel,
+            sequence: 0,
+            log_time: 1,
+            publish_time: 1,
+        },
+        br#"{"seq":0}"#,
+    )
+    .unwrap();
+    w.finish().unwrap();
+    drop(w);
+
+    let e = match RecordingReader::open(&path) {
+        Err(e) => e.to_string(),
+        Ok(_) => panic!("a JSON recording was opened"),
+    };
+    assert!(
+        e.contains("old.mcap")
+            && e.contains("\"/sensor\"")
+            && e.contains("format 1 (JSON messages")
+            && e.contains("this build reads format 2 (protobuf"),
+        "{e}"
+    );
+    assert!(matches!(
+        check_format(&path),
+        Err(RecordError::Format { found: 1, .. })
+    ));
 }
 
 #[test]
@@ -378,8 +429,8 @@ fn rotation_by_bytes_gives_parts_that_each_open_alone() {
         );
         for m in mcap::MessageStream::new(&bytes).unwrap() {
             let m = m.unwrap();
-            assert_eq!(m.channel.message_encoding, "json");
-            assert_eq!(m.channel.schema.as_ref().unwrap().encoding, "jsonschema");
+            assert_eq!(m.channel.message_encoding, "protobuf");
+            assert_eq!(m.channel.schema.as_ref().unwrap().encoding, "protobuf");
         }
         total += count;
         let meta = metadata(f).unwrap();
@@ -577,9 +628,11 @@ fn chunk_compressions(bytes: &[u8]) -> Vec<String> {
 fn chunks_are_compressed_as_asked_zstd_by_default() {
     let dir = TempDir::new("compression");
     assert_eq!(RecordOptions::default().compression, Compression::Zstd);
-    for (compression, name, ratio) in [
-        (Compression::Lz4, "lz4", 2),
-        (Compression::Zstd, "zstd", 3),
+    // The file's size as a percentage of the messages' bytes, at most (the cycle records'
+    // doubles compress less than text did; their low bits are noise).
+    for (compression, name, percent) in [
+        (Compression::Lz4, "lz4", 80),
+        (Compression::Zstd, "zstd", 60),
         (Compression::None, "", 0),
     ] {
         let path = dir.join(&format!("{}.mcap", compression.name()));
@@ -589,11 +642,11 @@ fn chunks_are_compressed_as_asked_zstd_by_default() {
         };
         let mut w = McapWriter::create(&path, options).unwrap();
         let mut stages = CycleStages::new(PERIOD_S);
-        let mut json = 0usize;
+        let mut encoded = 0usize;
         let mut written = Vec::new();
         for seq in 0..4000u64 {
             let m = stages.message(&cycle(seq));
-            json += serde_json::to_vec(&m).unwrap().len();
+            encoded += m.encoded_len();
             w.record(seq * PERIOD_NS, &m).unwrap();
             written.push(m);
             if seq % 400 == 399 {
@@ -602,13 +655,16 @@ fn chunks_are_compressed_as_asked_zstd_by_default() {
         }
         w.finish().unwrap();
         let file = std::fs::metadata(&path).unwrap().len() as usize;
-        eprintln!("{name:?}: {json} bytes of JSON in a {file}-byte file");
+        eprintln!("{name:?}: {encoded} bytes of protobuf in a {file}-byte file");
         assert!(
-            file * ratio < json,
-            "{name:?}: file {file} bytes for {json} bytes of JSON"
+            percent == 0 || file * 100 < encoded * percent,
+            "{name:?}: file {file} bytes for {encoded} bytes of protobuf"
         );
-        if ratio == 0 {
-            assert!(file > json, "uncompressed: {file} bytes for {json} of JSON");
+        if percent == 0 {
+            assert!(
+                file > encoded,
+                "uncompressed: {file} bytes for {encoded} of protobuf"
+            );
         }
         let bytes = std::fs::read(&path).unwrap();
         let compressions = chunk_compressions(&bytes);
@@ -859,10 +915,13 @@ fn the_visitor_reads_files_of_the_mcap_crates_writer() {
                        name: &str,
                        seq: u64,
                        t: u64,
-                       json: Vec<u8>| {
+                       payload: Vec<u8>| {
             let id = *ids.entry(topic.to_owned()).or_insert_with(|| {
-                let s = w.add_schema(name, "jsonschema", b"{}").unwrap();
-                w.add_channel(s, topic, "json", &BTreeMap::new()).unwrap()
+                let s = w
+                    .add_schema(name, SCHEMA_ENCODING, FILE_DESCRIPTOR_SET)
+                    .unwrap();
+                w.add_channel(s, topic, MESSAGE_ENCODING, &BTreeMap::new())
+                    .unwrap()
             });
             let header = mcap::records::MessageHeader {
                 channel_id: id,
@@ -870,16 +929,16 @@ fn the_visitor_reads_files_of_the_mcap_crates_writer() {
                 log_time: t,
                 publish_time: t,
             };
-            w.write_to_known_channel(&header, &json).unwrap();
+            w.write_to_known_channel(&header, &payload).unwrap();
         };
         let mut stages = CycleStages::new(PERIOD_S);
         for seq in 0..200u64 {
             let t = seq * PERIOD_NS;
-            let s = serde_json::to_vec(&SensorMsg::new(&sample(seq), PERIOD_S)).unwrap();
+            let s = SensorMsg::new(&sample(seq), PERIOD_S).encode_to_vec();
             put(&mut w, SENSOR_TOPIC, "torqueloop.SensorMsg", seq, t, s);
-            let c = serde_json::to_vec(&stages.message(&cycle(seq))).unwrap();
+            let c = stages.message(&cycle(seq)).encode_to_vec();
             put(&mut w, CYCLE_TOPIC, "torqueloop.CycleMsg", seq, t, c);
-            let st = serde_json::to_vec(&StatusMsg::from(&status(seq, 1))).unwrap();
+            let st = StatusMsg::from(&status(seq, 1)).encode_to_vec();
             put(
                 &mut w,
                 "/controller/1/status",
@@ -889,8 +948,7 @@ fn the_visitor_reads_files_of_the_mcap_crates_writer() {
                 st,
             );
             if seq == 120 {
-                let e =
-                    serde_json::to_vec(&EventMsg::from(&notice(notice_kind::SWAP, true))).unwrap();
+                let e = EventMsg::from(&notice(notice_kind::SWAP, true)).encode_to_vec();
                 put(&mut w, EVENTS_TOPIC, "torqueloop.EventMsg", 0, t, e);
             }
             if seq % 50 == 49 {

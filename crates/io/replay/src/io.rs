@@ -1,66 +1,15 @@
 //! Reading a recording into a [`Replayer`], and writing the replay as an MCAP file of its own.
 
 use crate::{recorded_config, ReplayError, ReplayOptions, ReplayReport, Replayer};
-use serde::Serialize;
 use std::path::Path;
-use std::sync::OnceLock;
 use std::time::Instant;
 use torqueloop_config::Timing;
 use torqueloop_record::{
-    build_identity, decode, metadata, status_topic, EventMsg, McapWriter, RecordError,
-    RecordOptions, Recordable, RecordingReader, Route, SensorMsg, StatusStep, BUILD_METADATA,
-    CONFIG_METADATA, CONFIG_TOML_KEY, EVENTS_TOPIC, SENSOR_TOPIC,
+    build_identity, decode, metadata, status_topic, EventMsg, McapWriter, RecordOptions,
+    RecordingReader, SensorMsg, StatusStep, BUILD_METADATA, CONFIG_METADATA, CONFIG_TOML_KEY,
+    EVENTS_TOPIC, SENSOR_TOPIC,
 };
-
-/// The topic of a replay's commands.
-pub const REPLAY_TOPIC: &str = "/replay/command";
-
-/// One replayed command beside the recorded one. Topic [`REPLAY_TOPIC`].
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ReplayMsg {
-    /// The sample it answers.
-    pub seq: u64,
-    /// k · Ts (s).
-    pub t: f64,
-    /// u the replayed law computed (N·m).
-    pub u: [f64; 2],
-    /// u as recorded (N·m), where the recording has it.
-    pub recorded_u: Option<[f64; 2]>,
-    /// u − recorded u (N·m).
-    pub du: Option<[f64; 2]>,
-}
-
-impl Recordable for ReplayMsg {
-    const SCHEMA_NAME: &'static str = "torqueloop.ReplayMsg";
-
-    fn schema() -> &'static str {
-        static SCHEMA: OnceLock<String> = OnceLock::new();
-        SCHEMA.get_or_init(|| {
-            let pair = serde_json::json!({"type": "array", "items": {"type": "number"}});
-            serde_json::json!({
-                "title": "torqueloop.ReplayMsg",
-                "description": "A command a replayed law computed on a recorded sample, beside the recorded one (null where the recording has none).",
-                "type": "object",
-                "properties": {
-                    "seq": {"type": "integer"},
-                    "t": {"type": "number", "description": "k · Ts (s)"},
-                    "u": pair,
-                    "recorded_u": pair,
-                    "du": pair,
-                }
-            })
-            .to_string()
-        })
-    }
-
-    fn route(&self) -> Route {
-        Route::Fixed(REPLAY_TOPIC)
-    }
-
-    fn sequence(&self) -> Option<u64> {
-        Some(self.seq)
-    }
-}
+pub use torqueloop_record::{ReplayMsg, REPLAY_TOPIC};
 
 /// Refuses an output path that is, or would rotate over, a file of the recording at `input`:
 /// the same file (by device and inode, so a symlink or `..` path is caught too), a part of the
@@ -167,9 +116,9 @@ impl ReplayWriter {
         let msg = ReplayMsg {
             seq,
             t: seq as f64 * self.period_s,
-            u,
-            recorded_u: recorded,
-            du: recorded.map(|r| [u[0] - r[0], u[1] - r[1]]),
+            u: u.to_vec(),
+            recorded_u: recorded.map_or_else(Vec::new, |r| r.to_vec()),
+            du: recorded.map_or_else(Vec::new, |r| u.iter().zip(r).map(|(a, b)| a - b).collect()),
         };
         // The recorder's own log time for this seq (crates/processes/plant/src/recording.rs).
         let log_time = self
@@ -279,12 +228,11 @@ pub fn replay_file(path: &Path, options: &ReplayOptions) -> Result<ReplayReport,
         |topic| topic == SENSOR_TOPIC || topic == status,
         |m| {
             if m.topic == SENSOR_TOPIC {
-                let s = SensorMsg::sample_from_json(m.payload)
-                    .map_err(|e| malformed(path, m.topic, RecordError::from(e)))?;
+                let s =
+                    SensorMsg::decode_sample(m.payload).map_err(|e| malformed(path, m.topic, e))?;
                 replayer.take_sample(s)
             } else {
-                let s = StatusStep::from_json(m.payload)
-                    .map_err(|e| malformed(path, m.topic, RecordError::from(e)))?;
+                let s = StatusStep::decode(m.payload).map_err(|e| malformed(path, m.topic, e))?;
                 replayer.status_step(s)
             }
         },

@@ -233,7 +233,10 @@ pub struct Replayer {
 pub fn swaps_of(events: &[EventMsg], source: u32) -> Result<Vec<RecordedSwap>, ReplayError> {
     let mut out = Vec::new();
     for e in events {
-        if e.kind != "swap" || !e.accepted || e.to_source != source {
+        if e.notice_kind() != Some(torqueloop_proto::NoticeKind::Swap)
+            || !e.accepted
+            || e.to_source != source
+        {
             continue;
         }
         let Some(effective_seq) = e.effective_seq else {
@@ -360,10 +363,10 @@ impl Replayer {
 
     /// Takes one sample.
     pub fn sample(&mut self, s: &SensorMsg) -> Result<(), ReplayError> {
-        self.take_sample(s.sample())
+        self.take_sample(s.sample()?)
     }
 
-    /// Takes one sample, as [`SensorMsg::sample_from_json`] decodes it.
+    /// Takes one sample, as [`SensorMsg::decode_sample`] decodes it.
     pub fn take_sample(&mut self, s: SensorSample) -> Result<(), ReplayError> {
         self.report.samples += 1;
         if self.last_sample.is_some_and(|last| s.seq <= last) {
@@ -383,11 +386,11 @@ impl Replayer {
 
     /// Takes one status of the replayed source.
     pub fn status(&mut self, s: StatusMsg) -> Result<(), ReplayError> {
-        self.status_step(StatusStep::from(&s))
+        self.status_step(StatusStep::of(&s)?)
     }
 
     /// Takes one status of the replayed source, only the fields a replay steps with
-    /// ([`StatusStep::from_json`] decodes just those).
+    /// ([`StatusStep::decode`] decodes a payload into those).
     pub fn status_step(&mut self, s: StatusStep) -> Result<(), ReplayError> {
         if s.source_id != self.source {
             return Ok(());

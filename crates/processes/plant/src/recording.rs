@@ -128,7 +128,7 @@ impl Recording {
         }
         let msg = self.stages.message(&row.record);
         for (i, stage) in Stage::ALL.iter().enumerate() {
-            if let Some(v) = msg.latency_ns.get(*stage) {
+            if let Some(v) = msg.stage(*stage) {
                 record(&mut self.interval[i], v);
             }
         }

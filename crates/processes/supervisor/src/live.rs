@@ -1,5 +1,5 @@
 //! The live view: the supervisor's feeds served over the Foxglove WebSocket protocol
-//! ([`torqueloop_live`]), with the recording's channels and messages ([`torqueloop_record`]),
+//! ([`torqueloop_live`]), with the recording's channels and protobuf messages ([`torqueloop_record`]),
 //! so Foxglove's Plot panel shows the same fields live as it does in a recording.
 //!
 //! `/cycle` and `/controller/<id>/status` are decimated to `live.rate_hz` messages a second
@@ -10,11 +10,11 @@
 use std::net::SocketAddr;
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use torqueloop_config::Config;
-use torqueloop_live::{ChannelId, ChannelSpec, LiveOptions, LiveServer};
+use torqueloop_live::{ChannelId, ChannelSpec, LiveOptions, LiveServer, Schema};
 use torqueloop_proto::{ControllerStatus, CycleRecord, SwapNotice};
 use torqueloop_record::{
     status_topic, CycleMsg, EventMsg, LatencyMsg, Recordable, StatusMsg, CYCLE_TOPIC, EVENTS_TOPIC,
-    LATENCY_TOPIC,
+    FILE_DESCRIPTOR_SET, LATENCY_TOPIC,
 };
 use torqueloop_report::Stage;
 
@@ -22,7 +22,7 @@ fn spec<T: Recordable>(topic: &str) -> ChannelSpec {
     ChannelSpec {
         topic: topic.to_owned(),
         schema_name: T::SCHEMA_NAME.to_owned(),
-        schema: T::schema().to_owned(),
+        schema: Schema::Protobuf(FILE_DESCRIPTOR_SET.to_vec()),
     }
 }
 
@@ -94,11 +94,10 @@ impl LiveView {
         self.server.local_addr()
     }
 
-    fn send<T: serde::Serialize>(&mut self, channel: ChannelId, msg: &T) {
+    fn send<T: Recordable>(&mut self, channel: ChannelId, msg: &T) {
         self.scratch.clear();
-        if serde_json::to_writer(&mut self.scratch, msg).is_ok() {
-            self.server.publish(channel, now_ns(), &self.scratch);
-        }
+        msg.encode_raw(&mut self.scratch);
+        self.server.publish(channel, now_ns(), &self.scratch);
     }
 
     fn due(last: &mut Option<Instant>, every: Duration) -> bool {

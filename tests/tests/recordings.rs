@@ -519,7 +519,7 @@ fn the_live_view_serves_cycle_records_and_latency_to_a_foxglove_websocket_client
         "{got}"
     );
     assert!(
-        got["first_cycle"]["q"].as_array().unwrap().len() == 2,
+        got["first_cycle"]["error"].as_array().unwrap().len() == 2,
         "{got}"
     );
     assert!(got["latency_stages"]

@@ -175,19 +175,36 @@ fn joints<const N: usize>(
     })
 }
 
+/// `v` made a copy of `x`, in the capacity it has (no allocation once it has held as many).
+fn put(v: &mut Vec<f64>, x: &[f64]) {
+    v.clear();
+    v.extend_from_slice(x);
+}
+
+/// `s` made `x`, in the capacity it has.
+fn put_str(s: &mut String, x: &str) {
+    s.clear();
+    s.push_str(x);
+}
+
 impl SensorMsg {
-    /// The message of sample `s`, at loop time k · `period_s`.
-    pub fn new(s: &SensorSample, period_s: f64) -> Self {
-        Self {
-            seq: s.seq,
-            t: s.seq as f64 * period_s,
-            sample_time_ns: s.sample_time_ns,
-            publish_ns: s.publish_ns,
-            q: s.q.to_vec(),
-            dq: s.dq.to_vec(),
-            active_source: s.active_source,
-            status: s.status,
-        }
+    /// The message of sample `s`.
+    pub fn new(s: &SensorSample) -> Self {
+        let mut m = Self::default();
+        m.set(s);
+        m
+    }
+
+    /// This message made that of sample `s`, reusing its arrays (the recorder's way: no
+    /// allocation per cycle).
+    pub fn set(&mut self, s: &SensorSample) {
+        self.seq = s.seq;
+        self.sample_time_ns = s.sample_time_ns;
+        self.publish_ns = s.publish_ns;
+        put(&mut self.q, &s.q);
+        put(&mut self.dq, &s.dq);
+        self.active_source = s.active_source;
+        self.status = s.status;
     }
 
     /// The sample as the plant published it (this build's layout version).
@@ -207,41 +224,60 @@ impl SensorMsg {
 
     /// Decodes a `/sensor` payload straight into the sample.
     pub fn decode_sample(payload: &[u8]) -> Result<SensorSample, RecordError> {
-        Self::decode(payload)?.sample()
+        Self::default().read_sample(payload)
+    }
+
+    /// Decodes a `/sensor` payload into this message, reusing its arrays, and gives the sample
+    /// (a replay's way: no allocation per step).
+    pub fn read_sample(&mut self, payload: &[u8]) -> Result<SensorSample, RecordError> {
+        self.clear();
+        self.merge(payload)?;
+        self.sample()
     }
 }
 
 impl CommandMsg {
     /// The message of command `c`; `applied` when the plant applied it on its cycle.
     pub fn new(c: &TorqueCommand, applied: bool) -> Self {
-        Self {
-            seq: c.seq,
-            source_id: c.source_id,
-            variant: c.variant,
-            variant_name: variant_name(c.variant).to_owned(),
-            flags: c.flags,
-            u: c.u.to_vec(),
-            theta_hat: c.theta_hat.to_vec(),
-            receive_ns: c.receive_ns,
-            send_ns: c.send_ns,
-            applied,
-        }
+        let mut m = Self::default();
+        m.set(c, applied);
+        m
+    }
+
+    /// This message made that of command `c`, reusing its arrays.
+    pub fn set(&mut self, c: &TorqueCommand, applied: bool) {
+        self.seq = c.seq;
+        self.source_id = c.source_id;
+        self.variant = c.variant;
+        put_str(&mut self.variant_name, variant_name(c.variant));
+        self.flags = c.flags;
+        put(&mut self.u, &c.u);
+        self.receive_ns = c.receive_ns;
+        self.send_ns = c.send_ns;
+        self.applied = applied;
     }
 }
 
 impl From<&ControllerStatus> for StatusMsg {
     fn from(s: &ControllerStatus) -> Self {
-        Self {
-            seq: s.seq,
-            variant: s.variant,
-            variant_name: variant_name(s.variant).to_owned(),
-            source_id: s.source_id,
-            compute_ns: s.compute_ns,
-            error: s.error.to_vec(),
-            u: s.u.to_vec(),
-            theta_hat: s.theta_hat.to_vec(),
-            gap: s.gap,
-        }
+        let mut m = Self::default();
+        m.set(s);
+        m
+    }
+}
+
+impl StatusMsg {
+    /// This message made that of status `s`, reusing its arrays.
+    pub fn set(&mut self, s: &ControllerStatus) {
+        self.seq = s.seq;
+        self.variant = s.variant;
+        put_str(&mut self.variant_name, variant_name(s.variant));
+        self.source_id = s.source_id;
+        self.compute_ns = s.compute_ns;
+        put(&mut self.error, &s.error);
+        put(&mut self.u, &s.u);
+        put(&mut self.theta_hat, &s.theta_hat);
+        self.gap = s.gap;
     }
 }
 
@@ -274,7 +310,15 @@ impl StatusStep {
 
     /// Decodes a status payload straight into its step.
     pub fn decode(payload: &[u8]) -> Result<Self, RecordError> {
-        Self::of(&StatusMsg::decode(payload)?)
+        Self::read(&mut StatusMsg::default(), payload)
+    }
+
+    /// Decodes a status payload into `scratch`, reusing its arrays, and gives its step (a
+    /// replay's way: no allocation per step).
+    pub fn read(scratch: &mut StatusMsg, payload: &[u8]) -> Result<Self, RecordError> {
+        scratch.clear();
+        scratch.merge(payload)?;
+        Self::of(scratch)
     }
 }
 
@@ -306,25 +350,28 @@ impl StageLatencies {
 
 impl CycleMsg {
     /// The message of cycle `r` (`previous`: the cycle before it, for the period stage).
-    pub fn new(r: &CycleRecord, previous: Option<&CycleRecord>, period_s: f64) -> Self {
-        Self {
-            seq: r.seq,
-            t: r.seq as f64 * period_s,
-            flags: r.flags,
-            active_source: r.active_source,
-            variant: r.variant,
-            variant_name: variant_name(r.variant).to_owned(),
-            rejected: r.rejected,
-            rejected_count: r.rejected_count,
-            saturated: r.saturated,
-            standby_commands: r.standby_commands,
-            q: r.q.to_vec(),
-            error: r.error.to_vec(),
-            u: r.u.to_vec(),
-            tau: r.tau.to_vec(),
-            theta_hat: r.theta_hat.to_vec(),
-            latency_ns: Some(StageLatencies::of(r, previous)),
-        }
+    pub fn new(r: &CycleRecord, previous: Option<&CycleRecord>) -> Self {
+        let mut m = Self::default();
+        m.set(r, previous);
+        m
+    }
+
+    /// This message made that of cycle `r`, reusing its arrays.
+    pub fn set(&mut self, r: &CycleRecord, previous: Option<&CycleRecord>) {
+        self.seq = r.seq;
+        self.flags = r.flags;
+        self.active_source = r.active_source;
+        self.variant = r.variant;
+        put_str(&mut self.variant_name, variant_name(r.variant));
+        self.rejected = r.rejected;
+        self.rejected_count = r.rejected_count;
+        self.saturated = r.saturated;
+        self.standby_commands = r.standby_commands;
+        put(&mut self.error, &r.error);
+        put(&mut self.u, &r.u);
+        put(&mut self.tau, &r.tau);
+        put(&mut self.theta_hat, &r.theta_hat);
+        self.latency_ns = Some(StageLatencies::of(r, previous));
     }
 
     /// The cycle's stage `stage`, if measured.
@@ -336,24 +383,26 @@ impl CycleMsg {
 /// Turns cycle records into [`CycleMsg`]s, keeping the previous record for the period stage.
 #[derive(Debug, Clone, Default)]
 pub struct CycleStages {
-    period_s: f64,
     previous: Option<CycleRecord>,
 }
 
 impl CycleStages {
-    /// For a loop of period `period_s`.
-    pub fn new(period_s: f64) -> Self {
-        Self {
-            period_s,
-            previous: None,
-        }
+    /// Before the first cycle.
+    pub fn new() -> Self {
+        Self::default()
     }
 
     /// The message of `r`, the next cycle.
     pub fn message(&mut self, r: &CycleRecord) -> CycleMsg {
-        let m = CycleMsg::new(r, self.previous.as_ref(), self.period_s);
-        self.previous = Some(*r);
+        let mut m = CycleMsg::default();
+        self.set(&mut m, r);
         m
+    }
+
+    /// `m` made the message of `r`, the next cycle, reusing its arrays.
+    pub fn set(&mut self, m: &mut CycleMsg, r: &CycleRecord) {
+        m.set(r, self.previous.as_ref());
+        self.previous = Some(*r);
     }
 }
 

@@ -23,7 +23,7 @@ fn recording(dir: &TempDir) -> std::path::PathBuf {
     )
     .unwrap();
     for k in 0..400 {
-        w.record(k * PERIOD_NS, &SensorMsg::new(&sample(k), PERIOD_S))
+        w.record(k * PERIOD_NS, &SensorMsg::new(&sample(k)))
             .unwrap();
         w.record(k * PERIOD_NS, &CommandMsg::new(&command(k, 1), true))
             .unwrap();
@@ -143,7 +143,7 @@ fn rotating(dir: &TempDir, name: &str, run: &str) -> std::path::PathBuf {
     )
     .unwrap();
     for k in 0..1500 {
-        w.record(k * PERIOD_NS, &SensorMsg::new(&sample(k), PERIOD_S))
+        w.record(k * PERIOD_NS, &SensorMsg::new(&sample(k)))
             .unwrap();
     }
     w.finish().unwrap();

@@ -13,7 +13,7 @@ static ALLOCATOR: torqueloop_rt::CountingAllocator = torqueloop_rt::CountingAllo
 fn write_seconds(w: &mut McapWriter, from: u64, seconds: u64) {
     for s in from..from + seconds {
         let seq = s * 400;
-        w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq), PERIOD_S))
+        w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq)))
             .unwrap();
         w.record(seq * PERIOD_NS, &CommandMsg::new(&command(seq, 1), true))
             .unwrap();

@@ -76,15 +76,15 @@ fn python_reads(compression: Compression) {
     };
     let mut w = McapWriter::create(&path, options).unwrap();
     w.metadata(BUILD_METADATA, build_identity()).unwrap();
-    let mut stages = CycleStages::new(PERIOD_S);
-    let mut first = SensorMsg::new(&sample(0), PERIOD_S);
+    let mut stages = CycleStages::new();
+    let mut first = SensorMsg::new(&sample(0));
     first.q[0] = 0.1 + 0.2;
     for seq in 0..120u64 {
         let t = seq * PERIOD_NS;
         let s = if seq == 0 {
             first.clone()
         } else {
-            SensorMsg::new(&sample(seq), PERIOD_S)
+            SensorMsg::new(&sample(seq))
         };
         w.record(t, &s).unwrap();
         w.record(t, &CommandMsg::new(&command(seq, 1), true))

@@ -51,13 +51,13 @@ fn every_message_type_round_trips_bit_exact() {
     w.metadata(BUILD_METADATA, build_identity()).unwrap();
     w.metadata(CONFIG_METADATA, config_metadata()).unwrap();
 
-    let mut s = SensorMsg::new(&sample(7), PERIOD_S);
+    let mut s = SensorMsg::new(&sample(7));
     s.q = vec![0.1 + 0.2, 1e-300];
     s.dq = vec![-0.0, f64::MIN_POSITIVE / 4.0]; // a subnormal too
     let mut c = CommandMsg::new(&command(7, 3), true);
     c.u = vec![-0.0, 1e300];
     let st = StatusMsg::from(&status(7, 3));
-    let mut stages = CycleStages::new(PERIOD_S);
+    let mut stages = CycleStages::new();
     let _ = stages.message(&cycle(6));
     let mut cy = stages.message(&cycle(7));
     cy.tau = vec![0.1 + 0.2, -1e-300];
@@ -160,11 +160,9 @@ fn every_message_type_round_trips_bit_exact() {
     assert_eq!(bits(&s2.dq), bits(&s.dq));
     assert_eq!(s2.q[0], 0.30000000000000004);
     assert!(s2.dq[0].is_sign_negative() && s2.dq[0] == 0.0);
-    assert_eq!(s2.t.to_bits(), (7.0 * PERIOD_S).to_bits());
     let c2: CommandMsg = all[1].decode().unwrap();
     assert_eq!(c2, c);
     assert_eq!(bits(&c2.u), bits(&c.u));
-    assert_eq!(bits(&c2.theta_hat), bits(&c.theta_hat));
     assert_eq!(c2.variant_name, "spd");
     assert!(c2.applied);
     let st2: StatusMsg = all[2].decode().unwrap();
@@ -214,9 +212,9 @@ fn non_finite_floats_read_back_bit_for_bit_and_absent_values_stay_absent() {
     assert!(ev.bump.iter().all(|b| b.is_nan()), "{:?}", ev.bump);
     assert_eq!(ev.effective_seq, None, "refused: no effective seq");
 
-    let mut cy = CycleMsg::new(&cycle(3), None, PERIOD_S);
-    cy.q = vec![f64::NAN, f64::INFINITY];
-    cy.t = f64::NEG_INFINITY;
+    let mut cy = CycleMsg::new(&cycle(3), None);
+    cy.error = vec![f64::NAN, f64::INFINITY];
+    cy.u = vec![f64::NEG_INFINITY, -f64::NAN];
     // Period needs the previous record: none here.
     assert_eq!(cy.stage(Stage::Period), None);
 
@@ -232,8 +230,8 @@ fn non_finite_floats_read_back_bit_for_bit_and_absent_values_stay_absent() {
     assert_eq!(bits(&ev2.bump), bits(&ev.bump));
     assert_eq!(ev2.effective_seq, None);
     let cy2: CycleMsg = all[1].decode().unwrap();
-    assert_eq!(bits(&cy2.q), bits(&cy.q));
-    assert_eq!(cy2.t, f64::NEG_INFINITY);
+    assert_eq!(bits(&cy2.error), bits(&cy.error));
+    assert_eq!(bits(&cy2.u), bits(&cy.u));
     assert_eq!(cy2.stage(Stage::Period), None);
     assert_eq!(cy2.stage(Stage::RoundTrip), cy.stage(Stage::RoundTrip));
 }
@@ -256,12 +254,11 @@ fn every_channel_carries_the_descriptor_set_and_names_its_message() {
     let dir = TempDir::new("schemas");
     let path = dir.join("run.mcap");
     let mut w = McapWriter::create(&path, RecordOptions::default()).unwrap();
-    w.record(1, &SensorMsg::new(&sample(1), PERIOD_S)).unwrap();
+    w.record(1, &SensorMsg::new(&sample(1))).unwrap();
     w.record(1, &CommandMsg::new(&command(1, 1), false))
         .unwrap();
     w.record(1, &StatusMsg::from(&status(1, 1))).unwrap();
-    w.record(1, &CycleMsg::new(&cycle(1), None, PERIOD_S))
-        .unwrap();
+    w.record(1, &CycleMsg::new(&cycle(1), None)).unwrap();
     w.record(1, &EventMsg::from(&notice(notice_kind::SWAP, true)))
         .unwrap();
     let empty = Histogram::new(3).unwrap();
@@ -290,7 +287,7 @@ fn every_channel_carries_the_descriptor_set_and_names_its_message() {
     let names: BTreeSet<String> = Stage::ALL.iter().map(|s| s.name().to_owned()).collect();
     assert_eq!(stages, names);
     // A recorded array has the arm's length.
-    let m = SensorMsg::new(&sample(1), PERIOD_S);
+    let m = SensorMsg::new(&sample(1));
     assert_eq!((m.q.len(), m.dq.len()), (2, 2));
 }
 
@@ -393,8 +390,7 @@ fn rotation_by_bytes_gives_parts_that_each_open_alone() {
     let n = 3000u64;
     for seq in 0..n {
         let t = seq * PERIOD_NS;
-        w.record(t, &SensorMsg::new(&sample(seq), PERIOD_S))
-            .unwrap();
+        w.record(t, &SensorMsg::new(&sample(seq))).unwrap();
         w.record(
             t,
             &CommandMsg::new(&command(seq, 1 + (seq % 2) as u32), seq % 2 == 0),
@@ -464,7 +460,7 @@ fn rotation_by_log_time() {
     };
     let mut w = McapWriter::create(&path, options).unwrap();
     for seq in 0..1000u64 {
-        w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq), PERIOD_S))
+        w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq)))
             .unwrap();
     }
     w.finish().unwrap();
@@ -495,7 +491,7 @@ fn a_file_cut_short_reads_back_what_was_flushed() {
     let mut seq = 0u64;
     for _ in 0..6 {
         for _ in 0..50 {
-            w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq), PERIOD_S))
+            w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq)))
                 .unwrap();
             seq += 1;
         }
@@ -504,7 +500,7 @@ fn a_file_cut_short_reads_back_what_was_flushed() {
     }
     // Written but not flushed: still in the open chunk, as a kill would leave it.
     for _ in 0..30 {
-        w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq), PERIOD_S))
+        w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq)))
             .unwrap();
         seq += 1;
     }
@@ -572,7 +568,7 @@ fn truncation_in_a_later_part_keeps_the_earlier_parts() {
     };
     let mut w = McapWriter::create(&path, options).unwrap();
     for seq in 0..500u64 {
-        w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq), PERIOD_S))
+        w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq)))
             .unwrap();
     }
     w.flush().unwrap();
@@ -641,7 +637,7 @@ fn chunks_are_compressed_as_asked_zstd_by_default() {
             ..RecordOptions::default()
         };
         let mut w = McapWriter::create(&path, options).unwrap();
-        let mut stages = CycleStages::new(PERIOD_S);
+        let mut stages = CycleStages::new();
         let mut encoded = 0usize;
         let mut written = Vec::new();
         for seq in 0..4000u64 {
@@ -722,8 +718,7 @@ fn a_part_holds_at_most_max_chunks_per_part_chunks() {
     };
     let mut w = McapWriter::create(&path, options).unwrap();
     for seq in 0..600u64 {
-        w.record(seq, &SensorMsg::new(&sample(seq), PERIOD_S))
-            .unwrap();
+        w.record(seq, &SensorMsg::new(&sample(seq))).unwrap();
         w.record(
             seq,
             &CommandMsg::new(&command(seq, 1 + (seq % 3) as u32), true),
@@ -759,8 +754,7 @@ fn tiny_rotation_limits_still_put_a_message_in_each_part() {
     };
     let mut w = McapWriter::create(&path, options).unwrap();
     for seq in 0..5u64 {
-        w.record(seq, &SensorMsg::new(&sample(seq), PERIOD_S))
-            .unwrap();
+        w.record(seq, &SensorMsg::new(&sample(seq))).unwrap();
     }
     w.finish().unwrap();
     assert_eq!(parts(&path).len(), 5);
@@ -777,11 +771,10 @@ fn the_writer_can_move_to_a_recorder_thread() {
 /// Writes a recording with every kind of message, the way the plant does (a flush every 50
 /// cycles, a second source, an event).
 fn a_run(w: &mut McapWriter, cycles: u64) {
-    let mut stages = CycleStages::new(PERIOD_S);
+    let mut stages = CycleStages::new();
     for seq in 0..cycles {
         let t = seq * PERIOD_NS;
-        w.record(t, &SensorMsg::new(&sample(seq), PERIOD_S))
-            .unwrap();
+        w.record(t, &SensorMsg::new(&sample(seq))).unwrap();
         w.record(t, &CommandMsg::new(&command(seq, 1), true))
             .unwrap();
         if seq % 3 == 0 {
@@ -931,10 +924,10 @@ fn the_visitor_reads_files_of_the_mcap_crates_writer() {
             };
             w.write_to_known_channel(&header, &payload).unwrap();
         };
-        let mut stages = CycleStages::new(PERIOD_S);
+        let mut stages = CycleStages::new();
         for seq in 0..200u64 {
             let t = seq * PERIOD_NS;
-            let s = SensorMsg::new(&sample(seq), PERIOD_S).encode_to_vec();
+            let s = SensorMsg::new(&sample(seq)).encode_to_vec();
             put(&mut w, SENSOR_TOPIC, "torqueloop.SensorMsg", seq, t, s);
             let c = stages.message(&cycle(seq)).encode_to_vec();
             put(&mut w, CYCLE_TOPIC, "torqueloop.CycleMsg", seq, t, c);

@@ -45,8 +45,7 @@ fn seven_simulated_days_stay_within_keep_mib_and_keep_the_newest_parts() {
     let mut last_part = 0;
     for k in 0..seconds {
         let log_ns = 1_000_000_000 * k;
-        mcap.record(log_ns, &SensorMsg::new(&sample(k), 1.0))
-            .unwrap();
+        mcap.record(log_ns, &SensorMsg::new(&sample(k))).unwrap();
         cycles.write(&CycleRow::from(&cycle(k)), k as f64).unwrap();
         if k % 3_600 == 0 {
             // Once a simulated hour, as the writers' once-a-second flush would.

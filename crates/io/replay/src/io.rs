@@ -3,11 +3,10 @@
 use crate::{recorded_config, ReplayError, ReplayOptions, ReplayReport, Replayer};
 use std::path::Path;
 use std::time::Instant;
-use torqueloop_config::Timing;
 use torqueloop_record::{
     build_identity, decode, metadata, status_topic, EventMsg, McapWriter, RecordOptions,
-    RecordingReader, SensorMsg, StatusStep, BUILD_METADATA, CONFIG_METADATA, CONFIG_TOML_KEY,
-    EVENTS_TOPIC, SENSOR_TOPIC,
+    RecordingReader, SensorMsg, StatusMsg, StatusStep, BUILD_METADATA, CONFIG_METADATA,
+    CONFIG_TOML_KEY, EVENTS_TOPIC, SENSOR_TOPIC,
 };
 pub use torqueloop_record::{ReplayMsg, REPLAY_TOPIC};
 
@@ -60,8 +59,7 @@ pub fn check_output(output: &Path, input: &Path) -> Result<(), ReplayError> {
 /// that fails leaves no half file, and an earlier file of that name stays until then.
 pub struct ReplayWriter {
     writer: McapWriter,
-    timing: Timing,
-    period_s: f64,
+    period_ns: u64,
     base_ns: u64,
     partial: std::path::PathBuf,
     path: std::path::PathBuf,
@@ -78,12 +76,11 @@ impl Drop for ReplayWriter {
 }
 
 impl ReplayWriter {
-    /// Creates `path` for a replay of a run with the loop times `timing` and period `period_s`
-    /// whose recording's first log time was `base_ns`; `about` goes into its metadata.
+    /// Creates `path` for a replay of a run of period `period_ns` whose recording's first log
+    /// time was `base_ns`; `about` goes into its metadata.
     pub fn create(
         path: &Path,
-        timing: Timing,
-        period_s: f64,
+        period_ns: u64,
         base_ns: u64,
         about: std::collections::BTreeMap<String, String>,
     ) -> Result<Self, ReplayError> {
@@ -97,8 +94,7 @@ impl ReplayWriter {
         writer.metadata("replay", about)?;
         Ok(Self {
             writer,
-            timing,
-            period_s,
+            period_ns,
             base_ns,
             partial,
             path: path.to_path_buf(),
@@ -115,7 +111,6 @@ impl ReplayWriter {
     ) -> Result<(), ReplayError> {
         let msg = ReplayMsg {
             seq,
-            t: seq as f64 * self.period_s,
             u: u.to_vec(),
             recorded_u: recorded.map_or_else(Vec::new, |r| r.to_vec()),
             du: recorded.map_or_else(Vec::new, |r| u.iter().zip(r).map(|(a, b)| a - b).collect()),
@@ -123,7 +118,7 @@ impl ReplayWriter {
         // The recorder's own log time for this seq (crates/processes/plant/src/recording.rs).
         let log_time = self
             .base_ns
-            .saturating_add(seq.saturating_mul(self.timing.period_ns));
+            .saturating_add(seq.saturating_mul(self.period_ns));
         self.writer.record(log_time, &msg)?;
         Ok(())
     }
@@ -192,7 +187,6 @@ pub fn replay_file(path: &Path, options: &ReplayOptions) -> Result<ReplayReport,
         )?;
     }
     let mut replayer = Replayer::new(cfg, &events, options)?;
-    let period_s = replayer.config().r#loop.period_s;
     if let Some(out) = &options.write {
         check_output(out, path)?;
         // The recording's time base: its first message's log time.
@@ -216,23 +210,26 @@ pub fn replay_file(path: &Path, options: &ReplayOptions) -> Result<ReplayReport,
         .collect();
         replayer.write_to(ReplayWriter::create(
             out,
-            replayer.config().timing(),
-            period_s,
+            replayer.config().timing().period_ns,
             base_ns.unwrap_or(0),
             about,
         )?);
     }
     let status = status_topic(replayer.source());
     let mut reader = RecordingReader::open(path)?;
+    // Decoded in place: no allocation per step.
+    let (mut sensor, mut status_msg) = (SensorMsg::default(), StatusMsg::default());
     reader.visit(
         |topic| topic == SENSOR_TOPIC || topic == status,
         |m| {
             if m.topic == SENSOR_TOPIC {
-                let s =
-                    SensorMsg::decode_sample(m.payload).map_err(|e| malformed(path, m.topic, e))?;
+                let s = sensor
+                    .read_sample(m.payload)
+                    .map_err(|e| malformed(path, m.topic, e))?;
                 replayer.take_sample(s)
             } else {
-                let s = StatusStep::decode(m.payload).map_err(|e| malformed(path, m.topic, e))?;
+                let s = StatusStep::read(&mut status_msg, m.payload)
+                    .map_err(|e| malformed(path, m.topic, e))?;
                 replayer.status_step(s)
             }
         },

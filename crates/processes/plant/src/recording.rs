@@ -12,8 +12,8 @@ use std::path::{Path, PathBuf};
 use torqueloop_config::{Config, RecordCompression};
 use torqueloop_proto::{ControllerStatus, SwapNotice};
 use torqueloop_record::{
-    build_identity, CommandMsg, Compression, CycleStages, EventMsg, LatencyMsg, McapWriter,
-    RecordError, RecordOptions, SensorMsg, StatusMsg, BUILD_METADATA, CONFIG_METADATA,
+    build_identity, CommandMsg, Compression, CycleMsg, CycleStages, EventMsg, LatencyMsg,
+    McapWriter, RecordError, RecordOptions, SensorMsg, StatusMsg, BUILD_METADATA, CONFIG_METADATA,
     CONFIG_TOML_KEY,
 };
 use torqueloop_report::{histogram, parts, record, Stage};
@@ -56,7 +56,11 @@ pub fn options(cfg: &Config, path: &Path) -> RecordOptions {
 pub struct Recording {
     writer: McapWriter,
     stages: CycleStages,
-    period_s: f64,
+    /// One message of each per-cycle kind, refilled in place: no allocation per cycle.
+    sensor: SensorMsg,
+    command: CommandMsg,
+    cycle: CycleMsg,
+    status: StatusMsg,
     period_ns: u64,
     base_ns: u64,
     /// Cycles per latency interval (one second of loop time) and the current interval.
@@ -100,8 +104,11 @@ impl Recording {
             .map_or(0, |d| d.as_nanos() as u64);
         Ok(Self {
             writer,
-            stages: CycleStages::new(period_s),
-            period_s,
+            stages: CycleStages::new(),
+            sensor: SensorMsg::default(),
+            command: CommandMsg::default(),
+            cycle: CycleMsg::default(),
+            status: StatusMsg::default(),
             period_ns: cfg.timing().period_ns,
             base_ns,
             interval_cycles: ((1.0 / period_s).round() as u64).max(1),
@@ -120,19 +127,20 @@ impl Recording {
     pub fn cycle(&mut self, row: &Recorded) -> Result<(), RecordError> {
         let seq = row.record.seq;
         let t = self.log_time(seq);
-        self.writer
-            .record(t, &SensorMsg::new(&row.sensor, self.period_s))?;
+        self.sensor.set(&row.sensor);
+        self.writer.record(t, &self.sensor)?;
         for cmd in row.commands.iter().flatten() {
             let applied = row.applied_source == Some(cmd.source_id);
-            self.writer.record(t, &CommandMsg::new(cmd, applied))?;
+            self.command.set(cmd, applied);
+            self.writer.record(t, &self.command)?;
         }
-        let msg = self.stages.message(&row.record);
+        self.stages.set(&mut self.cycle, &row.record);
         for (i, stage) in Stage::ALL.iter().enumerate() {
-            if let Some(v) = msg.stage(*stage) {
+            if let Some(v) = self.cycle.stage(*stage) {
                 record(&mut self.interval[i], v);
             }
         }
-        self.writer.record(t, &msg)?;
+        self.writer.record(t, &self.cycle)?;
         if seq + 1 >= self.interval_seq + self.interval_cycles {
             self.close_interval(seq + 1)?;
         }
@@ -153,8 +161,8 @@ impl Recording {
 
     /// A controller's status.
     pub fn status(&mut self, s: &ControllerStatus) -> Result<(), RecordError> {
-        self.writer
-            .record(self.log_time(s.seq), &StatusMsg::from(s))
+        self.status.set(s);
+        self.writer.record(self.log_time(s.seq), &self.status)
     }
 
     /// A swap, handover or fallback notice.

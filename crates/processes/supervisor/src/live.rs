@@ -41,7 +41,6 @@ pub struct LiveView {
     statuses: Vec<(u32, ChannelId, Option<Instant>)>,
     every: Duration,
     last_cycle: Option<Instant>,
-    period_s: f64,
     scratch: Vec<u8>,
 }
 
@@ -84,7 +83,6 @@ impl LiveView {
             statuses,
             every: Duration::from_secs_f64(1.0 / cfg.live.rate_hz),
             last_cycle: None,
-            period_s: cfg.r#loop.period_s,
             scratch: Vec::with_capacity(4096),
         })
     }
@@ -114,7 +112,7 @@ impl LiveView {
         if !self.server.wanted(self.cycle) || !Self::due(&mut self.last_cycle, self.every) {
             return;
         }
-        let msg = CycleMsg::new(r, previous, self.period_s);
+        let msg = CycleMsg::new(r, previous);
         self.send(self.cycle, &msg);
     }
 

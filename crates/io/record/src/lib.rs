@@ -23,11 +23,10 @@
 //! Foxglove reads natively and PyPI `mcap-protobuf-support` decodes from the file alone).
 //! Doubles go on the wire as fixed64, so every value reads back bit-exact, NaN included —
 //! which `torqueloop replay` needs to reproduce commands bit for bit from the recorded samples.
-//! Compressed chunks ([`Compression`]: zstd by default, lz4 or none) take back most of what the
-//! doubles' low bits cost. A recording of format 1 (JSON messages, written before) is refused
+//! Compressed chunks ([`Compression`]: zstd by default, lz4 or none) take the bytes to about
+//! half. A recording of format 1 (JSON messages, written before) is refused
 //! with [`RecordError::Format`], which names both formats.
-//! Log times are the caller's (CLOCK_MONOTONIC, or k · Ts in lockstep, in ns). Foxglove reads
-//! JSON integers as doubles: ns stamps stay exact there up to 2^53 ns (about 104 days).
+//! Log times are the caller's (the plant's: the run's start plus k · Ts, in ns).
 //!
 //! # Files
 //!

@@ -41,7 +41,7 @@ pub struct MessageRef<'a> {
     pub log_time_ns: u64,
     /// The publish time (ns).
     pub publish_time_ns: u64,
-    /// The JSON payload.
+    /// The payload (a protobuf message).
     pub payload: &'a [u8],
 }
 

@@ -379,23 +379,26 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
     )?;
     let sensor_payload_bytes: usize = payloads.iter().filter(|p| p.0).map(|p| p.1.len()).sum();
     let status_payload_bytes: usize = payloads.iter().filter(|p| !p.0).map(|p| p.1.len()).sum();
+    // As replay decodes them: into one reused message of each kind.
     let (sensor_decode_s, sensors) = timed(n, || {
+        let mut scratch = SensorMsg::default();
         let v: Vec<SensorSample> = payloads
             .iter()
             .filter(|p| p.0)
-            .map(|p| SensorMsg::decode_sample(&p.1))
+            .map(|p| scratch.read_sample(&p.1))
             .collect::<Result<_, _>>()?;
         Ok(v)
     })?;
     let (status_decode_s, statuses) = timed(n, || {
+        let mut scratch = StatusMsg::default();
         let v: Vec<StatusStep> = payloads
             .iter()
             .filter(|p| !p.0)
-            .map(|p| StatusStep::decode(&p.1))
+            .map(|p| StatusStep::read(&mut scratch, &p.1))
             .collect::<Result<_, _>>()?;
         Ok(v)
     })?;
-    // Whole messages, every field (what a reader of all of it pays).
+    // Whole fresh messages, every field (what a reader that keeps each one pays).
     let (sensor_serde_s, _) = timed(n, || {
         let v: Vec<SensorMsg> = payloads
             .iter()

@@ -33,7 +33,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, Command, ExitCode, ExitStatus, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
-use torqueloop_proto::nodes;
+use torqueloop_proto::{nodes, NoticeKind};
 use torqueloop_report::artifacts::{
     read_json_if_present, ControllerFile, PlantFile, SupervisorFile, CONTROLLER_JSON, PLANT_JSON,
     SUPERVISOR_JSON,
@@ -1101,7 +1101,7 @@ pub fn print_report(report: &Value) -> anyhow::Result<()> {
         .as_array()
         .into_iter()
         .flatten()
-        .filter(|w| w["kind"] != "swap" || !w["refused"].is_null())
+        .filter(|w| w["kind"] != NoticeKind::Swap.name() || !w["refused"].is_null())
     {
         let seq = w["effective_seq"]
             .as_u64()

@@ -688,60 +688,135 @@ mod wake_tests {
 }
 
 /// Histograms over many swaps and handovers (the report's `swap_stats`): switch latency in
-/// cycles, and the bump per joint in µN·m (HdrHistograms hold integers), from the `swaps` list
-/// of a report. Fallbacks are counted apart: nobody asked for them.
-pub fn swap_stats(swaps: &[serde_json::Value]) -> serde_json::Value {
-    let (fallbacks, swaps): (Vec<&serde_json::Value>, Vec<&serde_json::Value>) = swaps
+/// cycles, and the bump per joint (HdrHistograms of µN·m, integers), from the `swaps` list of
+/// a report. Fallbacks are counted apart: nobody asked for them.
+pub fn swap_stats(swaps: &[run_report::Switch]) -> run_report::SwapStats {
+    let (fallbacks, swaps): (Vec<_>, Vec<_>) = swaps
         .iter()
-        .partition(|s| s["kind"] == torqueloop_proto::NoticeKind::Fallback.name());
+        .partition(|s| s.kind() == torqueloop_proto::NoticeKind::Fallback);
     let mut latency = histogram();
     let mut bump = [histogram(), histogram()];
     let mut carried = 0u64;
-    for s in swaps.iter().filter(|s| s["refused"].is_null()) {
+    for s in swaps.iter().filter(|s| s.refused().is_none()) {
         carried += 1;
-        if let Some(l) = s["latency_cycles"].as_u64() {
+        if let Some(l) = s.latency_cycles() {
             latency.saturating_record(l);
         }
-        for (j, h) in bump.iter_mut().enumerate() {
-            if let Some(b) = s["bump"][j].as_f64() {
-                h.saturating_record((b * 1e6).round() as u64);
-            }
+        for (h, b) in bump.iter_mut().zip(s.bump().into_iter().flatten()) {
+            h.saturating_record((b * 1e6).round() as u64);
         }
     }
-    let refused = swaps.len() as u64 - carried;
     let micro = |h: &Histogram<u64>| {
         let p = Percentiles::of(h);
-        serde_json::json!({
-            "p50": p.p50 as f64 * 1e-6, "p99": p.p99 as f64 * 1e-6,
-            "max": p.max as f64 * 1e-6, "count": p.count,
-        })
+        run_report::BumpStats {
+            p50: p.p50 as f64 * 1e-6,
+            p99: p.p99 as f64 * 1e-6,
+            max: p.max as f64 * 1e-6,
+            count: p.count,
+        }
     };
-    serde_json::json!({
-        "carried_out": carried,
-        "refused": refused,
-        "fallbacks": fallbacks.len(),
-        "latency_cycles": Percentiles::of(&latency),
-        "bump_nm": [micro(&bump[0]), micro(&bump[1])],
-    })
+    run_report::SwapStats {
+        carried_out: carried,
+        refused: swaps.len() as u64 - carried,
+        fallbacks: fallbacks.len() as u64,
+        latency_cycles: Percentiles::of(&latency),
+        bump_nm: [micro(&bump[0]), micro(&bump[1])],
+    }
 }
 
 #[cfg(test)]
 mod swap_tests {
+    use crate::artifacts::{HandoverRow, SwapRow};
+    use crate::run_report::{HandoverSwitch, RefusedSwap, Switch};
+    use torqueloop_proto::NoticeKind;
+
+    fn swap(k: u64) -> Switch {
+        Switch::Swap(SwapRow {
+            id: k,
+            variant: "spsd".into(),
+            from: "spd".into(),
+            requested_seq: k,
+            effective_seq: k + k % 2,
+            latency_cycles: k % 2,
+            bump: [k as f64 * 0.01, 0.5],
+            estimate_jump: 0.0,
+            blend_cycles: 0,
+            refused: None,
+        })
+    }
+
     #[test]
     fn swap_stats_count_and_percentiles() {
-        let swaps: Vec<serde_json::Value> = (0..100)
-            .map(|k| serde_json::json!({"latency_cycles": k % 2, "bump": [k as f64 * 0.01, 0.5], "refused": null}))
-            .chain([serde_json::json!({"refused": "(25) fails", "bump": null, "latency_cycles": null})])
-            .chain([serde_json::json!({"kind": "fallback", "refused": null, "bump": null, "latency_cycles": 7})])
-            .collect();
+        let refused = Switch::Refused(RefusedSwap {
+            variant: "spd".into(),
+            requested_seq: 3,
+            effective_seq: None,
+            latency_cycles: None,
+            bump: None,
+            refused: "(25) fails".into(),
+        });
+        let fallback = Switch::Handover(HandoverSwitch {
+            event: HandoverRow {
+                id: 0,
+                kind: NoticeKind::Fallback,
+                from_source: 2,
+                to_source: 1,
+                requested_seq: 9,
+                effective_seq: Some(16),
+                latency_cycles: Some(7),
+                bump: None,
+                refused: None,
+            },
+            variant: None,
+        });
+        let swaps: Vec<Switch> = (0..100).map(swap).chain([refused, fallback]).collect();
         let s = super::swap_stats(&swaps);
-        assert_eq!(s["carried_out"], 100);
-        assert_eq!(s["refused"], 1);
-        assert_eq!(s["fallbacks"], 1, "counted apart, not in the latency");
-        assert_eq!(s["latency_cycles"]["max"], 1);
-        assert_eq!(s["latency_cycles"]["count"], 100);
-        let max = s["bump_nm"][0]["max"].as_f64().unwrap();
-        assert!((max - 0.99).abs() < 0.001, "{max}");
-        assert!((s["bump_nm"][1]["p50"].as_f64().unwrap() - 0.5).abs() < 0.001);
+        assert_eq!(s.carried_out, 100);
+        assert_eq!(s.refused, 1);
+        assert_eq!(s.fallbacks, 1, "counted apart, not in the latency");
+        assert_eq!(s.latency_cycles.max, 1);
+        assert_eq!(s.latency_cycles.count, 100);
+        assert!((s.bump_nm[0].max - 0.99).abs() < 0.001, "{:?}", s.bump_nm);
+        assert!((s.bump_nm[1].p50 - 0.5).abs() < 0.001);
+    }
+
+    #[test]
+    fn every_kind_of_switch_lists_the_same_fields_in_the_report() {
+        let refused = Switch::Refused(RefusedSwap {
+            variant: "spd".into(),
+            requested_seq: 3,
+            effective_seq: None,
+            latency_cycles: None,
+            bump: None,
+            refused: "(25) fails".into(),
+        });
+        let handover = Switch::Handover(HandoverSwitch {
+            event: HandoverRow {
+                id: 4,
+                kind: NoticeKind::Handover,
+                from_source: 1,
+                to_source: 2,
+                requested_seq: 390,
+                effective_seq: Some(400),
+                latency_cycles: Some(10),
+                bump: Some([1e-4, 2e-5]),
+                refused: None,
+            },
+            variant: Some("spd"),
+        });
+        for (s, kind) in [(swap(2), "swap"), (refused, "swap"), (handover, "handover")] {
+            let v = serde_json::to_value(&s).unwrap();
+            assert_eq!(v["kind"], kind, "{v}");
+            for key in [
+                "requested_seq",
+                "effective_seq",
+                "latency_cycles",
+                "bump",
+                "variant",
+                "refused",
+            ] {
+                assert!(v.get(key).is_some(), "{key} in {v}");
+            }
+        }
     }
 }

@@ -6,14 +6,15 @@ use crate::artifacts::{
     SUPERVISOR_JSON, TRAJECTORY_CSV,
 };
 use crate::run_report::{
-    Control, Counts, OverheadNs, Retention, RunReport, TimingComparison, WakeSide,
+    Control, Counts, HandoverSwitch, OverheadNs, RefusedSwap, Retention, RunReport, Switch,
+    TimingComparison, WakeSide,
 };
 use crate::{
     latency_report, Overhead, Percentiles, ReportError, StageHistograms, WakeTiming,
     WakeTimingBuilder,
 };
 use serde::{Deserialize, Serialize};
-use serde_json::{json, Map, Value};
+use serde_json::{Map, Value};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::path::PathBuf;
@@ -344,38 +345,38 @@ pub fn rebuild(dir: &Path) -> Result<Value, ReportError> {
 }
 
 /// Every swap (controller.json: carried out and refused), handover and fallback (plant.json)
-/// of the run, in one list; each entry's `kind` says which. A handover's `variant` is the law
-/// of the command applied on its effective cycle (from cycles.csv, when the run has one).
+/// of the run, in one list. A handover's `variant` is the law of the command applied on its
+/// effective cycle (from cycles.csv, when the run has one).
 fn swaps(
     controller: Option<&ControllerFile>,
     plant: Option<&PlantFile>,
     handover_variants: &BTreeMap<u64, Option<u32>>,
-) -> Vec<Value> {
+) -> Vec<Switch> {
     let mut swaps = Vec::new();
     if let Some(controller) = controller {
-        swaps.extend(controller.swaps.iter().map(|s| json!(s)));
-        for r in &controller.refused_swaps {
-            swaps.push(json!({
-                "kind": "swap",
-                "variant": r.variant,
-                "requested_seq": r.requested_seq,
-                "effective_seq": null,
-                "latency_cycles": null,
-                "bump": null,
-                "refused": r.refused,
-            }));
-        }
+        swaps.extend(controller.swaps.iter().cloned().map(Switch::Swap));
+        swaps.extend(controller.refused_swaps.iter().map(|r| {
+            Switch::Refused(RefusedSwap {
+                variant: r.variant.clone(),
+                requested_seq: r.requested_seq,
+                effective_seq: None,
+                latency_cycles: None,
+                bump: None,
+                refused: r.refused.clone(),
+            })
+        }));
     }
     if let Some(plant) = plant {
-        for h in &plant.handovers {
-            let mut v = json!(h);
+        swaps.extend(plant.handovers.iter().map(|h| {
             let variant = h
                 .effective_seq
                 .and_then(|seq| handover_variants.get(&seq).copied().flatten())
                 .and_then(torqueloop_control::Variant::wire_name);
-            v["variant"] = json!(variant);
-            swaps.push(v);
-        }
+            Switch::Handover(HandoverSwitch {
+                event: h.clone(),
+                variant,
+            })
+        }));
     }
     swaps
 }

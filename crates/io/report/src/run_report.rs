@@ -3,7 +3,9 @@
 //! and merges from its processes ([`RunReport::launched`]). Its JSON is its serde form; every
 //! optional part is absent from the JSON when the run has nothing for it.
 
-use crate::artifacts::{Allocations, ForeignWriter, LawChange, SourceTally, UncontrolledSpan};
+use crate::artifacts::{
+    Allocations, ForeignWriter, HandoverRow, LawChange, SourceTally, SwapRow, UncontrolledSpan,
+};
 use crate::parts::WriteLoss;
 use crate::{Overhead, Percentiles};
 use serde::Serialize;
@@ -42,12 +44,122 @@ pub struct RunReport {
     /// What the OS granted each process of its real-time settings (its `rt-*.json`).
     pub rt: Map<String, Value>,
     /// Histograms over the swaps and handovers.
-    pub swap_stats: Value,
+    pub swap_stats: SwapStats,
     /// Every swap, handover and fallback, in one list (`kind` says which).
-    pub swaps: Vec<Value>,
+    pub swaps: Vec<Switch>,
     /// What only the launched processes know (absent from `report DIR`).
     #[serde(flatten)]
     pub launched: Option<Launched>,
+}
+
+/// One entry of the report's `swaps`: a law swap carried out, a swap refused, or a handover
+/// or fallback between sources. Its JSON has `kind` (`swap`, `handover`, `fallback`),
+/// `requested_seq`, `effective_seq`, `latency_cycles`, `bump`, `variant` and `refused` in every
+/// case, and the fields of its own kind beside them.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum Switch {
+    /// A law swap as controller.json lists it.
+    Swap(SwapRow),
+    /// A law swap the controller refused (controller.json's `refused_swaps`).
+    Refused(RefusedSwap),
+    /// A handover or fallback as plant.json lists it.
+    Handover(HandoverSwitch),
+}
+
+/// A law swap the controller refused: what was asked, when, and why.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(tag = "kind", rename = "swap")]
+pub struct RefusedSwap {
+    /// The law asked for.
+    pub variant: String,
+    /// The cycle the loop was at.
+    pub requested_seq: u64,
+    /// Always `None`: nothing took effect.
+    pub effective_seq: Option<u64>,
+    /// Always `None`.
+    pub latency_cycles: Option<u64>,
+    /// Always `None`.
+    pub bump: Option<[f64; 2]>,
+    /// Why.
+    pub refused: String,
+}
+
+/// A handover or fallback, with the law of the command applied on its effective cycle (from
+/// cycles.csv, when the run has one).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct HandoverSwitch {
+    /// The event as plant.json lists it.
+    #[serde(flatten)]
+    pub event: HandoverRow,
+    /// The law applied on its effective cycle, if known.
+    pub variant: Option<&'static str>,
+}
+
+impl Switch {
+    /// Which kind of switch it is.
+    pub fn kind(&self) -> torqueloop_proto::NoticeKind {
+        match self {
+            Switch::Swap(_) | Switch::Refused(_) => torqueloop_proto::NoticeKind::Swap,
+            Switch::Handover(h) => h.event.kind,
+        }
+    }
+
+    /// Why it was refused; `None`: carried out.
+    pub fn refused(&self) -> Option<&str> {
+        match self {
+            Switch::Swap(s) => s.refused.as_deref(),
+            Switch::Refused(r) => Some(&r.refused),
+            Switch::Handover(h) => h.event.refused.as_deref(),
+        }
+    }
+
+    /// Cycles from request to effect, when it took effect.
+    pub fn latency_cycles(&self) -> Option<u64> {
+        match self {
+            Switch::Swap(s) => Some(s.latency_cycles),
+            Switch::Refused(_) => None,
+            Switch::Handover(h) => h.event.latency_cycles,
+        }
+    }
+
+    /// The torque step per joint at the switch, where both sides answered.
+    pub fn bump(&self) -> Option<[f64; 2]> {
+        match self {
+            Switch::Swap(s) => Some(s.bump),
+            Switch::Refused(_) => None,
+            Switch::Handover(h) => h.event.bump,
+        }
+    }
+}
+
+/// Histograms over the switches of a run (the report's `swap_stats`,
+/// [`crate::swap_stats`]): fallbacks are counted apart, since nobody asked for them.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SwapStats {
+    /// Swaps and handovers carried out.
+    pub carried_out: u64,
+    /// Swaps and handovers refused.
+    pub refused: u64,
+    /// Fallbacks.
+    pub fallbacks: u64,
+    /// Request to effect, in cycles, over those carried out.
+    pub latency_cycles: crate::Percentiles,
+    /// The bump per joint (N·m), over those carried out.
+    pub bump_nm: [BumpStats; 2],
+}
+
+/// The bump at the switches of one joint (N·m; recorded in µN·m).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BumpStats {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+    /// Bumps recorded.
+    pub count: u64,
 }
 
 /// The loop's event counts and latency percentiles: from cycles.csv (a supervised run),

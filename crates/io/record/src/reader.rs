@@ -162,8 +162,8 @@ fn checked_parts(first: &Path) -> (Vec<PathBuf>, Option<Damage>) {
 }
 
 /// Refuses a recording of another format than this build's ([`FORMAT`](crate::FORMAT)),
-/// told by the message encoding of its channels (the records outside the chunks of the first
-/// part, where this crate's writer puts them, and the summary's).
+/// told by the message encoding of its channels: the channel records outside the chunks of
+/// the first part, where this crate's writer (of either format) puts them.
 pub fn check_format(first: &Path) -> Result<(), RecordError> {
     struct Encodings(Option<(String, String)>);
     impl Out for Encodings {

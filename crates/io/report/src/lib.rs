@@ -745,16 +745,19 @@ mod swap_tests {
         })
     }
 
-    #[test]
-    fn swap_stats_count_and_percentiles() {
-        let refused = Switch::Refused(RefusedSwap {
+    fn refused() -> Switch {
+        Switch::Refused(RefusedSwap {
             variant: "spd".into(),
             requested_seq: 3,
             effective_seq: None,
             latency_cycles: None,
             bump: None,
             refused: "(25) fails".into(),
-        });
+        })
+    }
+
+    #[test]
+    fn swap_stats_count_and_percentiles() {
         let fallback = Switch::Handover(HandoverSwitch {
             event: HandoverRow {
                 id: 0,
@@ -769,7 +772,7 @@ mod swap_tests {
             },
             variant: None,
         });
-        let swaps: Vec<Switch> = (0..100).map(swap).chain([refused, fallback]).collect();
+        let swaps: Vec<Switch> = (0..100).map(swap).chain([refused(), fallback]).collect();
         let s = super::swap_stats(&swaps);
         assert_eq!(s.carried_out, 100);
         assert_eq!(s.refused, 1);
@@ -782,14 +785,6 @@ mod swap_tests {
 
     #[test]
     fn every_kind_of_switch_lists_the_same_fields_in_the_report() {
-        let refused = Switch::Refused(RefusedSwap {
-            variant: "spd".into(),
-            requested_seq: 3,
-            effective_seq: None,
-            latency_cycles: None,
-            bump: None,
-            refused: "(25) fails".into(),
-        });
         let handover = Switch::Handover(HandoverSwitch {
             event: HandoverRow {
                 id: 4,
@@ -804,7 +799,11 @@ mod swap_tests {
             },
             variant: Some("spd"),
         });
-        for (s, kind) in [(swap(2), "swap"), (refused, "swap"), (handover, "handover")] {
+        for (s, kind) in [
+            (swap(2), "swap"),
+            (refused(), "swap"),
+            (handover, "handover"),
+        ] {
             let v = serde_json::to_value(&s).unwrap();
             assert_eq!(v["kind"], kind, "{v}");
             for key in [

@@ -16,11 +16,11 @@ pub struct ReportArgs {
 }
 
 pub fn run(args: &ReportArgs) -> anyhow::Result<ExitCode> {
-    let report = torqueloop_report::rebuild(&args.dir)?;
+    let report = torqueloop_report::rebuild_report(&args.dir)?;
     if args.json {
-        println!("{}", serde_json::to_string(&report)?);
+        println!("{}", serde_json::to_string(&report.to_json())?);
     } else {
-        crate::run_cmd::print_report(&report)?;
+        crate::run_cmd::print_report(&report);
     }
     Ok(ExitCode::SUCCESS)
 }

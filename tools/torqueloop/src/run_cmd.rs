@@ -662,7 +662,7 @@ fn merged_report(
 /// A run's result: the report (when one could be built) and, when the run failed, why.
 pub struct Outcome {
     /// The report, also written to report.json.
-    pub report: Option<Value>,
+    pub report: Option<RunReport>,
     /// Why the run failed (the plant died, or the run was killed), if it did.
     pub failure: Option<String>,
 }
@@ -928,7 +928,7 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     }
     drop(scratch);
     Ok(Outcome {
-        report: Some(report.to_json()),
+        report: Some(report),
         failure,
     })
 }
@@ -937,9 +937,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<ExitCode> {
     let outcome = launch(args)?;
     if let Some(report) = &outcome.report {
         if args.json {
-            println!("{}", serde_json::to_string(report)?);
+            println!("{}", serde_json::to_string(&report.to_json())?);
         } else {
-            print_report(report)?;
+            print_report(report);
         }
     }
     match outcome.failure {
@@ -968,165 +968,210 @@ pub fn grants_line(grants: &Value) -> String {
         .join("; ")
 }
 
-/// The text form of a run's JSON report (`torqueloop run` and `torqueloop report`).
-pub fn print_report(report: &Value) -> anyhow::Result<()> {
-    let metrics: torqueloop_cycle::Metrics = serde_json::from_value(report.clone())?;
-    print!("{}", crate::sim_cmd::text_report(&metrics));
-    let num = |k: &str| report.get(k).and_then(Value::as_u64).unwrap_or(0);
-    println!("mode:           {}", report["mode"].as_str().unwrap_or("?"));
+/// The text form of a run's report (`torqueloop run` and `torqueloop report`).
+pub fn print_report(report: &RunReport) {
+    print!("{}", crate::sim_cmd::text_report(&report.metrics));
+    let counts = &report.counts;
+    println!("mode:           {}", report.mode);
     println!(
         "deadline misses {}, rejected commands {}, safe-torque cycles {}",
-        num("deadline_misses"),
-        num("rejected_commands"),
-        num("safe_torque_cycles")
+        counts.deadline_misses, counts.rejected_commands, counts.safe_torque_cycles
     );
-    if let Some(lat) = report["latency_ns"].as_object() {
-        for (stage, s) in lat {
-            let us = |k: &str| s.get(k).and_then(Value::as_u64).unwrap_or(0) as f64 / 1e3;
-            println!(
-                "{stage:<22} p50 {:>8.1}  p90 {:>8.1}  p99 {:>8.1}  p99.9 {:>8.1}  p99.99 {:>8.1}  max {:>9.1} us  ({} values)",
-                us("p50"),
-                us("p90"),
-                us("p99"),
-                us("p999"),
-                us("p9999"),
-                us("max"),
-                s.get("count").and_then(Value::as_u64).unwrap_or(0)
-            );
-        }
+    let us = |ns: u64| ns as f64 / 1e3;
+    for (stage, s) in &counts.latency_ns {
+        println!(
+            "{stage:<22} p50 {:>8.1}  p90 {:>8.1}  p99 {:>8.1}  p99.9 {:>8.1}  p99.99 {:>8.1}  max {:>9.1} us  ({} values)",
+            us(s.p50),
+            us(s.p90),
+            us(s.p99),
+            us(s.p999),
+            us(s.p9999),
+            us(s.max),
+            s.count
+        );
     }
-    if let (Some(base), Some(run), Some(over)) = (
-        report.get("baseline"),
-        report.get("loop_timing"),
-        report.get("overhead_ns"),
-    ) {
+    if let Some(t) = &report.timing {
         println!("OS baseline vs loop (µs)      p50      p90      p99    p99.9   p99.99      max   miss rate");
-        for stage in ["tick_lateness", "period_jitter"] {
-            let row = |label: &str, v: &Value, rate: Option<f64>| {
-                let f = |k: &str| v[k].as_f64().unwrap_or(0.0) / 1e3;
-                println!(
-                    "  {stage:<14} {label:<9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}   {}",
-                    f("p50"),
-                    f("p90"),
-                    f("p99"),
-                    f("p999"),
-                    f("p9999"),
-                    f("max"),
-                    rate.map_or(String::new(), |r| format!("{:.4} %", r * 100.0))
-                );
-            };
-            row(
-                "baseline",
-                &base[stage],
-                (stage == "tick_lateness")
-                    .then(|| base["deadline_miss_rate"].as_f64().unwrap_or(0.0)),
+        let row = |stage: &str, label: &str, p: [f64; 6], rate: Option<f64>| {
+            println!(
+                "  {stage:<14} {label:<9} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1} {:>8.1}   {}",
+                p[0] / 1e3,
+                p[1] / 1e3,
+                p[2] / 1e3,
+                p[3] / 1e3,
+                p[4] / 1e3,
+                p[5] / 1e3,
+                rate.map_or(String::new(), |r| format!("{:.4} %", r * 100.0))
             );
-            row(
-                "loop",
-                &run[stage],
-                (stage == "tick_lateness")
-                    .then(|| run["deadline_miss_rate"].as_f64().unwrap_or(0.0)),
-            );
-            row("overhead", &over[stage], None);
-        }
+        };
+        let of = |p: &torqueloop_report::Percentiles| {
+            [p.p50, p.p90, p.p99, p.p999, p.p9999, p.max].map(|v| v as f64)
+        };
+        let over = |o: &torqueloop_report::Overhead| {
+            [o.p50, o.p90, o.p99, o.p999, o.p9999, o.max].map(|v| v as f64)
+        };
+        let (base, run) = (&t.baseline, &t.loop_timing);
+        let stage = "tick_lateness";
+        row(
+            stage,
+            "baseline",
+            of(&base.tick_lateness),
+            Some(base.deadline_miss_rate),
+        );
+        row(
+            stage,
+            "loop",
+            of(&run.tick_lateness),
+            Some(run.deadline_miss_rate),
+        );
+        row(stage, "overhead", over(&t.overhead_ns.tick_lateness), None);
+        let stage = "period_jitter";
+        row(stage, "baseline", of(&base.period_jitter), None);
+        row(stage, "loop", of(&run.period_jitter), None);
+        row(stage, "overhead", over(&t.overhead_ns.period_jitter), None);
     }
-    if report["interrupted"] == json!(true) {
+    let launched = report.launched.as_ref();
+    if launched.and_then(|l| l.interrupted) == Some(true) {
         println!("interrupted:    yes (stopped by a signal before its duration)");
     }
-    if report["cut_short"] == json!(true) {
+    if report.cut_short {
         println!(
             "cut short:      yes ({})",
-            report["cut_short_reason"]
-                .as_str()
+            report
+                .cut_short_reason
+                .as_deref()
                 .unwrap_or("rebuilt from the files of a run that did not end cleanly")
         );
     }
-    if let Some(lost) = report["lost_writes"].as_object() {
-        for (file, loss) in lost {
-            if let Ok(loss) =
-                serde_json::from_value::<torqueloop_report::parts::WriteLoss>(loss.clone())
-            {
-                let what = if file.ends_with(".mcap") {
-                    "messages"
-                } else if file.ends_with(".json") {
-                    "rewrites"
-                } else {
-                    "records"
-                };
-                println!(
-                    "LOST WRITES:    {file}: {} (the disk refused them; the loop went on)",
-                    loss.describe(what)
-                );
-            }
-        }
+    for (file, loss) in &report.lost_writes {
+        let what = if file.ends_with(".mcap") {
+            "messages"
+        } else if file.ends_with(".json") {
+            "rewrites"
+        } else {
+            "records"
+        };
+        println!(
+            "LOST WRITES:    {file}: {} (the disk refused them; the loop went on)",
+            loss.describe(what)
+        );
     }
-    let retention = &report["retention"];
-    if retention["deleted_parts"].as_u64().unwrap_or(0) > 0 {
+    let retention = &report.retention;
+    if retention.deleted_parts > 0 {
         println!(
             "retention:      deleted {} old parts ({:.1} MiB) to keep within record.keep_mib = {}, keep_hours = {}; figures from {}",
-            retention["deleted_parts"],
-            retention["deleted_bytes"].as_u64().unwrap_or(0) as f64 / (1024.0 * 1024.0),
-            retention["keep_mib"],
-            retention["keep_hours"],
-            retention["figures_from"].as_str().unwrap_or("?")
+            retention.deleted_parts,
+            retention.deleted_bytes as f64 / (1024.0 * 1024.0),
+            retention.keep_mib,
+            retention.keep_hours,
+            retention.figures_from
         );
     }
-    if let Some(configured) = report["configured_variant"].as_str() {
-        if report["variant"].as_str() != Some(configured) {
-            println!("configured law: {configured} (the law above is the one that ended the run)");
+    if let Some(control) = &report.control {
+        print_law_changes(report, control);
+    }
+    print_switches(report);
+    if let Some(control) = &report.control {
+        print_sources(control);
+    }
+    for (process, grants) in &report.rt {
+        println!("rt {process:<11} {}", grants_line(grants));
+    }
+    if let Some(l) = launched {
+        for r in &l.restarts {
+            println!(
+                "restart:        {} stopped at {:.2} s ({}), {}",
+                r.process,
+                r.at_s,
+                r.status,
+                if r.restarted {
+                    "restarted"
+                } else {
+                    "not restarted"
+                }
+            );
         }
     }
-    let changes = report["law_changes"]
-        .as_array()
-        .map_or(&[][..], Vec::as_slice);
-    for c in changes.iter().skip(1) {
+    if let Some(control) = &report.control {
+        for w in &control.foreign_writers {
+            println!(
+                "not applied:    {} written by {} (pid {}), not a controller this run started",
+                w.board, w.name, w.pid
+            );
+        }
+        print_uncontrolled(control);
+    }
+    if let Some(why) = launched.and_then(|l| l.control_lost.as_deref()) {
+        println!("CONTROL LOST:   {why}");
+    }
+    if let Some(dir) = launched.and_then(|l| l.out_dir.as_deref()) {
+        println!("files:          {dir}");
+    } else if launched.is_some_and(|l| l.scratch_removed.is_some()) {
+        println!("files:          removed at the end (a run without --out keeps none: --out DIR or --keep keeps them)");
+    }
+}
+
+/// The law configured, when another ended the run, and every change of the applied law.
+fn print_law_changes(report: &RunReport, control: &torqueloop_report::run_report::Control) {
+    if report.metrics.variant != control.configured_variant {
+        println!(
+            "configured law: {} (the law above is the one that ended the run)",
+            control.configured_variant
+        );
+    }
+    for c in control.law_changes.iter().skip(1) {
         println!(
             "law change:     seq {}: {} → {} (source {})",
-            c["seq"],
-            c["from"].as_str().unwrap_or("none"),
-            c["to"].as_str().unwrap_or("?"),
-            c["source"]
+            c.seq,
+            c.from.as_deref().unwrap_or("none"),
+            c.to,
+            c.source
         );
     }
-    if num("law_changes_not_listed") > 0 {
+    if control.law_changes_not_listed > 0 {
         println!(
             "law change:     {} more (report.json lists the first {})",
-            num("law_changes_not_listed"),
-            changes.len()
+            control.law_changes_not_listed,
+            control.law_changes.len()
         );
     }
-    // Swaps carried out are the law changes above; the refused ones, handovers and fallbacks
-    // are told here.
-    for w in report["swaps"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter(|w| w["kind"] != NoticeKind::Swap.name() || !w["refused"].is_null())
+}
+
+/// The switches other than the swaps carried out (those are the law changes): refused swaps,
+/// handovers and fallbacks.
+fn print_switches(report: &RunReport) {
+    for w in report
+        .swaps
+        .iter()
+        .filter(|w| w.kind() != NoticeKind::Swap || w.refused().is_some())
     {
-        let seq = w["effective_seq"]
-            .as_u64()
-            .or_else(|| w["requested_seq"].as_u64())
-            .map_or("?".to_string(), |s| s.to_string());
-        let what = w["kind"].as_str().unwrap_or("swap");
-        let law = w["variant"]
-            .as_str()
-            .map(str::to_owned)
-            .or_else(|| w["variant"].as_u64().map(|v| v.to_string()))
-            .unwrap_or_else(|| "?".into());
-        match w["refused"].as_str() {
+        use torqueloop_report::run_report::Switch;
+        let (seq, law) = match w {
+            Switch::Swap(s) => (Some(s.effective_seq), Some(s.variant.as_str())),
+            Switch::Refused(r) => (Some(r.requested_seq), Some(r.variant.as_str())),
+            Switch::Handover(h) => (
+                h.event.effective_seq.or(Some(h.event.requested_seq)),
+                h.variant,
+            ),
+        };
+        let seq = seq.map_or("?".to_string(), |s| s.to_string());
+        let (what, law) = (w.kind().name(), law.unwrap_or("?"));
+        match w.refused() {
             Some(why) => println!("{what:<15} seq {seq}: {law} refused: {why}"),
             None => println!("{what:<15} seq {seq}: {law}"),
         }
     }
-    for t in report["sources"].as_array().into_iter().flatten() {
-        let source = t["source"]
-            .as_u64()
-            .map_or("others".to_string(), |s| s.to_string());
-        let law = t["law"].as_str().unwrap_or("-");
+}
+
+/// Each source's commands, applied and refused.
+fn print_sources(control: &torqueloop_report::run_report::Control) {
+    for t in &control.sources {
+        let source = t.source.map_or("others".to_string(), |s| s.to_string());
+        let law = t.law.as_deref().unwrap_or("-");
         println!(
             "source {source:<8} applied {}, refused {}{}",
-            t["applied"],
-            t["refused"],
+            t.applied,
+            t.refused,
             if law == torqueloop_control::Variant::EXTERNAL_NAME {
                 " — external: a law outside torqueloop (no θ̂ of ours)".to_string()
             } else {
@@ -1134,71 +1179,33 @@ pub fn print_report(report: &Value) -> anyhow::Result<()> {
             }
         );
     }
-    if let Some(rt) = report["rt"].as_object() {
-        for (process, grants) in rt {
-            println!("rt {process:<11} {}", grants_line(grants));
-        }
-    }
-    for r in report["restarts"].as_array().into_iter().flatten() {
-        println!(
-            "restart:        {} stopped at {:.2} s ({}), {}",
-            r["process"].as_str().unwrap_or("?"),
-            r["at_s"].as_f64().unwrap_or(f64::NAN),
-            r["status"].as_str().unwrap_or("?"),
-            if r["restarted"] == json!(true) {
-                "restarted"
-            } else {
-                "not restarted"
-            }
-        );
-    }
-    for w in report["foreign_writers"].as_array().into_iter().flatten() {
-        println!(
-            "not applied:    {} written by {} (pid {}), not a controller this run started",
-            w["board"].as_str().unwrap_or("?"),
-            w["name"].as_str().unwrap_or("?"),
-            w["pid"]
-        );
-    }
-    let spans = report["uncontrolled"]
-        .as_array()
-        .map_or(&[][..], Vec::as_slice);
+}
+
+/// The longest periods without control, and how many more there were.
+fn print_uncontrolled(control: &torqueloop_report::run_report::Control) {
     // The eight longest, in seq order.
-    let len = |u: &Value| u["to_seq"].as_u64().unwrap_or(0) - u["from_seq"].as_u64().unwrap_or(0);
-    let mut shown: Vec<&Value> = spans.iter().collect();
-    shown.sort_by_key(|u| std::cmp::Reverse(len(u)));
+    let mut shown: Vec<&torqueloop_report::artifacts::UncontrolledSpan> =
+        control.uncontrolled.iter().collect();
+    shown.sort_by_key(|u| std::cmp::Reverse(u.to_seq.saturating_sub(u.from_seq)));
     shown.truncate(8);
-    shown.sort_by_key(|u| u["from_seq"].as_u64().unwrap_or(0));
+    shown.sort_by_key(|u| u.from_seq);
     for u in shown {
         println!(
             "no control:     seqs {}..={} ({} held, {} at safe torque{}): {}",
-            u["from_seq"],
-            u["to_seq"],
-            u["held_cycles"],
-            u["safe_torque_cycles"],
-            if u["open"] == json!(true) {
-                ", to the end"
-            } else {
-                ""
-            },
-            u["cause"].as_str().unwrap_or("?")
+            u.from_seq,
+            u.to_seq,
+            u.held_cycles,
+            u.safe_torque_cycles,
+            if u.open { ", to the end" } else { "" },
+            u.cause
         );
     }
-    let more = spans.len().saturating_sub(8) as u64 + num("uncontrolled_not_listed");
+    let more =
+        control.uncontrolled.len().saturating_sub(8) as u64 + control.uncontrolled_not_listed;
     if more > 0 {
         println!(
             "no control:     {} periods, {} cycles in all ({more} more than shown; report.json lists the longest)",
-            num("uncontrolled_periods"),
-            num("uncontrolled_cycles")
+            control.uncontrolled_periods, control.uncontrolled_cycles
         );
     }
-    if let Some(why) = report["control_lost"].as_str() {
-        println!("CONTROL LOST:   {why}");
-    }
-    if let Some(dir) = report["out_dir"].as_str() {
-        println!("files:          {dir}");
-    } else if report["scratch_removed"].is_string() {
-        println!("files:          removed at the end (a run without --out keeps none: --out DIR or --keep keeps them)");
-    }
-    Ok(())
 }

@@ -716,7 +716,7 @@ fn writer_bench(path: &Path, scratch: &Path, n: usize) -> anyhow::Result<Value> 
         "encoded_bytes_per_cycle": encoded_bytes as f64 / cycles.max(1) as f64,
         "codecs": codecs,
         "mcap_crate_writer": {
-            "codec": "zstd 1",
+            "codec": format!("zstd {}", torqueloop_record::ZSTD_LEVEL),
             "write_us_per_cycle": per(crate_s),
             "bytes_per_cycle": crate_bytes as f64 / cycles.max(1) as f64,
         },

@@ -325,14 +325,14 @@ impl StatusStep {
 impl StageLatencies {
     /// The stages of cycle `r` (`previous`, the cycle before, gives the period).
     pub fn of(r: &CycleRecord, previous: Option<&CycleRecord>) -> Self {
-        let [tick_lateness, period, sample_to_controller, compute, round_trip] =
-            Stage::ALL.map(|s| s.value(r, previous));
+        // By name, not by Stage::ALL's order.
+        let value = |stage: Stage| stage.value(r, previous);
         Self {
-            tick_lateness,
-            period,
-            sample_to_controller,
-            compute,
-            round_trip,
+            tick_lateness: value(Stage::TickLateness),
+            period: value(Stage::Period),
+            sample_to_controller: value(Stage::SampleToController),
+            compute: value(Stage::Compute),
+            round_trip: value(Stage::RoundTrip),
         }
     }
 

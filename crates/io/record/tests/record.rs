@@ -181,6 +181,17 @@ fn every_message_type_round_trips_bit_exact() {
         Some(cycle(7).actual_tick_ns - cycle(6).actual_tick_ns)
     );
     assert_eq!(cy2.stage(Stage::RoundTrip), Some(17_000));
+    // Every stage by its name: the cycle's stages are distinct here, so a mix-up shows.
+    let distinct: BTreeSet<Option<u64>> = Stage::ALL.iter().map(|&st| cy2.stage(st)).collect();
+    assert_eq!(distinct.len(), Stage::ALL.len(), "{:?}", cy2.latency_ns);
+    for stage in Stage::ALL {
+        assert_eq!(
+            cy2.stage(stage),
+            stage.value(&cycle(7), Some(&cycle(6))),
+            "{}",
+            stage.name()
+        );
+    }
     let ev2: EventMsg = all[4].decode().unwrap();
     // NaN ≠ NaN: the bump (NaN: the old source had not answered) compares by its bits.
     assert_eq!(bits(&ev2.bump), bits(&ev.bump));

@@ -26,6 +26,13 @@ fn spec<T: Recordable>(topic: &str) -> ChannelSpec {
     }
 }
 
+/// Encodes `msg` into `scratch` and publishes it on `channel`.
+fn publish<T: Recordable>(server: &LiveServer, scratch: &mut Vec<u8>, channel: ChannelId, msg: &T) {
+    scratch.clear();
+    msg.encode_raw(scratch);
+    server.publish(channel, now_ns(), scratch);
+}
+
 fn now_ns() -> u64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -41,7 +48,10 @@ pub struct LiveView {
     statuses: Vec<(u32, ChannelId, Option<Instant>)>,
     every: Duration,
     last_cycle: Option<Instant>,
+    /// The encoded message, and one message of each per-cycle kind, refilled in place.
     scratch: Vec<u8>,
+    cycle_msg: CycleMsg,
+    status_msg: StatusMsg,
 }
 
 impl LiveView {
@@ -84,6 +94,8 @@ impl LiveView {
             every: Duration::from_secs_f64(1.0 / cfg.live.rate_hz),
             last_cycle: None,
             scratch: Vec::with_capacity(4096),
+            cycle_msg: CycleMsg::default(),
+            status_msg: StatusMsg::default(),
         })
     }
 
@@ -93,9 +105,7 @@ impl LiveView {
     }
 
     fn send<T: Recordable>(&mut self, channel: ChannelId, msg: &T) {
-        self.scratch.clear();
-        msg.encode_raw(&mut self.scratch);
-        self.server.publish(channel, now_ns(), &self.scratch);
+        publish(&self.server, &mut self.scratch, channel, msg);
     }
 
     fn due(last: &mut Option<Instant>, every: Duration) -> bool {
@@ -112,8 +122,8 @@ impl LiveView {
         if !self.server.wanted(self.cycle) || !Self::due(&mut self.last_cycle, self.every) {
             return;
         }
-        let msg = CycleMsg::new(r, previous);
-        self.send(self.cycle, &msg);
+        self.cycle_msg.set(r, previous);
+        publish(&self.server, &mut self.scratch, self.cycle, &self.cycle_msg);
     }
 
     /// A controller's status; sent if one of its source is due.
@@ -130,7 +140,8 @@ impl LiveView {
         if !self.server.wanted(channel) || !Self::due(&mut slot.2, every) {
             return;
         }
-        self.send(channel, &StatusMsg::from(s));
+        self.status_msg.set(s);
+        publish(&self.server, &mut self.scratch, channel, &self.status_msg);
     }
 
     /// A swap, handover or fallback.

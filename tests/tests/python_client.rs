@@ -369,20 +369,26 @@ fn an_external_law_that_publishes_no_status_drives_the_plant_all_the_same() {
         rms < RMS_LIMIT && tail < TAIL_LIMIT,
         "rms {rms}, tail {tail}"
     );
-    // The recording has the commands and no status channel: nothing claims a status.
+    // The recording has no status channel (nothing claims a status), and no command channel
+    // (each command was applied, so it is its cycle); the cycles carry the law's θ̂, which
+    // nothing else records for a law that publishes no status.
     let topics = python()
         .args([
             "-c",
             "import sys; from mcap.reader import make_reader\n\
-             r = make_reader(open(sys.argv[1], 'rb'))\n\
-             print(' '.join(sorted(c.topic for c in r.get_summary().channels.values())))",
+             from mcap_protobuf.decoder import DecoderFactory\n\
+             r = make_reader(open(sys.argv[1], 'rb'), decoder_factories=[DecoderFactory()])\n\
+             print(' '.join(sorted(c.topic for c in r.get_summary().channels.values())))\n\
+             print(sorted({len(m.theta_hat) for _, c, _, m in r.iter_decoded_messages() \
+             if c.topic == '/cycle'}))",
         ])
         .arg(dir.join("plant/run.mcap"))
         .output()
         .unwrap();
     let topics = String::from_utf8_lossy(&topics.stdout).into_owned();
-    assert!(topics.contains("/source/1/command"), "{topics}");
+    assert!(!topics.contains("command"), "{topics}");
     assert!(!topics.contains("status"), "{topics}");
+    assert!(topics.ends_with("[7]\n"), "{topics}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

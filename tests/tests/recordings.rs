@@ -35,14 +35,17 @@ def to_dict(m):
                 if isinstance(v, list) else v) for k, v in out.items()}
 "#;
 
-/// Per topic: message count and the first message; the metadata records; and a check that
-/// every channel is protobuf with its FileDescriptorSet in the file, decoded by PyPI
-/// `mcap-protobuf-support` from the file alone (what Foxglove shows natively).
+/// Per topic: message count and the first message; the metadata records; a check that every
+/// channel is protobuf with its FileDescriptorSet in the file, decoded by PyPI
+/// `mcap-protobuf-support` from the file alone (what Foxglove shows natively); and the cycles
+/// that applied a command (flag APPLIED), with how many of them carry, bit for bit, the u of
+/// their source's status for the same seq.
 const MCAP_SUMMARY: &str = r#"
 import json, sys, collections
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 counts, first, seqs = collections.Counter(), {}, collections.defaultdict(list)
+applied_u, status_u = {}, {}
 with open(sys.argv[1], "rb") as f:
     reader = make_reader(f, decoder_factories=[DecoderFactory()])
     for schema, channel, message, decoded in reader.iter_decoded_messages():
@@ -54,9 +57,15 @@ with open(sys.argv[1], "rb") as f:
         first.setdefault(channel.topic, msg)
         if "seq" in msg and channel.topic in ("/sensor", "/cycle"):
             seqs[channel.topic].append(msg["seq"])
+        if channel.topic == "/cycle" and decoded.flags & 8:
+            applied_u[(decoded.active_source, decoded.seq)] = list(decoded.u)
+        if channel.topic.endswith("/status"):
+            status_u[(decoded.source_id, decoded.seq)] = list(decoded.u)
     meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
 in_order = {t: s == list(range(s[0], s[0] + len(s))) for t, s in seqs.items()}
-print(json.dumps({"counts": counts, "first": first, "metadata": meta, "in_order": in_order}))
+print(json.dumps({"counts": counts, "first": first, "metadata": meta, "in_order": in_order,
+    "applied_cycles": len(applied_u),
+    "applied_u_is_status_u": sum(status_u.get(k) == u for k, u in applied_u.items())}))
 "#;
 
 /// Per interval log in a directory: intervals and the total count, as HdrHistogram's Python
@@ -167,21 +176,24 @@ fn a_lockstep_recording_opens_in_pypi_mcap_with_a_message_per_cycle_and_replays_
     assert_eq!(cycles, 4000, "10 s at 400 Hz");
     let mcap = dir.join("run.mcap");
     let s = mcap_summary(&mcap);
-    for topic in [
-        "/sensor",
-        "/cycle",
-        "/controller/1/status",
-        "/source/1/command",
-    ] {
+    for topic in ["/sensor", "/cycle", "/controller/1/status"] {
         assert_eq!(s["counts"][topic], cycles, "{topic}: {}", s["counts"]);
     }
+    // Every command was applied, so each is recorded once, as its cycle: the cycle's u is the
+    // law's (its status's), and no command channel repeats it.
+    assert_eq!(s["applied_cycles"], cycles, "{s}");
+    assert_eq!(s["applied_u_is_status_u"], cycles, "{s}");
+    assert!(
+        s["counts"]["/source/1/command"].is_null(),
+        "{}",
+        s["counts"]
+    );
     assert_eq!(s["in_order"]["/sensor"], true);
     assert_eq!(s["in_order"]["/cycle"], true);
     // One latency summary per stage and second of loop time.
     assert_eq!(s["counts"]["/latency"], 5 * 10, "{}", s["counts"]);
     assert_eq!(s["first"]["/cycle"]["variant_name"], "spd");
     assert!(s["first"]["/cycle"]["latency_ns"]["round_trip"].is_u64());
-    assert_eq!(s["first"]["/source/1/command"]["applied"], true);
     assert_eq!(s["first"]["/controller/1/status"]["gap"], 0);
     let recorded_cfg = s["metadata"]["config"]["toml"].as_str().unwrap();
     assert!(recorded_cfg.contains("variant = \"spd\""), "{recorded_cfg}");
@@ -380,9 +392,11 @@ fn a_realtime_recording_has_every_cycle_its_hlogs_decode_in_pypi_hdrhistogram_an
     assert_eq!(s["counts"]["/sensor"], cycles, "{}", s["counts"]);
     assert_eq!(s["counts"]["/cycle"], cycles, "{}", s["counts"]);
     assert_eq!(s["metadata"]["config"]["mode"], "realtime");
-    // The commands the plant collected: one per cycle unless one came too late.
-    let commands = s["counts"]["/source/1/command"].as_u64().unwrap();
-    assert!(commands + report["deadline_misses"].as_u64().unwrap() >= cycles);
+    // The commands the plant applied are its cycles with APPLIED: one per cycle unless one came
+    // too late.
+    let applied = s["applied_cycles"].as_u64().unwrap();
+    assert_eq!(applied, report["sources"][0]["applied"], "{report}");
+    assert!(applied + report["deadline_misses"].as_u64().unwrap() >= cycles);
 
     let (code, r) = replay(&[dir.to_str().unwrap()]);
     assert_eq!(code, Some(0), "{r}");

@@ -564,8 +564,8 @@ impl Written {
 const CODECS: [(&str, Compression, Option<i32>); 5] = [
     ("lz4", Compression::Lz4, None),
     ("zstd -3", Compression::Zstd, Some(-3)),
-    ("zstd 1", Compression::Zstd, None),
-    ("zstd 3", Compression::Zstd, Some(3)),
+    ("zstd 1", Compression::Zstd, Some(1)),
+    ("zstd 3", Compression::Zstd, None),
     ("none", Compression::None, None),
 ];
 
@@ -668,8 +668,8 @@ fn writer_bench(path: &Path, scratch: &Path, n: usize) -> anyhow::Result<Value> 
         }));
     }
     // The same messages through the mcap crate's writer (zstd, the same chunk size), for the
-    // comparison in docs/recordings.md: it has one open chunk (no chunk groups), no rotation and
-    // no recovery from a refused write.
+    // comparison in docs/recordings.md: one open chunk, as ours, but no rotation and no recovery
+    // from a refused write.
     let out = scratch.join("rewrite-mcap-crate.mcap");
     let (crate_s, crate_bytes) = timed(n, || {
         let file = std::io::BufWriter::new(std::fs::File::create(&out)?);

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 use torqueloop_control::presets;
 use torqueloop_control::Variant;
 use torqueloop_cycle::{simulate, Metrics};
-use torqueloop_report::artifacts::{self, TrajectoryRow};
+use torqueloop_report::artifacts;
 
 /// Arguments shared by every command that reads a configuration (the four process binaries
 /// take the same).
@@ -50,8 +50,7 @@ pub fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
     }
     if let Some(dir) = &args.out {
         fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-        let rows: Vec<TrajectoryRow> = run.samples.iter().map(TrajectoryRow::from).collect();
-        artifacts::write_all(&dir.join(artifacts::TRAJECTORY_CSV), &rows)?;
+        artifacts::write_all(&dir.join(artifacts::TRAJECTORY_CSV), &run.samples)?;
         fs::write(
             dir.join("report.json"),
             serde_json::to_string_pretty(&run.metrics)? + "\n",

@@ -72,8 +72,8 @@ pub struct RecordSection {
     /// Bytes of messages per compressed chunk (KiB): a chunk is also closed every second, so a
     /// kill loses at most the last second.
     pub chunk_kib: u64,
-    /// How chunks are compressed: `zstd` (the default, level 1), `lz4` (~20 % cheaper for the
-    /// recorder thread and twice as fast to decompress, for ~60 % more bytes) or `none`. Every
+    /// How chunks are compressed: `zstd` (the default, level 3), `lz4` (half the recorder
+    /// thread's time and three times as fast to decompress, for ~35 % more bytes) or `none`. Every
     /// MCAP reader decodes all three (PyPI `mcap` needs `zstandard` or `lz4`).
     pub compression: RecordCompression,
     /// Keep at most this many MiB of the run's growing files (the recording's parts,
@@ -91,7 +91,7 @@ pub struct RecordSection {
 #[cfg_attr(feature = "cli", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum RecordCompression {
-    /// zstd (level 1).
+    /// zstd (level 3).
     Zstd,
     /// LZ4 frames.
     Lz4,

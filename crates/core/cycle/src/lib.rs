@@ -225,8 +225,9 @@ impl ControllerCore {
     }
 }
 
-/// One control instant as recorded: what the paper's figures plot.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One control instant as recorded: what the paper's figures plot. It is also trajectory.csv's
+/// row: serde's field names are the file's columns (an array one per element, `q1`, `q2`, …).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CycleSample {
     /// Sequence number k.
     pub seq: u64,
@@ -236,7 +237,8 @@ pub struct CycleSample {
     pub q: [f64; 2],
     /// qd(t) (rad).
     pub qd: [f64; 2],
-    /// q̄ = q − qd, before the new torque is applied (rad).
+    /// q̄ = q − qd, before the new torque is applied (rad); the columns `e1`, `e2`.
+    #[serde(rename = "e")]
     pub error: [f64; 2],
     /// u, the command (N·m).
     pub u: [f64; 2],

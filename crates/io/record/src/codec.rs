@@ -20,9 +20,10 @@ pub enum Compression {
     None,
 }
 
-/// The zstd level used when none is given: level 1 is faster than zstd's default level 3 for
-/// a few per cent more bytes (see docs/benchmarks.md).
-pub const ZSTD_LEVEL: i32 = 1;
+/// The zstd level used when none is given: zstd's own default, 3. On a cycle's messages side by
+/// side it finds what level 1 misses (the same doubles a few hundred bytes apart): 189 against
+/// 213 bytes a cycle, for 2.2 against 1.8 µs of the recorder's time (docs/recordings.md).
+pub const ZSTD_LEVEL: i32 = 3;
 
 impl Compression {
     /// The chunk record's `compression` field.

@@ -237,15 +237,15 @@ impl SensorMsg {
 }
 
 impl CommandMsg {
-    /// The message of command `c`; `applied` when the plant applied it on its cycle.
-    pub fn new(c: &TorqueCommand, applied: bool) -> Self {
+    /// The message of command `c`, one the plant collected and did not apply.
+    pub fn new(c: &TorqueCommand) -> Self {
         let mut m = Self::default();
-        m.set(c, applied);
+        m.set(c);
         m
     }
 
     /// This message made that of command `c`, reusing its arrays.
-    pub fn set(&mut self, c: &TorqueCommand, applied: bool) {
+    pub fn set(&mut self, c: &TorqueCommand) {
         self.seq = c.seq;
         self.source_id = c.source_id;
         self.variant = c.variant;
@@ -254,7 +254,6 @@ impl CommandMsg {
         put(&mut self.u, &c.u);
         self.receive_ns = c.receive_ns;
         self.send_ns = c.send_ns;
-        self.applied = applied;
     }
 }
 

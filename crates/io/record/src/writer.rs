@@ -7,10 +7,7 @@ use std::path::{Path, PathBuf};
 
 use crate::codec::{Compression, Compressor};
 use crate::format::{op, Enc, MAGIC, RECORD_PREFIX};
-use crate::msg::{
-    Recordable, Route, EVENTS_TOPIC, FILE_DESCRIPTOR_SET, MESSAGE_ENCODING, SCHEMA_ENCODING,
-    SENSOR_TOPIC,
-};
+use crate::msg::{Recordable, Route, FILE_DESCRIPTOR_SET, MESSAGE_ENCODING, SCHEMA_ENCODING};
 use crate::reader::part_path;
 use crate::RecordError;
 use std::time::Instant;
@@ -67,24 +64,6 @@ pub(crate) const LIBRARY: &str = concat!(
     env!("CARGO_PKG_VERSION"),
     " (channels outside chunks)"
 );
-
-/// The chunk groups: messages a replay reads (`/sensor`, the statuses, `/events`) go into
-/// chunks of their own, so a replay decompresses about a third of the file.
-const GROUPS: usize = 2;
-
-/// The chunk group of a topic.
-fn group_of_topic(topic: &str) -> usize {
-    let status = topic.starts_with("/controller/") && topic.ends_with("/status");
-    usize::from(!(topic == SENSOR_TOPIC || topic == EVENTS_TOPIC || status))
-}
-
-fn group_of_route(route: Route) -> usize {
-    match route {
-        Route::Fixed(t) => group_of_topic(t),
-        Route::Status(_) => 0,
-        Route::Command(_) => 1,
-    }
-}
 
 /// The file being written: buffered, with its position and the data section's CRC.
 struct Sink {
@@ -184,7 +163,11 @@ struct Part {
     schema_records: Vec<u8>,
     channel_records: Vec<u8>,
     channel_count: u32,
-    chunks: [Chunk; GROUPS],
+    /// The open chunk. Every topic shares it: a cycle's messages lie side by side, where the
+    /// compressor finds what one repeats of another (the law's u in its status and in the
+    /// cycle, the seq and the stamps): with the chunks of two topic groups apart, a cycle took
+    /// 280 bytes against 223 (zstd 1, docs/recordings.md).
+    chunk: Chunk,
     /// The summary's chunk index records, written as each chunk closes to an unlinked file
     /// beside the part (copied into the summary when the part closes): the writer's memory
     /// does not grow with the number of chunks.
@@ -225,7 +208,7 @@ impl Part {
             schema_records: Vec::new(),
             channel_records: Vec::new(),
             channel_count: 0,
-            chunks: Default::default(),
+            chunk: Chunk::default(),
             chunk_index_spill,
             metadata_indexes: Vec::new(),
             messages: 0,
@@ -287,11 +270,9 @@ impl Part {
         Ok(())
     }
 
-    /// Closes both chunks and hands the bytes to the kernel.
+    /// Closes the chunk and hands the bytes to the kernel.
     fn flush(&mut self, compressor: &mut Compressor) -> Result<(), RecordError> {
-        for g in 0..GROUPS {
-            self.close_chunk(g, compressor)?;
-        }
+        self.close_chunk(compressor)?;
         self.flush_file()
     }
 
@@ -313,14 +294,14 @@ impl Part {
         (lost, self.durable)
     }
 
-    /// Writes chunk `g` (if it holds anything) and its message indexes.
-    fn close_chunk(&mut self, g: usize, compressor: &mut Compressor) -> Result<(), RecordError> {
-        if self.chunks[g].messages == 0 {
+    /// Writes the open chunk (if it holds anything) and its message indexes.
+    fn close_chunk(&mut self, compressor: &mut Compressor) -> Result<(), RecordError> {
+        if self.chunk.messages == 0 {
             return Ok(());
         }
-        let r = self.write_chunk(g, compressor);
+        let r = self.write_chunk(compressor);
         self.io(r)?;
-        let c = &mut self.chunks[g];
+        let c = &mut self.chunk;
         c.records.clear();
         c.messages = 0;
         for (_, entries) in &mut c.index {
@@ -330,8 +311,8 @@ impl Part {
         Ok(())
     }
 
-    fn write_chunk(&mut self, g: usize, compressor: &mut Compressor) -> io::Result<()> {
-        let chunk = &self.chunks[g];
+    fn write_chunk(&mut self, compressor: &mut Compressor) -> io::Result<()> {
+        let chunk = &self.chunk;
         let crc = crc32fast::hash(&chunk.records);
         compressor.compress(&chunk.records, &mut self.compressed)?;
         let data: &[u8] = match compressor.compression() {
@@ -373,7 +354,7 @@ impl Part {
         channels.sort_by_key(|&i| chunk.index[i].0);
         let index_start = self.sink.pos;
         for i in channels {
-            let (id, entries) = &self.chunks[g].index[i];
+            let (id, entries) = &self.chunk.index[i];
             let b = &mut self.scratch;
             b.clear();
             let mut e = Enc(b);
@@ -448,9 +429,7 @@ impl Part {
     /// The data end, the summary (schemas, channels, statistics, chunk and metadata indexes),
     /// its offsets, the footer and the closing magic.
     fn finish(&mut self, compressor: &mut Compressor) -> Result<(), RecordError> {
-        for g in 0..GROUPS {
-            self.close_chunk(g, compressor)?;
-        }
+        self.close_chunk(compressor)?;
         let r = self.write_summary();
         self.io(r)?;
         self.flush_file()
@@ -591,10 +570,8 @@ enum Key<'a> {
 ///
 /// The file is plain MCAP (schemas and channels as records outside the chunks, chunks with
 /// message indexes, a summary with statistics, chunk and metadata indexes, summary offsets).
-/// Messages a replay reads — `/sensor`, `/controller/<id>/status`, `/events` — go into chunks
-/// of their own, beside the chunks of the other topics, so a replay decompresses only those;
-/// chunks of the two kinds overlap in log time, which MCAP readers handle (they merge by log
-/// time, or read in file order).
+/// Every topic shares one chunk at a time, in the order the messages are written: the chunks
+/// follow one another in log time.
 pub struct McapWriter {
     first: PathBuf,
     options: RecordOptions,
@@ -802,11 +779,7 @@ impl McapWriter {
         log_time_ns: u64,
         msg: &T,
     ) -> Result<(), RecordError> {
-        let group = match &key {
-            Key::Route(r) => group_of_route(*r),
-            Key::Topic(t) => group_of_topic(t),
-        };
-        self.rotate_if_due(log_time_ns, group)?;
+        self.rotate_if_due(log_time_ns)?;
         let chunk_size = self.options.chunk_size;
         let Some(part) = self.part.as_mut() else {
             let t = self.loop_s(log_time_ns);
@@ -831,8 +804,8 @@ impl McapWriter {
             };
         }
         // A chunk past the target is closed before the next message goes in.
-        if part.chunks[group].records.len() as u64 > chunk_size {
-            part.close_chunk(group, &mut self.compressor)?;
+        if part.chunk.records.len() as u64 > chunk_size {
+            part.close_chunk(&mut self.compressor)?;
         }
         let chan = match key {
             Key::Route(r) => part.routes.get_mut(&r),
@@ -840,7 +813,7 @@ impl McapWriter {
         }
         .expect("registered above");
         let id = chan.id;
-        let chunk = &mut part.chunks[group];
+        let chunk = &mut part.chunk;
         let offset = chunk.records.len();
         let mut e = Enc(&mut chunk.records);
         let at = e.begin_record(op::MESSAGE);
@@ -879,7 +852,7 @@ impl McapWriter {
         Ok(())
     }
 
-    fn rotate_if_due(&mut self, log_time_ns: u64, group: usize) -> Result<(), RecordError> {
+    fn rotate_if_due(&mut self, log_time_ns: u64) -> Result<(), RecordError> {
         let Some(part) = &self.part else {
             return Err(RecordError::Closed);
         };
@@ -892,10 +865,9 @@ impl McapWriter {
                 .is_some_and(|t0| log_time_ns.saturating_sub(t0) >= s.saturating_mul(1_000_000_000))
         });
         // Would this message start a chunk that takes the part past its chunk count?
-        let open = &part.chunks[group];
+        let open = &part.chunk;
         let opens_chunk = open.messages == 0 || open.records.len() as u64 > o.chunk_size;
-        let open_chunks = part.chunks.iter().filter(|c| c.messages > 0).count() as u64;
-        let chunks = part.chunks_written + open_chunks;
+        let chunks = part.chunks_written + u64::from(open.messages > 0);
         let by_chunks = opens_chunk && chunks >= o.max_chunks_per_part.max(1);
         if started && (by_bytes || by_time || by_chunks) {
             self.finish_part()?;

@@ -25,7 +25,7 @@ fn recording(dir: &TempDir) -> std::path::PathBuf {
     for k in 0..400 {
         w.record(k * PERIOD_NS, &SensorMsg::new(&sample(k)))
             .unwrap();
-        w.record(k * PERIOD_NS, &CommandMsg::new(&command(k, 1), true))
+        w.record(k * PERIOD_NS, &CommandMsg::new(&command(k, 1)))
             .unwrap();
     }
     w.finish().unwrap();

@@ -15,7 +15,7 @@ fn write_seconds(w: &mut McapWriter, from: u64, seconds: u64) {
         let seq = s * 400;
         w.record(seq * PERIOD_NS, &SensorMsg::new(&sample(seq)))
             .unwrap();
-        w.record(seq * PERIOD_NS, &CommandMsg::new(&command(seq, 1), true))
+        w.record(seq * PERIOD_NS, &CommandMsg::new(&command(seq, 1)))
             .unwrap();
         w.flush().unwrap();
     }
@@ -31,12 +31,12 @@ fn the_writers_heap_stays_flat_however_many_chunks_a_part_holds_and_the_summary_
     let before = torqueloop_rt::live_heap_bytes();
     write_seconds(&mut w, 100, 5000);
     let after = torqueloop_rt::live_heap_bytes();
-    // 10,000 more chunks: a chunk index kept in memory per chunk (what the writer did before)
-    // would be ~1 MB here.
+    // 5,000 more chunks: a chunk index kept in memory per chunk (what the writer did before)
+    // would be ~0.5 MB here.
     let growth = after.saturating_sub(before);
     assert!(
         growth < 16 * 1024,
-        "heap grew {growth} bytes over 10,000 chunks"
+        "heap grew {growth} bytes over 5,000 chunks"
     );
     w.finish().unwrap();
     // Another implementation's reader (the `mcap` crate) finds every chunk in the summary.
@@ -44,8 +44,8 @@ fn the_writers_heap_stays_flat_however_many_chunks_a_part_holds_and_the_summary_
     let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
     assert_eq!(
         summary.chunk_indexes.len(),
-        2 * 5100,
-        "two groups, a chunk each a second"
+        5100,
+        "one chunk a second, every topic in it"
     );
     let messages = mcap::MessageStream::new(&bytes).unwrap().count();
     assert_eq!(messages, 2 * 5100);

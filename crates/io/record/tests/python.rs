@@ -87,11 +87,9 @@ fn python_reads(compression: Compression) {
             SensorMsg::new(&sample(seq))
         };
         w.record(t, &s).unwrap();
-        w.record(t, &CommandMsg::new(&command(seq, 1), true))
-            .unwrap();
+        w.record(t, &CommandMsg::new(&command(seq, 1))).unwrap();
         if seq % 3 == 0 {
-            w.record(t, &CommandMsg::new(&command(seq, 2), false))
-                .unwrap();
+            w.record(t, &CommandMsg::new(&command(seq, 2))).unwrap();
         }
         w.record(t, &StatusMsg::from(&status(seq, 1))).unwrap();
         w.record(t, &stages.message(&cycle(seq))).unwrap();

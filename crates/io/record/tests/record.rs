@@ -54,7 +54,7 @@ fn every_message_type_round_trips_bit_exact() {
     let mut s = SensorMsg::new(&sample(7));
     s.q = vec![0.1 + 0.2, 1e-300];
     s.dq = vec![-0.0, f64::MIN_POSITIVE / 4.0]; // a subnormal too
-    let mut c = CommandMsg::new(&command(7, 3), true);
+    let mut c = CommandMsg::new(&command(7, 3));
     c.u = vec![-0.0, 1e300];
     let st = StatusMsg::from(&status(7, 3));
     let mut stages = CycleStages::new();
@@ -84,20 +84,18 @@ fn every_message_type_round_trips_bit_exact() {
 
     let (mut all, truncated) = read_all(&path);
     assert!(!truncated);
-    // In the file, the messages a replay reads come in chunks of their own, first at a flush.
+    // In the file, every topic shares the chunk: the messages come in the order written.
     let topics: Vec<&str> = all.iter().map(Recorded::topic).collect();
-    assert_eq!(
-        topics,
-        [
-            "/sensor",
-            "/controller/3/status",
-            "/events",
-            "/source/3/command",
-            "/cycle",
-            "/latency",
-            "/sensor/copy"
-        ]
-    );
+    let written = [
+        "/sensor",
+        "/source/3/command",
+        "/controller/3/status",
+        "/cycle",
+        "/events",
+        "/latency",
+        "/sensor/copy",
+    ];
+    assert_eq!(topics, written);
     // The visitor hands out the same messages in the same order.
     let mut visited = Vec::new();
     let mut r = RecordingReader::open(&path).unwrap();
@@ -130,18 +128,7 @@ fn every_message_type_round_trips_bit_exact() {
     // In log-time order (what Foxglove and `make_reader` show), as written.
     all.sort_by_key(|m| m.log_time_ns);
     let topics: Vec<&str> = all.iter().map(Recorded::topic).collect();
-    assert_eq!(
-        topics,
-        [
-            "/sensor",
-            "/source/3/command",
-            "/controller/3/status",
-            "/cycle",
-            "/events",
-            "/latency",
-            "/sensor/copy"
-        ]
-    );
+    assert_eq!(topics, written);
     assert_eq!(
         all.iter().map(|m| m.log_time_ns).collect::<Vec<_>>(),
         [10, 11, 12, 13, 14, 15, 16]
@@ -164,7 +151,6 @@ fn every_message_type_round_trips_bit_exact() {
     assert_eq!(c2, c);
     assert_eq!(bits(&c2.u), bits(&c.u));
     assert_eq!(c2.variant_name, "spd");
-    assert!(c2.applied);
     let st2: StatusMsg = all[2].decode().unwrap();
     assert_eq!(st2, st);
     assert_eq!(
@@ -266,8 +252,7 @@ fn every_channel_carries_the_descriptor_set_and_names_its_message() {
     let path = dir.join("run.mcap");
     let mut w = McapWriter::create(&path, RecordOptions::default()).unwrap();
     w.record(1, &SensorMsg::new(&sample(1))).unwrap();
-    w.record(1, &CommandMsg::new(&command(1, 1), false))
-        .unwrap();
+    w.record(1, &CommandMsg::new(&command(1, 1))).unwrap();
     w.record(1, &StatusMsg::from(&status(1, 1))).unwrap();
     w.record(1, &CycleMsg::new(&cycle(1), None)).unwrap();
     w.record(1, &EventMsg::from(&notice(notice_kind::SWAP, true)))
@@ -402,11 +387,8 @@ fn rotation_by_bytes_gives_parts_that_each_open_alone() {
     for seq in 0..n {
         let t = seq * PERIOD_NS;
         w.record(t, &SensorMsg::new(&sample(seq))).unwrap();
-        w.record(
-            t,
-            &CommandMsg::new(&command(seq, 1 + (seq % 2) as u32), seq % 2 == 0),
-        )
-        .unwrap();
+        w.record(t, &CommandMsg::new(&command(seq, 1 + (seq % 2) as u32)))
+            .unwrap();
         if seq % 400 == 399 {
             w.flush().unwrap();
         }
@@ -730,11 +712,8 @@ fn a_part_holds_at_most_max_chunks_per_part_chunks() {
     let mut w = McapWriter::create(&path, options).unwrap();
     for seq in 0..600u64 {
         w.record(seq, &SensorMsg::new(&sample(seq))).unwrap();
-        w.record(
-            seq,
-            &CommandMsg::new(&command(seq, 1 + (seq % 3) as u32), true),
-        )
-        .unwrap();
+        w.record(seq, &CommandMsg::new(&command(seq, 1 + (seq % 3) as u32)))
+            .unwrap();
         if seq % 50 == 49 {
             w.flush().unwrap();
         }
@@ -786,11 +765,9 @@ fn a_run(w: &mut McapWriter, cycles: u64) {
     for seq in 0..cycles {
         let t = seq * PERIOD_NS;
         w.record(t, &SensorMsg::new(&sample(seq))).unwrap();
-        w.record(t, &CommandMsg::new(&command(seq, 1), true))
-            .unwrap();
+        w.record(t, &CommandMsg::new(&command(seq, 1))).unwrap();
         if seq % 3 == 0 {
-            w.record(t, &CommandMsg::new(&command(seq, 2), false))
-                .unwrap();
+            w.record(t, &CommandMsg::new(&command(seq, 2))).unwrap();
         }
         w.record(t, &StatusMsg::from(&status(seq, 1))).unwrap();
         w.record(t, &stages.message(&cycle(seq))).unwrap();

@@ -18,7 +18,7 @@ use std::io::{Read, Seek, SeekFrom, Write};
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use torqueloop_cycle::{CycleSample, Metrics};
-use torqueloop_proto::CycleRecord;
+use torqueloop_proto::{CycleRecord, JOINTS, PARAMS};
 
 /// The plant's closed-loop samples.
 pub const TRAJECTORY_CSV: &str = "trajectory.csv";
@@ -50,88 +50,16 @@ pub fn write_rt_grants(dir: Option<&Path>, process: &str, outcome: &impl Seriali
     }
 }
 
-/// One row of trajectory.csv: one control instant as the plant recorded it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[allow(missing_docs)] // The columns are CycleSample's fields, flattened per joint/parameter.
-pub struct TrajectoryRow {
-    pub seq: u64,
-    pub t: f64,
-    pub q1: f64,
-    pub q2: f64,
-    pub qd1: f64,
-    pub qd2: f64,
-    pub e1: f64,
-    pub e2: f64,
-    pub u1: f64,
-    pub u2: f64,
-    pub tau1: f64,
-    pub tau2: f64,
-    pub theta_hat1: f64,
-    pub theta_hat2: f64,
-    pub theta_hat3: f64,
-    pub theta_hat4: f64,
-    pub theta_hat5: f64,
-    pub theta_hat6: f64,
-    pub theta_hat7: f64,
-    pub saturated: u32,
-}
+/// One row of trajectory.csv: one control instant as the plant recorded it, the loop's own
+/// [`CycleSample`] (its columns: `seq, t, q1, q2, qd1, qd2, e1, e2, u1, u2, tau1, tau2,
+/// theta_hat1` … `theta_hat7, saturated`, derived from it by [`crate::columns`]).
+pub type TrajectoryRow = CycleSample;
 
-impl From<&CycleSample> for TrajectoryRow {
-    fn from(s: &CycleSample) -> Self {
-        let th = s.theta_hat;
-        Self {
-            seq: s.seq,
-            t: s.t,
-            q1: s.q[0],
-            q2: s.q[1],
-            qd1: s.qd[0],
-            qd2: s.qd[1],
-            e1: s.error[0],
-            e2: s.error[1],
-            u1: s.u[0],
-            u2: s.u[1],
-            tau1: s.tau[0],
-            tau2: s.tau[1],
-            theta_hat1: th[0],
-            theta_hat2: th[1],
-            theta_hat3: th[2],
-            theta_hat4: th[3],
-            theta_hat5: th[4],
-            theta_hat6: th[5],
-            theta_hat7: th[6],
-            saturated: s.saturated,
-        }
-    }
-}
-
-impl From<TrajectoryRow> for CycleSample {
-    fn from(r: TrajectoryRow) -> Self {
-        Self {
-            seq: r.seq,
-            t: r.t,
-            q: [r.q1, r.q2],
-            qd: [r.qd1, r.qd2],
-            error: [r.e1, r.e2],
-            u: [r.u1, r.u2],
-            tau: [r.tau1, r.tau2],
-            theta_hat: [
-                r.theta_hat1,
-                r.theta_hat2,
-                r.theta_hat3,
-                r.theta_hat4,
-                r.theta_hat5,
-                r.theta_hat6,
-                r.theta_hat7,
-            ],
-            saturated: r.saturated,
-        }
-    }
-}
-
-/// One row of cycles.csv: a [`CycleRecord`] as the supervisor received it (θ̂ is in
-/// trajectory.csv).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[allow(missing_docs)] // The columns are CycleRecord's fields (docs/protocol.md), per joint.
+/// One row of cycles.csv: a [`CycleRecord`] as the supervisor received it, without its layout
+/// version and θ̂ (which is in trajectory.csv). Its columns are derived from it
+/// ([`crate::columns`]): an array is a column per joint (`q1`, `q2`, …).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[allow(missing_docs)] // The fields are CycleRecord's (docs/protocol.md).
 pub struct CycleRow {
     pub seq: u64,
     pub ideal_tick_ns: u64,
@@ -146,14 +74,11 @@ pub struct CycleRow {
     pub saturated: u32,
     pub active_source: u32,
     pub variant: u32,
-    pub q1: f64,
-    pub q2: f64,
-    pub e1: f64,
-    pub e2: f64,
-    pub u1: f64,
-    pub u2: f64,
-    pub tau1: f64,
-    pub tau2: f64,
+    pub q: [f64; JOINTS],
+    /// q̄ = q − qd (rad): the columns `e1`, `e2`, ….
+    pub e: [f64; JOINTS],
+    pub u: [f64; JOINTS],
+    pub tau: [f64; JOINTS],
     pub standby_commands: u32,
 }
 
@@ -173,14 +98,10 @@ impl From<&CycleRecord> for CycleRow {
             saturated: r.saturated,
             active_source: r.active_source,
             variant: r.variant,
-            q1: r.q[0],
-            q2: r.q[1],
-            e1: r.error[0],
-            e2: r.error[1],
-            u1: r.u[0],
-            u2: r.u[1],
-            tau1: r.tau[0],
-            tau2: r.tau[1],
+            q: r.q,
+            e: r.error,
+            u: r.u,
+            tau: r.tau,
             standby_commands: r.standby_commands,
         }
     }
@@ -204,17 +125,17 @@ impl From<CycleRow> for CycleRecord {
             rejected_count: r.rejected_count,
             saturated: r.saturated,
             standby_commands: r.standby_commands,
-            q: [r.q1, r.q2],
-            error: [r.e1, r.e2],
-            u: [r.u1, r.u2],
-            tau: [r.tau1, r.tau2],
-            theta_hat: [0.0; 7],
+            q: r.q,
+            error: r.e,
+            u: r.u,
+            tau: r.tau,
+            theta_hat: [0.0; PARAMS],
         }
     }
 }
 
 /// One row of baseline.csv: one empty wake-up of the OS baseline.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct BaselineRow {
     /// Wake-up number.
     pub tick: u64,
@@ -689,14 +610,12 @@ impl<R: Serialize> CsvAppender<R> {
     /// by time and the loss counts go by.
     pub fn write(&mut self, row: &R, at_s: f64) -> Result<(), ReportError> {
         if !self.file.has_header() {
-            // The header is the field names: the first line a header-writing writer emits.
-            let mut w = csv::Writer::from_writer(Vec::new());
-            w.serialize(row).map_err(|e| csv_error(&self.path, e))?;
-            let bytes = w
-                .into_inner()
-                .map_err(|e| io_error(&self.path)(e.into_error()))?;
-            let end = bytes.iter().position(|&b| b == b'\n').map_or(0, |i| i + 1);
-            self.file.set_header(bytes[..end].to_vec());
+            let header = crate::columns::header_line(row).map_err(|e| ReportError::Malformed {
+                path: self.path.display().to_string(),
+                line: 1,
+                what: e.to_string(),
+            })?;
+            self.file.set_header(header.into_bytes());
         }
         self.rows
             .serialize(row)
@@ -765,10 +684,14 @@ pub(crate) fn complete_length(file: &mut File) -> std::io::Result<u64> {
 /// cut in half by a killed writer — is skipped and counted in [`CsvRows::torn_rows`].
 pub struct CsvRows<R> {
     parts: std::collections::VecDeque<PathBuf>,
-    rows: Option<csv::DeserializeRecordsIntoIter<std::io::Take<File>, R>>,
+    rows: Option<csv::Reader<std::io::Take<File>>>,
+    record: csv::StringRecord,
+    /// The header `R` makes ([`crate::columns`]), which every part must have.
+    header: csv::StringRecord,
     path: PathBuf,
     torn: u64,
     first_index: u32,
+    _row: PhantomData<R>,
 }
 
 impl<R> CsvRows<R> {
@@ -784,6 +707,7 @@ impl<R> CsvRows<R> {
 }
 
 impl<R: DeserializeOwned> CsvRows<R> {
+    /// Opens the next part and checks its header against `R`'s columns.
     fn open_next(&mut self) -> Result<bool, ReportError> {
         let Some(path) = self.parts.pop_front() else {
             return Ok(false);
@@ -793,13 +717,25 @@ impl<R: DeserializeOwned> CsvRows<R> {
         let whole = complete_length(&mut file).map_err(io_error(&path))?;
         file.seek(SeekFrom::Start(0)).map_err(io_error(&path))?;
         self.torn += u64::from(whole < len);
-        self.rows = Some(
-            csv::ReaderBuilder::new()
-                .has_headers(true)
-                .from_reader(file.take(whole))
-                .into_deserialize(),
-        );
+        let mut rows = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .from_reader(file.take(whole));
         self.path = path;
+        let has_header = rows
+            .read_record(&mut self.record)
+            .map_err(|e| csv_error(&self.path, e))?;
+        if has_header && self.record != self.header {
+            return Err(ReportError::Malformed {
+                path: self.path.display().to_string(),
+                line: 1,
+                what: format!(
+                    "its columns are `{}`, and this file's rows have `{}`: it is another file, or of another format",
+                    self.record.iter().collect::<Vec<_>>().join(","),
+                    self.header.iter().collect::<Vec<_>>().join(","),
+                ),
+            });
+        }
+        self.rows = Some(rows);
         Ok(true)
     }
 }
@@ -810,8 +746,18 @@ impl<R: DeserializeOwned> Iterator for CsvRows<R> {
     fn next(&mut self) -> Option<Self::Item> {
         loop {
             if let Some(rows) = &mut self.rows {
-                if let Some(r) = rows.next() {
-                    return Some(r.map_err(|e| csv_error(&self.path, e)));
+                match rows.read_record(&mut self.record) {
+                    Ok(true) => {
+                        // Positional: the header was checked, and an array takes as many
+                        // fields as it has elements.
+                        return Some(
+                            self.record
+                                .deserialize(None)
+                                .map_err(|e| csv_error(&self.path, e)),
+                        );
+                    }
+                    Ok(false) => {}
+                    Err(e) => return Some(Err(csv_error(&self.path, e))),
                 }
             }
             match self.open_next() {
@@ -824,21 +770,29 @@ impl<R: DeserializeOwned> Iterator for CsvRows<R> {
 }
 
 /// Opens `path` (and the parts rotated after it) for reading rows of `R`; each part's header
-/// must name `R`'s fields. When retention deleted `path`, the reading starts at the oldest
-/// part kept.
-pub fn read_csv<R: DeserializeOwned>(path: &Path) -> Result<CsvRows<R>, ReportError> {
+/// must be the columns of `R` ([`crate::columns`]). When retention deleted `path`, the
+/// reading starts at the oldest part kept.
+pub fn read_csv<R: CsvRow>(path: &Path) -> Result<CsvRows<R>, ReportError> {
     let parts = crate::parts::readable_parts(path);
     let first_index = crate::parts::first_kept_index(path).unwrap_or(0);
     if parts.is_empty() {
         // Not there at all: say so, with the path asked for.
         File::open(path).map_err(io_error(path))?;
     }
+    let header = crate::columns::columns(&R::default()).map_err(|e| ReportError::Malformed {
+        path: path.display().to_string(),
+        line: 1,
+        what: e.to_string(),
+    })?;
     let mut rows = CsvRows {
         parts: parts.into(),
         rows: None,
+        record: csv::StringRecord::new(),
+        header: csv::StringRecord::from(header),
         path: path.to_path_buf(),
         torn: 0,
         first_index,
+        _row: PhantomData,
     };
     if !rows.open_next()? {
         // Opened above but gone since: read as empty.
@@ -848,12 +802,12 @@ pub fn read_csv<R: DeserializeOwned>(path: &Path) -> Result<CsvRows<R>, ReportEr
 }
 
 /// Reads every row of `path` into memory (for files that stay small, and for tests).
-pub fn read_all<R: DeserializeOwned>(path: &Path) -> Result<Vec<R>, ReportError> {
+pub fn read_all<R: CsvRow>(path: &Path) -> Result<Vec<R>, ReportError> {
     read_csv(path)?.collect()
 }
 
 /// Writes `rows` to `path` as a new CSV file.
-pub fn write_all<'a, R: Serialize + 'a>(
+pub fn write_all<'a, R: CsvRow + 'a>(
     path: &Path,
     rows: impl IntoIterator<Item = &'a R>,
 ) -> Result<(), ReportError> {
@@ -862,16 +816,24 @@ pub fn write_all<'a, R: Serialize + 'a>(
 }
 
 /// Writes `rows` as CSV with a header to any writer (e.g. `torqueloop sim --out`).
-pub fn write_rows<'a, R: Serialize + 'a>(
-    w: impl Write,
+pub fn write_rows<'a, R: CsvRow + 'a>(
+    mut w: impl Write,
     rows: impl IntoIterator<Item = &'a R>,
 ) -> std::io::Result<()> {
-    let mut csv = csv::Writer::from_writer(w);
+    let header = crate::columns::header_line(&R::default()).map_err(std::io::Error::other)?;
+    w.write_all(header.as_bytes())?;
+    let mut csv = csv::WriterBuilder::new().has_headers(false).from_writer(w);
     for r in rows {
         csv.serialize(r).map_err(std::io::Error::other)?;
     }
     csv.flush()
 }
+
+/// A row of a CSV file: its columns are derived from its serde shape ([`crate::columns`]),
+/// from a default row when there is none to look at.
+pub trait CsvRow: Serialize + DeserializeOwned + Default {}
+
+impl<R: Serialize + DeserializeOwned + Default> CsvRow for R {}
 
 #[cfg(test)]
 mod tests {
@@ -962,15 +924,37 @@ mod tests {
             saturated: 2,
         };
         let path = d.join(TRAJECTORY_CSV);
-        write_all(&path, &[TrajectoryRow::from(&sample)]).unwrap();
+        write_all(&path, &[sample]).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        // The columns the files had when the rows were written field by field.
+        assert!(text.starts_with("seq,t,q1,q2,qd1,qd2,e1,e2,u1,u2,tau1,tau2,theta_hat1,theta_hat2,theta_hat3,theta_hat4,theta_hat5,theta_hat6,theta_hat7,saturated\n"), "{text}");
         let back: Vec<TrajectoryRow> = read_all(&path).unwrap();
-        assert_eq!(CycleSample::from(back[0]), sample);
+        assert_eq!(back, vec![sample]);
+        assert_eq!(back[0].q[0].to_bits(), sample.q[0].to_bits());
 
         let err = read_all::<CycleRow>(&path).unwrap_err().to_string();
         assert!(
-            err.contains("trajectory.csv") && err.contains("ideal_tick_ns"),
+            err.contains("trajectory.csv")
+                && err.contains("ideal_tick_ns")
+                && err.contains("theta_hat7"),
             "{err}"
         );
+
+        let cycles = d.join(CYCLES_CSV);
+        let record = CycleRecord {
+            seq: 3,
+            q: [0.1, 0.2],
+            error: [-1.0, 1.0],
+            u: [5.0, -5.0],
+            tau: [4.0, -4.0],
+            standby_commands: 1,
+            ..CycleRecord::default()
+        };
+        write_all(&cycles, &[CycleRow::from(&record)]).unwrap();
+        let text = std::fs::read_to_string(&cycles).unwrap();
+        assert!(text.starts_with("seq,ideal_tick_ns,actual_tick_ns,sample_publish_ns,command_arrival_ns,controller_receive_ns,controller_send_ns,flags,rejected,rejected_count,saturated,active_source,variant,q1,q2,e1,e2,u1,u2,tau1,tau2,standby_commands\n"), "{text}");
+        let back: Vec<CycleRow> = read_all(&cycles).unwrap();
+        assert_eq!(CycleRecord::from(back[0]).error, record.error);
     }
 
     #[test]

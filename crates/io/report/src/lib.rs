@@ -12,6 +12,7 @@
 #![deny(missing_docs)]
 
 pub mod artifacts;
+pub mod columns;
 mod files;
 pub mod parts;
 mod rebuild;

@@ -95,9 +95,7 @@ fn require(dir: &Path, name: &'static str) -> Result<PathBuf, ReportError> {
 
 /// Reads a trajectory.csv ([`TrajectoryRow`]) into memory (for plots; the report streams it).
 pub fn read_trajectory_csv(path: &Path) -> Result<Vec<CycleSample>, ReportError> {
-    read_csv::<TrajectoryRow>(path)?
-        .map(|r| r.map(CycleSample::from))
-        .collect()
+    read_csv::<TrajectoryRow>(path)?.collect()
 }
 
 /// Rebuilds the report of the run in `dir` from its files, streaming them (fixed memory
@@ -120,7 +118,7 @@ pub fn rebuild_report(dir: &Path) -> Result<RunReport, ReportError> {
         MetricsAccumulator::new(Vector::<2>::from(cfg.board.torque_limit), &cfg.metrics);
     let mut samples = read_csv::<TrajectoryRow>(&trajectory_path)?;
     for row in samples.by_ref() {
-        metrics.push(&CycleSample::from(row?));
+        metrics.push(&row?);
     }
     let mut torn_rows = samples.torn_rows();
     let trajectory_first_part = samples.first_part_index();

@@ -44,6 +44,41 @@ const FEED_BATCH: usize = 1024;
 // The statuses may run a full ring and a batch ahead of the rows taken: their buffer must hold
 // that many.
 const _: () = assert!(RING_ROWS + FEED_BATCH < torqueloop_proto::services::LOG_BUFFER);
+/// Controller statuses waiting for their cycle to be written, in arrival order, bounded.
+struct StatusQueue {
+    queue: std::collections::VecDeque<torqueloop_proto::ControllerStatus>,
+}
+
+impl StatusQueue {
+    fn with_capacity(capacity: usize) -> Self {
+        Self {
+            queue: std::collections::VecDeque::with_capacity(capacity),
+        }
+    }
+
+    /// Queues `s`; when the queue is full, gives back the oldest to write now (so it never
+    /// grows past its capacity).
+    fn push(
+        &mut self,
+        s: torqueloop_proto::ControllerStatus,
+    ) -> Option<torqueloop_proto::ControllerStatus> {
+        let oldest = (self.queue.len() == self.queue.capacity())
+            .then(|| self.queue.pop_front())
+            .flatten();
+        self.queue.push_back(s);
+        oldest
+    }
+
+    /// The oldest status if it answers `seq` or an earlier sample.
+    fn pop_through(&mut self, seq: u64) -> Option<torqueloop_proto::ControllerStatus> {
+        if self.queue.front()?.seq <= seq {
+            self.queue.pop_front()
+        } else {
+            None
+        }
+    }
+}
+
 /// How long a stopping recorder waits for the status of the loop's last cycle.
 const STATUS_TAIL_WAIT: Duration = Duration::from_millis(500);
 /// How often the recorder flushes rows and rewrites plant.json.
@@ -369,15 +404,28 @@ impl Recorder {
         feeds: Option<&Feeds>,
     ) -> Result<Self, ReportError> {
         let mut next_flush = Instant::now() + FLUSH_EVERY;
+        // plant.json is written at the loop's first cycle, not a second later: the launcher
+        // tells a loop that ran from one that never began by it, and a lockstep run can hand
+        // over and stop its first controller within that second.
+        let mut began = false;
         // The last cycle taken, and the newest status seen of the source applied on it.
         let mut last_cycle: Option<(u64, u32)> = None;
         let mut newest_status = std::collections::HashMap::<u32, u64>::new();
-        let drain_feeds = |this: &mut Self, newest: &mut std::collections::HashMap<u32, u64>| {
+        // Statuses wait here until the recorder has written their cycle, so that a cycle's
+        // messages lie side by side in the file (where the compressor finds what they share)
+        // and a reader meets a status after its sample, as it happened. Allocated once: it
+        // holds at most what the subscriber buffers.
+        let mut pending = StatusQueue::with_capacity(torqueloop_proto::services::LOG_BUFFER);
+        let drain_feeds = |this: &mut Self,
+                           newest: &mut std::collections::HashMap<u32, u64>,
+                           pending: &mut StatusQueue| {
             if let Some((status, notices)) = feeds {
                 while let Ok(Some(s)) = status.receive() {
                     let s = *s;
                     newest.insert(s.source_id, s.seq);
-                    this.recorded(|r| r.status(&s));
+                    if let Some(oldest) = pending.push(s) {
+                        this.recorded(|r| r.status(&oldest));
+                    }
                 }
                 while let Ok(Some(n)) = notices.receive() {
                     let n = *n;
@@ -394,14 +442,23 @@ impl Recorder {
             let mut batch = 0;
             while let Ok(row) = self.consumer.pop() {
                 last_cycle = Some((row.record.seq, row.record.active_source));
-                self.take(&row, fan_out)?;
+                let law_has_status = newest_status.contains_key(&row.record.active_source);
+                self.take(&row, law_has_status, fan_out)?;
+                self.release(&mut pending, row.record.seq);
+                if !began {
+                    began = true;
+                    self.checkpoint()?;
+                }
                 batch += 1;
                 if batch == FEED_BATCH {
                     batch = 0;
-                    drain_feeds(&mut self, &mut newest_status);
+                    drain_feeds(&mut self, &mut newest_status, &mut pending);
                 }
             }
-            drain_feeds(&mut self, &mut newest_status);
+            drain_feeds(&mut self, &mut newest_status, &mut pending);
+            if let Some((seq, _)) = last_cycle {
+                self.release(&mut pending, seq);
+            }
             if abandoned && self.consumer.is_empty() {
                 // The controllers publish their statuses from a thread of their own, a moment
                 // after the commands: wait (briefly) for the status of the last cycle, so a
@@ -414,8 +471,9 @@ impl Recorder {
                         break;
                     }
                     std::thread::sleep(Duration::from_millis(1));
-                    drain_feeds(&mut self, &mut newest_status);
+                    drain_feeds(&mut self, &mut newest_status, &mut pending);
                 }
+                self.release(&mut pending, u64::MAX);
                 break;
             }
             if Instant::now() >= next_flush {
@@ -432,6 +490,13 @@ impl Recorder {
         }
         self.refresh();
         Ok(self)
+    }
+
+    /// Writes the statuses of `pending` whose cycle (`seq` and before) has been written.
+    fn release(&mut self, pending: &mut StatusQueue, seq: u64) {
+        while let Some(s) = pending.pop_through(seq) {
+            self.recorded(|r| r.status(&s));
+        }
     }
 
     /// Writes to the recording; a failure (a full disk) ends the recording, said once and in
@@ -452,15 +517,18 @@ impl Recorder {
         }
     }
 
+    /// One row: fanned out, recorded (`law_has_status`: its applied source publishes statuses,
+    /// which the recording holds), summed into plant.json's figures.
     fn take(
         &mut self,
         row: &Recorded,
+        law_has_status: bool,
         fan_out: Option<&ipc::Publisher<CycleRecord>>,
     ) -> Result<(), ReportError> {
         if let Some(p) = fan_out {
             self.fan_out_failures += u64::from(!ipc::publish(p, row.record));
         }
-        self.recorded(|r| r.cycle(row));
+        self.recorded(|r| r.cycle(row, law_has_status));
         self.metrics.push(&row.sample);
         let s = &mut self.summary;
         let r = &row.record;
@@ -551,7 +619,7 @@ impl Recorder {
             }
         }
         if let Some(w) = &mut self.trajectory {
-            w.write(&TrajectoryRow::from(&row.sample), row.sample.t)?;
+            w.write(&row.sample, row.sample.t)?;
         }
         Ok(())
     }

@@ -122,19 +122,25 @@ impl Recording {
             .saturating_add(seq.saturating_mul(self.period_ns))
     }
 
-    /// One cycle: its sample, the commands kept, its record; closes the latency interval it
-    /// ends.
-    pub fn cycle(&mut self, row: &Recorded) -> Result<(), RecordError> {
+    /// One cycle: its sample, the commands kept but not applied, its record; closes the
+    /// latency interval it ends. The applied command is recorded once, as the cycle (its u,
+    /// source and variant; its controller's stamps in the cycle's stages); its parameter
+    /// estimate only when `law_has_status` is false (else its status, recorded beside, has it).
+    pub fn cycle(&mut self, row: &Recorded, law_has_status: bool) -> Result<(), RecordError> {
         let seq = row.record.seq;
         let t = self.log_time(seq);
         self.sensor.set(&row.sensor);
         self.writer.record(t, &self.sensor)?;
         for cmd in row.commands.iter().flatten() {
-            let applied = row.applied_source == Some(cmd.source_id);
-            self.command.set(cmd, applied);
-            self.writer.record(t, &self.command)?;
+            if row.applied_source != Some(cmd.source_id) {
+                self.command.set(cmd);
+                self.writer.record(t, &self.command)?;
+            }
         }
         self.stages.set(&mut self.cycle, &row.record);
+        if law_has_status {
+            self.cycle.theta_hat.clear();
+        }
         for (i, stage) in Stage::ALL.iter().enumerate() {
             if let Some(v) = self.cycle.stage(*stage) {
                 record(&mut self.interval[i], v);

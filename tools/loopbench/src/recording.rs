@@ -1151,8 +1151,11 @@ fn print_replay(p: &Value) {
     for (label, key) in [
         ("metadata pass (records outside chunks)", "metadata_pass_s"),
         ("events pass (chunks with an event only)", "events_pass_s"),
-        ("replay pass (sample+status chunks: read,", "replay_pass_s"),
-        ("  decompress, CRC, frame; payloads lent)", ""),
+        (
+            "replay pass (chunks with samples or statuses:",
+            "replay_pass_s",
+        ),
+        ("  read, decompress, CRC, frame; payloads lent)", ""),
         (
             "  (every chunk, every topic, for scale)",
             "all_chunks_pass_s",

@@ -51,7 +51,8 @@ from .wire import ControllerStatus, SensorSample, TorqueCommand
 @dataclass
 class Output:
     """What a law may return instead of a bare u: u, and optionally q̄ and θ̂ (reported in the
-    command and the status; the plant records θ̂ with the cycle)."""
+    command and the status; the recording keeps θ̂ from the status, or with the cycle when the
+    controller publishes no status)."""
 
     u: list
     error: list = None

@@ -203,6 +203,11 @@ fn a_lockstep_recording_opens_in_pypi_mcap_with_a_message_per_cycle_and_replays_
         "{}",
         s["metadata"]
     );
+    assert_eq!(
+        s["metadata"]["build"]["recording_format"], "3",
+        "{}",
+        s["metadata"]
+    );
     let plant = read_json_file(&dir.join("plant.json"));
     assert!(plant["recording_bytes"].as_u64().unwrap() > 0, "{plant}");
     layout_paths_resolve(&s);

@@ -11,7 +11,7 @@
 //! | topic | message | one per |
 //! |---|---|---|
 //! | `/sensor` | [`SensorMsg`] | sample k |
-//! | `/source/<id>/command` | [`CommandMsg`] | command a source sent for k (created on first use) |
+//! | `/source/<id>/command` | [`CommandMsg`] | command a source sent for k that the plant did not apply (created on first use; the applied one is the cycle's) |
 //! | `/controller/<id>/status` | [`StatusMsg`] | controller status for k (created on first use) |
 //! | `/cycle` | [`CycleMsg`] | plant cycle k, with its loop stages (ns) |
 //! | `/events` | [`EventMsg`] | swap, handover or fallback |
@@ -39,10 +39,8 @@
 //!
 //! # Crashes
 //!
-//! Messages go into chunks that reach the file whole once closed — the messages a replay reads
-//! (`/sensor`, the statuses, `/events`) in chunks of their own, the others in theirs;
-//! [`McapWriter::flush`], once a second, closes the open chunks and hands the bytes to the
-//! kernel. A `kill -9` therefore
+//! Messages go into chunks that reach the file whole once closed (every topic shares the open
+//! chunk); [`McapWriter::flush`], once a second, closes it and hands the bytes to the kernel. A `kill -9` therefore
 //! loses at most the last second: the file then lacks its summary and footer and may end in a
 //! torn chunk. [`RecordingReader`] yields every message of every complete (CRC-checked) chunk
 //! and then reports [`truncated`](RecordingReader::truncated) instead of failing.
@@ -119,7 +117,7 @@ pub enum RecordError {
     },
     /// The recording is of another format than this build reads ([`msg::FORMAT`]).
     #[error(
-        "{path}: its channel {topic:?} has {encoding:?} messages: it is a recording of format {found} ({what}), and this build reads format {} (protobuf messages); replay it with the torqueloop that wrote it (its `build` metadata names the version), or record the run again",
+        "{path}: its channel {topic:?} has {encoding:?} messages: it is a recording of format {found} ({what}), and this build reads formats 2 and {} (protobuf messages); replay it with the torqueloop that wrote it (its `build` metadata names the version), or record the run again",
         msg::FORMAT
     )]
     Format {
@@ -169,6 +167,7 @@ pub fn build_identity() -> BTreeMap<String, String> {
     };
     put("profile", profile.to_owned());
     put("mcap_library", writer::LIBRARY.to_owned());
+    put("recording_format", msg::FORMAT.to_string());
     if let Some(commit) = option_env!("TORQUELOOP_GIT_COMMIT") {
         put("git_commit", commit.to_owned());
     }

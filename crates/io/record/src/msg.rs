@@ -39,9 +39,13 @@ pub const SCHEMA_ENCODING: &str = "protobuf";
 /// The message encoding of every channel.
 pub const MESSAGE_ENCODING: &str = "protobuf";
 
-/// The recording format this build writes and reads: 2, protobuf messages. Format 1 (JSON
-/// messages with JSON Schemas) was written before; a reader refuses it, naming both.
-pub const FORMAT: u32 = 2;
+/// The recording format this build writes (its `build` metadata's `recording_format`): 3,
+/// protobuf messages, each value once (the applied command is its cycle's; `/source/<id>/command`
+/// holds the commands not applied). This build also reads format 2 (protobuf, every command
+/// on its source's channel; no `recording_format` key), whose messages are the same types with
+/// more of them. Format 1 (JSON messages with JSON Schemas) was written before; a reader
+/// refuses it, naming both.
+pub const FORMAT: u32 = 3;
 
 /// The topic of [`SensorMsg`].
 pub const SENSOR_TOPIC: &str = "/sensor";

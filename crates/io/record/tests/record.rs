@@ -326,7 +326,7 @@ fn a_recording_of_the_json_format_is_refused_naming_both_formats() {
         e.contains("old.mcap")
             && e.contains("\"/sensor\"")
             && e.contains("format 1 (JSON messages")
-            && e.contains("this build reads format 2 (protobuf"),
+            && e.contains("this build reads formats 2 and 3 (protobuf"),
         "{e}"
     );
     assert!(matches!(

@@ -163,8 +163,8 @@ fn malformed(path: &Path, topic: &str, e: impl std::fmt::Display) -> ReplayError
 /// anything). A same-law replay needs the run's events before its samples (a swap's notice
 /// may be written after the samples it changed the law on): it reads `/events` first, which
 /// decompresses only the chunks that hold one. Then one pass feeds the samples and the replayed
-/// source's statuses to a [`Replayer`], decompressing only the chunks that hold them and
-/// decoding only the fields the law needs.
+/// source's statuses to a [`Replayer`], decompressing only the chunks that hold them (in a
+/// format-3 file, every chunk) and decoding only the fields the law needs.
 pub fn replay_file(path: &Path, options: &ReplayOptions) -> Result<ReplayReport, ReplayError> {
     let started = Instant::now();
     let meta = metadata(path)?;

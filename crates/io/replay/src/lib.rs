@@ -14,10 +14,11 @@
 //!   for as many cycles as the run had, its commands compared with the recorded ones seq by seq.
 //!
 //! Replay streams: it holds the samples and statuses not matched yet (the recorder writes a
-//! controller's statuses a little after the samples they answer), never the run. Reading a
-//! file ([`replay_file`]) is one pass over the chunks that hold the samples and statuses
-//! (the writer keeps them apart from the other topics), decoding only what the law needs; a
-//! same-law replay first reads the `/events`, which decompresses only the chunks that hold one.
+//! controller's statuses a little after the samples they answer, or, in a format-2 file, up to
+//! a ring ahead of them), never the run. Reading a file ([`replay_file`]) is one pass over the
+//! chunks that hold the samples and statuses (every chunk since format 3, where all topics
+//! share them), decoding only what the law needs; a same-law replay first reads the `/events`,
+//! which decompresses only the chunks that hold one.
 
 #![deny(missing_docs)]
 
@@ -49,10 +50,12 @@ pub struct ReplayOptions {
     pub write: Option<PathBuf>,
 }
 
-/// How far (seqs) a status may be ahead of the newest sample read. The plant's recorder writes
+/// How far (seqs) a status may be ahead of the newest sample read. The plant's recorder takes
 /// a status as it arrives and its cycle's row when its ring (8192 rows) gives it up, so a
-/// status leads by up to a full ring and the cycle in flight; it can never lead by more than
-/// the status subscriber's buffer (`services::LOG_BUFFER`), which would have dropped it.
+/// status can lead by up to a full ring and the cycle in flight (format 3 holds it back until
+/// its cycle is written, while its queue has room; format 2 wrote it at once); it can never
+/// lead by more than the status subscriber's buffer (`services::LOG_BUFFER`), which would have
+/// dropped it.
 pub const STATUS_AHEAD: u64 = torqueloop_proto::services::LOG_BUFFER as u64;
 
 /// Why a replay could not run.

@@ -729,7 +729,7 @@ impl<R: DeserializeOwned> CsvRows<R> {
                 path: self.path.display().to_string(),
                 line: 1,
                 what: format!(
-                    "its columns are `{}`, and this file's rows have `{}`: it is another file, or of another format",
+                    "its header is `{}`, and this build reads rows of the columns `{}`: it is another kind of file, or of another format",
                     self.record.iter().collect::<Vec<_>>().join(","),
                     self.header.iter().collect::<Vec<_>>().join(","),
                 ),

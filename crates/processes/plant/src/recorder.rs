@@ -44,6 +44,19 @@ const FEED_BATCH: usize = 1024;
 // The statuses may run a full ring and a batch ahead of the rows taken: their buffer must hold
 // that many.
 const _: () = assert!(RING_ROWS + FEED_BATCH < torqueloop_proto::services::LOG_BUFFER);
+/// Whether cycle `row`'s θ̂ is left to its law's status: a command was applied and its source
+/// publishes statuses (`newest_status`: the newest status seen per source), which carry it. A
+/// held or safe-torque cycle keeps the θ̂ it holds, and so does a law without statuses.
+fn estimate_in_status(row: &Recorded, newest_status: &std::collections::HashMap<u32, u64>) -> bool {
+    row.record.flags & cycle_flags::APPLIED != 0
+        && row
+            .applied_source
+            .is_some_and(|s| newest_status.contains_key(&s))
+}
+
+/// The furthest a status can lead the row being written: a full ring and a batch.
+const MAX_LEAD: u64 = (RING_ROWS + FEED_BATCH) as u64;
+
 /// Controller statuses waiting for their cycle to be written, in arrival order, bounded.
 struct StatusQueue {
     queue: std::collections::VecDeque<torqueloop_proto::ControllerStatus>,
@@ -69,9 +82,12 @@ impl StatusQueue {
         oldest
     }
 
-    /// The oldest status if it answers `seq` or an earlier sample.
+    /// The oldest status if it answers `seq` or an earlier sample, or if it claims a sample
+    /// further ahead than a status can lead the rows ([`MAX_LEAD`]: a foreign or damaged
+    /// publisher's), which would otherwise hold back every status behind it.
     fn pop_through(&mut self, seq: u64) -> Option<torqueloop_proto::ControllerStatus> {
-        if self.queue.front()?.seq <= seq {
+        let front = self.queue.front()?.seq;
+        if front <= seq || front > seq.saturating_add(MAX_LEAD) {
             self.queue.pop_front()
         } else {
             None
@@ -442,7 +458,7 @@ impl Recorder {
             let mut batch = 0;
             while let Ok(row) = self.consumer.pop() {
                 last_cycle = Some((row.record.seq, row.record.active_source));
-                let law_has_status = newest_status.contains_key(&row.record.active_source);
+                let law_has_status = estimate_in_status(&row, &newest_status);
                 self.take(&row, law_has_status, fan_out)?;
                 self.release(&mut pending, row.record.seq);
                 if !began {
@@ -768,6 +784,126 @@ mod tests {
 
     fn cfg() -> torqueloop_config::Config {
         torqueloop_config::Config::load_or_builtin(None, &[]).unwrap()
+    }
+
+    fn status(source_id: u32, seq: u64) -> torqueloop_proto::ControllerStatus {
+        torqueloop_proto::ControllerStatus {
+            source_id,
+            seq,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn a_status_waits_for_its_cycle_and_none_blocks_the_queue_or_outgrows_it() {
+        let mut q = StatusQueue::with_capacity(4);
+        assert!(q.push(status(1, 10)).is_none());
+        assert!(q.push(status(2, 10)).is_none());
+        assert!(q.push(status(1, 11)).is_none());
+        // Cycle 9 written: nothing answers it yet.
+        assert!(q.pop_through(9).is_none());
+        // Cycle 10: both sources' statuses of 10, in arrival order; 11 waits.
+        let through_10: Vec<_> = std::iter::from_fn(|| q.pop_through(10))
+            .map(|s| (s.source_id, s.seq))
+            .collect();
+        assert_eq!(through_10, [(1, 10), (2, 10)]);
+        // A status claiming a sample beyond any lead is not held: behind it, 12 and 13 would
+        // otherwise wait for good.
+        assert!(q.push(status(3, 10 + MAX_LEAD + 100)).is_none());
+        assert!(q.push(status(1, 12)).is_none());
+        assert!(q.push(status(1, 13)).is_none());
+        let through_11: Vec<_> = std::iter::from_fn(|| q.pop_through(11))
+            .map(|s| s.seq)
+            .collect();
+        assert_eq!(through_11, [11, 10 + MAX_LEAD + 100]);
+        // Full: the oldest comes back to be written now, and the queue never grows.
+        let cap = q.queue.capacity();
+        let mut evicted = Vec::new();
+        for k in 0..cap as u64 {
+            evicted.extend(q.push(status(1, 14 + k)).map(|s| s.seq));
+        }
+        assert_eq!(evicted, [12, 13]);
+        assert_eq!(q.queue.capacity(), cap);
+    }
+
+    #[test]
+    fn the_applied_command_is_its_cycle_and_every_other_command_is_on_its_sources_channel() {
+        use torqueloop_proto::TorqueCommand;
+        let dir = std::env::temp_dir().join(format!("torqueloop-rec-cmds-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("run.mcap");
+        let command = |source_id, u| TorqueCommand {
+            source_id,
+            seq: 7,
+            u,
+            ..Default::default()
+        };
+        // The active source's command applied, a standby's collected beside it.
+        let mut cycle = Recorded {
+            commands: [Some(command(1, [1.0, 2.0])), Some(command(2, [3.0, 4.0]))],
+            applied_source: Some(1),
+            ..row(7, cycle_flags::APPLIED)
+        };
+        cycle.record.u = [1.0, 2.0];
+        cycle.record.theta_hat = [0.5; 7];
+        let mut rec = Recording::create(&path, &cfg(), true).unwrap();
+        rec.cycle(&cycle, true).unwrap();
+        // The same cycle, its law without statuses: the cycle keeps θ̂.
+        cycle.record.seq = 8;
+        rec.cycle(&cycle, false).unwrap();
+        rec.finish().unwrap();
+        let messages: Vec<_> = torqueloop_record::RecordingReader::open(&path)
+            .unwrap()
+            .filter(|m| m.topic() != torqueloop_record::LATENCY_TOPIC)
+            .collect();
+        let topics: Vec<&str> = messages.iter().map(|m| m.topic()).collect();
+        assert_eq!(
+            topics,
+            [
+                "/sensor",
+                "/source/2/command",
+                "/cycle",
+                "/sensor",
+                "/source/2/command",
+                "/cycle"
+            ]
+        );
+        let standby: torqueloop_record::CommandMsg = messages[1].decode().unwrap();
+        assert_eq!(
+            (standby.source_id, standby.u.as_slice()),
+            (2, &[3.0, 4.0][..])
+        );
+        let cycles: Vec<torqueloop_record::CycleMsg> = [&messages[2], &messages[5]]
+            .iter()
+            .map(|m| m.decode().unwrap())
+            .collect();
+        assert_eq!(cycles[0].u, [1.0, 2.0]);
+        assert_eq!(cycles[0].active_source, 1);
+        assert!(cycles[0].theta_hat.is_empty(), "in the law's status");
+        assert_eq!(cycles[1].theta_hat, [0.5; 7]);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_cycles_estimate_is_left_to_the_status_only_when_its_applied_law_publishes_them() {
+        let with_status: std::collections::HashMap<u32, u64> = [(1, 5)].into();
+        let applied = |source: Option<u32>| Recorded {
+            applied_source: source,
+            ..row(5, cycle_flags::APPLIED)
+        };
+        assert!(estimate_in_status(&applied(Some(1)), &with_status));
+        // An external law that publishes no status: the cycle is where θ̂ is recorded.
+        assert!(!estimate_in_status(&applied(Some(2)), &with_status));
+        // Held and safe-torque cycles keep the θ̂ they hold, whoever is active.
+        let held = Recorded {
+            applied_source: None,
+            ..row(5, cycle_flags::HELD)
+        };
+        assert!(!estimate_in_status(&held, &with_status));
+        assert!(!estimate_in_status(
+            &row(5, cycle_flags::SAFE_TORQUE),
+            &with_status
+        ));
     }
 
     /// The complete summary a lockstep recorder makes of `rows`.

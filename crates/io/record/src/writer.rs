@@ -155,7 +155,9 @@ struct Chan {
 struct Part {
     sink: Sink,
     path: PathBuf,
-    routes: HashMap<Route, Chan>,
+    /// The channels of the per-cycle routes: a handful, searched in order (cheaper than
+    /// hashing the route twice a message).
+    routes: Vec<(Route, Chan)>,
     topics: HashMap<String, Chan>,
     /// Schemas written to this part (one record per schema, however many channels use it).
     schemas: Vec<(&'static str, u16)>,
@@ -202,7 +204,7 @@ impl Part {
         let mut part = Self {
             sink,
             path,
-            routes: HashMap::new(),
+            routes: Vec::new(),
             topics: HashMap::new(),
             schemas: Vec::new(),
             schema_records: Vec::new(),
@@ -485,7 +487,7 @@ impl Part {
             .u64(start)
             .u64(end);
         let m = e.len_placeholder();
-        let mut counts: Vec<(u16, u64)> = (self.routes.values())
+        let mut counts: Vec<(u16, u64)> = (self.routes.iter().map(|(_, c)| c))
             .chain(self.topics.values())
             .filter(|c| c.count > 0)
             .map(|c| (c.id, c.count))
@@ -788,7 +790,7 @@ impl McapWriter {
         };
 
         let known = match &key {
-            Key::Route(r) => part.routes.contains_key(r),
+            Key::Route(r) => part.routes.iter().any(|(known, _)| known == r),
             Key::Topic(t) => part.topics.contains_key(*t),
         };
         if !known {
@@ -799,8 +801,10 @@ impl McapWriter {
             let id = part.register(&topic, T::SCHEMA_NAME, FILE_DESCRIPTOR_SET)?;
             let chan = Chan { id, count: 0 };
             match key {
-                Key::Route(r) => part.routes.insert(r, chan),
-                Key::Topic(t) => part.topics.insert(t.to_owned(), chan),
+                Key::Route(r) => part.routes.push((r, chan)),
+                Key::Topic(t) => {
+                    part.topics.insert(t.to_owned(), chan);
+                }
             };
         }
         // A chunk past the target is closed before the next message goes in.
@@ -808,7 +812,11 @@ impl McapWriter {
             part.close_chunk(&mut self.compressor)?;
         }
         let chan = match key {
-            Key::Route(r) => part.routes.get_mut(&r),
+            Key::Route(r) => part
+                .routes
+                .iter_mut()
+                .find(|(known, _)| *known == r)
+                .map(|(_, c)| c),
             Key::Topic(t) => part.topics.get_mut(t),
         }
         .expect("registered above");

@@ -572,8 +572,10 @@ enum Key<'a> {
 ///
 /// The file is plain MCAP (schemas and channels as records outside the chunks, chunks with
 /// message indexes, a summary with statistics, chunk and metadata indexes, summary offsets).
-/// Every topic shares one chunk at a time, in the order the messages are written: the chunks
-/// follow one another in log time.
+/// Every topic shares one chunk at a time, in the order the messages are written; a message
+/// written after later ones (a controller's status that trails its cycle) can make two chunks
+/// overlap in log time, which MCAP readers handle (they merge by log time, or read in file
+/// order).
 pub struct McapWriter {
     first: PathBuf,
     options: RecordOptions,

@@ -565,12 +565,13 @@ const CODECS: [(&str, Compression, Option<i32>); 5] = [
     ("lz4", Compression::Lz4, None),
     ("zstd -3", Compression::Zstd, Some(-3)),
     ("zstd 1", Compression::Zstd, Some(1)),
-    ("zstd 3", Compression::Zstd, None),
+    ("zstd 3", Compression::Zstd, Some(3)),
     ("none", Compression::None, None),
 ];
 
 /// The recorder thread's per-cycle work, offline: the per-cycle messages of `path` (sensor,
-/// commands, statuses, cycle) encoded alone (prost),
+/// commands, statuses, cycle), put in the order the recorder writes a cycle (whatever order the
+/// file has: a format-2 file kept them in two chunk groups), encoded alone (prost),
 /// and written again through a [`McapWriter`] with each chunk compression (the plant's chunk
 /// size, 256 KiB; with the recording's config metadata, so each rewrite replays), into
 /// `scratch`; then each rewrite replayed (same law, open loop) and read (replay pass, every
@@ -595,6 +596,17 @@ fn writer_bench(path: &Path, scratch: &Path, n: usize) -> anyhow::Result<Value> 
         };
         msgs.push((t, w));
     }
+    // Cycle by cycle, as the recorder writes one: its sample, its commands, its record, then
+    // the statuses that answered it.
+    msgs.sort_by_key(|(t, w)| {
+        let rank = match w {
+            Written::Sensor(_) => 0,
+            Written::Command(_) => 1,
+            Written::Cycle(_) => 2,
+            Written::Status(_) => 3,
+        };
+        (*t, rank)
+    });
     let meta = torqueloop_record::metadata(path)?;
     let (encode_s, encoded_bytes) = timed(n, || {
         let mut total = 0usize;

@@ -21,8 +21,9 @@ pub enum Compression {
 }
 
 /// The zstd level used when none is given: zstd's own default, 3. On a cycle's messages side by
-/// side it finds what level 1 misses (the same doubles a few hundred bytes apart): 189 against
-/// 213 bytes a cycle, for 2.2 against 1.8 µs of the recorder's time (docs/recordings.md).
+/// side it finds what level 1 misses (the same doubles a few hundred bytes apart): 193 against
+/// 210 bytes a cycle, for 2.3 against 1.85 µs of the recorder's time (docs/benchmarks.md,
+/// "Each value once, side by side").
 pub const ZSTD_LEVEL: i32 = 3;
 
 impl Compression {

@@ -168,7 +168,8 @@ struct Part {
     /// The open chunk. Every topic shares it: a cycle's messages lie side by side, where the
     /// compressor finds what one repeats of another (the law's u in its status and in the
     /// cycle, the seq and the stamps): with the chunks of two topic groups apart, a cycle took
-    /// 280 bytes against 223 (zstd 1, docs/recordings.md).
+    /// 280.7 bytes against 222.5 (zstd 1; `loopbench recording --offline` on such a file,
+    /// docs/benchmarks.md).
     chunk: Chunk,
     /// The summary's chunk index records, written as each chunk closes to an unlinked file
     /// beside the part (copied into the summary when the part closes): the writer's memory

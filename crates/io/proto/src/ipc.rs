@@ -241,6 +241,7 @@ pub fn sample_event(
 /// Removes the resources of every dead node of `instance` (what a node start does anyway;
 /// for tools and tests that kill processes and start none after). Returns how many.
 pub fn remove_dead_nodes(instance: &str) -> usize {
+    remove_abandoned_segments(instance);
     // Removing a dead node's resources logs iceoryx2's own warnings (a default config loaded):
     // the caller says what was removed.
     set_log_level(LogLevel::Error);
@@ -285,6 +286,7 @@ impl core::fmt::Display for LiveNode {
 
 /// The live nodes of `instance` whose name `matches` (dead ones are cleaned up as seen).
 pub fn live_nodes(instance: &str, mut matches: impl FnMut(&str) -> bool) -> Vec<LiveNode> {
+    remove_abandoned_segments(instance);
     let mut found = Vec::new();
     let _ = Node::<Service>::list(&config(instance), |state| {
         match state {
@@ -332,4 +334,40 @@ pub fn publisher_holders<T: core::fmt::Debug + ZeroCopySend>(
             None => format!("a dead node (pid {pid})"),
         })
         .collect()
+}
+
+/// How long a creator may leave a new shared-memory segment at size zero before it counts as
+/// abandoned. A live creator sizes it right after creating it (microseconds).
+const ABANDONED_AFTER: std::time::Duration = std::time::Duration::from_secs(2);
+
+/// Removes the instance's shared-memory segments of size zero older than [`ABANDONED_AFTER`]:
+/// a process killed between creating a segment and sizing it leaves one, and iceoryx2 0.10
+/// waits without end to open it (`posix_shared_memory::open` retries a zero-size mapping with
+/// no timeout), so the next listing of the dead node's services — by `clean`, the launcher,
+/// the supervisor or the next plant — would hang. Our own files only.
+pub fn remove_abandoned_segments(instance: &str) {
+    use std::os::unix::fs::MetadataExt;
+    let prefix = config(instance).global.prefix.to_string();
+    let Ok(entries) = std::fs::read_dir(crate::access::SHM_DIR) else {
+        return;
+    };
+    let me = crate::access::euid();
+    for entry in entries.flatten() {
+        if !crate::access::is_instance_shm_file(&entry.file_name().to_string_lossy(), &prefix) {
+            continue;
+        }
+        // DirEntry::metadata does not follow a link: a planted link is left alone.
+        let Ok(meta) = entry.metadata() else { continue };
+        let abandoned = meta.is_file()
+            && meta.len() == 0
+            && meta.uid() == me
+            && meta
+                .modified()
+                .ok()
+                .and_then(|t| t.elapsed().ok())
+                .is_some_and(|age| age >= ABANDONED_AFTER);
+        if abandoned {
+            let _ = std::fs::remove_file(entry.path());
+        }
+    }
 }

@@ -75,7 +75,7 @@ fn the_test_set_up_makes_its_python_environment_from_a_bare_python() {
     let readers = Command::new(&interpreter)
         .args([
             "-c",
-            "import mcap, mcap_protobuf, google.protobuf, hdrh, websocket, iceoryx2, zstandard, lz4, zenoh, sys; print(sys.prefix)",
+            "import mcap, mcap_protobuf, google.protobuf, hdrh, websocket, iceoryx2, zstandard, lz4, zenoh, pinocchio, sys; print(sys.prefix)",
         ])
         .output()
         .unwrap();
@@ -155,17 +155,15 @@ fn a_clean_stop_leaves_no_file_of_the_instance_and_no_scratch_directory() {
     let _ = std::fs::remove_dir_all(&tmp);
 }
 
-#[test]
-fn torqueloop_clean_removes_what_a_killed_plant_left_and_refuses_while_it_runs() {
-    let inst = instance("kill9");
-    let dir = temp_dir("kill9");
-    let mut plant = spawn_quiet(
-        "torqueloop-plant",
-        &process_args("paper-spd.toml", &inst, &["ipc.startup_timeout_s=30"]),
-        &dir.join("plant.log"),
-    );
-    // Its node is up once it set up its loop thread (it then waits for a controller).
+/// A plant on `inst`, logging into `dir/plant.log`, once its node is up: it has set up its loop
+/// thread and waits for a controller.
+fn plant_waiting_for_a_controller(inst: &str, dir: &Path) -> std::process::Child {
     let log = dir.join("plant.log");
+    let plant = spawn_quiet(
+        "torqueloop-plant",
+        &process_args("paper-spd.toml", inst, &["ipc.startup_timeout_s=30"]),
+        &log,
+    );
     let mut waited = 0;
     while !std::fs::read_to_string(&log)
         .unwrap_or_default()
@@ -175,6 +173,53 @@ fn torqueloop_clean_removes_what_a_killed_plant_left_and_refuses_while_it_runs()
         std::thread::sleep(Duration::from_millis(50));
         waited += 1;
     }
+    plant
+}
+
+#[test]
+fn a_plant_killed_between_creating_and_sizing_a_segment_does_not_hang_the_next_clean() {
+    // iceoryx2 0.10 retries opening a zero-size segment without end; a process killed right
+    // after creating one leaves exactly that. Made here by hand from a plant killed later.
+    let inst = instance("zeroseg");
+    let dir = temp_dir("zeroseg");
+    let mut plant = plant_waiting_for_a_controller(&inst, &dir);
+    plant.kill().unwrap();
+    plant.wait().unwrap();
+    let segment = shm_files(&inst)
+        .into_iter()
+        .find(|p| p.extension().is_some_and(|e| e == "dynamic"))
+        .expect("the plant made a service's dynamic segment");
+    let file = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&segment)
+        .unwrap();
+    file.set_len(0).unwrap();
+    // As iceoryx2 leaves a segment it has not finished: write-only, and a while ago.
+    file.set_modified(std::time::SystemTime::now() - Duration::from_secs(30))
+        .unwrap();
+    drop(file);
+    std::fs::set_permissions(
+        &segment,
+        std::os::unix::fs::PermissionsExt::from_mode(0o200),
+    )
+    .unwrap();
+    let mut clean = binary("torqueloop")
+        .args(["clean", &inst])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let status = wait_with_timeout(&mut clean, Duration::from_secs(60));
+    assert!(status.success(), "clean failed");
+    assert!(shm_files(&inst).is_empty(), "left: {:?}", shm_files(&inst));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn torqueloop_clean_removes_what_a_killed_plant_left_and_refuses_while_it_runs() {
+    let inst = instance("kill9");
+    let dir = temp_dir("kill9");
+    let mut plant = plant_waiting_for_a_controller(&inst, &dir);
     assert!(
         !shm_files(&inst).is_empty(),
         "the plant made no iceoryx2 file"

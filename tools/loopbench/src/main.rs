@@ -11,6 +11,8 @@
 //!   baseline's deadline-miss rate (see `ladder.rs`);
 //! * `loopbench bind` — what binding the plant to its controllers (`torqueloop run`'s keyed
 //!   boards and trust lookup) costs its command poll, beside an unbound plant's (see `bind.rs`);
+//! * `loopbench dynamics` — one call of each model algorithm on an arm from its URDF (see
+//!   `dynamics.rs`; `dynamics_vs_pinocchio.py` runs it beside Pinocchio);
 //! * `loopbench recording` — the MCAP recording's cost on the hard threads (realtime and
 //!   lockstep, recording off / on), its bytes per cycle, and replay speed (see `recording.rs`).
 //!
@@ -27,6 +29,7 @@ use torqueloop_proto::NoticeKind;
 use torqueloop_rt::monotonic_ns;
 
 mod bind;
+mod dynamics;
 mod files;
 mod ladder;
 mod recording;
@@ -111,6 +114,10 @@ enum Cmd {
     /// ping-pongs, then the loop, per rate; and the highest rate within the OS
     /// baseline's deadline-miss rate.
     Ladder(ladder::LadderArgs),
+    /// One call of each dynamics algorithm (RNEA, CRBA, forward dynamics, gravity, C, the
+    /// regressor) on an arm from its URDF, in ns (beside Pinocchio:
+    /// tools/loopbench/dynamics_vs_pinocchio.py).
+    Dynamics(dynamics::DynamicsArgs),
     /// The MCAP recording: its cost on the hard threads (realtime off/on pairs, lockstep
     /// throughput), bytes per cycle per channel, and replay speed (end to end and per part).
     Recording(recording::RecordingArgs),
@@ -1026,6 +1033,7 @@ fn main() -> anyhow::Result<()> {
             boards_per_source,
         } => bind::bind(commands, boards_per_source),
         Cmd::Ladder(args) => ladder::ladder(&args),
+        Cmd::Dynamics(args) => dynamics::dynamics(&args),
         Cmd::Recording(args) => recording::recording(&args),
         Cmd::Files(args) => {
             let scratch =

@@ -9,6 +9,7 @@ mod clean_cmd;
 mod client;
 mod docs_cmd;
 mod handover_cmd;
+mod model_cmd;
 mod plot;
 mod plot_cmd;
 mod remote;
@@ -47,6 +48,9 @@ enum Command {
     Switch(switch_cmd::SwitchArgs),
     /// Ask the plant to apply a standby controller's commands from a named seq.
     Handover(handover_cmd::HandoverArgs),
+    /// An arm's model from its URDF: joints, parameters, and at given states its gravity, mass
+    /// matrix, Coriolis torque, inverse dynamics and regressor (text or --json).
+    Model(model_cmd::ModelArgs),
     /// Feed a recording's samples to a law offline: reproduce its commands bit for bit, or
     /// show what another law would have commanded.
     Replay(replay_cmd::ReplayArgs),
@@ -79,6 +83,7 @@ fn main() -> ExitCode {
         Command::Switch(args) => switch_cmd::run(&args),
         Command::Handover(args) => handover_cmd::run(&args),
         Command::Replay(args) => replay_cmd::run(&args),
+        Command::Model(args) => model_cmd::run(&args),
         Command::Clean(args) => clean_cmd::run(&args),
         Command::Completions(args) => docs_cmd::completions(&args, Cli::command()),
         Command::Man(args) => docs_cmd::man(&args, Cli::command()),

@@ -2,6 +2,10 @@
 //! the paper's 2-DOF direct-drive arm ([`TwoLinkArm`]) as the shipped instance, and an RK4
 //! integrator that holds the torque over one sample period ([`Arm`]).
 //!
+//! Any serial arm of up to eight revolute or prismatic joints is a [`chain::SerialChain`]: the
+//! same quantities by spatial-vector algorithms (RNEA, CRBA), with a regressor linear in ten
+//! inertial parameters per body plus viscous friction. The URDF loader builds one.
+//!
 //! The crate is pure: no I/O, no allocation after construction, no `unsafe`. The same code runs
 //! in the offline simulation, in the plant process and in the benchmarks.
 //!
@@ -24,6 +28,7 @@
 #![deny(missing_docs)]
 
 mod arm;
+pub mod chain;
 mod two_link;
 
 pub use arm::{Arm, CoulombFriction};

@@ -200,30 +200,40 @@ impl SerialChain {
     #[inline]
     fn forward_pass(
         &self,
-        q: &JointVector,
+        poses: &[Pose; MAX_DOF],
         dq: &JointVector,
         ddq: &JointVector,
         base_acceleration: Motion,
     ) -> Pass {
         let mut pass = Pass {
-            poses: [Pose::identity(); MAX_DOF],
+            poses: *poses,
             velocities: [Motion::zero(); MAX_DOF],
             accelerations: [Motion::zero(); MAX_DOF],
         };
         let (mut v_prev, mut a_prev) = (Motion::zero(), base_acceleration);
         for (i, joint) in self.joints().iter().enumerate() {
-            let pose = joint.pose(q[i]);
+            let pose = poses[i];
             let s = joint.subspace();
             let joint_velocity = s.scaled(dq[i]);
             let v = pose.motion_to_child(&v_prev) + joint_velocity;
             let a =
                 pose.motion_to_child(&a_prev) + s.scaled(ddq[i]) + v.cross_motion(&joint_velocity);
-            pass.poses[i] = pose;
             pass.velocities[i] = v;
             pass.accelerations[i] = a;
             (v_prev, a_prev) = (v, a);
         }
         pass
+    }
+
+    /// Every body's frame in the previous one's at q: the only trigonometry of the algorithms,
+    /// done once per call.
+    #[inline]
+    fn poses(&self, q: &JointVector) -> [Pose; MAX_DOF] {
+        let mut poses = [Pose::identity(); MAX_DOF];
+        for (i, joint) in self.joints().iter().enumerate() {
+            poses[i] = joint.pose(q[i]);
+        }
+        poses
     }
 
     fn base_acceleration(&self, with_gravity: bool) -> Motion {
@@ -241,12 +251,12 @@ impl SerialChain {
     #[inline]
     fn rnea(
         &self,
-        q: &JointVector,
+        poses: &[Pose; MAX_DOF],
         dq: &JointVector,
         ddq: &JointVector,
         with_gravity: bool,
     ) -> JointVector {
-        let pass = self.forward_pass(q, dq, ddq, self.base_acceleration(with_gravity));
+        let pass = self.forward_pass(poses, dq, ddq, self.base_acceleration(with_gravity));
         let mut tau = JointVector::zeros();
         let mut from_child = Force::default();
         for i in (0..self.dof).rev() {
@@ -267,18 +277,18 @@ impl SerialChain {
         dq: &JointVector,
         ddq: &JointVector,
     ) -> JointVector {
-        self.rnea(q, dq, ddq, true)
+        self.rnea(&self.poses(q), dq, ddq, true)
     }
 
     /// g(q), the gravity torques.
     pub fn gravity(&self, q: &JointVector) -> JointVector {
         let zero = JointVector::zeros();
-        self.rnea(q, &zero, &zero, true)
+        self.rnea(&self.poses(q), &zero, &zero, true)
     }
 
     /// C(q, q̇) q̇, the Coriolis and centrifugal torques.
     pub fn coriolis_torque(&self, q: &JointVector, dq: &JointVector) -> JointVector {
-        self.rnea(q, dq, &JointVector::zeros(), false)
+        self.rnea(&self.poses(q), dq, &JointVector::zeros(), false)
     }
 
     /// F q̇, the viscous friction torques.
@@ -304,12 +314,15 @@ impl SerialChain {
     /// b(x, y) = ½ (Q(x + y) − Q(x) − Q(y)) with Q(x) = C(q, x) x (2N + 1 passes).
     pub fn coriolis_matrix(&self, q: &JointVector, dq: &JointVector) -> JointMatrix {
         let mut c = JointMatrix::zeros();
-        let q_dq = self.coriolis_torque(q, dq);
+        let poses = self.poses(q);
+        let zero = JointVector::zeros();
+        let quadratic = |x: &JointVector| self.rnea(&poses, x, &zero, false);
+        let q_dq = quadratic(dq);
         for j in 0..self.dof {
             let mut e = JointVector::zeros();
             e[j] = 1.0;
-            let q_e = self.coriolis_torque(q, &e);
-            let q_sum = self.coriolis_torque(q, &(e + dq));
+            let q_e = quadratic(&e);
+            let q_sum = quadratic(&(e + dq));
             let column = (q_sum - q_e - q_dq) * 0.5;
             for i in 0..self.dof {
                 c[(i, j)] = column[i];
@@ -320,11 +333,11 @@ impl SerialChain {
 
     /// H(q), the mass matrix, by the composite-rigid-body algorithm.
     pub fn mass_matrix(&self, q: &JointVector) -> JointMatrix {
+        self.crba(&self.poses(q))
+    }
+
+    fn crba(&self, poses: &[Pose; MAX_DOF]) -> JointMatrix {
         let n = self.dof;
-        let mut poses = [Pose::identity(); MAX_DOF];
-        for (i, joint) in self.joints().iter().enumerate() {
-            poses[i] = joint.pose(q[i]);
-        }
         let mut composite = [Inertia::zero(); MAX_DOF];
         for i in (0..n).rev() {
             composite[i] = self.joints[i].body;
@@ -355,8 +368,9 @@ impl SerialChain {
         dq: &JointVector,
         tau: &JointVector,
     ) -> Option<JointVector> {
-        let bias = self.rnea(q, dq, &JointVector::zeros(), true) + self.friction_torque(dq);
-        let mut h = self.mass_matrix(q);
+        let poses = self.poses(q);
+        let bias = self.rnea(&poses, dq, &JointVector::zeros(), true) + self.friction_torque(dq);
+        let mut h = self.crba(&poses);
         let mut x = tau - bias;
         solve_positive_definite(&mut h, &mut x, self.dof).then_some(x)
     }
@@ -392,7 +406,12 @@ impl SerialChain {
         y: &mut RegressorMatrix,
     ) {
         let n = self.dof;
-        let pass = self.forward_pass(q, dq, ddq, self.base_acceleration(with_gravity));
+        let pass = self.forward_pass(
+            &self.poses(q),
+            dq,
+            ddq,
+            self.base_acceleration(with_gravity),
+        );
         for j in 0..n {
             // Body j's force per unit parameter, carried down to every joint that bears it.
             let mut columns =

@@ -261,3 +261,57 @@ fn the_model_of_the_papers_arm_has_its_parameters_and_a_regressor_that_sums_to_i
     assert!(g.iter().all(|x| x.abs() < 1e-12), "{g:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_bounds_of_properties_1_to_4_are_never_undercut_by_sampling_any_arm() {
+    for (arm, _, _) in ARMS {
+        let (path, tip) = match arm.split_once('@') {
+            Some((p, t)) => (p, Some(t)),
+            None => (*arm, None),
+        };
+        let path = match path.strip_prefix("erd:") {
+            Some(rest) => erd(rest),
+            None => workspace_root().join(path).display().to_string(),
+        };
+        let mut cmd = binary("torqueloop");
+        cmd.args(["model", "--json", "--samples", "3000", "--robot", &path]);
+        if let Some(tip) = tip {
+            cmd.args(["--tip", tip]);
+        }
+        let out = cmd.output().unwrap();
+        assert!(out.status.success(), "{arm}: {}", output_text(&out));
+        let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let (b, s) = (&j["bounds"], &j["bounds"]["sampled"]);
+        let f = |v: &serde_json::Value| v.as_f64().unwrap();
+        assert!(
+            f(&b["mu_min"]) <= f(&s["mu_min"]),
+            "{arm}: µm {} > sampled {}",
+            b["mu_min"],
+            s["mu_min"]
+        );
+        assert!(f(&b["mu_min"]) > 0.0, "{arm}: µm {}", b["mu_min"]);
+        assert!(
+            f(&b["mu_max"]) >= f(&s["mu_max"]),
+            "{arm}: µM {} < sampled {}",
+            b["mu_max"],
+            s["mu_max"]
+        );
+        assert!(
+            f(&b["k_c"]) >= f(&s["k_c"]),
+            "{arm}: kC {} < sampled {}",
+            b["k_c"],
+            s["k_c"]
+        );
+        let (bg, sg) = (
+            b["gravity"].as_array().unwrap(),
+            s["gravity"].as_array().unwrap(),
+        );
+        for (i, (bound, seen)) in bg.iter().zip(sg).enumerate() {
+            assert!(
+                f(bound) >= f(seen),
+                "{arm}: Bg{} {bound} < sampled {seen}",
+                i + 1
+            );
+        }
+    }
+}

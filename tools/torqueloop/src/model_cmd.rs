@@ -29,6 +29,105 @@ pub struct ModelArgs {
     /// Print JSON instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Random states to compare the bounds of Properties 1–4 with (their sampled extremes,
+    /// which a bound must not undercut); 0 for the bounds alone.
+    #[arg(long, default_value_t = 2000, value_name = "N")]
+    pub samples: usize,
+}
+
+/// The bounds of Properties 1–4 (norm propagation) beside what sampling finds.
+#[derive(Debug, Serialize)]
+struct BoundsOut {
+    /// How the bounds are obtained.
+    method: &'static str,
+    mu_min: f64,
+    mu_max: f64,
+    k_c: f64,
+    f_min: f64,
+    f_max: f64,
+    gravity: Vec<f64>,
+    /// Extremes over `samples` random states within the limits.
+    sampled: Option<SampledOut>,
+}
+
+/// What sampling finds: λmin(H), λmax(H), ‖C(q, y) z‖ for unit y, z, and |g_i|.
+#[derive(Debug, Serialize)]
+struct SampledOut {
+    samples: usize,
+    mu_min: f64,
+    mu_max: f64,
+    k_c: f64,
+    gravity: Vec<f64>,
+}
+
+/// The largest |q| of each joint within its limits, as the bounds need for prismatic joints.
+fn strokes(arm: &UrdfArm) -> Vec<f64> {
+    arm.joints
+        .iter()
+        .map(|j| j.lower.abs().max(j.upper.abs()))
+        .collect()
+}
+
+fn bounds(arm: &UrdfArm, samples: usize) -> anyhow::Result<BoundsOut> {
+    let chain = &arm.chain;
+    let n = chain.dof();
+    let b = chain.bounds(&strokes(arm)).map_err(|e| match e {
+        torqueloop_model::chain::BoundsError::UnboundedStroke(i) => {
+            anyhow::anyhow!("{}: {}", arm.joints[i].name, e)
+        }
+    })?;
+    let sampled = (samples > 0).then(|| {
+        let mut seed = 0x2545_f491_4f6c_dd1d_u64;
+        let mut uniform = |lo: f64, hi: f64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            lo + (hi - lo) * ((seed >> 11) as f64 / (1u64 << 53) as f64)
+        };
+        let (mut lo, mut hi, mut kc) = (f64::INFINITY, 0.0_f64, 0.0_f64);
+        let mut g = vec![0.0_f64; n];
+        for _ in 0..samples {
+            let mut q = JointVector::zeros();
+            let (mut y, mut z) = (JointVector::zeros(), JointVector::zeros());
+            for (i, j) in arm.joints.iter().enumerate() {
+                let (a, b) = if j.lower.is_finite() {
+                    (j.lower, j.upper)
+                } else {
+                    (-std::f64::consts::PI, std::f64::consts::PI)
+                };
+                q[i] = uniform(a, b);
+                y[i] = uniform(-1.0, 1.0);
+                z[i] = uniform(-1.0, 1.0);
+            }
+            let h = chain.mass_matrix(&q).view((0, 0), (n, n)).into_owned();
+            let eig = nalgebra::SymmetricEigen::new(h).eigenvalues;
+            lo = lo.min(eig.min());
+            hi = hi.max(eig.max());
+            let (y, z) = (y / y.norm(), z / z.norm());
+            kc = kc.max((chain.coriolis_matrix(&q, &y) * z).norm());
+            let gq = chain.gravity(&q);
+            for (gi, x) in g.iter_mut().zip(gq.iter()) {
+                *gi = gi.max(x.abs());
+            }
+        }
+        SampledOut {
+            samples,
+            mu_min: lo,
+            mu_max: hi,
+            k_c: kc,
+            gravity: g,
+        }
+    });
+    Ok(BoundsOut {
+        method: "norm propagation (docs/robots.md, Bounds): holds for every q, not tight",
+        mu_min: b.mu_min,
+        mu_max: b.mu_max,
+        k_c: b.k_c,
+        f_min: b.f_min,
+        f_max: b.f_max,
+        gravity: b.gravity.as_slice()[..n].to_vec(),
+        sampled,
+    })
 }
 
 /// One state to evaluate the model at.
@@ -92,6 +191,8 @@ struct ModelOut {
     parameters: Vec<f64>,
     parameter_names: Vec<String>,
     gravity_vector: [f64; 3],
+    /// The bounds of Properties 1–4.
+    bounds: BoundsOut,
     states: Vec<Evaluated>,
 }
 
@@ -225,6 +326,7 @@ pub fn run(args: &ModelArgs) -> anyhow::Result<ExitCode> {
         parameters: chain.parameter_vector().as_slice()[..chain.parameters()].to_vec(),
         parameter_names: parameter_names(&arm),
         gravity_vector: chain.gravity_vector().into(),
+        bounds: bounds(&arm, args.samples)?,
         states: states.iter().map(|s| evaluate(chain, s)).collect(),
     };
     if args.json {
@@ -294,6 +396,29 @@ fn print_text(out: &ModelOut) {
         "  body masses (kg, payload included): {}",
         masses.join(", ")
     );
+    let b = &out.bounds;
+    let g: Vec<String> = b.gravity.iter().map(|x| format!("{x:.4}")).collect();
+    println!(
+        "  bounds, {}: µm {:.4e}, µM {:.4}, kC {:.4}, fm {}, fM {}, Bg {}",
+        b.method,
+        b.mu_min,
+        b.mu_max,
+        b.k_c,
+        b.f_min,
+        b.f_max,
+        g.join(", ")
+    );
+    if let Some(s) = &b.sampled {
+        let g: Vec<String> = s.gravity.iter().map(|x| format!("{x:.4}")).collect();
+        println!(
+            "  sampled at {} states: λmin(H) {:.4e}, λmax(H) {:.4}, ‖C(q,y)z‖ {:.4}, |g| {}",
+            s.samples,
+            s.mu_min,
+            s.mu_max,
+            s.k_c,
+            g.join(", ")
+        );
+    }
     for (k, s) in out.states.iter().enumerate() {
         println!("state {k}: q = {:?}", s.q);
         println!("  gravity          {:?}", s.gravity);

@@ -11,8 +11,10 @@
 //! Frames: body i's frame is its joint's frame (URDF's child link frame); the base is body −1,
 //! fixed, and gravity is given in its coordinates.
 
+pub mod bounds;
 pub mod spatial;
 
+pub use bounds::{BoundsError, ChainBounds};
 use nalgebra::{SMatrix, SVector};
 use spatial::{Force, Inertia, Motion, Pose, Vec3, BODY_PARAMETERS};
 
@@ -483,5 +485,7 @@ fn solve_positive_definite(a: &mut JointMatrix, b: &mut JointVector, n: usize) -
     true
 }
 
+#[cfg(test)]
+mod bounds_tests;
 #[cfg(test)]
 mod tests;

@@ -3,10 +3,10 @@ use super::*;
 use crate::{Robot, TwoLinkArm, Vector};
 
 /// A small deterministic generator, so that every failure reproduces.
-struct Numbers(u64);
+pub(crate) struct Numbers(pub(crate) u64);
 
 impl Numbers {
-    fn next(&mut self) -> f64 {
+    pub(crate) fn next(&mut self) -> f64 {
         self.0 ^= self.0 << 13;
         self.0 ^= self.0 >> 7;
         self.0 ^= self.0 << 17;
@@ -17,7 +17,7 @@ impl Numbers {
         lo + (hi - lo) * self.next()
     }
 
-    fn vector(&mut self, n: usize, scale: f64) -> JointVector {
+    pub(crate) fn vector(&mut self, n: usize, scale: f64) -> JointVector {
         let mut v = JointVector::zeros();
         for i in 0..n {
             v[i] = self.between(-scale, scale);
@@ -36,7 +36,7 @@ impl Numbers {
 
 /// A chain of `n` joints in general position: skew axes, offsets and rotated bodies, with one
 /// prismatic joint when `n ≥ 3`.
-fn skew_chain(n: usize, seed: u64) -> SerialChain {
+pub(crate) fn skew_chain(n: usize, seed: u64) -> SerialChain {
     let mut r = Numbers(seed);
     let joints: Vec<ChainJoint> = (0..n)
         .map(|i| {

@@ -1,0 +1,130 @@
+//! The bounds are bounds: no sampled state, rate or direction exceeds them.
+
+use super::tests::{paper_chain, skew_chain, Numbers};
+use super::*;
+use crate::{Robot, TwoLinkArm};
+
+/// Checks every bound of `chain` against `samples` random states; returns the sampled extremes
+/// (λmin, λmax, ‖C(q, y) z‖ max) to compare tightness.
+fn sampled_within(chain: &SerialChain, samples: usize, seed: u64) -> (f64, f64, f64) {
+    let n = chain.dof();
+    let stroke = [1.0; MAX_DOF];
+    let b = chain.bounds(&stroke).unwrap();
+    let (bdv, bda) = (1.5, 4.0);
+    let by = chain.regressor_bounds(&stroke, bdv, bda).unwrap();
+    let bg = chain.regressor_bounds(&stroke, 0.0, 0.0).unwrap();
+    let mut r = Numbers(seed);
+    let (mut lo, mut hi, mut kc) = (f64::INFINITY, 0.0_f64, 0.0_f64);
+    for _ in 0..samples {
+        let q = r.vector(n, 1.0).map(|x| x * std::f64::consts::PI);
+        let q = JointVector::from_fn(|i, _| {
+            if chain.joints()[i.min(n - 1)].kind == JointKind::Prismatic && i < n {
+                q[i] / std::f64::consts::PI
+            } else {
+                q[i]
+            }
+        });
+        let h = chain.mass_matrix(&q);
+        let block = h.view((0, 0), (n, n)).into_owned();
+        let eig = nalgebra::SymmetricEigen::new(block).eigenvalues;
+        lo = lo.min(eig.min());
+        hi = hi.max(eig.max());
+        let g = chain.gravity(&q);
+        for i in 0..n {
+            assert!(
+                g[i].abs() <= b.gravity[i] * (1.0 + 1e-12),
+                "g{i} {} > {}",
+                g[i],
+                b.gravity[i]
+            );
+        }
+        // C(q, y) z for unit y, z.
+        let (mut y, mut z) = (r.vector(n, 1.0), r.vector(n, 1.0));
+        y /= y.norm();
+        z /= z.norm();
+        let cz = chain.coriolis_matrix(&q, &y) * z;
+        kc = kc.max(cz.norm());
+        // Y at (q, q̇d, q̈d) with ‖q̇d‖ ≤ Bdv, ‖q̈d‖ ≤ Bda.
+        let (mut dq, mut ddq) = (r.vector(n, 1.0), r.vector(n, 1.0));
+        dq *= bdv * r.next() / dq.norm();
+        ddq *= bda * r.next() / ddq.norm();
+        let yq = chain.regressor(&q, &dq, &ddq);
+        let yg = chain.gravity_regressor(&q);
+        for i in 0..n {
+            for k in 0..chain.parameters() {
+                assert!(
+                    yq[(i, k)].abs() <= by[(i, k)] * (1.0 + 1e-12) + 1e-12,
+                    "Y[{i},{k}] {} > {}",
+                    yq[(i, k)],
+                    by[(i, k)]
+                );
+                assert!(
+                    yg[(i, k)].abs() <= bg[(i, k)] * (1.0 + 1e-12) + 1e-12,
+                    "Yg[{i},{k}] {} > {}",
+                    yg[(i, k)],
+                    bg[(i, k)]
+                );
+            }
+        }
+    }
+    assert!(
+        b.mu_min <= lo && b.mu_min > 0.0,
+        "µm {} vs sampled {lo}",
+        b.mu_min
+    );
+    assert!(b.mu_max >= hi, "µM {} vs sampled {hi}", b.mu_max);
+    assert!(b.k_c >= kc, "kC {} vs sampled {kc}", b.k_c);
+    (lo, hi, kc)
+}
+
+#[test]
+fn the_bounds_hold_at_every_sampled_state_of_chains_of_one_to_eight_joints() {
+    for n in 1..=MAX_DOF {
+        sampled_within(&skew_chain(n, 40 + n as u64), 2000, n as u64);
+    }
+}
+
+#[test]
+fn on_the_papers_arm_the_bounds_hold_and_are_within_a_small_factor_of_the_papers() {
+    let chain = paper_chain();
+    let (lo, hi, kc) = sampled_within(&chain, 20_000, 3);
+    let b = chain.bounds(&[]).unwrap();
+    let paper = TwoLinkArm::paper().bounds();
+    // Dense sampling finds the paper's own values (µm 0.0877, µM 2.533, kC ≤ 0.1455).
+    assert!((lo - paper.mu_min).abs() < 1e-3 && (hi - paper.mu_max).abs() < 1e-3);
+    assert!(kc <= paper.k_c);
+    eprintln!("paper arm: µm {} (sampled {lo}), µM {} (sampled {hi}), kC {} (sampled {kc}, paper {}), Bg {:?} (paper {:?})",
+        b.mu_min, b.mu_max, b.k_c, paper.k_c, &b.gravity.as_slice()[..2], paper.gravity.as_slice());
+    // Norm propagation is conservative; how loose it is on this arm is pinned here so that a
+    // change that loosens it shows (docs/robots.md, "Bounds").
+    assert!(
+        b.mu_min <= paper.mu_min && b.mu_min > paper.mu_min / 100.0,
+        "{}",
+        b.mu_min
+    );
+    assert!(
+        b.mu_max >= paper.mu_max && b.mu_max < 10.0 * paper.mu_max,
+        "{}",
+        b.mu_max
+    );
+    assert!(b.k_c >= paper.k_c && b.k_c < 40.0 * paper.k_c, "{}", b.k_c);
+    for i in 0..2 {
+        assert!(
+            b.gravity[i] >= paper.gravity[i] - 1e-9 && b.gravity[i] < 2.0 * paper.gravity[i] + 1e-9
+        );
+    }
+    assert_eq!((b.f_min, b.f_max), (0.175, 2.288));
+}
+
+#[test]
+fn a_prismatic_joint_without_a_stroke_has_no_gravity_bound() {
+    let chain = skew_chain(4, 9);
+    assert_eq!(chain.joints()[2].kind, JointKind::Prismatic);
+    let mut stroke = [1.0; MAX_DOF];
+    stroke[2] = f64::INFINITY;
+    assert_eq!(chain.bounds(&stroke), Err(BoundsError::UnboundedStroke(2)));
+    assert_eq!(
+        chain.regressor_bounds(&[], 1.0, 1.0),
+        Err(BoundsError::UnboundedStroke(2))
+    );
+}

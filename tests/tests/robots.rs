@@ -195,6 +195,34 @@ fn bad_robots_get_one_line_and_a_non_zero_exit() {
         "{text}"
     );
 
+    // A prismatic joint without limits: the model is there, its bounds are not, and it says why.
+    let sliding = dir.join("sliding.urdf");
+    std::fs::write(
+        &sliding,
+        paper.replace(
+            "<joint name=\"elbow\" type=\"continuous\">",
+            "<joint name=\"elbow\" type=\"prismatic\">",
+        ),
+    )
+    .unwrap();
+    let out = binary("torqueloop")
+        .args(["model", "--json", "--robot"])
+        .arg(&sliding)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", output_text(&out));
+    let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(j["joint_details"][1]["kind"], "prismatic");
+    assert!(j["bounds"].is_null());
+    assert!(
+        j["bounds_unavailable"]
+            .as_str()
+            .unwrap()
+            .starts_with("joint 'elbow' is prismatic without finite position limits"),
+        "{}",
+        j["bounds_unavailable"]
+    );
+
     // States that do not fit the arm.
     let states = dir.join("states.json");
     std::fs::write(&states, r#"[{"q": [0.1, 0.2, 0.3]}]"#).unwrap();
@@ -282,6 +310,7 @@ fn the_bounds_of_properties_1_to_4_are_never_undercut_by_sampling_any_arm() {
         assert!(out.status.success(), "{arm}: {}", output_text(&out));
         let j: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         let (b, s) = (&j["bounds"], &j["bounds"]["sampled"]);
+        assert!(b.is_object(), "{arm}: {}", j["bounds_unavailable"]);
         let f = |v: &serde_json::Value| v.as_f64().unwrap();
         assert!(
             f(&b["mu_min"]) <= f(&s["mu_min"]),

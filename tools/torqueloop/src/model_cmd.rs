@@ -68,13 +68,15 @@ fn strokes(arm: &UrdfArm) -> Vec<f64> {
         .collect()
 }
 
-fn bounds(arm: &UrdfArm, samples: usize) -> anyhow::Result<BoundsOut> {
+fn bounds(arm: &UrdfArm, samples: usize) -> Result<BoundsOut, String> {
     let chain = &arm.chain;
     let n = chain.dof();
     let b = chain.bounds(&strokes(arm)).map_err(|e| match e {
-        torqueloop_model::chain::BoundsError::UnboundedStroke(i) => {
-            anyhow::anyhow!("{}: {}", arm.joints[i].name, e)
-        }
+        torqueloop_model::chain::BoundsError::UnboundedStroke(i) => format!(
+            "joint '{}' is prismatic without finite position limits: the lever arm of the joints \
+             before it, and so the gravity torque (Property 4), has no bound; give it <limit lower upper>",
+            arm.joints[i].name
+        ),
     })?;
     let sampled = (samples > 0).then(|| {
         let mut seed = 0x2545_f491_4f6c_dd1d_u64;
@@ -191,8 +193,9 @@ struct ModelOut {
     parameters: Vec<f64>,
     parameter_names: Vec<String>,
     gravity_vector: [f64; 3],
-    /// The bounds of Properties 1–4.
-    bounds: BoundsOut,
+    /// The bounds of Properties 1–4, or `null` with `bounds_unavailable` saying why.
+    bounds: Option<BoundsOut>,
+    bounds_unavailable: Option<String>,
     states: Vec<Evaluated>,
 }
 
@@ -296,6 +299,7 @@ pub fn run(args: &ModelArgs) -> anyhow::Result<ExitCode> {
     let arm = torqueloop_robot::load(&args.robot, args.tip.as_deref())?;
     let states = read_states(args, &arm)?;
     let chain = &arm.chain;
+    let found_bounds = bounds(&arm, args.samples);
     let out = ModelOut {
         robot: arm.name.clone(),
         urdf: args.robot.clone(),
@@ -326,7 +330,8 @@ pub fn run(args: &ModelArgs) -> anyhow::Result<ExitCode> {
         parameters: chain.parameter_vector().as_slice()[..chain.parameters()].to_vec(),
         parameter_names: parameter_names(&arm),
         gravity_vector: chain.gravity_vector().into(),
-        bounds: bounds(&arm, args.samples)?,
+        bounds_unavailable: found_bounds.as_ref().err().cloned(),
+        bounds: found_bounds.ok(),
         states: states.iter().map(|s| evaluate(chain, s)).collect(),
     };
     if args.json {
@@ -396,7 +401,13 @@ fn print_text(out: &ModelOut) {
         "  body masses (kg, payload included): {}",
         masses.join(", ")
     );
-    let b = &out.bounds;
+    let Some(b) = &out.bounds else {
+        println!(
+            "  bounds: none ({})",
+            out.bounds_unavailable.as_deref().unwrap_or("unknown")
+        );
+        return print_states(out);
+    };
     let g: Vec<String> = b.gravity.iter().map(|x| format!("{x:.4}")).collect();
     println!(
         "  bounds, {}: µm {:.4e}, µM {:.4}, kC {:.4}, fm {}, fM {}, Bg {}",
@@ -419,6 +430,10 @@ fn print_text(out: &ModelOut) {
             g.join(", ")
         );
     }
+    print_states(out);
+}
+
+fn print_states(out: &ModelOut) {
     for (k, s) in out.states.iter().enumerate() {
         println!("state {k}: q = {:?}", s.q);
         println!("  gravity          {:?}", s.gravity);

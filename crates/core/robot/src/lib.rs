@@ -2,13 +2,16 @@
 //!
 //! [`load`] reads a URDF (with `urdf-rs`) and makes the serial chain from the base link to a tip
 //! link — the one given, or the end of the URDF's single chain — into a
-//! [`SerialChain`](torqueloop_model::chain::SerialChain):
+//! [`SerialChain`]:
 //!
 //! - revolute and continuous joints turn, prismatic joints slide; each is one joint of the arm;
 //! - fixed joints are merged: a link fixed to a moving one is part of its body;
 //! - links off the chain, and every link beyond the tip, ride rigidly on the chain link they hang
 //!   from, with their joints at zero position (a gripper's fingers, a tool, a camera): payload;
-//! - links before the first moving joint are the fixed base and do not enter the dynamics.
+//! - links before the first moving joint are the fixed base and do not enter the dynamics;
+//! - a `<mimic>` joint on the chain is an independent joint of the arm, and `<dynamics
+//!   friction>` (Coulomb) is not part of the model: the plant's Coulomb friction is configured
+//!   apart, as a disturbance the laws do not model.
 //!
 //! What it refuses, each with one line naming what was wrong and what to do: a file it cannot
 //! read, XML that is not a URDF, a tree that branches when no tip is given, a tip that is not a
@@ -87,7 +90,7 @@ pub enum Problem {
     Tree(String),
     /// The tree branches and no tip was given.
     #[error(
-        "the tree branches at link '{link}' (towards moving joints through {}); choose the chain with --tip LINK (or [robot] tip): one of {}",
+        "the tree branches at link '{link}' (towards moving joints through {}); choose the chain with --tip LINK: one of {}",
         quoted(branches),
         quoted(tips)
     )]
@@ -146,7 +149,7 @@ pub enum Problem {
         why: String,
     },
     /// A joint's axis is not a direction.
-    #[error("joint '{0}' has an axis of zero length; give <axis xyz> a direction")]
+    #[error("joint '{0}' has an axis that is not a direction (zero length or not finite); give <axis xyz> a direction")]
     Axis(String),
     /// A value that is not finite.
     #[error("joint '{0}' has a value that is not finite in its origin, its dynamics or its child's inertial")]
@@ -155,8 +158,18 @@ pub enum Problem {
     #[error("the mass matrix is singular at q = 0: joint '{0}' moves no mass (nothing beyond it has inertia about its axis); give the links it moves an <inertial>")]
     Singular(String),
     /// A joint has no effort limit and none is configured.
-    #[error("joint '{0}' has no effort limit (its <limit effort> is missing, zero or infinite); configure the arm's torque limits ([robot] torque_limits or --set robot.torque_limits=[…])")]
+    #[error("joint '{0}' has no effort limit (its <limit effort> is missing, zero or infinite); give it one in the URDF")]
     MissingEffort(String),
+    /// A negative viscous friction coefficient.
+    #[error(
+        "joint '{joint}' has <dynamics damping=\"{value}\">; viscous friction is zero or positive"
+    )]
+    Damping {
+        /// The joint.
+        joint: String,
+        /// Its damping.
+        value: f64,
+    },
     /// Configured torque limits that do not fit the arm.
     #[error("{0}")]
     TorqueLimits(String),
@@ -269,6 +282,15 @@ impl<'a> Tree<'a> {
         }
         if links.is_empty() {
             return Err(Problem::Tree("has no link".into()));
+        }
+        let mut joint_names = std::collections::HashSet::new();
+        for joint in &urdf.joints {
+            if !joint_names.insert(joint.name.as_str()) {
+                return Err(Problem::Tree(format!(
+                    "two joints are named '{}'; joint names must be unique",
+                    joint.name
+                )));
+            }
         }
         let mut parent_joint = HashMap::new();
         let mut child_joints: HashMap<&str, Vec<&urdf_rs::Joint>> = HashMap::new();
@@ -532,15 +554,22 @@ impl<'a> Tree<'a> {
                 }
                 Some(kind) => {
                     let axis = Vec3::from(joint.axis.xyz.0);
-                    if axis.norm().is_nan() || axis.norm() <= 1e-12 {
+                    if !axis.norm().is_finite() || axis.norm() <= 1e-12 {
                         return Err(Problem::Axis(joint.name.clone()));
+                    }
+                    let damping = joint.dynamics.as_ref().map_or(0.0, |d| d.damping);
+                    if damping < 0.0 {
+                        return Err(Problem::Damping {
+                            joint: joint.name.clone(),
+                            value: damping,
+                        });
                     }
                     joints.push(ChainJoint {
                         kind,
                         axis,
                         origin: since_body.compose(&origin(&joint.origin)),
                         body: link,
-                        damping: joint.dynamics.as_ref().map_or(0.0, |d| d.damping),
+                        damping,
                     });
                     since_body = Pose::identity();
                     payload.extend(hanging);

@@ -201,7 +201,7 @@ fn bad_robots_get_one_line_that_says_what_to_do() {
     assert_eq!(
         problem(&branching, None),
         "the tree branches at link 'plate' (towards moving joints through 'j1', 'other_joint'); choose the chain \
-         with --tip LINK (or [robot] tip): one of 'camera', 'tool', 'other'"
+         with --tip LINK: one of 'camera', 'tool', 'other'"
     );
     assert_eq!(
         from_text(&branching, Some("l3")).unwrap().payload,
@@ -261,8 +261,7 @@ fn bad_robots_get_one_line_that_says_what_to_do() {
     let arm = from_text(&no_effort, None).unwrap();
     assert_eq!(
         arm.torque_limits(None).unwrap_err().to_string(),
-        "joint 'j1' has no effort limit (its <limit effort> is missing, zero or infinite); configure the arm's torque \
-         limits ([robot] torque_limits or --set robot.torque_limits=[…])"
+        "joint 'j1' has no effort limit (its <limit effort> is missing, zero or infinite); give it one in the URDF"
     );
     assert_eq!(
         arm.torque_limits(Some(&[1.0, 2.0, 3.0])).unwrap(),
@@ -271,6 +270,17 @@ fn bad_robots_get_one_line_that_says_what_to_do() {
     assert_eq!(
         arm.torque_limits(Some(&[1.0, 2.0])).unwrap_err().to_string(),
         "2 torque limits are configured for an arm of 3 joints ('j1', 'j2', 'j3'); give one per joint"
+    );
+
+    let negative = three_joints("revolute").replacen("damping=\"0.5\"", "damping=\"-0.5\"", 1);
+    assert_eq!(
+        problem(&negative, None),
+        "joint 'j1' has <dynamics damping=\"-0.5\">; viscous friction is zero or positive"
+    );
+    let twice = three_joints("revolute").replace("name=\"j3\"", "name=\"j2\"");
+    assert_eq!(
+        problem(&twice, None),
+        "two joints are named 'j2'; joint names must be unique"
     );
 
     // A joint that moves nothing: the last link and the tool without mass.

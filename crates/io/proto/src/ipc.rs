@@ -40,6 +40,9 @@ pub fn node(instance: &str, name: &str) -> Result<Node<Service>, IpcError> {
     })?;
     let cfg = config(instance);
     crate::access::check(&cfg)?;
+    // Creating a node lists the dead ones to clean them up (iceoryx2's default), which would
+    // hang on a segment a killed process left at size zero.
+    remove_abandoned_segments(instance);
     let created = NodeBuilder::new()
         .name(&node_name)
         .config(&cfg)
@@ -338,13 +341,16 @@ pub fn publisher_holders<T: core::fmt::Debug + ZeroCopySend>(
 
 /// How long a creator may leave a new shared-memory segment at size zero before it counts as
 /// abandoned. A live creator sizes it right after creating it (microseconds).
-const ABANDONED_AFTER: std::time::Duration = std::time::Duration::from_secs(2);
+pub const ABANDONED_AFTER: std::time::Duration = std::time::Duration::from_secs(2);
 
-/// Removes the instance's shared-memory segments of size zero older than [`ABANDONED_AFTER`]:
-/// a process killed between creating a segment and sizing it leaves one, and iceoryx2 0.10
-/// waits without end to open it (`posix_shared_memory::open` retries a zero-size mapping with
-/// no timeout), so the next listing of the dead node's services — by `clean`, the launcher,
-/// the supervisor or the next plant — would hang. Our own files only.
+/// Removes the instance's shared-memory segments that a killed process left at size zero: a
+/// process killed between creating a segment and sizing it leaves one, and iceoryx2 0.10 waits
+/// without end to open it (`posix_shared_memory::open` retries a zero-size mapping with no
+/// timeout), so the next listing of the dead node's services — by `clean`, the launcher, the
+/// supervisor, a node being created — would hang. A live creator sizes its segment right after
+/// creating it (iceoryx2 refuses size zero), so a segment still at size zero at
+/// [`ABANDONED_AFTER`] old is abandoned; a younger one (a restart right after the crash) is
+/// waited for until it is that old, then removed if still empty. Our own files only.
 pub fn remove_abandoned_segments(instance: &str) {
     use std::os::unix::fs::MetadataExt;
     let prefix = config(instance).global.prefix.to_string();
@@ -352,22 +358,30 @@ pub fn remove_abandoned_segments(instance: &str) {
         return;
     };
     let me = crate::access::euid();
+    let empty_and_ours = |path: &std::path::Path| {
+        // symlink_metadata: a planted link is left alone.
+        std::fs::symlink_metadata(path)
+            .ok()
+            .filter(|m| m.is_file() && m.len() == 0 && m.uid() == me)
+    };
     for entry in entries.flatten() {
         if !crate::access::is_instance_shm_file(&entry.file_name().to_string_lossy(), &prefix) {
             continue;
         }
-        // DirEntry::metadata does not follow a link: a planted link is left alone.
-        let Ok(meta) = entry.metadata() else { continue };
-        let abandoned = meta.is_file()
-            && meta.len() == 0
-            && meta.uid() == me
-            && meta
-                .modified()
-                .ok()
-                .and_then(|t| t.elapsed().ok())
-                .is_some_and(|age| age >= ABANDONED_AFTER);
-        if abandoned {
-            let _ = std::fs::remove_file(entry.path());
+        let path = entry.path();
+        let Some(meta) = empty_and_ours(&path) else {
+            continue;
+        };
+        let age = meta
+            .modified()
+            .ok()
+            .and_then(|t| t.elapsed().ok())
+            .unwrap_or_default();
+        if let Some(wait) = ABANDONED_AFTER.checked_sub(age) {
+            std::thread::sleep(wait);
+        }
+        if empty_and_ours(&path).is_some() {
+            let _ = std::fs::remove_file(&path);
         }
     }
 }

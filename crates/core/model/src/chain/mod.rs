@@ -102,6 +102,9 @@ pub enum ChainError {
     /// A joint axis of zero length or not finite.
     #[error("joint {0}'s axis is not a direction (zero or not finite)")]
     BadAxis(usize),
+    /// A body of negative mass.
+    #[error("joint {0} moves a body of negative mass")]
+    NegativeMass(usize),
     /// A value that is NaN or infinite.
     #[error("joint {0} has a value that is not finite (origin, inertia or damping)")]
     NotFinite(usize),
@@ -151,6 +154,9 @@ impl SerialChain {
                 && joint.damping.is_finite();
             if !finite {
                 return Err(ChainError::NotFinite(i));
+            }
+            if joint.body.mass < 0.0 {
+                return Err(ChainError::NegativeMass(i));
             }
             *slot = ChainJoint {
                 axis: joint.axis / norm,

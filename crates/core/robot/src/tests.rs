@@ -272,7 +272,7 @@ fn bad_robots_get_one_line_that_says_what_to_do() {
         "2 torque limits are configured for an arm of 3 joints ('j1', 'j2', 'j3'); give one per joint"
     );
 
-    let negative = three_joints("revolute").replacen("damping=\"0.5\"", "damping=\"-0.5\"", 1);
+    let negative = three_joints("revolute").replacen("damping=\"0.5\"", "damping=\"-0.5\"", 2);
     assert_eq!(
         problem(&negative, None),
         "joint 'j1' has <dynamics damping=\"-0.5\">; viscous friction is zero or positive"

@@ -10,6 +10,7 @@ use std::hint::black_box;
 use std::path::PathBuf;
 use std::time::Instant;
 use torqueloop_model::chain::{JointVector, RegressorMatrix, SerialChain};
+use torqueloop_robot::StateSampler;
 
 /// `loopbench dynamics` arguments.
 #[derive(Debug, Args)]
@@ -32,14 +33,6 @@ pub struct DynamicsArgs {
 }
 
 const STATES: usize = 256;
-
-/// A small deterministic generator (the states need not be good random numbers, only varied).
-fn uniform(seed: &mut u64, lo: f64, hi: f64) -> f64 {
-    *seed ^= *seed << 13;
-    *seed ^= *seed >> 7;
-    *seed ^= *seed << 17;
-    lo + (hi - lo) * ((*seed >> 11) as f64 / (1u64 << 53) as f64)
-}
 
 /// Median nanoseconds per call of `f` over the states.
 fn time(
@@ -65,23 +58,14 @@ pub fn dynamics(args: &DynamicsArgs) -> anyhow::Result<()> {
     let arm = torqueloop_robot::load(&args.robot, args.tip.as_deref())?;
     let chain: SerialChain = arm.chain;
     let n = chain.dof();
-    let mut seed = 0x9e37_79b9_7f4a_7c15_u64;
+    let mut sampler = StateSampler::new(0x9e37_79b9_7f4a_7c15);
     let states: Vec<_> = (0..STATES)
         .map(|_| {
-            let mut q = JointVector::zeros();
-            let mut dq = JointVector::zeros();
-            let mut ddq = JointVector::zeros();
-            for (i, j) in arm.joints.iter().enumerate() {
-                let (lo, hi) = if j.lower.is_finite() {
-                    (j.lower, j.upper)
-                } else {
-                    (-std::f64::consts::PI, std::f64::consts::PI)
-                };
-                q[i] = uniform(&mut seed, lo, hi);
-                dq[i] = uniform(&mut seed, -2.0, 2.0);
-                ddq[i] = uniform(&mut seed, -5.0, 5.0);
-            }
-            (q, dq, ddq)
+            (
+                sampler.positions(&arm),
+                sampler.vector(n, 2.0),
+                sampler.vector(n, 5.0),
+            )
         })
         .collect();
     let mut y = RegressorMatrix::zeros();

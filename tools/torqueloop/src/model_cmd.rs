@@ -10,7 +10,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use torqueloop_model::chain::spatial::BODY_PARAMETERS;
 use torqueloop_model::chain::{JointKind, JointVector, SerialChain};
-use torqueloop_robot::UrdfArm;
+use torqueloop_robot::{StateSampler, UrdfArm};
 
 /// `torqueloop model` arguments.
 #[derive(Debug, Args)]
@@ -60,47 +60,17 @@ struct SampledOut {
     gravity: Vec<f64>,
 }
 
-/// The largest |q| of each joint within its limits, as the bounds need for prismatic joints.
-fn strokes(arm: &UrdfArm) -> Vec<f64> {
-    arm.joints
-        .iter()
-        .map(|j| j.lower.abs().max(j.upper.abs()))
-        .collect()
-}
-
 fn bounds(arm: &UrdfArm, samples: usize) -> Result<BoundsOut, String> {
     let chain = &arm.chain;
     let n = chain.dof();
-    let b = chain.bounds(&strokes(arm)).map_err(|e| match e {
-        torqueloop_model::chain::BoundsError::UnboundedStroke(i) => format!(
-            "joint '{}' is prismatic without finite position limits: the lever arm of the joints \
-             before it, and so the gravity torque (Property 4), has no bound; give it <limit lower upper>",
-            arm.joints[i].name
-        ),
-    })?;
+    let b = arm.bounds().map_err(|e| e.to_string())?;
     let sampled = (samples > 0).then(|| {
-        let mut seed = 0x2545_f491_4f6c_dd1d_u64;
-        let mut uniform = |lo: f64, hi: f64| {
-            seed ^= seed << 13;
-            seed ^= seed >> 7;
-            seed ^= seed << 17;
-            lo + (hi - lo) * ((seed >> 11) as f64 / (1u64 << 53) as f64)
-        };
+        let mut sampler = StateSampler::new(0x2545_f491_4f6c_dd1d);
         let (mut lo, mut hi, mut kc) = (f64::INFINITY, 0.0_f64, 0.0_f64);
         let mut g = vec![0.0_f64; n];
         for _ in 0..samples {
-            let mut q = JointVector::zeros();
-            let (mut y, mut z) = (JointVector::zeros(), JointVector::zeros());
-            for (i, j) in arm.joints.iter().enumerate() {
-                let (a, b) = if j.lower.is_finite() {
-                    (j.lower, j.upper)
-                } else {
-                    (-std::f64::consts::PI, std::f64::consts::PI)
-                };
-                q[i] = uniform(a, b);
-                y[i] = uniform(-1.0, 1.0);
-                z[i] = uniform(-1.0, 1.0);
-            }
+            let q = sampler.positions(arm);
+            let (y, z) = (sampler.vector(n, 1.0), sampler.vector(n, 1.0));
             let h = chain.mass_matrix(&q).view((0, 0), (n, n)).into_owned();
             let eig = nalgebra::SymmetricEigen::new(h).eigenvalues;
             lo = lo.min(eig.min());

@@ -25,7 +25,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, SymmetricEigen};
 use torqueloop_model::chain::spatial::{Inertia, Pose, Vec3};
 use torqueloop_model::chain::{
-    ChainError, ChainJoint, JointKind, JointVector, SerialChain, MAX_DOF, STANDARD_GRAVITY,
+    BoundsError, ChainBounds, ChainError, ChainJoint, JointKind, JointVector, RegressorMatrix,
+    SerialChain, MAX_DOF, STANDARD_GRAVITY,
 };
 
 /// A joint of the arm as the URDF names and limits it.
@@ -170,6 +171,9 @@ pub enum Problem {
         /// Its damping.
         value: f64,
     },
+    /// A prismatic joint without finite limits: no bound of gravity (Property 4).
+    #[error("joint '{0}' is prismatic without finite position limits: the lever arm of the joints before it, and so the gravity torque (Property 4), has no bound; give it <limit lower upper>")]
+    UnboundedStroke(String),
     /// Configured torque limits that do not fit the arm.
     #[error("{0}")]
     TorqueLimits(String),
@@ -247,6 +251,88 @@ impl UrdfArm {
                     .ok_or_else(|| Problem::MissingEffort(j.name.clone()))
             })
             .collect()
+    }
+}
+
+impl UrdfArm {
+    /// The largest |q| of each joint within its limits: a prismatic joint's stroke, which the
+    /// bounds need.
+    fn strokes(&self) -> [f64; MAX_DOF] {
+        let mut stroke = [0.0; MAX_DOF];
+        for (s, j) in stroke.iter_mut().zip(&self.joints) {
+            *s = j.lower.abs().max(j.upper.abs());
+        }
+        stroke
+    }
+
+    fn named(&self, e: BoundsError) -> Problem {
+        match e {
+            BoundsError::UnboundedStroke(i) => {
+                Problem::UnboundedStroke(self.joints[i].name.clone())
+            }
+        }
+    }
+
+    /// The bounds of Properties 1–4 ([`SerialChain::bounds`], with the joints' limits).
+    pub fn bounds(&self) -> Result<ChainBounds, Problem> {
+        self.chain
+            .bounds(&self.strokes())
+            .map_err(|e| self.named(e))
+    }
+
+    /// BY_ij for |q̇d_k| ≤ `velocity`, |q̈d_k| ≤ `acceleration` (Property 6b); BG_ij with both
+    /// zero (Property 6a).
+    pub fn regressor_bounds(
+        &self,
+        velocity: f64,
+        acceleration: f64,
+    ) -> Result<RegressorMatrix, Problem> {
+        self.chain
+            .regressor_bounds(&self.strokes(), velocity, acceleration)
+            .map_err(|e| self.named(e))
+    }
+}
+
+/// Deterministic random states of an arm, for sampling and benchmarks: a xorshift generator
+/// (varied, reproducible, not for anything statistical).
+#[derive(Debug, Clone)]
+pub struct StateSampler(u64);
+
+impl StateSampler {
+    /// A sampler from a non-zero seed.
+    pub fn new(seed: u64) -> Self {
+        Self(seed.max(1))
+    }
+
+    /// A number in [lo, hi).
+    pub fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        lo + (hi - lo) * ((self.0 >> 11) as f64 / (1u64 << 53) as f64)
+    }
+
+    /// Joint positions within each joint's limits ([−π, π] where it has none).
+    pub fn positions(&mut self, arm: &UrdfArm) -> JointVector {
+        let mut q = JointVector::zeros();
+        for (x, j) in q.iter_mut().zip(&arm.joints) {
+            let (lo, hi) = if j.lower.is_finite() && j.upper.is_finite() {
+                (j.lower, j.upper)
+            } else {
+                (-std::f64::consts::PI, std::f64::consts::PI)
+            };
+            *x = self.uniform(lo, hi);
+        }
+        q
+    }
+
+    /// `dof` entries in [−scale, scale], the rest zero.
+    pub fn vector(&mut self, dof: usize, scale: f64) -> JointVector {
+        let mut v = JointVector::zeros();
+        for x in v.iter_mut().take(dof) {
+            *x = self.uniform(-scale, scale);
+        }
+        v
     }
 }
 

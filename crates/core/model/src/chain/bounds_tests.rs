@@ -16,14 +16,13 @@ fn sampled_within(chain: &SerialChain, samples: usize, seed: u64) -> (f64, f64, 
     let mut r = Numbers(seed);
     let (mut lo, mut hi, mut kc) = (f64::INFINITY, 0.0_f64, 0.0_f64);
     for _ in 0..samples {
-        let q = r.vector(n, 1.0).map(|x| x * std::f64::consts::PI);
-        let q = JointVector::from_fn(|i, _| {
-            if chain.joints()[i.min(n - 1)].kind == JointKind::Prismatic && i < n {
-                q[i] / std::f64::consts::PI
-            } else {
-                q[i]
+        // Revolute joints anywhere in [−π, π], prismatic ones within the stroke of 1.
+        let mut q = r.vector(n, 1.0);
+        for (x, joint) in q.iter_mut().zip(chain.joints()) {
+            if joint.kind == JointKind::Revolute {
+                *x *= std::f64::consts::PI;
             }
-        });
+        }
         let h = chain.mass_matrix(&q);
         let block = h.view((0, 0), (n, n)).into_owned();
         let eig = nalgebra::SymmetricEigen::new(block).eigenvalues;

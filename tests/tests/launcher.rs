@@ -57,9 +57,28 @@ fn stderr_of(child: &mut Child) -> String {
     err
 }
 
-/// Lets a realtime run close its loop for a while before the fault.
-fn settle() {
-    std::thread::sleep(Duration::from_millis(1500));
+/// Waits until a realtime run has closed its loop and its plant has put at least 100 cycles
+/// on disk (plant.json, rewritten after each flush of the rows), so a fault comes mid-run
+/// however slowly the machine starts the processes.
+fn settle(dir: &Path) {
+    let plant_json = dir.join("plant.json");
+    let until = std::time::Instant::now() + Duration::from_secs(20);
+    loop {
+        let cycles = std::fs::read_to_string(&plant_json)
+            .ok()
+            .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+            .and_then(|plant| plant["cycles"].as_u64())
+            .unwrap_or(0);
+        if cycles >= 100 {
+            return;
+        }
+        assert!(
+            std::time::Instant::now() < until,
+            "the plant put {cycles} cycles in {} within 20 s",
+            plant_json.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 fn cleanup(inst: &str, dir: &Path) {
@@ -75,7 +94,7 @@ fn a_signal_is_a_clean_stop(tag: &str, duration: &str, stop: impl FnOnce(u32)) {
         .spawn()
         .unwrap();
     let (_, _guard) = children(&run);
-    settle();
+    settle(&dir);
     stop(run.id());
     let status = wait_with_timeout(&mut run, Duration::from_secs(20));
     let err = stderr_of(&mut run);
@@ -117,7 +136,7 @@ fn a_killed_supervisor_is_restarted_and_the_run_goes_on() {
         .spawn()
         .unwrap();
     let ([sup, _, _], mut guard) = children(&run);
-    settle();
+    settle(&dir);
     Command::new("kill")
         .args(["-9", &sup.to_string()])
         .status()
@@ -190,7 +209,7 @@ fn a_killed_controller_is_restarted_and_the_loop_closes_again() {
         .spawn()
         .unwrap();
     let ([_, ctl, _], _guard) = children(&run);
-    settle();
+    settle(&dir);
     Command::new("kill")
         .args(["-9", &ctl.to_string()])
         .status()
@@ -262,7 +281,7 @@ fn with_restart_never_a_killed_controller_leaves_safe_torque_to_the_end_and_the_
     .spawn()
     .unwrap();
     let ([_, ctl, _], _guard) = children(&run);
-    settle();
+    settle(&dir);
     Command::new("kill")
         .args(["-9", &ctl.to_string()])
         .status()
@@ -438,7 +457,7 @@ fn a_killed_plant_ends_the_run_with_a_report_rebuilt_from_the_files_and_a_failur
         .spawn()
         .unwrap();
     let ([sup, ctl, plant], _guard) = children(&run);
-    settle();
+    settle(&dir);
     Command::new("kill")
         .args(["-9", &plant.to_string()])
         .status()

@@ -23,9 +23,10 @@
 //!   then carried to joint i by the offsets between them.
 //! - fm, fM (Property 3): the smallest and largest damping, exactly.
 //!
-//! The bounds are loose by design (a factor of a few against dense sampling; docs/robots.md
-//! gives the figures per arm); they are what can be guaranteed without searching the
-//! configuration space.
+//! Propagation is loose (kC by one to two orders of magnitude: it cannot see that a body's
+//! gyroscopic terms have no component about its own joint's axis). For a chain of revolute
+//! joints [`SerialChain::bounds`] also interpolates H and g exactly (the `spectral` module) and
+//! keeps the better figure of the two; docs/robots.md gives both methods' tightness per arm.
 
 use super::spatial::{Inertia, Mat3, BODY_PARAMETERS};
 use super::{JointKind, JointVector, RegressorMatrix, SerialChain, MAX_DOF};
@@ -170,9 +171,26 @@ impl SerialChain {
         tau
     }
 
-    /// The bounds of Properties 1–4. `stroke[i]` is the largest |q_i| of a prismatic joint i
-    /// (its limits); revolute joints need none.
+    /// The bounds of Properties 1–4, each the better of norm propagation and (for a chain of
+    /// revolute joints) exact trigonometric interpolation. `stroke[i]` is the largest |q_i| of a
+    /// prismatic joint i (its limits); revolute joints need none.
     pub fn bounds(&self, stroke: &[f64]) -> Result<ChainBounds, BoundsError> {
+        let propagated = self.propagated_bounds(stroke)?;
+        // Both methods bound: each figure is the better of the two.
+        Ok(match self.spectral_bounds() {
+            Some(s) => ChainBounds {
+                mu_min: propagated.mu_min.max(s.mu_min),
+                mu_max: propagated.mu_max.min(s.mu_max),
+                k_c: propagated.k_c.min(s.k_c),
+                gravity: propagated.gravity.zip_map(&s.gravity, f64::min),
+                ..propagated
+            },
+            None => propagated,
+        })
+    }
+
+    /// The bounds by norm propagation alone.
+    pub(super) fn propagated_bounds(&self, stroke: &[f64]) -> Result<ChainBounds, BoundsError> {
         let lengths = self.offset_bounds(stroke)?;
         let n = self.dof;
         let gravity = self.torque_norms(&lengths, &self.motion_norms(&lengths, 0.0, 0.0, true));

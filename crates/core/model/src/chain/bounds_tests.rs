@@ -1,6 +1,6 @@
 //! The bounds are bounds: no sampled state, rate or direction exceeds them.
 
-use super::tests::{paper_chain, skew_chain, Numbers};
+use super::tests::{paper_chain, skew_chain, skew_chain_of, Numbers};
 use super::*;
 use crate::{Robot, TwoLinkArm};
 
@@ -43,6 +43,20 @@ fn sampled_within(chain: &SerialChain, samples: usize, seed: u64) -> (f64, f64, 
         z /= z.norm();
         let cz = chain.coriolis_matrix(&q, &y) * z;
         kc = kc.max(cz.norm());
+        // And the best single row: max over y, z of |yᵀ C_i z| is ‖C_i‖₂, with
+        // (C_i)_jk = c_ijk the Christoffel symbols (column k of C(q, e_j)).
+        let symbols: Vec<JointMatrix> = (0..n)
+            .map(|j| {
+                chain.coriolis_matrix(
+                    &q,
+                    &JointVector::from_fn(|k, _| f64::from(u8::from(k == j))),
+                )
+            })
+            .collect();
+        for i in 0..n {
+            let row = nalgebra::DMatrix::from_fn(n, n, |j, k| symbols[j][(i, k)]);
+            kc = kc.max(row.singular_values().max());
+        }
         // Y at (q, q̇d, q̈d) with ‖q̇d‖ ≤ Bdv, ‖q̈d‖ ≤ Bda.
         let (mut dq, mut ddq) = (r.vector(n, 1.0), r.vector(n, 1.0));
         dq *= bdv * r.next() / dq.norm();
@@ -84,6 +98,46 @@ fn the_bounds_hold_at_every_sampled_state_of_chains_of_one_to_eight_joints() {
 }
 
 #[test]
+fn the_spectral_bounds_hold_on_revolute_chains_and_tighten_the_propagated_ones() {
+    for n in 1..=MAX_DOF {
+        let chain = skew_chain_of(n, 70 + n as u64, false);
+        let (lo, hi, kc) = sampled_within(&chain, 2000, 100 + n as u64);
+        let spectral = chain
+            .spectral_bounds()
+            .expect("a revolute chain has spectral bounds");
+        let p = chain.propagated_bounds(&[]).unwrap();
+        eprintln!(
+            "n = {n}: µm {:.3e} (spectral {:.3e}, sampled {lo:.3e}), µM {:.3} ({:.3}, {hi:.3}), kC {:.3} ({:.3}, {kc:.3})",
+            p.mu_min, spectral.mu_min, p.mu_max, spectral.mu_max, p.k_c, spectral.k_c
+        );
+        let b = chain.bounds(&[]).unwrap();
+        assert_eq!(b.mu_max, spectral.mu_max.min(p.mu_max));
+        assert_eq!(b.k_c, spectral.k_c.min(p.k_c));
+        // Exact interpolation sees the axes: on these chains it is 10–60 times tighter than
+        // propagation on kC (docs/robots.md, "Bounds", has the figures on real arms).
+        if n >= 2 {
+            assert!(
+                spectral.k_c < p.k_c / 10.0,
+                "kC {} vs propagated {}",
+                spectral.k_c,
+                p.k_c
+            );
+        }
+        assert!(
+            spectral.mu_max <= p.mu_max,
+            "µM {} vs propagated {}",
+            spectral.mu_max,
+            p.mu_max
+        );
+    }
+}
+
+#[test]
+fn a_chain_with_a_prismatic_joint_keeps_the_propagated_bounds() {
+    assert_eq!(skew_chain(4, 9).spectral_bounds(), None);
+}
+
+#[test]
 fn on_the_papers_arm_the_bounds_hold_and_are_within_a_small_factor_of_the_papers() {
     let chain = paper_chain();
     let (lo, hi, kc) = sampled_within(&chain, 20_000, 3);
@@ -106,7 +160,8 @@ fn on_the_papers_arm_the_bounds_hold_and_are_within_a_small_factor_of_the_papers
         "{}",
         b.mu_max
     );
-    assert!(b.k_c >= paper.k_c && b.k_c < 40.0 * paper.k_c, "{}", b.k_c);
+    // kC by exact interpolation: 0.160 against the paper's 0.1455 (sampling finds 0.138).
+    assert!(b.k_c >= kc && b.k_c < 1.2 * paper.k_c, "{}", b.k_c);
     for i in 0..2 {
         assert!(
             b.gravity[i] >= paper.gravity[i] - 1e-9 && b.gravity[i] < 2.0 * paper.gravity[i] + 1e-9

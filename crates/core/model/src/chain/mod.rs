@@ -13,6 +13,7 @@
 
 pub mod bounds;
 pub mod spatial;
+mod spectral;
 
 pub use bounds::{BoundsError, ChainBounds};
 use nalgebra::{SMatrix, SVector};

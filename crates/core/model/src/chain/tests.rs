@@ -37,6 +37,11 @@ impl Numbers {
 /// A chain of `n` joints in general position: skew axes, offsets and rotated bodies, with one
 /// prismatic joint when `n ≥ 3`.
 pub(crate) fn skew_chain(n: usize, seed: u64) -> SerialChain {
+    skew_chain_of(n, seed, true)
+}
+
+/// [`skew_chain`], with the prismatic joint or with revolute joints only.
+pub(crate) fn skew_chain_of(n: usize, seed: u64, with_prismatic: bool) -> SerialChain {
     let mut r = Numbers(seed);
     let joints: Vec<ChainJoint> = (0..n)
         .map(|i| {
@@ -58,7 +63,7 @@ pub(crate) fn skew_chain(n: usize, seed: u64) -> SerialChain {
                 r.between((principal.x - principal.y).abs(), principal.x + principal.y),
             );
             ChainJoint {
-                kind: if i == 2 {
+                kind: if i == 2 && with_prismatic {
                     JointKind::Prismatic
                 } else {
                     JointKind::Revolute

@@ -501,6 +501,19 @@ pub fn python() -> Command {
     c
 }
 
+/// The URDF at `path` inside PyPI `example-robot-data`'s robots folder, in the tests' Python
+/// environment.
+pub fn example_robot_data(path: &str) -> PathBuf {
+    let out = python()
+        .args([
+            "-c",
+            "import sysconfig, os; print(os.path.join(sysconfig.get_paths()['purelib'], 'cmeel.prefix/share/example-robot-data/robots'))",
+        ])
+        .output()
+        .expect("the tests' Python runs");
+    Path::new(String::from_utf8_lossy(&out.stdout).trim()).join(path)
+}
+
 /// Runs the Python program `script` with `args` in the tests' Python environment and returns
 /// its stdout as JSON; panics with its stderr unless it succeeds. An interop test fails, never
 /// skips, without its independent reader.

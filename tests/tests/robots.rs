@@ -2,8 +2,9 @@
 //! Pinocchio (PyPI `pin`) on the shipped arms and on arms of PyPI `example-robot-data`, and the
 //! one-line refusals of robots that cannot be.
 
-use std::path::Path;
-use torqueloop_system_tests::{bin_dir, binary, output_text, python, temp_dir, workspace_root};
+use torqueloop_system_tests::{
+    bin_dir, binary, example_robot_data, output_text, python, temp_dir, workspace_root,
+};
 
 /// The arms checked: shipped ones by path, `erd:` ones from example-robot-data, `@TIP` where the
 /// tree branches or a nearer tip is wanted; with the joint count and tip torqueloop must find.
@@ -130,15 +131,7 @@ fn refusal(args: &[&str]) -> String {
 }
 
 fn erd(path: &str) -> String {
-    let out = python()
-        .args([
-            "-c",
-            "import sysconfig, os; print(os.path.join(sysconfig.get_paths()['purelib'], 'cmeel.prefix/share/example-robot-data/robots'))",
-        ])
-        .output()
-        .unwrap();
-    let root = String::from_utf8_lossy(&out.stdout).trim().to_string();
-    Path::new(&root).join(path).display().to_string()
+    example_robot_data(path).display().to_string()
 }
 
 #[test]
@@ -335,9 +328,12 @@ fn the_bounds_of_properties_1_to_4_are_never_undercut_by_sampling_any_arm() {
             b["gravity"].as_array().unwrap(),
             s["gravity"].as_array().unwrap(),
         );
+        // To rounding: a vertical first axis has g_1 ≡ 0 and a bound of 0, which the RNEA
+        // evaluates to a few 1e-15.
+        let rounding = 1e-12 * (1.0 + bg.iter().map(f).fold(0.0, f64::max));
         for (i, (bound, seen)) in bg.iter().zip(sg).enumerate() {
             assert!(
-                f(bound) >= f(seen),
+                f(bound) + rounding >= f(seen),
                 "{arm}: Bg{} {bound} < sampled {seen}",
                 i + 1
             );

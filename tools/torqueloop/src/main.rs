@@ -20,6 +20,7 @@ mod run_cmd;
 mod sim_cmd;
 mod switch_cmd;
 mod systemd;
+mod tune_cmd;
 
 use clap::{CommandFactory, Parser, Subcommand};
 use std::process::ExitCode;
@@ -51,6 +52,9 @@ enum Command {
     /// An arm's model from its URDF: joints, parameters, and at given states its gravity, mass
     /// matrix, Coriolis torque, inverse dynamics and regressor (text or --json).
     Model(model_cmd::ModelArgs),
+    /// Gains for an arm from its URDF for which every condition of a variant holds (each with
+    /// its margin), or the conditions that cannot be met and what would meet them.
+    Tune(tune_cmd::TuneArgs),
     /// Feed a recording's samples to a law offline: reproduce its commands bit for bit, or
     /// show what another law would have commanded.
     Replay(replay_cmd::ReplayArgs),
@@ -84,6 +88,7 @@ fn main() -> ExitCode {
         Command::Handover(args) => handover_cmd::run(&args),
         Command::Replay(args) => replay_cmd::run(&args),
         Command::Model(args) => model_cmd::run(&args),
+        Command::Tune(args) => tune_cmd::run(&args),
         Command::Clean(args) => clean_cmd::run(&args),
         Command::Completions(args) => docs_cmd::completions(&args, Cli::command()),
         Command::Man(args) => docs_cmd::man(&args, Cli::command()),

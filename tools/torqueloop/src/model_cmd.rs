@@ -35,7 +35,7 @@ pub struct ModelArgs {
     pub samples: usize,
 }
 
-/// The bounds of Properties 1–4 (norm propagation) beside what sampling finds.
+/// The bounds of Properties 1–4 (docs/robots.md, "Bounds") beside what sampling finds.
 #[derive(Debug, Serialize)]
 struct BoundsOut {
     /// How the bounds are obtained.
@@ -91,7 +91,7 @@ fn bounds(arm: &UrdfArm, samples: usize) -> Result<BoundsOut, String> {
         }
     });
     Ok(BoundsOut {
-        method: "norm propagation (docs/robots.md, Bounds): holds for every q, not tight",
+        method: "exact interpolation and norm propagation (docs/robots.md, Bounds): they hold for every q",
         mu_min: b.mu_min,
         mu_max: b.mu_max,
         k_c: b.k_c,

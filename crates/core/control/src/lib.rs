@@ -9,6 +9,8 @@
 //!   and the [`De99`] baseline with its projection; [`Law`] holds any of them by value;
 //! * [`presets`]: Table I;
 //! * [`conditions`]: the checker of (16a–c), (25)/(27)/(29), Assumptions 1–2 and (11).
+//! * [`tune`]: gains for any arm, torque limits and trajectory that the checker accepts, or the
+//!   inequality that cannot be met.
 //!
 //! Pure: no I/O, no `unsafe`; [`ControlLaw::step`] allocates nothing.
 //!
@@ -39,6 +41,7 @@ mod law;
 pub mod presets;
 pub mod saturation;
 pub mod trajectory;
+pub mod tune;
 
 pub use bounded::{
     DampingForm, Estimator, Scheme, SpSdForm, SpSdPlus, SpdForm, SpdPlus, SpdhcForm, SpdhcPlus,

@@ -25,8 +25,8 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Matrix3, SymmetricEigen};
 use torqueloop_model::chain::spatial::{Inertia, Pose, Vec3};
 use torqueloop_model::chain::{
-    BoundsError, ChainBounds, ChainError, ChainJoint, JointKind, JointVector, RegressorMatrix,
-    SerialChain, MAX_DOF, STANDARD_GRAVITY,
+    BoundsError, ChainBounds, ChainError, ChainJoint, ChainRobot, ChainRobotError, JointKind,
+    JointVector, RegressorMatrix, SerialChain, MAX_DOF, STANDARD_GRAVITY,
 };
 
 /// A joint of the arm as the URDF names and limits it.
@@ -177,6 +177,9 @@ pub enum Problem {
     /// Configured torque limits that do not fit the arm.
     #[error("{0}")]
     TorqueLimits(String),
+    /// The arm asked for as a robot of another joint count (a caller's mistake).
+    #[error("{0}")]
+    Size(String),
 }
 
 fn quoted(names: &[String]) -> String {
@@ -291,6 +294,37 @@ impl UrdfArm {
             .regressor_bounds(&self.strokes(), velocity, acceleration)
             .map_err(|e| self.named(e))
     }
+}
+
+impl UrdfArm {
+    /// The arm as a [`Robot`](torqueloop_model::Robot) of `N` joints and `P = 11 N` parameters,
+    /// its bounds computed once; `N` must be [`UrdfArm::dof`] (see [`with_dof!`]).
+    pub fn robot<const N: usize, const P: usize>(&self) -> Result<ChainRobot<N, P>, Problem> {
+        ChainRobot::new(self.chain, &self.strokes()).map_err(|e| match e {
+            ChainRobotError::Bounds(e) => self.named(e),
+            size @ ChainRobotError::Size { .. } => Problem::Size(size.to_string()),
+        })
+    }
+}
+
+/// Calls `f::<N, P>(args…)` for the arm's joint count `dof` (1 to [`MAX_DOF`]), `P = 11 N`: the
+/// one place a run-time joint count becomes the compile-time sizes the laws and the checker are
+/// written in. Evaluates to `None` for a count outside 1–8.
+#[macro_export]
+macro_rules! with_dof {
+    ($dof:expr, $f:ident ( $($arg:expr),* $(,)? )) => {
+        match $dof {
+            1 => Some($f::<1, 11>($($arg),*)),
+            2 => Some($f::<2, 22>($($arg),*)),
+            3 => Some($f::<3, 33>($($arg),*)),
+            4 => Some($f::<4, 44>($($arg),*)),
+            5 => Some($f::<5, 55>($($arg),*)),
+            6 => Some($f::<6, 66>($($arg),*)),
+            7 => Some($f::<7, 77>($($arg),*)),
+            8 => Some($f::<8, 88>($($arg),*)),
+            _ => None,
+        }
+    };
 }
 
 /// Deterministic random states of an arm, for sampling and benchmarks: a xorshift generator

@@ -88,21 +88,32 @@ impl SerialChain {
         Ok(lengths)
     }
 
-    /// Forward norm propagation with |q̇_k| ≤ `rate`, |q̈_k| ≤ `accel` and gravity if asked.
+    /// The part of gravity that acts on the first joint: a uniform field along a revolute
+    /// joint's axis has no moment about it, and one across a prismatic joint's axis no force
+    /// along it. The first joint's axis is fixed in the base frame, so this holds for every q.
+    fn gravity_on_first_joint(&self) -> f64 {
+        let Some(first) = self.joints().first() else {
+            return 0.0;
+        };
+        let axis = first.origin.rotation * first.axis;
+        match first.kind {
+            JointKind::Revolute => self.gravity.cross(&axis).norm() / axis.norm(),
+            JointKind::Prismatic => self.gravity.dot(&axis).abs() / axis.norm(),
+        }
+    }
+
+    /// Forward norm propagation with |q̇_k| ≤ `rate`, |q̈_k| ≤ `accel` and a base acceleration
+    /// of norm `gravity`.
     fn motion_norms(
         &self,
         lengths: &[f64; MAX_DOF],
         rate: f64,
         accel: f64,
-        with_gravity: bool,
+        gravity: f64,
     ) -> [MotionNorms; MAX_DOF] {
         let mut out = [MotionNorms::default(); MAX_DOF];
         let mut prev = MotionNorms {
-            linear_acceleration: if with_gravity {
-                self.gravity.norm()
-            } else {
-                0.0
-            },
+            linear_acceleration: gravity,
             ..MotionNorms::default()
         };
         for (i, joint) in self.joints().iter().enumerate() {
@@ -193,9 +204,14 @@ impl SerialChain {
     pub(super) fn propagated_bounds(&self, stroke: &[f64]) -> Result<ChainBounds, BoundsError> {
         let lengths = self.offset_bounds(stroke)?;
         let n = self.dof;
-        let gravity = self.torque_norms(&lengths, &self.motion_norms(&lengths, 0.0, 0.0, true));
-        let inertia = self.torque_norms(&lengths, &self.motion_norms(&lengths, 0.0, 1.0, false));
-        let coriolis = self.torque_norms(&lengths, &self.motion_norms(&lengths, 1.0, 0.0, false));
+        let g = self.gravity.norm();
+        let mut gravity = self.torque_norms(&lengths, &self.motion_norms(&lengths, 0.0, 0.0, g));
+        gravity[0] = self.torque_norms(
+            &lengths,
+            &self.motion_norms(&lengths, 0.0, 0.0, self.gravity_on_first_joint()),
+        )[0];
+        let inertia = self.torque_norms(&lengths, &self.motion_norms(&lengths, 0.0, 1.0, 0.0));
+        let coriolis = self.torque_norms(&lengths, &self.motion_norms(&lengths, 1.0, 0.0, 0.0));
         // µm from the bodies' spatial inertias and the joints' transforms (see the module doc).
         let smallest_body = self
             .joints()
@@ -227,36 +243,22 @@ impl SerialChain {
         acceleration: f64,
     ) -> Result<RegressorMatrix, BoundsError> {
         let lengths = self.offset_bounds(stroke)?;
-        let motion = self.motion_norms(&lengths, velocity, acceleration, true);
+        let motion = self.motion_norms(&lengths, velocity, acceleration, self.gravity.norm());
+        // The first joint's row sees only the part of gravity that acts on it.
+        let first_row = self.motion_norms(
+            &lengths,
+            velocity,
+            acceleration,
+            self.gravity_on_first_joint(),
+        );
         let n = self.dof;
         let mut by = RegressorMatrix::zeros();
         for j in 0..n {
-            let m = &motion[j];
-            let (w, u, al, a) = (
-                m.angular_velocity,
-                m.linear_velocity,
-                m.angular_acceleration,
-                m.linear_acceleration,
-            );
-            // (moment, force) bounds of the ten columns of Inertia::regressor_columns.
-            let mass = (0.0, a + w * u);
-            let first_moment = (a + 2.0 * w * u, al + w * w);
-            let rotational = (al + w * w, 0.0);
-            let columns: [(f64, f64); BODY_PARAMETERS] = [
-                mass,
-                first_moment,
-                first_moment,
-                first_moment,
-                rotational,
-                rotational,
-                rotational,
-                rotational,
-                rotational,
-                rotational,
-            ];
-            for (k, (moment, force)) in columns.into_iter().enumerate() {
+            let (all_rows, row_0) = (column_bounds(&motion[j]), column_bounds(&first_row[j]));
+            for k in 0..BODY_PARAMETERS {
                 let mut lever = 0.0;
                 for i in (0..=j).rev() {
+                    let (moment, force) = if i == 0 { row_0[k] } else { all_rows[k] };
                     by[(i, BODY_PARAMETERS * j + k)] = match self.joints[i].kind {
                         JointKind::Revolute => moment + lever * force,
                         JointKind::Prismatic => force,
@@ -270,6 +272,32 @@ impl SerialChain {
         }
         Ok(by)
     }
+}
+
+/// (moment, force) bounds of the ten columns of `Inertia::regressor_columns` of a body whose
+/// motion is bounded by `m`.
+fn column_bounds(m: &MotionNorms) -> [(f64, f64); BODY_PARAMETERS] {
+    let (w, u, al, a) = (
+        m.angular_velocity,
+        m.linear_velocity,
+        m.angular_acceleration,
+        m.linear_acceleration,
+    );
+    let mass = (0.0, a + w * u);
+    let first_moment = (a + 2.0 * w * u, al + w * w);
+    let rotational = (al + w * w, 0.0);
+    [
+        mass,
+        first_moment,
+        first_moment,
+        first_moment,
+        rotational,
+        rotational,
+        rotational,
+        rotational,
+        rotational,
+        rotational,
+    ]
 }
 
 /// ‖A‖₂ of a symmetric 3×3 matrix.

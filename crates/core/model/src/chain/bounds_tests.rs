@@ -31,7 +31,7 @@ fn sampled_within(chain: &SerialChain, samples: usize, seed: u64) -> (f64, f64, 
         let g = chain.gravity(&q);
         for i in 0..n {
             assert!(
-                g[i].abs() <= b.gravity[i] * (1.0 + 1e-12),
+                g[i].abs() <= b.gravity[i] * (1.0 + 1e-12) + 1e-12,
                 "g{i} {} > {}",
                 g[i],
                 b.gravity[i]
@@ -160,8 +160,13 @@ fn on_the_papers_arm_the_bounds_hold_and_are_within_a_small_factor_of_the_papers
         "{}",
         b.mu_max
     );
-    // kC by exact interpolation: 0.160 against the paper's 0.1455 (sampling finds 0.138).
-    assert!(b.k_c >= kc && b.k_c < 1.2 * paper.k_c, "{}", b.k_c);
+    // kC by exact interpolation is the paper's own 0.1455 (sampling finds 0.138), so that
+    // Assumption 2 holds for the paper's trajectory from the URDF alone.
+    assert!(
+        b.k_c >= kc && (b.k_c - paper.k_c).abs() < 1e-6 * paper.k_c,
+        "{}",
+        b.k_c
+    );
     for i in 0..2 {
         assert!(
             b.gravity[i] >= paper.gravity[i] - 1e-9 && b.gravity[i] < 2.0 * paper.gravity[i] + 1e-9

@@ -12,11 +12,13 @@
 //! fixed, and gravity is given in its coordinates.
 
 pub mod bounds;
+pub mod robot;
 pub mod spatial;
 mod spectral;
 
 pub use bounds::{BoundsError, ChainBounds};
 use nalgebra::{SMatrix, SVector};
+pub use robot::{ChainRobot, ChainRobotError};
 use spatial::{Force, Inertia, Motion, Pose, Vec3, BODY_PARAMETERS};
 
 /// The most joints an arm may have.

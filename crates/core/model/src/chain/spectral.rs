@@ -13,9 +13,9 @@
 //!   ½ i (m_k Ĥ_ij,m + m_j Ĥ_ik,m − m_i Ĥ_jk,m), whose moduli bound it the same way.
 //!
 //! From those: Bg_i = Σ_m |ĝ_i,m|; µM = λmax(B) with B_ij = Σ_m |Ĥ_ij,m| (H is dominated entry by
-//! entry by B, and ‖·‖₂ is monotone on non-negative matrices); kC = √(Σ_i λmax(B_i)²) with
-//! (B_i)_jk the bound of c_ijk, since ‖C(q, y) z‖² = Σ_i (Σ_jk c_ijk y_j z_k)² ≤
-//! Σ_i (|y|ᵀ B_i |z|)²; and µm ≥ λmin(Ĥ_0) − Σ_{m≠0} ‖Ĥ_m‖_F (Weyl). H does not depend on the
+//! entry by B, and ‖·‖₂ is monotone on non-negative matrices); kC from the tensor B_ijk ≥
+//! |c_ijk| (the least of three norms of it, `christoffel_norm_bound`); and
+//! µm ≥ λmin(Ĥ_0) − Σ_{m≠0} ‖Ĥ_m‖_F (Weyl). H does not depend on the
 //! first joint (the kinetic energy is invariant under a rotation of the whole arm about it), so
 //! its grid has 5^(N−1) points; g's has 5^N.
 //!
@@ -131,6 +131,40 @@ fn largest_eigenvalue(n: usize, entry: impl Fn(usize, usize) -> f64) -> f64 {
     SymmetricEigen::new(m).eigenvalues.max()
 }
 
+/// kC ≥ ‖C(q, y) z‖ / (‖y‖ ‖z‖) for every q, from bounds B_ijk ≥ |c_ijk(q)| (symmetric in
+/// j, k): the least of three bounds of the non-negative tensor's norm,
+///
+/// - √(Σ_i λmax(B_i)²), row by row: |yᵀ C_i z| ≤ λmax(B_i) ‖y‖ ‖z‖;
+/// - ‖B_(1)‖₂, the N × N² unfolding by i: (yᵀ C_i z)_i = B_(1) (|y| ⊗ |z|) at most, and
+///   ‖y ⊗ z‖ = ‖y‖ ‖z‖;
+/// - ‖B_(2)‖₂, the unfolding by j: wᵀ C(q, y) z ≤ |y|ᵀ B_(2) (|w| ⊗ |z|) for a unit w.
+///
+/// On the paper's arm the unfolding gives √3 θ3-like terms exactly, the paper's own kC.
+fn christoffel_norm_bound(symbols: &[JointMatrix]) -> f64 {
+    let n = symbols.len();
+    let by_rows = symbols
+        .iter()
+        .map(|b| largest_eigenvalue(n, |j, k| b[(j, k)]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    // Gram matrices of the two unfoldings, N × N.
+    let gram_i = largest_eigenvalue(n, |a, b| {
+        (0..n)
+            .flat_map(|j| (0..n).map(move |k| (j, k)))
+            .map(|(j, k)| symbols[a][(j, k)] * symbols[b][(j, k)])
+            .sum()
+    });
+    let gram_j = largest_eigenvalue(n, |a, b| {
+        (0..n)
+            .flat_map(|i| (0..n).map(move |k| (i, k)))
+            .map(|(i, k)| symbols[i][(a, k)] * symbols[i][(b, k)])
+            .sum()
+    });
+    by_rows
+        .min(gram_i.max(0.0).sqrt())
+        .min(gram_j.max(0.0).sqrt())
+}
+
 impl SerialChain {
     /// The spectral bounds, or `None` for a chain with a prismatic joint or one whose
     /// interpolants do not reproduce it.
@@ -240,9 +274,9 @@ impl SerialChain {
                 f64::from(frequency(m, l - 1))
             }
         };
-        let mut k_c_squared = 0.0;
-        for i in 0..n {
-            let mut symbol = JointMatrix::zeros();
+        // symbols[i][(j, k)] bounds c_ijk for every q.
+        let mut symbols = [JointMatrix::zeros(); super::MAX_DOF];
+        for (i, symbol) in symbols.iter_mut().enumerate().take(n) {
             for j in 0..n {
                 for k in j..n {
                     let sum: f64 = (0..points)
@@ -257,13 +291,13 @@ impl SerialChain {
                     symbol[(k, j)] = 0.5 * sum;
                 }
             }
-            k_c_squared += largest_eigenvalue(n, |j, k| symbol[(j, k)]).powi(2);
         }
+        let k_c = christoffel_norm_bound(&symbols[..n]);
         let slack = 1.0 + ROUNDING;
         Some((
             mu_min - ROUNDING * mu_max,
             mu_max * slack,
-            k_c_squared.sqrt() * slack + ROUNDING * mu_max,
+            k_c * slack + ROUNDING * mu_max,
         ))
     }
 }

@@ -1,0 +1,240 @@
+//! `torqueloop tune` on arms from PyPI `example-robot-data`: gains that pass every condition of
+//! each variant, rehearsed against the arm's model within its torque limits, on a 6-DOF and a
+//! 7-DOF arm; and the conditions that no gain can meet named with what would meet them.
+
+use std::path::{Path, PathBuf};
+use torqueloop_system_tests::{binary, example_robot_data as erd, output_text, temp_dir};
+
+/// A copy of `urdf` in `dir` with every joint's `<dynamics damping>` set to `damping`: the
+/// published arms have none or almost none, and Assumption 2 needs viscous friction.
+fn damped(urdf: &Path, dir: &Path, damping: f64) -> PathBuf {
+    let text = std::fs::read_to_string(urdf).unwrap();
+    let mut out = String::new();
+    let mut rest = text.as_str();
+    while let Some(at) = rest.find("damping=\"") {
+        out.push_str(&rest[..at]);
+        out.push_str(&format!("damping=\"{damping}\""));
+        let after = &rest[at + "damping=\"".len()..];
+        rest = &after[after.find('"').unwrap() + 1..];
+    }
+    out.push_str(rest);
+    let path = dir.join(urdf.file_name().unwrap());
+    std::fs::write(&path, out).unwrap();
+    path
+}
+
+fn tune(args: &[&str]) -> (Option<i32>, serde_json::Value, String) {
+    let out = binary("torqueloop")
+        .arg("tune")
+        .args(args)
+        .arg("--json")
+        .output()
+        .unwrap();
+    let text = output_text(&out);
+    let json = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+    (out.status.code(), json, text)
+}
+
+/// Tunes every variant on `robot` and rehearses it for `seconds`: every refusing condition
+/// holds, |u_i| stays below T_i on every cycle, and the RMS error over the last second is under
+/// a tenth of the first second's.
+fn every_variant_tracks(robot: &Path, seconds: &str, extra: &[&str], dof: usize) {
+    let robot = robot.to_str().unwrap();
+    for variant in [
+        "spsd",
+        "spd",
+        "spdhc",
+        "spsd-exact",
+        "spd-exact",
+        "spdhc-exact",
+        "de99",
+    ] {
+        let mut args = vec![
+            "--robot",
+            robot,
+            "--variant",
+            variant,
+            "--rehearse",
+            seconds,
+        ];
+        args.extend(extra);
+        let (code, out, text) = tune(&args);
+        assert_eq!(code, Some(0), "{variant}: {text}");
+        assert_eq!(out["accepted"], true);
+        assert_eq!(out["dof"], dof);
+        let failed: Vec<&serde_json::Value> = out["checks"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|c| c["holds"] == false && c["severity"] == "refuse")
+            .collect();
+        assert!(failed.is_empty(), "{variant}: {failed:?}");
+        let r = &out["rehearsal"];
+        let (peak, first, last) = (
+            r["peak_torque_ratio"].as_f64().unwrap(),
+            r["rms_error_first_second"].as_f64().unwrap(),
+            r["rms_error_last_second"].as_f64().unwrap(),
+        );
+        eprintln!("{robot} {variant}: peak |u|/T {peak:.3}, RMS error {first:.4} → {last:.4}");
+        assert!(r["diverged_at_s"].is_null(), "{variant}: {r}");
+        assert!(peak < 1.0, "{variant}: |u| reached {peak} T");
+        assert!(last < first / 10.0, "{variant}: {first} → {last}");
+    }
+}
+
+#[test]
+fn tuned_gains_pass_every_condition_and_track_a_6_dof_and_a_7_dof_arm_within_their_limits() {
+    let dir = temp_dir("tune-arms");
+    let ur5 = damped(&erd("ur_description/urdf/ur5_robot.urdf"), &dir, 8.0);
+    // UR5 at 400 Hz: 0.21–0.30 rad RMS in the first second, 0.0003–0.009 in the 20th.
+    every_variant_tracks(&ur5, "20", &[], 6);
+    // The Panda's published 87 / 12 N·m leave too little above the bounds of its gravity over
+    // every angle (16b fails by 7 %), so this one runs with stronger drives, and at 1 kHz: at
+    // 400 Hz its SPD+ and SPDhc+-like forms settle at 0.03–0.07 rad (docs/robots.md, "Tune").
+    // At 1 kHz: 0.24–0.27 rad in the first second, 0.006–0.014 in the 10th.
+    let panda = damped(&erd("panda_description/urdf/panda.urdf"), &dir, 8.0);
+    every_variant_tracks(
+        &panda,
+        "10",
+        &[
+            "--period",
+            "0.001",
+            "--tip",
+            "panda_link8",
+            "--torque-limit",
+            "150,150,150,150,30,30,30",
+            "--omega",
+            "0.5",
+        ],
+        7,
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn conditions_no_gain_can_meet_are_named_with_their_shortfall_and_remedy() {
+    let ur5 = erd("ur_description/urdf/ur5_robot.urdf");
+    let ur5 = ur5.to_str().unwrap();
+    // The published UR5 has no viscous friction: Assumption 2 cannot hold.
+    let (code, out, text) = tune(&["--robot", ur5, "--variant", "spd"]);
+    assert_eq!(code, Some(1), "{text}");
+    assert_eq!(out["accepted"], false);
+    let a2 = out["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["id"] == "A2")
+        .unwrap();
+    assert_eq!(a2["holds"], false);
+    assert!(a2["margin"].as_f64().unwrap() < 0.0);
+    let remedy = a2["remedy"].as_str().unwrap();
+    assert!(remedy.contains("<dynamics damping>"), "{remedy}");
+    // Text names it too, with the arrow line.
+    let text_out = binary("torqueloop")
+        .args(["tune", "--robot", ur5, "--variant", "spd"])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&text_out.stdout);
+    assert!(text.contains("(A2) Assumption 2, Bdv < fm / kC"), "{text}");
+    assert!(text.contains("no gains of these rules meet A2"), "{text}");
+    // Torque limits too small for the trajectory: (16c) and (27), with their shortfall.
+    let dir = temp_dir("tune-short");
+    let damped_ur5 = damped(Path::new(ur5), &dir, 8.0);
+    let (code, out, text) = tune(&[
+        "--robot",
+        damped_ur5.to_str().unwrap(),
+        "--variant",
+        "spd",
+        "--torque-limit",
+        "150,60,150,28,28,28",
+    ]);
+    assert_eq!(code, Some(1), "{text}");
+    let failed: Vec<&str> = out["checks"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|c| c["holds"] == false && c["severity"] == "refuse")
+        .map(|c| c["id"].as_str().unwrap())
+        .collect();
+    assert!(
+        failed.contains(&"16c") && failed.contains(&"27"),
+        "{failed:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_tuning_input_gets_one_line_and_exit_2() {
+    let paper = torqueloop_system_tests::workspace_root().join("robots/paper-2dof.urdf");
+    let paper = paper.to_str().unwrap();
+    for (args, expected) in [
+        (
+            vec!["--robot", paper, "--variant", "pid"],
+            "unknown variant `pid`; the variants are spsd",
+        ),
+        (
+            vec![
+                "--robot",
+                paper,
+                "--variant",
+                "spd",
+                "--uncertainty",
+                "0.05",
+            ],
+            "--uncertainty 0.05: give ρ > 0.12",
+        ),
+        (
+            vec![
+                "--robot",
+                paper,
+                "--variant",
+                "spd",
+                "--torque-limit",
+                "150",
+            ],
+            "1 torque limits are configured for an arm of 2 joints",
+        ),
+        (
+            vec!["--robot", paper, "--variant", "spd", "--rehearse", "1e9"],
+            "--rehearse 1000000000: at most 3600 s",
+        ),
+        (
+            vec!["--robot", "/nonexistent.urdf", "--variant", "spd"],
+            "cannot read the URDF",
+        ),
+    ] {
+        let out = binary("torqueloop")
+            .arg("tune")
+            .args(&args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+        assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
+        assert!(stderr.contains(expected), "{args:?}: {stderr}");
+    }
+}
+
+#[test]
+fn the_papers_urdf_tunes_for_the_papers_trajectory() {
+    let paper = torqueloop_system_tests::workspace_root().join("robots/paper-2dof.urdf");
+    for variant in ["spsd", "spd", "spdhc", "de99"] {
+        let (code, out, text) = tune(&[
+            "--robot",
+            paper.to_str().unwrap(),
+            "--variant",
+            variant,
+            "--omega",
+            "1.2",
+            "--amplitude",
+            "1",
+            "--rehearse",
+            "10",
+        ]);
+        assert_eq!(code, Some(0), "{variant}: {text}");
+        // Assumption 2 holds from the URDF's own bounds: kC is the paper's 0.1455.
+        let k_c = out["bounds"]["k_c"].as_f64().unwrap();
+        assert!((k_c - 0.14549).abs() < 1e-4, "{k_c}");
+        assert!(out["rehearsal"]["peak_torque_ratio"].as_f64().unwrap() < 1.0);
+    }
+}

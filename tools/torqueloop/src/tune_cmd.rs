@@ -1,0 +1,558 @@
+//! `torqueloop tune --robot URDF [--tip LINK] --variant V [--json]`: gains for which every
+//! inequality of the variant holds for that arm, its torque limits and a desired trajectory
+//! (`torqueloop_control::tune` has the rules), each inequality printed with its margin; or the
+//! inequalities that cannot be met, by how much, and what would meet them (exit 1).
+
+use anyhow::{bail, Context};
+use clap::Args;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use torqueloop_control::conditions::{Check, Relation, Severity};
+use torqueloop_control::tune::{rehearse, tune, TuneOptions, Tuned};
+use torqueloop_control::{SaturationSpec, SinusoidTrajectory, Variant};
+use torqueloop_model::chain::JointKind;
+use torqueloop_model::Vector;
+use torqueloop_robot::UrdfArm;
+
+/// `torqueloop tune` arguments.
+#[derive(Debug, Args)]
+pub struct TuneArgs {
+    /// The arm's URDF.
+    #[arg(long, value_name = "URDF")]
+    pub robot: PathBuf,
+    /// The link the chain ends at (needed when the URDF's tree branches).
+    #[arg(long, value_name = "LINK")]
+    pub tip: Option<String>,
+    /// The law: spsd, spd, spdhc, spsd-exact, spd-exact, spdhc-exact or de99.
+    #[arg(long, value_name = "V")]
+    pub variant: String,
+    /// T_i, one per joint base to tip (N·m, or N for a prismatic joint); the URDF's effort
+    /// limits when left out.
+    #[arg(long, value_name = "T1,T2,…", value_delimiter = ',')]
+    pub torque_limit: Option<Vec<f64>>,
+    /// The desired trajectory's amplitude a_i on every joint (rad or m), at most 40 % of a
+    /// joint's half range; qd_i(t) = o_i + a_i sin(ω t + ψ_i), o_i the middle of its limits,
+    /// ψ_i = 0 on odd joints and π/2 on even ones (as eq. 30).
+    #[arg(long, default_value_t = 0.3, value_name = "RAD")]
+    pub amplitude: f64,
+    /// ω of the desired trajectory (rad/s).
+    #[arg(long, default_value_t = 1.0, value_name = "RAD_PER_S")]
+    pub omega: f64,
+    /// ρ: how far above the URDF's |θ_j| the estimate may go (Ma_j = (1 + ρ)|θ_j| + δ).
+    #[arg(long, default_value_t = 0.25, value_name = "RHO")]
+    pub uncertainty: f64,
+    /// The linear region's bandwidth ω_n (rad/s), lowered per joint where the loop's period
+    /// cannot carry it.
+    #[arg(long, default_value_t = 20.0, value_name = "RAD_PER_S")]
+    pub bandwidth: f64,
+    /// The linear region's damping ratio ζ.
+    #[arg(long, default_value_t = 0.7, value_name = "ZETA")]
+    pub damping_ratio: f64,
+    /// The share of each joint's torque budget the saturation bounds take (the rest is margin).
+    #[arg(long, default_value_t = 0.9, value_name = "H")]
+    pub headroom: f64,
+    /// Γ_j = γ · Ma_j (1/s).
+    #[arg(long, default_value_t = 0.05, value_name = "GAMMA")]
+    pub adaptation: f64,
+    /// The loop's period Ts (s).
+    #[arg(long, default_value_t = 0.0025, value_name = "S")]
+    pub period: f64,
+    /// Also rehearse the gains for this many seconds against the arm's model alone (RK4, u
+    /// clipped to ±T, starting at rest 0.2 rad short of qd(0)): the largest |u_i|/T_i and the
+    /// RMS error over the first and the last second. Not a run: no board, no delays.
+    #[arg(long, value_name = "SECONDS")]
+    pub rehearse: Option<f64>,
+    /// Print JSON instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Debug, Serialize)]
+struct RehearsalOut {
+    seconds: f64,
+    cycles: u64,
+    peak_torque_ratio: f64,
+    rms_error_first_second: f64,
+    rms_error_last_second: f64,
+    /// When the integrated arm stopped being finite, if it did.
+    diverged_at_s: Option<f64>,
+}
+
+#[derive(Debug, Serialize)]
+struct SaturationOut {
+    kind: &'static str,
+    bound: Vec<f64>,
+    linear_ratio: f64,
+}
+
+fn saturation<const K: usize>(s: &SaturationSpec<K>) -> SaturationOut {
+    SaturationOut {
+        kind: s.kind.id(),
+        bound: s.bound.iter().copied().collect(),
+        linear_ratio: s.linear_ratio,
+    }
+}
+
+#[derive(Debug, Serialize)]
+struct GainsOut {
+    kp: Vec<f64>,
+    kd: Vec<f64>,
+    epsilon: f64,
+    gamma: Vec<f64>,
+    phi0: Vec<f64>,
+    sat_p: SaturationOut,
+    sat_d: SaturationOut,
+    sat_0: SaturationOut,
+    sat_a: SaturationOut,
+    de99: De99Out,
+}
+
+#[derive(Debug, Serialize)]
+struct De99Out {
+    lambda_p: Vec<f64>,
+    lambda_d: Vec<f64>,
+    theta_min: Vec<f64>,
+    theta_max: Vec<f64>,
+    theta_hat0: Vec<f64>,
+}
+
+#[derive(Debug, Serialize)]
+struct TrajectoryOut {
+    offset: Vec<f64>,
+    amplitude: Vec<f64>,
+    phase: Vec<f64>,
+    omega: f64,
+    /// Bdv and Bda of Assumption 2.
+    velocity_bound: f64,
+    acceleration_bound: f64,
+}
+
+#[derive(Debug, Serialize)]
+struct BoundsOut {
+    mu_min: f64,
+    mu_max: f64,
+    k_c: f64,
+    f_min: f64,
+    f_max: f64,
+    gravity: Vec<f64>,
+}
+
+#[derive(Debug, Serialize)]
+struct CheckOut {
+    id: &'static str,
+    text: String,
+    lhs: Option<f64>,
+    rhs: Option<f64>,
+    relation: &'static str,
+    holds: bool,
+    severity: &'static str,
+    margin: Option<f64>,
+    /// What would meet a failed inequality that no gain can.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    remedy: Option<String>,
+}
+
+#[derive(Debug, Serialize)]
+struct TuneOut {
+    robot: String,
+    urdf: PathBuf,
+    tip: String,
+    dof: usize,
+    joints: Vec<String>,
+    variant: &'static str,
+    /// Whether every condition that refuses a law holds.
+    accepted: bool,
+    torque_limit: Vec<f64>,
+    trajectory: TrajectoryOut,
+    gains: GainsOut,
+    /// ω_n per joint, after the period's caps.
+    bandwidth: Vec<f64>,
+    /// min and max of H_ii along the trajectory.
+    joint_inertia_min: Vec<f64>,
+    joint_inertia_max: Vec<f64>,
+    bounds: BoundsOut,
+    checks: Vec<CheckOut>,
+    /// BΘa_g (bounded adaptive laws).
+    gravity_compensation_bound: Option<Vec<f64>>,
+    /// BΘa_D, B_D or De99's compensation bound.
+    compensation_bound: Option<Vec<f64>>,
+    /// εM of (11).
+    epsilon_max: Option<f64>,
+    /// `--rehearse`'s outcome.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rehearsal: Option<RehearsalOut>,
+}
+
+fn list<const K: usize>(v: &Vector<K>) -> Vec<f64> {
+    v.iter().copied().collect()
+}
+
+/// What would meet a failed check that is not the gains' to meet.
+fn remedy<const N: usize, const P: usize>(check: &Check, tuned: &Tuned<N, P>) -> Option<String> {
+    let m = &tuned.plant.model;
+    let bdv = tuned.plant.motion.velocity;
+    match check.id {
+        "A1" => Some(
+            "the arm's gravity torque can exceed this joint's limit: raise its torque limit above \
+             Bg_i (--torque-limit)"
+                .to_owned(),
+        ),
+        "A2" => Some(format!(
+            "needs viscous friction fm > kC·Bdv = {:.4} N·m·s/rad in every joint (<dynamics damping> \
+             in the URDF; fm is {}), or a trajectory with Bdv < fm/kC = {:.4} rad/s (lower --omega \
+             or --amplitude)",
+            m.k_c * bdv,
+            m.f_min,
+            m.f_min / m.k_c
+        )),
+        "16b" => Some(
+            "the estimate bounds' gravity exceeds the limit: lower --uncertainty or raise the torque \
+             limit"
+                .to_owned(),
+        ),
+        "16c" | "De99" => Some(
+            "compensating this trajectory within the estimate bounds needs more than the limit: \
+             lower --omega or --amplitude, lower --uncertainty, or raise the torque limit"
+                .to_owned(),
+        ),
+        _ => None,
+    }
+}
+
+fn check_out<const N: usize, const P: usize>(c: &Check, tuned: &Tuned<N, P>) -> CheckOut {
+    CheckOut {
+        id: c.id,
+        text: c.text.clone(),
+        lhs: c.lhs,
+        rhs: c.rhs,
+        relation: match c.relation {
+            Relation::Less => "<",
+            Relation::LessEq => "<=",
+        },
+        holds: c.holds,
+        severity: match c.severity {
+            Severity::Refuse => "refuse",
+            Severity::Warn => "warn",
+        },
+        margin: c.margin(),
+        remedy: if c.holds { None } else { remedy(c, tuned) },
+    }
+}
+
+/// The default trajectory of the module doc, from the joints' limits.
+fn trajectory<const N: usize>(arm: &UrdfArm, amplitude: f64, omega: f64) -> SinusoidTrajectory<N> {
+    let mut t = SinusoidTrajectory::<N> {
+        offset: Vector::<N>::zeros(),
+        amplitude: Vector::<N>::zeros(),
+        phase: Vector::<N>::zeros(),
+        omega,
+    };
+    for (i, j) in arm.joints.iter().enumerate() {
+        let limited = j.lower.is_finite() && j.upper.is_finite();
+        let (middle, half) = if limited {
+            (0.5 * (j.lower + j.upper), 0.5 * (j.upper - j.lower))
+        } else {
+            (0.0, f64::INFINITY)
+        };
+        t.offset[i] = middle;
+        t.amplitude[i] = amplitude.min(0.4 * half);
+        t.phase[i] = if i % 2 == 1 {
+            std::f64::consts::FRAC_PI_2
+        } else {
+            0.0
+        };
+    }
+    t
+}
+
+fn tuned_out<const N: usize, const P: usize>(
+    args: &TuneArgs,
+    arm: &UrdfArm,
+    variant: Variant,
+    limits: &[f64],
+    options: &TuneOptions,
+) -> anyhow::Result<TuneOut> {
+    let robot = arm.robot::<N, P>()?;
+    let torque_limit = Vector::<N>::from_fn(|i, _| limits[i]);
+    let trajectory = trajectory::<N>(arm, args.amplitude, args.omega);
+    let tuned = tune(variant, &robot, torque_limit, &trajectory, options);
+    let rehearsal = match args.rehearse {
+        Some(seconds) => {
+            let r = rehearse(
+                &tuned.spec,
+                robot,
+                torque_limit,
+                &trajectory,
+                seconds,
+                options.period_s,
+            )
+            .context("the proposed gains do not make a law to rehearse")?;
+            Some(RehearsalOut {
+                seconds,
+                cycles: r.cycles,
+                peak_torque_ratio: r.peak_torque_ratio,
+                rms_error_first_second: r.rms_error_first_second,
+                rms_error_last_second: r.rms_error_last_second,
+                diverged_at_s: r.diverged_at_s,
+            })
+        }
+        None => None,
+    };
+    let s = &tuned.spec;
+    let motion = trajectory.motion_bounds();
+    let m = &tuned.plant.model;
+    Ok(TuneOut {
+        robot: arm.name.clone(),
+        urdf: args.robot.clone(),
+        tip: arm.tip.clone(),
+        dof: N,
+        joints: arm.joint_names(),
+        variant: variant.id(),
+        accepted: tuned.report.accepted(),
+        torque_limit: limits.to_vec(),
+        trajectory: TrajectoryOut {
+            offset: list(&trajectory.offset),
+            amplitude: list(&trajectory.amplitude),
+            phase: list(&trajectory.phase),
+            omega: trajectory.omega,
+            velocity_bound: motion.velocity,
+            acceleration_bound: motion.acceleration,
+        },
+        gains: GainsOut {
+            kp: list(&s.kp),
+            kd: list(&s.kd),
+            epsilon: s.epsilon,
+            gamma: list(&s.gamma),
+            phi0: list(&s.phi0),
+            sat_p: saturation(&s.sat_p),
+            sat_d: saturation(&s.sat_d),
+            sat_0: saturation(&s.sat_0),
+            sat_a: saturation(&s.sat_a),
+            de99: De99Out {
+                lambda_p: list(&s.lambda_p),
+                lambda_d: list(&s.lambda_d),
+                theta_min: list(&s.theta_min),
+                theta_max: list(&s.theta_max),
+                theta_hat0: list(&s.theta_hat0),
+            },
+        },
+        bandwidth: list(&tuned.bandwidth),
+        joint_inertia_min: list(&tuned.joint_inertia[0]),
+        joint_inertia_max: list(&tuned.joint_inertia[1]),
+        bounds: BoundsOut {
+            mu_min: m.mu_min,
+            mu_max: m.mu_max,
+            k_c: m.k_c,
+            f_min: m.f_min,
+            f_max: m.f_max,
+            gravity: list(&m.gravity),
+        },
+        checks: tuned
+            .report
+            .checks
+            .iter()
+            .map(|c| check_out(c, &tuned))
+            .collect(),
+        gravity_compensation_bound: tuned.report.b_g.as_ref().map(list),
+        compensation_bound: tuned.report.b_d.as_ref().map(list),
+        epsilon_max: tuned.report.epsilon_max,
+        rehearsal,
+    })
+}
+
+fn validate(args: &TuneArgs) -> anyhow::Result<TuneOptions> {
+    let positive = [
+        ("--omega", args.omega),
+        ("--bandwidth", args.bandwidth),
+        ("--damping-ratio", args.damping_ratio),
+        ("--adaptation", args.adaptation),
+        ("--period", args.period),
+        ("--amplitude", args.amplitude),
+        ("--rehearse", args.rehearse.unwrap_or(1.0)),
+    ];
+    for (flag, value) in positive {
+        if !(value.is_finite() && value > 0.0) {
+            bail!("{flag} {value}: give a positive number");
+        }
+    }
+    if args.rehearse.is_some_and(|s| s > 3600.0) {
+        bail!(
+            "--rehearse {}: at most 3600 s of simulated time",
+            args.rehearse.unwrap_or_default()
+        );
+    }
+    // sa's linear region is 0.9 Ma: θ must be inside it, so ρ > 1/0.9 − 1.
+    if !(args.uncertainty.is_finite() && args.uncertainty > 0.12) {
+        bail!(
+            "--uncertainty {}: give ρ > 0.12, so that θ lies in sa's linear region (0.9 Ma)",
+            args.uncertainty
+        );
+    }
+    if !(args.headroom.is_finite() && args.headroom > 0.0 && args.headroom < 1.0) {
+        bail!("--headroom {}: give a share between 0 and 1", args.headroom);
+    }
+    Ok(TuneOptions {
+        uncertainty: args.uncertainty,
+        bandwidth: args.bandwidth,
+        damping_ratio: args.damping_ratio,
+        headroom: args.headroom,
+        adaptation: args.adaptation,
+        period_s: args.period,
+    })
+}
+
+/// Runs `torqueloop tune`: exit 0 when the proposed gains pass every condition, 1 when some
+/// condition cannot be met (named, with its shortfall), 2 for bad input.
+pub fn run(args: &TuneArgs) -> anyhow::Result<ExitCode> {
+    let variant = Variant::from_id(&args.variant)?;
+    let options = validate(args)?;
+    let arm = torqueloop_robot::load(&args.robot, args.tip.as_deref())?;
+    let limits = arm
+        .torque_limits(args.torque_limit.as_deref())
+        .with_context(|| format!("{}", args.robot.display()))?;
+    if let Some(j) = arm.joints.iter().find(|j| j.kind == JointKind::Prismatic) {
+        if !(j.lower.is_finite() && j.upper.is_finite()) {
+            bail!(
+                "{}: joint '{}' is prismatic without finite limits: no trajectory offset and no \
+                 gravity bound; give it <limit lower upper>",
+                args.robot.display(),
+                j.name
+            );
+        }
+    }
+    let out =
+        torqueloop_robot::with_dof!(arm.dof(), tuned_out(args, &arm, variant, &limits, &options))
+            .context("the arm has more joints than torqueloop models")??;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        print_text(&out);
+    }
+    Ok(if out.accepted {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::from(1)
+    })
+}
+
+fn joined(v: &[f64]) -> String {
+    let parts: Vec<String> = v.iter().map(|x| format!("{x:.6}")).collect();
+    parts.join(", ")
+}
+
+fn print_text(out: &TuneOut) {
+    println!(
+        "{} ({} joints: {}), {}",
+        out.robot,
+        out.dof,
+        out.joints.join(", "),
+        Variant::from_id(out.variant)
+            .map(|v| v.title())
+            .unwrap_or(out.variant)
+    );
+    println!("  torque limits T: {}", joined(&out.torque_limit));
+    let t = &out.trajectory;
+    println!(
+        "  trajectory qd_i = o_i + a_i sin({} t + ψ_i): o = ({}), a = ({}); Bdv {:.4}, Bda {:.4}",
+        t.omega,
+        joined(&t.offset),
+        joined(&t.amplitude),
+        t.velocity_bound,
+        t.acceleration_bound
+    );
+    let b = &out.bounds;
+    println!(
+        "  bounds: µm {:.4e}, µM {:.4}, kC {:.4}, fm {}, fM {}, Bg ({})",
+        b.mu_min,
+        b.mu_max,
+        b.k_c,
+        b.f_min,
+        b.f_max,
+        joined(&b.gravity)
+    );
+    let g = &out.gains;
+    println!("  gains:");
+    if out.variant == "de99" {
+        println!("    kP ({}), kD ({})", joined(&g.kp), joined(&g.kd));
+        println!(
+            "    λP ({}), λD ({}), ε {}",
+            joined(&g.de99.lambda_p),
+            joined(&g.de99.lambda_d),
+            g.epsilon
+        );
+        println!(
+            "    θm ({})\n    θM ({})",
+            joined(&g.de99.theta_min),
+            joined(&g.de99.theta_max)
+        );
+    } else {
+        println!(
+            "    kP ({}), kD ({}), ε {:e}",
+            joined(&g.kp),
+            joined(&g.kd),
+            g.epsilon
+        );
+        println!("    sP {} M ({})", g.sat_p.kind, joined(&g.sat_p.bound));
+        match out.variant {
+            "spsd" | "spsd-exact" => {
+                println!("    sD {} M ({})", g.sat_d.kind, joined(&g.sat_d.bound))
+            }
+            "spdhc" | "spdhc-exact" => {
+                println!("    s0 {} M ({})", g.sat_0.kind, joined(&g.sat_0.bound))
+            }
+            _ => {}
+        }
+        if !out.variant.ends_with("-exact") {
+            println!("    sa {} Ma ({})", g.sat_a.kind, joined(&g.sat_a.bound));
+            println!("    Γ ({})", joined(&g.gamma));
+        }
+    }
+    println!("  bandwidth ω_n per joint: {}", joined(&out.bandwidth));
+    println!("  conditions:");
+    for c in &out.checks {
+        let verdict = if c.holds { "holds" } else { "FAILS" };
+        match (c.lhs, c.rhs) {
+            (Some(l), Some(r)) => println!(
+                "    ({}) {}: {l:.6} {} {r:.6} {verdict} (margin {:+.6})",
+                c.id,
+                c.text,
+                c.relation,
+                r - l
+            ),
+            _ => println!("    ({}) {}: {verdict}", c.id, c.text),
+        }
+        if let Some(remedy) = &c.remedy {
+            println!("      → {remedy}");
+        }
+    }
+    if let Some(t) = out.rehearsal.as_ref().and_then(|r| r.diverged_at_s) {
+        println!(
+            "  rehearsal: the arm's model stopped being finite at t = {t} s: a joint too stiff for \
+             the integration step (damping/inertia × step ≳ 2.8), or gains that threw it off"
+        );
+    } else if let Some(r) = &out.rehearsal {
+        println!(
+            "  rehearsed {} s against the model: largest |u_i|/T_i {:.3}; RMS error {:.4} over the first second, {:.4} over the last",
+            r.seconds, r.peak_torque_ratio, r.rms_error_first_second, r.rms_error_last_second
+        );
+    }
+    if out.accepted {
+        println!("  every condition that refuses a law holds");
+    } else {
+        let mut failed: Vec<&str> = Vec::new();
+        for c in out
+            .checks
+            .iter()
+            .filter(|c| !c.holds && c.severity == "refuse")
+        {
+            if !failed.contains(&c.id) {
+                failed.push(c.id);
+            }
+        }
+        println!(
+            "  no gains of these rules meet {}: see the → lines",
+            failed.join(", ")
+        );
+    }
+}

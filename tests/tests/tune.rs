@@ -89,16 +89,13 @@ fn tuned_gains_pass_every_condition_and_track_a_6_dof_and_a_7_dof_arm_within_the
     // UR5 at 400 Hz: 0.21–0.30 rad RMS in the first second, 0.0003–0.009 in the 20th.
     every_variant_tracks(&ur5, "20", &[], 6);
     // The Panda's published 87 / 12 N·m leave too little above the bounds of its gravity over
-    // every angle (16b fails by 7 %), so this one runs with stronger drives, and at 1 kHz: at
-    // 400 Hz its SPD+ and SPDhc+-like forms settle at 0.03–0.07 rad (docs/robots.md, "Tune").
-    // At 1 kHz: 0.24–0.27 rad in the first second, 0.006–0.014 in the 10th.
+    // every angle (16b fails by 7 %), so this one runs with stronger drives. At 400 Hz: 0.28–0.35
+    // rad in the first second, 0.0003–0.008 in the 20th.
     let panda = damped(&erd("panda_description/urdf/panda.urdf"), &dir, 8.0);
     every_variant_tracks(
         &panda,
-        "10",
+        "20",
         &[
-            "--period",
-            "0.001",
             "--tip",
             "panda_link8",
             "--torque-limit",

@@ -168,8 +168,9 @@ struct TuneOut {
     gains: GainsOut,
     /// ω_n per joint, after the period's caps.
     bandwidth: Vec<f64>,
-    /// min and max of H_ii along the trajectory.
-    joint_inertia_min: Vec<f64>,
+    /// The smallest effective inertia 1 / (H⁻¹)_ii along the trajectory.
+    effective_inertia_min: Vec<f64>,
+    /// The largest H_ii along it.
     joint_inertia_max: Vec<f64>,
     bounds: BoundsOut,
     checks: Vec<CheckOut>,
@@ -338,7 +339,7 @@ fn tuned_out<const N: usize, const P: usize>(
             },
         },
         bandwidth: list(&tuned.bandwidth),
-        joint_inertia_min: list(&tuned.joint_inertia[0]),
+        effective_inertia_min: list(&tuned.joint_inertia[0]),
         joint_inertia_max: list(&tuned.joint_inertia[1]),
         bounds: BoundsOut {
             mu_min: m.mu_min,

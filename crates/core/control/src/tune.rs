@@ -15,8 +15,9 @@
 //!    and MP_i = h (L0_i − BΘa_D_i) (29); De99 KP_i + KD_i = h R_i in the paper's 7 : 1.
 //! 4. **Linear-region gains** from a bandwidth ω and a damping ratio ζ on each joint's largest
 //!    inertia H̄_ii along the trajectory: KP_i = H̄_ii ω_i², KD_i = 2ζ H̄_ii ω_i (De99: ΛP, ΛD give
-//!    those slopes), with ω_i lowered where the sampled loop could not carry it
-//!    (KD_i Ts ≤ ½ H_ii,min and KP_i Ts² ≤ H_ii,min / 20).
+//!    those slopes), with ω_i lowered where the sampled loop could not carry it:
+//!    KD_i Ts ≤ ½ m_i and KP_i Ts² ≤ m_i / 20, m_i = min 1 / (H⁻¹)_ii the joint's smallest
+//!    effective inertia (coupled wrists move much less than their H_ii).
 //! 5. **Adaptation**: Γ_j = γ Ma_j, φ(0) = sa⁻¹(θ) (the model is the best first estimate), and
 //!    ε = ½ εM of (11) where εM > 0 (De99: ε = 0.15 ω).
 //!
@@ -73,13 +74,15 @@ pub struct Tuned<const N: usize, const P: usize> {
     pub report: ConditionReport<N>,
     /// The bandwidth each joint got (ω, or lower where the sampled loop could not carry it).
     pub bandwidth: Vector<N>,
-    /// H_ii along the trajectory: the smallest and the largest.
+    /// Along the trajectory: the smallest effective inertia 1 / (H⁻¹)_ii and the largest H_ii.
     pub joint_inertia: [Vector<N>; 2],
     /// The limits the gains were checked against.
     pub plant: PlantLimits<N, P>,
 }
 
-/// The smallest and largest H_ii along one period of `trajectory` (200 instants).
+/// Along one period of `trajectory` (200 instants): the smallest effective inertia of each
+/// joint, 1 / (H⁻¹)_ii (what a torque at joint i moves when the other joints are free: at most
+/// H_ii, much less where the joints couple), and the largest H_ii.
 fn joint_inertia<R: Robot<N, P>, const N: usize, const P: usize>(
     robot: &R,
     trajectory: &SinusoidTrajectory<N>,
@@ -92,8 +95,10 @@ fn joint_inertia<R: Robot<N, P>, const N: usize, const P: usize>(
     let (mut lo, mut hi) = (Vector::<N>::repeat(f64::INFINITY), Vector::<N>::zeros());
     for k in 0..200 {
         let h = robot.inertia(&trajectory.at(period * f64::from(k) / 200.0).q);
+        let inverse = h.cholesky().map(|c| c.inverse());
         for i in 0..N {
-            lo[i] = lo[i].min(h[(i, i)]);
+            let effective = inverse.as_ref().map_or(0.0, |m| 1.0 / m[(i, i)]);
+            lo[i] = lo[i].min(effective);
             hi[i] = hi[i].max(h[(i, i)]);
         }
     }

@@ -3,6 +3,11 @@
 //! forward dynamics, gravity, C(q, q̇) and the regressor — in nanoseconds, over a ring of
 //! random states within the joint limits, the median of several passes.
 //!
+//! Then what the loop would pay per period at that joint count: the plant's integration of one
+//! period (RK4, four sub-steps, 16 forward dynamics: `plant_period`) and one step of each law
+//! with gains from `torqueloop tune` (`law_step_<variant>`), through the same `Robot<N, P>` the
+//! laws run on.
+//!
 //! `tools/loopbench/dynamics_vs_pinocchio.py` runs it beside Pinocchio on the same URDF.
 
 use clap::Args;
@@ -108,13 +113,18 @@ pub fn dynamics(args: &DynamicsArgs) -> anyhow::Result<()> {
             }),
         ),
     ];
+    let mut rows: Vec<(String, f64)> = rows.into_iter().map(|(k, v)| (k.to_owned(), v)).collect();
+    rows.extend(
+        torqueloop_robot::with_dof!(n, loop_costs(args, &arm, &states))
+            .ok_or_else(|| anyhow::anyhow!("{n} joints: torqueloop models 1 to 8"))??,
+    );
     if args.json {
         let mut out = serde_json::Map::new();
         out.insert("robot".into(), arm.name.clone().into());
         out.insert("dof".into(), n.into());
         out.insert("calls".into(), args.calls.into());
-        for (name, ns) in rows {
-            out.insert(format!("{name}_ns"), ns.into());
+        for (name, ns) in &rows {
+            out.insert(format!("{name}_ns"), (*ns).into());
         }
         println!("{}", serde_json::Value::Object(out));
     } else {
@@ -122,9 +132,68 @@ pub fn dynamics(args: &DynamicsArgs) -> anyhow::Result<()> {
             "{} ({n} joints), median of {} passes of {} calls:",
             arm.name, args.passes, args.calls
         );
-        for (name, ns) in rows {
-            println!("  {name:<18} {:>9.1} ns", ns);
+        for (name, ns) in &rows {
+            println!("  {name:<22} {:>9.1} ns", ns);
         }
     }
     Ok(())
+}
+
+/// The plant's period and each law's step at N joints (see the module doc).
+fn loop_costs<const N: usize, const P: usize>(
+    args: &DynamicsArgs,
+    arm: &torqueloop_robot::UrdfArm,
+    states: &[(JointVector, JointVector, JointVector)],
+) -> anyhow::Result<Vec<(String, f64)>> {
+    use torqueloop_control::tune::{tune, TuneOptions};
+    use torqueloop_control::{ControlLaw, Desired, Law, LawInput, SinusoidTrajectory, Variant};
+    use torqueloop_model::{Arm, Vector};
+    let robot = arm.robot::<N, P>()?;
+    let first = |v: &JointVector| Vector::<N>::from_fn(|i, _| v[i]);
+    let period = 0.0025;
+    let mut rows = Vec::new();
+    let mut plant = Arm::new(robot, Vector::<N>::zeros(), Vector::<N>::zeros(), 4);
+    rows.push((
+        "plant_period".to_owned(),
+        time(args, states, |(q, dq, tau)| {
+            plant.set_state(first(q), first(dq));
+            plant.advance(&first(tau), period);
+            black_box(plant.position());
+        }),
+    ));
+    // Gains as `torqueloop tune` gives them; efforts where the URDF has them, else 100 N·m.
+    let limits = Vector::<N>::from_fn(|i, _| arm.joints[i].effort.unwrap_or(100.0));
+    let trajectory = SinusoidTrajectory::<N> {
+        offset: Vector::<N>::zeros(),
+        amplitude: Vector::<N>::repeat(0.3),
+        phase: Vector::<N>::zeros(),
+        omega: 1.0,
+    };
+    for variant in Variant::ALL {
+        let tuned = tune(
+            variant,
+            &robot,
+            limits,
+            &trajectory,
+            &TuneOptions::default(),
+        );
+        let mut law = Law::build(&tuned.spec, robot)?;
+        rows.push((
+            format!("law_step_{}", variant.id()),
+            time(args, states, |(q, dq, ddq)| {
+                let input = LawInput {
+                    q: first(q),
+                    dq: first(dq),
+                    desired: Desired {
+                        q: first(q) * 0.99,
+                        dq: first(dq),
+                        ddq: first(ddq),
+                    },
+                    dt: period,
+                };
+                black_box(law.step(&input));
+            }),
+        ));
+    }
+    Ok(rows)
 }

@@ -6,7 +6,7 @@
 //! Then what the loop would pay per period at that joint count: the plant's integration of one
 //! period (RK4, four sub-steps, 16 forward dynamics: `plant_period`) and one step of each law
 //! with gains from `torqueloop tune` (`law_step_<variant>`), through the same `Robot<N, P>` the
-//! laws run on.
+//! laws run on, a tenth of `--calls` a pass.
 //!
 //! `tools/loopbench/dynamics_vs_pinocchio.py` runs it beside Pinocchio on the same URDF.
 
@@ -43,15 +43,26 @@ const STATES: usize = 256;
 fn time(
     args: &DynamicsArgs,
     states: &[(JointVector, JointVector, JointVector)],
+    f: impl FnMut(&(JointVector, JointVector, JointVector)),
+) -> f64 {
+    time_calls(args, args.calls, states, f)
+}
+
+/// [`time`] with `calls` calls a pass.
+fn time_calls(
+    args: &DynamicsArgs,
+    calls: usize,
+    states: &[(JointVector, JointVector, JointVector)],
     mut f: impl FnMut(&(JointVector, JointVector, JointVector)),
 ) -> f64 {
+    let calls = calls.max(1);
     let mut passes: Vec<f64> = (0..args.passes.max(1))
         .map(|_| {
             let start = Instant::now();
-            for k in 0..args.calls {
+            for k in 0..calls {
                 f(black_box(&states[k % STATES]));
             }
-            start.elapsed().as_nanos() as f64 / args.calls as f64
+            start.elapsed().as_nanos() as f64 / calls as f64
         })
         .collect();
     passes.sort_by(f64::total_cmp);
@@ -150,12 +161,14 @@ fn loop_costs<const N: usize, const P: usize>(
     use torqueloop_model::{Arm, Vector};
     let robot = arm.robot::<N, P>()?;
     let first = |v: &JointVector| Vector::<N>::from_fn(|i, _| v[i]);
+    // A period costs tens of algorithm calls: a tenth of the calls keeps the run short.
+    let calls = args.calls / 10;
     let period = 0.0025;
     let mut rows = Vec::new();
     let mut plant = Arm::new(robot, Vector::<N>::zeros(), Vector::<N>::zeros(), 4);
     rows.push((
         "plant_period".to_owned(),
-        time(args, states, |(q, dq, tau)| {
+        time_calls(args, calls, states, |(q, dq, tau)| {
             plant.set_state(first(q), first(dq));
             plant.advance(&first(tau), period);
             black_box(plant.position());
@@ -180,7 +193,7 @@ fn loop_costs<const N: usize, const P: usize>(
         let mut law = Law::build(&tuned.spec, robot)?;
         rows.push((
             format!("law_step_{}", variant.id()),
-            time(args, states, |(q, dq, ddq)| {
+            time_calls(args, calls, states, |(q, dq, ddq)| {
                 let input = LawInput {
                     q: first(q),
                     dq: first(dq),

@@ -193,7 +193,15 @@ fn bad_tuning_input_gets_one_line_and_exit_2() {
         ),
         (
             vec!["--robot", paper, "--variant", "spd", "--rehearse", "1e9"],
-            "--rehearse 1000000000: at most 3600 s",
+            "--rehearse 1e9: give a positive number, at most 3600 s of simulated time",
+        ),
+        (
+            vec!["--robot", paper, "--variant", "spd", "--omega", "1e308"],
+            "--omega 1e308: give a positive number, at most 1000 rad/s",
+        ),
+        (
+            vec!["--robot", paper, "--variant", "spd", "--period", "1e-9"],
+            "--period 1e-9: at least 1e-5 s",
         ),
         (
             vec!["--robot", "/nonexistent.urdf", "--variant", "spd"],

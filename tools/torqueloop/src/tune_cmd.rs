@@ -362,25 +362,44 @@ fn tuned_out<const N: usize, const P: usize>(
     })
 }
 
+/// A number as a person types it: plain, or in exponent form when very large or small.
+fn shown(x: f64) -> String {
+    if x != 0.0 && !(1e-4..1e6).contains(&x.abs()) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
+}
+
 fn validate(args: &TuneArgs) -> anyhow::Result<TuneOptions> {
-    let positive = [
-        ("--omega", args.omega),
-        ("--bandwidth", args.bandwidth),
-        ("--damping-ratio", args.damping_ratio),
-        ("--adaptation", args.adaptation),
-        ("--period", args.period),
-        ("--amplitude", args.amplitude),
-        ("--rehearse", args.rehearse.unwrap_or(1.0)),
+    // (flag, value, largest accepted, unit): beyond these no arm or loop makes sense, and the
+    // figures would overflow into meaningless output.
+    let ranges = [
+        ("--omega", args.omega, 1e3, "rad/s"),
+        ("--bandwidth", args.bandwidth, 1e4, "rad/s"),
+        ("--damping-ratio", args.damping_ratio, 10.0, ""),
+        ("--adaptation", args.adaptation, 1e6, "1/s"),
+        ("--period", args.period, 1.0, "s"),
+        ("--amplitude", args.amplitude, 10.0, "rad or m"),
+        (
+            "--rehearse",
+            args.rehearse.unwrap_or(1.0),
+            3600.0,
+            "s of simulated time",
+        ),
     ];
-    for (flag, value) in positive {
-        if !(value.is_finite() && value > 0.0) {
-            bail!("{flag} {value}: give a positive number");
+    for (flag, value, most, unit) in ranges {
+        if !(value.is_finite() && value > 0.0 && value <= most) {
+            bail!(
+                "{flag} {}: give a positive number, at most {most} {unit}",
+                shown(value)
+            );
         }
     }
-    if args.rehearse.is_some_and(|s| s > 3600.0) {
+    if args.period < 1e-5 {
         bail!(
-            "--rehearse {}: at most 3600 s of simulated time",
-            args.rehearse.unwrap_or_default()
+            "--period {}: at least 1e-5 s (a 100 kHz loop)",
+            shown(args.period)
         );
     }
     // sa's linear region is 0.9 Ma: θ must be inside it, so ρ > 1/0.9 − 1.

@@ -40,15 +40,7 @@ fn tune(args: &[&str]) -> (Option<i32>, serde_json::Value, String) {
 /// a tenth of the first second's.
 fn every_variant_tracks(robot: &Path, seconds: &str, extra: &[&str], dof: usize) {
     let robot = robot.to_str().unwrap();
-    for variant in [
-        "spsd",
-        "spd",
-        "spdhc",
-        "spsd-exact",
-        "spd-exact",
-        "spdhc-exact",
-        "de99",
-    ] {
+    for variant in torqueloop_control::Variant::ALL.map(|v| v.id()) {
         let mut args = vec![
             "--robot",
             robot,

@@ -91,7 +91,7 @@ impl SerialChain {
     /// The part of gravity that acts on the first joint: a uniform field along a revolute
     /// joint's axis has no moment about it, and one across a prismatic joint's axis no force
     /// along it. The first joint's axis is fixed in the base frame, so this holds for every q.
-    fn gravity_on_first_joint(&self) -> f64 {
+    pub(super) fn gravity_on_first_joint(&self) -> f64 {
         let Some(first) = self.joints().first() else {
             return 0.0;
         };
@@ -236,21 +236,60 @@ impl SerialChain {
 
     /// BY_ij ≥ |Y_ij(q, q̇d, q̈d)| for every q, |q̇d_k| ≤ `velocity` and |q̈d_k| ≤ `acceleration`
     /// (Property 6b; the box contains Assumption 2's ball). With both zero, BG_ij (Property 6a).
+    ///
+    /// Each entry is the better of propagation and, for a chain of revolute joints, BG_ij by
+    /// exact interpolation plus the propagated bound of the rest, Y − Y_g (which has no
+    /// gravity). [`SerialChain::gravity_regressor_bounds`] gives BG alone, to compute once.
     pub fn regressor_bounds(
         &self,
         stroke: &[f64],
         velocity: f64,
         acceleration: f64,
     ) -> Result<RegressorMatrix, BoundsError> {
+        let bg = self.gravity_regressor_bounds(stroke)?;
+        self.regressor_bounds_given(stroke, velocity, acceleration, &bg)
+    }
+
+    /// BG_ij ≥ |Y_g,ij(q)| for every q (Property 6a): the better of propagation and exact
+    /// interpolation (revolute chains; it costs up to a second at eight joints).
+    pub fn gravity_regressor_bounds(&self, stroke: &[f64]) -> Result<RegressorMatrix, BoundsError> {
+        let propagated = self.propagated_regressor_bounds(stroke, 0.0, 0.0, true)?;
+        Ok(match self.spectral_gravity_regressor() {
+            Some(spectral) => propagated.zip_map(&spectral, f64::min),
+            None => propagated,
+        })
+    }
+
+    /// [`SerialChain::regressor_bounds`] with BG already computed.
+    pub fn regressor_bounds_given(
+        &self,
+        stroke: &[f64],
+        velocity: f64,
+        acceleration: f64,
+        gravity_bounds: &RegressorMatrix,
+    ) -> Result<RegressorMatrix, BoundsError> {
+        let whole = self.propagated_regressor_bounds(stroke, velocity, acceleration, true)?;
+        let motion = self.propagated_regressor_bounds(stroke, velocity, acceleration, false)?;
+        Ok(whole.zip_map(&(gravity_bounds + motion), f64::min))
+    }
+
+    /// The regressor bounds by propagation alone, with or without gravity.
+    fn propagated_regressor_bounds(
+        &self,
+        stroke: &[f64],
+        velocity: f64,
+        acceleration: f64,
+        with_gravity: bool,
+    ) -> Result<RegressorMatrix, BoundsError> {
         let lengths = self.offset_bounds(stroke)?;
-        let motion = self.motion_norms(&lengths, velocity, acceleration, self.gravity.norm());
+        let (g, g_first) = if with_gravity {
+            (self.gravity.norm(), self.gravity_on_first_joint())
+        } else {
+            (0.0, 0.0)
+        };
+        let motion = self.motion_norms(&lengths, velocity, acceleration, g);
         // The first joint's row sees only the part of gravity that acts on it.
-        let first_row = self.motion_norms(
-            &lengths,
-            velocity,
-            acceleration,
-            self.gravity_on_first_joint(),
-        );
+        let first_row = self.motion_norms(&lengths, velocity, acceleration, g_first);
         let n = self.dof;
         let mut by = RegressorMatrix::zeros();
         for j in 0..n {

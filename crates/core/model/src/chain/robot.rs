@@ -3,7 +3,7 @@
 //! at compile time (a caller picks `N` from the arm's joint count, 1 to [`MAX_DOF`]).
 
 use super::bounds::{BoundsError, ChainBounds};
-use super::{JointVector, SerialChain, MAX_DOF};
+use super::{JointVector, RegressorMatrix, SerialChain, MAX_DOF};
 use crate::{Matrix, ModelBounds, MotionBounds, Robot, Vector};
 
 /// Why a chain cannot be a `ChainRobot<N, P>`.
@@ -32,7 +32,8 @@ pub struct ChainRobot<const N: usize, const P: usize> {
     chain: SerialChain,
     stroke: [f64; MAX_DOF],
     bounds: ChainBounds,
-    gravity_regressor_bounds: Matrix<N, P>,
+    /// BG, computed once: the regressor bounds of every motion build on it.
+    gravity_regressor_bounds: RegressorMatrix,
 }
 
 fn joints<const N: usize>(v: &Vector<N>) -> JointVector {
@@ -61,12 +62,12 @@ impl<const N: usize, const P: usize> ChainRobot<N, P> {
             *k = *s;
         }
         let bounds = chain.bounds(&kept)?;
-        let bg = chain.regressor_bounds(&kept, 0.0, 0.0)?;
+        let gravity_regressor_bounds = chain.gravity_regressor_bounds(&kept)?;
         Ok(Self {
             chain,
             stroke: kept,
             bounds,
-            gravity_regressor_bounds: bg.fixed_view::<N, P>(0, 0).into_owned(),
+            gravity_regressor_bounds,
         })
     }
 
@@ -138,13 +139,20 @@ impl<const N: usize, const P: usize> Robot<N, P> for ChainRobot<N, P> {
     fn regressor_bounds(&self, motion: &MotionBounds) -> Matrix<N, P> {
         // The strokes were accepted at construction, so the bounds exist.
         self.chain
-            .regressor_bounds(&self.stroke, motion.velocity, motion.acceleration)
+            .regressor_bounds_given(
+                &self.stroke,
+                motion.velocity,
+                motion.acceleration,
+                &self.gravity_regressor_bounds,
+            )
             .map(|by| by.fixed_view::<N, P>(0, 0).into_owned())
             .unwrap_or_else(|_| Matrix::<N, P>::repeat(f64::INFINITY))
     }
 
     fn gravity_regressor_bounds(&self) -> Matrix<N, P> {
         self.gravity_regressor_bounds
+            .fixed_view::<N, P>(0, 0)
+            .into_owned()
     }
 
     fn inverse_dynamics(&self, q: &Vector<N>, dq: &Vector<N>, ddq: &Vector<N>) -> Vector<N> {

@@ -23,7 +23,8 @@
 //! and must equal the model there, else no spectral bound is given. A chain with a prismatic
 //! joint (polynomial, not trigonometric, in its stroke) keeps the propagation bounds alone.
 
-use super::{JointKind, JointMatrix, JointVector, SerialChain};
+use super::spatial::BODY_PARAMETERS;
+use super::{JointKind, JointMatrix, JointVector, RegressorMatrix, SerialChain};
 use nalgebra::{Complex, DMatrix, SymmetricEigen};
 
 /// Samples a joint.
@@ -32,6 +33,8 @@ const POINTS: usize = 5;
 const FREQUENCY: [i32; POINTS] = [0, 1, 2, -2, -1];
 /// Relative slack added to every bound for the rounding of the transforms.
 const ROUNDING: f64 = 1e-9;
+/// The most values one body's regressor grid may hold (64 MiB of complex numbers).
+const MAX_GRID_VALUES: usize = 4 << 20;
 
 /// What trigonometric interpolation bounds (see the module doc).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -182,6 +185,60 @@ impl SerialChain {
             k_c,
             gravity,
         })
+    }
+
+    /// BG_ij = Σ_m |Ŷ_g,ij,m| (Property 6a); entries it does not bound are +∞. Body j's columns
+    /// depend on joints 1..j only (and not on the first where its axis is along gravity), so
+    /// each body has its own grid; a body whose grid would hold more than
+    /// `MAX_GRID_VALUES` values is left to propagation.
+    pub(super) fn spectral_gravity_regressor(&self) -> Option<RegressorMatrix> {
+        let n = self.dof;
+        if n == 0 || self.joints().iter().any(|j| j.kind == JointKind::Prismatic) {
+            return None;
+        }
+        // A first axis along gravity: the gravity torques do not change as the arm turns
+        // about it (the interpolant's check below confirms it).
+        let first = usize::from(self.gravity_on_first_joint() <= 1e-12 * self.gravity.norm());
+        let checks = check_states(n);
+        let mut bound = RegressorMatrix::repeat(f64::INFINITY);
+        for body in 0..n {
+            let dims = body + 1 - first;
+            let points = POINTS.pow(dims as u32);
+            let rows = body + 1;
+            let functions = rows * BODY_PARAMETERS;
+            if functions * points > MAX_GRID_VALUES {
+                continue;
+            }
+            let column = |k: usize| BODY_PARAMETERS * body + k;
+            let mut values = vec![Complex::new(0.0, 0.0); functions * points];
+            for index in 0..points {
+                let y = self.gravity_regressor(&grid_state(index, first, dims));
+                for i in 0..rows {
+                    for k in 0..BODY_PARAMETERS {
+                        values[(i * BODY_PARAMETERS + k) * points + index] =
+                            Complex::new(y[(i, column(k))], 0.0);
+                    }
+                }
+            }
+            let exact: Vec<RegressorMatrix> =
+                checks.iter().map(|q| self.gravity_regressor(q)).collect();
+            for i in 0..rows {
+                for k in 0..BODY_PARAMETERS {
+                    let block = &mut values[(i * BODY_PARAMETERS + k) * points..][..points];
+                    transform(block, dims);
+                    let sum: f64 = block.iter().map(|c| c.norm()).sum();
+                    if !checks
+                        .iter()
+                        .zip(&exact)
+                        .all(|(q, y)| reproduces(block, q, first, dims, y[(i, column(k))], sum))
+                    {
+                        return None;
+                    }
+                    bound[(i, column(k))] = sum * (1.0 + ROUNDING) + ROUNDING;
+                }
+            }
+        }
+        Some(bound)
     }
 
     /// Bg_i = Σ_m |ĝ_i,m| over the 5^N grid.

@@ -501,6 +501,31 @@ pub fn python() -> Command {
     c
 }
 
+/// Waits until the plant writing into `dir` has put at least `cycles` cycles on disk
+/// (plant.json, rewritten after each flush of the rows, about once a second), so that a fault a
+/// test injects comes mid-run however slowly the machine starts the processes. Panics after
+/// 20 s.
+pub fn wait_for_cycles_on_disk(dir: &Path, cycles: u64) {
+    let plant_json = dir.join("plant.json");
+    let until = Instant::now() + Duration::from_secs(20);
+    loop {
+        let seen = std::fs::read_to_string(&plant_json)
+            .ok()
+            .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
+            .and_then(|plant| plant["cycles"].as_u64())
+            .unwrap_or(0);
+        if seen >= cycles {
+            return;
+        }
+        assert!(
+            Instant::now() < until,
+            "the plant put {seen} cycles in {} within 20 s",
+            plant_json.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// The URDF at `path` inside PyPI `example-robot-data`'s robots folder, in the tests' Python
 /// environment.
 pub fn example_robot_data(path: &str) -> PathBuf {

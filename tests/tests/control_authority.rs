@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 use torqueloop_config::Config;
 use torqueloop_system_tests::{
     binary, closed_loop_figures, config, json, process_args, read_json_file, run, spawn_quiet,
-    temp_dir, wait_for_child, wait_with_timeout, Csv, KillOnDrop,
+    temp_dir, wait_for_child, wait_for_cycles_on_disk, wait_with_timeout, Csv, KillOnDrop,
 };
 
 const ROGUE_U: [f64; 2] = [123.456, 12.3456];
@@ -173,7 +173,7 @@ fn a_process_that_takes_the_next_controllers_boards_cannot_drive_and_the_run_fai
     let mut launch = spawn_launcher(&inst, &dir, &["--mode", "realtime", "--duration", "5"]);
     let ctl = wait_for_child(launch.id(), CONTROLLER, Duration::from_secs(20));
     let _guard = KillOnDrop(vec![launch.id(), ctl]);
-    std::thread::sleep(Duration::from_millis(1500));
+    wait_for_cycles_on_disk(&dir, 100);
     // It finds the boards by listing the instance's services and takes every one that has no
     // writer — the boards the launcher's restarts would write — then the controller dies.
     let rogue = Rogue::start("race", &inst, 1);

@@ -11,7 +11,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 use torqueloop_system_tests::{
     alive, binary, children_of, process_args, read_json_file, signal_group, spawn_quiet, temp_dir,
-    wait_for_child, wait_with_timeout, Csv, KillOnDrop,
+    wait_for_child, wait_for_cycles_on_disk, wait_with_timeout, Csv, KillOnDrop,
 };
 
 const PLANT: &str = "torqueloop-plant";
@@ -57,28 +57,9 @@ fn stderr_of(child: &mut Child) -> String {
     err
 }
 
-/// Waits until a realtime run has closed its loop and its plant has put at least 100 cycles
-/// on disk (plant.json, rewritten after each flush of the rows), so a fault comes mid-run
-/// however slowly the machine starts the processes.
+/// Lets a realtime run close its loop and put 100 cycles on disk before the fault.
 fn settle(dir: &Path) {
-    let plant_json = dir.join("plant.json");
-    let until = std::time::Instant::now() + Duration::from_secs(20);
-    loop {
-        let cycles = std::fs::read_to_string(&plant_json)
-            .ok()
-            .and_then(|text| serde_json::from_str::<serde_json::Value>(&text).ok())
-            .and_then(|plant| plant["cycles"].as_u64())
-            .unwrap_or(0);
-        if cycles >= 100 {
-            return;
-        }
-        assert!(
-            std::time::Instant::now() < until,
-            "the plant put {cycles} cycles in {} within 20 s",
-            plant_json.display()
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    wait_for_cycles_on_disk(dir, 100);
 }
 
 fn cleanup(inst: &str, dir: &Path) {

@@ -58,9 +58,10 @@ pub struct TuneArgs {
     /// The loop's period Ts (s).
     #[arg(long, default_value_t = 0.0025, value_name = "S")]
     pub period: f64,
-    /// Also rehearse the gains for this many seconds against the arm's model alone (RK4, u
-    /// clipped to ±T, starting at rest 0.2 rad short of qd(0)): the largest |u_i|/T_i and the
-    /// RMS error over the first and the last second. Not a run: no board, no delays.
+    /// Also rehearse the gains for this many seconds against the arm's model alone (RK4 in at
+    /// least four sub-steps, more for a stiff joint; u clipped to ±T; starting at rest 0.2 rad
+    /// short of qd(0)): the largest |u_i|/T_i and the RMS error over the first and the last
+    /// second. Not a run: no board, no delays.
     #[arg(long, value_name = "SECONDS")]
     pub rehearse: Option<f64>,
     /// Print JSON instead of text.
@@ -77,6 +78,8 @@ struct RehearsalOut {
     rms_error_last_second: f64,
     /// When the integrated arm stopped being finite, if it did.
     diverged_at_s: Option<f64>,
+    /// RK4 sub-steps a period.
+    substeps: u32,
 }
 
 #[derive(Debug, Serialize)]
@@ -296,6 +299,7 @@ fn tuned_out<const N: usize, const P: usize>(
                 rms_error_first_second: r.rms_error_first_second,
                 rms_error_last_second: r.rms_error_last_second,
                 diverged_at_s: r.diverged_at_s,
+                substeps: r.substeps,
             })
         }
         None => None,
@@ -553,8 +557,8 @@ fn print_text(out: &TuneOut) {
         );
     } else if let Some(r) = &out.rehearsal {
         println!(
-            "  rehearsed {} s against the model: largest |u_i|/T_i {:.3}; RMS error {:.4} over the first second, {:.4} over the last",
-            r.seconds, r.peak_torque_ratio, r.rms_error_first_second, r.rms_error_last_second
+            "  rehearsed {} s against the model ({} RK4 sub-steps a period): largest |u_i|/T_i {:.3}; RMS error {:.4} over the first second, {:.4} over the last",
+            r.seconds, r.substeps, r.peak_torque_ratio, r.rms_error_first_second, r.rms_error_last_second
         );
     }
     if out.accepted {

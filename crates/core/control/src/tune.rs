@@ -234,12 +234,37 @@ pub struct Rehearsal {
     /// When the integrated arm stopped being finite (s), if it did: a joint too stiff for the
     /// integration step (damping / inertia · step ≳ 2.8 for RK4), or a law that threw it off.
     pub diverged_at_s: Option<f64>,
+    /// RK4 sub-steps a period: four, or more where a joint's damping over its effective
+    /// inertia would make a step of a quarter period unstable.
+    pub substeps: u32,
+}
+
+/// RK4 sub-steps for `period`: at least four, and enough that every joint's viscous time
+/// constant m_i / F_ii (m_i its smallest effective inertia along the trajectory) spans a
+/// sub-step, well inside RK4's stability bound (2.8); at most 256.
+fn substeps_for<R: Robot<N, P>, const N: usize, const P: usize>(
+    robot: &R,
+    trajectory: &SinusoidTrajectory<N>,
+    period: f64,
+) -> u32 {
+    let effective = joint_inertia(robot, trajectory)[0];
+    let friction = robot.viscous_friction();
+    let fastest = (0..N)
+        .map(|i| friction[(i, i)] / effective[i])
+        .fold(0.0, f64::max);
+    let needed = (period * fastest).ceil();
+    if needed.is_finite() {
+        (needed as u32).clamp(4, 256)
+    } else {
+        256
+    }
 }
 
 /// The law of `spec` against the model of `robot` alone for `seconds` at `period`: the arm
 /// starts at rest 0.2 rad (or m) short of qd(0) on every joint, the law's u is clipped to ±T as
-/// the board does, and the arm is integrated by RK4 under the held torque. A rehearsal of the
-/// gains before a run (no encoders, no delays, no Coulomb friction), not the run itself.
+/// the board does, and the arm is integrated by RK4 under the held torque, in as many sub-steps
+/// as its stiffest joint needs ([`Rehearsal::substeps`]). A rehearsal of the gains before a run
+/// (no encoders, no delays, no Coulomb friction), not the run itself.
 pub fn rehearse<R: Robot<N, P>, const N: usize, const P: usize>(
     spec: &LawSpec<N, P>,
     robot: R,
@@ -251,7 +276,8 @@ pub fn rehearse<R: Robot<N, P>, const N: usize, const P: usize>(
     use crate::{ControlLaw, Law, LawInput};
     let mut law = Law::build(spec, robot)?;
     let start = trajectory.at(0.0).q - Vector::<N>::repeat(0.2);
-    let mut arm = torqueloop_model::Arm::new(robot, start, Vector::<N>::zeros(), 4);
+    let substeps = substeps_for(&robot, trajectory, period);
+    let mut arm = torqueloop_model::Arm::new(robot, start, Vector::<N>::zeros(), substeps);
     let cycles = (seconds / period).round().max(1.0) as u64;
     let per_second = ((1.0 / period).round() as u64).clamp(1, cycles);
     let (mut peak, mut first, mut last) = (0.0_f64, 0.0, 0.0);
@@ -293,6 +319,7 @@ pub fn rehearse<R: Robot<N, P>, const N: usize, const P: usize>(
         rms_error_first_second: (first / n).sqrt(),
         rms_error_last_second: (last / n).sqrt(),
         diverged_at_s,
+        substeps,
     })
 }
 

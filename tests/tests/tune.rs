@@ -196,6 +196,14 @@ fn bad_tuning_input_gets_one_line_and_exit_2() {
             "--period 1e-9: at least 1e-5 s",
         ),
         (
+            vec!["--robot", paper, "--variant", "spd", "--amplitude", "1,2,3"],
+            "--amplitude: 3 values for an arm of 2 joints (shoulder, elbow); give one per joint, or one for all",
+        ),
+        (
+            vec!["--robot", paper, "--variant", "spd", "--offset", "-1"],
+            "--offset: 1 value for an arm of 2 joints",
+        ),
+        (
             vec!["--robot", "/nonexistent.urdf", "--variant", "spd"],
             "cannot read the URDF",
         ),
@@ -210,6 +218,31 @@ fn bad_tuning_input_gets_one_line_and_exit_2() {
         assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
         assert!(stderr.contains(expected), "{args:?}: {stderr}");
     }
+    // A trajectory that leaves a joint's limits is refused, naming the joint.
+    let panda = erd("panda_description/urdf/panda.urdf");
+    let out = binary("torqueloop")
+        .args([
+            "tune",
+            "--robot",
+            panda.to_str().unwrap(),
+            "--tip",
+            "panda_link8",
+        ])
+        .args([
+            "--variant",
+            "spd",
+            "--amplitude",
+            "0.3,0.3,0.3,0.3,0.3,0.3,0.3",
+        ])
+        .args(["--offset", "0,0,0,0,0,0,0"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("joint 'panda_joint4': the desired trajectory spans [-0.3000, 0.3000], outside its limits"),
+        "{stderr}"
+    );
 }
 
 #[test]
@@ -221,10 +254,15 @@ fn the_papers_urdf_tunes_for_the_papers_trajectory() {
             paper.to_str().unwrap(),
             "--variant",
             variant,
+            // Eq. 30 exactly: qd = (π/2 + sin 1.2t, cos 1.2t).
             "--omega",
             "1.2",
             "--amplitude",
             "1",
+            "--offset",
+            "1.5707963267948966,0",
+            "--phase",
+            "0,1.5707963267948966",
             "--rehearse",
             "10",
         ]);

@@ -31,11 +31,33 @@ pub struct TuneArgs {
     /// limits when left out.
     #[arg(long, value_name = "T1,T2,…", value_delimiter = ',')]
     pub torque_limit: Option<Vec<f64>>,
-    /// The desired trajectory's amplitude a_i on every joint (rad or m), at most 40 % of a
-    /// joint's half range; qd_i(t) = o_i + a_i sin(ω t + ψ_i), o_i the middle of its limits,
-    /// ψ_i = 0 on odd joints and π/2 on even ones (as eq. 30).
-    #[arg(long, default_value_t = 0.3, value_name = "RAD")]
-    pub amplitude: f64,
+    /// The desired trajectory qd_i(t) = o_i + a_i sin(ω t + ψ_i): its amplitudes a_i (rad or m),
+    /// one per joint, or one for every joint (then at most 40 % of each joint's half range).
+    #[arg(
+        long,
+        default_value = "0.3",
+        value_name = "A | A1,A2,…",
+        value_delimiter = ','
+    )]
+    pub amplitude: Vec<f64>,
+    /// Its offsets o_i, one per joint; the middle of each joint's limits (0 without limits)
+    /// when left out.
+    #[arg(
+        long,
+        value_name = "O1,O2,…",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
+    pub offset: Option<Vec<f64>>,
+    /// Its phases ψ_i (rad), one per joint; 0 on odd joints and π/2 on even ones (as eq. 30)
+    /// when left out.
+    #[arg(
+        long,
+        value_name = "P1,P2,…",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
+    pub phase: Option<Vec<f64>>,
     /// ω of the desired trajectory (rad/s).
     #[arg(long, default_value_t = 1.0, value_name = "RAD_PER_S")]
     pub omega: f64,
@@ -244,30 +266,91 @@ fn check_out<const N: usize, const P: usize>(c: &Check, tuned: &Tuned<N, P>) -> 
     }
 }
 
-/// The default trajectory of the module doc, from the joints' limits.
-fn trajectory<const N: usize>(arm: &UrdfArm, amplitude: f64, omega: f64) -> SinusoidTrajectory<N> {
+/// One value per joint of `flag`, or one for all of them when `one_for_all`.
+fn per_joint(
+    flag: &str,
+    values: &[f64],
+    arm: &UrdfArm,
+    one_for_all: bool,
+) -> anyhow::Result<Vec<f64>> {
+    if let Some(x) = values.iter().find(|x| !x.is_finite()) {
+        bail!("{flag} {x}: give finite numbers");
+    }
+    match values.len() {
+        1 if one_for_all => Ok(vec![values[0]; arm.dof()]),
+        n if n == arm.dof() => Ok(values.to_vec()),
+        n => bail!(
+            "{flag}: {n} value{} for an arm of {} joints ({}); give one per joint{}",
+            if n == 1 { "" } else { "s" },
+            arm.dof(),
+            arm.joint_names().join(", "),
+            if one_for_all { ", or one for all" } else { "" }
+        ),
+    }
+}
+
+/// The desired trajectory of `--amplitude`, `--offset`, `--phase` and `--omega`; it must stay
+/// within every joint's limits.
+fn trajectory<const N: usize>(
+    arm: &UrdfArm,
+    args: &TuneArgs,
+) -> anyhow::Result<SinusoidTrajectory<N>> {
+    let amplitude = per_joint("--amplitude", &args.amplitude, arm, true)?;
+    let clip = args.amplitude.len() == 1;
+    let offset = match &args.offset {
+        Some(o) => per_joint("--offset", o, arm, false)?,
+        None => arm
+            .joints
+            .iter()
+            .map(|j| {
+                if j.lower.is_finite() && j.upper.is_finite() {
+                    0.5 * (j.lower + j.upper)
+                } else {
+                    0.0
+                }
+            })
+            .collect(),
+    };
+    let phase = match &args.phase {
+        Some(p) => per_joint("--phase", p, arm, false)?,
+        None => (0..arm.dof())
+            .map(|i| {
+                if i % 2 == 1 {
+                    std::f64::consts::FRAC_PI_2
+                } else {
+                    0.0
+                }
+            })
+            .collect(),
+    };
     let mut t = SinusoidTrajectory::<N> {
-        offset: Vector::<N>::zeros(),
+        offset: Vector::<N>::from_fn(|i, _| offset[i]),
         amplitude: Vector::<N>::zeros(),
-        phase: Vector::<N>::zeros(),
-        omega,
+        phase: Vector::<N>::from_fn(|i, _| phase[i]),
+        omega: args.omega,
     };
     for (i, j) in arm.joints.iter().enumerate() {
-        let limited = j.lower.is_finite() && j.upper.is_finite();
-        let (middle, half) = if limited {
-            (0.5 * (j.lower + j.upper), 0.5 * (j.upper - j.lower))
+        let a = amplitude[i].abs();
+        if a > 10.0 {
+            bail!("--amplitude {}: at most 10 rad or m", shown(amplitude[i]));
+        }
+        t.amplitude[i] = if clip && j.lower.is_finite() && j.upper.is_finite() {
+            a.min(0.2 * (j.upper - j.lower))
         } else {
-            (0.0, f64::INFINITY)
+            a
         };
-        t.offset[i] = middle;
-        t.amplitude[i] = amplitude.min(0.4 * half);
-        t.phase[i] = if i % 2 == 1 {
-            std::f64::consts::FRAC_PI_2
-        } else {
-            0.0
-        };
+        let (lo, hi) = (t.offset[i] - t.amplitude[i], t.offset[i] + t.amplitude[i]);
+        if lo < j.lower || hi > j.upper {
+            bail!(
+                "joint '{}': the desired trajectory spans [{lo:.4}, {hi:.4}], outside its limits \
+                 [{}, {}]; give it a smaller --amplitude or another --offset",
+                j.name,
+                j.lower,
+                j.upper
+            );
+        }
     }
-    t
+    Ok(t)
 }
 
 fn tuned_out<const N: usize, const P: usize>(
@@ -279,7 +362,7 @@ fn tuned_out<const N: usize, const P: usize>(
 ) -> anyhow::Result<TuneOut> {
     let robot = arm.robot::<N, P>()?;
     let torque_limit = Vector::<N>::from_fn(|i, _| limits[i]);
-    let trajectory = trajectory::<N>(arm, args.amplitude, args.omega);
+    let trajectory = trajectory::<N>(arm, args)?;
     let tuned = tune(variant, &robot, torque_limit, &trajectory, options);
     let rehearsal = match args.rehearse {
         Some(seconds) => {
@@ -384,7 +467,6 @@ fn validate(args: &TuneArgs) -> anyhow::Result<TuneOptions> {
         ("--damping-ratio", args.damping_ratio, 10.0, ""),
         ("--adaptation", args.adaptation, 1e6, "1/s"),
         ("--period", args.period, 1.0, "s"),
-        ("--amplitude", args.amplitude, 10.0, "rad or m"),
         (
             "--rehearse",
             args.rehearse.unwrap_or(1.0),

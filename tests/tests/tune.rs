@@ -126,6 +126,10 @@ fn conditions_no_gain_can_meet_are_named_with_their_shortfall_and_remedy() {
     let text = String::from_utf8_lossy(&text_out.stdout);
     assert!(text.contains("(A2) Assumption 2, Bdv < fm / kC"), "{text}");
     assert!(text.contains("no gains of these rules meet A2"), "{text}");
+    // Given the friction it would need (--damping, in place of the URDF's), it is accepted.
+    let (code, out, text) = tune(&["--robot", ur5, "--variant", "spd", "--damping", "8"]);
+    assert_eq!(code, Some(0), "{text}");
+    assert_eq!(out["bounds"]["f_min"], 8.0);
     // Torque limits too small for the trajectory: (16c) and (27), with their shortfall.
     let dir = temp_dir("tune-short");
     let damped_ur5 = damped(Path::new(ur5), &dir, 8.0);
@@ -198,6 +202,10 @@ fn bad_tuning_input_gets_one_line_and_exit_2() {
         (
             vec!["--robot", paper, "--variant", "spd", "--amplitude", "1,2,3"],
             "--amplitude: 3 values for an arm of 2 joints (shoulder, elbow); give one per joint, or one for all",
+        ),
+        (
+            vec!["--robot", paper, "--variant", "spd", "--damping", "1,-1"],
+            "--damping: joint 'elbow' would have -1; viscous friction is zero or positive",
         ),
         (
             vec!["--robot", paper, "--variant", "spd", "--offset", "-1"],

@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use torqueloop_control::conditions::{Check, Relation, Severity};
 use torqueloop_control::tune::{rehearse, tune, TuneOptions, Tuned};
 use torqueloop_control::{SaturationSpec, SinusoidTrajectory, Variant};
-use torqueloop_model::chain::JointKind;
+use torqueloop_model::chain::{ChainJoint, JointKind, SerialChain};
 use torqueloop_model::Vector;
 use torqueloop_robot::UrdfArm;
 
@@ -61,6 +61,10 @@ pub struct TuneArgs {
     /// ω of the desired trajectory (rad/s).
     #[arg(long, default_value_t = 1.0, value_name = "RAD_PER_S")]
     pub omega: f64,
+    /// Viscous friction F_ii (N·m·s/rad), one per joint or one for all, in place of the URDF's
+    /// `<dynamics damping>`: what the real arm has (Assumption 2 needs it in every joint).
+    #[arg(long, value_name = "F | F1,F2,…", value_delimiter = ',')]
+    pub damping: Option<Vec<f64>>,
     /// ρ: how far above the URDF's |θ_j| the estimate may go (Ma_j = (1 + ρ)|θ_j| + δ).
     #[arg(long, default_value_t = 0.25, value_name = "RHO")]
     pub uncertainty: f64,
@@ -225,9 +229,9 @@ fn remedy<const N: usize, const P: usize>(check: &Check, tuned: &Tuned<N, P>) ->
                 .to_owned(),
         ),
         "A2" => Some(format!(
-            "needs viscous friction fm > kC·Bdv = {:.4} N·m·s/rad in every joint (<dynamics damping> \
-             in the URDF; fm is {}), or a trajectory with Bdv < fm/kC = {:.4} rad/s (lower --omega \
-             or --amplitude)",
+            "needs viscous friction fm > kC·Bdv = {:.4} N·m·s/rad in every joint (--damping, or \
+             <dynamics damping> in the URDF; fm is {}), or a trajectory with Bdv < fm/kC = {:.4} \
+             rad/s (lower --omega or --amplitude)",
             m.k_c * bdv,
             m.f_min,
             m.f_min / m.k_c
@@ -513,7 +517,27 @@ fn validate(args: &TuneArgs) -> anyhow::Result<TuneOptions> {
 pub fn run(args: &TuneArgs) -> anyhow::Result<ExitCode> {
     let variant = Variant::from_id(&args.variant)?;
     let options = validate(args)?;
-    let arm = torqueloop_robot::load(&args.robot, args.tip.as_deref())?;
+    let mut arm = torqueloop_robot::load(&args.robot, args.tip.as_deref())?;
+    if let Some(damping) = &args.damping {
+        let damping = per_joint("--damping", damping, &arm, true)?;
+        if let Some((j, f)) = arm.joints.iter().zip(&damping).find(|(_, f)| **f < 0.0) {
+            bail!(
+                "--damping: joint '{}' would have {f}; viscous friction is zero or positive",
+                j.name
+            );
+        }
+        let joints: Vec<ChainJoint> = arm
+            .chain
+            .joints()
+            .iter()
+            .zip(&damping)
+            .map(|(joint, &f)| ChainJoint {
+                damping: f,
+                ..*joint
+            })
+            .collect();
+        arm.chain = SerialChain::new(&joints, arm.chain.gravity_vector())?;
+    }
     let limits = arm
         .torque_limits(args.torque_limit.as_deref())
         .with_context(|| format!("{}", args.robot.display()))?;

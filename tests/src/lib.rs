@@ -536,7 +536,14 @@ pub fn example_robot_data(path: &str) -> PathBuf {
         ])
         .output()
         .expect("the tests' Python runs");
-    Path::new(String::from_utf8_lossy(&out.stdout).trim()).join(path)
+    let root = PathBuf::from(String::from_utf8_lossy(&out.stdout).trim());
+    assert!(
+        out.status.success() && root.is_dir(),
+        "example-robot-data is not in the tests' Python environment ({}): run tests/python-env.sh\n{}",
+        root.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    root.join(path)
 }
 
 /// Runs the Python program `script` with `args` in the tests' Python environment and returns

@@ -7,7 +7,7 @@ use std::time::Duration;
 use torqueloop_config::Config;
 use torqueloop_system_tests::{
     binary, closed_loop_figures, config, json, lockstep_report, process_args, read_json_file, run,
-    run_json, spawn_quiet, temp_dir, wait_for_cycles_on_disk, wait_with_timeout,
+    run_json, spawn_quiet, temp_dir, wait_for_cycles_on_disk, wait_with_timeout, KillOnDrop,
 };
 
 fn instance(tag: &str) -> String {
@@ -132,13 +132,18 @@ fn a_killed_controller_makes_the_plant_hold_then_go_safe_and_a_new_one_is_accept
     let mut plant_args = common.clone();
     plant_args.extend(["--out".into(), dir.display().to_string()]);
     let mut plant = spawn_quiet("torqueloop-plant", &plant_args, &dir.join("plant.log"));
+    // Nothing outlives a failed assertion below (the waits panic on a slow machine).
+    let mut reaper = KillOnDrop(vec![ctl.id(), plant.id()]);
     // The loop runs (and has put its first rows on disk) before the controller dies.
     wait_for_cycles_on_disk(&dir, 100);
     std::thread::sleep(Duration::from_millis(500));
     ctl.kill().unwrap(); // SIGKILL
     let _ = ctl.wait();
+    // Reaped: its pid may now be another process's.
+    reaper.0.retain(|&pid| pid != ctl.id());
     std::thread::sleep(Duration::from_millis(500));
     let mut ctl2 = spawn_quiet("torqueloop-controller", &common, &dir.join("c2.log"));
+    let _reaper2 = KillOnDrop(vec![ctl2.id()]);
     let status = wait_with_timeout(&mut plant, Duration::from_secs(20));
     torqueloop_rt::signal_process(ctl2.id(), false).unwrap();
     let _ = wait_with_timeout(&mut ctl2, Duration::from_secs(10));

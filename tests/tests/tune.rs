@@ -177,6 +177,14 @@ fn bad_tuning_input_gets_one_line_and_exit_2() {
             "--uncertainty 0.05: give ρ > 0.12",
         ),
         (
+            vec!["--robot", paper, "--variant", "spd", "--damping", "-1"],
+            "--damping: joint 'shoulder' would have -1",
+        ),
+        (
+            vec!["--robot", paper, "--variant", "spd", "--amplitude", "-0.5"],
+            "--amplitude -0.5: give amplitudes from 0 to 10 rad or m",
+        ),
+        (
             vec![
                 "--robot",
                 paper,
@@ -205,7 +213,7 @@ fn bad_tuning_input_gets_one_line_and_exit_2() {
         ),
         (
             vec!["--robot", paper, "--variant", "spd", "--damping", "1,-1"],
-            "--damping: joint 'elbow' would have -1; viscous friction is zero or positive",
+            "--damping: joint 'elbow' would have -1; viscous friction is from 0 to 1e4 N·m·s/rad",
         ),
         (
             vec!["--robot", paper, "--variant", "spd", "--offset", "-1"],
@@ -278,6 +286,17 @@ fn the_papers_urdf_tunes_for_the_papers_trajectory() {
         // Assumption 2 holds from the URDF's own bounds: kC is the paper's 0.1455.
         let k_c = out["bounds"]["k_c"].as_f64().unwrap();
         assert!((k_c - 0.14549).abs() < 1e-4, "{k_c}");
-        assert!(out["rehearsal"]["peak_torque_ratio"].as_f64().unwrap() < 1.0);
+        let r = &out["rehearsal"];
+        assert!(r["diverged_at_s"].is_null(), "{variant}: {r}");
+        assert!(
+            r["peak_torque_ratio"].as_f64().unwrap() < 1.0,
+            "{variant}: {r}"
+        );
+        // 0.10–0.23 rad RMS in the first second, at most 0.005 in the tenth.
+        let (first, last) = (
+            r["rms_error_first_second"].as_f64().unwrap(),
+            r["rms_error_last_second"].as_f64().unwrap(),
+        );
+        assert!(last < first / 10.0, "{variant}: {first} → {last}");
     }
 }

@@ -29,7 +29,12 @@ pub struct TuneArgs {
     pub variant: String,
     /// T_i, one per joint base to tip (N·m, or N for a prismatic joint); the URDF's effort
     /// limits when left out.
-    #[arg(long, value_name = "T1,T2,…", value_delimiter = ',')]
+    #[arg(
+        long,
+        value_name = "T1,T2,…",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
     pub torque_limit: Option<Vec<f64>>,
     /// The desired trajectory qd_i(t) = o_i + a_i sin(ω t + ψ_i): its amplitudes a_i (rad or m),
     /// one per joint, or one for every joint (then at most 40 % of each joint's half range).
@@ -37,7 +42,8 @@ pub struct TuneArgs {
         long,
         default_value = "0.3",
         value_name = "A | A1,A2,…",
-        value_delimiter = ','
+        value_delimiter = ',',
+        allow_hyphen_values = true
     )]
     pub amplitude: Vec<f64>,
     /// Its offsets o_i, one per joint; the middle of each joint's limits (0 without limits)
@@ -63,7 +69,12 @@ pub struct TuneArgs {
     pub omega: f64,
     /// Viscous friction F_ii (N·m·s/rad), one per joint or one for all, in place of the URDF's
     /// `<dynamics damping>`: what the real arm has (Assumption 2 needs it in every joint).
-    #[arg(long, value_name = "F | F1,F2,…", value_delimiter = ',')]
+    #[arg(
+        long,
+        value_name = "F | F1,F2,…",
+        value_delimiter = ',',
+        allow_hyphen_values = true
+    )]
     pub damping: Option<Vec<f64>>,
     /// ρ: how far above the URDF's |θ_j| the estimate may go (Ma_j = (1 + ρ)|θ_j| + δ).
     #[arg(long, default_value_t = 0.25, value_name = "RHO")]
@@ -212,6 +223,9 @@ struct TuneOut {
     /// `--rehearse`'s outcome.
     #[serde(skip_serializing_if = "Option::is_none")]
     rehearsal: Option<RehearsalOut>,
+    /// Why `--rehearse` could not run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    rehearsal_error: Option<String>,
 }
 
 fn list<const K: usize>(v: &Vector<K>) -> Vec<f64> {
@@ -334,9 +348,12 @@ fn trajectory<const N: usize>(
         omega: args.omega,
     };
     for (i, j) in arm.joints.iter().enumerate() {
-        let a = amplitude[i].abs();
-        if a > 10.0 {
-            bail!("--amplitude {}: at most 10 rad or m", shown(amplitude[i]));
+        let a = amplitude[i];
+        if !(0.0..=10.0).contains(&a) {
+            bail!(
+                "--amplitude {}: give amplitudes from 0 to 10 rad or m (a sign is a phase: --phase)",
+                shown(a)
+            );
         }
         t.amplitude[i] = if clip && j.lower.is_finite() && j.upper.is_finite() {
             a.min(0.2 * (j.upper - j.lower))
@@ -368,18 +385,17 @@ fn tuned_out<const N: usize, const P: usize>(
     let torque_limit = Vector::<N>::from_fn(|i, _| limits[i]);
     let trajectory = trajectory::<N>(arm, args)?;
     let tuned = tune(variant, &robot, torque_limit, &trajectory, options);
+    let mut rehearsal_error = None;
     let rehearsal = match args.rehearse {
-        Some(seconds) => {
-            let r = rehearse(
-                &tuned.spec,
-                robot,
-                torque_limit,
-                &trajectory,
-                seconds,
-                options.period_s,
-            )
-            .context("the proposed gains do not make a law to rehearse")?;
-            Some(RehearsalOut {
+        Some(seconds) => match rehearse(
+            &tuned.spec,
+            robot,
+            torque_limit,
+            &trajectory,
+            seconds,
+            options.period_s,
+        ) {
+            Ok(r) => Some(RehearsalOut {
                 seconds,
                 cycles: r.cycles,
                 peak_torque_ratio: r.peak_torque_ratio,
@@ -387,8 +403,12 @@ fn tuned_out<const N: usize, const P: usize>(
                 rms_error_last_second: r.rms_error_last_second,
                 diverged_at_s: r.diverged_at_s,
                 substeps: r.substeps,
-            })
-        }
+            }),
+            Err(e) => {
+                rehearsal_error = Some(format!("the proposed gains do not make a law: {e}"));
+                None
+            }
+        },
         None => None,
     };
     let s = &tuned.spec;
@@ -450,6 +470,7 @@ fn tuned_out<const N: usize, const P: usize>(
         compensation_bound: tuned.report.b_d.as_ref().map(list),
         epsilon_max: tuned.report.epsilon_max,
         rehearsal,
+        rehearsal_error,
     })
 }
 
@@ -493,11 +514,19 @@ fn validate(args: &TuneArgs) -> anyhow::Result<TuneOptions> {
         );
     }
     // sa's linear region is 0.9 Ma: θ must be inside it, so ρ > 1/0.9 − 1.
-    if !(args.uncertainty.is_finite() && args.uncertainty > 0.12) {
+    if !(args.uncertainty.is_finite() && args.uncertainty > 0.12 && args.uncertainty <= 10.0) {
         bail!(
-            "--uncertainty {}: give ρ > 0.12, so that θ lies in sa's linear region (0.9 Ma)",
-            args.uncertainty
+            "--uncertainty {}: give ρ > 0.12 (so that θ lies in sa's linear region, 0.9 Ma) and at most 10",
+            shown(args.uncertainty)
         );
+    }
+    if let Some(t) = args
+        .torque_limit
+        .iter()
+        .flatten()
+        .find(|t| t.is_finite() && **t > 1e6)
+    {
+        bail!("--torque-limit {}: at most 1e6 N·m (or N)", shown(*t));
     }
     if !(args.headroom.is_finite() && args.headroom > 0.0 && args.headroom < 1.0) {
         bail!("--headroom {}: give a share between 0 and 1", args.headroom);
@@ -520,10 +549,16 @@ pub fn run(args: &TuneArgs) -> anyhow::Result<ExitCode> {
     let mut arm = torqueloop_robot::load(&args.robot, args.tip.as_deref())?;
     if let Some(damping) = &args.damping {
         let damping = per_joint("--damping", damping, &arm, true)?;
-        if let Some((j, f)) = arm.joints.iter().zip(&damping).find(|(_, f)| **f < 0.0) {
+        if let Some((j, f)) = arm
+            .joints
+            .iter()
+            .zip(&damping)
+            .find(|(_, f)| !(0.0..=1e4).contains(*f))
+        {
             bail!(
-                "--damping: joint '{}' would have {f}; viscous friction is zero or positive",
-                j.name
+                "--damping: joint '{}' would have {}; viscous friction is from 0 to 1e4 N·m·s/rad",
+                j.name,
+                shown(*f)
             );
         }
         let joints: Vec<ChainJoint> = arm
@@ -559,7 +594,13 @@ pub fn run(args: &TuneArgs) -> anyhow::Result<ExitCode> {
     } else {
         print_text(&out);
     }
-    Ok(if out.accepted {
+    // A rehearsal that could not run or diverged fails the tuning as a refused condition does.
+    let rehearsed = out.rehearsal_error.is_none()
+        && out
+            .rehearsal
+            .as_ref()
+            .is_none_or(|r| r.diverged_at_s.is_none());
+    Ok(if out.accepted && rehearsed {
         ExitCode::SUCCESS
     } else {
         ExitCode::from(1)
@@ -655,6 +696,9 @@ fn print_text(out: &TuneOut) {
         if let Some(remedy) = &c.remedy {
             println!("      → {remedy}");
         }
+    }
+    if let Some(e) = &out.rehearsal_error {
+        println!("  rehearsal: {e}");
     }
     if let Some(t) = out.rehearsal.as_ref().and_then(|r| r.diverged_at_s) {
         println!(

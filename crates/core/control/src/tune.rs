@@ -229,7 +229,7 @@ pub struct Rehearsal {
     pub peak_torque_ratio: f64,
     /// √(mean ‖q̄‖²) over the first second.
     pub rms_error_first_second: f64,
-    /// √(mean ‖q̄‖²) over the last second.
+    /// √(mean ‖q̄‖²) over the last second; NaN when the rehearsal diverged before it.
     pub rms_error_last_second: f64,
     /// When the integrated arm stopped being finite (s), if it did: a joint too stiff for the
     /// integration step (damping / inertia · step ≳ 2.8 for RK4), or a law that threw it off.
@@ -239,9 +239,10 @@ pub struct Rehearsal {
     pub substeps: u32,
 }
 
-/// RK4 sub-steps for `period`: at least four, and enough that every joint's viscous time
-/// constant m_i / F_ii (m_i its smallest effective inertia along the trajectory) spans a
-/// sub-step, well inside RK4's stability bound (2.8); at most 256.
+/// RK4 sub-steps for `period`: at least four, and enough that the fastest viscous mode,
+/// λmax(H⁻¹F) ≤ trace(F H⁻¹) = Σ_i F_ii (H⁻¹)_ii ≤ Σ_i F_ii / m_i (m_i the smallest effective
+/// inertia along the trajectory), times a sub-step stays at 1, well inside RK4's stability
+/// bound (2.8); at most 256.
 fn substeps_for<R: Robot<N, P>, const N: usize, const P: usize>(
     robot: &R,
     trajectory: &SinusoidTrajectory<N>,
@@ -249,9 +250,7 @@ fn substeps_for<R: Robot<N, P>, const N: usize, const P: usize>(
 ) -> u32 {
     let effective = joint_inertia(robot, trajectory)[0];
     let friction = robot.viscous_friction();
-    let fastest = (0..N)
-        .map(|i| friction[(i, i)] / effective[i])
-        .fold(0.0, f64::max);
+    let fastest: f64 = (0..N).map(|i| friction[(i, i)] / effective[i]).sum();
     let needed = (period * fastest).ceil();
     if needed.is_finite() {
         (needed as u32).clamp(4, 256)
@@ -281,14 +280,16 @@ pub fn rehearse<R: Robot<N, P>, const N: usize, const P: usize>(
     let cycles = (seconds / period).round().max(1.0) as u64;
     let per_second = ((1.0 / period).round() as u64).clamp(1, cycles);
     let (mut peak, mut first, mut last) = (0.0_f64, 0.0, 0.0);
-    let mut diverged_at_s = None;
-    for k in 0..cycles {
-        if !(arm
-            .position()
+    let (mut counted_first, mut counted_last) = (0_u64, 0_u64);
+    let finite = |arm: &torqueloop_model::Arm<R, N, P>| {
+        arm.position()
             .iter()
             .chain(arm.velocity().iter())
-            .all(|x| x.is_finite()))
-        {
+            .all(|x| x.is_finite())
+    };
+    let mut diverged_at_s = None;
+    for k in 0..cycles {
+        if !finite(&arm) {
             diverged_at_s = Some(k as f64 * period);
             break;
         }
@@ -302,9 +303,11 @@ pub fn rehearse<R: Robot<N, P>, const N: usize, const P: usize>(
         let error = (arm.position() - desired.q).norm_squared();
         if k < per_second {
             first += error;
+            counted_first += 1;
         }
         if k >= cycles - per_second {
             last += error;
+            counted_last += 1;
         }
         for i in 0..N {
             peak = peak.max(u[i].abs() / torque_limit[i]);
@@ -312,12 +315,22 @@ pub fn rehearse<R: Robot<N, P>, const N: usize, const P: usize>(
         let tau = Vector::<N>::from_fn(|i, _| u[i].clamp(-torque_limit[i], torque_limit[i]));
         arm.advance(&tau, period);
     }
-    let n = per_second as f64;
+    if diverged_at_s.is_none() && !finite(&arm) {
+        diverged_at_s = Some(cycles as f64 * period);
+    }
+    // A window the rehearsal did not complete has no figure.
+    let rms = |sum: f64, counted: u64| {
+        if counted == per_second && diverged_at_s.is_none() {
+            (sum / counted as f64).sqrt()
+        } else {
+            f64::NAN
+        }
+    };
     Ok(Rehearsal {
         cycles,
         peak_torque_ratio: peak,
-        rms_error_first_second: (first / n).sqrt(),
-        rms_error_last_second: (last / n).sqrt(),
+        rms_error_first_second: rms(first, counted_first),
+        rms_error_last_second: rms(last, counted_last),
         diverged_at_s,
         substeps,
     })
@@ -339,6 +352,7 @@ mod tests {
             assert!(failed.is_empty(), "{variant}: {failed:#?}");
             let r = rehearse(&tuned.spec, arm, limits, &trajectory, 10.0, 0.0025).unwrap();
             eprintln!("{variant}: {r:?}");
+            assert_eq!(r.diverged_at_s, None, "{variant}: {r:?}");
             assert!(r.peak_torque_ratio < 1.0, "{variant}: {r:?}");
             assert!(
                 r.rms_error_last_second < r.rms_error_first_second / 5.0,

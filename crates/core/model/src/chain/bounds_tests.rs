@@ -1,5 +1,6 @@
 //! The bounds are bounds: no sampled state, rate or direction exceeds them.
 
+use super::spatial::{Mat3, Vec3, BODY_PARAMETERS};
 use super::tests::{paper_chain, skew_chain, skew_chain_of, Numbers};
 use super::*;
 use crate::{Robot, TwoLinkArm};
@@ -129,6 +130,35 @@ fn the_spectral_bounds_hold_on_revolute_chains_and_tighten_the_propagated_ones()
             spectral.mu_max,
             p.mu_max
         );
+    }
+}
+
+#[test]
+fn a_vertical_first_axis_bears_no_gravity_and_every_bound_still_holds() {
+    for n in [1, 3, 6] {
+        // The skew chain with its first joint turned about the base's z axis, along gravity.
+        let skew = skew_chain_of(n, 90 + n as u64, false);
+        let mut joints = skew.joints().to_vec();
+        joints[0].axis = Vec3::z();
+        joints[0].origin.rotation = Mat3::identity();
+        let chain = SerialChain::new(&joints, skew.gravity_vector()).unwrap();
+        sampled_within(&chain, 2000, 200 + n as u64);
+        let b = chain.bounds(&[]).unwrap();
+        assert!(b.gravity[0] < 1e-8, "Bg1 {}", b.gravity[0]);
+        let bg = chain.gravity_regressor_bounds(&[]).unwrap();
+        for k in 0..chain.parameters() {
+            assert!(bg[(0, k)] < 1e-8, "BG1,{k} {}", bg[(0, k)]);
+        }
+        // The interpolated BG left the first joint off its grids and still bounds every row.
+        let spectral = chain.spectral_gravity_regressor().expect("revolute chain");
+        for j in 0..n {
+            for k in 0..BODY_PARAMETERS {
+                for i in 0..=j {
+                    let x = spectral[(i, BODY_PARAMETERS * j + k)];
+                    assert!(x.is_finite(), "body {j} fits its grid: BG{i},{k} {x}");
+                }
+            }
+        }
     }
 }
 

@@ -265,7 +265,9 @@ impl SerialChain {
             {
                 return None;
             }
-            bound[i] = sum * (1.0 + ROUNDING) + ROUNDING * scale;
+            // Absolute slack too: a vertical first axis has g_1 ≡ 0, a sum of rounding noise,
+            // while the RNEA evaluates it to a few 1e-15.
+            bound[i] = sum * (1.0 + ROUNDING) + ROUNDING * (1.0 + scale);
         }
         Some(bound)
     }

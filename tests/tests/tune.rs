@@ -78,11 +78,11 @@ fn every_variant_tracks(robot: &Path, seconds: &str, extra: &[&str], dof: usize)
 fn tuned_gains_pass_every_condition_and_track_a_6_dof_and_a_7_dof_arm_within_their_limits() {
     let dir = temp_dir("tune-arms");
     let ur5 = damped(&erd("ur_description/urdf/ur5_robot.urdf"), &dir, 8.0);
-    // UR5 at 400 Hz: 0.21–0.30 rad RMS in the first second, 0.0003–0.009 in the 20th.
+    // UR5 at 400 Hz: 0.15–0.25 rad RMS in the first second, at most 0.009 in the 20th.
     every_variant_tracks(&ur5, "20", &[], 6);
     // The Panda's published 87 / 12 N·m leave too little above the bounds of its gravity over
-    // every angle (16b fails by 7 %), so this one runs with stronger drives. At 400 Hz: 0.28–0.35
-    // rad in the first second, 0.0003–0.008 in the 20th.
+    // every angle (16b fails by 7 %), so this one runs with stronger drives. At 400 Hz: 0.21–0.28
+    // rad in the first second, at most 0.003 in the 20th.
     let panda = damped(&erd("panda_description/urdf/panda.urdf"), &dir, 8.0);
     every_variant_tracks(
         &panda,
@@ -98,6 +98,39 @@ fn tuned_gains_pass_every_condition_and_track_a_6_dof_and_a_7_dof_arm_within_the
         7,
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_light_wrist_whose_friction_dominates_is_rehearsed_in_enough_sub_steps_and_tracks() {
+    // The xArm7's last link has H_77 = 1.4e-4 kg·m²: with 2 N·m·s/rad its time constant is
+    // 70 µs, and four RK4 sub-steps a 2.5 ms period diverge. Its exact forms pass every
+    // condition (its adaptive ones fail (16c) at these efforts); they track, the friction-
+    // dominated joint at KP / F_ii.
+    let xarm = erd("xarm_description/urdf/xarm7.urdf");
+    for variant in ["spsd-exact", "spd-exact", "spdhc-exact"] {
+        let (code, out, text) = tune(&[
+            "--robot",
+            xarm.to_str().unwrap(),
+            "--variant",
+            variant,
+            "--damping",
+            "2",
+            "--omega",
+            "0.3",
+            "--rehearse",
+            "10",
+        ]);
+        assert_eq!(code, Some(0), "{variant}: {text}");
+        let r = &out["rehearsal"];
+        assert!(r["diverged_at_s"].is_null(), "{variant}: {r}");
+        assert!(r["substeps"].as_u64().unwrap() >= 30, "{variant}: {r}");
+        let (first, last) = (
+            r["rms_error_first_second"].as_f64().unwrap(),
+            r["rms_error_last_second"].as_f64().unwrap(),
+        );
+        eprintln!("xarm7 {variant}: {r}");
+        assert!(last < first / 100.0, "{variant}: {first} → {last}");
+    }
 }
 
 #[test]
@@ -292,7 +325,7 @@ fn the_papers_urdf_tunes_for_the_papers_trajectory() {
             r["peak_torque_ratio"].as_f64().unwrap() < 1.0,
             "{variant}: {r}"
         );
-        // 0.10–0.23 rad RMS in the first second, at most 0.005 in the tenth.
+        // 0.10–0.24 rad RMS in the first second, at most 0.006 in the tenth.
         let (first, last) = (
             r["rms_error_first_second"].as_f64().unwrap(),
             r["rms_error_last_second"].as_f64().unwrap(),

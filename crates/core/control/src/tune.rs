@@ -17,7 +17,8 @@
 //!    inertia H̄_ii along the trajectory: KP_i = H̄_ii ω_i², KD_i = 2ζ H̄_ii ω_i (De99: ΛP, ΛD give
 //!    those slopes), with ω_i lowered where the sampled loop could not carry it:
 //!    KD_i Ts ≤ ½ m_i and KP_i Ts² ≤ m_i / 20, m_i = min 1 / (H⁻¹)_ii the joint's smallest
-//!    effective inertia (coupled wrists move much less than their H_ii).
+//!    effective inertia (coupled wrists move much less than their H_ii); and KP_i ≥ ½ ω_i F_ii,
+//!    since a light link whose friction dominates settles at KP_i / F_ii.
 //! 5. **Adaptation**: Γ_j = γ Ma_j, φ(0) = sa⁻¹(θ) (the model is the best first estimate), and
 //!    ε = ½ εM of (11) where εM > 0 (De99: ε = 0.15 ω).
 //!
@@ -153,7 +154,13 @@ pub fn tune<R: Robot<N, P>, const N: usize, const P: usize>(
         let stiffness_cap = (lo / (20.0 * hi * ts * ts)).sqrt();
         options.bandwidth.min(damping_cap).min(stiffness_cap)
     });
-    let stiffness = Vector::<N>::from_fn(|i, _| inertia[1][i] * bandwidth[i] * bandwidth[i]);
+    // Where viscous friction dominates a light link, the error decays at KP / F_ii, not ω:
+    // KP is at least ½ ω F_ii, so that pole stays at ω / 2 (an over-damped first-order joint,
+    // which the period's caps do not concern).
+    let friction = robot.viscous_friction();
+    let stiffness = Vector::<N>::from_fn(|i, _| {
+        (inertia[1][i] * bandwidth[i] * bandwidth[i]).max(0.5 * bandwidth[i] * friction[(i, i)])
+    });
     let damping = Vector::<N>::from_fn(|i, _| 2.0 * zeta * inertia[1][i] * bandwidth[i]);
 
     let mut spec = LawSpec {

@@ -267,6 +267,29 @@ fn bad_tuning_input_gets_one_line_and_exit_2() {
         assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
         assert!(stderr.contains(expected), "{args:?}: {stderr}");
     }
+    // An arm without effort limits is told both ways to give them.
+    let dir = temp_dir("tune-effort");
+    let text = std::fs::read_to_string(paper).unwrap();
+    let no_effort = dir.join("no-effort.urdf");
+    std::fs::write(&no_effort, text.replace("effort=\"150\"", "effort=\"0\"")).unwrap();
+    let out = binary("torqueloop")
+        .args([
+            "tune",
+            "--robot",
+            no_effort.to_str().unwrap(),
+            "--variant",
+            "spd",
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("joint 'shoulder' has no effort limit")
+            && stderr.contains("or every joint's with --torque-limit T1,T2,…"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
     // A trajectory that leaves a joint's limits is refused, naming the joint.
     let panda = erd("panda_description/urdf/panda.urdf");
     let out = binary("torqueloop")

@@ -13,7 +13,7 @@ use torqueloop_control::tune::{rehearse, tune, TuneOptions, Tuned};
 use torqueloop_control::{SaturationSpec, SinusoidTrajectory, Variant};
 use torqueloop_model::chain::{ChainJoint, JointKind, SerialChain};
 use torqueloop_model::Vector;
-use torqueloop_robot::UrdfArm;
+use torqueloop_robot::{Problem, UrdfArm};
 
 /// `torqueloop tune` arguments.
 #[derive(Debug, Args)]
@@ -573,9 +573,16 @@ pub fn run(args: &TuneArgs) -> anyhow::Result<ExitCode> {
             .collect();
         arm.chain = SerialChain::new(&joints, arm.chain.gravity_vector())?;
     }
-    let limits = arm
-        .torque_limits(args.torque_limit.as_deref())
-        .with_context(|| format!("{}", args.robot.display()))?;
+    let limits = match arm.torque_limits(args.torque_limit.as_deref()) {
+        Ok(limits) => limits,
+        // Here the limits can also be given on the command line.
+        Err(Problem::MissingEffort(joint)) => bail!(
+            "{}: joint '{joint}' has no effort limit (its <limit effort> is missing, zero or \
+             infinite); give it one in the URDF, or every joint's with --torque-limit T1,T2,…",
+            args.robot.display()
+        ),
+        Err(e) => return Err(e).with_context(|| format!("{}", args.robot.display())),
+    };
     if let Some(j) = arm.joints.iter().find(|j| j.kind == JointKind::Prismatic) {
         if !(j.lower.is_finite() && j.upper.is_finite()) {
             bail!(

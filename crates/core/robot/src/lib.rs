@@ -26,7 +26,7 @@ use nalgebra::{Matrix3, SymmetricEigen};
 use torqueloop_model::chain::spatial::{Inertia, Pose, Vec3};
 use torqueloop_model::chain::{
     BoundsError, ChainBounds, ChainError, ChainJoint, ChainRobot, ChainRobotError, JointKind,
-    JointVector, RegressorMatrix, SerialChain, MAX_DOF, STANDARD_GRAVITY,
+    JointVector, SerialChain, MAX_DOF, STANDARD_GRAVITY,
 };
 
 /// A joint of the arm as the URDF names and limits it.
@@ -280,18 +280,6 @@ impl UrdfArm {
     pub fn bounds(&self) -> Result<ChainBounds, Problem> {
         self.chain
             .bounds(&self.strokes())
-            .map_err(|e| self.named(e))
-    }
-
-    /// BY_ij for |q̇d_k| ≤ `velocity`, |q̈d_k| ≤ `acceleration` (Property 6b); BG_ij with both
-    /// zero (Property 6a).
-    pub fn regressor_bounds(
-        &self,
-        velocity: f64,
-        acceleration: f64,
-    ) -> Result<RegressorMatrix, Problem> {
-        self.chain
-            .regressor_bounds(&self.strokes(), velocity, acceleration)
             .map_err(|e| self.named(e))
     }
 }

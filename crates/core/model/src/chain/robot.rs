@@ -70,11 +70,6 @@ impl<const N: usize, const P: usize> ChainRobot<N, P> {
             gravity_regressor_bounds,
         })
     }
-
-    /// The chain.
-    pub fn chain(&self) -> &SerialChain {
-        &self.chain
-    }
 }
 
 impl<const N: usize, const P: usize> Robot<N, P> for ChainRobot<N, P> {

@@ -69,7 +69,8 @@ impl Rogue {
                                 source_id: source,
                                 seq: s.seq,
                                 flags,
-                                u,
+                                dof: s.dof,
+                                u: torqueloop_proto::padded(&u),
                                 send_ns: torqueloop_rt::monotonic_ns(),
                                 ..Default::default()
                             };

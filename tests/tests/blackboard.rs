@@ -391,7 +391,8 @@ fn a_command_claiming_another_source_on_a_watched_board_is_refused_as_impostor()
                         layout_version: LAYOUT_VERSION,
                         source_id: 1,
                         seq: s.seq,
-                        u: [1.0e6, 1.0e6],
+                        dof: s.dof,
+                        u: torqueloop_proto::padded(&[1.0e6, 1.0e6]),
                         send_ns: s.publish_ns + 1,
                         ..Default::default()
                     });

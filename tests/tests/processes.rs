@@ -217,7 +217,8 @@ fn foreign_and_non_finite_commands_are_never_applied() {
                         layout_version: LAYOUT_VERSION,
                         source_id: *source,
                         seq: s.seq,
-                        u: *u,
+                        dof: s.dof,
+                        u: torqueloop_proto::padded(u),
                         send_ns: torqueloop_rt::monotonic_ns(),
                         ..Default::default()
                     };

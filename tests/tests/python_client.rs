@@ -371,7 +371,8 @@ fn an_external_law_that_publishes_no_status_drives_the_plant_all_the_same() {
     );
     // The recording has no status channel (nothing claims a status), and no command channel
     // (each command was applied, so it is its cycle); the cycles carry the law's θ̂, which
-    // nothing else records for a law that publishes no status.
+    // nothing else records for a law that publishes no status: this PD has no estimate
+    // (`params` 0), so each cycle records an empty one, not eight or 88 zeros.
     let topics = python()
         .args([
             "-c",
@@ -388,7 +389,7 @@ fn an_external_law_that_publishes_no_status_drives_the_plant_all_the_same() {
     let topics = String::from_utf8_lossy(&topics.stdout).into_owned();
     assert!(!topics.contains("command"), "{topics}");
     assert!(!topics.contains("status"), "{topics}");
-    assert!(topics.ends_with("[7]\n"), "{topics}");
+    assert!(topics.ends_with("[0]\n"), "{topics}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

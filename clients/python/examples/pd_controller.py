@@ -53,6 +53,10 @@ def pd_law(kp, kd, bound, omega=1.2, theta=THETA, limit=TORQUE_LIMIT):
     t6, t7 = theta[5], theta[6]
 
     def law(sample, t):
+        if sample.dof != 2:
+            raise RuntimeError(
+                f"this PD law is the paper's 2-joint arm's; the plant's arm has {sample.dof} joints"
+            )
         s, c = math.sin(omega * t), math.cos(omega * t)
         qd = (math.pi / 2 + s, c)
         dqd = (omega * c, -omega * s)

@@ -84,8 +84,8 @@ class FakeBoard:
         return self.entries[key.value]
 
 
-def sample(seq, publish_ns, active_source=1):
-    return tl.SensorSample(seq=seq, publish_ns=publish_ns, active_source=active_source)
+def sample(seq, publish_ns, active_source=1, dof=2):
+    return tl.SensorSample(seq=seq, publish_ns=publish_ns, active_source=active_source, dof=dof)
 
 
 class ControllerLogic(unittest.TestCase):
@@ -155,16 +155,21 @@ class ControllerLogic(unittest.TestCase):
             self.assertEqual(value.variant, tl.EXTERNAL_VARIANT)
             self.assertEqual(value.flags, tl.CommandFlags.STANDBY)
             self.assertEqual(value.layout_version, tl.LAYOUT_VERSION)
-            self.assertEqual(list(value.u), [1.5, -0.5])
+            self.assertEqual(list(value.u[: value.dof]), [1.5, -0.5])
+            self.assertEqual((value.dof, value.params), (2, 0), "no estimate")
+            self.assertEqual(list(value.u[2:]), [0.0] * (tl.MAX_JOINTS - 2))
             self.assertEqual(value.receive_ns, 7)
             self.assertGreaterEqual(value.send_ns, 7)
         status = c._status.sent[0]
         self.assertEqual((status.seq, status.source_id, status.gap), (41, 3, 0))
-        self.assertEqual(list(status.error), [0.1, 0.2])
+        self.assertEqual(list(status.error[: status.dof]), [0.1, 0.2])
         c.answer(sample(43, 6), [0.0, 0.0])
         self.assertEqual(c._status.sent[1].gap, 2)
         with self.assertRaises(ValueError):
             c.answer(sample(44, 7), [1.0])
+        # A six-joint arm's sample is answered with six torques.
+        six = c.answer(sample(45, 8, dof=6), [1.0] * 6, theta_hat=[0.5] * 66)
+        self.assertEqual((six.dof, six.params), (6, 66))
 
     def test_run_uses_t_equal_seq_times_ts_and_stops_after_the_cycles_asked(self):
         c = self.controller(period_s=0.01)
@@ -195,14 +200,14 @@ class Wire(unittest.TestCase):
 
     def test_arrays_take_sequences_and_unknown_fields_are_refused(self):
         c = tl.TorqueCommand(u=[1.0, 2.0], theta_hat=[1.0])
-        self.assertEqual(list(c.theta_hat), [1.0] + [0.0] * 6)
-        c.theta_hat = [2.0] * 7
+        self.assertEqual(list(c.theta_hat), [1.0] + [0.0] * (tl.MAX_PARAMS - 1))
+        c.theta_hat = [2.0] * tl.MAX_PARAMS
         c.theta_hat = [3.0]
-        self.assertEqual(list(c.theta_hat), [3.0] + [0.0] * 6)
+        self.assertEqual(list(c.theta_hat), [3.0] + [0.0] * (tl.MAX_PARAMS - 1))
         with self.assertRaises(AttributeError):
             c.sequence = 1
         with self.assertRaises(ValueError):
-            c.u = [1.0, 2.0, 3.0]
+            c.u = [1.0] * (tl.MAX_JOINTS + 1)
 
     def test_defaults_follow_the_rust_ones(self):
         self.assertEqual(tl.SwitchRequest().at_seq, tl.NEXT_CYCLE)
@@ -222,7 +227,7 @@ class Wire(unittest.TestCase):
         own["types"][0]["fields"].pop()
         self.assertEqual(
             layout_check.compare(own),
-            ["SensorSample.reserved: Python has this field, Rust does not"],
+            ["SensorSample.dq: Python has this field, Rust does not"],
         )
 
 

@@ -23,7 +23,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-/// docs/protocol.md: `torqueloop::SensorSample` (72 bytes).
+/// docs/protocol.md: `torqueloop::SensorSample` (168 bytes).
 #[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
 #[repr(C)]
 #[type_name("torqueloop::SensorSample")]
@@ -33,14 +33,14 @@ struct SensorSample {
     seq: u64,
     sample_time_ns: u64,
     publish_ns: u64,
-    q: [f64; 2],
-    dq: [f64; 2],
     active_source: u32,
-    reserved: u32,
+    dof: u32,
+    q: [f64; 8],
+    dq: [f64; 8],
 }
 
-/// docs/protocol.md: `torqueloop::TorqueCommand` (112 bytes).
-#[derive(Debug, Clone, Copy, Default, ZeroCopySend)]
+/// docs/protocol.md: `torqueloop::TorqueCommand` (816 bytes).
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[repr(C)]
 #[type_name("torqueloop::TorqueCommand")]
 struct TorqueCommand {
@@ -49,13 +49,22 @@ struct TorqueCommand {
     seq: u64,
     variant: u32,
     flags: u32,
-    u: [f64; 2],
-    theta_hat: [f64; 7],
     receive_ns: u64,
     send_ns: u64,
+    dof: u32,
+    params: u32,
+    u: [f64; 8],
+    theta_hat: [f64; 88],
 }
 
-const LAYOUT_VERSION: u32 = 3;
+impl Default for TorqueCommand {
+    fn default() -> Self {
+        // SAFETY: u32, u64 and f64 arrays only: all-zero bytes are a valid value of each.
+        unsafe { std::mem::zeroed() }
+    }
+}
+
+const LAYOUT_VERSION: u32 = 4;
 const STANDBY: u32 = 1;
 /// docs/protocol.md: boards have u64 keys, max_nodes 16; sensor 8 readers, command 4, and one
 /// entry per writer generation (8).
@@ -244,7 +253,14 @@ fn main() {
                 source_id: source,
                 seq: newest.seq,
                 variant: 255,
-                u,
+                // As many joints as the plant's arm has: a command of another shape would be
+                // refused for that alone.
+                dof: newest.dof,
+                u: {
+                    let mut wide = [0.0; 8];
+                    wide[..2].copy_from_slice(&u);
+                    wide
+                },
                 send_ns: newest.publish_ns + 1,
                 ..Default::default()
             };
@@ -258,6 +274,7 @@ fn main() {
                     Some(c) => {
                         cmd.u = c.u;
                         cmd.theta_hat = c.theta_hat;
+                        cmd.params = c.params;
                         cmd.variant = c.variant;
                         cmd.flags = STANDBY;
                     }

@@ -31,8 +31,9 @@ fn row(seq: u64) -> CycleRow {
         seq,
         ..CycleRecord::default()
     };
-    r.tau = [seq as f64 * 1e-3, -(seq as f64) * 2e-3];
-    r.error = [1e-4, -2e-4];
+    r.dof = 2;
+    r.tau = torqueloop_proto::padded(&[seq as f64 * 1e-3, -(seq as f64) * 2e-3]);
+    r.error = torqueloop_proto::padded(&[1e-4, -2e-4]);
     CycleRow::from(&r)
 }
 

@@ -27,8 +27,12 @@ use std::process::Command;
 use std::sync::atomic::Ordering;
 use torqueloop_rt::{monotonic_ns, PeriodicClock};
 
-/// The ping-pong payload: 112 bytes, the size of the loop's sensor sample. Word 0 is the seq.
-pub type Payload = [u64; 14];
+/// Words of the ping-pong payload: the size of the loop's larger hop, its torque command (816
+/// bytes since layout 4 sized it for 8 joints).
+const PAYLOAD_WORDS: usize = core::mem::size_of::<torqueloop_proto::TorqueCommand>() / 8;
+
+/// The ping-pong payload. Word 0 is the seq.
+pub type Payload = [u64; PAYLOAD_WORDS];
 
 /// Seq that tells a responder to stop.
 const STOP: u64 = u64::MAX;
@@ -299,7 +303,7 @@ fn blackboard_create(
         node.service_builder(&service_name(which)?)
             .blackboard_creator::<u64>()
             .max_readers(1)
-            .add::<Payload>(0, [0; 14])
+            .add::<Payload>(0, [0; PAYLOAD_WORDS])
             .create()
             .map_err(|e| anyhow::anyhow!("blackboard {which}: {e:?}"))
     };
@@ -650,7 +654,7 @@ fn run_floor_once(
             let mut ping = PubSubPing {
                 publisher,
                 subscriber,
-                payload: [7; 14],
+                payload: [7; PAYLOAD_WORDS],
             };
             let result = drive(&mut ping, &mut responder, cadence, pings);
             finish(result, responder, || {})
@@ -676,7 +680,7 @@ fn run_floor_once(
             let mut ping = BlackboardPing {
                 output,
                 input,
-                payload: [7; 14],
+                payload: [7; PAYLOAD_WORDS],
             };
             let result = drive(&mut ping, &mut responder, cadence, pings);
             finish(result, responder, || {})

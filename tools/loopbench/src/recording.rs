@@ -450,7 +450,7 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
     let samples = sensors;
     let mut law_cfg = cfg.clone();
     law_cfg.swap.clear();
-    let mut us = vec![[0.0f64; 2]; samples.len()];
+    let mut us = vec![[0.0f64; torqueloop_proto::MAX_JOINTS]; samples.len()];
     let mut law_times = Vec::new();
     for _ in 0..n.max(1) {
         let mut cycle = ControllerCycle::new(&law_cfg, source, false)?;
@@ -464,13 +464,16 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
         std::hint::black_box(&us);
     }
     let law_s = median_f(&law_times);
-    let recorded: BTreeMap<u64, [f64; 2]> = statuses.iter().map(|s| (s.seq, s.u)).collect();
+    let recorded: BTreeMap<u64, [f64; torqueloop_proto::MAX_JOINTS]> =
+        statuses.iter().map(|s| (s.seq, s.u)).collect();
     let law_identical = samples
         .iter()
         .zip(&us)
         .filter(|(s, u)| {
             recorded.get(&s.seq).is_some_and(|r| {
-                r[0].to_bits() == u[0].to_bits() && r[1].to_bits() == u[1].to_bits()
+                r.iter()
+                    .zip(u.iter())
+                    .all(|(r, u)| r.to_bits() == u.to_bits())
             })
         })
         .count();

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 from enum import IntEnum, IntFlag
 
 __all__ = [
-    "LAYOUT_VERSION", "JOINTS", "PARAMS", "SWITCH_TEXT", "SWITCH_MESSAGE", "NOTICE_MESSAGE",
+    "LAYOUT_VERSION", "MAX_JOINTS", "MAX_PARAMS", "SWITCH_TEXT", "SWITCH_MESSAGE", "NOTICE_MESSAGE",
     "U64_MAX", "NEXT_CYCLE", "NO_VARIANT", "EXTERNAL_VARIANT", "EXTERNAL_VARIANT_NAME",
     "VARIANTS", "DEFAULT_SOURCE_ID", "DEFAULT_ACTIVE_SOURCE", "DEFAULT_PERIOD_S",
     "DEFAULT_INSTANCE", "LOCKSTEP_RESEND_S", "DEFAULT_LOCKSTEP_TIMEOUT_S", "variant_name",
@@ -23,11 +23,12 @@ __all__ = [
 ]
 
 #: Bumped on the Rust side whenever any layout changes; a peer of another version is refused.
-LAYOUT_VERSION = 3
-#: Joints of the arm on the wire.
-JOINTS = 2
-#: Parameters of the arm on the wire (θ̂).
-PARAMS = 7
+LAYOUT_VERSION = 4
+#: Joints a payload has room for: every joint vector holds 8, and ``dof`` says how many are
+#: the arm's (the paper's has 2).
+MAX_JOINTS = 8
+#: Parameters a payload has room for (θ̂; ``params`` says how many are in use).
+MAX_PARAMS = 88
 #: Bytes of ``--set`` text a SwitchRequest carries.
 SWITCH_TEXT = 2048
 #: Bytes of message a SwitchResponse / HandoverResponse carries.
@@ -140,6 +141,8 @@ class RejectReason(_Flags):
     IMPOSTOR = 1 << 5
     #: Its board's writer is not a process the plant is bound to (run key, expected pid).
     UNBOUND = 1 << 6
+    #: Its ``dof`` is not the plant's arm's (or its ``params`` exceeds MAX_PARAMS).
+    SHAPE = 1 << 7
 
 
 class NoticeKind(IntEnum):
@@ -278,8 +281,8 @@ def named_constants():
     (and ``variants.<id>`` for the variant numbers)."""
     c = {
         "LAYOUT_VERSION": LAYOUT_VERSION,
-        "JOINTS": JOINTS,
-        "PARAMS": PARAMS,
+        "MAX_JOINTS": MAX_JOINTS,
+        "MAX_PARAMS": MAX_PARAMS,
         "SWITCH_TEXT": SWITCH_TEXT,
         "SWITCH_MESSAGE": SWITCH_MESSAGE,
         "NOTICE_MESSAGE": NOTICE_MESSAGE,

@@ -36,9 +36,8 @@ from .constants import (
     DEFAULT_PERIOD_S,
     DEFAULT_SOURCE_ID,
     EXTERNAL_VARIANT,
-    JOINTS,
     LAYOUT_VERSION,
-    PARAMS,
+    MAX_PARAMS,
     SENSOR_BOARD,
     STATUS,
     CommandFlags,
@@ -84,7 +83,14 @@ class RunStats:
 def _vector(values, n, what):
     v = [float(x) for x in values]
     if len(v) != n:
-        raise ValueError(f"{what} must have {n} values, got {len(v)}")
+        raise ValueError(f"{what} must have {n} values (the sample's dof), got {len(v)}")
+    return v
+
+
+def _estimate(values):
+    v = [float(x) for x in values]
+    if len(v) > MAX_PARAMS:
+        raise ValueError(f"theta_hat holds at most {MAX_PARAMS} values, got {len(v)}")
     return v
 
 
@@ -119,8 +125,8 @@ class Controller:
         self.flags = int(CommandFlags.STANDBY) if standby else 0
         self.publish_status = publish_status
         self.node_name = node_name or f"torqueloop-controller/source-{self.source_id}"
-        #: θ̂ sent with every command unless the law returns one (zeros: no estimate).
-        self.theta_hat = [0.0] * PARAMS
+        #: θ̂ sent with every command unless the law returns one (empty: no estimate).
+        self.theta_hat = []
         self._node = None
         self._sensor = None
         self._samples = None
@@ -225,14 +231,17 @@ class Controller:
         """Sends the command answering ``sample`` (its seq, this source, this variant), and
         the status if asked; returns the command."""
         receive_ns = ipc.monotonic_ns() if receive_ns is None else receive_ns
-        theta = self.theta_hat if theta_hat is None else theta_hat
+        theta = _estimate(self.theta_hat if theta_hat is None else theta_hat)
+        dof = sample.dof
         cmd = TorqueCommand(
             source_id=self.source_id,
             seq=sample.seq,
             variant=self.variant,
             flags=self.flags,
-            u=_vector(u, JOINTS, "u"),
-            theta_hat=_vector(theta, PARAMS, "theta_hat"),
+            dof=dof,
+            params=len(theta),
+            u=_vector(u, dof, "u"),
+            theta_hat=theta,
             receive_ns=receive_ns,
         )
         cmd.send_ns = ipc.monotonic_ns()
@@ -245,7 +254,9 @@ class Controller:
                 source_id=self.source_id,
                 gap=min(gap, 0xFFFFFFFF),
                 compute_ns=cmd.send_ns - receive_ns,
-                error=[0.0] * JOINTS if error is None else _vector(error, JOINTS, "error"),
+                dof=dof,
+                params=cmd.params,
+                error=[0.0] * dof if error is None else _vector(error, dof, "error"),
                 u=cmd.u,
                 theta_hat=cmd.theta_hat,
             )

@@ -12,10 +12,10 @@ The structures need only ctypes; iceoryx2 is imported by the modules that open s
 import ctypes
 
 from .constants import (
-    JOINTS,
     LAYOUT_VERSION,
+    MAX_JOINTS,
+    MAX_PARAMS,
     NOTICE_MESSAGE,
-    PARAMS,
     SWITCH_MESSAGE,
     SWITCH_TEXT,
     U64_MAX,
@@ -24,8 +24,10 @@ from .constants import (
 u32 = ctypes.c_uint32
 u64 = ctypes.c_uint64
 f64 = ctypes.c_double
-Joints = f64 * JOINTS
-Params = f64 * PARAMS
+#: A joint vector: room for MAX_JOINTS, the payload's ``dof`` in use.
+Joints = f64 * MAX_JOINTS
+#: A parameter vector: room for MAX_PARAMS, the payload's ``params`` in use.
+Params = f64 * MAX_PARAMS
 
 
 class WireStruct(ctypes.LittleEndianStructure):
@@ -85,14 +87,14 @@ class WireStruct(ctypes.LittleEndianStructure):
         shown = (
             f"{k}={v!r}"
             for k, v in self.to_dict().items()
-            if not isinstance(v, list) or len(v) <= PARAMS
+            if not isinstance(v, list) or len(v) <= MAX_PARAMS
         )
         fields = ", ".join(shown)
         return f"{type(self).__name__}({fields})"
 
 
 class SensorSample(WireStruct):
-    """Sample k from the board, plant → controller (72 bytes)."""
+    """Sample k from the board, plant → controller (168 bytes). ``q[:dof]``, ``dq[:dof]``."""
 
     _type_name_ = "torqueloop::SensorSample"
     _fields_ = [
@@ -101,15 +103,16 @@ class SensorSample(WireStruct):
         ("seq", u64),
         ("sample_time_ns", u64),
         ("publish_ns", u64),
+        ("active_source", u32),
+        ("dof", u32),
         ("q", Joints),
         ("dq", Joints),
-        ("active_source", u32),
-        ("reserved", u32),
     ]
 
 
 class TorqueCommand(WireStruct):
-    """The torque command for one sample, controller → plant (112 bytes)."""
+    """The torque command for one sample, controller → plant (816 bytes). Its ``dof`` must be
+    the sample's (the plant refuses another as SHAPE)."""
 
     _type_name_ = "torqueloop::TorqueCommand"
     _fields_ = [
@@ -118,15 +121,17 @@ class TorqueCommand(WireStruct):
         ("seq", u64),
         ("variant", u32),
         ("flags", u32),
-        ("u", Joints),
-        ("theta_hat", Params),
         ("receive_ns", u64),
         ("send_ns", u64),
+        ("dof", u32),
+        ("params", u32),
+        ("u", Joints),
+        ("theta_hat", Params),
     ]
 
 
 class CycleRecord(WireStruct):
-    """What the plant did in cycle k, plant → supervisor and monitors (208 bytes)."""
+    """What the plant did in cycle k, plant → supervisor and monitors (1056 bytes)."""
 
     _type_name_ = "torqueloop::CycleRecord"
     _fields_ = [
@@ -145,6 +150,8 @@ class CycleRecord(WireStruct):
         ("rejected_count", u32),
         ("saturated", u32),
         ("standby_commands", u32),
+        ("dof", u32),
+        ("params", u32),
         ("q", Joints),
         ("error", Joints),
         ("u", Joints),
@@ -154,7 +161,7 @@ class CycleRecord(WireStruct):
 
 
 class ControllerStatus(WireStruct):
-    """A controller's view of cycle k, controller → supervisor and monitors (120 bytes)."""
+    """A controller's view of cycle k, controller → supervisor and monitors (872 bytes)."""
 
     _type_name_ = "torqueloop::ControllerStatus"
     _fields_ = [
@@ -165,6 +172,8 @@ class ControllerStatus(WireStruct):
         # Seqs since the previous sample this controller stepped on (1: none missed; 0 first).
         ("gap", u32),
         ("compute_ns", u64),
+        ("dof", u32),
+        ("params", u32),
         ("error", Joints),
         ("u", Joints),
         ("theta_hat", Params),
@@ -190,7 +199,7 @@ class SwitchRequest(WireStruct):
 
 
 class SwitchResponse(WireStruct):
-    """The controller's answer to a SwitchRequest (1080 bytes)."""
+    """The controller's answer to a SwitchRequest (1128 bytes)."""
 
     _type_name_ = "torqueloop::SwitchResponse"
     _fields_ = [
@@ -201,7 +210,7 @@ class SwitchResponse(WireStruct):
         ("latency_ns", u64),
         ("bump", Joints),
         ("message_len", u32),
-        ("reserved", u32),
+        ("dof", u32),
         ("message", ctypes.c_uint8 * SWITCH_MESSAGE),
     ]
 
@@ -231,7 +240,7 @@ class HandoverRequest(WireStruct):
 
 
 class HandoverResponse(WireStruct):
-    """The plant's answer to a HandoverRequest (1088 bytes)."""
+    """The plant's answer to a HandoverRequest (1136 bytes)."""
 
     _type_name_ = "torqueloop::HandoverResponse"
     _fields_ = [
@@ -244,13 +253,13 @@ class HandoverResponse(WireStruct):
         ("latency_ns", u64),
         ("bump", Joints),
         ("message_len", u32),
-        ("reserved", u32),
+        ("dof", u32),
         ("message", ctypes.c_uint8 * SWITCH_MESSAGE),
     ]
 
 
 class SwapNotice(WireStruct):
-    """One swap, handover or fallback as it happened (328 bytes)."""
+    """One swap, handover or fallback as it happened (384 bytes)."""
 
     _type_name_ = "torqueloop::SwapNotice"
     _fields_ = [
@@ -263,6 +272,8 @@ class SwapNotice(WireStruct):
         ("accepted", u32),
         ("from_source", u32),
         ("to_source", u32),
+        ("dof", u32),
+        ("reserved", u32),
         ("bump", Joints),
         ("message_len", u32),
         # A swap's blend length in cycles (0 otherwise).

@@ -100,6 +100,7 @@ pub fn port_verdict(cmd: &TorqueCommand, port: PortId, trust: &impl WriterTrust)
 pub struct Collection {
     seq: u64,
     wanted: Wanted,
+    dof: u32,
     /// The wanted primary source's valid command, and when it arrived.
     pub primary: Option<(TorqueCommand, u64)>,
     /// The wanted secondary source's valid command, and when it arrived.
@@ -127,11 +128,13 @@ pub const REFUSED_SLOTS: usize = 4;
 pub const OTHER_SOURCES: u32 = u32::MAX;
 
 impl Collection {
-    /// Nothing collected yet for `seq`, wanting what [`Sources::wanted`] named.
-    pub fn new(seq: u64, wanted: Wanted) -> Self {
+    /// Nothing collected yet for `seq`, wanting what [`Sources::wanted`] named, for an arm of
+    /// `dof` joints.
+    pub fn new(seq: u64, wanted: Wanted, dof: u32) -> Self {
         Self {
             seq,
             wanted,
+            dof,
             primary: None,
             secondary: None,
             rejected: 0,
@@ -188,7 +191,7 @@ impl Collection {
             // admits it keeps the valid-cycle gate); anything else unbound is refused.
             Verdict::Unbound => {
                 if cmd.layout_version == LAYOUT_VERSION && cmd.source_id != self.wanted.primary {
-                    let own = judge(cmd, self.seq, cmd.source_id) & !reject_reason::LATE;
+                    let own = judge(cmd, self.seq, cmd.source_id, self.dof) & !reject_reason::LATE;
                     sources.observe(cmd.source_id, cmd.seq, self.seq, own == 0);
                 }
                 if cmd.flags & torqueloop_wire::command_flags::STANDBY != 0
@@ -204,7 +207,7 @@ impl Collection {
         }
         let seq = self.seq;
         sources.heard(cmd.source_id, seq);
-        let own = judge(cmd, seq, cmd.source_id) & !reject_reason::LATE;
+        let own = judge(cmd, seq, cmd.source_id, self.dof) & !reject_reason::LATE;
         sources.observe(cmd.source_id, cmd.seq, seq, own == 0);
         let slot = if cmd.source_id == self.wanted.primary {
             Some(&mut self.primary)
@@ -217,6 +220,7 @@ impl Collection {
             cmd,
             seq,
             slot.as_ref().map_or(self.wanted.primary, |_| cmd.source_id),
+            self.dof,
         );
         match slot {
             Some(slot) if why == 0 => {
@@ -280,7 +284,9 @@ mod tests {
             layout_version: LAYOUT_VERSION,
             source_id: source,
             seq,
-            u: [1.0, 2.0],
+            dof: 2,
+            params: 7,
+            u: torqueloop_wire::padded(&[1.0, 2.0]),
             ..Default::default()
         }
     }
@@ -293,7 +299,7 @@ mod tests {
     #[test]
     fn the_first_valid_command_of_the_wanted_source_is_kept_and_the_rest_refused_with_reasons() {
         let mut s = sources();
-        let mut c = Collection::new(7, s.wanted(7));
+        let mut c = Collection::new(7, s.wanted(7), 2);
         assert!(!c.complete());
         c.take(&cmd(6, 1), Verdict::Admit, &mut s, 10);
         c.take(&cmd(8, 1), Verdict::Admit, &mut s, 11);
@@ -314,7 +320,7 @@ mod tests {
     #[test]
     fn refusals_are_counted_per_claimed_source_and_the_sources_past_the_slots_together() {
         let mut s = sources();
-        let mut c = Collection::new(7, s.wanted(7));
+        let mut c = Collection::new(7, s.wanted(7), 2);
         c.take(&cmd(6, 1), Verdict::Admit, &mut s, 10);
         c.take(&cmd(5, 1), Verdict::Admit, &mut s, 10);
         for source in [9, 10, 11, 12, 13] {
@@ -331,7 +337,7 @@ mod tests {
     #[test]
     fn impostors_are_refused_and_unverified_claims_wait_without_telling_the_sources() {
         let mut s = sources();
-        let mut c = Collection::new(3, s.wanted(3));
+        let mut c = Collection::new(3, s.wanted(3), 2);
         c.take(&cmd(3, 1), Verdict::Impostor, &mut s, 1);
         c.take(&cmd(3, 1), Verdict::Unverified, &mut s, 2);
         assert!(!c.complete());
@@ -383,7 +389,7 @@ mod tests {
             assert_eq!(v, Verdict::Unbound, "its writer is not bound ({state:?})");
         }
         let mut s = sources();
-        let mut c = Collection::new(3, s.wanted(3));
+        let mut c = Collection::new(3, s.wanted(3), 2);
         c.take(&cmd(3, 1), Verdict::Unbound, &mut s, 1);
         assert!(!c.complete(), "never applied");
         assert_eq!((c.rejected_count, c.unbound), (1, 1));
@@ -399,7 +405,7 @@ mod tests {
     #[test]
     fn lockstep_gives_a_present_second_source_a_bounded_wait_and_an_absent_one_none() {
         let s = sources();
-        let mut c = Collection::new(9, s.wanted(9));
+        let mut c = Collection::new(9, s.wanted(9), 2);
         c.primary = Some((cmd(9, 1), 1_000));
         // Nothing wanted is missing: the deadline.
         assert_eq!(c.until(u64::MAX, true, &s), u64::MAX);
@@ -409,7 +415,7 @@ mod tests {
             secondary: Some(1),
             both: true,
         };
-        let mut c = Collection::new(9, wanted);
+        let mut c = Collection::new(9, wanted, 2);
         c.secondary = Some((cmd(9, 1), 1_000));
         assert_eq!(
             c.until(u64::MAX, true, &s),

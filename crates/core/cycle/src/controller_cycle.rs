@@ -19,7 +19,7 @@ use torqueloop_config::Config;
 use torqueloop_control::ControlLaw;
 use torqueloop_model::Vector;
 use torqueloop_wire::{
-    command_flags, ControllerStatus, SensorSample, TorqueCommand, LAYOUT_VERSION,
+    command_flags, padded, used, ControllerStatus, SensorSample, TorqueCommand, LAYOUT_VERSION,
 };
 
 /// What [`ControllerCycle::admit`] says of a sample.
@@ -32,6 +32,8 @@ pub enum Admission {
     },
     /// Another layout version: ignored.
     WrongLayout,
+    /// A sample of an arm with another number of joints than the law's: ignored.
+    WrongArm,
     /// The seq just answered, sent again (a lockstep plant resends when its answer is slow):
     /// the law steps once per seq.
     Repeat,
@@ -85,6 +87,9 @@ impl ControllerCycle {
         if sample.layout_version != LAYOUT_VERSION {
             return Admission::WrongLayout;
         }
+        if sample.dof as usize != self.core.dof() {
+            return Admission::WrongArm;
+        }
         if self.last_answered == Some(sample.seq) {
             return Admission::Repeat;
         }
@@ -102,8 +107,8 @@ impl ControllerCycle {
         send_ns: impl FnOnce() -> u64,
     ) -> (TorqueCommand, ControllerStatus) {
         let m = Measurement {
-            q: Vector::<2>::from(sample.q),
-            dq: Vector::<2>::from(sample.dq),
+            q: Vector::from_column_slice(used(&sample.q, sample.dof)),
+            dq: Vector::from_column_slice(used(&sample.dq, sample.dof)),
         };
         // A swap scheduled for the very first cycles is offered here; later ones are taken
         // after the previous cycle's command went out.
@@ -111,8 +116,8 @@ impl ControllerCycle {
         let (step, event) = self.swapper.step(&mut self.core, sample.seq, &m);
         self.pending_event = event;
         let variant = u32::from(self.core.law().variant().wire_id());
-        let mut theta_hat = [0.0; 7];
-        theta_hat.copy_from_slice(self.core.law().adaptation().theta_hat.as_slice());
+        let theta_hat = padded(self.core.law().adaptation().theta_hat.as_slice());
+        let (dof, params) = (self.core.dof() as u32, self.core.params() as u32);
         let send_ns = send_ns();
         let cmd = TorqueCommand {
             layout_version: LAYOUT_VERSION,
@@ -120,10 +125,12 @@ impl ControllerCycle {
             seq: sample.seq,
             variant,
             flags: self.flags,
-            u: [step.u[0], step.u[1]],
-            theta_hat,
             receive_ns,
             send_ns,
+            dof,
+            params,
+            u: padded(step.u.as_slice()),
+            theta_hat,
         };
         let status = ControllerStatus {
             layout_version: LAYOUT_VERSION,
@@ -134,7 +141,9 @@ impl ControllerCycle {
                 u32::try_from(sample.seq.saturating_sub(last)).unwrap_or(u32::MAX)
             }),
             compute_ns: send_ns.saturating_sub(receive_ns),
-            error: [step.error[0], step.error[1]],
+            dof,
+            params,
+            error: padded(step.error.as_slice()),
             u: cmd.u,
             theta_hat,
         };
@@ -177,10 +186,18 @@ impl ControllerCycle {
     }
 
     /// Takes `theta_hat` as the law's estimate (a standby following the incumbent).
-    pub fn adopt_estimate(&mut self, theta_hat: &[f64; 7]) {
+    /// `theta_hat` holds the first P entries of a wire vector (a status of the same arm).
+    pub fn adopt_estimate(&mut self, theta_hat: &[f64]) {
+        let p = self.core.params();
         self.core
             .law_mut()
-            .adopt_estimate(&Vector::<7>::from(*theta_hat));
+            .adopt_estimate(&Vector::from_column_slice(&theta_hat[..p]));
+    }
+
+    /// Whether `status` carries an estimate this law can take: its arm's joints and its
+    /// parameter count.
+    pub fn takes_estimate_of(&self, status: &ControllerStatus) -> bool {
+        status.dof as usize == self.core.dof() && status.params as usize == self.core.params()
     }
 
     /// The law and its set-up.
@@ -197,7 +214,8 @@ mod tests {
         SensorSample {
             layout_version: LAYOUT_VERSION,
             seq,
-            q: [0.1, -0.2],
+            dof: 2,
+            q: padded(&[0.1, -0.2]),
             ..Default::default()
         }
     }
@@ -225,6 +243,10 @@ mod tests {
         let mut old = sample(4);
         old.layout_version = 1;
         assert_eq!(c.admit(&old), Admission::WrongLayout);
+        let mut other_arm = sample(4);
+        other_arm.dof = 6;
+        assert_eq!(c.admit(&other_arm), Admission::WrongArm);
+        assert_eq!((cmd.dof, cmd.params, st.dof, st.params), (2, 7, 2, 7));
         assert!(c.after_send(|| None).is_none());
     }
 
@@ -237,11 +259,11 @@ mod tests {
             let s = sample(seq);
             let (cmd, _) = c.step(&s, 0, || 0);
             let m = Measurement {
-                q: Vector::<2>::from(s.q),
-                dq: Vector::<2>::from(s.dq),
+                q: Vector::<2>::from_column_slice(&s.q[..2]),
+                dq: Vector::<2>::from_column_slice(&s.dq[..2]),
             };
             let direct = core.step(seq, &m);
-            assert_eq!(cmd.u, [direct.u[0], direct.u[1]]);
+            assert_eq!(used(&cmd.u, cmd.dof), direct.u.as_slice());
             c.after_send(|| None);
         }
     }

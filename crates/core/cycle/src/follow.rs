@@ -6,13 +6,14 @@
 //! again after any sample it missed. No I/O: the shell reads the status board and passes what
 //! it found.
 
-use torqueloop_wire::ControllerStatus;
+use torqueloop_wire::{ControllerStatus, MAX_PARAMS};
 
 /// What to do with sample k as a follower.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Followed {
-    /// Take this θ̂ before stepping (the incumbent's after k − 1).
-    pub adopt: Option<[f64; 7]>,
+    /// Take this θ̂ before stepping (the incumbent's after k − 1; the shell found its status
+    /// of the follower's own shape).
+    pub adopt: Option<[f64; MAX_PARAMS]>,
     /// Answer sample k (else skip it).
     pub answer: bool,
     /// It just gave up waiting for the incumbent's status (say so once).
@@ -95,7 +96,9 @@ mod tests {
 
     fn status(theta: f64) -> ControllerStatus {
         ControllerStatus {
-            theta_hat: [theta; 7],
+            dof: 2,
+            params: 7,
+            theta_hat: [theta; MAX_PARAMS],
             ..Default::default()
         }
     }
@@ -106,7 +109,7 @@ mod tests {
         assert!(f.needs_status(false));
         assert!(!f.on_sample(None).answer);
         let got = f.on_sample(Some(&status(2.0)));
-        assert_eq!((got.adopt, got.answer), (Some([2.0; 7]), true));
+        assert_eq!((got.adopt, got.answer), (Some([2.0; MAX_PARAMS]), true));
         assert!(!f.needs_status(false), "synced: its own law keeps up");
         assert_eq!(f.on_sample(None).adopt, None);
         assert_eq!(f.estimate_syncs(), 1);
@@ -123,7 +126,10 @@ mod tests {
             "a backup answers from its own estimate"
         );
         assert!(f.needs_status(false));
-        assert_eq!(f.on_sample(Some(&status(3.0))).adopt, Some([3.0; 7]));
+        assert_eq!(
+            f.on_sample(Some(&status(3.0))).adopt,
+            Some([3.0; MAX_PARAMS])
+        );
         assert_eq!(f.estimate_syncs(), 2);
     }
 

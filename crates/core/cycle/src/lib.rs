@@ -92,6 +92,11 @@ impl PlantCore {
         (self.arm.position(), self.arm.velocity())
     }
 
+    /// The arm's joints N.
+    pub fn dof(&self) -> usize {
+        2
+    }
+
     /// The board.
     pub fn board(&self) -> &Board<2> {
         &self.board
@@ -178,6 +183,16 @@ impl ControllerCore {
             period: cfg.r#loop.period_s,
             conditions,
         })
+    }
+
+    /// The arm's joints N.
+    pub fn dof(&self) -> usize {
+        2
+    }
+
+    /// The law's parameters P.
+    pub fn params(&self) -> usize {
+        7
     }
 
     /// The checker's report on the law (accepted; its warnings are worth showing).
@@ -278,7 +293,7 @@ pub fn record(
     qd: &Vector<2>,
     u: &Vector<2>,
     drive: &DriveOutput<2>,
-    theta_hat: [f64; 7],
+    theta_hat: &[f64],
 ) -> CycleSample {
     CycleSample {
         seq,
@@ -288,7 +303,13 @@ pub fn record(
         error: arr(&(m.q - qd)),
         u: arr(u),
         tau: arr(&drive.tau),
-        theta_hat,
+        theta_hat: {
+            // A cycle before any command records θ̂ = 0.
+            let mut a = [0.0; 7];
+            let n = theta_hat.len().min(7);
+            a[..n].copy_from_slice(&theta_hat[..n]);
+            a
+        },
         saturated: drive.saturated,
     }
 }
@@ -400,7 +421,7 @@ pub fn cores_composed_by_hand(cfg: &Config) -> Result<ComposedRun, SetupError> {
         let sample = plant.measure(seq, seq * period_ns, active);
         let (cmd, _) = controller.step(&sample, 0, || 0);
         let verdict = Verdict {
-            valid: (judge(&cmd, seq, active) == 0).then_some(cmd),
+            valid: (judge(&cmd, seq, active, plant.dof()) == 0).then_some(cmd),
             active_source: active,
             ..Default::default()
         };

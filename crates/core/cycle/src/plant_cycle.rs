@@ -18,17 +18,21 @@ use torqueloop_config::{Config, RunMode};
 use torqueloop_control::SinusoidTrajectory;
 use torqueloop_model::Vector;
 use torqueloop_wire::{
-    cycle_flags, reject_reason, sensor_status, CycleRecord, SensorSample, TorqueCommand,
-    LAYOUT_VERSION,
+    cycle_flags, padded, reject_reason, sensor_status, used, CycleRecord, SensorSample,
+    TorqueCommand, LAYOUT_VERSION, MAX_JOINTS, MAX_PARAMS,
 };
 
 /// Why a command is refused, as [`reject_reason`] bits; 0 if it is valid for `seq` from
 /// `active_source`. A command for an earlier seq came too late (`LATE`); one for a later seq
-/// is ahead of this cycle (`AHEAD`).
-pub fn judge(cmd: &TorqueCommand, seq: u64, active_source: u32) -> u32 {
+/// is ahead of this cycle (`AHEAD`); one computed for an arm of another `dof` than the plant's,
+/// or claiming more parameters than the wire holds, is of another shape (`SHAPE`).
+pub fn judge(cmd: &TorqueCommand, seq: u64, active_source: u32, dof: u32) -> u32 {
     let mut why = 0;
     if cmd.layout_version != LAYOUT_VERSION {
         why |= reject_reason::VERSION;
+    }
+    if cmd.dof != dof || cmd.params as usize > MAX_PARAMS {
+        why |= reject_reason::SHAPE;
     }
     if cmd.source_id != active_source {
         why |= reject_reason::FOREIGN;
@@ -38,7 +42,7 @@ pub fn judge(cmd: &TorqueCommand, seq: u64, active_source: u32) -> u32 {
     } else if cmd.seq > seq {
         why |= reject_reason::AHEAD;
     }
-    if !cmd.u.iter().all(|x| x.is_finite()) {
+    if !used(&cmd.u, dof).iter().all(|x| x.is_finite()) {
         why |= reject_reason::NON_FINITE;
     }
     why
@@ -49,17 +53,20 @@ pub fn judge(cmd: &TorqueCommand, seq: u64, active_source: u32) -> u32 {
 pub struct TorqueHold {
     hold_periods: u32,
     held: u32,
-    last_u: [f64; 2],
-    last_theta_hat: [f64; 7],
+    last_u: [f64; MAX_JOINTS],
+    last_theta_hat: [f64; MAX_PARAMS],
+    last_params: u32,
 }
 
 /// What [`TorqueHold::next`] decided.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Decision {
-    /// u to write.
-    pub u: [f64; 2],
+    /// u to write (the arm's first `dof` entries).
+    pub u: [f64; MAX_JOINTS],
     /// θ̂ to record.
-    pub theta_hat: [f64; 7],
+    pub theta_hat: [f64; MAX_PARAMS],
+    /// The entries of `theta_hat` in use.
+    pub params: u32,
     /// [`cycle_flags`] bits: APPLIED, HELD or SAFE_TORQUE.
     pub flags: u32,
 }
@@ -70,8 +77,9 @@ impl TorqueHold {
         Self {
             hold_periods,
             held: hold_periods,
-            last_u: [0.0; 2],
-            last_theta_hat: [0.0; 7],
+            last_u: [0.0; MAX_JOINTS],
+            last_theta_hat: [0.0; MAX_PARAMS],
+            last_params: 0,
         }
     }
 
@@ -82,9 +90,11 @@ impl TorqueHold {
                 self.held = 0;
                 self.last_u = cmd.u;
                 self.last_theta_hat = cmd.theta_hat;
+                self.last_params = cmd.params;
                 Decision {
                     u: cmd.u,
                     theta_hat: cmd.theta_hat,
+                    params: cmd.params,
                     flags: cycle_flags::APPLIED,
                 }
             }
@@ -93,14 +103,16 @@ impl TorqueHold {
                 Decision {
                     u: self.last_u,
                     theta_hat: self.last_theta_hat,
+                    params: self.last_params,
                     flags: cycle_flags::HELD,
                 }
             }
             None => {
-                self.last_u = [0.0; 2];
+                self.last_u = [0.0; MAX_JOINTS];
                 Decision {
-                    u: [0.0; 2],
+                    u: [0.0; MAX_JOINTS],
                     theta_hat: self.last_theta_hat,
+                    params: self.last_params,
                     flags: cycle_flags::SAFE_TORQUE,
                 }
             }
@@ -187,10 +199,10 @@ impl PlantCycle {
             seq,
             sample_time_ns,
             publish_ns: 0,
-            q: [m.q[0], m.q[1]],
-            dq: [m.dq[0], m.dq[1]],
             active_source,
-            reserved: 0,
+            dof: m.q.len() as u32,
+            q: padded(m.q.as_slice()),
+            dq: padded(m.dq.as_slice()),
         }
     }
 
@@ -222,7 +234,7 @@ impl PlantCycle {
         if decision.flags & cycle_flags::HELD != 0 {
             self.status |= sensor_status::HELD;
         }
-        let u = Vector::<2>::from(decision.u);
+        let u = Vector::<2>::from_column_slice(&decision.u[..2]);
         let drive = self.core.apply(&u);
         let t = control_instant(seq, self.period_s);
         let sample = record(
@@ -232,7 +244,7 @@ impl PlantCycle {
             &self.trajectory.at(t).q,
             &u,
             &drive,
-            decision.theta_hat,
+            used(&decision.theta_hat, decision.params),
         );
         let record = CycleRecord {
             layout_version: LAYOUT_VERSION,
@@ -250,19 +262,31 @@ impl PlantCycle {
             rejected_count: verdict.rejected_count,
             saturated: drive.saturated,
             standby_commands: verdict.standby,
-            q: sample.q,
-            error: sample.error,
-            u: sample.u,
-            tau: sample.tau,
-            theta_hat: sample.theta_hat,
+            dof: sample.q.len() as u32,
+            params: decision.params,
+            q: padded(&sample.q),
+            error: padded(&sample.error),
+            u: padded(&sample.u),
+            tau: padded(&sample.tau),
+            theta_hat: decision.theta_hat,
         };
         PlantStep { record, sample }
     }
 
     /// The torque the drives get when the plant stops: zero, through the board.
-    pub fn stop_torque(&self) -> [f64; 2] {
-        let tau = self.core.board().drive(&Vector::<2>::zeros()).tau;
-        [tau[0], tau[1]]
+    pub fn stop_torque(&self) -> [f64; MAX_JOINTS] {
+        padded(
+            self.core
+                .board()
+                .drive(&Vector::<2>::zeros())
+                .tau
+                .as_slice(),
+        )
+    }
+
+    /// The arm's joints, as the wire counts them.
+    pub fn dof(&self) -> u32 {
+        self.core.dof() as u32
     }
 
     /// The board and arm.
@@ -280,28 +304,48 @@ mod tests {
             layout_version: LAYOUT_VERSION,
             source_id: source,
             seq,
-            u,
+            dof: 2,
+            params: 7,
+            u: padded(&u),
             ..Default::default()
         }
     }
 
     #[test]
     fn judge_refuses_each_kind_of_bad_command() {
-        assert_eq!(judge(&cmd(5, 1, [1.0, 2.0]), 5, 1), 0);
-        assert_eq!(judge(&cmd(4, 1, [1.0, 2.0]), 5, 1), reject_reason::LATE);
-        assert_eq!(judge(&cmd(6, 1, [1.0, 2.0]), 5, 1), reject_reason::AHEAD);
-        assert_eq!(judge(&cmd(5, 2, [1.0, 2.0]), 5, 1), reject_reason::FOREIGN);
+        assert_eq!(judge(&cmd(5, 1, [1.0, 2.0]), 5, 1, 2), 0);
+        assert_eq!(judge(&cmd(4, 1, [1.0, 2.0]), 5, 1, 2), reject_reason::LATE);
+        assert_eq!(judge(&cmd(6, 1, [1.0, 2.0]), 5, 1, 2), reject_reason::AHEAD);
         assert_eq!(
-            judge(&cmd(5, 1, [f64::NAN, 2.0]), 5, 1),
+            judge(&cmd(5, 2, [1.0, 2.0]), 5, 1, 2),
+            reject_reason::FOREIGN
+        );
+        assert_eq!(
+            judge(&cmd(5, 1, [f64::NAN, 2.0]), 5, 1, 2),
             reject_reason::NON_FINITE
         );
         assert_eq!(
-            judge(&cmd(5, 1, [0.0, f64::INFINITY]), 5, 1),
+            judge(&cmd(5, 1, [0.0, f64::INFINITY]), 5, 1, 2),
             reject_reason::NON_FINITE
         );
         let mut old = cmd(5, 1, [0.0; 2]);
         old.layout_version = 0;
-        assert_eq!(judge(&old, 5, 1), reject_reason::VERSION);
+        assert_eq!(judge(&old, 5, 1, 2), reject_reason::VERSION);
+        assert_eq!(
+            judge(&cmd(5, 1, [1.0, 2.0]), 5, 1, 6),
+            reject_reason::SHAPE,
+            "a command for a 2-joint arm is refused by a 6-joint plant"
+        );
+        let mut wide = cmd(5, 1, [1.0, 2.0]);
+        wide.params = 89;
+        assert_eq!(judge(&wide, 5, 1, 2), reject_reason::SHAPE);
+        let mut beyond = cmd(5, 1, [1.0, 2.0]);
+        beyond.u[2] = f64::NAN;
+        assert_eq!(
+            judge(&beyond, 5, 1, 2),
+            0,
+            "entries beyond dof carry nothing"
+        );
     }
 
     #[test]
@@ -313,20 +357,29 @@ mod tests {
             "nothing to hold at start"
         );
         let good = cmd(0, 1, [10.0, -1.0]);
-        assert_eq!(hold.next(Some(&good)).u, [10.0, -1.0]);
+        assert_eq!(hold.next(Some(&good)).u[..2], [10.0, -1.0]);
         let d1 = hold.next(None);
         let d2 = hold.next(None);
         let d3 = hold.next(None);
-        assert_eq!((d1.flags, d1.u), (cycle_flags::HELD, [10.0, -1.0]));
-        assert_eq!((d2.flags, d2.u), (cycle_flags::HELD, [10.0, -1.0]));
-        assert_eq!((d3.flags, d3.u), (cycle_flags::SAFE_TORQUE, [0.0, 0.0]));
+        assert_eq!(
+            (d1.flags, &d1.u[..2]),
+            (cycle_flags::HELD, &[10.0, -1.0][..])
+        );
+        assert_eq!(
+            (d2.flags, &d2.u[..2]),
+            (cycle_flags::HELD, &[10.0, -1.0][..])
+        );
+        assert_eq!(
+            (d3.flags, d3.u),
+            (cycle_flags::SAFE_TORQUE, [0.0; MAX_JOINTS])
+        );
         let again = cmd(9, 1, [3.0, 3.0]);
         assert_eq!(
             hold.next(Some(&again)).flags,
             cycle_flags::APPLIED,
             "a valid command re-arms"
         );
-        assert_eq!(hold.next(None).u, [3.0, 3.0]);
+        assert_eq!(hold.next(None).u[..2], [3.0, 3.0]);
     }
 
     fn cfg(extra: &[&str]) -> Config {
@@ -396,6 +449,6 @@ mod tests {
         );
         assert_eq!(safe.sample.u, [0.0, 0.0]);
         assert_eq!(p.measure(3, 0, 1).status, sensor_status::SAFE_TORQUE);
-        assert_eq!(p.stop_torque(), [0.0, 0.0]);
+        assert_eq!(p.stop_torque(), [0.0; MAX_JOINTS]);
     }
 }

@@ -477,7 +477,8 @@ mod tests {
             layout_version: LAYOUT_VERSION,
             source_id: source,
             seq,
-            u: [u0, 0.0],
+            dof: 2,
+            u: torqueloop_wire::padded(&[u0, 0.0]),
             ..Default::default()
         }
     }

@@ -74,6 +74,9 @@ pub mod reject_reason {
     /// started with a run key or an expected controller: the launched controllers and the
     /// standbys an authorised handover named), or whose writer is not verified yet.
     pub const UNBOUND: u32 = 1 << 6;
+    /// Its `dof` is not the plant's arm's, or its `params` exceeds the wire's room: it was
+    /// computed for another arm.
+    pub const SHAPE: u32 = 1 << 7;
 }
 
 /// What a [`SwapNotice`] reports.
@@ -248,6 +251,8 @@ flag_view! {
         is_impostor = reject_reason::IMPOSTOR, "impostor";
         /// [`reject_reason::UNBOUND`].
         is_unbound = reject_reason::UNBOUND, "unbound";
+        /// [`reject_reason::SHAPE`].
+        is_shape = reject_reason::SHAPE, "shape";
     }
 }
 
@@ -373,7 +378,7 @@ mod tests {
             }
         }
         assert_eq!(CycleFlags(u32::MAX).names().count(), 7);
-        assert_eq!(RejectReasons(u32::MAX).names().count(), 7);
+        assert_eq!(RejectReasons(u32::MAX).names().count(), 8);
     }
 
     #[test]

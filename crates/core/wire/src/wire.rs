@@ -1,20 +1,45 @@
 //! The wire types: the fixed-size samples the torqueloop processes exchange through iceoryx2.
 //!
 //! Every type is `#[repr(C)]`, self-contained (no pointers), `ZeroCopySend` with an explicit
-//! `type_name` (feature `zero-copy`), sized for the 2-DOF arm (N = 2 joints, P = 7 parameters) at compile time, and
-//! starts with a `layout_version` ([`LAYOUT_VERSION`]). Sizes and offsets are pinned by
+//! `type_name` (feature `zero-copy`), and starts with a `layout_version` ([`LAYOUT_VERSION`]).
+//! Joint vectors have room for [`MAX_JOINTS`] joints and parameter vectors for [`MAX_PARAMS`]
+//! parameters; each payload says how many it uses (`dof`, `params`): entries beyond them are
+//! zero (NaN in a bump) and carry nothing. So one layout serves every arm of up to 8 joints. Sizes and offsets are pinned by
 //! compile-time asserts below and documented byte for byte in `docs/protocol.md` (a test keeps
 //! the document in step), so a client in another language can read the samples.
 
 #[cfg(feature = "zero-copy")]
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Joints of the arm on the wire.
-pub const JOINTS: usize = 2;
-/// Parameters of the arm on the wire.
-pub const PARAMS: usize = 7;
+/// Joints a wire payload has room for: an arm of 1 to 8 joints.
+pub const MAX_JOINTS: usize = 8;
+/// Parameters a wire payload has room for: 11 a joint (10 inertial and the viscous friction) at
+/// [`MAX_JOINTS`].
+pub const MAX_PARAMS: usize = 88;
 /// Bumped whenever any layout below changes.
-pub const LAYOUT_VERSION: u32 = 3;
+pub const LAYOUT_VERSION: u32 = 4;
+
+/// `v` in a wire vector of capacity `CAP`, zero beyond it (`v` longer than `CAP` is cut).
+#[inline]
+pub fn padded<const CAP: usize>(v: &[f64]) -> [f64; CAP] {
+    let mut a = [0.0; CAP];
+    let n = v.len().min(CAP);
+    a[..n].copy_from_slice(&v[..n]);
+    a
+}
+
+/// The Euclidean norm of `v`, by `hypot` (for two joints, `v[0].hypot(v[1])` to the bit).
+#[inline]
+pub fn norm(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |acc: f64, x| acc.hypot(*x))
+}
+
+/// The first `n` entries of a wire vector (at most its capacity): what a payload's `dof` or
+/// `params` says it uses.
+#[inline]
+pub fn used(v: &[f64], n: u32) -> &[f64] {
+    &v[..(n as usize).min(v.len())]
+}
 
 /// Sample k from the board: encoders and velocity at the tick. Plant → controller.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -32,19 +57,19 @@ pub struct SensorSample {
     pub sample_time_ns: u64,
     /// CLOCK_MONOTONIC when the sample was published (ns).
     pub publish_ns: u64,
-    /// Measured joint positions (rad).
-    pub q: [f64; JOINTS],
-    /// Measured or estimated joint velocities (rad/s).
-    pub dq: [f64; JOINTS],
     /// The source whose commands the plant applies as it takes this sample: a controller
     /// learns from it whether it is the active one or a standby.
     pub active_source: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// The arm's joints N (1 to [`MAX_JOINTS`]): the entries of `q` and `dq` in use.
+    pub dof: u32,
+    /// Measured joint positions (rad), base to tip.
+    pub q: [f64; MAX_JOINTS],
+    /// Measured or estimated joint velocities (rad/s).
+    pub dq: [f64; MAX_JOINTS],
 }
 
 /// The torque command for one sample. Controller → plant.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "zero-copy", derive(ZeroCopySend))]
 #[repr(C)]
 #[cfg_attr(feature = "zero-copy", type_name("torqueloop::TorqueCommand"))]
@@ -59,18 +84,22 @@ pub struct TorqueCommand {
     pub variant: u32,
     /// [`command_flags`](crate::command_flags) bits.
     pub flags: u32,
-    /// u (N·m).
-    pub u: [f64; JOINTS],
-    /// θ̂ after this step's adaptation (recorded by the plant with the cycle).
-    pub theta_hat: [f64; PARAMS],
     /// CLOCK_MONOTONIC when the controller received the sample (ns).
     pub receive_ns: u64,
     /// CLOCK_MONOTONIC just before the command was sent (ns).
     pub send_ns: u64,
+    /// The joints of `u`; the plant refuses a command whose `dof` is not its arm's.
+    pub dof: u32,
+    /// The entries of `theta_hat` in use (the law's parameter count P).
+    pub params: u32,
+    /// u (N·m).
+    pub u: [f64; MAX_JOINTS],
+    /// θ̂ after this step's adaptation (recorded by the plant with the cycle).
+    pub theta_hat: [f64; MAX_PARAMS],
 }
 
 /// What the plant did in cycle k. Plant → supervisor (and the run's records).
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "zero-copy", derive(ZeroCopySend))]
 #[repr(C)]
 #[cfg_attr(feature = "zero-copy", type_name("torqueloop::CycleRecord"))]
@@ -105,20 +134,24 @@ pub struct CycleRecord {
     pub saturated: u32,
     /// Commands seen this cycle from standby or backup sources (never applied, not rejected).
     pub standby_commands: u32,
+    /// The arm's joints: the entries of `q`, `error`, `u` and `tau` in use.
+    pub dof: u32,
+    /// The entries of `theta_hat` in use (0 when no command has been applied yet).
+    pub params: u32,
     /// Measured q at the tick (rad).
-    pub q: [f64; JOINTS],
+    pub q: [f64; MAX_JOINTS],
     /// q̄ = q − qd at the tick (rad).
-    pub error: [f64; JOINTS],
+    pub error: [f64; MAX_JOINTS],
     /// u of the applied command, or the held / zero torque command (N·m).
-    pub u: [f64; JOINTS],
+    pub u: [f64; MAX_JOINTS],
     /// τ the drives applied (N·m).
-    pub tau: [f64; JOINTS],
+    pub tau: [f64; MAX_JOINTS],
     /// θ̂ of the applied command.
-    pub theta_hat: [f64; PARAMS],
+    pub theta_hat: [f64; MAX_PARAMS],
 }
 
 /// The controller's view of cycle k. Controller → supervisor.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[cfg_attr(feature = "zero-copy", derive(ZeroCopySend))]
 #[repr(C)]
 #[cfg_attr(feature = "zero-copy", type_name("torqueloop::ControllerStatus"))]
@@ -136,13 +169,33 @@ pub struct ControllerStatus {
     pub gap: u32,
     /// Time spent computing u (ns).
     pub compute_ns: u64,
+    /// The joints of `error` and `u`.
+    pub dof: u32,
+    /// The entries of `theta_hat` in use.
+    pub params: u32,
     /// q̄ (rad).
-    pub error: [f64; JOINTS],
+    pub error: [f64; MAX_JOINTS],
     /// u (N·m).
-    pub u: [f64; JOINTS],
+    pub u: [f64; MAX_JOINTS],
     /// θ̂.
-    pub theta_hat: [f64; PARAMS],
+    pub theta_hat: [f64; MAX_PARAMS],
 }
+
+/// `Default` as the boards are created: all zero. (`derive(Default)` stops at arrays of 32.)
+macro_rules! all_zero_default {
+    ($($t:ty),*) => {$(
+        impl Default for $t {
+            fn default() -> Self {
+                // SAFETY: every field of the type is a u32, a u64 or an array of f64, for each
+                // of which all-zero bytes are a valid value (0, 0.0); repr(C) has no padding
+                // here (the layouts are pinned below), so no byte is left undefined either.
+                unsafe { core::mem::zeroed() }
+            }
+        }
+    )*};
+}
+
+all_zero_default!(TorqueCommand, CycleRecord, ControllerStatus);
 
 /// Bytes of `--set` text a [`SwitchRequest`] carries.
 pub const SWITCH_TEXT: usize = 2048;
@@ -185,12 +238,12 @@ pub struct SwitchResponse {
     pub effective_seq: u64,
     /// From the request reaching the controller to the swap (ns).
     pub latency_ns: u64,
-    /// |u_new − u_old| per joint on the switching cycle.
-    pub bump: [f64; JOINTS],
+    /// |u_new − u_old| per joint on the switching cycle (the first `dof`).
+    pub bump: [f64; MAX_JOINTS],
     /// Bytes used in `message`.
     pub message_len: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// The joints of `bump` (0 when refused).
+    pub dof: u32,
     /// Why it was refused, or the (11) warnings of an accepted law; UTF-8.
     pub message: [u8; SWITCH_MESSAGE],
 }
@@ -216,9 +269,9 @@ impl Default for SwitchResponse {
             requested_seq: 0,
             effective_seq: 0,
             latency_ns: 0,
-            bump: [0.0; JOINTS],
+            bump: [0.0; MAX_JOINTS],
             message_len: 0,
-            reserved: 0,
+            dof: 0,
             message: [0; SWITCH_MESSAGE],
         }
     }
@@ -281,12 +334,12 @@ pub struct HandoverResponse {
     /// From the request reaching the plant to the handover (ns).
     pub latency_ns: u64,
     /// |u_new − u_old| per joint on the handover cycle (both answered the same sample); NaN if
-    /// the old source had not answered by then.
-    pub bump: [f64; JOINTS],
+    /// the old source had not answered by then (the first `dof`).
+    pub bump: [f64; MAX_JOINTS],
     /// Bytes used in `message`.
     pub message_len: u32,
-    /// Reserved, zero.
-    pub reserved: u32,
+    /// The joints of `bump` (0 when refused).
+    pub dof: u32,
     /// Why it was refused; UTF-8.
     pub message: [u8; SWITCH_MESSAGE],
 }
@@ -301,9 +354,9 @@ impl Default for HandoverResponse {
             from_source: 0,
             to_source: 0,
             latency_ns: 0,
-            bump: [0.0; JOINTS],
+            bump: [0.0; MAX_JOINTS],
             message_len: 0,
-            reserved: 0,
+            dof: 0,
             message: [0; SWITCH_MESSAGE],
         }
     }
@@ -337,8 +390,12 @@ pub struct SwapNotice {
     pub from_source: u32,
     /// The source now active (handover, fallback) or that swapped (swap).
     pub to_source: u32,
+    /// The joints of `bump` (0 when unknown).
+    pub dof: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
     /// |u_new − u_old| per joint on the switching cycle (NaN where unknown).
-    pub bump: [f64; JOINTS],
+    pub bump: [f64; MAX_JOINTS],
     /// Bytes used in `message`.
     pub message_len: u32,
     /// A swap's blend length in cycles (0 otherwise).
@@ -360,7 +417,9 @@ impl Default for SwapNotice {
             accepted: 0,
             from_source: 0,
             to_source: 0,
-            bump: [f64::NAN; JOINTS],
+            dof: 0,
+            reserved: 0,
+            bump: [f64::NAN; MAX_JOINTS],
             message_len: 0,
             blend_cycles: 0,
             message: [0; NOTICE_MESSAGE],
@@ -391,29 +450,30 @@ macro_rules! pin_layout {
     };
 }
 
-pin_layout!(SensorSample, size 72, align 8, {
-    layout_version @ 0, status @ 4, seq @ 8, sample_time_ns @ 16, publish_ns @ 24, q @ 32, dq @ 48,
-    active_source @ 64, reserved @ 68,
+pin_layout!(SensorSample, size 168, align 8, {
+    layout_version @ 0, status @ 4, seq @ 8, sample_time_ns @ 16, publish_ns @ 24,
+    active_source @ 32, dof @ 36, q @ 40, dq @ 104,
 });
-pin_layout!(TorqueCommand, size 112, align 8, {
-    layout_version @ 0, source_id @ 4, seq @ 8, variant @ 16, flags @ 20, u @ 24, theta_hat @ 40,
-    receive_ns @ 96, send_ns @ 104,
+pin_layout!(TorqueCommand, size 816, align 8, {
+    layout_version @ 0, source_id @ 4, seq @ 8, variant @ 16, flags @ 20, receive_ns @ 24,
+    send_ns @ 32, dof @ 40, params @ 44, u @ 48, theta_hat @ 112,
 });
-pin_layout!(CycleRecord, size 208, align 8, {
+pin_layout!(CycleRecord, size 1056, align 8, {
     layout_version @ 0, flags @ 4, seq @ 8, ideal_tick_ns @ 16, actual_tick_ns @ 24,
     sample_publish_ns @ 32, command_arrival_ns @ 40, controller_receive_ns @ 48,
     controller_send_ns @ 56, active_source @ 64, variant @ 68, rejected @ 72, rejected_count @ 76,
-    saturated @ 80, standby_commands @ 84, q @ 88, error @ 104, u @ 120, tau @ 136, theta_hat @ 152,
+    saturated @ 80, standby_commands @ 84, dof @ 88, params @ 92, q @ 96, error @ 160, u @ 224,
+    tau @ 288, theta_hat @ 352,
 });
-pin_layout!(ControllerStatus, size 120, align 8, {
+pin_layout!(ControllerStatus, size 872, align 8, {
     layout_version @ 0, variant @ 4, seq @ 8, source_id @ 16, gap @ 20, compute_ns @ 24,
-    error @ 32, u @ 48, theta_hat @ 64,
+    dof @ 32, params @ 36, error @ 40, u @ 104, theta_hat @ 168,
 });
 pin_layout!(SwitchRequest, size 2072, align 8, {});
-pin_layout!(SwitchResponse, size 1080, align 8, {});
+pin_layout!(SwitchResponse, size 1128, align 8, {});
 pin_layout!(HandoverRequest, size 40, align 8, {});
-pin_layout!(HandoverResponse, size 1088, align 8, {});
-pin_layout!(SwapNotice, size 328, align 8, {});
+pin_layout!(HandoverResponse, size 1136, align 8, {});
+pin_layout!(SwapNotice, size 384, align 8, {});
 
 #[cfg(test)]
 mod tests {
@@ -430,16 +490,16 @@ mod tests {
             };
         }
         let types = [
-            fields!(SensorSample: layout_version, status, seq, sample_time_ns, publish_ns, q, dq,
-                active_source, reserved),
-            fields!(TorqueCommand: layout_version, source_id, seq, variant, flags, u, theta_hat,
-                receive_ns, send_ns),
+            fields!(SensorSample: layout_version, status, seq, sample_time_ns, publish_ns,
+                active_source, dof, q, dq),
+            fields!(TorqueCommand: layout_version, source_id, seq, variant, flags, receive_ns,
+                send_ns, dof, params, u, theta_hat),
             fields!(CycleRecord: layout_version, flags, seq, ideal_tick_ns, actual_tick_ns,
                 sample_publish_ns, command_arrival_ns, controller_receive_ns, controller_send_ns,
-                active_source, variant, rejected, rejected_count, saturated, standby_commands, q, error, u,
-                tau, theta_hat),
+                active_source, variant, rejected, rejected_count, saturated, standby_commands,
+                dof, params, q, error, u, tau, theta_hat),
             fields!(ControllerStatus: layout_version, variant, seq, source_id, gap,
-                compute_ns, error, u, theta_hat),
+                compute_ns, dof, params, error, u, theta_hat),
         ];
         let doc = include_str!("../../../../docs/protocol.md");
         for (name, size, offsets) in types {
@@ -488,19 +548,22 @@ mod tests {
             seq: 7,
             sample_time_ns: 0,
             publish_ns: 0,
-            q: [1.5, -2.0],
-            dq: [0.0; 2],
             active_source: 3,
-            reserved: 0,
+            dof: 2,
+            q: padded(&[1.5, -2.0]),
+            dq: [0.0; MAX_JOINTS],
         };
-        // SAFETY: SensorSample is repr(C), Copy, fully initialised and has no padding (72 bytes
-        // of fields, pinned above), so viewing it as bytes reads only initialised memory.
-        let bytes: [u8; 72] = unsafe { core::mem::transmute(s) };
+        // SAFETY: SensorSample is repr(C), Copy, fully initialised and has no padding (168
+        // bytes of fields, pinned above), so viewing it as bytes reads only initialised memory.
+        let bytes: [u8; 168] = unsafe { core::mem::transmute(s) };
         assert_eq!(&bytes[0..4], &LAYOUT_VERSION.to_le_bytes());
         assert_eq!(&bytes[4..8], &0x0102_0304u32.to_le_bytes());
         assert_eq!(&bytes[8..16], &7u64.to_le_bytes());
-        assert_eq!(&bytes[32..40], &1.5f64.to_le_bytes());
-        assert_eq!(&bytes[40..48], &(-2.0f64).to_le_bytes());
-        assert_eq!(&bytes[64..68], &3u32.to_le_bytes());
+        assert_eq!(&bytes[32..36], &3u32.to_le_bytes());
+        assert_eq!(&bytes[36..40], &2u32.to_le_bytes());
+        assert_eq!(&bytes[40..48], &1.5f64.to_le_bytes());
+        assert_eq!(&bytes[48..56], &(-2.0f64).to_le_bytes());
+        assert_eq!(&bytes[56..104], &[0u8; 48]);
+        assert_eq!(used(&s.q, s.dof), &[1.5, -2.0]);
     }
 }

@@ -93,10 +93,10 @@ pub fn describe() -> Vec<TypeLayout> {
             seq,
             sample_time_ns,
             publish_ns,
+            active_source,
+            dof,
             q,
             dq,
-            active_source,
-            reserved,
         }),
         layout!(TorqueCommand {
             layout_version,
@@ -104,10 +104,12 @@ pub fn describe() -> Vec<TypeLayout> {
             seq,
             variant,
             flags,
-            u,
-            theta_hat,
             receive_ns,
             send_ns,
+            dof,
+            params,
+            u,
+            theta_hat,
         }),
         layout!(CycleRecord {
             layout_version,
@@ -125,6 +127,8 @@ pub fn describe() -> Vec<TypeLayout> {
             rejected_count,
             saturated,
             standby_commands,
+            dof,
+            params,
             q,
             error,
             u,
@@ -138,6 +142,8 @@ pub fn describe() -> Vec<TypeLayout> {
             source_id,
             gap,
             compute_ns,
+            dof,
+            params,
             error,
             u,
             theta_hat,
@@ -158,7 +164,7 @@ pub fn describe() -> Vec<TypeLayout> {
             latency_ns,
             bump,
             message_len,
-            reserved,
+            dof,
             message,
         }),
         layout!(HandoverRequest {
@@ -179,7 +185,7 @@ pub fn describe() -> Vec<TypeLayout> {
             latency_ns,
             bump,
             message_len,
-            reserved,
+            dof,
             message,
         }),
         layout!(SwapNotice {
@@ -192,6 +198,8 @@ pub fn describe() -> Vec<TypeLayout> {
             accepted,
             from_source,
             to_source,
+            dof,
+            reserved,
             bump,
             message_len,
             blend_cycles,
@@ -207,8 +215,8 @@ pub fn describe() -> Vec<TypeLayout> {
 pub fn constants() -> Vec<(String, u64)> {
     let mut c: Vec<(String, u64)> = vec![
         ("LAYOUT_VERSION".into(), u64::from(LAYOUT_VERSION)),
-        ("JOINTS".into(), JOINTS as u64),
-        ("PARAMS".into(), PARAMS as u64),
+        ("MAX_JOINTS".into(), MAX_JOINTS as u64),
+        ("MAX_PARAMS".into(), MAX_PARAMS as u64),
         ("SWITCH_TEXT".into(), SWITCH_TEXT as u64),
         ("SWITCH_MESSAGE".into(), SWITCH_MESSAGE as u64),
         ("NOTICE_MESSAGE".into(), NOTICE_MESSAGE as u64),
@@ -249,6 +257,7 @@ pub fn constants() -> Vec<(String, u64)> {
             ("VERSION", reject_reason::VERSION),
             ("IMPOSTOR", reject_reason::IMPOSTOR),
             ("UNBOUND", reject_reason::UNBOUND),
+            ("SHAPE", reject_reason::SHAPE),
         ],
     );
     bits(
@@ -415,7 +424,8 @@ mod tests {
         let ty = |name: &str| sample.fields.iter().find(|f| f.name == name).unwrap().ty;
         assert_eq!(ty("layout_version"), "u32");
         assert_eq!(ty("seq"), "u64");
-        assert_eq!(ty("q"), "[f64; 2]");
+        assert_eq!(ty("q"), "[f64; 8]");
+        assert_eq!(ty("dof"), "u32");
         let notice = describe().into_iter().last().unwrap();
         assert_eq!(notice.fields.last().unwrap().ty, "[u8; 256]");
     }

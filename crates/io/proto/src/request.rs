@@ -150,8 +150,8 @@ pub enum AnswerValue {
     U64(u64),
     /// A string.
     Text(String),
-    /// A pair of numbers (a non-finite one prints as `null`).
-    Pair([f64; 2]),
+    /// A list of numbers, one a joint (a non-finite one prints as `null`).
+    Numbers(Vec<f64>),
 }
 
 impl AnswerValue {
@@ -185,11 +185,14 @@ impl Answer {
                 AnswerValue::Bool(b) => out.push_str(if *b { "true" } else { "false" }),
                 AnswerValue::U64(v) => out.push_str(&v.to_string()),
                 AnswerValue::Text(t) => json_string(&mut out, t),
-                AnswerValue::Pair(p) => {
+                AnswerValue::Numbers(p) => {
                     out.push('[');
-                    json_number(&mut out, p[0]);
-                    out.push(',');
-                    json_number(&mut out, p[1]);
+                    for (i, x) in p.iter().enumerate() {
+                        if i > 0 {
+                            out.push(',');
+                        }
+                        json_number(&mut out, *x);
+                    }
                     out.push(']');
                 }
             }
@@ -289,16 +292,16 @@ pub fn switch_answer(variant_id: &str, variant_title: &str, response: &SwitchRes
     use AnswerValue as V;
     let message = crate::get_text(&response.message, response.message_len);
     let accepted = response.accepted == 1;
+    let bump = crate::used(&response.bump, response.dof).to_vec();
     let (mut stdout, mut stderr) = (Vec::new(), Vec::new());
     if accepted {
         stdout.push(format!(
-            "{} took effect at seq {} (requested at seq {}), {:.1} µs after the request; bump |Δu| = ({:.4}, {:.4}) N·m",
+            "{} took effect at seq {} (requested at seq {}), {:.1} µs after the request; bump |Δu| = {} N·m",
             variant_title,
             response.effective_seq,
             response.requested_seq,
             response.latency_ns as f64 / 1e3,
-            response.bump[0],
-            response.bump[1]
+            joint_list(&bump),
         ));
         if !message.is_empty() {
             stdout.push(message.clone());
@@ -315,14 +318,7 @@ pub fn switch_answer(variant_id: &str, variant_title: &str, response: &SwitchRes
         stderr,
         fields: vec![
             ("accepted", V::Bool(accepted)),
-            (
-                "bump",
-                if accepted {
-                    V::Pair(response.bump)
-                } else {
-                    V::Null
-                },
-            ),
+            ("bump", if accepted { V::Numbers(bump) } else { V::Null }),
             ("effective_seq", when(response.effective_seq)),
             ("latency_ns", when(response.latency_ns)),
             ("message", V::Text(message.clone())),
@@ -336,21 +332,26 @@ pub fn switch_answer(variant_id: &str, variant_title: &str, response: &SwitchRes
     }
 }
 
+/// `(a, b, …)`, four decimals each: a per-joint figure in a line for people.
+fn joint_list(values: &[f64]) -> String {
+    let parts: Vec<String> = values.iter().map(|v| format!("{v:.4}")).collect();
+    format!("({})", parts.join(", "))
+}
+
 /// `torqueloop handover`'s answer to `response`, for a handover asked to `to_source`.
 pub fn handover_answer(to_source: u32, response: &HandoverResponse) -> Answer {
     use AnswerValue as V;
     let message = crate::get_text(&response.message, response.message_len);
     let accepted = response.accepted == 1;
-    let bump = response
-        .bump
-        .iter()
-        .all(|b| b.is_finite())
-        .then_some(response.bump);
+    let bump = crate::used(&response.bump, response.dof);
+    let bump = (!bump.is_empty() && bump.iter().all(|b| b.is_finite())).then(|| bump.to_vec());
     let (mut stdout, mut stderr) = (Vec::new(), Vec::new());
     if accepted {
-        let bump = bump.map_or("the old source had not answered that seq".into(), |b| {
-            format!("bump |Δu| = ({:.4}, {:.4}) N·m", b[0], b[1])
-        });
+        let bump = bump
+            .as_deref()
+            .map_or("the old source had not answered that seq".into(), |b| {
+                format!("bump |Δu| = {} N·m", joint_list(b))
+            });
         stdout.push(format!(
             "source {} is active from seq {} (requested at seq {}, {:.1} ms after the request); source {} is its backup; {bump}",
             response.to_source,
@@ -371,7 +372,7 @@ pub fn handover_answer(to_source: u32, response: &HandoverResponse) -> Answer {
         stderr,
         fields: vec![
             ("accepted", V::Bool(accepted)),
-            ("bump", V::or_null(bump.filter(|_| accepted), V::Pair)),
+            ("bump", V::or_null(bump.filter(|_| accepted), V::Numbers)),
             ("effective_seq", when(response.effective_seq)),
             ("from_source", when(u64::from(response.from_source))),
             (
@@ -472,7 +473,8 @@ mod tests {
             requested_seq: 10,
             effective_seq: 11,
             latency_ns: 1500,
-            bump: [0.25, 2.3e-5],
+            dof: 2,
+            bump: crate::padded(&[0.25, 2.3e-5]),
             ..Default::default()
         };
         let a = switch_answer("spdhc", "adaptive SPDhc+", &r);
@@ -503,7 +505,8 @@ mod tests {
             from_source: 1,
             to_source: 2,
             latency_ns: 2_000_000,
-            bump: [f64::NAN, 0.0],
+            dof: 2,
+            bump: crate::padded(&[f64::NAN, 0.0]),
             ..Default::default()
         };
         let a = handover_answer(2, &h);

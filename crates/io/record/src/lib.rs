@@ -101,9 +101,10 @@ pub enum RecordError {
     /// A payload did not decode as the message asked for.
     #[error("protobuf: {0}")]
     Decode(#[from] prost::DecodeError),
-    /// A message's array does not have the length this build's arm has.
+    /// A message's joint array does not have the message's joint count, or has none, or more
+    /// than the wire's 8.
     #[error(
-        "a {schema}: its {field} has {len} elements, but this build expects {expected}: the recording is of another arm"
+        "a {schema}: its {field} has {len} elements where {expected} are expected (an arm of 1 to 8 joints, as many in each of a message's joint arrays): the message is damaged or not torqueloop's"
     )]
     Shape {
         /// The message's schema name.
@@ -112,7 +113,7 @@ pub enum RecordError {
         field: &'static str,
         /// Its length in the message.
         len: usize,
-        /// The length this build expects.
+        /// The length expected.
         expected: usize,
     },
     /// The recording is of another format than this build reads ([`msg::FORMAT`]).

@@ -16,7 +16,8 @@ use prost::Message;
 use crate::RecordError;
 use torqueloop_control::Variant;
 use torqueloop_proto::{
-    ControllerStatus, CycleRecord, NoticeKind, SensorSample, SwapNotice, TorqueCommand, JOINTS,
+    padded, used, ControllerStatus, CycleRecord, NoticeKind, SensorSample, SwapNotice,
+    TorqueCommand, MAX_JOINTS,
 };
 use torqueloop_report::Stage;
 
@@ -164,19 +165,37 @@ recordable!(
     |m: &Self| Some(m.seq)
 );
 
-/// A message's array as the loop's fixed-size one, or [`RecordError::Shape`] naming the field
-/// when its length is not the arm's.
-fn joints<const N: usize>(
+/// A message's joint array as a wire vector, or [`RecordError::Shape`] naming the field when
+/// its length is not `expected` (the message's own joint count).
+fn joints(
     schema: &'static str,
     field: &'static str,
     values: &[f64],
-) -> Result<[f64; N], RecordError> {
-    values.try_into().map_err(|_| RecordError::Shape {
-        schema,
-        field,
-        len: values.len(),
-        expected: N,
-    })
+    expected: usize,
+) -> Result<[f64; MAX_JOINTS], RecordError> {
+    if values.len() != expected {
+        return Err(RecordError::Shape {
+            schema,
+            field,
+            len: values.len(),
+            expected,
+        });
+    }
+    Ok(padded(values))
+}
+
+/// The joint count of a message whose first joint array is `values`: 1 to [`MAX_JOINTS`], or
+/// [`RecordError::Shape`].
+fn dof_of(schema: &'static str, field: &'static str, values: &[f64]) -> Result<u32, RecordError> {
+    if values.is_empty() || values.len() > MAX_JOINTS {
+        return Err(RecordError::Shape {
+            schema,
+            field,
+            len: values.len(),
+            expected: values.len().clamp(1, MAX_JOINTS),
+        });
+    }
+    Ok(values.len() as u32)
 }
 
 /// `v` made a copy of `x`, in the capacity it has (no allocation once it has held as many).
@@ -205,24 +224,26 @@ impl SensorMsg {
         self.seq = s.seq;
         self.sample_time_ns = s.sample_time_ns;
         self.publish_ns = s.publish_ns;
-        put(&mut self.q, &s.q);
-        put(&mut self.dq, &s.dq);
+        put(&mut self.q, used(&s.q, s.dof));
+        put(&mut self.dq, used(&s.dq, s.dof));
         self.active_source = s.active_source;
         self.status = s.status;
     }
 
-    /// The sample as the plant published it (this build's layout version).
+    /// The sample as the plant published it (this build's layout version), its `dof` the
+    /// length of `q`.
     pub fn sample(&self) -> Result<SensorSample, RecordError> {
+        let dof = dof_of(Self::SCHEMA_NAME, "q", &self.q)?;
         Ok(SensorSample {
             layout_version: torqueloop_proto::LAYOUT_VERSION,
             status: self.status,
             seq: self.seq,
             sample_time_ns: self.sample_time_ns,
             publish_ns: self.publish_ns,
-            q: joints::<JOINTS>(Self::SCHEMA_NAME, "q", &self.q)?,
-            dq: joints::<JOINTS>(Self::SCHEMA_NAME, "dq", &self.dq)?,
             active_source: self.active_source,
-            reserved: 0,
+            dof,
+            q: joints(Self::SCHEMA_NAME, "q", &self.q, dof as usize)?,
+            dq: joints(Self::SCHEMA_NAME, "dq", &self.dq, dof as usize)?,
         })
     }
 
@@ -255,7 +276,7 @@ impl CommandMsg {
         self.variant = c.variant;
         put_str(&mut self.variant_name, variant_name(c.variant));
         self.flags = c.flags;
-        put(&mut self.u, &c.u);
+        put(&mut self.u, used(&c.u, c.dof));
         self.receive_ns = c.receive_ns;
         self.send_ns = c.send_ns;
     }
@@ -277,9 +298,9 @@ impl StatusMsg {
         put_str(&mut self.variant_name, variant_name(s.variant));
         self.source_id = s.source_id;
         self.compute_ns = s.compute_ns;
-        put(&mut self.error, &s.error);
-        put(&mut self.u, &s.u);
-        put(&mut self.theta_hat, &s.theta_hat);
+        put(&mut self.error, used(&s.error, s.dof));
+        put(&mut self.u, used(&s.u, s.dof));
+        put(&mut self.theta_hat, used(&s.theta_hat, s.params));
         self.gap = s.gap;
     }
 }
@@ -293,20 +314,28 @@ pub struct StatusStep {
     pub variant: u32,
     /// The controller's source id.
     pub source_id: u32,
+    /// The arm's joints (the entries of `u`).
+    pub dof: u32,
     /// The commanded torque (N m).
-    pub u: [f64; JOINTS],
+    pub u: [f64; MAX_JOINTS],
     /// Seqs since the controller's previous step (0 on its first).
     pub gap: u32,
 }
 
 impl StatusStep {
-    /// The step of status `s`, or [`RecordError::Shape`] when its `u` is not the arm's length.
+    /// The step of status `s`, or [`RecordError::Shape`] when its `u` has no joints, more than
+    /// [`MAX_JOINTS`], or another number than its `error`.
     pub fn of(s: &StatusMsg) -> Result<Self, RecordError> {
+        let dof = dof_of(StatusMsg::SCHEMA_NAME, "u", &s.u)?;
+        if !s.error.is_empty() {
+            joints(StatusMsg::SCHEMA_NAME, "error", &s.error, dof as usize)?;
+        }
         Ok(Self {
             seq: s.seq,
             variant: s.variant,
             source_id: s.source_id,
-            u: joints::<JOINTS>(StatusMsg::SCHEMA_NAME, "u", &s.u)?,
+            dof,
+            u: joints(StatusMsg::SCHEMA_NAME, "u", &s.u, dof as usize)?,
             gap: s.gap,
         })
     }
@@ -370,10 +399,10 @@ impl CycleMsg {
         self.rejected_count = r.rejected_count;
         self.saturated = r.saturated;
         self.standby_commands = r.standby_commands;
-        put(&mut self.error, &r.error);
-        put(&mut self.u, &r.u);
-        put(&mut self.tau, &r.tau);
-        put(&mut self.theta_hat, &r.theta_hat);
+        put(&mut self.error, used(&r.error, r.dof));
+        put(&mut self.u, used(&r.u, r.dof));
+        put(&mut self.tau, used(&r.tau, r.dof));
+        put(&mut self.theta_hat, used(&r.theta_hat, r.params));
         self.latency_ns = Some(StageLatencies::of(r, previous));
     }
 
@@ -424,7 +453,7 @@ impl From<&SwapNotice> for EventMsg {
             variant_name: variant_name(n.variant).to_owned(),
             from_source: n.from_source,
             to_source: n.to_source,
-            bump: n.bump.to_vec(),
+            bump: used(&n.bump, n.dof).to_vec(),
             blend_cycles: n.blend_cycles,
             message: torqueloop_proto::get_text(&n.message, n.message_len),
         }
@@ -507,16 +536,38 @@ mod tests {
     #[test]
     fn a_sample_with_the_wrong_number_of_joints_is_refused_naming_the_field() {
         let m = SensorMsg {
-            q: vec![0.0; JOINTS + 1],
-            dq: vec![0.0; JOINTS],
+            q: vec![0.0; 3],
+            dq: vec![0.0; 2],
             ..SensorMsg::default()
         };
         let e = m.sample().unwrap_err().to_string();
         assert!(
             e.contains("torqueloop.SensorMsg")
-                && e.contains("q has 3 elements")
-                && e.contains("expects 2"),
+                && e.contains("dq has 2 elements")
+                && e.contains("where 3 are expected"),
             "{e}"
         );
+        let wide = SensorMsg {
+            q: vec![0.0; MAX_JOINTS + 1],
+            dq: vec![0.0; MAX_JOINTS + 1],
+            ..SensorMsg::default()
+        };
+        let e = wide.sample().unwrap_err().to_string();
+        assert!(e.contains("q has 9 elements"), "{e}");
+    }
+
+    #[test]
+    fn a_six_joint_sample_reads_back_with_its_dof_and_only_its_joints_are_recorded() {
+        let s = SensorSample {
+            seq: 4,
+            dof: 6,
+            q: padded(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0]),
+            dq: padded(&[-1.0; 6]),
+            ..SensorSample::default()
+        };
+        let m = SensorMsg::new(&s);
+        assert_eq!(m.q.len(), 6, "the entries beyond dof are not recorded");
+        let back = SensorMsg::decode_sample(&m.encode_to_vec()).unwrap();
+        assert_eq!((back.dof, back.q, back.dq), (6, s.q, s.dq));
     }
 }

@@ -30,6 +30,7 @@ fn notice(kind: u32, accepted: bool) -> SwapNotice {
         accepted: u32::from(accepted),
         from_source: 1,
         to_source: 2,
+        dof: 2,
         ..Default::default()
     };
     n.message_len = put_text(&mut n.message[..NOTICE_MESSAGE], "refused: (11) fails");
@@ -140,8 +141,10 @@ fn every_message_type_round_trips_bit_exact() {
     let s2: SensorMsg = all[0].decode().unwrap();
     assert_eq!(s2, s);
     let sample = SensorMsg::decode_sample(&all[0].payload).unwrap();
-    assert_eq!(bits(&sample.q), bits(&s.q));
-    assert_eq!(bits(&sample.dq), bits(&s.dq));
+    assert_eq!(sample.dof, 2);
+    assert_eq!(bits(&sample.q[..2]), bits(&s.q));
+    assert_eq!(bits(&sample.dq[..2]), bits(&s.dq));
+    assert!(sample.q[2..].iter().all(|x| *x == 0.0), "zero beyond dof");
     assert_eq!(sample.seq, 7);
     assert_eq!(bits(&s2.q), bits(&s.q));
     assert_eq!(bits(&s2.dq), bits(&s.dq));

@@ -106,8 +106,8 @@ impl ReplayWriter {
     pub fn step(
         &mut self,
         seq: u64,
-        u: [f64; 2],
-        recorded: Option<[f64; 2]>,
+        u: &[f64],
+        recorded: Option<&[f64]>,
     ) -> Result<(), ReplayError> {
         let msg = ReplayMsg {
             seq,

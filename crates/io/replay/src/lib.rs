@@ -28,7 +28,7 @@ use std::path::{Path, PathBuf};
 use torqueloop_config::{Config, VariantId};
 use torqueloop_cycle::driver::{ControllerDriver, PlantEnd};
 use torqueloop_cycle::{recorded_swaps, ControllerCycle, FedController, RecordedSwap, Simulation};
-use torqueloop_proto::{SensorSample, LAYOUT_VERSION};
+use torqueloop_proto::{used, SensorSample, TorqueCommand, LAYOUT_VERSION};
 use torqueloop_record::{EventMsg, SensorMsg, StatusMsg, StatusStep};
 
 mod io;
@@ -121,29 +121,41 @@ pub struct Differences {
     /// Of those, bit-identical on both joints.
     pub identical: u64,
     /// max |Δu| per joint (N·m).
-    pub max_abs_du: [f64; 2],
+    pub max_abs_du: Vec<f64>,
     /// rms |Δu| per joint (N·m).
-    pub rms_du: [f64; 2],
+    pub rms_du: Vec<f64>,
     /// The first seq whose command differs in any bit.
     pub first_divergent_seq: Option<u64>,
     #[serde(skip)]
-    sum_sq: [f64; 2],
+    sum_sq: Vec<f64>,
 }
 
 impl Differences {
-    fn add(&mut self, seq: u64, replayed: &[f64; 2], recorded: &[f64; 2]) {
+    /// One command compared: `replayed` and `recorded` are its joints (the arm's `dof`).
+    fn add(&mut self, seq: u64, replayed: &[f64], recorded: &[f64]) {
+        if self.compared == 0 {
+            let n = replayed.len().max(recorded.len());
+            self.max_abs_du = vec![0.0; n];
+            self.rms_du = vec![0.0; n];
+            self.sum_sq = vec![0.0; n];
+        }
         self.compared += 1;
+        // A command of another length than the first is a difference on every joint.
+        let same_shape = replayed.len() == recorded.len() && replayed.len() == self.sum_sq.len();
         let same = replayed
             .iter()
             .zip(recorded)
             .all(|(a, b)| a.to_bits() == b.to_bits());
-        if same {
+        if same && same_shape {
             self.identical += 1;
         } else if self.first_divergent_seq.is_none() {
             self.first_divergent_seq = Some(seq);
         }
-        for j in 0..2 {
-            let d = (replayed[j] - recorded[j]).abs();
+        for j in 0..self.sum_sq.len() {
+            let d = match (replayed.get(j), recorded.get(j)) {
+                (Some(a), Some(b)) => (a - b).abs(),
+                _ => f64::INFINITY,
+            };
             // NaN in either is a difference as large as it gets.
             let d = if d.is_nan() { f64::INFINITY } else { d };
             self.max_abs_du[j] = self.max_abs_du[j].max(d);
@@ -152,7 +164,7 @@ impl Differences {
     }
 
     fn close(&mut self) {
-        for j in 0..2 {
+        for j in 0..self.sum_sq.len() {
             self.rms_du[j] = if self.compared == 0 {
                 0.0
             } else {
@@ -220,7 +232,7 @@ pub struct Replayer {
     /// Closed loop: the plant and the law re-simulated by the loop drivers in one thread, and
     /// the last command simulated.
     plant: Option<Simulation>,
-    closed_loop_u: Option<(u64, [f64; 2])>,
+    closed_loop_u: Option<(u64, TorqueCommand)>,
     /// Closed loop: the seq the re-simulated law left without a valid command, if it did.
     closed_loop_ended: Option<u64>,
     samples: VecDeque<SensorSample>,
@@ -381,7 +393,6 @@ impl Replayer {
         }
         self.samples.push_back(SensorSample {
             layout_version: LAYOUT_VERSION,
-            reserved: 0,
             ..s
         });
         self.drain()
@@ -423,9 +434,10 @@ impl Replayer {
         if self.plant.is_some() {
             self.closed_loop_to(s.seq);
             let replayed = self.closed_loop_u.take();
-            if let Some((seq, u)) = replayed.filter(|(seq, _)| *seq == s.seq) {
-                self.report.differences.add(seq, &u, &s.u);
-                self.written(seq, u, Some(s.u))?;
+            if let Some((seq, cmd)) = replayed.filter(|(seq, _)| *seq == s.seq) {
+                let (u, recorded) = (used(&cmd.u, cmd.dof), used(&s.u, s.dof));
+                self.report.differences.add(seq, u, recorded);
+                self.written(seq, u, Some(recorded))?;
             } else {
                 self.report.missing_samples += 1;
             }
@@ -447,8 +459,8 @@ impl Replayer {
     fn written(
         &mut self,
         seq: u64,
-        u: [f64; 2],
-        recorded: Option<[f64; 2]>,
+        u: &[f64],
+        recorded: Option<&[f64]>,
     ) -> Result<(), ReplayError> {
         match &mut self.writer {
             Some(w) => w.step(seq, u, recorded),
@@ -503,7 +515,7 @@ impl Replayer {
         match self.samples.front() {
             Some(x) if x.seq == s.seq => {
                 let sample = self.samples.pop_front().expect("front");
-                self.step(&sample, Some(&s.u))
+                self.step(&sample, Some(used(&s.u, s.dof)))
             }
             _ => {
                 self.report.missing_samples += 1;
@@ -512,11 +524,7 @@ impl Replayer {
         }
     }
 
-    fn step(
-        &mut self,
-        sample: &SensorSample,
-        recorded: Option<&[f64; 2]>,
-    ) -> Result<(), ReplayError> {
+    fn step(&mut self, sample: &SensorSample, recorded: Option<&[f64]>) -> Result<(), ReplayError> {
         self.started = true;
         let (sent, swaps) = self.law.serve(sample);
         self.report.swaps += swaps.iter().filter(|e| e.refused.is_none()).count();
@@ -526,10 +534,11 @@ impl Replayer {
             return Ok(());
         };
         self.report.steps += 1;
+        let u = used(&cmd.u, cmd.dof);
         if let Some(r) = recorded {
-            self.report.differences.add(sample.seq, &cmd.u, r);
+            self.report.differences.add(sample.seq, u, r);
         }
-        self.written(sample.seq, cmd.u, recorded.copied())
+        self.written(sample.seq, u, recorded)
     }
 
     /// Closed loop: simulates plant and law up to and including `seq`.
@@ -541,7 +550,7 @@ impl Replayer {
         let end = sim.run_to(seq.saturating_add(1), |outcome| {
             *steps += 1;
             // The law's valid command of the cycle (the one the plant applied).
-            *last_u = outcome.commands[0].map(|c| (outcome.record.seq, c.u));
+            *last_u = outcome.commands[0].map(|c| (outcome.record.seq, c));
         });
         if let PlantEnd::NoCommand { seq } = end {
             // The re-simulated law sent no valid command: the closed loop ends there, as a
@@ -598,7 +607,8 @@ mod tests {
             seq,
             variant: 2,
             source_id: 1,
-            u: [0.0; 2],
+            dof: 2,
+            u: [0.0; torqueloop_proto::MAX_JOINTS],
             gap: 1,
         }
     }

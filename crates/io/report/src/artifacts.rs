@@ -18,7 +18,17 @@ use std::io::{Read, Seek, SeekFrom, Write};
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
 use torqueloop_cycle::{CycleSample, Metrics};
-use torqueloop_proto::{CycleRecord, JOINTS, PARAMS};
+use torqueloop_proto::{padded, CycleRecord};
+
+/// The joints of the rows of cycles.csv: the loop's arm (the paper's) has two.
+const JOINTS: usize = 2;
+
+/// The first [`JOINTS`] entries of a wire vector.
+fn joints(v: &[f64]) -> [f64; JOINTS] {
+    let mut a = [0.0; JOINTS];
+    a.copy_from_slice(&v[..JOINTS]);
+    a
+}
 
 /// The plant's closed-loop samples.
 pub const TRAJECTORY_CSV: &str = "trajectory.csv";
@@ -98,10 +108,10 @@ impl From<&CycleRecord> for CycleRow {
             saturated: r.saturated,
             active_source: r.active_source,
             variant: r.variant,
-            q: r.q,
-            e: r.error,
-            u: r.u,
-            tau: r.tau,
+            q: joints(&r.q),
+            e: joints(&r.error),
+            u: joints(&r.u),
+            tau: joints(&r.tau),
             standby_commands: r.standby_commands,
         }
     }
@@ -125,11 +135,13 @@ impl From<CycleRow> for CycleRecord {
             rejected_count: r.rejected_count,
             saturated: r.saturated,
             standby_commands: r.standby_commands,
-            q: r.q,
-            error: r.e,
-            u: r.u,
-            tau: r.tau,
-            theta_hat: [0.0; PARAMS],
+            dof: JOINTS as u32,
+            params: 0,
+            q: padded(&r.q),
+            error: padded(&r.e),
+            u: padded(&r.u),
+            tau: padded(&r.tau),
+            theta_hat: [0.0; torqueloop_proto::MAX_PARAMS],
         }
     }
 }
@@ -943,10 +955,11 @@ mod tests {
         let cycles = d.join(CYCLES_CSV);
         let record = CycleRecord {
             seq: 3,
-            q: [0.1, 0.2],
-            error: [-1.0, 1.0],
-            u: [5.0, -5.0],
-            tau: [4.0, -4.0],
+            dof: 2,
+            q: padded(&[0.1, 0.2]),
+            error: padded(&[-1.0, 1.0]),
+            u: padded(&[5.0, -5.0]),
+            tau: padded(&[4.0, -4.0]),
             standby_commands: 1,
             ..CycleRecord::default()
         };

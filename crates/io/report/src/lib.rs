@@ -617,7 +617,8 @@ mod file_tests {
                 seq: k,
                 flags: cycle_flags::APPLIED,
                 actual_tick_ns: k * 7,
-                error: [k as f64 * 0.1, -1.0 / 3.0],
+                dof: 2,
+                error: torqueloop_proto::padded(&[k as f64 * 0.1, -1.0 / 3.0]),
                 ..Default::default()
             })
             .collect();

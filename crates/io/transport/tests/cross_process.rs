@@ -29,7 +29,8 @@ fn child(instance: &str) {
                 layout_version: LAYOUT_VERSION,
                 source_id: SOURCE,
                 seq: s.seq,
-                u: [s.q[0] * 2.0, 0.0],
+                dof: s.dof,
+                u: torqueloop_proto::padded(&[s.q[0] * 2.0, 0.0]),
                 send_ns: torqueloop_rt::monotonic_ns(),
                 ..Default::default()
             });
@@ -86,7 +87,8 @@ fn blackboard_round_trip_between_processes() {
             layout_version: LAYOUT_VERSION,
             seq,
             publish_ns: torqueloop_rt::monotonic_ns(),
-            q: [seq as f64, 0.0],
+            dof: 2,
+            q: torqueloop_proto::padded(&[seq as f64, 0.0]),
             ..Default::default()
         });
         let mut got = None;

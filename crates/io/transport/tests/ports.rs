@@ -24,7 +24,8 @@ fn sample(seq: u64) -> SensorSample {
         layout_version: LAYOUT_VERSION,
         seq,
         publish_ns: 1_000 + seq,
-        q: [seq as f64, -(seq as f64)],
+        dof: 2,
+        q: torqueloop_proto::padded(&[seq as f64, -(seq as f64)]),
         ..Default::default()
     }
 }
@@ -34,7 +35,8 @@ fn command(source: u32, seq: u64) -> TorqueCommand {
         layout_version: LAYOUT_VERSION,
         source_id: source,
         seq,
-        u: [seq as f64 * 0.5, 1.0],
+        dof: 2,
+        u: torqueloop_proto::padded(&[seq as f64 * 0.5, 1.0]),
         send_ns: 5_000 + seq,
         ..Default::default()
     }

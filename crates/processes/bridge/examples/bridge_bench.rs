@@ -389,7 +389,8 @@ fn fake_plant(instance: String, stop: Arc<AtomicBool>, sent: Arc<AtomicU64>) {
             command_arrival_ns: ns + 40_000,
             active_source: 1,
             variant: 1,
-            error: [1e-3, 2e-3],
+            dof: 2,
+            error: torqueloop_proto::padded(&[1e-3, 2e-3]),
             ..Default::default()
         };
         if ipc::publish(&publisher, r) {

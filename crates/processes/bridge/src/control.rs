@@ -74,8 +74,8 @@ pub struct Answered {
     pub effective_seq: u64,
     /// Server-side latency (ns).
     pub latency_ns: u64,
-    /// |Δu| per joint (`null`: unknown).
-    pub bump: [Option<f64>; 2],
+    /// |Δu| per joint of the arm (`null`: unknown).
+    pub bump: Vec<Option<f64>>,
     /// The refusal, or the warnings.
     pub message: String,
     /// Handover: the source that was active.
@@ -86,12 +86,22 @@ pub struct Answered {
     pub to_source: u32,
 }
 
-fn bump_out(b: [f64; 2]) -> [Option<f64>; 2] {
-    b.map(|x| x.is_finite().then_some(x))
+/// The first `dof` entries of a wire bump, a non-finite one as `null`.
+fn bump_out(b: &[f64], dof: u32) -> Vec<Option<f64>> {
+    torqueloop_proto::used(b, dof)
+        .iter()
+        .map(|x| x.is_finite().then_some(*x))
+        .collect()
 }
 
-fn bump_in(b: [Option<f64>; 2]) -> [f64; 2] {
-    b.map(|x| x.unwrap_or(f64::NAN))
+/// A bump back on the wire: its joint count and its entries (`null` as NaN).
+fn bump_in(b: &[Option<f64>]) -> (u32, [f64; torqueloop_proto::MAX_JOINTS]) {
+    let mut wire = [f64::NAN; torqueloop_proto::MAX_JOINTS];
+    let n = b.len().min(wire.len());
+    for (w, x) in wire.iter_mut().zip(&b[..n]) {
+        *w = x.unwrap_or(f64::NAN);
+    }
+    (n as u32, wire)
 }
 
 impl Answered {
@@ -102,7 +112,7 @@ impl Answered {
             requested_seq: r.requested_seq,
             effective_seq: r.effective_seq,
             latency_ns: r.latency_ns,
-            bump: bump_out(r.bump),
+            bump: bump_out(&r.bump, r.dof),
             message: get_text(&r.message, r.message_len),
             from_source: 0,
             to_source: 0,
@@ -116,7 +126,7 @@ impl Answered {
             requested_seq: r.requested_seq,
             effective_seq: r.effective_seq,
             latency_ns: r.latency_ns,
-            bump: bump_out(r.bump),
+            bump: bump_out(&r.bump, r.dof),
             message: get_text(&r.message, r.message_len),
             from_source: r.from_source,
             to_source: r.to_source,
@@ -131,7 +141,8 @@ impl Answered {
             requested_seq: self.requested_seq,
             effective_seq: self.effective_seq,
             latency_ns: self.latency_ns,
-            bump: bump_in(self.bump),
+            dof: bump_in(&self.bump).0,
+            bump: bump_in(&self.bump).1,
             ..Default::default()
         };
         r.message_len = put_text(&mut r.message, &self.message);
@@ -148,7 +159,8 @@ impl Answered {
             from_source: self.from_source,
             to_source: self.to_source,
             latency_ns: self.latency_ns,
-            bump: bump_in(self.bump),
+            dof: bump_in(&self.bump).0,
+            bump: bump_in(&self.bump).1,
             ..Default::default()
         };
         r.message_len = put_text(&mut r.message, &self.message);
@@ -417,7 +429,8 @@ mod tests {
             requested_seq: 5,
             effective_seq: 6,
             latency_ns: 1234,
-            bump: [0.5, f64::NAN],
+            dof: 2,
+            bump: torqueloop_proto::padded(&[0.5, f64::NAN]),
             ..Default::default()
         };
         r.message_len = put_text(&mut r.message, "(11) warns");
@@ -428,6 +441,7 @@ mod tests {
         assert_eq!(r2.accepted, 1);
         assert_eq!(r2.bump[0], 0.5);
         assert!(r2.bump[1].is_nan());
+        assert_eq!(r2.dof, 2, "the joint count crosses too");
         assert_eq!(get_text(&r2.message, r2.message_len), "(11) warns");
         let local = torqueloop_proto::request::switch_answer("spd", "t", &r);
         let remote = torqueloop_proto::request::switch_answer("spd", "t", &r2);

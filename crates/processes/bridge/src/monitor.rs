@@ -11,7 +11,7 @@ use hdrhistogram::Histogram;
 use serde_json::{json, Value};
 use torqueloop_control::Variant;
 use torqueloop_proto::{
-    cycle_flags, get_text, ControllerStatus, CycleRecord, NoticeKind, SwapNotice,
+    cycle_flags, get_text, norm, used, ControllerStatus, CycleRecord, NoticeKind, SwapNotice,
 };
 use torqueloop_report::{histogram, record, LoopCounts, Percentiles, Stage};
 
@@ -57,11 +57,11 @@ pub fn cycle_json(r: &CycleRecord) -> Value {
         "rejected_count": r.rejected_count,
         "saturated": r.saturated,
         "standby_commands": r.standby_commands,
-        "q": nums(&r.q),
-        "error": nums(&r.error),
-        "u": nums(&r.u),
-        "tau": nums(&r.tau),
-        "theta_hat": nums(&r.theta_hat),
+        "q": nums(used(&r.q, r.dof)),
+        "error": nums(used(&r.error, r.dof)),
+        "u": nums(used(&r.u, r.dof)),
+        "tau": nums(used(&r.tau, r.dof)),
+        "theta_hat": nums(used(&r.theta_hat, r.params)),
     })
 }
 
@@ -72,9 +72,9 @@ pub fn status_json(s: &ControllerStatus) -> Value {
         "seq": s.seq,
         "variant": variant_name(s.variant),
         "compute_ns": s.compute_ns,
-        "error": nums(&s.error),
-        "u": nums(&s.u),
-        "theta_hat": nums(&s.theta_hat),
+        "error": nums(used(&s.error, s.dof)),
+        "u": nums(used(&s.u, s.dof)),
+        "theta_hat": nums(used(&s.theta_hat, s.params)),
     })
 }
 
@@ -93,7 +93,7 @@ pub fn notice_json(n: &SwapNotice, past: bool) -> Value {
         "variant": variant_name(n.variant),
         "from_source": n.from_source,
         "to_source": n.to_source,
-        "bump": nums(&n.bump),
+        "bump": nums(used(&n.bump, n.dof)),
         "message": get_text(&n.message, n.message_len),
         "past": past,
     })
@@ -174,7 +174,7 @@ impl Summary {
         if r.flags & cycle_flags::APPLIED != 0 {
             self.variant = r.variant;
         }
-        self.error = r.error[0].hypot(r.error[1]);
+        self.error = norm(used(&r.error, r.dof));
         self.seq = r.seq;
         self.active_source = r.active_source;
         self.lockstep = r.flags & cycle_flags::LOCKSTEP != 0;
@@ -258,7 +258,8 @@ mod tests {
             command_arrival_ns: ideal + 40_000,
             variant: u32::from(Variant::Spdhc.wire_id()),
             active_source: 1,
-            error: [0.003, 0.004],
+            dof: 2,
+            error: torqueloop_proto::padded(&[0.003, 0.004]),
             ..Default::default()
         }
     }
@@ -301,6 +302,7 @@ mod tests {
         let n = SwapNotice {
             kind: notice_kind::HANDOVER,
             accepted: 0,
+            dof: 2,
             ..Default::default()
         };
         let j = notice_json(&n, true);

@@ -96,7 +96,8 @@ fn notice(e: &SwapEvent, source: u32, latency_ns: u64, overrides: &str) -> SwapN
         accepted: 1,
         from_source: source,
         to_source: source,
-        bump: e.bump,
+        dof: e.bump.len() as u32,
+        bump: torqueloop_proto::padded(&e.bump),
         blend_cycles: e.blend_cycles,
         ..Default::default()
     };
@@ -133,7 +134,8 @@ fn respond(
     if let Some(e) = event {
         r.requested_seq = e.requested_seq;
         r.effective_seq = e.effective_seq;
-        r.bump = e.bump;
+        r.dof = e.bump.len() as u32;
+        r.bump = torqueloop_proto::padded(&e.bump);
     }
     r.message_len = put_text(&mut r.message, message);
     r

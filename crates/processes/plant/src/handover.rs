@@ -96,6 +96,16 @@ pub fn unauthorised(req: &HandoverRequest, authority: &Authority) -> Option<Stri
 }
 
 /// The notice of `e` (`latency_ns` from the request, 0 for a fallback).
+/// A handover's bump as the wire carries it: the arm's joints, NaN on each where the old
+/// source had not answered that seq.
+fn wire_bump<const N: usize>(bump: Option<[f64; N]>) -> (u32, [f64; torqueloop_proto::MAX_JOINTS]) {
+    let mut wire = [f64::NAN; torqueloop_proto::MAX_JOINTS];
+    if let Some(b) = bump {
+        wire[..N].copy_from_slice(&b);
+    }
+    (N as u32, wire)
+}
+
 fn notice(e: &HandoverEvent, latency_ns: u64) -> SwapNotice {
     let mut n = SwapNotice {
         kind: e.kind.to_wire(),
@@ -105,7 +115,8 @@ fn notice(e: &HandoverEvent, latency_ns: u64) -> SwapNotice {
         accepted: u32::from(e.refused.is_none()),
         from_source: e.from_source,
         to_source: e.to_source,
-        bump: e.bump.unwrap_or([f64::NAN; 2]),
+        dof: wire_bump(e.bump).0,
+        bump: wire_bump(e.bump).1,
         ..Default::default()
     };
     n.message_len = put_text(
@@ -266,7 +277,8 @@ impl Worker {
                         effective_seq: e.effective_seq.unwrap_or(u64::MAX),
                         from_source: e.from_source,
                         to_source: e.to_source,
-                        bump: e.bump.unwrap_or([f64::NAN; 2]),
+                        dof: wire_bump(e.bump).0,
+                        bump: wire_bump(e.bump).1,
                         ..Default::default()
                     };
                     r.message_len = put_text(

@@ -832,10 +832,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("torqueloop-rec-cmds-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("run.mcap");
-        let command = |source_id, u| TorqueCommand {
+        let command = |source_id, u: [f64; 2]| TorqueCommand {
             source_id,
             seq: 7,
-            u,
+            dof: 2,
+            u: torqueloop_proto::padded(&u),
             ..Default::default()
         };
         // The active source's command applied, a standby's collected beside it.
@@ -844,8 +845,10 @@ mod tests {
             applied_source: Some(1),
             ..row(7, cycle_flags::APPLIED)
         };
-        cycle.record.u = [1.0, 2.0];
-        cycle.record.theta_hat = [0.5; 7];
+        cycle.record.dof = 2;
+        cycle.record.params = 7;
+        cycle.record.u = torqueloop_proto::padded(&[1.0, 2.0]);
+        cycle.record.theta_hat = torqueloop_proto::padded(&[0.5; 7]);
         let mut rec = Recording::create(&path, &cfg(), true).unwrap();
         rec.cycle(&cycle, true).unwrap();
         // The same cycle, its law without statuses: the cycle keeps θ̂.

@@ -43,8 +43,10 @@ pub fn notice_line(n: &SwapNotice, period_s: f64) -> String {
     };
     let variant =
         Variant::wire_name(n.variant).map_or_else(|| format!("#{}", n.variant), str::to_owned);
-    let bump = if n.bump.iter().all(|b| b.is_finite()) {
-        format!("bump |Δu| = ({:.3e}, {:.3e}) N·m", n.bump[0], n.bump[1])
+    let bump = torqueloop_proto::used(&n.bump, n.dof);
+    let bump = if !bump.is_empty() && bump.iter().all(|b| b.is_finite()) {
+        let each: Vec<String> = bump.iter().map(|b| format!("{b:.3e}")).collect();
+        format!("bump |Δu| = ({}) N·m", each.join(", "))
     } else {
         "bump unknown (the old source had not answered)".to_owned()
     };
@@ -497,7 +499,7 @@ pub fn run(
             if r.flags & cycle_flags::APPLIED != 0 {
                 variant = r.variant;
             }
-            last_error = r.error[0].hypot(r.error[1]);
+            last_error = torqueloop_proto::norm(torqueloop_proto::used(&r.error, r.dof));
             previous = Some(r);
             if let Some(f) = &mut files {
                 // The row goes to the file's buffer (the disk path, counted apart).
@@ -642,7 +644,8 @@ mod tests {
             variant: u32::from(Variant::Spdhc.wire_id()),
             from_source: 1,
             to_source: 2,
-            bump: [0.25, 0.0],
+            dof: 2,
+            bump: torqueloop_proto::padded(&[0.25, 0.0]),
             ..Default::default()
         };
         n.message_len = put_text(&mut n.message, message);
@@ -669,7 +672,7 @@ mod tests {
             "swap: source 2 to spdhc refused at seq 100: (25) MP1 + MD1 < T1 − BΘa_D1 fails"
         );
         let mut handover = notice(notice_kind::HANDOVER, true, "");
-        handover.bump = [f64::NAN; 2];
+        handover.bump = [f64::NAN; torqueloop_proto::MAX_JOINTS];
         let line = notice_line(&handover, 0.0025);
         assert!(line.starts_with("handover: source 1 → 2, requested at seq 100, effective at seq 102, latency 2 cycles"), "{line}");
         assert!(

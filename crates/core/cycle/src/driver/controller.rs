@@ -148,7 +148,9 @@ impl ControllerDriver {
         // Step 1: a sample of another layout, or a repeat, is not answered.
         let missed_sample = match self.cycle.admit(sample) {
             Admission::Answer { missed } => missed,
-            Admission::WrongLayout | Admission::Repeat => return Served::Skipped,
+            Admission::WrongLayout | Admission::WrongArm | Admission::Repeat => {
+                return Served::Skipped
+            }
         };
         let active = sample.active_source;
         links.active_source(active);
@@ -203,6 +205,8 @@ impl ControllerDriver {
                 previous = incumbent.of(active, want);
             }
         }
+        // An estimate of another shape (a law for another arm) is no estimate to take.
+        let previous = previous.filter(|st| self.cycle.takes_estimate_of(st));
         let followed = self.follow.on_sample(previous.as_ref());
         if let Some(theta_hat) = followed.adopt {
             self.cycle.adopt_estimate(&theta_hat);

@@ -134,7 +134,7 @@ impl PlantDriver {
     }
 
     /// The torque the drives end at: zero, whatever happened.
-    pub fn stop_torque(&self) -> [f64; 2] {
+    pub fn stop_torque(&self) -> [f64; torqueloop_wire::MAX_JOINTS] {
         self.cycle.stop_torque()
     }
 
@@ -192,7 +192,7 @@ impl PlantDriver {
                 links.handover_event(refusal);
             }
             // Step 2: the commands for seq k, until the deadline.
-            let mut collected = Collection::new(seq, self.sources.wanted(seq));
+            let mut collected = Collection::new(seq, self.sources.wanted(seq), self.cycle.dof());
             let mut last_sent_ns = publish_ns;
             loop {
                 commands.drain_where(

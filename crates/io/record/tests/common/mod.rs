@@ -51,10 +51,10 @@ pub fn sample(seq: u64) -> SensorSample {
         seq,
         sample_time_ns: seq * PERIOD_NS,
         publish_ns: 1_000_000_000 + seq * PERIOD_NS + 1234,
-        q: [x.sin(), (0.5 * x).cos()],
-        dq: [x.cos(), -0.5 * (0.5 * x).sin()],
+        q: torqueloop_proto::padded(&[x.sin(), (0.5 * x).cos()]),
+        dq: torqueloop_proto::padded(&[x.cos(), -0.5 * (0.5 * x).sin()]),
         active_source: 1,
-        ..Default::default()
+        dof: 2,
     }
 }
 
@@ -66,8 +66,10 @@ pub fn command(seq: u64, source_id: u32) -> TorqueCommand {
         seq,
         variant: 1,
         flags: 0,
-        u: [10.0 * x.sin(), -3.0 * x.cos()],
-        theta_hat: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, x],
+        dof: 2,
+        params: 7,
+        u: torqueloop_proto::padded(&[10.0 * x.sin(), -3.0 * x.cos()]),
+        theta_hat: torqueloop_proto::padded(&[0.1, 0.2, 0.3, 0.4, 0.5, 0.6, x]),
         receive_ns: 1_000_000_000 + seq * PERIOD_NS + 5000,
         send_ns: 1_000_000_000 + seq * PERIOD_NS + 9000,
     }
@@ -82,9 +84,11 @@ pub fn status(seq: u64, source_id: u32) -> ControllerStatus {
         source_id,
         gap: 1,
         compute_ns: 4000 + seq % 17,
-        error: [1e-3 * x.sin(), 1e-3 * x.cos()],
-        u: [10.0 * x.sin(), -3.0 * x.cos()],
-        theta_hat: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, x],
+        dof: 2,
+        params: 7,
+        error: torqueloop_proto::padded(&[1e-3 * x.sin(), 1e-3 * x.cos()]),
+        u: torqueloop_proto::padded(&[10.0 * x.sin(), -3.0 * x.cos()]),
+        theta_hat: torqueloop_proto::padded(&[0.1, 0.2, 0.3, 0.4, 0.5, 0.6, x]),
     }
 }
 
@@ -107,11 +111,13 @@ pub fn cycle(seq: u64) -> CycleRecord {
         rejected_count: 0,
         saturated: 0,
         standby_commands: 0,
-        q: [x.sin(), (0.5 * x).cos()],
-        error: [1e-3 * x.sin(), 1e-3 * x.cos()],
-        u: [10.0 * x.sin(), -3.0 * x.cos()],
-        tau: [10.0 * x.sin(), -3.0 * x.cos()],
-        theta_hat: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, x],
+        dof: 2,
+        params: 7,
+        q: torqueloop_proto::padded(&[x.sin(), (0.5 * x).cos()]),
+        error: torqueloop_proto::padded(&[1e-3 * x.sin(), 1e-3 * x.cos()]),
+        u: torqueloop_proto::padded(&[10.0 * x.sin(), -3.0 * x.cos()]),
+        tau: torqueloop_proto::padded(&[10.0 * x.sin(), -3.0 * x.cos()]),
+        theta_hat: torqueloop_proto::padded(&[0.1, 0.2, 0.3, 0.4, 0.5, 0.6, x]),
     }
 }
 

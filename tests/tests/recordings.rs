@@ -208,9 +208,21 @@ fn a_lockstep_recording_opens_in_pypi_mcap_with_a_message_per_cycle_and_replays_
         "{}",
         s["metadata"]
     );
+    // The arm it is of, for a reader that plots per joint: the paper's.
+    assert_eq!(s["metadata"]["arm"]["dof"], "2", "{}", s["metadata"]);
+    assert_eq!(s["metadata"]["arm"]["joints"], "q1,q2");
+    assert_eq!(s["metadata"]["arm"]["params"], "7");
     let plant = read_json_file(&dir.join("plant.json"));
     assert!(plant["recording_bytes"].as_u64().unwrap() > 0, "{plant}");
     layout_paths_resolve(&s);
+    // The run's own layout lies beside its recording: the paper's arm's, the shipped one.
+    assert_eq!(
+        std::fs::read_to_string(dir.join("foxglove-layout.json")).unwrap(),
+        std::fs::read_to_string(
+            torqueloop_system_tests::workspace_root().join("docs/foxglove-layout.json")
+        )
+        .unwrap()
+    );
 
     // The recorded law on the recorded samples: every command, bit for bit.
     let (code, r) = replay(&[dir.to_str().unwrap()]);

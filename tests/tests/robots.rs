@@ -340,3 +340,41 @@ fn the_bounds_of_properties_1_to_4_are_never_undercut_by_sampling_any_arm() {
         }
     }
 }
+
+/// `torqueloop layout` draws a recording's Foxglove layout for any arm: a pair of panels per
+/// joint, titled by the URDF's joint names, θ̂ for its 11 N parameters; without a robot it is
+/// the shipped layout of the paper's arm; a robot it cannot read is one line and exit 2.
+#[test]
+fn the_foxglove_layout_has_a_panel_pair_per_joint_named_by_the_urdf() {
+    let ur5 = erd("ur_description/urdf/ur5_robot.urdf");
+    let out = torqueloop_system_tests::run(binary("torqueloop").args(["layout", "--robot", &ur5]));
+    let layout: serde_json::Value = torqueloop_system_tests::json(&out);
+    let config = layout["configById"].as_object().unwrap();
+    for (j, name) in (1..=6).zip([
+        "shoulder_pan_joint",
+        "shoulder_lift_joint",
+        "elbow_joint",
+        "wrist_1_joint",
+        "wrist_2_joint",
+        "wrist_3_joint",
+    ]) {
+        let title = config[&format!("Plot!torque{j}")]["title"]
+            .as_str()
+            .unwrap();
+        assert!(title.contains(name), "{title}");
+        let path = config[&format!("Plot!error{j}")]["paths"][0]["value"]
+            .as_str()
+            .unwrap();
+        assert_eq!(path, format!("/cycle.error[{}]", j - 1));
+    }
+    assert!(!config.contains_key("Plot!error7"));
+    assert_eq!(config["Plot!theta"]["paths"].as_array().unwrap().len(), 66);
+    let paper = torqueloop_system_tests::run(binary("torqueloop").arg("layout"));
+    let shipped = std::fs::read_to_string(
+        torqueloop_system_tests::workspace_root().join("docs/foxglove-layout.json"),
+    )
+    .unwrap();
+    assert_eq!(String::from_utf8_lossy(&paper.stdout), shipped);
+    let missing = refusal(&["layout", "--robot", "/nonexistent/arm.urdf"]);
+    assert!(missing.contains("/nonexistent/arm.urdf"), "{missing}");
+}

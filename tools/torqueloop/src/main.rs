@@ -9,6 +9,7 @@ mod clean_cmd;
 mod client;
 mod docs_cmd;
 mod handover_cmd;
+mod layout_cmd;
 mod model_cmd;
 mod plot;
 mod plot_cmd;
@@ -55,6 +56,9 @@ enum Command {
     /// Gains for an arm from its URDF for which every condition of a variant holds (each with
     /// its margin), or the conditions that cannot be met and what would meet them.
     Tune(tune_cmd::TuneArgs),
+    /// The Foxglove layout for an arm's recordings: a panel per joint (q̄; u beside τ), θ̂ and
+    /// the loop's stages, named by the URDF's joints (default: the paper's arm).
+    Layout(layout_cmd::LayoutArgs),
     /// Feed a recording's samples to a law offline: reproduce its commands bit for bit, or
     /// show what another law would have commanded.
     Replay(replay_cmd::ReplayArgs),
@@ -89,6 +93,7 @@ fn main() -> ExitCode {
         Command::Replay(args) => replay_cmd::run(&args),
         Command::Model(args) => model_cmd::run(&args),
         Command::Tune(args) => tune_cmd::run(&args),
+        Command::Layout(args) => layout_cmd::run(&args),
         Command::Clean(args) => clean_cmd::run(&args),
         Command::Completions(args) => docs_cmd::completions(&args, Cli::command()),
         Command::Man(args) => docs_cmd::man(&args, Cli::command()),

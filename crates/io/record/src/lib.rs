@@ -51,12 +51,14 @@ use std::path::Path;
 
 mod codec;
 mod format;
+pub mod layout;
 pub mod msg;
 mod reader;
 mod scan;
 mod writer;
 
 pub use codec::{Compression, ZSTD_LEVEL};
+pub use layout::{foxglove_layout, foxglove_layout_text, LayoutArm, LayoutError, LAYOUT_FILE};
 pub use msg::{
     command_topic, status_topic, variant_name, CommandMsg, CycleMsg, CycleStages, EventMsg,
     LatencyMsg, Recordable, ReplayMsg, Route, SensorMsg, StageLatencies, StatusMsg, StatusStep,
@@ -76,6 +78,9 @@ pub const CONFIG_TOML_KEY: &str = "toml";
 /// The key, in the [`CONFIG_METADATA`] record, of the run's identity (the writer's pid and its
 /// start time): every part of one recording has the same, so a part of another run is told.
 pub const RUN_KEY: &str = "run";
+/// The metadata name for the arm a recording is of: `dof` (its joints), `joints` (their names,
+/// base to tip, comma-separated) and `params` (the laws' parameter count).
+pub const ARM_METADATA: &str = "arm";
 /// The metadata name for [`build_identity`].
 pub const BUILD_METADATA: &str = "build";
 

@@ -69,6 +69,21 @@ pub struct Recording {
     interval: Vec<hdrhistogram::Histogram<u64>>,
 }
 
+/// Writes the Foxglove layout of `arm` beside the recording `path` (`foxglove-layout.json`),
+/// so that the run's own arm is plotted joint by joint without a layout to look for.
+fn write_layout(path: &Path, arm: &torqueloop_record::LayoutArm) -> Result<(), RecordError> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let file = dir.join(torqueloop_record::LAYOUT_FILE);
+    let text = torqueloop_record::foxglove_layout_text(arm).map_err(|e| RecordError::Io {
+        path: file.display().to_string(),
+        source: std::io::Error::other(e),
+    })?;
+    std::fs::write(&file, text).map_err(|source| RecordError::Io {
+        path: file.display().to_string(),
+        source,
+    })
+}
+
 impl Recording {
     /// Creates the recording at `path` for a run of `cfg`, its metadata written at once.
     pub fn create(path: &Path, cfg: &Config, lockstep: bool) -> Result<Self, RecordError> {
@@ -98,6 +113,22 @@ impl Recording {
         .collect();
         writer.metadata(CONFIG_METADATA, config)?;
         writer.metadata(BUILD_METADATA, build_identity())?;
+        // The loop's arm is the paper's (its joints q1, q2; seven parameters).
+        let arm = torqueloop_record::LayoutArm {
+            source_id: cfg.ipc.active_source,
+            ..torqueloop_record::LayoutArm::paper()
+        };
+        writer.metadata(
+            torqueloop_record::ARM_METADATA,
+            [
+                ("dof".to_owned(), arm.joints.len().to_string()),
+                ("joints".to_owned(), arm.joints.join(",")),
+                ("params".to_owned(), arm.params.to_string()),
+            ]
+            .into_iter()
+            .collect(),
+        )?;
+        write_layout(path, &arm)?;
         let period_s = cfg.r#loop.period_s;
         let base_ns = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)

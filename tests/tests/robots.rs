@@ -10,6 +10,8 @@ use torqueloop_system_tests::{
 /// tree branches or a nearer tip is wanted; with the joint count and tip torqueloop must find.
 const ARMS: &[(&str, usize, &str)] = &[
     ("robots/paper-2dof.urdf", 2, "forearm"),
+    ("robots/ur5/ur5.urdf", 6, "wrist_3_link"),
+    ("robots/so100/so100.urdf", 6, "jaw"),
     ("erd:ur_description/urdf/ur5_robot.urdf", 6, "wrist_3_link"),
     ("erd:ur_description/urdf/ur10_robot.urdf", 6, "wrist_3_link"),
     ("erd:so_arm_description/urdf/so100.urdf", 6, "jaw"),

@@ -39,17 +39,17 @@ fn tune(args: &[&str]) -> (Option<i32>, serde_json::Value, String) {
 /// holds, |u_i| stays below T_i on every cycle, and the RMS error over the last second is under
 /// a tenth of the first second's.
 fn every_variant_tracks(robot: &Path, seconds: &str, extra: &[&str], dof: usize) {
-    let robot = robot.to_str().unwrap();
+    let mut arm = vec!["--robot", robot.to_str().unwrap()];
+    arm.extend(extra);
+    every_variant_tracks_as(&arm, seconds, dof);
+}
+
+/// [`every_variant_tracks`] for the arm that `arm` (the tune command's arguments) describes.
+fn every_variant_tracks_as(arm: &[&str], seconds: &str, dof: usize) {
+    let robot = arm.join(" ");
     for variant in torqueloop_control::Variant::ALL.map(|v| v.id()) {
-        let mut args = vec![
-            "--robot",
-            robot,
-            "--variant",
-            variant,
-            "--rehearse",
-            seconds,
-        ];
-        args.extend(extra);
+        let mut args = vec!["--variant", variant, "--rehearse", seconds];
+        args.extend(arm);
         let (code, out, text) = tune(&args);
         assert_eq!(code, Some(0), "{variant}: {text}");
         assert_eq!(out["accepted"], true);
@@ -96,6 +96,46 @@ fn tuned_gains_pass_every_condition_and_track_a_6_dof_and_a_7_dof_arm_within_the
             "0.5",
         ],
         7,
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The shipped arms' presets (`robots/<arm>/preset.toml`: the URDF, the drives' limits, the
+/// joints' friction, a trajectory, the tune knobs the arm needs) are accepted by every variant
+/// and track within the limits. UR5 at 400 Hz: 0.14–0.23 rad RMS in the first second, at most
+/// 0.007 in the 10th; SO-100: 0.14–0.15 rad, at most 0.005 in the 20th.
+#[test]
+fn every_shipped_arms_preset_passes_every_condition_and_tracks_within_its_limits() {
+    let root = torqueloop_system_tests::workspace_root();
+    let ur5 = root.join("robots/ur5/preset.toml");
+    every_variant_tracks_as(&["--preset", ur5.to_str().unwrap()], "10", 6);
+    let so100 = root.join("robots/so100/preset.toml");
+    every_variant_tracks_as(&["--preset", so100.to_str().unwrap()], "20", 6);
+    // A flag overrides its preset: the SO-100 with the default γ tracks worse.
+    let (code, out, text) = tune(&[
+        "--preset",
+        so100.to_str().unwrap(),
+        "--variant",
+        "spd",
+        "--adaptation",
+        "0.05",
+        "--rehearse",
+        "20",
+    ]);
+    assert_eq!(code, Some(0), "{text}");
+    assert!(
+        out["rehearsal"]["rms_error_last_second"].as_f64().unwrap() > 0.02,
+        "{out}"
+    );
+    // A preset with a key it does not know is one line naming the file and the key.
+    let dir = temp_dir("tune-preset");
+    let bad = dir.join("preset.toml");
+    std::fs::write(&bad, "[robot]\nurdf = \"arm.urdf\"\ntorque_limits = [1]\n").unwrap();
+    let (code, _, text) = tune(&["--preset", bad.to_str().unwrap(), "--variant", "spd"]);
+    assert_eq!(code, Some(2), "{text}");
+    assert!(
+        text.contains("preset.toml") && text.contains("torque_limits"),
+        "{text}"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -16,11 +16,15 @@ use torqueloop_model::Vector;
 use torqueloop_robot::{Problem, UrdfArm};
 
 /// `torqueloop tune` arguments.
-#[derive(Debug, Args)]
+#[derive(Debug, Clone, Args)]
 pub struct TuneArgs {
     /// The arm's URDF.
-    #[arg(long, value_name = "URDF")]
-    pub robot: PathBuf,
+    #[arg(long, value_name = "URDF", required_unless_present = "preset")]
+    pub robot: Option<PathBuf>,
+    /// A file with a `[robot]` section (a shipped arm's `robots/<arm>/preset.toml`): its URDF,
+    /// tip, torque limits, damping and trajectory, each overridden by the flag of its name.
+    #[arg(long, value_name = "FILE")]
+    pub preset: Option<PathBuf>,
     /// The link the chain ends at (needed when the URDF's tree branches).
     #[arg(long, value_name = "LINK")]
     pub tip: Option<String>,
@@ -37,15 +41,15 @@ pub struct TuneArgs {
     )]
     pub torque_limit: Option<Vec<f64>>,
     /// The desired trajectory qd_i(t) = o_i + a_i sin(ω t + ψ_i): its amplitudes a_i (rad or m),
-    /// one per joint, or one for every joint (then at most 40 % of each joint's half range).
+    /// one per joint, or one for every joint (then at most 40 % of each joint's half range);
+    /// 0.3 when neither this nor a preset gives it.
     #[arg(
         long,
-        default_value = "0.3",
         value_name = "A | A1,A2,…",
         value_delimiter = ',',
         allow_hyphen_values = true
     )]
-    pub amplitude: Vec<f64>,
+    pub amplitude: Option<Vec<f64>>,
     /// Its offsets o_i, one per joint; the middle of each joint's limits (0 without limits)
     /// when left out.
     #[arg(
@@ -64,9 +68,9 @@ pub struct TuneArgs {
         allow_hyphen_values = true
     )]
     pub phase: Option<Vec<f64>>,
-    /// ω of the desired trajectory (rad/s).
-    #[arg(long, default_value_t = 1.0, value_name = "RAD_PER_S")]
-    pub omega: f64,
+    /// ω of the desired trajectory (rad/s); 1 when neither this nor a preset gives it.
+    #[arg(long, value_name = "RAD_PER_S")]
+    pub omega: Option<f64>,
     /// Viscous friction F_ii (N·m·s/rad), one per joint or one for all, in place of the URDF's
     /// `<dynamics damping>`: what the real arm has (Assumption 2 needs it in every joint).
     #[arg(
@@ -76,22 +80,23 @@ pub struct TuneArgs {
         allow_hyphen_values = true
     )]
     pub damping: Option<Vec<f64>>,
-    /// ρ: how far above the URDF's |θ_j| the estimate may go (Ma_j = (1 + ρ)|θ_j| + δ).
-    #[arg(long, default_value_t = 0.25, value_name = "RHO")]
-    pub uncertainty: f64,
+    /// ρ: how far above the URDF's |θ_j| the estimate may go (Ma_j = (1 + ρ)|θ_j| + δ);
+    /// 0.25 when neither this nor a preset's `[tune]` gives it.
+    #[arg(long, value_name = "RHO")]
+    pub uncertainty: Option<f64>,
     /// The linear region's bandwidth ω_n (rad/s), lowered per joint where the loop's period
-    /// cannot carry it.
-    #[arg(long, default_value_t = 20.0, value_name = "RAD_PER_S")]
-    pub bandwidth: f64,
-    /// The linear region's damping ratio ζ.
-    #[arg(long, default_value_t = 0.7, value_name = "ZETA")]
-    pub damping_ratio: f64,
+    /// cannot carry it; 20 when neither this nor a preset gives it.
+    #[arg(long, value_name = "RAD_PER_S")]
+    pub bandwidth: Option<f64>,
+    /// The linear region's damping ratio ζ; 0.7 when neither this nor a preset gives it.
+    #[arg(long, value_name = "ZETA")]
+    pub damping_ratio: Option<f64>,
     /// The share of each joint's torque budget the saturation bounds take (the rest is margin).
     #[arg(long, default_value_t = 0.9, value_name = "H")]
     pub headroom: f64,
-    /// Γ_j = γ · Ma_j (1/s).
-    #[arg(long, default_value_t = 0.05, value_name = "GAMMA")]
-    pub adaptation: f64,
+    /// Γ_j = γ · Ma_j (1/s); 0.05 when neither this nor a preset gives it.
+    #[arg(long, value_name = "GAMMA")]
+    pub adaptation: Option<f64>,
     /// The loop's period Ts (s).
     #[arg(long, default_value_t = 0.0025, value_name = "S")]
     pub period: f64,
@@ -104,6 +109,81 @@ pub struct TuneArgs {
     /// Print JSON instead of text.
     #[arg(long)]
     pub json: bool,
+}
+
+/// The amplitude when neither the flag nor a preset gives one (rad or m, every joint).
+const DEFAULT_AMPLITUDE: f64 = 0.3;
+/// ω when neither the flag nor a preset gives one (rad/s).
+const DEFAULT_OMEGA: f64 = 1.0;
+
+impl TuneArgs {
+    /// These arguments with the preset's `[robot]` section (if one is named) filling in what
+    /// the flags leave out, and the defaults what both leave out.
+    fn with_preset(&self) -> anyhow::Result<Self> {
+        let mut args = self.clone();
+        if let Some(path) = &self.preset {
+            let preset = torqueloop_config::robot::Preset::load(path)?;
+            let (robot, knobs) = (preset.robot, preset.tune);
+            args.uncertainty = args.uncertainty.or(knobs.uncertainty);
+            args.bandwidth = args.bandwidth.or(knobs.bandwidth);
+            args.damping_ratio = args.damping_ratio.or(knobs.damping_ratio);
+            args.adaptation = args.adaptation.or(knobs.adaptation);
+            args.robot = args.robot.or(Some(robot.urdf));
+            args.tip = args.tip.or(robot.tip);
+            args.torque_limit = args.torque_limit.or(robot.torque_limit);
+            args.damping = args.damping.or(robot.damping);
+            args.amplitude = args.amplitude.or(robot.trajectory.amplitude);
+            args.offset = args.offset.or(robot.trajectory.offset);
+            args.phase = args.phase.or(robot.trajectory.phase);
+            args.omega = args.omega.or(robot.trajectory.omega);
+        }
+        args.amplitude = args.amplitude.or(Some(vec![DEFAULT_AMPLITUDE]));
+        args.omega = args.omega.or(Some(DEFAULT_OMEGA));
+        let defaults = TuneOptions::default();
+        args.uncertainty = args.uncertainty.or(Some(defaults.uncertainty));
+        args.bandwidth = args.bandwidth.or(Some(defaults.bandwidth));
+        args.damping_ratio = args.damping_ratio.or(Some(defaults.damping_ratio));
+        args.adaptation = args.adaptation.or(Some(defaults.adaptation));
+        if args.robot.is_none() {
+            bail!("no arm to tune: give --robot URDF or --preset FILE");
+        }
+        Ok(args)
+    }
+
+    /// The URDF (after [`TuneArgs::with_preset`]).
+    fn robot(&self) -> &PathBuf {
+        self.robot.as_ref().expect("resolved by with_preset")
+    }
+
+    /// The amplitudes (after [`TuneArgs::with_preset`]).
+    fn amplitude(&self) -> &[f64] {
+        self.amplitude.as_deref().expect("resolved by with_preset")
+    }
+
+    /// ω (after [`TuneArgs::with_preset`]).
+    fn omega(&self) -> f64 {
+        self.omega.expect("resolved by with_preset")
+    }
+
+    /// ρ (after [`TuneArgs::with_preset`]).
+    fn uncertainty(&self) -> f64 {
+        self.uncertainty.expect("resolved by with_preset")
+    }
+
+    /// ω_n (after [`TuneArgs::with_preset`]).
+    fn bandwidth(&self) -> f64 {
+        self.bandwidth.expect("resolved by with_preset")
+    }
+
+    /// ζ (after [`TuneArgs::with_preset`]).
+    fn damping_ratio(&self) -> f64 {
+        self.damping_ratio.expect("resolved by with_preset")
+    }
+
+    /// γ (after [`TuneArgs::with_preset`]).
+    fn adaptation(&self) -> f64 {
+        self.adaptation.expect("resolved by with_preset")
+    }
 }
 
 #[derive(Debug, Serialize)]
@@ -313,8 +393,8 @@ fn trajectory<const N: usize>(
     arm: &UrdfArm,
     args: &TuneArgs,
 ) -> anyhow::Result<SinusoidTrajectory<N>> {
-    let amplitude = per_joint("--amplitude", &args.amplitude, arm, true)?;
-    let clip = args.amplitude.len() == 1;
+    let amplitude = per_joint("--amplitude", args.amplitude(), arm, true)?;
+    let clip = args.amplitude().len() == 1;
     let offset = match &args.offset {
         Some(o) => per_joint("--offset", o, arm, false)?,
         None => arm
@@ -345,7 +425,7 @@ fn trajectory<const N: usize>(
         offset: Vector::<N>::from_fn(|i, _| offset[i]),
         amplitude: Vector::<N>::zeros(),
         phase: Vector::<N>::from_fn(|i, _| phase[i]),
-        omega: args.omega,
+        omega: args.omega(),
     };
     for (i, j) in arm.joints.iter().enumerate() {
         let a = amplitude[i];
@@ -416,7 +496,7 @@ fn tuned_out<const N: usize, const P: usize>(
     let m = &tuned.plant.model;
     Ok(TuneOut {
         robot: arm.name.clone(),
-        urdf: args.robot.clone(),
+        urdf: args.robot().clone(),
         tip: arm.tip.clone(),
         dof: N,
         joints: arm.joint_names(),
@@ -487,10 +567,10 @@ fn validate(args: &TuneArgs) -> anyhow::Result<TuneOptions> {
     // (flag, value, largest accepted, unit): beyond these no arm or loop makes sense, and the
     // figures would overflow into meaningless output.
     let ranges = [
-        ("--omega", args.omega, 1e3, "rad/s"),
-        ("--bandwidth", args.bandwidth, 1e4, "rad/s"),
-        ("--damping-ratio", args.damping_ratio, 10.0, ""),
-        ("--adaptation", args.adaptation, 1e6, "1/s"),
+        ("--omega", args.omega(), 1e3, "rad/s"),
+        ("--bandwidth", args.bandwidth(), 1e4, "rad/s"),
+        ("--damping-ratio", args.damping_ratio(), 10.0, ""),
+        ("--adaptation", args.adaptation(), 1e6, "1/s"),
         ("--period", args.period, 1.0, "s"),
         (
             "--rehearse",
@@ -514,10 +594,11 @@ fn validate(args: &TuneArgs) -> anyhow::Result<TuneOptions> {
         );
     }
     // sa's linear region is 0.9 Ma: θ must be inside it, so ρ > 1/0.9 − 1.
-    if !(args.uncertainty.is_finite() && args.uncertainty > 0.12 && args.uncertainty <= 10.0) {
+    if !(args.uncertainty().is_finite() && args.uncertainty() > 0.12 && args.uncertainty() <= 10.0)
+    {
         bail!(
             "--uncertainty {}: give ρ > 0.12 (so that θ lies in sa's linear region, 0.9 Ma) and at most 10",
-            shown(args.uncertainty)
+            shown(args.uncertainty())
         );
     }
     if let Some(t) = args
@@ -532,21 +613,22 @@ fn validate(args: &TuneArgs) -> anyhow::Result<TuneOptions> {
         bail!("--headroom {}: give a share between 0 and 1", args.headroom);
     }
     Ok(TuneOptions {
-        uncertainty: args.uncertainty,
-        bandwidth: args.bandwidth,
-        damping_ratio: args.damping_ratio,
+        uncertainty: args.uncertainty(),
+        bandwidth: args.bandwidth(),
+        damping_ratio: args.damping_ratio(),
         headroom: args.headroom,
-        adaptation: args.adaptation,
+        adaptation: args.adaptation(),
         period_s: args.period,
     })
 }
 
 /// Runs `torqueloop tune`: exit 0 when the proposed gains pass every condition, 1 when some
 /// condition cannot be met (named, with its shortfall), 2 for bad input.
-pub fn run(args: &TuneArgs) -> anyhow::Result<ExitCode> {
+pub fn run(given: &TuneArgs) -> anyhow::Result<ExitCode> {
+    let args = &given.with_preset()?;
     let variant = Variant::from_id(&args.variant)?;
     let options = validate(args)?;
-    let mut arm = torqueloop_robot::load(&args.robot, args.tip.as_deref())?;
+    let mut arm = torqueloop_robot::load(args.robot(), args.tip.as_deref())?;
     if let Some(damping) = &args.damping {
         let damping = per_joint("--damping", damping, &arm, true)?;
         if let Some((j, f)) = arm
@@ -579,16 +661,16 @@ pub fn run(args: &TuneArgs) -> anyhow::Result<ExitCode> {
         Err(Problem::MissingEffort(joint)) => bail!(
             "{}: joint '{joint}' has no effort limit (its <limit effort> is missing, zero or \
              infinite); give it one in the URDF, or every joint's with --torque-limit T1,T2,…",
-            args.robot.display()
+            args.robot().display()
         ),
-        Err(e) => return Err(e).with_context(|| format!("{}", args.robot.display())),
+        Err(e) => return Err(e).with_context(|| format!("{}", args.robot().display())),
     };
     if let Some(j) = arm.joints.iter().find(|j| j.kind == JointKind::Prismatic) {
         if !(j.lower.is_finite() && j.upper.is_finite()) {
             bail!(
                 "{}: joint '{}' is prismatic without finite limits: no trajectory offset and no \
                  gravity bound; give it <limit lower upper>",
-                args.robot.display(),
+                args.robot().display(),
                 j.name
             );
         }

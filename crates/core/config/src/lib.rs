@@ -23,6 +23,7 @@
 pub mod cli;
 pub mod limits;
 mod overrides;
+pub mod robot;
 mod schema;
 mod validate;
 

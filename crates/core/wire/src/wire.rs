@@ -197,6 +197,45 @@ macro_rules! all_zero_default {
 
 all_zero_default!(TorqueCommand, CycleRecord, ControllerStatus);
 
+/// A torque command as the plant keeps it for its records: all of a [`TorqueCommand`] but its
+/// θ̂, which a recording takes from the command's cycle or its controller's status. 104 bytes
+/// instead of 816, so the plant's recorder ring carries two a cycle without its rows tripling.
+/// Not on the wire.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct KeptCommand {
+    /// The command's source.
+    pub source_id: u32,
+    /// Its law (`Variant::wire_id`).
+    pub variant: u32,
+    /// The sample it answers.
+    pub seq: u64,
+    /// Its [`command_flags`](crate::command_flags).
+    pub flags: u32,
+    /// The joints of `u`.
+    pub dof: u32,
+    /// CLOCK_MONOTONIC when its controller received the sample (ns).
+    pub receive_ns: u64,
+    /// CLOCK_MONOTONIC just before it was sent (ns).
+    pub send_ns: u64,
+    /// u (N·m), the first `dof`.
+    pub u: [f64; MAX_JOINTS],
+}
+
+impl From<&TorqueCommand> for KeptCommand {
+    fn from(c: &TorqueCommand) -> Self {
+        Self {
+            source_id: c.source_id,
+            variant: c.variant,
+            seq: c.seq,
+            flags: c.flags,
+            dof: c.dof,
+            receive_ns: c.receive_ns,
+            send_ns: c.send_ns,
+            u: c.u,
+        }
+    }
+}
+
 /// Bytes of `--set` text a [`SwitchRequest`] carries.
 pub const SWITCH_TEXT: usize = 2048;
 /// Bytes of message a [`SwitchResponse`] carries.
@@ -469,6 +508,7 @@ pin_layout!(ControllerStatus, size 872, align 8, {
     layout_version @ 0, variant @ 4, seq @ 8, source_id @ 16, gap @ 20, compute_ns @ 24,
     dof @ 32, params @ 36, error @ 40, u @ 104, theta_hat @ 168,
 });
+pin_layout!(KeptCommand, size 104, align 8, {});
 pin_layout!(SwitchRequest, size 2072, align 8, {});
 pin_layout!(SwitchResponse, size 1128, align 8, {});
 pin_layout!(HandoverRequest, size 40, align 8, {});

@@ -16,7 +16,7 @@ use prost::Message;
 use crate::RecordError;
 use torqueloop_control::Variant;
 use torqueloop_proto::{
-    padded, used, ControllerStatus, CycleRecord, NoticeKind, SensorSample, SwapNotice,
+    padded, used, ControllerStatus, CycleRecord, KeptCommand, NoticeKind, SensorSample, SwapNotice,
     TorqueCommand, MAX_JOINTS,
 };
 use torqueloop_report::Stage;
@@ -265,12 +265,12 @@ impl CommandMsg {
     /// The message of command `c`, one the plant collected and did not apply.
     pub fn new(c: &TorqueCommand) -> Self {
         let mut m = Self::default();
-        m.set(c);
+        m.set(&KeptCommand::from(c));
         m
     }
 
-    /// This message made that of command `c`, reusing its arrays.
-    pub fn set(&mut self, c: &TorqueCommand) {
+    /// This message made that of command `c` (as the plant keeps it), reusing its arrays.
+    pub fn set(&mut self, c: &KeptCommand) {
         self.seq = c.seq;
         self.source_id = c.source_id;
         self.variant = c.variant;

@@ -28,7 +28,7 @@ use std::path::{Path, PathBuf};
 use torqueloop_config::{Config, VariantId};
 use torqueloop_cycle::driver::{ControllerDriver, PlantEnd};
 use torqueloop_cycle::{recorded_swaps, ControllerCycle, FedController, RecordedSwap, Simulation};
-use torqueloop_proto::{used, SensorSample, TorqueCommand, LAYOUT_VERSION};
+use torqueloop_proto::{used, KeptCommand, SensorSample, LAYOUT_VERSION};
 use torqueloop_record::{EventMsg, SensorMsg, StatusMsg, StatusStep};
 
 mod io;
@@ -232,7 +232,7 @@ pub struct Replayer {
     /// Closed loop: the plant and the law re-simulated by the loop drivers in one thread, and
     /// the last command simulated.
     plant: Option<Simulation>,
-    closed_loop_u: Option<(u64, TorqueCommand)>,
+    closed_loop_u: Option<(u64, KeptCommand)>,
     /// Closed loop: the seq the re-simulated law left without a valid command, if it did.
     closed_loop_ended: Option<u64>,
     samples: VecDeque<SensorSample>,

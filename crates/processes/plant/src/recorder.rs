@@ -826,13 +826,26 @@ mod tests {
         assert_eq!(q.queue.capacity(), cap);
     }
 
+    /// The ring holds 8,192 rows: each row's size is what the loop copies every cycle and
+    /// what the ring keeps warm. A command rides in it without its θ̂ (104 bytes, not 816).
+    #[test]
+    fn a_ring_row_carries_its_commands_without_their_estimates() {
+        let row = std::mem::size_of::<Recorded>();
+        assert!(row < 2048, "a ring row is {row} bytes");
+        let commands = std::mem::size_of::<[Option<torqueloop_proto::KeptCommand>; 2]>();
+        assert!(
+            commands <= 2 * 112,
+            "its two commands take {commands} bytes"
+        );
+    }
+
     #[test]
     fn the_applied_command_is_its_cycle_and_every_other_command_is_on_its_sources_channel() {
-        use torqueloop_proto::TorqueCommand;
+        use torqueloop_proto::KeptCommand;
         let dir = std::env::temp_dir().join(format!("torqueloop-rec-cmds-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("run.mcap");
-        let command = |source_id, u: [f64; 2]| TorqueCommand {
+        let command = |source_id, u: [f64; 2]| KeptCommand {
             source_id,
             seq: 7,
             dof: 2,

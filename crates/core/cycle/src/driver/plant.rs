@@ -15,7 +15,7 @@ use crate::sources::{HandoverEvent, HandoverPlan, HandoverRules, Sources};
 use crate::{CycleSample, PlantCycle, PlantStep, Stamps, Verdict};
 use torqueloop_config::Config;
 use torqueloop_ports::{CommandRx, LoopClock, SensorTx};
-use torqueloop_wire::{cycle_flags, CycleRecord, NoticeKind, SensorSample, TorqueCommand};
+use torqueloop_wire::{cycle_flags, CycleRecord, KeptCommand, NoticeKind, SensorSample};
 
 /// Lockstep: how long the plant waits for command k before sending sample k again.
 pub const LOCKSTEP_RESEND_NS: u64 = 50_000_000;
@@ -30,8 +30,9 @@ pub struct PlantOutcome {
     /// The sensor sample as published (what the controllers computed on).
     pub sensor: SensorSample,
     /// The commands kept from the wanted sources this cycle (the active one, and a standby or
-    /// a handover's new source), applied or not.
-    pub commands: [Option<TorqueCommand>; 2],
+    /// a handover's new source), applied or not; without their θ̂ (the record has the applied
+    /// one's).
+    pub commands: [Option<KeptCommand>; 2],
     /// The source whose command was applied, if one was.
     pub applied_source: Option<u32>,
     /// Of the commands refused this cycle (`record.rejected_count`), impostors (a source id
@@ -269,8 +270,8 @@ impl PlantDriver {
                 sample: row,
                 sensor: sample,
                 commands: [
-                    collected.primary.map(|p| p.0),
-                    collected.secondary.map(|s| s.0),
+                    collected.primary.map(|p| KeptCommand::from(&p.0)),
+                    collected.secondary.map(|s| KeptCommand::from(&s.0)),
                 ],
                 applied_source: valid.map(|v| v.source_id),
                 impostor_count: collected.impostors,

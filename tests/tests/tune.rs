@@ -137,6 +137,20 @@ fn every_shipped_arms_preset_passes_every_condition_and_tracks_within_its_limits
         text.contains("preset.toml") && text.contains("torque_limits"),
         "{text}"
     );
+    // A preset's limits and trajectory are its own URDF's: not to be put on another one.
+    let (code, _, text) = tune(&[
+        "--preset",
+        ur5.to_str().unwrap(),
+        "--robot",
+        "other.urdf",
+        "--variant",
+        "spd",
+    ]);
+    assert_eq!(code, Some(2), "{text}");
+    assert!(
+        text.contains("--preset") && text.contains("--robot"),
+        "{text}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

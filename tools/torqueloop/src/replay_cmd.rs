@@ -89,10 +89,17 @@ fn text(r: &ReplayReport) -> String {
         "  {} steps, {} compared with the recorded commands: {} identical — {verdict}\n",
         r.steps, d.compared, d.identical
     );
-    out += &format!(
-        "  max |Δu| = ({:.3e}, {:.3e}) N·m, rms |Δu| = ({:.3e}, {:.3e}) N·m\n",
-        d.max_abs_du[0], d.max_abs_du[1], d.rms_du[0], d.rms_du[1]
-    );
+    if d.compared > 0 {
+        let joints = |v: &[f64]| {
+            let each: Vec<String> = v.iter().map(|x| format!("{x:.3e}")).collect();
+            format!("({})", each.join(", "))
+        };
+        out += &format!(
+            "  max |Δu| = {} N·m, rms |Δu| = {} N·m\n",
+            joints(&d.max_abs_du),
+            joints(&d.rms_du)
+        );
+    }
     out += &format!(
         "  samples {}, skipped (never stepped on) {}, unverified (status lost) {}, missing samples {}, restarts {}, swaps carried out again {}\n",
         r.samples, r.skipped, r.unverified, r.missing_samples, r.restarts, r.swaps

@@ -19,10 +19,16 @@ use torqueloop_robot::{Problem, UrdfArm};
 #[derive(Debug, Clone, Args)]
 pub struct TuneArgs {
     /// The arm's URDF.
-    #[arg(long, value_name = "URDF", required_unless_present = "preset")]
+    #[arg(
+        long,
+        value_name = "URDF",
+        required_unless_present = "preset",
+        conflicts_with = "preset"
+    )]
     pub robot: Option<PathBuf>,
     /// A file with a `[robot]` section (a shipped arm's `robots/<arm>/preset.toml`): its URDF,
-    /// tip, torque limits, damping and trajectory, each overridden by the flag of its name.
+    /// tip, torque limits, damping and trajectory, each overridden by the flag of its name
+    /// (not with --robot: the preset's limits and trajectory are its own URDF's).
     #[arg(long, value_name = "FILE")]
     pub preset: Option<PathBuf>,
     /// The link the chain ends at (needed when the URDF's tree branches).

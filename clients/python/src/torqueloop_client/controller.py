@@ -3,7 +3,7 @@
     from torqueloop_client import Controller
 
     def law(sample, t):            # t = seq · Ts, the plant's time base
-        return [0.0, 0.0]          # u (N·m); or an Output(u, error, theta_hat)
+        return [0.0] * sample.dof  # u (N·m) a joint; or an Output(u, error, theta_hat)
 
     with Controller("lab1") as c:  # instance; source id 1, variant "external"
         c.run(law)                 # until the plant stops

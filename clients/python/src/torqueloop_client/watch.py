@@ -1,7 +1,7 @@
 """Monitors: iterate over what a running loop publishes, without touching it.
 
     for record in watch_cycles("default"):
-        print(record.seq, list(record.error))
+        print(record.seq, list(record.error[: record.dof]))
 
 Each iterator opens its own node and a subscriber with the protocol's limits, yields copies
 (safe to keep), and ends when its publishers leave (the plant stopped: ``until_gone``), after

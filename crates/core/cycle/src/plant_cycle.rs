@@ -89,11 +89,12 @@ impl TorqueHold {
             Some(cmd) => {
                 self.held = 0;
                 self.last_u = cmd.u;
-                self.last_theta_hat = cmd.theta_hat;
+                // Only the entries the command uses: what lies beyond is a client's to leave.
+                self.last_theta_hat = padded(used(&cmd.theta_hat, cmd.params));
                 self.last_params = cmd.params;
                 Decision {
                     u: cmd.u,
-                    theta_hat: cmd.theta_hat,
+                    theta_hat: self.last_theta_hat,
                     params: cmd.params,
                     flags: cycle_flags::APPLIED,
                 }
@@ -380,6 +381,12 @@ mod tests {
             "a valid command re-arms"
         );
         assert_eq!(hold.next(None).u[..2], [3.0, 3.0]);
+        // What a command leaves beyond its `params` is not recorded.
+        let mut estimate = cmd(10, 1, [0.0, 0.0]);
+        estimate.params = 2;
+        estimate.theta_hat[..3].copy_from_slice(&[1.0, 2.0, 9.0]);
+        let d = hold.next(Some(&estimate));
+        assert_eq!((d.params, &d.theta_hat[..3]), (2, &[1.0, 2.0, 0.0][..]));
     }
 
     fn cfg(extra: &[&str]) -> Config {

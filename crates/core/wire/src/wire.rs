@@ -377,7 +377,7 @@ pub struct HandoverResponse {
     pub bump: [f64; MAX_JOINTS],
     /// Bytes used in `message`.
     pub message_len: u32,
-    /// The joints of `bump` (0 when refused).
+    /// The joints of `bump` (0 when refused before the loop took the request up).
     pub dof: u32,
     /// Why it was refused; UTF-8.
     pub message: [u8; SWITCH_MESSAGE],

@@ -208,7 +208,11 @@ fn every_message_type_round_trips_bit_exact() {
 
 #[test]
 fn non_finite_floats_read_back_bit_for_bit_and_absent_values_stay_absent() {
-    let ev = EventMsg::from(&SwapNotice::default()); // bump NaN: unknown
+    let ev = EventMsg::from(&SwapNotice {
+        dof: 2,
+        ..SwapNotice::default()
+    }); // bump NaN: unknown
+    assert_eq!(ev.bump.len(), 2);
     assert!(ev.bump.iter().all(|b| b.is_nan()), "{:?}", ev.bump);
     assert_eq!(ev.effective_seq, None, "refused: no effective seq");
 

@@ -73,6 +73,16 @@ pub enum ReplayError {
     /// Its configuration, or the options, are refused.
     #[error("{0}")]
     Config(String),
+    /// A sample of an arm with another number of joints than the replayed law's.
+    #[error("the recording's sample {seq} is of an arm of {recorded} joints, and the law replayed is of {law}: replay a recording with the arm it was made with")]
+    OtherArm {
+        /// The sample's seq.
+        seq: u64,
+        /// Its `dof`.
+        recorded: u32,
+        /// The law's joints.
+        law: u32,
+    },
     /// A status claims a seq far past every sample recorded so far (a damaged record).
     #[error("a status of source {source_id} claims seq {seq}, but the recording's samples reach only seq {last_sample}: the recording is damaged there (a replay never runs past what was recorded)")]
     SeqOutOfRange {
@@ -227,6 +237,8 @@ pub struct Replayer {
     law_cfg: Config,
     schedule: Vec<RecordedSwap>,
     source: u32,
+    /// The replayed law's joints: a sample of another arm is refused.
+    dof: u32,
     law: FedController,
     started: bool,
     /// Closed loop: the plant and the law re-simulated by the loop drivers in one thread, and
@@ -310,10 +322,9 @@ impl Replayer {
         } else {
             mode
         };
-        let law = FedController::new(ControllerDriver::with_cycle(
-            Self::fresh_cycle(&law_cfg, &schedule, source, 0)?,
-            false,
-        ));
+        let cycle = Self::fresh_cycle(&law_cfg, &schedule, source, 0)?;
+        let dof = cycle.core().dof() as u32;
+        let law = FedController::new(ControllerDriver::with_cycle(cycle, false));
         let plant = match options.closed_loop {
             true => {
                 let law = Self::fresh_cycle(&law_cfg, &schedule, source, 0)?;
@@ -333,6 +344,7 @@ impl Replayer {
         Ok(Self {
             schedule,
             source,
+            dof,
             law,
             started: false,
             plant,
@@ -383,6 +395,13 @@ impl Replayer {
 
     /// Takes one sample, as [`SensorMsg::decode_sample`] decodes it.
     pub fn take_sample(&mut self, s: SensorSample) -> Result<(), ReplayError> {
+        if s.dof != self.dof {
+            return Err(ReplayError::OtherArm {
+                seq: s.seq,
+                recorded: s.dof,
+                law: self.dof,
+            });
+        }
         self.report.samples += 1;
         if self.last_sample.is_some_and(|last| s.seq <= last) {
             return Ok(());
@@ -598,8 +617,27 @@ mod tests {
     fn sample(seq: u64) -> SensorSample {
         SensorSample {
             seq,
+            dof: 2,
             ..SensorSample::default()
         }
+    }
+
+    /// A recording of another arm is refused at its first sample, naming both joint counts,
+    /// instead of skipping every sample as a controller of the wrong arm does.
+    #[test]
+    fn a_sample_of_another_arm_is_refused_naming_both() {
+        let cfg = Config::builtin(&[]).unwrap();
+        let mut r = Replayer::new(cfg, &[], &ReplayOptions::default()).unwrap();
+        r.take_sample(sample(0)).unwrap();
+        let six = SensorSample {
+            dof: 6,
+            ..sample(1)
+        };
+        let err = r.take_sample(six).unwrap_err().to_string();
+        assert!(
+            err.contains("sample 1") && err.contains("6 joints") && err.contains("of 2"),
+            "{err}"
+        );
     }
 
     fn status(seq: u64) -> StatusStep {

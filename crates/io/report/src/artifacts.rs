@@ -25,6 +25,7 @@ const JOINTS: usize = 2;
 
 /// The first [`JOINTS`] entries of a wire vector.
 fn joints(v: &[f64]) -> [f64; JOINTS] {
+    // The loop's arm is the paper's; a record of another one cannot reach this file yet.
     let mut a = [0.0; JOINTS];
     a.copy_from_slice(&v[..JOINTS]);
     a

@@ -95,7 +95,6 @@ pub fn unauthorised(req: &HandoverRequest, authority: &Authority) -> Option<Stri
     None
 }
 
-/// The notice of `e` (`latency_ns` from the request, 0 for a fallback).
 /// A handover's bump as the wire carries it: the arm's joints, NaN on each where the old
 /// source had not answered that seq.
 fn wire_bump<const N: usize>(bump: Option<[f64; N]>) -> (u32, [f64; torqueloop_proto::MAX_JOINTS]) {
@@ -106,6 +105,7 @@ fn wire_bump<const N: usize>(bump: Option<[f64; N]>) -> (u32, [f64; torqueloop_p
     (N as u32, wire)
 }
 
+/// The notice of `e` (`latency_ns` from the request, 0 for a fallback).
 fn notice(e: &HandoverEvent, latency_ns: u64) -> SwapNotice {
     let mut n = SwapNotice {
         kind: e.kind.to_wire(),

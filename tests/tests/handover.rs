@@ -246,9 +246,16 @@ fn realtime_handover_then_fallback_then_safe_torque_when_no_controller_is_left()
     stop(&mut a);
 
     let status = wait_with_timeout(&mut plant, Duration::from_secs(30));
-    assert!(status.success(), "plant: {}", log(&dir, "p.log"));
+    // It ended at safe torque with no controller left: it lost control, and fails closed.
+    assert_eq!(status.code(), Some(3), "plant: {}", log(&dir, "p.log"));
+    assert!(
+        log(&dir, "p.log").contains("the run lost control of the arm"),
+        "{}",
+        log(&dir, "p.log")
+    );
     stop(&mut sup);
     let p = read_json_file(&dir.join("plant.json"));
+    assert_eq!(p["ended_in_control"], false, "{p}");
     let events = p["handovers"].as_array().unwrap();
     assert_eq!(events[0]["kind"], "handover", "{events:?}");
     // Either source may miss a deadline on a shared VM: the other one's command is applied

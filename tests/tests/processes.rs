@@ -1060,3 +1060,97 @@ fn switch_requests_are_checked_carried_out_at_their_seq_and_reported() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A command computed for an arm of another shape (here six joints, on the paper's two-joint
+/// plant) is refused as `SHAPE` on every cycle even from the active source's own board, and
+/// never reaches the drives: the plant holds zero torque, says it lost control and fails.
+#[test]
+fn a_command_for_an_arm_of_another_shape_is_refused_and_the_plant_fails_closed() {
+    use torqueloop_proto::{ipc, reject_reason, TorqueCommand, LAYOUT_VERSION};
+    use torqueloop_transport::{CommandTx as _, CommandWriter, SensorReader, SensorRx as _};
+    let inst = instance("shape");
+    let dir = temp_dir("shape");
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let (rogue_inst, stop2) = (inst.clone(), stop.clone());
+    let rogue = std::thread::spawn(move || {
+        let node = ipc::node(&rogue_inst, "six-joints").unwrap();
+        let mut samples = SensorReader::open(&node, &rogue_inst, Default::default()).unwrap();
+        let mut board = CommandWriter::open(&node, &rogue_inst, 1).unwrap();
+        let mut sent = 0u64;
+        while !stop2.load(std::sync::atomic::Ordering::Relaxed) {
+            if let Some(s) = samples.receive() {
+                board.publish(&TorqueCommand {
+                    layout_version: LAYOUT_VERSION,
+                    source_id: 1,
+                    seq: s.seq,
+                    dof: 6,
+                    u: torqueloop_proto::padded(&[5.0; 6]),
+                    send_ns: torqueloop_rt::monotonic_ns(),
+                    ..Default::default()
+                });
+                sent += 1;
+            }
+            std::thread::yield_now();
+        }
+        sent
+    });
+    let args = vec![
+        "--set".to_string(),
+        format!("ipc.instance={inst}"),
+        "--set".into(),
+        "plant.mode=realtime".into(),
+        "--set".into(),
+        "loop.duration_s=1".into(),
+        "--out".into(),
+        dir.display().to_string(),
+    ];
+    let mut plant = spawn_quiet("torqueloop-plant", &args, &dir.join("p.log"));
+    let status = wait_with_timeout(&mut plant, Duration::from_secs(30));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let sent = rogue.join().unwrap();
+    let log = std::fs::read_to_string(dir.join("p.log")).unwrap();
+    assert!(sent > 0, "the rogue saw no sample: {log}");
+    assert_eq!(
+        status.code(),
+        Some(3), // torqueloop-plant: the run lost control of the arm (docs/reliability.md)
+        "a plant that applied nothing fails closed: {log}"
+    );
+    assert!(
+        log.contains("the run lost control of the arm") && log.contains("shape"),
+        "{log}"
+    );
+    let j: serde_json::Value = read_json_file(&dir.join("plant.json"));
+    assert!(j["rejected_commands"].as_u64().unwrap() > 0, "{j}");
+    let tau = j["final_tau"].as_array().unwrap();
+    assert!(tau.iter().all(|t| t.as_f64() == Some(0.0)), "{j}");
+    // Every cycle recorded refused the command for its shape, and applied none.
+    let cycles: Vec<torqueloop_record::CycleMsg> =
+        torqueloop_record::RecordingReader::open(dir.join("run.mcap"))
+            .unwrap()
+            .filter(|m| m.topic() == torqueloop_record::CYCLE_TOPIC)
+            .map(|m| m.decode().unwrap())
+            .collect();
+    assert!(!cycles.is_empty(), "{log}");
+    // A cycle the rogue missed (a yielding thread on a shared VM) refused nothing; every other
+    // one refused its command for its shape (and, for an answer that came a cycle late, for
+    // that too), for nothing else.
+    let refused = cycles.iter().filter(|c| c.rejected != 0).count();
+    assert!(refused > cycles.len() / 2, "{refused} of {}", cycles.len());
+    let shape_or_late = reject_reason::SHAPE | reject_reason::LATE;
+    for c in &cycles {
+        assert!(
+            c.rejected == 0
+                || (c.rejected & reject_reason::SHAPE != 0 && c.rejected & !shape_or_late == 0),
+            "seq {}: {c:?}",
+            c.seq
+        );
+        assert_eq!(c.flags & torqueloop_proto::cycle_flags::APPLIED, 0);
+        assert!(
+            c.tau.iter().all(|t| *t == 0.0),
+            "seq {}: τ {:?}",
+            c.seq,
+            c.tau
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

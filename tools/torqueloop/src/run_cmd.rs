@@ -381,7 +381,11 @@ fn watch(
             let _ = procs[plant].child.kill();
         }
         if let Some(status) = procs[plant].child.try_wait()? {
-            if status.success() {
+            // A plant that ended without control says so by its exit status; the run's report
+            // judges that from plant.json (`control_lost`), so it is no failure of the plant.
+            let lost_control =
+                status.code() == Some(i32::from(torqueloop_plant::LOST_CONTROL_EXIT));
+            if status.success() || lost_control {
                 return Ok(if stopping.is_some() {
                     Ending::Interrupted
                 } else {

@@ -258,6 +258,22 @@ macro_rules! say_out {
 /// ```
 #[macro_export]
 macro_rules! process_main {
+    // `$run` returns the process's exit code itself (a run that ended in a state to report).
+    ($name:literal, $run:path, exit_code) => {
+        #[global_allocator]
+        static ALLOCATOR: $crate::CountingAllocator = $crate::CountingAllocator;
+
+        fn main() -> ::std::process::ExitCode {
+            $crate::process::owner_only_files();
+            match $run() {
+                Ok(code) => code,
+                Err(e) => {
+                    $crate::say!("{}: error: {e:#}", $name);
+                    ::std::process::ExitCode::from(2)
+                }
+            }
+        }
+    };
     ($name:literal, $run:path) => {
         #[global_allocator]
         static ALLOCATOR: $crate::CountingAllocator = $crate::CountingAllocator;

@@ -104,6 +104,11 @@ fn run_baseline(cfg: &Config, shutdown: &Shutdown, out: Option<&Path>) -> anyhow
     Ok(())
 }
 
+/// The plant's exit status when its run ended without control of the arm (at safe torque,
+/// 0.1 s or more without a valid command): the launcher, which judges that itself from
+/// plant.json, takes it as a run that finished.
+pub const LOST_CONTROL_EXIT: u8 = 3;
+
 /// Runs the plant until the configured number of cycles or a shutdown request; writes
 /// `plant.json` and `trajectory.csv` into `out` if given, and the MCAP recording to `record`
 /// (default: `run.mcap` in `out`, see [`recording::path_of`]).

@@ -418,7 +418,11 @@ fn a_realtime_recording_has_every_cycle_its_hlogs_decode_in_pypi_hdrhistogram_an
     let (code, r) = replay(&[dir.to_str().unwrap()]);
     assert_eq!(code, Some(0), "{r}");
     assert_eq!(r["bit_for_bit"], true, "{r}");
-    assert_eq!(r["swaps"], 1, "{r}");
+    // Every swap the run carried out, once: one, or two when the first request's answer came
+    // after the client's 2 s timeout on a loaded host and the loop above asked again.
+    let carried_out = report["swap_stats"]["carried_out"].as_u64().unwrap();
+    assert!((1..=2).contains(&carried_out), "{report}");
+    assert_eq!(r["swaps"], carried_out, "{r}");
     assert_eq!(
         r["differences"]["compared"].as_u64().unwrap() + r["unverified"].as_u64().unwrap(),
         r["steps"].as_u64().unwrap()

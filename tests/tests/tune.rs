@@ -111,6 +111,8 @@ fn every_shipped_arms_preset_passes_every_condition_and_tracks_within_its_limits
     every_variant_tracks_as(&["--preset", ur5.to_str().unwrap()], "10", 6);
     let so100 = root.join("robots/so100/preset.toml");
     every_variant_tracks_as(&["--preset", so100.to_str().unwrap()], "20", 6);
+    let panda = root.join("robots/panda/preset.toml");
+    every_variant_tracks_as(&["--preset", panda.to_str().unwrap()], "20", 7);
     // A flag overrides its preset: the SO-100 with the default γ tracks worse.
     let (code, out, text) = tune(&[
         "--preset",

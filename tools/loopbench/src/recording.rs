@@ -452,8 +452,9 @@ fn replay_bench(path: &Path, n: usize) -> anyhow::Result<Value> {
     law_cfg.swap.clear();
     let mut us = vec![[0.0f64; torqueloop_proto::MAX_JOINTS]; samples.len()];
     let mut law_times = Vec::new();
+    let rig = torqueloop_cycle::Rig::of(&law_cfg)?;
     for _ in 0..n.max(1) {
-        let mut cycle = ControllerCycle::new(&law_cfg, source, false)?;
+        let mut cycle = ControllerCycle::new(&law_cfg, &rig, source, false)?;
         let t0 = Instant::now();
         for (s, u) in samples.iter().zip(us.iter_mut()) {
             let (cmd, _) = cycle.step(std::hint::black_box(s), 0, || 0);

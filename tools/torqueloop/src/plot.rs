@@ -67,19 +67,20 @@ fn drawable(what: &str, data: &[(f64, f64)]) -> Vec<(f64, f64)> {
     out
 }
 
-/// One figure of two stacked panels (joint 1 over joint 2), one series per panel.
-fn two_panel(
+/// One figure of stacked panels, one per joint (joint 1 on top), one series per panel.
+fn joint_panels(
     path: &Path,
     title: &str,
     unit: &str,
-    series: [Vec<(f64, f64)>; 2],
-    bounds: Option<[f64; 2]>,
+    series: Vec<Vec<(f64, f64)>>,
+    bounds: Option<&[f64]>,
 ) -> anyhow::Result<()> {
     ensure_font()?;
-    let root = BitMapBackend::new(path, (1000, 700)).into_drawing_area();
+    let height = 350 * series.len().max(2) as u32;
+    let root = BitMapBackend::new(path, (1000, height)).into_drawing_area();
     root.fill(&WHITE)?;
     let root = root.titled(title, ("sans-serif", 24))?;
-    let panels = root.split_evenly((2, 1));
+    let panels = root.split_evenly((series.len().max(1), 1));
     let name = path
         .file_name()
         .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
@@ -115,26 +116,25 @@ fn two_panel(
     Ok(())
 }
 
-/// Writes `position_errors.png` (Figure 3) and `control_signals.png` (Figure 4, with ±T drawn).
-pub fn tracking_figures(
-    dir: &Path,
-    samples: &[CycleSample],
-    limits: [f64; 2],
-) -> anyhow::Result<()> {
-    let col = |f: fn(&CycleSample) -> f64| samples.iter().map(|s| (s.t, f(s))).collect::<Vec<_>>();
-    two_panel(
+/// Writes `position_errors.png` (Figure 3) and `control_signals.png` (Figure 4, with ±T drawn):
+/// a panel per joint of the arm (`limits` holds its torque limits).
+pub fn tracking_figures(dir: &Path, samples: &[CycleSample], limits: &[f64]) -> anyhow::Result<()> {
+    let joints = limits.len();
+    let col =
+        |f: &dyn Fn(&CycleSample) -> f64| samples.iter().map(|s| (s.t, f(s))).collect::<Vec<_>>();
+    joint_panels(
         &dir.join("position_errors.png"),
         "Position errors q̄ = q − qd",
         "rad",
-        [col(|s| s.error[0]), col(|s| s.error[1])],
+        (0..joints).map(|i| col(&|s| s.error[i])).collect(),
         None,
     )
     .context("drawing position_errors.png")?;
-    two_panel(
+    joint_panels(
         &dir.join("control_signals.png"),
         "Control signals u (bounds ±T in red)",
         "N·m",
-        [col(|s| s.u[0]), col(|s| s.u[1])],
+        (0..joints).map(|i| col(&|s| s.u[i])).collect(),
         Some(limits),
     )
     .context("drawing control_signals.png")?;

@@ -37,7 +37,8 @@ pub fn draw(dir: &Path, stages: &[Stage]) -> anyhow::Result<Vec<PathBuf>> {
     let cfg = Config::load(&config_path, &[]).context("the run's config.toml")?;
     let samples = torqueloop_report::read_trajectory_csv(&trajectory)?;
     let mut written = Vec::new();
-    plot::tracking_figures(dir, &samples, cfg.board.torque_limit)?;
+    let rig = torqueloop_cycle::Rig::of(&cfg).context("the run's arm")?;
+    plot::tracking_figures(dir, &samples, rig.torque_limit())?;
     written.push(dir.join("position_errors.png"));
     written.push(dir.join("control_signals.png"));
 

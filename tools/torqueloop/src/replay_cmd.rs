@@ -33,6 +33,12 @@ pub struct ReplayArgs {
     /// Print one JSON object instead of the text.
     #[arg(long)]
     pub json: bool,
+    /// The recorded arm's URDF, when it is no longer where the recording's config names it.
+    #[arg(long, value_name = "URDF")]
+    pub robot: Option<PathBuf>,
+    /// The link its chain ends at (with `--robot`).
+    #[arg(long, value_name = "LINK", requires = "robot")]
+    pub tip: Option<String>,
 }
 
 /// The recording a path names: the file itself, or run.mcap in a run directory.
@@ -137,6 +143,7 @@ pub fn run(args: &ReplayArgs) -> anyhow::Result<ExitCode> {
         set: args.set.clone(),
         closed_loop: args.closed_loop,
         write: write.clone(),
+        robot: args.robot.clone().map(|u| (u, args.tip.clone())),
     };
     let report = replay_file(&recording, &options)
         .with_context(|| format!("cannot replay {}", recording.display()))?;

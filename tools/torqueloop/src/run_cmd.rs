@@ -639,7 +639,7 @@ fn merged_report(
     // one appends), supervisor.json only the last one's.
     report.launched = Some(Launched {
         plant: plant.as_ref().map(|p| PlantEnd {
-            final_tau: p.final_tau,
+            final_tau: p.final_tau.clone(),
             cycles_per_s: p.cycles_per_s,
             overruns: p.overruns,
             publish_failures: p.publish_failures,
@@ -700,9 +700,19 @@ pub fn launch(args: &RunArgs) -> anyhow::Result<Outcome> {
     let cfg = ConfigArgs {
         config: args.config.config.clone(),
         set,
+        robot: args.config.robot.clone(),
+        tip: args.config.tip.clone(),
     }
     .load()?;
-    cfg.check_conditions()?;
+    // The arm and its law, checked before anything starts (the children resolve them again).
+    let rig = torqueloop_cycle::Rig::of(&cfg)?;
+    rig.law(&cfg)?;
+    if !rig.is_paper() && !args.quiet && !args.json {
+        eprintln!(
+            "torqueloop: {}",
+            crate::sim_cmd::tuned_gains_line(&rig, &cfg)
+        );
+    }
     crate::rt_preset::check_cores(&cfg)?;
     for w in crate::rt_preset::warnings(&cfg) {
         eprintln!("torqueloop: warning: {w}");
@@ -974,7 +984,10 @@ pub fn grants_line(grants: &Value) -> String {
 
 /// The text form of a run's report (`torqueloop run` and `torqueloop report`).
 pub fn print_report(report: &RunReport) {
-    print!("{}", crate::sim_cmd::text_report(&report.metrics));
+    print!(
+        "{}",
+        crate::sim_cmd::text_report(&report.metrics, report.arm.builtin)
+    );
     let counts = &report.counts;
     println!("mode:           {}", report.mode);
     println!(

@@ -48,6 +48,9 @@ pub fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
     for w in run.conditions.warnings() {
         eprintln!("torqueloop: warning: {w}");
     }
+    if !run.rig.is_paper() {
+        eprintln!("torqueloop: {}", tuned_gains_line(&run.rig, &cfg));
+    }
     if let Some(dir) = &args.out {
         fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
         artifacts::write_all(&dir.join(artifacts::TRAJECTORY_CSV), &run.samples)?;
@@ -56,15 +59,14 @@ pub fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
             serde_json::to_string_pretty(&run.metrics)? + "\n",
         )?;
         fs::write(dir.join("config.toml"), cfg.to_toml()?)?;
-        let limits = cfg.board.torque_limit;
-        crate::plot::tracking_figures(dir, &run.samples, limits)?;
+        crate::plot::tracking_figures(dir, &run.samples, run.rig.torque_limit())?;
     }
     if args.json {
         let mut j = serde_json::to_value(&run.metrics)?;
         j["swaps"] = serde_json::to_value(&run.swaps)?;
         println!("{}", serde_json::to_string(&j)?);
     } else {
-        print!("{}", text_report(&run.metrics));
+        print!("{}", text_report(&run.metrics, run.rig.is_paper()));
         if let Some(dir) = &args.out {
             println!("files:          {}", dir.display());
         }
@@ -72,12 +74,33 @@ pub fn run(args: &SimArgs) -> anyhow::Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
+/// What a run on a URDF arm says of its gains: tuned, by which rules, and how to see them.
+pub fn tuned_gains_line(rig: &torqueloop_cycle::Rig, cfg: &torqueloop_config::Config) -> String {
+    let o = rig.tune_options();
+    let urdf = cfg
+        .robot
+        .as_ref()
+        .map_or_else(String::new, |r| r.urdf.display().to_string());
+    format!(
+        "{} ({} joints: {}): {} gains tuned by `torqueloop tune`'s rules (ρ {}, ω_n {} rad/s, ζ {}, γ {}; the [tune] knobs); see them with `torqueloop tune --robot {urdf} --variant {}`",
+        rig.name(),
+        rig.dof(),
+        rig.joint_names().join(", "),
+        cfg.controller.variant.id(),
+        o.uncertainty,
+        o.bandwidth,
+        o.damping_ratio,
+        o.adaptation,
+        cfg.controller.variant.id()
+    )
+}
+
 fn opt(v: Option<f64>, unit: &str) -> String {
     v.map_or_else(|| "—".to_owned(), |x| format!("{x:.6} {unit}"))
 }
 
 /// The human report of one run's closed-loop figures.
-pub fn text_report(m: &Metrics) -> String {
+pub fn text_report(m: &Metrics, paper_arm: bool) -> String {
     let mut s = String::new();
     let variant = Variant::from_id(&m.variant).map_or(m.variant.clone(), |v| v.title().to_owned());
     s += &format!("variant:        {variant} ({})\n", m.variant);
@@ -86,19 +109,20 @@ pub fn text_report(m: &Metrics) -> String {
     if let Some(rig) = Variant::from_id(&m.variant)
         .ok()
         .and_then(presets::paper_rig_rms)
+        .filter(|_| paper_arm)
     {
         s += &format!("   (paper, real rig: {rig} rad)");
     }
     s += "\n";
     s += &format!("settle time:    {}\n", opt(m.settle_time_s, "s"));
-    s += &format!(
-        "max |u|:        {:.3}, {:.3} N·m\n",
-        m.max_abs_u[0], m.max_abs_u[1]
-    );
-    s += &format!(
-        "max |τ|:        {:.3}, {:.3} N·m\n",
-        m.max_abs_tau[0], m.max_abs_tau[1]
-    );
+    let joined = |v: &[f64]| {
+        v.iter()
+            .map(|x| format!("{x:.3}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    s += &format!("max |u|:        {} N·m\n", joined(&m.max_abs_u));
+    s += &format!("max |τ|:        {} N·m\n", joined(&m.max_abs_tau));
     s += &format!("saturated:      {} cycles\n", m.saturated_cycles);
     if m.variant == Variant::EXTERNAL_NAME {
         s += "θ̂ final:        none (an external law: torqueloop saw no estimate)\n";

@@ -14,6 +14,13 @@ pub struct ConfigArgs {
     /// Override one key, e.g. `--set controller.kp=[1000,200]` (repeatable).
     #[arg(long = "set", value_name = "SECTION.KEY=VALUE")]
     pub set: Vec<String>,
+    /// Run an arm from its URDF instead of the paper's 2-DOF arm (the `[robot]` section's
+    /// `urdf`; its gains are tuned by `torqueloop tune`'s rules).
+    #[arg(long, value_name = "URDF")]
+    pub robot: Option<PathBuf>,
+    /// The link the `--robot` chain ends at (`robot.tip`; a branching URDF needs it).
+    #[arg(long, value_name = "LINK", requires = "robot")]
+    pub tip: Option<String>,
 }
 
 impl ConfigArgs {
@@ -27,7 +34,11 @@ impl ConfigArgs {
     pub fn load_with(&self, extra: &[String]) -> Result<Config, ConfigError> {
         let mut set = self.set.clone();
         set.extend_from_slice(extra);
-        Config::load_or_builtin(self.config.as_deref(), &set)
+        let cfg = Config::load_or_builtin(self.config.as_deref(), &set)?;
+        match &self.robot {
+            Some(urdf) => cfg.with_robot(urdf, self.tip.clone()),
+            None => Ok(cfg),
+        }
     }
 }
 

@@ -161,7 +161,16 @@ impl Config {
         }
         let src = String::from_utf8(bytes)
             .map_err(|e| read(std::io::Error::new(std::io::ErrorKind::InvalidData, e)))?;
-        Self::from_toml_str(&src, &path.display().to_string(), overrides)
+        let mut cfg = Self::from_toml_str(&src, &path.display().to_string(), overrides)?;
+        // A `[robot]` URDF is named relative to the file that names it (a preset beside its
+        // URDF); the configuration handed on carries it absolute.
+        if let Some(robot) = &mut cfg.robot {
+            if robot.urdf.is_relative() {
+                let dir = path.parent().unwrap_or(Path::new("."));
+                robot.urdf = dir.join(&robot.urdf);
+            }
+        }
+        Ok(cfg)
     }
 
     /// `path` if given, else the built-in default; `overrides` applied either way. What every
@@ -194,6 +203,23 @@ impl Config {
             message: e.to_string(),
         })?;
         Self::from_toml_str(&text, "swap request", overrides)
+    }
+
+    /// This configuration on the arm of `urdf` (ending at `tip`): `--robot URDF [--tip LINK]`.
+    /// A `[robot]` section already there keeps its other keys; the result is validated as a
+    /// file is.
+    pub fn with_robot(mut self, urdf: &Path, tip: Option<String>) -> Result<Self, ConfigError> {
+        // Absolute, so that the configuration handed on names the same file.
+        let urdf = std::path::absolute(urdf).unwrap_or_else(|_| urdf.to_path_buf());
+        match &mut self.robot {
+            Some(robot) => {
+                robot.urdf = urdf;
+                robot.tip = tip.or(robot.tip.take());
+            }
+            None => self.robot = Some(robot::RobotSection::of(urdf, tip)),
+        }
+        validate::validate(&self, "", "--robot", &[])?;
+        Ok(self)
     }
 
     /// The built-in default (the SPD+ preset on the paper's rig) with `overrides` applied.

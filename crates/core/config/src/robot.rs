@@ -39,9 +39,27 @@ pub struct RobotSection {
     /// Viscous friction F_ii (N·m·s/rad), one per joint or one for all.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub damping: Option<Vec<f64>>,
+    /// q(0), one per joint (rad or m); the arm starts at rest 0.2 short of qd(0) on every
+    /// joint when left out (as the tune command's rehearsal does).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub q0: Option<Vec<f64>>,
     /// The desired trajectory.
     #[serde(default)]
     pub trajectory: RobotTrajectory,
+}
+
+impl RobotSection {
+    /// The arm of `urdf` (ending at `tip`), everything else from the URDF and the defaults.
+    pub fn of(urdf: PathBuf, tip: Option<String>) -> Self {
+        Self {
+            urdf,
+            tip,
+            torque_limit: None,
+            damping: None,
+            q0: None,
+            trajectory: RobotTrajectory::default(),
+        }
+    }
 }
 
 /// `[robot.trajectory]`: qd_i(t) = offset_i + amplitude_i sin(ω t + phase_i). Every key may be
@@ -79,6 +97,13 @@ pub struct TuneSection {
     /// ρ: how far above the URDF's |θ_j| the estimate may go.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub uncertainty: Option<f64>,
+}
+
+impl TuneSection {
+    /// No knob set: the rules' defaults.
+    pub fn is_empty(&self) -> bool {
+        *self == Self::default()
+    }
 }
 
 /// A preset file: a `[robot]` section and an optional `[tune]` one.

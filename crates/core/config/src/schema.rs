@@ -36,6 +36,14 @@ pub struct Config {
     pub live: LiveSection,
     /// `[[swap]]`: variant swaps at fixed times, carried out by the controller.
     pub swap: Vec<SwapSection>,
+    /// `[robot]`: an arm from its URDF instead of the paper's 2-DOF arm (`[arm]`, `[bounds]`,
+    /// `[trajectory]`, `board.torque_limit` and the `[controller]` gains are then the arm's:
+    /// from the URDF, this section and the tuned gains).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub robot: Option<crate::robot::RobotSection>,
+    /// `[tune]`: the tuning rules' knobs for a `[robot]` arm's gains.
+    #[serde(skip_serializing_if = "crate::robot::TuneSection::is_empty")]
+    pub tune: crate::robot::TuneSection,
 }
 
 impl Default for Config {
@@ -54,6 +62,8 @@ impl Default for Config {
             record: RecordSection::default(),
             live: LiveSection::default(),
             swap: Vec::new(),
+            robot: None,
+            tune: crate::robot::TuneSection::default(),
         }
     }
 }

@@ -120,6 +120,86 @@ pub(crate) fn line_of(src: &str, key: &str) -> Option<usize> {
     None
 }
 
+/// With a `[robot]` arm, the keys that describe the paper's arm are the URDF's: one given
+/// anyway would be ignored, so it is refused, naming where the arm's value goes.
+fn robot_keys(cfg: &Config, c: &Checker<'_>) -> Result<(), ConfigError> {
+    let paper = Config::default();
+    let elsewhere = |key: &str, value: String, instead: &str| {
+        c.fail(
+            key,
+            value,
+            &format!("with a [robot] arm this key is not read ({instead}): leave it out"),
+        )
+    };
+    let joint_keys = [
+        (
+            "board.torque_limit",
+            cfg.board.torque_limit != paper.board.torque_limit,
+            format!("{:?}", cfg.board.torque_limit),
+            "give robot.torque_limit, or the URDF's <limit effort> is used",
+        ),
+        (
+            "arm.theta",
+            cfg.arm.theta != paper.arm.theta,
+            format!("{:?}", cfg.arm.theta),
+            "the URDF's inertias are the arm",
+        ),
+        (
+            "arm.q0",
+            cfg.arm.q0 != paper.arm.q0,
+            format!("{:?}", cfg.arm.q0),
+            "give robot.q0",
+        ),
+        (
+            "arm.dq0",
+            cfg.arm.dq0 != paper.arm.dq0,
+            format!("{:?}", cfg.arm.dq0),
+            "a URDF arm starts at rest",
+        ),
+        (
+            "arm.coulomb",
+            cfg.arm.coulomb != paper.arm.coulomb,
+            format!("{:?}", cfg.arm.coulomb),
+            "a URDF arm has viscous friction only: robot.damping",
+        ),
+        (
+            "trajectory",
+            cfg.trajectory != paper.trajectory,
+            "a [trajectory] section".to_owned(),
+            "give [robot.trajectory]",
+        ),
+        (
+            "bounds",
+            cfg.bounds != paper.bounds,
+            "a [bounds] section".to_owned(),
+            "the bounds of Properties 1–4 are computed from the URDF",
+        ),
+        (
+            "controller",
+            // Untouched: the default's section with another variant, or that variant's preset.
+            cfg.controller
+                != crate::ControllerSection {
+                    variant: cfg.controller.variant,
+                    ..crate::ControllerSection::default()
+                }
+                && cfg.controller != crate::ControllerSection::preset(cfg.controller.variant),
+            "gains".to_owned(),
+            "the gains are tuned for the arm by `torqueloop tune`'s rules and the [tune] knobs; only controller.variant is read",
+        ),
+    ];
+    if let Some((key, _, value, instead)) = joint_keys.into_iter().find(|k| k.1) {
+        return Err(elsewhere(key, value, instead));
+    }
+    if let Some(i) = cfg.swap.iter().position(|s| !s.set.is_empty()) {
+        return Err(elsewhere(
+            &format!("swap[{i}].set"),
+            format!("{:?}", cfg.swap[i].set),
+            "a swap on a [robot] arm takes its variant's tuned gains",
+        ));
+    }
+    Ok(())
+}
+
 pub(crate) fn validate(
     cfg: &Config,
     src: &str,
@@ -369,6 +449,10 @@ pub(crate) fn validate(
                 &format!("must be ≤ {MAX_BLEND_CYCLES}"),
             ));
         }
+    }
+
+    if cfg.robot.is_some() {
+        robot_keys(cfg, &c)?;
     }
 
     let r = &cfg.record;

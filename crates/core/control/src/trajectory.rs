@@ -47,13 +47,20 @@ impl<const N: usize> SinusoidTrajectory<N> {
     /// The desired state at time `t`: N `sin_cos` calls.
     #[inline]
     pub fn at(&self, t: f64) -> Desired<N> {
+        self.at_joints(t, N)
+    }
+
+    /// [`SinusoidTrajectory::at`] for the first `joints` entries only, the others zero: a
+    /// trajectory held at capacity for an arm of fewer joints costs only its joints.
+    #[inline]
+    pub fn at_joints(&self, t: f64, joints: usize) -> Desired<N> {
         let w = self.omega;
         let mut d = Desired {
             q: Vector::<N>::zeros(),
             dq: Vector::<N>::zeros(),
             ddq: Vector::<N>::zeros(),
         };
-        for i in 0..N {
+        for i in 0..joints.min(N) {
             let (s, c) = (w * t + self.phase[i]).sin_cos();
             let a = self.amplitude[i];
             d.q[i] = self.offset[i] + a * s;

@@ -249,8 +249,9 @@ pub struct Rehearsal {
 /// RK4 sub-steps for `period`: at least four, and enough that the fastest viscous mode,
 /// λmax(H⁻¹F) ≤ trace(F H⁻¹) = Σ_i F_ii (H⁻¹)_ii ≤ Σ_i F_ii / m_i (m_i the smallest effective
 /// inertia along the trajectory), times a sub-step stays at 1, well inside RK4's stability
-/// bound (2.8); at most 256.
-fn substeps_for<R: Robot<N, P>, const N: usize, const P: usize>(
+/// bound (2.8); at most 256. The plant integrates a URDF arm in as many (or its configured
+/// `arm.substeps`, if more).
+pub fn substeps_for<R: Robot<N, P>, const N: usize, const P: usize>(
     robot: &R,
     trajectory: &SinusoidTrajectory<N>,
     period: f64,

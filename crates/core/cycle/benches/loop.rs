@@ -12,6 +12,11 @@
 //!   composed by hand ([`cores_composed_by_hand`], what `simulate` was before the drivers), the
 //!   SPD+ preset's 4,000 cycles, the two measured side by side in this one process.
 //!
+//! * `arm_cycle`: the same plant period, and one [`ControllerCore::step`] (the law at the arm's
+//!   own sizes, through `AnyLaw`), on the paper's arm and on the 7-joint Panda preset
+//!   (`robots/panda/preset.toml`, its tuned SPD+ gains, the plant at the RK4 sub-steps its
+//!   damping needs), side by side. Targets at N = 7: plant ≤ 25 µs, law ≤ 10 µs.
+//!
 //! `cargo bench -p torqueloop-cycle --bench loop`
 #![allow(missing_docs)] // criterion_group! generates an undocumented pub fn
 
@@ -20,8 +25,7 @@ use std::hint::black_box;
 use std::path::Path;
 use std::time::{Duration, Instant};
 use torqueloop_config::Config;
-use torqueloop_cycle::{cores_composed_by_hand, simulate, PlantCore};
-use torqueloop_model::Vector;
+use torqueloop_cycle::{cores_composed_by_hand, simulate, ControllerCore, Joints, PlantCore};
 
 const PRESETS: [&str; 4] = ["paper-spsd", "paper-spd", "paper-spdhc", "paper-de99"];
 
@@ -29,6 +33,26 @@ fn preset(name: &str) -> Config {
     let path = Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../../configs"))
         .join(format!("{name}.toml"));
     Config::load(&path, &[]).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// `iters` plant periods under the recorded torques, restarting from `initial` (a clone made
+/// outside the timed part) every `torques.len()` periods.
+fn periods(initial: &PlantCore, torques: &[Joints], iters: u64) -> Duration {
+    let mut total = Duration::ZERO;
+    let mut left = iters;
+    while left > 0 {
+        let n = left.min(torques.len() as u64) as usize;
+        let mut plant = initial.clone();
+        let start = Instant::now();
+        for u in &torques[..n] {
+            black_box(plant.sample());
+            black_box(plant.apply(black_box(u)));
+        }
+        total += start.elapsed();
+        black_box(&plant);
+        left -= n as u64;
+    }
+    total
 }
 
 fn plant_period(c: &mut Criterion) {
@@ -39,26 +63,10 @@ fn plant_period(c: &mut Criterion) {
     ] {
         let cfg = Config::builtin(&overrides).unwrap_or_else(|e| panic!("{id}: {e}"));
         let run = simulate(&cfg).unwrap_or_else(|e| panic!("{id}: {e}"));
-        let torques: Vec<Vector<2>> = run.samples.iter().map(|s| Vector::<2>::from(s.u)).collect();
-        let initial = PlantCore::new(&cfg);
+        let torques: Vec<Joints> = run.samples.iter().map(|s| Joints::from(s.u)).collect();
+        let initial = PlantCore::new(&cfg, &run.rig);
         group.bench_function(id, |b| {
-            b.iter_custom(|iters| {
-                let mut total = Duration::ZERO;
-                let mut left = iters;
-                while left > 0 {
-                    let n = left.min(torques.len() as u64) as usize;
-                    let mut plant = initial.clone();
-                    let start = Instant::now();
-                    for u in &torques[..n] {
-                        black_box(plant.sample());
-                        black_box(plant.apply(black_box(u)));
-                    }
-                    total += start.elapsed();
-                    black_box(&plant);
-                    left -= n as u64;
-                }
-                total
-            })
+            b.iter_custom(|iters| periods(&initial, &torques, iters))
         });
     }
     group.finish();
@@ -90,5 +98,58 @@ fn driver_overhead(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, plant_period, experiment_10s, driver_overhead);
+fn arm_cycle(c: &mut Criterion) {
+    let mut group = c.benchmark_group("arm_cycle");
+    let panda = Path::new(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../../robots/panda/preset.toml"
+    ));
+    let duration = vec!["loop.duration_s=10".to_owned()];
+    for (id, cfg) in [
+        ("paper-2dof", Config::builtin(&duration).unwrap()),
+        ("panda-7dof", Config::load(panda, &duration).unwrap()),
+    ] {
+        let run = simulate(&cfg).unwrap_or_else(|e| panic!("{id}: {e}"));
+        let torques: Vec<Joints> = run.samples.iter().map(|s| Joints::from(s.u)).collect();
+        let initial = PlantCore::new(&cfg, &run.rig);
+        group.bench_function(format!("plant_{id}"), |b| {
+            b.iter_custom(|iters| periods(&initial, &torques, iters))
+        });
+        let measurements: Vec<torqueloop_board::Measurement<8>> = run
+            .samples
+            .iter()
+            .map(|s| torqueloop_board::Measurement {
+                q: Joints::from(s.q),
+                dq: Joints::zeros(),
+            })
+            .collect();
+        let law = ControllerCore::new(&cfg, &run.rig).unwrap();
+        group.bench_function(format!("law_{id}"), |b| {
+            b.iter_custom(|iters| {
+                let mut total = Duration::ZERO;
+                let mut left = iters;
+                while left > 0 {
+                    let n = left.min(measurements.len() as u64) as usize;
+                    let mut core = law.clone();
+                    let start = Instant::now();
+                    for (seq, m) in measurements[..n].iter().enumerate() {
+                        black_box(core.step(seq as u64, black_box(m)));
+                    }
+                    total += start.elapsed();
+                    left -= n as u64;
+                }
+                total
+            })
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    plant_period,
+    experiment_10s,
+    driver_overhead,
+    arm_cycle
+);
 criterion_main!(benches);

@@ -293,7 +293,7 @@ mod tests {
 
     fn sources() -> Sources {
         let cfg = torqueloop_config::Config::builtin(&[]).unwrap();
-        Sources::new(1, HandoverRules::of(&cfg))
+        Sources::new(1, HandoverRules::of(&cfg, &crate::Rig::of(&cfg).unwrap()))
     }
 
     #[test]

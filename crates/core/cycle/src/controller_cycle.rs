@@ -12,14 +12,13 @@
 //!
 //! Nothing here allocates; step 2 costs the law's step (45–190 ns, docs/benchmarks.md).
 
+use crate::rig::{Joints, Rig};
 use crate::swap::{feed, PendingSwap, SwapEvent, Swapper};
 use crate::{ControllerCore, SetupError};
 use torqueloop_board::Measurement;
 use torqueloop_config::Config;
-use torqueloop_control::ControlLaw;
-use torqueloop_model::Vector;
 use torqueloop_wire::{
-    command_flags, padded, used, ControllerStatus, SensorSample, TorqueCommand, LAYOUT_VERSION,
+    command_flags, ControllerStatus, SensorSample, TorqueCommand, LAYOUT_VERSION,
 };
 
 /// What [`ControllerCycle::admit`] says of a sample.
@@ -54,23 +53,24 @@ pub struct ControllerCycle {
 }
 
 impl ControllerCycle {
-    /// The law of `cfg` with its `[[swap]]` schedule, answering as `source_id` (its commands
-    /// flagged `STANDBY` if `standby`).
-    pub fn new(cfg: &Config, source_id: u32, standby: bool) -> Result<Self, SetupError> {
-        let schedule = crate::swap::scheduled_swaps(cfg).map_err(Box::new)?;
-        Self::with_schedule(cfg, source_id, standby, schedule)
+    /// The law of `cfg` on `rig`'s arm with its `[[swap]]` schedule, answering as
+    /// `source_id` (its commands flagged `STANDBY` if `standby`).
+    pub fn new(cfg: &Config, rig: &Rig, source_id: u32, standby: bool) -> Result<Self, SetupError> {
+        let schedule = crate::swap::scheduled_swaps(cfg, rig).map_err(Box::new)?;
+        Self::with_schedule(cfg, rig, source_id, standby, schedule)
     }
 
     /// The law of `cfg` swapping by `schedule` (in seq order) instead of its `[[swap]]`
     /// entries: a replay of a recorded run ([`crate::swap::recorded_swaps`]).
     pub fn with_schedule(
         cfg: &Config,
+        rig: &Rig,
         source_id: u32,
         standby: bool,
         schedule: Vec<PendingSwap>,
     ) -> Result<Self, SetupError> {
         Ok(Self {
-            core: ControllerCore::new(cfg)?,
+            core: ControllerCore::new(cfg, rig)?,
             swapper: Swapper::default(),
             schedule,
             next_swap: 0,
@@ -106,9 +106,10 @@ impl ControllerCycle {
         receive_ns: u64,
         send_ns: impl FnOnce() -> u64,
     ) -> (TorqueCommand, ControllerStatus) {
+        // admit() checked the arm's joints; entries beyond them are not read.
         let m = Measurement {
-            q: Vector::from_column_slice(used(&sample.q, sample.dof)),
-            dq: Vector::from_column_slice(used(&sample.dq, sample.dof)),
+            q: Joints::from(sample.q),
+            dq: Joints::from(sample.dq),
         };
         // A swap scheduled for the very first cycles is offered here; later ones are taken
         // after the previous cycle's command went out.
@@ -116,7 +117,7 @@ impl ControllerCycle {
         let (step, event) = self.swapper.step(&mut self.core, sample.seq, &m);
         self.pending_event = event;
         let variant = u32::from(self.core.law().variant().wire_id());
-        let theta_hat = padded(self.core.law().adaptation().theta_hat.as_slice());
+        let theta_hat = self.core.law().estimate();
         let (dof, params) = (self.core.dof() as u32, self.core.params() as u32);
         let send_ns = send_ns();
         let cmd = TorqueCommand {
@@ -129,7 +130,7 @@ impl ControllerCycle {
             send_ns,
             dof,
             params,
-            u: padded(step.u.as_slice()),
+            u: step.u.into(),
             theta_hat,
         };
         let status = ControllerStatus {
@@ -143,7 +144,7 @@ impl ControllerCycle {
             compute_ns: send_ns.saturating_sub(receive_ns),
             dof,
             params,
-            error: padded(step.error.as_slice()),
+            error: step.error.into(),
             u: cmd.u,
             theta_hat,
         };
@@ -188,10 +189,7 @@ impl ControllerCycle {
     /// Takes `theta_hat` as the law's estimate (a standby following the incumbent).
     /// `theta_hat` holds the first P entries of a wire vector (a status of the same arm).
     pub fn adopt_estimate(&mut self, theta_hat: &[f64]) {
-        let p = self.core.params();
-        self.core
-            .law_mut()
-            .adopt_estimate(&Vector::from_column_slice(&theta_hat[..p]));
+        self.core.law_mut().adopt_estimate(theta_hat);
     }
 
     /// Whether `status` carries an estimate this law can take: its arm's joints and its
@@ -220,10 +218,13 @@ mod tests {
         }
     }
 
+    use torqueloop_wire::{padded, used};
+
     #[test]
     fn each_seq_is_answered_once_and_gaps_and_foreign_layouts_are_noticed() {
         let cfg = Config::builtin(&[]).unwrap();
-        let mut c = ControllerCycle::new(&cfg, 7, true).unwrap();
+        let rig = Rig::of(&cfg).unwrap();
+        let mut c = ControllerCycle::new(&cfg, &rig, 7, true).unwrap();
         assert_eq!(c.admit(&sample(0)), Admission::Answer { missed: false });
         let (cmd, st) = c.step(&sample(0), 100, || 250);
         assert_eq!(
@@ -253,17 +254,18 @@ mod tests {
     #[test]
     fn a_step_is_the_cores_step_bit_for_bit() {
         let cfg = Config::builtin(&[]).unwrap();
-        let mut c = ControllerCycle::new(&cfg, 1, false).unwrap();
-        let mut core = ControllerCore::new(&cfg).unwrap();
+        let rig = Rig::of(&cfg).unwrap();
+        let mut c = ControllerCycle::new(&cfg, &rig, 1, false).unwrap();
+        let mut core = ControllerCore::new(&cfg, &rig).unwrap();
         for seq in 0..50 {
             let s = sample(seq);
             let (cmd, _) = c.step(&s, 0, || 0);
             let m = Measurement {
-                q: Vector::<2>::from_column_slice(&s.q[..2]),
-                dq: Vector::<2>::from_column_slice(&s.dq[..2]),
+                q: Joints::from(s.q),
+                dq: Joints::from(s.dq),
             };
             let direct = core.step(seq, &m);
-            assert_eq!(used(&cmd.u, cmd.dof), direct.u.as_slice());
+            assert_eq!(used(&cmd.u, cmd.dof), &direct.u.as_slice()[..2]);
             c.after_send(|| None);
         }
     }

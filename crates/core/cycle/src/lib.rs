@@ -26,11 +26,13 @@ pub mod driver;
 pub mod follow;
 mod metrics;
 pub mod plant_cycle;
+pub mod rig;
 pub mod sources;
 pub mod swap;
 
 pub use controller_cycle::{Admission, ControllerCycle};
 pub use plant_cycle::{judge, Decision, PlantCycle, PlantStep, Stamps, TorqueHold, Verdict};
+pub use rig::{AnyLaw, AnyPlant, ArmModel, JointValues, Joints, Rig, RigError, JOINTS};
 pub use swap::{recorded_swaps, RecordedSwap};
 
 pub use metrics::{Metrics, MetricsAccumulator, MetricsError};
@@ -40,66 +42,67 @@ use driver::{
     ControllerDriver, ControllerLinks, ControllerPorts, LoopCounts, PlantDriver, PlantEnd,
     PlantLinks, PlantOutcome, PlantPorts,
 };
-use torqueloop_board::{Board, DriveOutput, Measurement};
+use torqueloop_board::{DriveOutput, Measurement};
 use torqueloop_config::{Config, RunMode};
 use torqueloop_control::conditions::{ConditionReport, ConditionsRefused};
-use torqueloop_control::{
-    BuildError, ControlLaw, Desired, Law, LawInput, SinusoidTrajectory, Variant,
-};
-use torqueloop_model::{Arm, TwoLinkArm, Vector};
+use torqueloop_control::{BuildError, Desired, LawInput, SinusoidTrajectory, Variant};
 use torqueloop_ports::memory::{
     Hub, MemoryCommandRx, MemoryCommandTx, MemorySensorRx, MemorySensorTx, MemoryStatusRx,
     MemoryStatusTx, VirtualClock, VirtualTime,
 };
 use torqueloop_ports::{CommandRx as _, SensorRx as _};
-use torqueloop_wire::{SensorSample, TorqueCommand};
+use torqueloop_wire::{SensorSample, TorqueCommand, MAX_PARAMS};
 
 /// The plant side of the loop: the board in front of the arm.
 #[derive(Debug, Clone)]
 pub struct PlantCore {
-    board: Board<2>,
-    arm: Arm<TwoLinkArm, 2, 7>,
+    plant: AnyPlant,
     period: f64,
+    dof: usize,
+    params: usize,
 }
 
 impl PlantCore {
-    /// The board and arm of `cfg`, at the arm's initial state.
-    pub fn new(cfg: &Config) -> Self {
+    /// The board of `cfg` in front of `rig`'s arm, at its initial state.
+    pub fn new(cfg: &Config, rig: &Rig) -> Self {
         Self {
-            board: Board::new(cfg.board(), cfg.r#loop.period_s),
-            arm: cfg.arm(),
+            plant: rig.plant(cfg),
             period: cfg.r#loop.period_s,
+            dof: rig.dof(),
+            params: rig.params(),
         }
     }
 
     /// Reads the encoders (and forms the velocity) at the current instant.
     #[inline]
-    pub fn sample(&mut self) -> Measurement<2> {
-        let (q, dq) = (self.arm.position(), self.arm.velocity());
-        self.board.sample(&q, &dq)
+    pub fn sample(&mut self) -> Measurement<JOINTS> {
+        self.plant.sample()
     }
 
     /// Writes u to the drives and integrates the arm over one period with that torque held.
     #[inline]
-    pub fn apply(&mut self, u: &Vector<2>) -> DriveOutput<2> {
-        let out = self.board.drive(u);
-        self.arm.advance(&out.tau, self.period);
-        out
+    pub fn apply(&mut self, u: &Joints) -> DriveOutput<JOINTS> {
+        self.plant.apply(u, self.period)
+    }
+
+    /// What the drives make of u, without moving the arm.
+    pub fn drive(&self, u: &Joints) -> DriveOutput<JOINTS> {
+        self.plant.drive(u)
     }
 
     /// The arm's true (q, q̇).
-    pub fn true_state(&self) -> (Vector<2>, Vector<2>) {
-        (self.arm.position(), self.arm.velocity())
+    pub fn true_state(&self) -> (Joints, Joints) {
+        self.plant.true_state()
     }
 
     /// The arm's joints N.
     pub fn dof(&self) -> usize {
-        2
+        self.dof
     }
 
-    /// The board.
-    pub fn board(&self) -> &Board<2> {
-        &self.board
+    /// The parameters P of the arm's regressor.
+    pub fn params(&self) -> usize {
+        self.params
     }
 }
 
@@ -115,6 +118,9 @@ pub enum SetupError {
     /// The law's parameters cannot be built.
     #[error("controller: {0}")]
     Build(#[from] BuildError),
+    /// The configured arm cannot be run.
+    #[error(transparent)]
+    Rig(#[from] RigError),
     /// The offline run stopped: the law sent no valid command for `seq` (a non-finite u, or
     /// one the plant refused), which a lockstep run would stop at too.
     #[error("the law sent no valid command for seq {seq} (non-finite or refused): the run stops there, as a lockstep run would; check the law's gains and the initial state")]
@@ -133,13 +139,14 @@ pub fn control_instant(seq: u64, period: f64) -> f64 {
 
 #[inline]
 fn step_with(
-    trajectory: &SinusoidTrajectory<2>,
+    trajectory: &SinusoidTrajectory<JOINTS>,
+    dof: usize,
     period: f64,
-    law: &mut Law<TwoLinkArm, 2, 7>,
+    law: &mut AnyLaw,
     seq: u64,
-    m: &Measurement<2>,
+    m: &Measurement<JOINTS>,
 ) -> ControlStep {
-    let desired = trajectory.at(control_instant(seq, period));
+    let desired = trajectory.at_joints(control_instant(seq, period), dof);
     let u = law.step(&LawInput {
         q: m.q,
         dq: m.dq,
@@ -153,50 +160,54 @@ fn step_with(
     }
 }
 
-/// What the controller computed at one control instant.
+/// What the controller computed at one control instant (joint vectors at capacity).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlStep {
     /// The desired state at this instant.
-    pub desired: Desired<2>,
+    pub desired: Desired<JOINTS>,
     /// q̄ = q − qd (measured q).
-    pub error: Vector<2>,
+    pub error: Joints,
     /// u, the command.
-    pub u: Vector<2>,
+    pub u: Joints,
 }
 
 /// The controller side of the loop: the trajectory and the active law.
 #[derive(Debug, Clone)]
 pub struct ControllerCore {
-    law: Law<TwoLinkArm, 2, 7>,
-    trajectory: SinusoidTrajectory<2>,
+    law: AnyLaw,
+    trajectory: SinusoidTrajectory<JOINTS>,
     period: f64,
-    conditions: ConditionReport<2>,
+    dof: usize,
+    params: usize,
+    conditions: ConditionReport<JOINTS>,
 }
 
 impl ControllerCore {
-    /// The law of `cfg`, after the conditions checker accepts it.
-    pub fn new(cfg: &Config) -> Result<Self, SetupError> {
-        let conditions = cfg.check_conditions()?;
+    /// The law of `cfg` on `rig`'s arm, after the conditions checker accepts it.
+    pub fn new(cfg: &Config, rig: &Rig) -> Result<Self, SetupError> {
+        let (law, conditions) = rig.law(cfg)?;
         Ok(Self {
-            law: Law::build(&cfg.law_spec(), cfg.robot())?,
-            trajectory: cfg.trajectory(),
+            law,
+            trajectory: *rig.trajectory(),
             period: cfg.r#loop.period_s,
+            dof: rig.dof(),
+            params: rig.params(),
             conditions,
         })
     }
 
     /// The arm's joints N.
     pub fn dof(&self) -> usize {
-        2
+        self.dof
     }
 
     /// The law's parameters P.
     pub fn params(&self) -> usize {
-        7
+        self.params
     }
 
     /// The checker's report on the law (accepted; its warnings are worth showing).
-    pub fn conditions(&self) -> &ConditionReport<2> {
+    pub fn conditions(&self) -> &ConditionReport<JOINTS> {
         &self.conditions
     }
 
@@ -208,61 +219,137 @@ impl ControllerCore {
 
     /// Computes u for instant `seq` from the measurement, advancing the adaptation.
     #[inline]
-    pub fn step(&mut self, seq: u64, m: &Measurement<2>) -> ControlStep {
-        step_with(&self.trajectory, self.period, &mut self.law, seq, m)
+    pub fn step(&mut self, seq: u64, m: &Measurement<JOINTS>) -> ControlStep {
+        step_with(
+            &self.trajectory,
+            self.dof,
+            self.period,
+            &mut self.law,
+            seq,
+            m,
+        )
     }
 
     /// [`ControllerCore::step`] with another law on the same trajectory and clock (a law being
     /// blended out after a swap).
     #[inline]
-    pub fn step_law(
-        &self,
-        law: &mut Law<TwoLinkArm, 2, 7>,
-        seq: u64,
-        m: &Measurement<2>,
-    ) -> ControlStep {
-        step_with(&self.trajectory, self.period, law, seq, m)
+    pub fn step_law(&self, law: &mut AnyLaw, seq: u64, m: &Measurement<JOINTS>) -> ControlStep {
+        step_with(&self.trajectory, self.dof, self.period, law, seq, m)
     }
 
     /// The active law.
-    pub fn law(&self) -> &Law<TwoLinkArm, 2, 7> {
+    pub fn law(&self) -> &AnyLaw {
         &self.law
     }
 
     /// The active law, mutably.
-    pub fn law_mut(&mut self) -> &mut Law<TwoLinkArm, 2, 7> {
+    pub fn law_mut(&mut self) -> &mut AnyLaw {
         &mut self.law
     }
 
     /// Makes `law` the active one and returns the one it replaces (a swap).
-    pub fn replace_law(&mut self, law: Law<TwoLinkArm, 2, 7>) -> Law<TwoLinkArm, 2, 7> {
+    pub fn replace_law(&mut self, law: AnyLaw) -> AnyLaw {
         std::mem::replace(&mut self.law, law)
     }
 }
 
 /// One control instant as recorded: what the paper's figures plot. It is also trajectory.csv's
-/// row: serde's field names are the file's columns (an array one per element, `q1`, `q2`, …).
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+/// row: its serde fields are the file's columns, each joint vector one column per joint of the
+/// arm (`q1` … `qN`), θ̂ one per parameter (`theta_hat1` … `theta_hatP`).
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct CycleSample {
     /// Sequence number k.
     pub seq: u64,
     /// t = k · Ts (s).
     pub t: f64,
+    /// The arm's joints N: the entries of the joint vectors in use.
+    pub dof: u32,
+    /// The arm's parameters P: the entries of `theta_hat` in use.
+    pub params: u32,
     /// Measured q at the instant (rad).
-    pub q: [f64; 2],
+    pub q: [f64; JOINTS],
     /// qd(t) (rad).
-    pub qd: [f64; 2],
-    /// q̄ = q − qd, before the new torque is applied (rad); the columns `e1`, `e2`.
-    #[serde(rename = "e")]
-    pub error: [f64; 2],
+    pub qd: [f64; JOINTS],
+    /// q̄ = q − qd, before the new torque is applied (rad); the columns `e1`, `e2`, ….
+    pub error: [f64; JOINTS],
     /// u, the command (N·m).
-    pub u: [f64; 2],
+    pub u: [f64; JOINTS],
     /// τ, the torque the drives applied (N·m).
-    pub tau: [f64; 2],
+    pub tau: [f64; JOINTS],
     /// θ̂ after this instant's adaptation step.
-    pub theta_hat: [f64; 7],
+    pub theta_hat: [f64; MAX_PARAMS],
     /// Bit i set when |u_i| ≥ T_i.
     pub saturated: u32,
+}
+
+impl Default for CycleSample {
+    /// A sample of the paper's arm (2 joints, 7 parameters), all zero.
+    fn default() -> Self {
+        Self::zero(2, 7)
+    }
+}
+
+impl CycleSample {
+    /// An all-zero sample of an arm of `dof` joints and `params` parameters (each at most the
+    /// capacity).
+    pub fn zero(dof: usize, params: usize) -> Self {
+        Self {
+            seq: 0,
+            t: 0.0,
+            dof: dof.min(JOINTS) as u32,
+            params: params.min(MAX_PARAMS) as u32,
+            q: [0.0; JOINTS],
+            qd: [0.0; JOINTS],
+            error: [0.0; JOINTS],
+            u: [0.0; JOINTS],
+            tau: [0.0; JOINTS],
+            theta_hat: [0.0; MAX_PARAMS],
+            saturated: 0,
+        }
+    }
+
+    /// The arm's joints, as a count.
+    pub fn joints(&self) -> usize {
+        (self.dof as usize).min(JOINTS)
+    }
+
+    /// θ̂'s entries in use.
+    pub fn estimate(&self) -> &[f64] {
+        &self.theta_hat[..(self.params as usize).min(MAX_PARAMS)]
+    }
+}
+
+/// The first entries of a joint or parameter vector, serialized as a tuple (one CSV column
+/// each).
+struct Entries<'a>(&'a [f64]);
+
+impl serde::Serialize for Entries<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeTuple as _;
+        let mut t = s.serialize_tuple(self.0.len())?;
+        for x in self.0 {
+            t.serialize_element(x)?;
+        }
+        t.end()
+    }
+}
+
+impl serde::Serialize for CycleSample {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct as _;
+        let n = self.joints();
+        let mut row = s.serialize_struct("CycleSample", 9)?;
+        row.serialize_field("seq", &self.seq)?;
+        row.serialize_field("t", &self.t)?;
+        row.serialize_field("q", &Entries(&self.q[..n]))?;
+        row.serialize_field("qd", &Entries(&self.qd[..n]))?;
+        row.serialize_field("e", &Entries(&self.error[..n]))?;
+        row.serialize_field("u", &Entries(&self.u[..n]))?;
+        row.serialize_field("tau", &Entries(&self.tau[..n]))?;
+        row.serialize_field("theta_hat", &Entries(self.estimate()))?;
+        row.serialize_field("saturated", &self.saturated)?;
+        row.end()
+    }
 }
 
 /// A finished offline run.
@@ -273,45 +360,42 @@ pub struct SimRun {
     /// The report figures.
     pub metrics: Metrics,
     /// The checker's report on the law.
-    pub conditions: ConditionReport<2>,
+    pub conditions: ConditionReport<JOINTS>,
     /// The swaps of the `[[swap]]` schedule, as carried out.
     pub swaps: Vec<swap::SwapEvent>,
+    /// The arm it ran.
+    pub rig: Rig,
 }
 
-fn arr<const N: usize>(v: &Vector<N>) -> [f64; N] {
-    let mut a = [0.0; N];
-    a.copy_from_slice(v.as_slice());
-    a
-}
-
-/// Records one cycle: the one place q̄ = q − qd is formed for the reports, shared by the
-/// simulation and the plant process so that their figures agree bit for bit.
+/// Records one cycle of an arm of `params` parameters: the one place q̄ = q − qd is formed for
+/// the reports, shared by the simulation and the plant process so that their figures agree bit
+/// for bit.
+#[allow(clippy::too_many_arguments)]
 pub fn record(
     seq: u64,
     t: f64,
-    m: &Measurement<2>,
-    qd: &Vector<2>,
-    u: &Vector<2>,
-    drive: &DriveOutput<2>,
+    m: &Measurement<JOINTS>,
+    qd: &Joints,
+    u: &Joints,
+    drive: &DriveOutput<JOINTS>,
     theta_hat: &[f64],
+    (dof, params): (usize, usize),
 ) -> CycleSample {
-    CycleSample {
-        seq,
-        t,
-        q: arr(&m.q),
-        qd: arr(qd),
-        error: arr(&(m.q - qd)),
-        u: arr(u),
-        tau: arr(&drive.tau),
-        theta_hat: {
-            // A cycle before any command records θ̂ = 0.
-            let mut a = [0.0; 7];
-            let n = theta_hat.len().min(7);
-            a[..n].copy_from_slice(&theta_hat[..n]);
-            a
-        },
-        saturated: drive.saturated,
-    }
+    let mut sample = CycleSample::zero(dof, params);
+    let n = sample.joints();
+    let e = m.q - qd;
+    sample.seq = seq;
+    sample.t = t;
+    sample.q[..n].copy_from_slice(&m.q.as_slice()[..n]);
+    sample.qd[..n].copy_from_slice(&qd.as_slice()[..n]);
+    sample.error[..n].copy_from_slice(&e.as_slice()[..n]);
+    sample.u[..n].copy_from_slice(&u.as_slice()[..n]);
+    sample.tau[..n].copy_from_slice(&drive.tau.as_slice()[..n]);
+    // A cycle before any command records θ̂ = 0.
+    let p = theta_hat.len().min(sample.params as usize);
+    sample.theta_hat[..p].copy_from_slice(&theta_hat[..p]);
+    sample.saturated = drive.saturated;
+    sample
 }
 
 /// Runs the configured experiment offline: the plant's and the controller's drivers
@@ -319,8 +403,14 @@ pub fn record(
 /// for a command is the controller's turn ([`Simulation`]). The same code as the processes
 /// run, so a lockstep run reproduces this bit for bit.
 pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
-    let controller = ControllerDriver::new(cfg, cfg.ipc.active_source, false)?;
-    let mut sim = Simulation::new(cfg, controller);
+    let rig = Rig::of(cfg)?;
+    simulate_on(cfg, &rig)
+}
+
+/// [`simulate`] on an arm already resolved from `cfg`.
+pub fn simulate_on(cfg: &Config, rig: &Rig) -> Result<SimRun, SetupError> {
+    let controller = ControllerDriver::new(cfg, rig, cfg.ipc.active_source, false)?;
+    let mut sim = Simulation::new(cfg, rig, controller);
     let cycles = cfg.cycles();
     // `cycles` is u64::MAX for a run until stopped: never a size to allocate by.
     let mut samples = Vec::with_capacity(cycles.min(1 << 20) as usize);
@@ -333,7 +423,7 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
         &samples,
         variant.id(),
         cfg.r#loop.period_s,
-        Vector::<2>::from(cfg.board.torque_limit),
+        rig.torque_limit(),
         &cfg.metrics,
     );
     Ok(SimRun {
@@ -341,6 +431,7 @@ pub fn simulate(cfg: &Config) -> Result<SimRun, SetupError> {
         conditions: sim.controller().cycle().core().conditions().clone(),
         samples,
         swaps: sim.turn.links.swaps,
+        rig: rig.clone(),
     })
 }
 
@@ -356,9 +447,9 @@ pub struct Simulation {
 }
 
 impl Simulation {
-    /// The board and arm of `plant_cfg` in lockstep, applying the commands of `controller`'s
-    /// source (whatever `ipc.active_source` says).
-    pub fn new(plant_cfg: &Config, controller: ControllerDriver) -> Self {
+    /// The board of `plant_cfg` and `rig`'s arm in lockstep, applying the commands of
+    /// `controller`'s source (whatever `ipc.active_source` says).
+    pub fn new(plant_cfg: &Config, rig: &Rig, controller: ControllerDriver) -> Self {
         let source = controller.cycle().source_id();
         let mut cfg = plant_cfg.clone();
         cfg.plant.mode = RunMode::Lockstep;
@@ -370,7 +461,7 @@ impl Simulation {
         let mut turn = turn;
         turn.links.time = clock.time();
         Self {
-            plant: PlantDriver::new(&cfg),
+            plant: PlantDriver::new(&cfg, rig),
             sensor: hub.sensor_tx(),
             commands,
             clock,
@@ -411,8 +502,9 @@ impl Simulation {
 /// it is what [`simulate`] was before the loop drivers.
 pub fn cores_composed_by_hand(cfg: &Config) -> Result<ComposedRun, SetupError> {
     let active = cfg.ipc.active_source;
-    let mut plant = PlantCycle::new(cfg);
-    let mut controller = ControllerCycle::new(cfg, active, false)?;
+    let rig = Rig::of(cfg)?;
+    let mut plant = PlantCycle::new(cfg, &rig);
+    let mut controller = ControllerCycle::new(cfg, &rig, active, false)?;
     let period_ns = cfg.timing().period_ns;
     let cycles = cfg.cycles();
     let mut samples = Vec::with_capacity(cycles.min(1 << 20) as usize);
@@ -572,8 +664,9 @@ mod tests {
     #[test]
     fn a_law_that_never_answers_ends_the_offline_run_at_its_lockstep_timeout() {
         let cfg = Config::builtin(&[]).unwrap();
-        let controller = ControllerDriver::new(&cfg, cfg.ipc.active_source, false).unwrap();
-        let mut sim = Simulation::new(&cfg, controller);
+        let rig = Rig::of(&cfg).unwrap();
+        let controller = ControllerDriver::new(&cfg, &rig, cfg.ipc.active_source, false).unwrap();
+        let mut sim = Simulation::new(&cfg, &rig, controller);
         sim.turn.command = Hub::new().command_tx(cfg.ipc.active_source);
         let mut recorded = 0;
         let end = sim.run_to(10, |_| recorded += 1);

@@ -12,11 +12,11 @@
 //! Nothing here allocates: a cycle is a few hundred floating-point operations (the arm's RK4
 //! sub-steps dominate, 1–2 µs).
 
+use crate::rig::{Joints, Rig, JOINTS};
 use crate::{control_instant, record, CycleSample, PlantCore};
 use torqueloop_board::Measurement;
 use torqueloop_config::{Config, RunMode};
 use torqueloop_control::SinusoidTrajectory;
-use torqueloop_model::Vector;
 use torqueloop_wire::{
     cycle_flags, padded, reject_reason, sensor_status, used, CycleRecord, SensorSample,
     TorqueCommand, LAYOUT_VERSION, MAX_JOINTS, MAX_PARAMS,
@@ -166,22 +166,22 @@ pub struct PlantStep {
 pub struct PlantCycle {
     core: PlantCore,
     hold: TorqueHold,
-    trajectory: SinusoidTrajectory<2>,
+    trajectory: SinusoidTrajectory<JOINTS>,
     period_s: f64,
     lockstep: bool,
     /// Sensor status of the next sample (what the last cycle did).
     status: u32,
-    measurement: Option<Measurement<2>>,
+    measurement: Option<Measurement<JOINTS>>,
 }
 
 impl PlantCycle {
-    /// The rig of `cfg` at its initial state.
-    pub fn new(cfg: &Config) -> Self {
+    /// The board of `cfg` in front of `rig`'s arm, at its initial state.
+    pub fn new(cfg: &Config, rig: &Rig) -> Self {
         let lockstep = cfg.plant.mode == RunMode::Lockstep;
         Self {
-            core: PlantCore::new(cfg),
+            core: PlantCore::new(cfg, rig),
             hold: TorqueHold::new(cfg.board.hold_periods),
-            trajectory: cfg.trajectory(),
+            trajectory: *rig.trajectory(),
             period_s: cfg.r#loop.period_s,
             lockstep,
             status: if lockstep { sensor_status::LOCKSTEP } else { 0 },
@@ -201,9 +201,9 @@ impl PlantCycle {
             sample_time_ns,
             publish_ns: 0,
             active_source,
-            dof: m.q.len() as u32,
-            q: padded(m.q.as_slice()),
-            dq: padded(m.dq.as_slice()),
+            dof: self.core.dof() as u32,
+            q: m.q.into(),
+            dq: m.dq.into(),
         }
     }
 
@@ -235,17 +235,21 @@ impl PlantCycle {
         if decision.flags & cycle_flags::HELD != 0 {
             self.status |= sensor_status::HELD;
         }
-        let u = Vector::<2>::from_column_slice(&decision.u[..2]);
+        let dof = self.core.dof();
+        // Only the arm's joints reach the drives; the rest of a wire vector is not read.
+        let mut u = Joints::zeros();
+        u.as_mut_slice()[..dof].copy_from_slice(&decision.u[..dof]);
         let drive = self.core.apply(&u);
         let t = control_instant(seq, self.period_s);
         let sample = record(
             seq,
             t,
             &m,
-            &self.trajectory.at(t).q,
+            &self.trajectory.at_joints(t, dof).q,
             &u,
             &drive,
             used(&decision.theta_hat, decision.params),
+            (dof, self.core.params()),
         );
         let record = CycleRecord {
             layout_version: LAYOUT_VERSION,
@@ -263,12 +267,12 @@ impl PlantCycle {
             rejected_count: verdict.rejected_count,
             saturated: drive.saturated,
             standby_commands: verdict.standby,
-            dof: sample.q.len() as u32,
+            dof: sample.dof,
             params: decision.params,
-            q: padded(&sample.q),
-            error: padded(&sample.error),
-            u: padded(&sample.u),
-            tau: padded(&sample.tau),
+            q: sample.q,
+            error: sample.error,
+            u: sample.u,
+            tau: sample.tau,
             theta_hat: decision.theta_hat,
         };
         PlantStep { record, sample }
@@ -276,13 +280,7 @@ impl PlantCycle {
 
     /// The torque the drives get when the plant stops: zero, through the board.
     pub fn stop_torque(&self) -> [f64; MAX_JOINTS] {
-        padded(
-            self.core
-                .board()
-                .drive(&Vector::<2>::zeros())
-                .tau
-                .as_slice(),
-        )
+        self.core.drive(&Joints::zeros()).tau.into()
     }
 
     /// The arm's joints, as the wire counts them.
@@ -396,7 +394,8 @@ mod tests {
 
     #[test]
     fn a_cycle_measures_then_applies_and_records_in_that_order() {
-        let mut p = PlantCycle::new(&cfg(&["plant.mode=lockstep"]));
+        let c = cfg(&["plant.mode=lockstep"]);
+        let mut p = PlantCycle::new(&c, &Rig::of(&c).unwrap());
         let s0 = p.measure(0, 0, 1);
         assert_eq!((s0.seq, s0.status), (0, sensor_status::LOCKSTEP));
         let verdict = Verdict {
@@ -413,7 +412,7 @@ mod tests {
             cycle_flags::LOCKSTEP | cycle_flags::APPLIED
         );
         assert_eq!(step.record.variant, 3);
-        assert_eq!(step.sample.u, [50.0, 5.0]);
+        assert_eq!(step.sample.u[..2], [50.0, 5.0]);
         assert_eq!(
             step.record.q, s0.q,
             "the record holds the q the sample carried"
@@ -425,7 +424,8 @@ mod tests {
 
     #[test]
     fn missing_commands_hold_then_go_safe_and_the_next_sample_says_so() {
-        let mut p = PlantCycle::new(&cfg(&["board.hold_periods=1"]));
+        let c = cfg(&["board.hold_periods=1"]);
+        let mut p = PlantCycle::new(&c, &Rig::of(&c).unwrap());
         let _ = p.measure(0, 0, 1);
         let ok = Verdict {
             valid: Some(cmd(0, 1, [20.0, 2.0])),
@@ -445,7 +445,7 @@ mod tests {
             held.record.flags,
             cycle_flags::DEADLINE_MISSED | cycle_flags::HELD
         );
-        assert_eq!(held.sample.u, [20.0, 2.0]);
+        assert_eq!(held.sample.u[..2], [20.0, 2.0]);
         assert_eq!(held.record.variant, u32::MAX);
         assert_eq!(held.record.rejected, reject_reason::FOREIGN);
         assert_eq!(p.measure(2, 0, 1).status, sensor_status::HELD);
@@ -454,7 +454,7 @@ mod tests {
             safe.record.flags,
             cycle_flags::DEADLINE_MISSED | cycle_flags::SAFE_TORQUE
         );
-        assert_eq!(safe.sample.u, [0.0, 0.0]);
+        assert_eq!(safe.sample.u[..2], [0.0, 0.0]);
         assert_eq!(p.measure(3, 0, 1).status, sensor_status::SAFE_TORQUE);
         assert_eq!(p.stop_torque(), [0.0; MAX_JOINTS]);
     }

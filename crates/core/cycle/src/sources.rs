@@ -13,6 +13,8 @@
 //! gathers their commands until the deadline, and lets [`Sources::decide`] pick. Nothing here
 //! allocates.
 
+use crate::rig::{JointValues, Rig, JOINTS};
+use std::fmt;
 use torqueloop_wire::{command_flags, NoticeKind, TorqueCommand};
 
 /// What a new source must have shown before a handover makes it active.
@@ -20,18 +22,50 @@ use torqueloop_wire::{command_flags, NoticeKind, TorqueCommand};
 pub struct HandoverRules {
     /// Valid commands in a row (`ipc.handover_min_valid_cycles`).
     pub min_valid: u32,
-    /// The largest |u_new − u_old| per joint on the handover cycle (`ipc.handover_max_bump`,
-    /// N·m).
-    pub max_bump: [f64; 2],
+    /// The largest |u_new − u_old| per joint on the handover cycle (`ipc.handover_max_bump`
+    /// on the paper's arm, T_i / 30 on a `[robot]` arm: the paper's ratio), N·m.
+    pub max_bump: JointValues,
 }
 
 impl HandoverRules {
-    /// The rules of a configuration.
-    pub fn of(cfg: &torqueloop_config::Config) -> Self {
+    /// The rules of a configuration, for its arm `rig`.
+    pub fn of(cfg: &torqueloop_config::Config, rig: &Rig) -> Self {
+        let max_bump = if rig.is_paper() {
+            JointValues::new(&cfg.ipc.handover_max_bump)
+        } else {
+            let limits: Vec<f64> = rig.torque_limit().iter().map(|t| t / 30.0).collect();
+            JointValues::new(&limits)
+        };
         Self {
             min_valid: cfg.ipc.handover_min_valid_cycles,
-            max_bump: cfg.ipc.handover_max_bump,
+            max_bump,
         }
+    }
+}
+
+/// |u_a − u_b| on the joints of `a`'s arm.
+fn bump_between(a: &TorqueCommand, b: &TorqueCommand) -> JointValues {
+    let n = (a.dof as usize).min(JOINTS);
+    let mut v = [0.0; JOINTS];
+    for (i, x) in v.iter_mut().enumerate().take(n) {
+        *x = (a.u[i] - b.u[i]).abs();
+    }
+    JointValues::new(&v[..n])
+}
+
+/// `(a, b, …)` of `values`, each as [`num`] writes it.
+struct Listed<'a>(&'a [f64]);
+
+impl fmt::Display for Listed<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str("(")?;
+        for (i, x) in self.0.iter().enumerate() {
+            if i > 0 {
+                f.write_str(", ")?;
+            }
+            write!(f, "{}", num(*x))?;
+        }
+        f.write_str(")")
     }
 }
 
@@ -53,9 +87,9 @@ pub enum Refusal {
     /// |u_new − u_old| exceeded [`HandoverRules::max_bump`].
     Bump {
         /// The bump per joint (N·m).
-        bump: [f64; 2],
+        bump: JointValues,
         /// The limit per joint (N·m).
-        max: [f64; 2],
+        max: JointValues,
     },
     /// The incumbent answered no seq of the window that the new source answered too, so the
     /// bump could not be checked.
@@ -97,11 +131,9 @@ impl core::fmt::Display for Refusal {
             ),
             Refusal::Bump { bump, max } => write!(
                 f,
-                "bump |Δu| = ({}, {}) exceeds ipc.handover_max_bump ({}, {}) N·m: the new source's command is not the incumbent's (does the standby follow the same law and estimate?)",
-                num(bump[0]),
-                num(bump[1]),
-                num(max[0]),
-                num(max[1])
+                "bump |Δu| = {} exceeds ipc.handover_max_bump {} N·m: the new source's command is not the incumbent's (does the standby follow the same law and estimate?)",
+                Listed(bump.as_slice()),
+                Listed(max.as_slice())
             ),
             Refusal::IncumbentSilent { incumbent, source } => write!(
                 f,
@@ -169,7 +201,7 @@ pub struct HandoverEvent<R = Refusal> {
     pub latency_cycles: Option<u64>,
     /// |u_new − u_old| per joint on the effective cycle; `None` where the old source had not
     /// answered that seq.
-    pub bump: Option<[f64; 2]>,
+    pub bump: Option<JointValues>,
     /// Why it was refused; `None`: carried out.
     pub refused: Option<R>,
 }
@@ -377,27 +409,26 @@ impl Sources {
         primary: Option<TorqueCommand>,
         secondary: Option<TorqueCommand>,
     ) -> (Option<TorqueCommand>, Option<HandoverEvent>) {
-        let bump = |a: &TorqueCommand, b: Option<TorqueCommand>| {
-            b.map(|b| [(a.u[0] - b.u[0]).abs(), (a.u[1] - b.u[1]).abs()])
-        };
+        let bump = |a: &TorqueCommand, b: Option<TorqueCommand>| b.map(|b| bump_between(a, &b));
         match self.plan {
             Some(p) if seq >= p.at_seq => {
                 let run = self.valid_run(p.to_source, seq);
                 let proven = run >= u64::from(self.rules.min_valid);
-                let refusal = |why: Refusal, bump: Option<[f64; 2]>, active: u32| HandoverEvent {
-                    id: p.id,
-                    kind: NoticeKind::Handover,
-                    from_source: active,
-                    to_source: p.to_source,
-                    requested_seq: p.requested_seq,
-                    effective_seq: None,
-                    latency_cycles: None,
-                    bump,
-                    refused: Some(why),
-                };
+                let refusal =
+                    |why: Refusal, bump: Option<JointValues>, active: u32| HandoverEvent {
+                        id: p.id,
+                        kind: NoticeKind::Handover,
+                        from_source: active,
+                        to_source: p.to_source,
+                        requested_seq: p.requested_seq,
+                        effective_seq: None,
+                        latency_cycles: None,
+                        bump,
+                        refused: Some(why),
+                    };
                 if let (Some(new), Some(old), true) = (primary, secondary, proven) {
-                    let b = [(new.u[0] - old.u[0]).abs(), (new.u[1] - old.u[1]).abs()];
-                    if b[0] > self.rules.max_bump[0] || b[1] > self.rules.max_bump[1] {
+                    let b = bump_between(&new, &old);
+                    if b.iter().zip(self.rules.max_bump.iter()).any(|(b, m)| b > m) {
                         self.plan = None;
                         let why = Refusal::Bump {
                             bump: b,
@@ -486,11 +517,11 @@ mod tests {
     /// No proof asked: the role logic alone.
     const LENIENT: HandoverRules = HandoverRules {
         min_valid: 0,
-        max_bump: [f64::INFINITY; 2],
+        max_bump: JointValues::pair(f64::INFINITY, f64::INFINITY),
     };
     const RULES: HandoverRules = HandoverRules {
         min_valid: 5,
-        max_bump: [5.0, 0.5],
+        max_bump: JointValues::pair(5.0, 0.5),
     };
 
     fn plan(to: u32, at: u64) -> HandoverPlan {
@@ -521,7 +552,7 @@ mod tests {
         let e = event.unwrap();
         assert_eq!(
             (e.effective_seq, e.latency_cycles, e.bump),
-            (Some(10), Some(2), Some([0.5, 0.0]))
+            (Some(10), Some(2), Some(JointValues::pair(0.5, 0.0)))
         );
         assert_eq!((s.active(), s.backup()), (2, Some(1)));
     }
@@ -682,7 +713,7 @@ mod tests {
         let (applied, event) = s.decide(10, Some(rogue), Some(cmd(1, 10, 0.0)));
         assert_eq!(applied.unwrap().source_id, 1);
         let e = event.unwrap();
-        assert_eq!(e.bump, Some([1.0e6, 3.2]));
+        assert_eq!(e.bump.as_deref(), Some(&[1.0e6, 3.2][..]));
         assert_eq!(
             e.refused.unwrap().to_string(),
             "bump |Δu| = (1.0e6, 3.2) exceeds ipc.handover_max_bump (5, 0.5) N·m: the new source's command is not the incumbent's (does the standby follow the same law and estimate?)"

@@ -4,14 +4,13 @@
 //! `Swapper::step` is on the hard path: a swap moves laws by value (they hold no heap memory),
 //! so it allocates, locks and frees nothing.
 
+use crate::rig::{AnyLaw, JointValues, Joints, Rig, JOINTS};
 use crate::{ControlStep, ControllerCore, SetupError};
 use torqueloop_board::Measurement;
 use torqueloop_config::{limits, Config};
-use torqueloop_control::{ControlLaw, Law};
-use torqueloop_model::{TwoLinkArm, Vector};
 
 /// The law type the controller runs.
-pub type ArmLaw = Law<TwoLinkArm, 2, 7>;
+pub type ArmLaw = AnyLaw;
 
 /// A law built and checked off the hard path, waiting for its cycle.
 #[derive(Debug, Clone, Copy)]
@@ -47,8 +46,9 @@ pub struct SwapEvent<S = &'static str> {
     pub effective_seq: u64,
     /// effective − requested.
     pub latency_cycles: u64,
-    /// |u_new − u_old| per joint on the switching cycle (both computed on the same sample).
-    pub bump: [f64; 2],
+    /// |u_new − u_old| per joint on the switching cycle (both computed on the same sample);
+    /// NaN until measured.
+    pub bump: JointValues,
     /// max_j |θ̂_new,j − θ̂_old,j| right after the transfer (non-zero only where the old
     /// estimate lay outside the new law's bounds).
     pub estimate_jump: f64,
@@ -98,8 +98,8 @@ struct Pending {
 struct Unfinished {
     old: ArmLaw,
     seq: u64,
-    m: Measurement<2>,
-    new_u: Vector<2>,
+    m: Measurement<JOINTS>,
+    new_u: Joints,
     event: SwapEvent,
 }
 
@@ -109,10 +109,6 @@ pub struct Swapper {
     pending: Option<Pending>,
     blend: Option<Blend>,
     unfinished: Option<Unfinished>,
-}
-
-fn arr(v: &Vector<2>) -> [f64; 2] {
-    [v[0], v[1]]
 }
 
 impl Swapper {
@@ -136,9 +132,9 @@ impl Swapper {
     pub fn prepare(&mut self, core: &ControllerCore, next_seq: u64) {
         if let Some(p) = &mut self.pending {
             if p.swap.at_seq.is_none_or(|at| next_seq >= at) {
-                let theta_old = core.law().adaptation().theta_hat;
+                let theta_old = core.law().estimate();
                 p.swap.law.adopt_estimate(&theta_old);
-                p.adopted = Some((p.swap.law.adaptation().theta_hat - theta_old).amax());
+                p.adopted = Some(p.swap.law.estimate_jump(&theta_old));
             }
         }
     }
@@ -160,7 +156,7 @@ impl Swapper {
             mut event,
         } = self.unfinished.take()?;
         let old_step = core.step_law(&mut old, seq, &m);
-        event.bump = arr(&(new_u - old_step.u).abs());
+        event.bump = JointValues::of(&(new_u - old_step.u).abs(), core.dof());
         Some(event)
     }
 
@@ -171,7 +167,7 @@ impl Swapper {
         &mut self,
         core: &mut ControllerCore,
         seq: u64,
-        m: &Measurement<2>,
+        m: &Measurement<JOINTS>,
     ) -> (ControlStep, Option<SwapEvent>) {
         let due = match &mut self.pending {
             Some(p) => {
@@ -189,10 +185,10 @@ impl Swapper {
             }) = self.pending.take()
             {
                 let from = core.law().variant();
-                let theta_old = core.law().adaptation().theta_hat;
                 let estimate_jump = adopted.unwrap_or_else(|| {
+                    let theta_old = core.law().estimate();
                     swap.law.adopt_estimate(&theta_old);
-                    (swap.law.adaptation().theta_hat - theta_old).amax()
+                    swap.law.estimate_jump(&theta_old)
                 });
                 let variant = swap.law.variant();
                 // `old` is the replaced law as it was before this cycle.
@@ -205,7 +201,7 @@ impl Swapper {
                     requested_seq: requested,
                     effective_seq: seq,
                     latency_cycles: seq.saturating_sub(requested),
-                    bump: [f64::NAN; 2],
+                    bump: JointValues::new(&[f64::NAN; JOINTS][..core.dof()]),
                     estimate_jump,
                     blend_cycles: swap.blend_cycles,
                     refused: None,
@@ -219,7 +215,7 @@ impl Swapper {
                         n: swap.blend_cycles,
                     });
                     let event = SwapEvent {
-                        bump: arr(&(new_step.u - old_step.u).abs()),
+                        bump: JointValues::of(&(new_step.u - old_step.u).abs(), core.dof()),
                         ..event
                     };
                     return (old_step, Some(event));
@@ -265,7 +261,7 @@ pub struct ScheduleError {
 
 /// The `[[swap]]` schedule of `cfg`, each law built and checked against the paper's conditions
 /// now, so that the loop only moves ready laws. In time order.
-pub fn scheduled_swaps(cfg: &Config) -> Result<Vec<PendingSwap>, ScheduleError> {
+pub fn scheduled_swaps(cfg: &Config, rig: &Rig) -> Result<Vec<PendingSwap>, ScheduleError> {
     let mut order: Vec<usize> = (0..cfg.swap.len()).collect();
     order.sort_by(|&a, &b| cfg.swap[a].at_s.total_cmp(&cfg.swap[b].at_s));
     let mut out = Vec::with_capacity(order.len());
@@ -295,7 +291,8 @@ pub fn scheduled_swaps(cfg: &Config) -> Result<Vec<PendingSwap>, ScheduleError> 
         let swap_cfg = cfg
             .for_swap(s.variant, &s.set)
             .map_err(|e| fail(e.to_string()))?;
-        let core = ControllerCore::new(&swap_cfg).map_err(|e: SetupError| fail(e.to_string()))?;
+        let core =
+            ControllerCore::new(&swap_cfg, rig).map_err(|e: SetupError| fail(e.to_string()))?;
         out.push(PendingSwap {
             id: index as u64,
             law: *core.law(),
@@ -327,6 +324,7 @@ pub struct RecordedSwap {
 /// computes the same commands.
 pub fn recorded_swaps(
     cfg: &Config,
+    rig: &Rig,
     swaps: &[RecordedSwap],
 ) -> Result<Vec<PendingSwap>, ScheduleError> {
     let mut order: Vec<&RecordedSwap> = swaps.iter().collect();
@@ -345,7 +343,7 @@ pub fn recorded_swaps(
                 .for_swap(s.variant, &s.set)
                 .map_err(|e| fail(e.to_string()))?;
             let core =
-                ControllerCore::new(&swap_cfg).map_err(|e: SetupError| fail(e.to_string()))?;
+                ControllerCore::new(&swap_cfg, rig).map_err(|e: SetupError| fail(e.to_string()))?;
             Ok(PendingSwap {
                 id: index as u64,
                 law: *core.law(),
@@ -382,13 +380,14 @@ mod tests {
             set: Vec::new(),
             blend_cycles: 0,
         });
-        let e = scheduled_swaps(&cfg).unwrap_err().to_string();
+        let rig = Rig::of(&cfg).unwrap();
+        let e = scheduled_swaps(&cfg, &rig).unwrap_err().to_string();
         assert!(e.contains("at most 3600 s"), "{e}");
         cfg.swap[0].at_s = 3.0;
         cfg.swap[0].blend_cycles = u32::MAX;
-        let e = scheduled_swaps(&cfg).unwrap_err().to_string();
+        let e = scheduled_swaps(&cfg, &rig).unwrap_err().to_string();
         assert!(e.contains("limit of 100000"), "{e}");
         cfg.swap[0].blend_cycles = 10;
-        assert_eq!(scheduled_swaps(&cfg).unwrap()[0].at_seq, Some(1200));
+        assert_eq!(scheduled_swaps(&cfg, &rig).unwrap()[0].at_seq, Some(1200));
     }
 }

@@ -10,7 +10,7 @@ use torqueloop_cycle::driver::{
     PlantLinks, PlantOutcome, PlantPorts,
 };
 use torqueloop_cycle::sources::{HandoverEvent, HandoverPlan};
-use torqueloop_cycle::{cores_composed_by_hand, simulate, CycleSample};
+use torqueloop_cycle::{cores_composed_by_hand, simulate, CycleSample, Rig};
 use torqueloop_ports::memory::{
     Hub, MemoryCommandTx, MemorySensorRx, MemoryStatusRx, MemoryStatusTx, VirtualClock,
 };
@@ -96,7 +96,7 @@ impl ControllerLinks for Clocked {
 impl Controller {
     fn new(hub: &Hub, cfg: &Config, source: u32, standby: bool) -> Self {
         Self {
-            driver: ControllerDriver::new(cfg, source, standby).unwrap(),
+            driver: ControllerDriver::new(cfg, &Rig::of(cfg).unwrap(), source, standby).unwrap(),
             sensor: hub.sensor_rx(),
             command: hub.command_tx(source),
             status: hub.status_tx(source),
@@ -175,7 +175,7 @@ fn two_controllers(cfg: &Config, plan: Option<(u64, HandoverPlan)>) -> (PlantEnd
         clock: &mut clock,
         trust: &torqueloop_cycle::collect::AnyWriter,
     };
-    let end = PlantDriver::new(cfg).run(ports, &mut links);
+    let end = PlantDriver::new(cfg, &Rig::of(cfg).unwrap()).run(ports, &mut links);
     (end, links)
 }
 

@@ -11,8 +11,8 @@ use std::cell::Cell;
 use std::path::Path;
 use std::sync::atomic::{AtomicU64, Ordering};
 use torqueloop_config::Config;
-use torqueloop_control::{ControlLaw, Variant};
-use torqueloop_cycle::{ControllerCore, PlantCore};
+use torqueloop_control::Variant;
+use torqueloop_cycle::{ControllerCore, PlantCore, Rig};
 
 /// `System`, counting every allocation (alloc, alloc_zeroed, realloc) made while the calling
 /// thread has counting enabled.
@@ -103,8 +103,10 @@ fn the_hard_path_allocates_nothing() {
 
     for variant in Variant::ALL {
         let cfg = config(variant);
-        let mut plant = PlantCore::new(&cfg);
-        let mut controller = ControllerCore::new(&cfg).unwrap_or_else(|e| panic!("{variant}: {e}"));
+        let rig = Rig::of(&cfg).unwrap();
+        let mut plant = PlantCore::new(&cfg, &rig);
+        let mut controller =
+            ControllerCore::new(&cfg, &rig).unwrap_or_else(|e| panic!("{variant}: {e}"));
         assert_eq!(controller.law().variant(), variant);
 
         // Warm-up: one cycle outside the count.

@@ -125,7 +125,7 @@ fn blending_bounds_the_per_cycle_change_of_u() {
         "the same switching cycle, the same bump"
     );
     let u = |r: &torqueloop_cycle::SimRun, a: usize, b: usize| -> Vec<[f64; 2]> {
-        r.samples[a..b].iter().map(|s| s.u).collect()
+        r.samples[a..b].iter().map(|s| [s.u[0], s.u[1]]).collect()
     };
     for (joint, &joint_bump) in bump.iter().enumerate() {
         // The loop's own per-cycle change of u, well before the swap.

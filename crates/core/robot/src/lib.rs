@@ -177,6 +177,9 @@ pub enum Problem {
     /// Configured torque limits that do not fit the arm.
     #[error("{0}")]
     TorqueLimits(String),
+    /// Configured damping that does not fit the arm.
+    #[error("{0}")]
+    DampingSet(String),
     /// The arm asked for as a robot of another joint count (a caller's mistake).
     #[error("{0}")]
     Size(String),
@@ -258,6 +261,46 @@ impl UrdfArm {
 }
 
 impl UrdfArm {
+    /// Sets every joint's viscous friction F_ii (what the URDF's `<dynamics damping>` said, or
+    /// did not): `damping` holds one value per joint, or one for all, each from 0 to 1e4.
+    pub fn set_damping(&mut self, damping: &[f64]) -> Result<(), Problem> {
+        let dof = self.dof();
+        let all: Vec<f64> = match damping.len() {
+            1 => vec![damping[0]; dof],
+            n if n == dof => damping.to_vec(),
+            n => {
+                return Err(Problem::DampingSet(format!(
+                    "{n} damping values for an arm of {dof} joints ({}); give one per joint, or one for all",
+                    quoted(&self.joint_names())
+                )))
+            }
+        };
+        if let Some((j, f)) = self
+            .joints
+            .iter()
+            .zip(&all)
+            .find(|(_, f)| !(0.0..=1e4).contains(*f))
+        {
+            return Err(Problem::DampingSet(format!(
+                "joint '{}' would have {f}; viscous friction is from 0 to 1e4 N·m·s/rad",
+                j.name
+            )));
+        }
+        let joints: Vec<ChainJoint> = self
+            .chain
+            .joints()
+            .iter()
+            .zip(&all)
+            .map(|(joint, &f)| ChainJoint {
+                damping: f,
+                ..*joint
+            })
+            .collect();
+        self.chain = SerialChain::new(&joints, self.chain.gravity_vector())
+            .map_err(|e| Problem::DampingSet(e.to_string()))?;
+        Ok(())
+    }
+
     /// The largest |q| of each joint within its limits: a prismatic joint's stroke, which the
     /// bounds need.
     fn strokes(&self) -> [f64; MAX_DOF] {

@@ -172,7 +172,12 @@ pub fn replay_file(path: &Path, options: &ReplayOptions) -> Result<ReplayReport,
         .get(CONFIG_METADATA)
         .and_then(|m| m.get(CONFIG_TOML_KEY))
         .map(String::as_str);
-    let cfg = recorded_config(path, toml)?;
+    let mut cfg = recorded_config(path, toml)?;
+    if let Some((urdf, tip)) = &options.robot {
+        cfg = cfg
+            .with_robot(urdf, tip.clone())
+            .map_err(|e| ReplayError::Config(e.to_string()))?;
+    }
 
     // What if (another law or other gains) needs no events: its law never swaps.
     let same_law = options.variant.is_none() && options.set.is_empty();

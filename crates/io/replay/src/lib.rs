@@ -27,7 +27,9 @@ use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use torqueloop_config::{Config, VariantId};
 use torqueloop_cycle::driver::{ControllerDriver, PlantEnd};
-use torqueloop_cycle::{recorded_swaps, ControllerCycle, FedController, RecordedSwap, Simulation};
+use torqueloop_cycle::{
+    recorded_swaps, ControllerCycle, FedController, RecordedSwap, Rig, Simulation,
+};
 use torqueloop_proto::{used, KeptCommand, SensorSample, LAYOUT_VERSION};
 use torqueloop_record::{EventMsg, SensorMsg, StatusMsg, StatusStep};
 
@@ -48,6 +50,9 @@ pub struct ReplayOptions {
     pub closed_loop: bool,
     /// Also write the replay's commands beside the recorded ones to this MCAP file.
     pub write: Option<PathBuf>,
+    /// The recorded `[robot]` arm's URDF (and tip) somewhere else than the recording names it
+    /// (`replay --robot URDF [--tip LINK]`).
+    pub robot: Option<(PathBuf, Option<String>)>,
 }
 
 /// How far (seqs) a status may be ahead of the newest sample read. The plant's recorder takes
@@ -235,6 +240,8 @@ pub struct ReplayReport {
 pub struct Replayer {
     cfg: Config,
     law_cfg: Config,
+    /// The recorded run's arm, resolved once.
+    rig: Rig,
     schedule: Vec<RecordedSwap>,
     source: u32,
     /// The replayed law's joints: a sample of another arm is refused.
@@ -298,6 +305,7 @@ impl Replayer {
     ) -> Result<Self, ReplayError> {
         let source = options.source.unwrap_or(cfg.ipc.active_source);
         let config_error = |e: &dyn std::fmt::Display| ReplayError::Config(e.to_string());
+        let rig = Rig::of(&cfg).map_err(|e| config_error(&e))?;
         let (law_cfg, schedule, mode) = match options.variant {
             None if options.set.is_empty() => {
                 let mut c = cfg.clone();
@@ -322,14 +330,15 @@ impl Replayer {
         } else {
             mode
         };
-        let cycle = Self::fresh_cycle(&law_cfg, &schedule, source, 0)?;
+        let cycle = Self::fresh_cycle(&law_cfg, &rig, &schedule, source, 0)?;
         let dof = cycle.core().dof() as u32;
         let law = FedController::new(ControllerDriver::with_cycle(cycle, false));
         let plant = match options.closed_loop {
             true => {
-                let law = Self::fresh_cycle(&law_cfg, &schedule, source, 0)?;
+                let law = Self::fresh_cycle(&law_cfg, &rig, &schedule, source, 0)?;
                 Some(Simulation::new(
                     &cfg,
+                    &rig,
                     ControllerDriver::with_cycle(law, false),
                 ))
             }
@@ -356,6 +365,7 @@ impl Replayer {
             report,
             writer: None,
             law_cfg,
+            rig,
             cfg,
         })
     }
@@ -363,6 +373,7 @@ impl Replayer {
     /// The law as the controller built it, with the swaps due from `from_seq` on.
     fn fresh_cycle(
         law_cfg: &Config,
+        rig: &Rig,
         schedule: &[RecordedSwap],
         source: u32,
         from_seq: u64,
@@ -373,8 +384,8 @@ impl Replayer {
             .cloned()
             .collect();
         let swaps =
-            recorded_swaps(law_cfg, &due).map_err(|e| ReplayError::Config(e.to_string()))?;
-        ControllerCycle::with_schedule(law_cfg, source, false, swaps)
+            recorded_swaps(law_cfg, rig, &due).map_err(|e| ReplayError::Config(e.to_string()))?;
+        ControllerCycle::with_schedule(law_cfg, rig, source, false, swaps)
             .map_err(|e| ReplayError::Config(e.to_string()))
     }
 
@@ -500,7 +511,13 @@ impl Replayer {
             self.match_status(s)?;
         }
         self.law = FedController::new(ControllerDriver::with_cycle(
-            Self::fresh_cycle(&self.law_cfg, &self.schedule, self.source, from_seq)?,
+            Self::fresh_cycle(
+                &self.law_cfg,
+                &self.rig,
+                &self.schedule,
+                self.source,
+                from_seq,
+            )?,
             false,
         ));
         self.report.restarts += 1;

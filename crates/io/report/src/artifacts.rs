@@ -17,19 +17,8 @@ use std::fs::File;
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::marker::PhantomData;
 use std::path::{Path, PathBuf};
-use torqueloop_cycle::{CycleSample, Metrics};
-use torqueloop_proto::{padded, CycleRecord};
-
-/// The joints of the rows of cycles.csv: the loop's arm (the paper's) has two.
-const JOINTS: usize = 2;
-
-/// The first [`JOINTS`] entries of a wire vector.
-fn joints(v: &[f64]) -> [f64; JOINTS] {
-    // The loop's arm is the paper's; a record of another one cannot reach this file yet.
-    let mut a = [0.0; JOINTS];
-    a.copy_from_slice(&v[..JOINTS]);
-    a
-}
+use torqueloop_cycle::{CycleSample, Metrics, JOINTS};
+use torqueloop_proto::{CycleRecord, MAX_PARAMS};
 
 /// The plant's closed-loop samples.
 pub const TRAJECTORY_CSV: &str = "trajectory.csv";
@@ -68,8 +57,8 @@ pub type TrajectoryRow = CycleSample;
 
 /// One row of cycles.csv: a [`CycleRecord`] as the supervisor received it, without its layout
 /// version and θ̂ (which is in trajectory.csv). Its columns are derived from it
-/// ([`crate::columns`]): an array is a column per joint (`q1`, `q2`, …).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+/// ([`crate::columns`]): a joint vector is a column per joint of the arm (`q1` … `qN`).
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[allow(missing_docs)] // The fields are CycleRecord's (docs/protocol.md).
 pub struct CycleRow {
     pub seq: u64,
@@ -85,6 +74,9 @@ pub struct CycleRow {
     pub saturated: u32,
     pub active_source: u32,
     pub variant: u32,
+    /// The arm's joints: the entries of the joint vectors in use (not a column: the header
+    /// has one per joint).
+    pub dof: u32,
     pub q: [f64; JOINTS],
     /// q̄ = q − qd (rad): the columns `e1`, `e2`, ….
     pub e: [f64; JOINTS],
@@ -93,8 +85,216 @@ pub struct CycleRow {
     pub standby_commands: u32,
 }
 
+impl Default for CycleRow {
+    /// A row of the paper's arm, all zero.
+    fn default() -> Self {
+        Self::zero(2)
+    }
+}
+
+impl CycleRow {
+    /// An all-zero row of an arm of `dof` joints.
+    pub fn zero(dof: usize) -> Self {
+        Self {
+            seq: 0,
+            ideal_tick_ns: 0,
+            actual_tick_ns: 0,
+            sample_publish_ns: 0,
+            command_arrival_ns: 0,
+            controller_receive_ns: 0,
+            controller_send_ns: 0,
+            flags: 0,
+            rejected: 0,
+            rejected_count: 0,
+            saturated: 0,
+            active_source: 0,
+            variant: 0,
+            dof: dof.min(JOINTS) as u32,
+            q: [0.0; JOINTS],
+            e: [0.0; JOINTS],
+            u: [0.0; JOINTS],
+            tau: [0.0; JOINTS],
+            standby_commands: 0,
+        }
+    }
+
+    fn joints(&self) -> usize {
+        (self.dof as usize).min(JOINTS)
+    }
+}
+
+impl Serialize for CycleRow {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeStruct as _;
+        let n = self.joints();
+        let mut row = s.serialize_struct("CycleRow", 18)?;
+        row.serialize_field("seq", &self.seq)?;
+        row.serialize_field("ideal_tick_ns", &self.ideal_tick_ns)?;
+        row.serialize_field("actual_tick_ns", &self.actual_tick_ns)?;
+        row.serialize_field("sample_publish_ns", &self.sample_publish_ns)?;
+        row.serialize_field("command_arrival_ns", &self.command_arrival_ns)?;
+        row.serialize_field("controller_receive_ns", &self.controller_receive_ns)?;
+        row.serialize_field("controller_send_ns", &self.controller_send_ns)?;
+        row.serialize_field("flags", &self.flags)?;
+        row.serialize_field("rejected", &self.rejected)?;
+        row.serialize_field("rejected_count", &self.rejected_count)?;
+        row.serialize_field("saturated", &self.saturated)?;
+        row.serialize_field("active_source", &self.active_source)?;
+        row.serialize_field("variant", &self.variant)?;
+        row.serialize_field("q", &Entries(&self.q[..n]))?;
+        row.serialize_field("e", &Entries(&self.e[..n]))?;
+        row.serialize_field("u", &Entries(&self.u[..n]))?;
+        row.serialize_field("tau", &Entries(&self.tau[..n]))?;
+        row.serialize_field("standby_commands", &self.standby_commands)?;
+        row.end()
+    }
+}
+
+/// The first entries of a joint or parameter vector, one column each.
+struct Entries<'a>(&'a [f64]);
+
+impl Serialize for Entries<'_> {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeTuple as _;
+        let mut t = s.serialize_tuple(self.0.len())?;
+        for x in self.0 {
+            t.serialize_element(x)?;
+        }
+        t.end()
+    }
+}
+
+/// How many columns of `header` are `name` followed by a number (`q1`, `q2`, …): the length
+/// of the vector a row type writes as `name`.
+fn numbered(header: &csv::StringRecord, name: &str) -> usize {
+    header
+        .iter()
+        .filter(|c| {
+            c.strip_prefix(name)
+                .is_some_and(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_digit()))
+        })
+        .count()
+}
+
+/// A record's fields read in order, each parsed as the row type declares it.
+struct Fields<'a> {
+    record: &'a csv::StringRecord,
+    next: usize,
+}
+
+impl<'a> Fields<'a> {
+    fn of(record: &'a csv::StringRecord) -> Self {
+        Self { record, next: 0 }
+    }
+
+    fn value<T: std::str::FromStr>(&mut self) -> Result<T, String>
+    where
+        T::Err: std::fmt::Display,
+    {
+        let i = self.next;
+        self.next += 1;
+        let field = self.record.get(i).ok_or_else(|| {
+            format!(
+                "the row has {} fields, fewer than its header",
+                self.record.len()
+            )
+        })?;
+        field
+            .parse()
+            .map_err(|e| format!("field {} (`{field}`): {e}", i + 1))
+    }
+
+    fn fill(&mut self, into: &mut [f64]) -> Result<(), String> {
+        for x in into {
+            *x = self.value()?;
+        }
+        Ok(())
+    }
+
+    fn end(self) -> Result<(), String> {
+        if self.next == self.record.len() {
+            Ok(())
+        } else {
+            Err(format!(
+                "the row has {} fields and its header {}",
+                self.record.len(),
+                self.next
+            ))
+        }
+    }
+}
+
+impl CsvRow for CycleRow {
+    fn template() -> Self {
+        Self::default()
+    }
+
+    fn shaped_like(header: &csv::StringRecord) -> Self {
+        Self::zero(numbered(header, "q"))
+    }
+
+    fn parse(template: &Self, record: &csv::StringRecord) -> Result<Self, String> {
+        let mut f = Fields::of(record);
+        let mut r = Self::zero(template.joints());
+        let n = r.joints();
+        r.seq = f.value()?;
+        r.ideal_tick_ns = f.value()?;
+        r.actual_tick_ns = f.value()?;
+        r.sample_publish_ns = f.value()?;
+        r.command_arrival_ns = f.value()?;
+        r.controller_receive_ns = f.value()?;
+        r.controller_send_ns = f.value()?;
+        r.flags = f.value()?;
+        r.rejected = f.value()?;
+        r.rejected_count = f.value()?;
+        r.saturated = f.value()?;
+        r.active_source = f.value()?;
+        r.variant = f.value()?;
+        f.fill(&mut r.q[..n])?;
+        f.fill(&mut r.e[..n])?;
+        f.fill(&mut r.u[..n])?;
+        f.fill(&mut r.tau[..n])?;
+        r.standby_commands = f.value()?;
+        f.end()?;
+        Ok(r)
+    }
+}
+
+impl CsvRow for CycleSample {
+    fn template() -> Self {
+        Self::default()
+    }
+
+    fn shaped_like(header: &csv::StringRecord) -> Self {
+        Self::zero(numbered(header, "q"), numbered(header, "theta_hat"))
+    }
+
+    fn parse(template: &Self, record: &csv::StringRecord) -> Result<Self, String> {
+        let mut f = Fields::of(record);
+        let mut s = Self::zero(template.joints(), template.estimate().len());
+        let (n, p) = (s.joints(), s.estimate().len());
+        s.seq = f.value()?;
+        s.t = f.value()?;
+        f.fill(&mut s.q[..n])?;
+        f.fill(&mut s.qd[..n])?;
+        f.fill(&mut s.error[..n])?;
+        f.fill(&mut s.u[..n])?;
+        f.fill(&mut s.tau[..n])?;
+        f.fill(&mut s.theta_hat[..p])?;
+        s.saturated = f.value()?;
+        f.end()?;
+        Ok(s)
+    }
+}
+
 impl From<&CycleRecord> for CycleRow {
     fn from(r: &CycleRecord) -> Self {
+        let mut row = Self::zero(r.dof as usize);
+        let n = row.joints();
+        row.q[..n].copy_from_slice(&r.q[..n]);
+        row.e[..n].copy_from_slice(&r.error[..n]);
+        row.u[..n].copy_from_slice(&r.u[..n]);
+        row.tau[..n].copy_from_slice(&r.tau[..n]);
         Self {
             seq: r.seq,
             ideal_tick_ns: r.ideal_tick_ns,
@@ -109,11 +309,8 @@ impl From<&CycleRecord> for CycleRow {
             saturated: r.saturated,
             active_source: r.active_source,
             variant: r.variant,
-            q: joints(&r.q),
-            e: joints(&r.error),
-            u: joints(&r.u),
-            tau: joints(&r.tau),
             standby_commands: r.standby_commands,
+            ..row
         }
     }
 }
@@ -136,13 +333,13 @@ impl From<CycleRow> for CycleRecord {
             rejected_count: r.rejected_count,
             saturated: r.saturated,
             standby_commands: r.standby_commands,
-            dof: JOINTS as u32,
+            dof: r.dof,
             params: 0,
-            q: padded(&r.q),
-            error: padded(&r.e),
-            u: padded(&r.u),
-            tau: padded(&r.tau),
-            theta_hat: [0.0; torqueloop_proto::MAX_PARAMS],
+            q: r.q,
+            error: r.e,
+            u: r.u,
+            tau: r.tau,
+            theta_hat: [0.0; MAX_PARAMS],
         }
     }
 }
@@ -311,8 +508,8 @@ pub struct PlantFile {
     pub held_cycles: u64,
     /// Wake-ups more than one period late (ticks skipped).
     pub overruns: u64,
-    /// The torque written to the drives when the plant stopped (always zero).
-    pub final_tau: [f64; 2],
+    /// The torque written to the drives when the plant stopped, per joint (always zero).
+    pub final_tau: Vec<f64>,
     /// Cycles per second of wall time.
     pub cycles_per_s: f64,
     /// Whether the run stopped early (signal).
@@ -516,6 +713,13 @@ fn csv_error(path: &Path, e: csv::Error) -> ReportError {
             path: path.display().to_string(),
             source,
         },
+        csv::ErrorKind::UnequalLengths {
+            expected_len, len, ..
+        } => ReportError::Malformed {
+            path: path.display().to_string(),
+            line,
+            what: format!("the row has {len} fields and its header {expected_len}"),
+        },
         kind => ReportError::Malformed {
             path: path.display().to_string(),
             line,
@@ -699,8 +903,8 @@ pub struct CsvRows<R> {
     parts: std::collections::VecDeque<PathBuf>,
     rows: Option<csv::Reader<std::io::Take<File>>>,
     record: csv::StringRecord,
-    /// The header `R` makes ([`crate::columns`]), which every part must have.
-    header: csv::StringRecord,
+    /// A row of the shape the current part's header names.
+    template: Option<R>,
     path: PathBuf,
     torn: u64,
     first_index: u32,
@@ -719,7 +923,7 @@ impl<R> CsvRows<R> {
     }
 }
 
-impl<R: DeserializeOwned> CsvRows<R> {
+impl<R: CsvRow> CsvRows<R> {
     /// Opens the next part and checks its header against `R`'s columns.
     fn open_next(&mut self) -> Result<bool, ReportError> {
         let Some(path) = self.parts.pop_front() else {
@@ -737,23 +941,29 @@ impl<R: DeserializeOwned> CsvRows<R> {
         let has_header = rows
             .read_record(&mut self.record)
             .map_err(|e| csv_error(&self.path, e))?;
-        if has_header && self.record != self.header {
-            return Err(ReportError::Malformed {
-                path: self.path.display().to_string(),
-                line: 1,
-                what: format!(
-                    "its header is `{}`, and this build reads rows of the columns `{}`: it is another kind of file, or of another format",
-                    self.record.iter().collect::<Vec<_>>().join(","),
-                    self.header.iter().collect::<Vec<_>>().join(","),
-                ),
-            });
+        if has_header {
+            let template = R::shaped_like(&self.record);
+            let expected = crate::columns::columns(&template).unwrap_or_default();
+            if self.record.iter().ne(expected.iter().map(String::as_str)) {
+                let wanted = crate::columns::columns(&R::template()).unwrap_or_default();
+                return Err(ReportError::Malformed {
+                    path: self.path.display().to_string(),
+                    line: 1,
+                    what: format!(
+                        "its header is `{}`, and this build reads rows of the columns `{}` (a joint vector one column per joint): it is another kind of file, or of another format",
+                        self.record.iter().collect::<Vec<_>>().join(","),
+                        wanted.join(","),
+                    ),
+                });
+            }
+            self.template = Some(template);
         }
         self.rows = Some(rows);
         Ok(true)
     }
 }
 
-impl<R: DeserializeOwned> Iterator for CsvRows<R> {
+impl<R: CsvRow> Iterator for CsvRows<R> {
     type Item = Result<R, ReportError>;
 
     fn next(&mut self) -> Option<Self::Item> {
@@ -761,13 +971,16 @@ impl<R: DeserializeOwned> Iterator for CsvRows<R> {
             if let Some(rows) = &mut self.rows {
                 match rows.read_record(&mut self.record) {
                     Ok(true) => {
-                        // Positional: the header was checked, and an array takes as many
-                        // fields as it has elements.
-                        return Some(
-                            self.record
-                                .deserialize(None)
-                                .map_err(|e| csv_error(&self.path, e)),
-                        );
+                        // Positional: the header was checked, and gave the row's shape.
+                        let line = self.record.position().map_or(0, |p| p.line() as usize);
+                        let template = self.template.get_or_insert_with(R::template);
+                        return Some(R::parse(template, &self.record).map_err(|what| {
+                            ReportError::Malformed {
+                                path: self.path.display().to_string(),
+                                line,
+                                what,
+                            }
+                        }));
                     }
                     Ok(false) => {}
                     Err(e) => return Some(Err(csv_error(&self.path, e))),
@@ -792,7 +1005,7 @@ pub fn read_csv<R: CsvRow>(path: &Path) -> Result<CsvRows<R>, ReportError> {
         // Not there at all: say so, with the path asked for.
         File::open(path).map_err(io_error(path))?;
     }
-    let header = crate::columns::columns(&R::default()).map_err(|e| ReportError::Malformed {
+    crate::columns::columns(&R::template()).map_err(|e| ReportError::Malformed {
         path: path.display().to_string(),
         line: 1,
         what: e.to_string(),
@@ -801,7 +1014,7 @@ pub fn read_csv<R: CsvRow>(path: &Path) -> Result<CsvRows<R>, ReportError> {
         parts: parts.into(),
         rows: None,
         record: csv::StringRecord::new(),
-        header: csv::StringRecord::from(header),
+        template: None,
         path: path.to_path_buf(),
         torn: 0,
         first_index,
@@ -828,12 +1041,18 @@ pub fn write_all<'a, R: CsvRow + 'a>(
     write_rows(std::io::BufWriter::new(file), rows).map_err(io_error(path))
 }
 
-/// Writes `rows` as CSV with a header to any writer (e.g. `torqueloop sim --out`).
+/// Writes `rows` as CSV with a header to any writer (e.g. `torqueloop sim --out`); the header
+/// is the first row's columns (a template row's when there is none).
 pub fn write_rows<'a, R: CsvRow + 'a>(
     mut w: impl Write,
     rows: impl IntoIterator<Item = &'a R>,
 ) -> std::io::Result<()> {
-    let header = crate::columns::header_line(&R::default()).map_err(std::io::Error::other)?;
+    let mut rows = rows.into_iter().peekable();
+    let header = match rows.peek() {
+        Some(first) => crate::columns::header_line(*first),
+        None => crate::columns::header_line(&R::template()),
+    }
+    .map_err(std::io::Error::other)?;
     w.write_all(header.as_bytes())?;
     let mut csv = csv::WriterBuilder::new().has_headers(false).from_writer(w);
     for r in rows {
@@ -842,11 +1061,45 @@ pub fn write_rows<'a, R: CsvRow + 'a>(
     csv.flush()
 }
 
-/// A row of a CSV file: its columns are derived from its serde shape ([`crate::columns`]),
-/// from a default row when there is none to look at.
-pub trait CsvRow: Serialize + DeserializeOwned + Default {}
+/// A row of a CSV file: its columns are derived from its serde shape ([`crate::columns`]). A
+/// row type whose vectors have the arm's length reads the shape from a file's header.
+pub trait CsvRow: Serialize + Sized {
+    /// A row to derive the columns from when there is none to look at.
+    fn template() -> Self;
+    /// A row of the shape `header` names (the template's, for a row type of one shape); the
+    /// reader refuses a header that is not exactly this row's columns.
+    fn shaped_like(header: &csv::StringRecord) -> Self {
+        let _ = header;
+        Self::template()
+    }
+    /// The row in `record`, of `template`'s shape; the error says what is wrong.
+    fn parse(template: &Self, record: &csv::StringRecord) -> Result<Self, String>;
+}
 
-impl<R: Serialize + DeserializeOwned + Default> CsvRow for R {}
+/// A row of one shape, read by serde positionally (an array takes as many fields as it has
+/// elements).
+macro_rules! serde_row {
+    ($($row:ty),*) => {$(
+        impl CsvRow for $row {
+            fn template() -> Self {
+                Self::default()
+            }
+            fn parse(_: &Self, record: &csv::StringRecord) -> Result<Self, String> {
+                record
+                    .deserialize::<DeserializedRow<$row>>(None)
+                    .map(|r| r.0)
+                    .map_err(|e| format!("{:?}", e.kind()))
+            }
+        }
+    )*};
+}
+
+/// serde's view of a plain row.
+#[derive(Deserialize)]
+#[serde(transparent)]
+struct DeserializedRow<R>(R);
+
+serde_row!(BaselineRow);
 
 #[cfg(test)]
 mod tests {
@@ -925,17 +1178,24 @@ mod tests {
     #[test]
     fn rows_round_trip_bit_for_bit_and_a_foreign_header_is_refused() {
         let d = dir("rows");
-        let sample = CycleSample {
-            seq: 7,
-            t: 0.0175,
-            q: [0.1 + 0.2, -1e-300],
-            qd: [f64::MIN_POSITIVE, 3.0],
-            error: [1.0 / 3.0, -2.0 / 3.0],
-            u: [149.99999999999997, -15.0],
-            tau: [150.0, -15.0],
-            theta_hat: [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, std::f64::consts::PI],
-            saturated: 2,
-        };
+        let mut sample = CycleSample::zero(2, 7);
+        sample.seq = 7;
+        sample.t = 0.0175;
+        sample.q[..2].copy_from_slice(&[0.1 + 0.2, -1e-300]);
+        sample.qd[..2].copy_from_slice(&[f64::MIN_POSITIVE, 3.0]);
+        sample.error[..2].copy_from_slice(&[1.0 / 3.0, -2.0 / 3.0]);
+        sample.u[..2].copy_from_slice(&[149.99999999999997, -15.0]);
+        sample.tau[..2].copy_from_slice(&[150.0, -15.0]);
+        sample.theta_hat[..7].copy_from_slice(&[
+            1.0,
+            2.0,
+            3.0,
+            4.0,
+            5.0,
+            6.0,
+            std::f64::consts::PI,
+        ]);
+        sample.saturated = 2;
         let path = d.join(TRAJECTORY_CSV);
         write_all(&path, &[sample]).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
@@ -954,6 +1214,7 @@ mod tests {
         );
 
         let cycles = d.join(CYCLES_CSV);
+        use torqueloop_proto::padded;
         let record = CycleRecord {
             seq: 3,
             dof: 2,
@@ -969,6 +1230,54 @@ mod tests {
         assert!(text.starts_with("seq,ideal_tick_ns,actual_tick_ns,sample_publish_ns,command_arrival_ns,controller_receive_ns,controller_send_ns,flags,rejected,rejected_count,saturated,active_source,variant,q1,q2,e1,e2,u1,u2,tau1,tau2,standby_commands\n"), "{text}");
         let back: Vec<CycleRow> = read_all(&cycles).unwrap();
         assert_eq!(CycleRecord::from(back[0]).error, record.error);
+    }
+
+    /// A 6-joint arm's rows have a column per joint (and θ̂ one per parameter): written and read
+    /// back bit for bit, the shape taken from the header; a row cut short of its header is
+    /// refused naming its line.
+    #[test]
+    fn rows_of_a_six_joint_arm_have_its_columns_and_round_trip() {
+        let d = dir("rows6");
+        let mut sample = CycleSample::zero(6, 66);
+        sample.seq = 3;
+        for i in 0..6 {
+            sample.q[i] = 0.1 * i as f64 + 1e-17;
+            sample.tau[i] = -(i as f64);
+        }
+        sample.theta_hat[65] = std::f64::consts::E;
+        let path = d.join(TRAJECTORY_CSV);
+        write_all(&path, &[sample, CycleSample { seq: 4, ..sample }]).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let header = text.lines().next().unwrap();
+        assert!(
+            header.starts_with("seq,t,q1,q2,q3,q4,q5,q6,qd1,")
+                && header.ends_with(",tau6,theta_hat1,theta_hat2,theta_hat3,theta_hat4,theta_hat5,theta_hat6,theta_hat7,theta_hat8,theta_hat9,theta_hat10,theta_hat11,theta_hat12,theta_hat13,theta_hat14,theta_hat15,theta_hat16,theta_hat17,theta_hat18,theta_hat19,theta_hat20,theta_hat21,theta_hat22,theta_hat23,theta_hat24,theta_hat25,theta_hat26,theta_hat27,theta_hat28,theta_hat29,theta_hat30,theta_hat31,theta_hat32,theta_hat33,theta_hat34,theta_hat35,theta_hat36,theta_hat37,theta_hat38,theta_hat39,theta_hat40,theta_hat41,theta_hat42,theta_hat43,theta_hat44,theta_hat45,theta_hat46,theta_hat47,theta_hat48,theta_hat49,theta_hat50,theta_hat51,theta_hat52,theta_hat53,theta_hat54,theta_hat55,theta_hat56,theta_hat57,theta_hat58,theta_hat59,theta_hat60,theta_hat61,theta_hat62,theta_hat63,theta_hat64,theta_hat65,theta_hat66,saturated"),
+            "{header}"
+        );
+        let back: Vec<TrajectoryRow> = read_all(&path).unwrap();
+        assert_eq!(back, vec![sample, CycleSample { seq: 4, ..sample }]);
+
+        let mut record = CycleRecord {
+            seq: 9,
+            dof: 6,
+            ..CycleRecord::default()
+        };
+        record.u[5] = 28.0;
+        let cycles = d.join(CYCLES_CSV);
+        write_all(&cycles, &[CycleRow::from(&record)]).unwrap();
+        let back: Vec<CycleRow> = read_all(&cycles).unwrap();
+        assert_eq!((back[0].dof, back[0].u[5]), (6, 28.0));
+
+        let cut = d.join("cut.csv");
+        let mut lines: Vec<&str> = text.lines().collect();
+        let short = lines[1].rsplit_once(',').unwrap().0.to_owned();
+        lines[1] = &short;
+        std::fs::write(&cut, lines.join("\n") + "\n").unwrap();
+        let err = read_all::<TrajectoryRow>(&cut).unwrap_err().to_string();
+        assert!(
+            err.contains("cut.csv:2") && err.contains("the row has 98 fields and its header 99"),
+            "{err}"
+        );
     }
 
     #[test]

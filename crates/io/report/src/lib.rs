@@ -697,14 +697,20 @@ pub fn swap_stats(swaps: &[run_report::Switch]) -> run_report::SwapStats {
         .iter()
         .partition(|s| s.kind() == torqueloop_proto::NoticeKind::Fallback);
     let mut latency = histogram();
-    let mut bump = [histogram(), histogram()];
+    let joints = swaps
+        .iter()
+        .filter_map(|s| s.bump())
+        .map(|b| b.len())
+        .max()
+        .unwrap_or(0);
+    let mut bump: Vec<Histogram<u64>> = (0..joints).map(|_| histogram()).collect();
     let mut carried = 0u64;
     for s in swaps.iter().filter(|s| s.refused().is_none()) {
         carried += 1;
         if let Some(l) = s.latency_cycles() {
             latency.saturating_record(l);
         }
-        for (h, b) in bump.iter_mut().zip(s.bump().into_iter().flatten()) {
+        for (h, b) in bump.iter_mut().zip(s.bump().iter().flat_map(|b| b.iter())) {
             h.saturating_record((b * 1e6).round() as u64);
         }
     }
@@ -722,7 +728,7 @@ pub fn swap_stats(swaps: &[run_report::Switch]) -> run_report::SwapStats {
         refused: swaps.len() as u64 - carried,
         fallbacks: fallbacks.len() as u64,
         latency_cycles: Percentiles::of(&latency),
-        bump_nm: [micro(&bump[0]), micro(&bump[1])],
+        bump_nm: bump.iter().map(micro).collect(),
     }
 }
 
@@ -740,7 +746,7 @@ mod swap_tests {
             requested_seq: k,
             effective_seq: k + k % 2,
             latency_cycles: k % 2,
-            bump: [k as f64 * 0.01, 0.5],
+            bump: torqueloop_cycle::JointValues::pair(k as f64 * 0.01, 0.5),
             estimate_jump: 0.0,
             blend_cycles: 0,
             refused: None,
@@ -796,7 +802,7 @@ mod swap_tests {
                 requested_seq: 390,
                 effective_seq: Some(400),
                 latency_cycles: Some(10),
-                bump: Some([1e-4, 2e-5]),
+                bump: Some(torqueloop_cycle::JointValues::pair(1e-4, 2e-5)),
                 refused: None,
             },
             variant: Some("spd"),

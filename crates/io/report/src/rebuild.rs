@@ -20,7 +20,6 @@ use std::path::Path;
 use std::path::PathBuf;
 use torqueloop_config::Config;
 use torqueloop_cycle::{CycleSample, MetricsAccumulator};
-use torqueloop_model::Vector;
 use torqueloop_proto::{cycle_flags, CycleRecord};
 
 /// The loop's event counts over recorded cycles.
@@ -114,8 +113,14 @@ pub fn rebuild_report(dir: &Path) -> Result<RunReport, ReportError> {
         what: e.to_string(),
     })?;
     let trajectory_path = require(dir, TRAJECTORY_CSV)?;
-    let mut metrics =
-        MetricsAccumulator::new(Vector::<2>::from(cfg.board.torque_limit), &cfg.metrics);
+    // The arm's torque limits: the paper's board, or the `[robot]` URDF's (which must still
+    // be where the run's config.toml names it).
+    let rig = torqueloop_cycle::Rig::of(&cfg).map_err(|e| ReportError::Malformed {
+        path: config_path.display().to_string(),
+        line: 0,
+        what: e.to_string(),
+    })?;
+    let mut metrics = MetricsAccumulator::new(rig.torque_limit(), &cfg.metrics);
     let mut samples = read_csv::<TrajectoryRow>(&trajectory_path)?;
     for row in samples.by_ref() {
         metrics.push(&row?);
@@ -322,6 +327,7 @@ pub fn rebuild_report(dir: &Path) -> Result<RunReport, ReportError> {
     Ok(RunReport {
         metrics,
         mode: mode.to_owned(),
+        arm: crate::run_report::Arm::of(&rig),
         counts,
         timing,
         control,

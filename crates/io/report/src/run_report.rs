@@ -11,7 +11,7 @@ use crate::{Overhead, Percentiles};
 use serde::Serialize;
 use serde_json::{Map, Value};
 use std::collections::BTreeMap;
-use torqueloop_cycle::Metrics;
+use torqueloop_cycle::{JointValues, Metrics};
 
 /// The report of one run.
 #[derive(Debug, Clone, Serialize)]
@@ -21,6 +21,8 @@ pub struct RunReport {
     pub metrics: Metrics,
     /// `realtime` or `lockstep`.
     pub mode: String,
+    /// The arm the run drove: its name and joints, base to tip (the URDF's for a `[robot]`).
+    pub arm: Arm,
     /// The loop's event counts and latency percentiles.
     #[serde(flatten)]
     pub counts: Counts,
@@ -50,6 +52,34 @@ pub struct RunReport {
     /// What only the launched processes know (absent from `report DIR`).
     #[serde(flatten)]
     pub launched: Option<Launched>,
+}
+
+/// The arm of a run, as its report names it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Arm {
+    /// The URDF's robot name (`paper-2dof` for the paper's arm).
+    pub name: String,
+    /// Joints N.
+    pub dof: usize,
+    /// The joint names, base to tip (the columns `q1` … `qN` are these joints).
+    pub joints: Vec<String>,
+    /// The laws' parameters P.
+    pub params: usize,
+    /// The paper's arm as built in (Table I's gains), not an arm from a URDF.
+    pub builtin: bool,
+}
+
+impl Arm {
+    /// The arm of `rig`.
+    pub fn of(rig: &torqueloop_cycle::Rig) -> Self {
+        Self {
+            name: rig.name().to_owned(),
+            dof: rig.dof(),
+            joints: rig.joint_names().to_vec(),
+            params: rig.params(),
+            builtin: rig.is_paper(),
+        }
+    }
 }
 
 /// One entry of the report's `swaps`: a law swap carried out, a swap refused, or a handover
@@ -124,7 +154,7 @@ impl Switch {
     }
 
     /// The torque step per joint at the switch, where both sides answered.
-    pub fn bump(&self) -> Option<[f64; 2]> {
+    pub fn bump(&self) -> Option<JointValues> {
         match self {
             Switch::Swap(s) => Some(s.bump),
             Switch::Refused(_) => None,
@@ -146,7 +176,7 @@ pub struct SwapStats {
     /// Request to effect, in cycles, over those carried out.
     pub latency_cycles: crate::Percentiles,
     /// The bump per joint (N·m), over those carried out.
-    pub bump_nm: [BumpStats; 2],
+    pub bump_nm: Vec<BumpStats>,
 }
 
 /// The bump at the switches of one joint (N·m; recorded in µN·m).
@@ -327,8 +357,8 @@ pub struct Restart {
 /// The plant's end figures (plant.json).
 #[derive(Debug, Clone, Serialize)]
 pub struct PlantEnd {
-    /// τ at the end (zero: the drives end at zero torque).
-    pub final_tau: [f64; 2],
+    /// τ at the end, per joint (zero: the drives end at zero torque).
+    pub final_tau: Vec<f64>,
     /// Cycles per second of loop time.
     pub cycles_per_s: f64,
     /// Ticks skipped by the clock.

@@ -16,7 +16,6 @@ use std::sync::atomic::{AtomicU32, AtomicU64, Ordering::Relaxed};
 use std::sync::mpsc::{Receiver, SyncSender};
 use std::time::Duration;
 use torqueloop_config::{Config, WaitStrategy};
-use torqueloop_control::ControlLaw;
 use torqueloop_cycle::driver::{ControllerDriver, ControllerLinks, ControllerPorts};
 use torqueloop_cycle::swap::{PendingSwap, SwapEvent};
 use torqueloop_proto::{ipc, nodes, ControllerStatus};
@@ -202,7 +201,9 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     if let Some(other) = ipc::live_nodes(instance, |n| n == node_name).first() {
         anyhow::bail!(id_taken(source_id, instance, other.pid));
     }
-    let mut driver = ControllerDriver::new(cfg, source_id, role.standby)?;
+    // The arm, resolved once (a URDF read and its bounds computed), and its law checked.
+    let rig = torqueloop_cycle::Rig::of(cfg)?;
+    let mut driver = ControllerDriver::new(cfg, &rig, source_id, role.standby)?;
     for w in driver.cycle().core().conditions().warnings() {
         torqueloop_rt::say!("controller: warning: {w}");
     }
@@ -223,6 +224,7 @@ pub fn run(cfg: &Config, shutdown: &Shutdown, role: Role) -> anyhow::Result<Cont
     let worker = helpers.spawn_started("swap-requests", {
         let w = switch::Worker {
             cfg: cfg.clone(),
+            rig: rig.clone(),
             to_loop,
             from_loop,
             seq: current_seq.clone(),

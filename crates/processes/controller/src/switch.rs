@@ -62,6 +62,8 @@ pub use torqueloop_report::artifacts::RefusedSwapRow as RefusedSwap;
 pub struct Worker {
     /// The configuration the controller runs (swaps change its `[controller]`).
     pub cfg: Config,
+    /// Its arm, resolved once: every new law is built on it.
+    pub rig: torqueloop_cycle::Rig,
     /// Ready laws → hard thread.
     pub to_loop: SyncSender<PendingSwap>,
     /// Swap records ← hard thread.
@@ -291,7 +293,7 @@ impl Worker {
             Ok(c) => c,
             Err(e) => return (false, e.to_string(), None),
         };
-        let core = match ControllerCore::new(&swap_cfg) {
+        let core = match ControllerCore::new(&swap_cfg, &self.rig) {
             Ok(c) => c,
             Err(e) => return (false, e.to_string(), None),
         };

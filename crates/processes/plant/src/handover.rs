@@ -16,6 +16,7 @@ use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, TrySendError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use torqueloop_config::limits;
+use torqueloop_cycle::JointValues;
 use torqueloop_proto::{
     ipc, put_text, HandoverRequest, HandoverResponse, SwapNotice, LAYOUT_VERSION,
 };
@@ -54,6 +55,8 @@ pub struct Worker {
     pub instance: String,
     /// The loop's period (s), to size how long an answer may take.
     pub period_s: f64,
+    /// The arm's joints (the bumps' entries).
+    pub dof: u32,
     /// Plans → loop.
     pub to_loop: SyncSender<HandoverPlan>,
     /// Events ← loop (handovers carried out or refused, fallbacks).
@@ -97,16 +100,16 @@ pub fn unauthorised(req: &HandoverRequest, authority: &Authority) -> Option<Stri
 
 /// A handover's bump as the wire carries it: the arm's joints, NaN on each where the old
 /// source had not answered that seq.
-fn wire_bump<const N: usize>(bump: Option<[f64; N]>) -> (u32, [f64; torqueloop_proto::MAX_JOINTS]) {
+fn wire_bump(bump: Option<JointValues>, dof: u32) -> (u32, [f64; torqueloop_proto::MAX_JOINTS]) {
     let mut wire = [f64::NAN; torqueloop_proto::MAX_JOINTS];
     if let Some(b) = bump {
-        wire[..N].copy_from_slice(&b);
+        wire[..b.len()].copy_from_slice(&b);
     }
-    (N as u32, wire)
+    (dof, wire)
 }
 
 /// The notice of `e` (`latency_ns` from the request, 0 for a fallback).
-fn notice(e: &HandoverEvent, latency_ns: u64) -> SwapNotice {
+fn notice(e: &HandoverEvent, latency_ns: u64, dof: u32) -> SwapNotice {
     let mut n = SwapNotice {
         kind: e.kind.to_wire(),
         requested_seq: e.requested_seq,
@@ -115,8 +118,8 @@ fn notice(e: &HandoverEvent, latency_ns: u64) -> SwapNotice {
         accepted: u32::from(e.refused.is_none()),
         from_source: e.from_source,
         to_source: e.to_source,
-        dof: wire_bump(e.bump).0,
-        bump: wire_bump(e.bump).1,
+        dof,
+        bump: wire_bump(e.bump, dof).1,
         ..Default::default()
     };
     n.message_len = put_text(
@@ -145,7 +148,7 @@ impl Worker {
         };
         started.ok();
         let publish = |e: &HandoverEvent, latency_ns: u64| {
-            let _ = ipc::publish(&notices, notice(e, latency_ns));
+            let _ = ipc::publish(&notices, notice(e, latency_ns, self.dof));
         };
         let mut next_id = 1;
         while !self.stop.load(Ordering::Relaxed) {
@@ -277,8 +280,8 @@ impl Worker {
                         effective_seq: e.effective_seq.unwrap_or(u64::MAX),
                         from_source: e.from_source,
                         to_source: e.to_source,
-                        dof: wire_bump(e.bump).0,
-                        bump: wire_bump(e.bump).1,
+                        dof: self.dof,
+                        bump: wire_bump(e.bump, self.dof).1,
                         ..Default::default()
                     };
                     r.message_len = put_text(

@@ -32,6 +32,7 @@ use torqueloop_config::{Config, RunMode, WaitStrategy};
 use torqueloop_cycle::driver::{
     LoopCounts, PlantDriver, PlantEnd, PlantLinks, PlantOutcome, PlantPorts,
 };
+use torqueloop_cycle::Rig;
 use torqueloop_proto::{ipc, nodes};
 use torqueloop_rt::helpers::Helpers;
 use torqueloop_rt::{monotonic_ns, CycleClock, PeriodicClock, Shutdown};
@@ -125,6 +126,8 @@ pub fn run(
     binding: &trust::Binding,
 ) -> anyhow::Result<PlantSummary> {
     let instance = cfg.ipc.instance.as_str();
+    // The arm, resolved once (a URDF read and its bounds computed) before any port opens.
+    let rig = Rig::of(cfg)?;
     let HardPorts {
         mut sensor_tx,
         mut command_rx,
@@ -161,6 +164,7 @@ pub fn run(
         let w = handover::Worker {
             instance: instance.to_owned(),
             period_s: cfg.r#loop.period_s,
+            dof: rig.dof() as u32,
             to_loop: plans_to_loop,
             from_loop: events,
             seq: current_seq.clone(),
@@ -174,7 +178,7 @@ pub fn run(
     })?;
     // The recorder streams rows to disk from its own helper thread.
     let foreign_log = binding.enabled().then(|| foreign.clone());
-    let recorder = spawn_recorder(cfg, out, record, foreign_log, &mut helpers)?;
+    let recorder = spawn_recorder(cfg, &rig, out, record, foreign_log, &mut helpers)?;
     let counters = std::sync::Arc::clone(recorder.rows.counters_arc());
     let outcome = torqueloop_rt::enter_loop("plant", &cfg.plant_thread().into());
     torqueloop_report::artifacts::write_rt_grants(out, "plant", &outcome);
@@ -216,7 +220,7 @@ pub fn run(
     // The loop itself is the driver's (torqueloop_cycle::driver::plant): this shell hands it
     // the ports, the clock, whom to trust and its links to the helpers.
     let mut clock = plant_clock(cfg);
-    let mut driver = PlantDriver::new(cfg);
+    let mut driver = PlantDriver::new(cfg, &rig);
     let mut links = Links {
         shutdown,
         current_seq: &current_seq,
@@ -263,7 +267,7 @@ pub fn run(
         );
     }
     let summary = recorder.finish(
-        [final_tau[0], final_tau[1]],
+        &final_tau[..rig.dof()],
         torqueloop_report::artifacts::Allocations {
             requests: loop_allocations.requests,
         },
@@ -343,6 +347,7 @@ struct RecorderThread {
 /// Creates the run's directories and files and spawns the recorder on `helpers`.
 fn spawn_recorder(
     cfg: &Config,
+    rig: &Rig,
     out: Option<&Path>,
     record: Option<&Path>,
     foreign: Option<std::sync::Arc<std::sync::Mutex<trust::ForeignLog>>>,
@@ -359,7 +364,7 @@ fn spawn_recorder(
         }
     }
     let (rows, mut recorder) =
-        recorder::channel_recording(cfg, out, record.as_deref(), lockstep_mode(cfg))?;
+        recorder::channel_recording(cfg, rig, out, record.as_deref(), lockstep_mode(cfg))?;
     if let Some(foreign) = foreign {
         recorder.bind(foreign);
     }

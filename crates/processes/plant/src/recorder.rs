@@ -18,8 +18,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
-use torqueloop_cycle::MetricsAccumulator;
-use torqueloop_model::Vector;
+use torqueloop_cycle::{MetricsAccumulator, Rig};
 use torqueloop_proto::{cycle_flags, ipc, CycleRecord};
 use torqueloop_report::artifacts::{
     write_json_atomic, Allocations, CsvAppender, PlantFile, TrajectoryRow, UncontrolledSpan,
@@ -227,15 +226,17 @@ pub const LOST_CONTROL_S: f64 = 0.1;
 /// The two ends: the sender for the hard thread, the recorder for its own thread.
 pub fn channel(
     cfg: &torqueloop_config::Config,
+    rig: &Rig,
     out: Option<&Path>,
     lockstep: bool,
 ) -> Result<(RecordSender, Recorder), ReportError> {
-    channel_recording(cfg, out, None, lockstep)
+    channel_recording(cfg, rig, out, None, lockstep)
 }
 
 /// [`channel`], also writing the MCAP recording to `record` (see [`crate::recording::path_of`]).
 pub fn channel_recording(
     cfg: &torqueloop_config::Config,
+    rig: &Rig,
     out: Option<&Path>,
     record: Option<&Path>,
     lockstep: bool,
@@ -253,14 +254,14 @@ pub fn channel_recording(
         .transpose()?;
     let recording = record
         .map(|path| {
-            Recording::create(path, cfg, lockstep).map_err(|e| ReportError::Io {
+            Recording::create(path, cfg, rig, lockstep).map_err(|e| ReportError::Io {
                 path: path.display().to_string(),
                 source: std::io::Error::other(e.to_string()),
             })
         })
         .transpose()?;
     let variant = cfg.controller.variant.id().to_owned();
-    let metrics = MetricsAccumulator::new(Vector::<2>::from(cfg.board.torque_limit), &cfg.metrics);
+    let metrics = MetricsAccumulator::new(rig.torque_limit(), &cfg.metrics);
     let summary = PlantFile {
         complete: false,
         mode: if lockstep { "lockstep" } else { "realtime" }.into(),
@@ -275,7 +276,7 @@ pub fn channel_recording(
         safe_torque_cycles: 0,
         held_cycles: 0,
         overruns: 0,
-        final_tau: [0.0; 2],
+        final_tau: vec![0.0; rig.dof()],
         cycles_per_s: 0.0,
         interrupted: false,
         publish_failures: 0,
@@ -723,12 +724,12 @@ impl Recorder {
     /// everything and writes the complete plant.json.
     pub fn finish(
         mut self,
-        final_tau: [f64; 2],
+        final_tau: &[f64],
         loop_allocations: Allocations,
     ) -> Result<PlantFile, ReportError> {
         self.recorded(Recording::finish);
         self.refresh();
-        self.summary.final_tau = final_tau;
+        self.summary.final_tau = final_tau.to_vec();
         self.summary.loop_allocations = loop_allocations;
         self.summary.complete = true;
         if let Some(w) = &mut self.trajectory {
@@ -757,16 +758,14 @@ mod tests {
                 active_source: 1,
                 ..Default::default()
             },
-            sample: CycleSample {
-                seq,
-                t: seq as f64 * 0.0025,
-                q: [0.0; 2],
-                qd: [0.0; 2],
-                error: [0.1, 0.0],
-                u: [1.0, 2.0],
-                tau: [1.0, 2.0],
-                theta_hat: [0.0; 7],
-                saturated: 0,
+            sample: {
+                let mut s = CycleSample::zero(2, 7);
+                s.seq = seq;
+                s.t = seq as f64 * 0.0025;
+                s.error[0] = 0.1;
+                s.u[..2].copy_from_slice(&[1.0, 2.0]);
+                s.tau[..2].copy_from_slice(&[1.0, 2.0]);
+                s
             },
             sensor: SensorSample {
                 seq,
@@ -784,6 +783,10 @@ mod tests {
 
     fn cfg() -> torqueloop_config::Config {
         torqueloop_config::Config::load_or_builtin(None, &[]).unwrap()
+    }
+
+    fn rig() -> Rig {
+        Rig::of(&cfg()).unwrap()
     }
 
     fn status(source_id: u32, seq: u64) -> torqueloop_proto::ControllerStatus {
@@ -828,10 +831,12 @@ mod tests {
 
     /// The ring holds 8,192 rows: each row's size is what the loop copies every cycle and
     /// what the ring keeps warm. A command rides in it without its θ̂ (104 bytes, not 816).
+    /// The row holds the cycle's record and its sample at the wire's capacity (8 joints, 88
+    /// parameters): 3.1 KB, 25 MB of ring.
     #[test]
     fn a_ring_row_carries_its_commands_without_their_estimates() {
         let row = std::mem::size_of::<Recorded>();
-        assert!(row < 2048, "a ring row is {row} bytes");
+        assert!(row <= 3200, "a ring row is {row} bytes");
         let commands = std::mem::size_of::<[Option<torqueloop_proto::KeptCommand>; 2]>();
         assert!(
             commands <= 2 * 112,
@@ -862,7 +867,7 @@ mod tests {
         cycle.record.params = 7;
         cycle.record.u = torqueloop_proto::padded(&[1.0, 2.0]);
         cycle.record.theta_hat = torqueloop_proto::padded(&[0.5; 7]);
-        let mut rec = Recording::create(&path, &cfg(), true).unwrap();
+        let mut rec = Recording::create(&path, &cfg(), &rig(), true).unwrap();
         rec.cycle(&cycle, true).unwrap();
         // The same cycle, its law without statuses: the cycle keeps θ̂.
         cycle.record.seq = 8;
@@ -924,7 +929,7 @@ mod tests {
 
     /// The complete summary a lockstep recorder makes of `rows`.
     fn summary_of(rows: Vec<Recorded>) -> PlantFile {
-        let (mut tx, rx) = channel(&cfg(), None, true).unwrap();
+        let (mut tx, rx) = channel(&cfg(), &rig(), None, true).unwrap();
         let recorder = std::thread::spawn(move || rx.run());
         for r in rows {
             tx.send(r);
@@ -934,13 +939,13 @@ mod tests {
             .join()
             .unwrap()
             .unwrap()
-            .finish([0.0; 2], Allocations::default())
+            .finish(&[0.0; 2], Allocations::default())
             .unwrap()
     }
 
     #[test]
     fn a_stopped_recorder_never_blocks_even_a_lockstep_loop() {
-        let (mut tx, rx) = channel(&cfg(), None, true).unwrap();
+        let (mut tx, rx) = channel(&cfg(), &rig(), None, true).unwrap();
         drop(rx);
         for k in 0..(2 * RING_ROWS as u64) {
             tx.send(row(k, cycle_flags::APPLIED));
@@ -1024,7 +1029,7 @@ mod tests {
 
     #[test]
     fn a_full_realtime_ring_drops_and_counts_and_never_blocks() {
-        let (mut tx, rx) = channel(&cfg(), None, false).unwrap();
+        let (mut tx, rx) = channel(&cfg(), &rig(), None, false).unwrap();
         for k in 0..(RING_ROWS as u64 + 10) {
             tx.send(row(k, cycle_flags::APPLIED));
         }
@@ -1033,7 +1038,7 @@ mod tests {
         let summary = rx
             .run()
             .unwrap()
-            .finish([0.0; 2], Allocations::default())
+            .finish(&[0.0; 2], Allocations::default())
             .unwrap();
         assert_eq!(summary.metrics.cycles, RING_ROWS as u64);
         assert_eq!(summary.records_dropped, 10);
@@ -1044,7 +1049,7 @@ mod tests {
     fn lockstep_waits_for_the_recorder_and_the_files_hold_every_row_as_it_goes() {
         let dir = std::env::temp_dir().join(format!("torqueloop-recorder-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let (mut tx, rx) = channel(&cfg(), Some(&dir), true).unwrap();
+        let (mut tx, rx) = channel(&cfg(), &rig(), Some(&dir), true).unwrap();
         let recorder = std::thread::spawn(move || rx.run());
         let n = 3 * RING_ROWS as u64;
         for k in 0..n {
@@ -1060,7 +1065,7 @@ mod tests {
             .join()
             .unwrap()
             .unwrap()
-            .finish([0.0; 2], Allocations::default())
+            .finish(&[0.0; 2], Allocations::default())
             .unwrap();
         assert_eq!(summary.metrics.cycles, n);
         assert_eq!(summary.records_dropped, 0);

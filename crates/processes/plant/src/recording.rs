@@ -86,7 +86,12 @@ fn write_layout(path: &Path, arm: &torqueloop_record::LayoutArm) -> Result<(), R
 
 impl Recording {
     /// Creates the recording at `path` for a run of `cfg`, its metadata written at once.
-    pub fn create(path: &Path, cfg: &Config, lockstep: bool) -> Result<Self, RecordError> {
+    pub fn create(
+        path: &Path,
+        cfg: &Config,
+        rig: &torqueloop_cycle::Rig,
+        lockstep: bool,
+    ) -> Result<Self, RecordError> {
         let mut writer = McapWriter::create(path, options(cfg, path))?;
         let toml = cfg
             .to_toml()
@@ -113,10 +118,19 @@ impl Recording {
         .collect();
         writer.metadata(CONFIG_METADATA, config)?;
         writer.metadata(BUILD_METADATA, build_identity())?;
-        // The loop's arm is the paper's (its joints q1, q2; seven parameters).
-        let arm = torqueloop_record::LayoutArm {
-            source_id: cfg.ipc.active_source,
-            ..torqueloop_record::LayoutArm::paper()
+        // The paper's arm plots its joints as q1, q2 (as the paper does); a URDF arm's by the
+        // URDF's joint names.
+        let arm = if rig.is_paper() {
+            torqueloop_record::LayoutArm {
+                source_id: cfg.ipc.active_source,
+                ..torqueloop_record::LayoutArm::paper()
+            }
+        } else {
+            torqueloop_record::LayoutArm {
+                joints: rig.joint_names().to_vec(),
+                params: rig.params(),
+                source_id: cfg.ipc.active_source,
+            }
         };
         writer.metadata(
             torqueloop_record::ARM_METADATA,

@@ -78,11 +78,16 @@ pub struct ControllerDriver {
 }
 
 impl ControllerDriver {
-    /// The law of `cfg` (checked against the paper's conditions) as source `source_id`;
-    /// `standby`: flag the commands and follow the incumbent until made active.
-    pub fn new(cfg: &Config, source_id: u32, standby: bool) -> Result<Self, SetupError> {
+    /// The law of `cfg` on `rig`'s arm (checked against the paper's conditions) as source
+    /// `source_id`; `standby`: flag the commands and follow the incumbent until made active.
+    pub fn new(
+        cfg: &Config,
+        rig: &crate::Rig,
+        source_id: u32,
+        standby: bool,
+    ) -> Result<Self, SetupError> {
         Ok(Self::with_cycle(
-            ControllerCycle::new(cfg, source_id, standby)?,
+            ControllerCycle::new(cfg, rig, source_id, standby)?,
             standby,
         ))
     }

@@ -12,7 +12,7 @@
 
 use crate::collect::{port_verdict, Collection, WriterTrust, REFUSED_SLOTS};
 use crate::sources::{HandoverEvent, HandoverPlan, HandoverRules, Sources};
-use crate::{CycleSample, PlantCycle, PlantStep, Stamps, Verdict};
+use crate::{CycleSample, PlantCycle, PlantStep, Rig, Stamps, Verdict};
 use torqueloop_config::Config;
 use torqueloop_ports::{CommandRx, LoopClock, SensorTx};
 use torqueloop_wire::{cycle_flags, CycleRecord, KeptCommand, NoticeKind, SensorSample};
@@ -118,11 +118,11 @@ pub struct PlantDriver {
 }
 
 impl PlantDriver {
-    /// The board, arm and sources of `cfg`, before cycle 0.
-    pub fn new(cfg: &Config) -> Self {
+    /// The board and sources of `cfg` in front of `rig`'s arm, before cycle 0.
+    pub fn new(cfg: &Config, rig: &Rig) -> Self {
         Self {
-            cycle: PlantCycle::new(cfg),
-            sources: Sources::new(cfg.ipc.active_source, HandoverRules::of(cfg)),
+            cycle: PlantCycle::new(cfg, rig),
+            sources: Sources::new(cfg.ipc.active_source, HandoverRules::of(cfg, rig)),
             cycles: cfg.cycles(),
             next_seq: 0,
             counts: LoopCounts::default(),

@@ -1,7 +1,8 @@
-//! The three processes on arms other than the paper's, from their URDF presets: a lockstep run
-//! on a 6-DOF (UR5) and a 7-DOF (Panda) arm reproduces `simulate` bit for bit, row by row; a
-//! realtime run at 400 Hz closes the loop within the torque limits and tracks; a `[[swap]]`
-//! and a handover on the 6-DOF arm lose no cycle. Reports and recordings name the joints.
+//! The three processes on arms other than the paper's, from their URDF presets, every adaptive
+//! variant: a lockstep run on a 6-DOF (UR5) and a 7-DOF (Panda) arm reproduces `simulate` bit
+//! for bit, row by row; a realtime run at 400 Hz closes the loop within the torque limits and
+//! tracks; a `[[swap]]` and a handover on the 6-DOF arm lose no cycle. Reports and recordings
+//! name the joints.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -49,9 +50,12 @@ fn lockstep(arm: &str, tag: &str, seconds: u32, sets: &[&str]) -> (PathBuf, serd
 
 #[test]
 fn lockstep_on_six_and_seven_joint_arms_reproduces_the_offline_simulation_row_for_row() {
-    for (arm, dof, variant) in [("ur5", 6, "spsd"), ("panda", 7, "spdhc")] {
+    let runs = [("ur5", 6), ("panda", 7)]
+        .into_iter()
+        .flat_map(|(arm, dof)| ["spsd", "spd", "spdhc"].map(|v| (arm, dof, v)));
+    for (arm, dof, variant) in runs {
         let set = format!("controller.variant={variant}");
-        let (dir, j) = lockstep(arm, &format!("ls{arm}"), 4, &[&set]);
+        let (dir, j) = lockstep(arm, &format!("ls{arm}{variant}"), 4, &[&set]);
         let cfg = Config::load(&dir.join("config.toml"), &[]).unwrap();
         let sim = torqueloop_cycle::simulate(&cfg).unwrap();
         let rows = torqueloop_report::read_trajectory_csv(&dir.join("trajectory.csv")).unwrap();
@@ -88,7 +92,7 @@ fn lockstep_on_six_and_seven_joint_arms_reproduces_the_offline_simulation_row_fo
         // URDF elsewhere, `--robot` names it.
         let r = run_json(binary("torqueloop").args(["replay", "--json"]).arg(&dir));
         assert_eq!(r["bit_for_bit"], true, "{arm}: {r}");
-        if arm == "ur5" {
+        if (arm, variant) == ("ur5", "spsd") {
             let moved = dir.parent().unwrap().join("moved.urdf");
             std::fs::copy(preset(arm).with_file_name("ur5.urdf"), &moved).unwrap();
             let r = run_json(
@@ -108,35 +112,58 @@ fn lockstep_on_six_and_seven_joint_arms_reproduces_the_offline_simulation_row_fo
 }
 
 #[test]
-fn a_realtime_run_on_a_seven_joint_arm_closes_the_loop_within_its_torque_limits() {
-    let dir = temp_dir("arm-realtime");
-    let j = run_json(
-        binary("torqueloop")
-            .args(["run", "--json", "--quiet", "--duration", "4", "--config"])
-            .arg(preset("panda"))
-            .args(["--set", &format!("ipc.instance={}", instance("rt7"))])
-            .arg("--out")
-            .arg(&dir),
-    );
-    assert_eq!(j["mode"], "realtime");
-    assert_eq!(j["cycles"], 1600, "4 s at 400 Hz");
-    assert_eq!(j["saturated_cycles"], 0, "{j}");
-    let misses = j["deadline_misses"].as_u64().unwrap();
-    assert!(misses < 800, "the loop closes most cycles: {misses} misses");
-    let cfg = Config::load(&dir.join("config.toml"), &[]).unwrap();
-    let rig = torqueloop_cycle::Rig::of(&cfg).unwrap();
-    let rows = torqueloop_report::read_trajectory_csv(&dir.join("trajectory.csv")).unwrap();
-    for s in &rows {
-        for (i, t) in rig.torque_limit().iter().enumerate() {
-            assert!(s.tau[i].abs() <= *t, "τ{} past T at t = {}", i + 1, s.t);
+fn realtime_runs_on_six_and_seven_joint_arms_close_the_loop_within_their_torque_limits() {
+    for (arm, variant) in [
+        ("ur5", "spsd"),
+        ("ur5", "spd"),
+        ("ur5", "spdhc"),
+        ("panda", "spsd"),
+        ("panda", "spd"),
+        ("panda", "spdhc"),
+    ] {
+        let dir = temp_dir(&format!("arm-realtime-{arm}-{variant}"));
+        let j = run_json(
+            binary("torqueloop")
+                .args(["run", "--json", "--quiet", "--duration", "4", "--config"])
+                .arg(preset(arm))
+                .args(["--set", &format!("controller.variant={variant}")])
+                .args([
+                    "--set",
+                    &format!("ipc.instance={}", instance(&format!("rt{arm}{variant}"))),
+                ])
+                .arg("--out")
+                .arg(&dir),
+        );
+        assert_eq!(j["mode"], "realtime");
+        assert_eq!(j["cycles"], 1600, "{arm} {variant}: 4 s at 400 Hz");
+        assert_eq!(j["saturated_cycles"], 0, "{arm} {variant}: {j}");
+        let misses = j["deadline_misses"].as_u64().unwrap();
+        assert!(
+            misses < 800,
+            "{arm} {variant}: the loop closes most cycles: {misses} misses"
+        );
+        let cfg = Config::load(&dir.join("config.toml"), &[]).unwrap();
+        let rig = torqueloop_cycle::Rig::of(&cfg).unwrap();
+        let rows = torqueloop_report::read_trajectory_csv(&dir.join("trajectory.csv")).unwrap();
+        assert_eq!(rows.len(), 1600);
+        for s in &rows {
+            for (i, t) in rig.torque_limit().iter().enumerate() {
+                assert!(
+                    s.tau[i].abs() <= *t,
+                    "{arm} {variant}: τ{} past T at t = {}",
+                    i + 1,
+                    s.t
+                );
+            }
         }
+        let (first, last) = (rms(&rows, 0.0, 1.0), rms(&rows, 3.0, 4.0));
+        eprintln!("{arm} {variant} realtime: RMS ‖q̄‖ {first:.4} → {last:.5} rad, {misses} misses");
+        assert!(
+            last < first / 3.0,
+            "{arm} {variant}: tracks: RMS ‖q̄‖ {first} over the first second, {last} over the last"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
-    let (first, last) = (rms(&rows, 0.0, 1.0), rms(&rows, 3.0, 4.0));
-    assert!(
-        last < first / 3.0,
-        "tracks: RMS ‖q̄‖ {first} over the first second, {last} over the last"
-    );
-    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

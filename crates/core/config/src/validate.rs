@@ -169,6 +169,12 @@ fn robot_keys(cfg: &Config, c: &Checker<'_>) -> Result<(), ConfigError> {
             "give [robot.trajectory]",
         ),
         (
+            "ipc.handover_max_bump",
+            cfg.ipc.handover_max_bump != paper.ipc.handover_max_bump,
+            format!("{:?}", cfg.ipc.handover_max_bump),
+            "a handover on a [robot] arm allows a bump of T_i / 30 on every joint, the paper's ratio",
+        ),
+        (
             "bounds",
             cfg.bounds != paper.bounds,
             "a [bounds] section".to_owned(),

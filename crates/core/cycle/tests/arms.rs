@@ -112,6 +112,13 @@ fn a_bad_robot_section_is_one_clear_line() {
     );
     let e = ur5(&["controller.kp=[1,1]"]).unwrap_err().to_string();
     assert!(e.contains("`controller`") && e.contains("tuned"), "{e}");
+    let e = ur5(&["ipc.handover_max_bump=[1,1]"])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("`ipc.handover_max_bump`") && e.contains("T_i / 30"),
+        "{e}"
+    );
     // A variant alone is fine.
     assert!(ur5(&["controller.variant=spsd"]).is_ok());
 

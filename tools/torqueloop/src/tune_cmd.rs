@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use torqueloop_control::conditions::{Check, Relation, Severity};
 use torqueloop_control::tune::{rehearse, tune, TuneOptions, Tuned};
 use torqueloop_control::{SaturationSpec, SinusoidTrajectory, Variant};
-use torqueloop_model::chain::{ChainJoint, JointKind, SerialChain};
+use torqueloop_model::chain::JointKind;
 use torqueloop_model::Vector;
 use torqueloop_robot::{Problem, UrdfArm};
 
@@ -637,29 +637,8 @@ pub fn run(given: &TuneArgs) -> anyhow::Result<ExitCode> {
     let mut arm = torqueloop_robot::load(args.robot(), args.tip.as_deref())?;
     if let Some(damping) = &args.damping {
         let damping = per_joint("--damping", damping, &arm, true)?;
-        if let Some((j, f)) = arm
-            .joints
-            .iter()
-            .zip(&damping)
-            .find(|(_, f)| !(0.0..=1e4).contains(*f))
-        {
-            bail!(
-                "--damping: joint '{}' would have {}; viscous friction is from 0 to 1e4 N·m·s/rad",
-                j.name,
-                shown(*f)
-            );
-        }
-        let joints: Vec<ChainJoint> = arm
-            .chain
-            .joints()
-            .iter()
-            .zip(&damping)
-            .map(|(joint, &f)| ChainJoint {
-                damping: f,
-                ..*joint
-            })
-            .collect();
-        arm.chain = SerialChain::new(&joints, arm.chain.gravity_vector())?;
+        arm.set_damping(&damping)
+            .map_err(|e| anyhow::anyhow!("--damping: {e}"))?;
     }
     let limits = match arm.torque_limits(args.torque_limit.as_deref()) {
         Ok(limits) => limits,

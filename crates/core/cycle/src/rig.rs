@@ -101,7 +101,7 @@ fn first<const N: usize>(v: &Joints) -> Vector<N> {
     v.fixed_rows::<N>(0).into_owned()
 }
 
-fn pad_desired<const N: usize>(d: &Desired<JOINTS>) -> Desired<N> {
+fn first_desired<const N: usize>(d: &Desired<JOINTS>) -> Desired<N> {
     Desired {
         q: first(&d.q),
         dq: first(&d.dq),
@@ -270,7 +270,7 @@ fn law_step<R: Robot<N, P>, const N: usize, const P: usize>(
     let u = law.step(&LawInput {
         q: first(&input.q),
         dq: first(&input.dq),
-        desired: pad_desired(&input.desired),
+        desired: first_desired(&input.desired),
         dt: input.dt,
     });
     pad(&u)
